@@ -1,0 +1,230 @@
+"""Mesh discovery, validation and normalisation (SPEC §3).
+
+A source is a file; its identity is the SHA-256 of its bytes plus the normalisation
+parameters, never its name. Normalising a mesh: load, merge duplicate vertices, drop degenerate
+faces, orient z-up, rescale so the longest bounding-box side is s ~ U[0.6, 1.0] m (the object's
+own RNG), centre at the volume centroid (watertight) or the area centroid (otherwise).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from da2_tasks.config import IngestConfig, object_rng
+
+KERNEL_VERSION = "ingest-1"  # bump when normalisation changes its output
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
+METADATA_FILE = "metadata.csv"
+RNG_STREAM_SCALE = 0  # object_rng stream used for the scale draw
+
+
+class MeshRejected(ValueError):
+    """A source mesh that cannot be used; the message is the one-line reason."""
+
+
+@dataclass(frozen=True)
+class SourceMesh:
+    """One source file to ingest (paths and metadata only: tasks get these, not meshes).
+
+    path : absolute path of the file
+    rel_path : path relative to the meshes folder (recorded in ``objects.source_path``)
+    up : the file's up-vector in its own coordinates
+    """
+
+    path: str
+    rel_path: str
+    name: str
+    category: str
+    up: tuple[float, float, float]
+    source_set: str
+
+
+@dataclass(frozen=True)
+class NormalisedMesh:
+    mesh: object  # trimesh.Trimesh in the object frame
+    scale: float
+    watertight: bool
+
+
+def discover_sources(folder: Path, default_up=(0.0, 0.0, 1.0), source_set: str | None = None):
+    """All mesh files under ``folder`` (recursively, sorted), with ShapeNetSem metadata if any.
+
+    A ``metadata.csv`` at the folder's root in ShapeNetSem layout (``fullId``, ``category``,
+    ``up``, ``front``, ``unit``) supplies category and up-vector; files match by stem, with or
+    without the ``wss.`` prefix of ``fullId``. ``unit`` is ignored: every mesh is rescaled.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"meshes folder not found: {folder}")
+    metadata = _read_metadata(folder / METADATA_FILE)
+    sources = []
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        if path.suffix.lower() not in MESH_SUFFIXES:
+            continue
+        row = metadata.get(path.stem) or metadata.get("wss." + path.stem) or {}
+        category = (row.get("category") or "").split(",")[0].strip() or "unknown"
+        sources.append(
+            SourceMesh(
+                path=str(path.resolve()),
+                rel_path=str(path.relative_to(folder)),
+                name=row.get("fullId") or path.stem,
+                category=category,
+                up=_parse_vector(row.get("up"), default_up),
+                source_set=source_set or folder.name,
+            )
+        )
+    return sources
+
+
+def _read_metadata(path: Path) -> dict[str, dict[str, str]]:
+    if not path.exists():
+        return {}
+    with path.open(newline="", encoding="utf-8-sig") as handle:
+        rows = list(csv.DictReader(handle, escapechar="\\"))  # ShapeNetSem writes 0\,0\,1
+    return {row["fullId"]: row for row in rows if row.get("fullId")}
+
+
+def _parse_vector(text: str | None, default) -> tuple[float, float, float]:
+    """ShapeNetSem writes vectors as ``0\\,0\\,1``; empty means the default."""
+    if not text or not text.strip():
+        return tuple(float(v) for v in default)
+    values = [float(v) for v in text.replace("\\,", ",").split(",")]
+    if len(values) != 3 or not np.all(np.isfinite(values)) or np.linalg.norm(values) == 0:
+        return tuple(float(v) for v in default)
+    return tuple(values)
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def object_id_for(source_sha256: str, up, config: IngestConfig, seed: int) -> str:
+    """The object's identity: source bytes + normalisation parameters (+ seed, which draws s)."""
+    params = json.dumps(
+        {"sha": source_sha256, "up": list(up), "ingest": asdict(config), "seed": seed},
+        sort_keys=True,
+        default=list,
+    )
+    return hashlib.sha256(params.encode()).hexdigest()[:16]
+
+
+def load_mesh(data: bytes, suffix: str):
+    """Parse mesh bytes into one Trimesh (a GLB scene is concatenated). Raises MeshRejected."""
+    import trimesh
+
+    if not data:
+        raise MeshRejected("empty file (0 bytes)")
+    file_type = suffix.lower().lstrip(".")
+    try:
+        loaded = trimesh.load(io.BytesIO(data), file_type=file_type, force="mesh", process=False)
+    except Exception as error:  # trimesh raises many types for unparsable input
+        message = str(error).splitlines()[0][:160] if str(error) else type(error).__name__
+        raise MeshRejected(f"not a readable {file_type.upper()} mesh: {message}") from error
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise MeshRejected(f"not a mesh: the {file_type.upper()} file holds {type(loaded).__name__}")
+    return loaded
+
+
+def normalise(mesh, up, config: IngestConfig, rng: np.random.Generator) -> NormalisedMesh:
+    """Validate and normalise a mesh into the object frame (SPEC §1, §3). Raises MeshRejected."""
+    import trimesh
+
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if len(vertices) == 0 or len(faces) == 0:
+        raise MeshRejected(f"empty mesh: {len(vertices)} vertices, {len(faces)} faces")
+    if not np.all(np.isfinite(vertices)):
+        bad = int(np.count_nonzero(~np.all(np.isfinite(vertices), axis=1)))
+        raise MeshRejected(f"{bad} vertices are NaN or infinite")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise MeshRejected("faces index vertices that do not exist")
+
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    mesh.update_faces(mesh.nondegenerate_faces(height=config.merge_tolerance_m))
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) == 0 or mesh.area <= config.min_area_m2:
+        raise MeshRejected(f"zero surface area (all {len(faces)} faces degenerate)")
+
+    watertight = bool(mesh.is_watertight)
+    if watertight:
+        trimesh.repair.fix_winding(mesh)
+        if mesh.volume < 0:
+            mesh.invert()
+
+    up = np.asarray(up, dtype=np.float64)
+    rotation = trimesh.geometry.align_vectors(up / np.linalg.norm(up), [0.0, 0.0, 1.0])
+    mesh.apply_transform(rotation)
+
+    longest = float(np.max(mesh.extents))
+    if not longest > 0:
+        raise MeshRejected("zero-size bounding box")
+    target = rng.uniform(config.scale_min_m, config.scale_max_m)
+    scale = target / longest
+    mesh.apply_scale(scale)
+
+    origin = mesh.center_mass if watertight and mesh.volume > 0 else mesh.centroid
+    mesh.apply_translation(-np.asarray(origin))
+    return NormalisedMesh(mesh=mesh, scale=float(scale), watertight=watertight)
+
+
+def ingest_source(source: SourceMesh, config: IngestConfig, seed: int) -> tuple[dict, bytes | None]:
+    """Read, validate and normalise one source file.
+
+    Returns the ``objects`` row (without ``mesh_path``) and the normalised mesh as PLY bytes,
+    or the row of a rejected object and None. Never raises for bad mesh content.
+    """
+    data = Path(source.path).read_bytes()
+    sha = sha256_bytes(data)
+    object_id = object_id_for(sha, source.up, config, seed)
+    row = {
+        "object_id": object_id,
+        "source_path": source.rel_path,
+        "source_sha256": sha,
+        "source_name": source.name,
+        "source_set": source.source_set,
+        "category": source.category,
+        "status": "rejected",
+        "reason": None,
+        "scale": None,
+        "extents_m": None,
+        "n_vertices": 0,
+        "n_faces": 0,
+        "watertight": False,
+        "area_m2": None,
+        "volume_m3": None,
+        "mesh_path": None,
+        "seed": seed,
+    }
+    try:
+        mesh = load_mesh(data, Path(source.path).suffix)
+        normalised = normalise(mesh, source.up, config, object_rng(seed, sha, RNG_STREAM_SCALE))
+    except MeshRejected as rejection:
+        row["reason"] = str(rejection)
+        return row, None
+    mesh = normalised.mesh
+    row.update(
+        status="ok",
+        scale=normalised.scale,
+        extents_m=[float(v) for v in mesh.extents],
+        n_vertices=len(mesh.vertices),
+        n_faces=len(mesh.faces),
+        watertight=normalised.watertight,
+        area_m2=float(mesh.area),
+        volume_m3=float(mesh.volume) if normalised.watertight else None,
+    )
+    return row, mesh.export(file_type="ply")
+
+
+def load_normalised(path: Path):
+    """Load a normalised mesh written by ingestion (no processing: it is already clean)."""
+    import trimesh
+
+    return trimesh.load(str(path), file_type="ply", force="mesh", process=False)

@@ -1,0 +1,155 @@
+"""Warehouse I/O: atomic Parquet shards, content-addressed meshes, DuckDB views.
+
+Layout under a warehouse root::
+
+    tables/<table>/shard=<key>/data.parquet   one shard per (table, object|scene|run)
+    meshes/<object_id>.ply                    normalised meshes (object frame), written once
+    sources/builtin/                          the embedded procedural set, as mesh files
+    cache/                                    Prefect task results (the cache records)
+    da2.duckdb                                the same views, for the DuckDB CLI
+
+Parquet is the truth; DuckDB only reads it through the views in ``warehouse/views.sql``
+(committed SQL). Every shard is written to a temporary file in its own folder and
+``os.replace``d, so an interrupted run never leaves a partial shard.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from schemas import SCHEMAS
+
+SQL_DIR = Path(__file__).resolve().parent.parent / "warehouse"
+EMPTY_SHARD = "_empty"
+
+
+class SchemaError(ValueError):
+    """Rows that do not match a table's schema."""
+
+
+@dataclass(frozen=True)
+class Warehouse:
+    root: Path
+
+    @property
+    def tables_dir(self) -> Path:
+        return self.root / "tables"
+
+    @property
+    def meshes_dir(self) -> Path:
+        return self.root / "meshes"
+
+    @property
+    def cache_dir(self) -> Path:
+        return self.root / "cache"
+
+    @property
+    def duckdb_path(self) -> Path:
+        return self.root / "da2.duckdb"
+
+    def shard_path(self, table: str, key: str) -> Path:
+        return self.tables_dir / table / f"shard={key}" / "data.parquet"
+
+    def mesh_path(self, object_id: str) -> Path:
+        return self.meshes_dir / f"{object_id}.ply"
+
+    def init(self) -> "Warehouse":
+        """Create the folders and a zero-row shard per table, so every view always exists."""
+        for table, schema in SCHEMAS.items():
+            path = self.shard_path(table, EMPTY_SHARD)
+            if not path.exists():
+                atomic_write_table(schema.empty_table(), path)
+        self.meshes_dir.mkdir(parents=True, exist_ok=True)
+        self.cache_dir.mkdir(parents=True, exist_ok=True)
+        return self
+
+    def write(self, table: str, key: str, rows: pa.Table | dict) -> Path:
+        """Validate ``rows`` against the table's schema and write its shard atomically."""
+        data = to_table(table, rows)
+        path = self.shard_path(table, key)
+        atomic_write_table(data, path)
+        return path
+
+    def read(self, table: str, key: str) -> pa.Table:
+        return pq.read_table(self.shard_path(table, key), schema=SCHEMAS[table])
+
+    def connect(self, read_only_file: bool = False):
+        """An in-memory DuckDB connection with every table as a view."""
+        import duckdb
+
+        con = duckdb.connect()
+        con.execute("SET VARIABLE da2_root = ?", [str(self.root.resolve())])
+        con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+        _create_views(con)
+        return con
+
+    def write_duckdb_file(self) -> Path:
+        """(Re)write ``da2.duckdb`` holding the same views, for users of the DuckDB CLI.
+
+        The file's ``da2_root()`` macro holds the warehouse's absolute path as a SQL string
+        literal (DDL takes no bound parameters); quotes are escaped.
+        """
+        import duckdb
+
+        tmp = self.duckdb_path.with_suffix(".duckdb.tmp")
+        tmp.unlink(missing_ok=True)
+        con = duckdb.connect(str(tmp))
+        try:
+            literal = "'" + str(self.root.resolve()).replace("'", "''") + "'"
+            con.execute("CREATE OR REPLACE MACRO da2_root() AS " + literal)
+            _create_views(con)
+        finally:
+            con.close()
+        os.replace(tmp, self.duckdb_path)
+        return self.duckdb_path
+
+
+def _create_views(con) -> None:
+    for sql_file in sorted(SQL_DIR.glob("views*.sql")):
+        con.execute(sql_file.read_text())
+
+
+def to_table(table: str, rows: pa.Table | dict) -> pa.Table:
+    """Rows as a pyarrow Table of exactly the table's schema (column order, types)."""
+    schema = SCHEMAS[table]
+    try:
+        if isinstance(rows, pa.Table):
+            return rows.select(schema.names).cast(schema)
+        missing = set(schema.names) - set(rows)
+        extra = set(rows) - set(schema.names)
+        if missing or extra:
+            raise SchemaError(f"{table}: missing columns {sorted(missing)}, unknown {sorted(extra)}")
+        return pa.Table.from_pydict({name: rows[name] for name in schema.names}, schema=schema)
+    except (pa.ArrowInvalid, pa.ArrowTypeError, KeyError) as error:
+        raise SchemaError(f"{table}: {error}") from error
+
+
+def atomic_write_table(data: pa.Table, path: Path) -> None:
+    """Write a Parquet file via a temp file in the same folder and ``os.replace``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".", suffix=".parquet.tmp")
+    os.close(fd)
+    try:
+        pq.write_table(data, tmp, compression="zstd")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(data: bytes, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise

@@ -1,0 +1,1 @@
+"""Prefect flows and thin tasks of the DA² pipeline."""

@@ -1,0 +1,228 @@
+"""The ``dataset`` flow: ingest → sample grasps → label pairs (→ render scenes), per object.
+
+Reads like the paper's pipeline: each stage is one cached task per object, submitted to a
+concurrent task runner (threads by default; processes or a Dask cluster on request). A failure
+in one object's task is recorded with the object's name and the run goes on.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as dt
+import io
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import flows.env  # noqa: F401  (Prefect environment before Prefect)
+from prefect import flow, get_run_logger
+from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
+from prefect.futures import as_completed
+from prefect.runtime import flow_run
+
+from da2_tasks import __version__, ingest
+from da2_tasks.config import RunConfig
+from da2_tasks.warehouse import Warehouse, atomic_write_bytes
+from flows import tasks
+
+BUILTIN_SET = "builtin"
+
+
+@dataclass
+class RunSummary:
+    run_id: str
+    n_objects: int = 0
+    n_ok: int = 0
+    n_rejected: int = 0
+    n_tasks: int = 0
+    n_executed: int = 0
+    n_failed: int = 0
+    n_grasps: int = 0
+    n_pairs: int = 0
+    failures: list[str] = field(default_factory=list)
+    rejected: list[str] = field(default_factory=list)
+    task_states: list[tuple[str, str]] = field(default_factory=list)  # (task run name, state)
+
+    def line(self) -> str:
+        cached = self.n_tasks - self.n_executed
+        return (
+            f"{self.n_objects} objects: {self.n_ok} ok, {self.n_rejected} rejected; "
+            f"{self.n_grasps} grasps, {self.n_pairs} pairs; "
+            f"{self.n_tasks} tasks ({self.n_executed} executed, {cached} cached, "
+            f"{self.n_failed} failed)"
+        )
+
+
+def materialise_builtin(root: Path, per_category: int, seed: int) -> Path:
+    """Write the embedded procedural set as PLY files + a ShapeNetSem-style metadata.csv.
+
+    Files are rewritten only when their bytes change, so their hashes (the cache keys) are
+    stable across runs.
+    """
+    from da2_tasks.procedural import builtin_objects, export_bytes
+
+    folder = root / "sources" / BUILTIN_SET
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = io.StringIO()
+    writer = csv.writer(rows, lineterminator="\n")
+    writer.writerow(["fullId", "category", "up", "front", "unit"])
+    for obj in builtin_objects(per_category, seed):
+        data = export_bytes(obj.mesh)
+        path = folder / f"{obj.name}.ply"
+        if not path.exists() or path.read_bytes() != data:
+            atomic_write_bytes(data, path)
+        writer.writerow([obj.name, obj.category, "0\\,0\\,1", "0\\,-1\\,0", "1"])
+    metadata = rows.getvalue().encode()
+    meta_path = folder / ingest.METADATA_FILE
+    if not meta_path.exists() or meta_path.read_bytes() != metadata:
+        atomic_write_bytes(metadata, meta_path)
+    return folder
+
+
+def _state_name(future) -> str:
+    return future.state.name
+
+
+@flow(name="dataset", log_prints=True)
+def dataset_flow(
+    warehouse: str,
+    config: dict,
+    meshes: str | None = None,
+    preset: str = "default",
+    stages: tuple[str, ...] = ("ingest", "sample", "label"),
+) -> dict:
+    """Build (or refresh) the warehouse from a meshes folder, or the embedded set.
+
+    warehouse : warehouse folder
+    config : RunConfig as a dict (``RunConfig.to_dict()``); its hash goes into every cache key
+    meshes : folder of OBJ/STL/PLY/OFF/GLB files (ShapeNetSem layout honoured); None = builtin
+    """
+    from da2_tasks.config import load_config_dict
+
+    logger = get_run_logger()
+    run_config: RunConfig = load_config_dict(config)
+    started = dt.datetime.now(dt.timezone.utc)
+    wh = Warehouse(Path(warehouse)).init()
+    summary = RunSummary(run_id=str(flow_run.id or "local"))
+
+    if meshes is None:
+        folder = materialise_builtin(wh.root, run_config.builtin_per_category, run_config.builtin_seed)
+        sources = ingest.discover_sources(folder, run_config.ingest.default_up, BUILTIN_SET)
+    else:
+        sources = ingest.discover_sources(Path(meshes), run_config.ingest.default_up)
+    if run_config.limit is not None:
+        sources = sources[: run_config.limit]
+    summary.n_objects = len(sources)
+    logger.info("%d source meshes", len(sources))
+
+    def account(future, what: str):
+        """Record a finished task's state; return its result or None if it failed."""
+        future.wait()  # as_completed can yield before the future's state is final
+        state = future.state
+        summary.n_tasks += 1
+        summary.task_states.append((what, state.name))
+        if state.is_failed() or state.is_crashed():
+            summary.n_failed += 1
+            message = f"{what}: {state.message or state.name}"
+            summary.failures.append(message)
+            logger.error("%s", message)
+            return None
+        if state.name != "Cached":
+            summary.n_executed += 1
+        result = future.result()
+        missing = [p for p in result.get("shards", []) if not Path(p).exists()]
+        if missing:
+            raise RuntimeError(
+                f"{what}: cached result names shards that no longer exist ({missing[0]}); "
+                f"delete {wh.cache_dir} or the whole warehouse and run again"
+            )
+        return result
+
+    if Path(PREFECT_LOCAL_STORAGE_PATH.value()).resolve() != wh.cache_dir.resolve():
+        raise RuntimeError("run the dataset flow through flows.dataset.run_dataset (it points "
+                           "Prefect's result storage at the warehouse's cache)")
+    ingest_task, sample_task, label_task = tasks.ingest_object, tasks.sample_object, tasks.label_object
+    ingest_futures = [ingest_task.submit(s, warehouse, run_config) for s in sources]
+    ok = []
+    for source, future in zip(sources, ingest_futures):
+        future.wait()
+        result = account(future, f"ingest {source.rel_path}")
+        if result is None:
+            continue
+        if result["status"] == "ok":
+            ok.append(result)
+        else:
+            summary.rejected.append(f"{source.rel_path}: {result['reason']}")
+    summary.n_ok = len(ok)
+    summary.n_rejected = summary.n_objects - summary.n_ok - summary.n_failed
+
+    if "sample" in stages:
+        sample_futures = {sample_task.submit(o, warehouse, run_config): o for o in ok}
+        label_futures = {}
+        for future in as_completed(list(sample_futures)):
+            obj = sample_futures[future]
+            result = account(future, f"sample {obj['name']} ({obj['object_id']})")
+            if result is None:
+                continue
+            summary.n_grasps += result["n_grasps"]
+            if "label" in stages:
+                label_futures[label_task.submit(result, warehouse, run_config)] = obj
+        for future in as_completed(list(label_futures)):
+            obj = label_futures[future]
+            result = account(future, f"label {obj['name']} ({obj['object_id']})")
+            if result is not None:
+                summary.n_pairs += result["n_pairs"]
+                print(f"  {obj['name']:<24} {result['n_grasps']:>5} grasps {result['n_pairs']:>5} pairs"
+                      + (f"  ({result['pair_reason'] or result['grasp_reason']})"
+                         if result["n_pairs"] == 0 else ""))
+
+    finished = dt.datetime.now(dt.timezone.utc)
+    wh.write("runs", summary.run_id, {
+        "run_id": [summary.run_id],
+        "config_hash": [run_config.config_hash],
+        "code_version": [__version__],
+        "seed": [run_config.seed],
+        "preset": [preset],
+        "meshes": [meshes or BUILTIN_SET],
+        "started_at": [started],
+        "finished_at": [finished],
+        "n_objects": [summary.n_objects],
+        "n_ok": [summary.n_ok],
+        "n_rejected": [summary.n_rejected],
+        "n_tasks": [summary.n_tasks],
+        "n_executed": [summary.n_executed],
+        "n_failed": [summary.n_failed],
+        "config_json": [json.dumps(run_config.to_dict(), sort_keys=True)],
+    })
+    wh.write_duckdb_file()
+    logger.info("%s", summary.line())
+    return summary.__dict__
+
+
+def run_dataset(
+    warehouse: Path,
+    config: RunConfig,
+    meshes: Path | None = None,
+    preset: str = "default",
+    task_runner=None,
+    stages: tuple[str, ...] = ("ingest", "sample", "label"),
+) -> dict:
+    """Run the dataset flow with Prefect's result storage (the cache) inside the warehouse.
+
+    Task results live in ``<warehouse>/cache``: deleting the warehouse deletes its cache, and
+    two warehouses never share cache records.
+    """
+    import os
+
+    wh = Warehouse(Path(warehouse).resolve()).init()
+    os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)  # for process/Dask workers
+    flow_fn = dataset_flow if task_runner is None else dataset_flow.with_options(task_runner=task_runner)
+    with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
+        return flow_fn(
+            warehouse=str(wh.root),
+            config=config.to_dict(),
+            meshes=str(Path(meshes).resolve()) if meshes else None,
+            preset=preset,
+            stages=stages,
+        )

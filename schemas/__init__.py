@@ -1,0 +1,10 @@
+"""The warehouse's data contract: one explicit pyarrow schema per table (SPEC §10).
+
+Every field carries its unit, frame and meaning in its metadata (``doc``). Poses are row-major
+4×4 transforms stored as ``fixed_size_list<float64, 16>``, never nullable. Shards are written
+one per (table, object) or (table, scene) under ``<warehouse>/tables/<table>/``.
+"""
+
+from schemas.tables import SCHEMAS, TABLE_DOCS, PARTITION_KEY, describe
+
+__all__ = ["SCHEMAS", "TABLE_DOCS", "PARTITION_KEY", "describe"]

@@ -1,0 +1,88 @@
+"""Warehouse: explicit schemas, atomic shards, DuckDB views (in memory and in da2.duckdb)."""
+
+from __future__ import annotations
+
+import os
+
+import duckdb
+import pyarrow.parquet as pq
+import pytest
+
+from da2_tasks.warehouse import SchemaError, Warehouse, atomic_write_table
+from schemas import PARTITION_KEY, SCHEMAS, describe
+
+
+def _object_row(object_id: str, category: str = "stool4") -> dict:
+    return {
+        "object_id": [object_id], "source_path": ["a.ply"], "source_sha256": ["0" * 64],
+        "source_name": ["a"], "source_set": ["test"], "category": [category], "status": ["ok"],
+        "reason": [None], "scale": [1.0], "extents_m": [[0.1, 0.2, 0.8]], "n_vertices": [8],
+        "n_faces": [12], "watertight": [True], "area_m2": [1.0], "volume_m3": [0.01],
+        "mesh_path": ["meshes/x.ply"], "seed": [0],
+    }
+
+
+def test_every_field_is_documented():
+    for table in SCHEMAS:
+        assert table in PARTITION_KEY
+        for name, _type, doc in describe(table):
+            assert len(doc) > 5, f"{table}.{name} has no doc"
+    pose = SCHEMAS["grasps"].field("pose")
+    assert str(pose.type) == "fixed_size_list<item: double>[16]" and not pose.nullable
+
+
+def test_empty_warehouse_has_every_view(tmp_path):
+    con = Warehouse(tmp_path).init().connect()
+    for table in SCHEMAS:
+        assert con.sql(f"select count(*) from {table}").fetchall()[0][0] == 0
+        columns = [row[0] for row in con.sql(f"describe {table}").fetchall()]
+        assert columns == SCHEMAS[table].names, table
+
+
+def test_written_shards_are_visible_through_views_and_the_duckdb_file(tmp_path):
+    wh = Warehouse(tmp_path).init()
+    wh.write("objects", "aaaa", _object_row("aaaa"))
+    wh.write("objects", "bbbb", _object_row("bbbb", "chair"))
+    con = wh.connect()
+    rows = con.sql("select category, count(*) from objects group by 1 order by 1").fetchall()
+    assert rows == [("chair", 1), ("stool4", 1)]
+    path = wh.write_duckdb_file()
+    file_con = duckdb.connect(str(path), read_only=True)
+    assert file_con.sql("select count(*) from objects").fetchall()[0][0] == 2
+    file_con.close()
+
+
+def test_rows_that_break_the_schema_are_refused(tmp_path):
+    wh = Warehouse(tmp_path).init()
+    row = _object_row("cccc")
+    row["extents_m"] = [[0.1, 0.2]]  # 2 values for a fixed 3-list
+    with pytest.raises(SchemaError, match="objects"):
+        wh.write("objects", "cccc", row)
+    missing = _object_row("dddd")
+    del missing["category"]
+    with pytest.raises(SchemaError, match="missing columns"):
+        wh.write("objects", "dddd", missing)
+    assert not wh.shard_path("objects", "cccc").exists()
+
+
+def test_atomic_write_leaves_the_old_shard_when_interrupted(tmp_path, monkeypatch):
+    wh = Warehouse(tmp_path).init()
+    path = wh.write("objects", "eeee", _object_row("eeee"))
+    before = path.read_bytes()
+
+    def crash(*args, **kwargs):
+        raise KeyboardInterrupt("killed mid-write")
+
+    monkeypatch.setattr(pq, "write_table", crash)
+    with pytest.raises(KeyboardInterrupt):
+        wh.write("objects", "eeee", _object_row("eeee", "chair"))
+    assert path.read_bytes() == before
+    assert [p.name for p in path.parent.iterdir()] == ["data.parquet"]  # no temp file left
+
+
+def test_atomic_write_replaces_in_one_step(tmp_path):
+    target = tmp_path / "t" / "data.parquet"
+    atomic_write_table(SCHEMAS["runs"].empty_table(), target)
+    inode_before = os.stat(target).st_ino
+    atomic_write_table(SCHEMAS["runs"].empty_table(), target)
+    assert os.stat(target).st_ino != inode_before  # a new file moved into place, not rewritten
