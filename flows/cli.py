@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 import time
@@ -26,8 +27,8 @@ def _add_config_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", type=Path, default=None,
                         help="TOML/JSON file overriding config fields, e.g. [sampling] target_grasps = 500")
     parser.add_argument("--limit", type=int, default=None,
-                        help="ingest at most N source meshes (default: preset's; all)")
-    parser.add_argument("--seed", type=int, default=None, help="global seed (default: 0)")
+                        help="ingest at most N source meshes (None: the preset's limit; all)")
+    parser.add_argument("--seed", type=int, default=None, help="global seed (None: the preset's, 0)")
 
 
 def _warehouse_arg(parser: argparse.ArgumentParser) -> None:
@@ -65,6 +66,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("config", help="print the resolved configuration", formatter_class=fmt)
     _add_config_args(p)
+
+    # Further stages register their own subcommands: register(sub, formatter_class) adds
+    # parsers whose defaults carry `func`.
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).register(sub, fmt)
     return parser
 
 
@@ -195,11 +201,14 @@ def cmd_config(args) -> int:
 
 
 COMMANDS = {"dataset": cmd_dataset, "sql": cmd_sql, "info": cmd_info, "config": cmd_config}
+COMMAND_MODULES: tuple[str, ...] = ()  # modules with register(subparsers, formatter_class)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return COMMANDS[args.command](args)
+    if args.command in COMMANDS:
+        return COMMANDS[args.command](args)
+    return args.func(args)
 
 
 if __name__ == "__main__":
