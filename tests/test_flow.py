@@ -1,0 +1,198 @@
+"""The real dataset flow: real Prefect (test harness), real Parquet, real DuckDB.
+
+Covers: bad meshes become rejected rows and the run goes on; a second run executes no task
+(read from Prefect's task-run states); changing one mesh re-executes only that object;
+same seed ⇒ identical tables; kill -9 mid-run, then a re-run completes with no partial shard.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+import trimesh
+
+from da2_tasks.config import load_config
+from da2_tasks.warehouse import Warehouse
+from schemas import SCHEMAS
+from tests.conftest import write_mesh
+from tests.test_ingest import BAD_MESHES
+
+pytestmark = pytest.mark.slow
+
+CONFIG = load_config(
+    "tiny",
+    limit=100,
+    sampling={"target_grasps": 60},
+    pairs={"max_pairs": 60, "per_tercile": 20},
+    scenes={"scenes_per_object": 1},
+)
+TABLES_BY_OBJECT = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats")
+
+
+def _table_rows(wh: Warehouse, table: str, order: str) -> list[dict]:
+    con = wh.connect()
+    rows = con.sql(f"select * from {table} order by {order}").to_arrow_table().to_pylist()
+    con.close()
+    return rows
+
+
+def _good_meshes(folder: Path) -> None:
+    from da2_tasks.procedural import builtin_objects
+
+    stool = next(o for o in builtin_objects(1) if o.category == "stool4")
+    write_mesh(folder / "stool.ply", stool.mesh)
+    write_mesh(folder / "plank.stl", trimesh.creation.box([0.9, 0.25, 0.03]))
+
+
+@pytest.fixture
+def mixed_folder(tmp_path) -> Path:
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    _good_meshes(folder)
+    for name, (data, _) in BAD_MESHES.items():
+        (folder / name).write_bytes(data)
+    return folder
+
+
+def _task_run_states(run_id: str, expected: int) -> list[str]:
+    """The states Prefect recorded for a flow run's task runs (events land asynchronously)."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
+
+    deadline = time.monotonic() + 30
+    with get_client(sync_client=True) as client:
+        while True:
+            runs = client.read_task_runs(
+                flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[uuid.UUID(run_id)]))
+            )
+            states = [r.state.name for r in runs if r.state is not None]
+            terminal = [s for s in states if s not in ("Pending", "Running", "Scheduled")]
+            if len(terminal) >= expected or time.monotonic() > deadline:
+                return terminal
+            time.sleep(0.5)
+
+
+def test_flow_rejects_bad_meshes_caches_and_reruns_only_what_changed(
+    prefect_harness, mixed_folder, warehouse
+):
+    from flows.dataset import run_dataset
+
+    first = run_dataset(warehouse, CONFIG, mixed_folder, preset="tiny")
+    assert first["n_failed"] == 0, first["failures"]
+    assert first["n_objects"] == 2 + len(BAD_MESHES)
+    assert first["n_ok"] == 2 and first["n_rejected"] == len(BAD_MESHES)
+
+    wh = Warehouse(warehouse)
+    objects = {r["source_path"]: r for r in _table_rows(wh, "objects", "source_path")}
+    for name, (_, reason) in BAD_MESHES.items():
+        assert objects[name]["status"] == "rejected" and reason in objects[name]["reason"]
+    for name in ("stool.ply", "plank.stl"):
+        row = objects[name]
+        assert row["status"] == "ok" and row["reason"] is None
+        assert 0.6 <= max(row["extents_m"]) <= 1.0
+        assert (wh.root / row["mesh_path"]).exists()
+    con = wh.connect()
+    per_object = dict(con.sql("select object_id, count(*) from grasps group by 1").fetchall())
+    assert set(per_object) == {objects[n]["object_id"] for n in ("stool.ply", "plank.stl")}
+    assert con.sql("select count(*) from pairs").fetchall()[0][0] > 0
+    labels = con.sql("select label, count(*) from pair_scores group by 1").fetchall()
+    assert {label for label, _ in labels} <= {0, 1, 2} and labels
+    runs = con.sql("select run_id, n_tasks, n_executed from runs").fetchall()
+    assert runs == [(first["run_id"], first["n_tasks"], first["n_executed"])]
+    con.close()
+
+    # Second run, nothing changed: every task run is a cache hit, per Prefect's own records.
+    second = run_dataset(warehouse, CONFIG, mixed_folder, preset="tiny")
+    states = _task_run_states(second["run_id"], second["n_tasks"])
+    assert len(states) == second["n_tasks"] == first["n_tasks"]
+    assert set(states) == {"Cached"}, states
+    assert second["n_executed"] == 0
+
+    # Change one mesh: only that object's tasks execute.
+    write_mesh(mixed_folder / "plank.stl", trimesh.creation.box([0.9, 0.3, 0.03]))
+    third = run_dataset(warehouse, CONFIG, mixed_folder, preset="tiny")
+    states = _task_run_states(third["run_id"], third["n_tasks"])
+    executed = [name for name, state in third["task_states"] if state != "Cached"]
+    assert executed and all("plank" in name for name in executed), executed
+    assert states.count("Completed") == len(executed)
+    assert sum(1 for name in executed if name.startswith("ingest")) == 1
+
+
+def test_same_seed_gives_identical_tables(prefect_harness, tmp_path):
+    from flows.dataset import run_dataset
+
+    folder = tmp_path / "meshes"
+    _good_meshes(folder)
+    tables = []
+    for name in ("a", "b"):
+        wh = Warehouse(tmp_path / name)
+        summary = run_dataset(wh.root, CONFIG, folder, preset="tiny")
+        assert summary["n_failed"] == 0
+        tables.append({
+            t: _table_rows(wh, t, "all") for t in TABLES_BY_OBJECT
+        })
+    for table in TABLES_BY_OBJECT:
+        assert tables[0][table] == tables[1][table], table
+        assert tables[0][table], table
+    other = run_dataset(tmp_path / "c", load_config("tiny", seed=7, sampling={"target_grasps": 60},
+                        pairs={"max_pairs": 60, "per_tercile": 20}), folder, preset="tiny")
+    assert other["n_failed"] == 0
+    assert _table_rows(Warehouse(tmp_path / "c"), "grasps", "all") != tables[0]["grasps"]
+
+
+def _da2(args: list[str], env: dict, **kwargs):
+    return subprocess.Popen(
+        [sys.executable, "-m", "flows.cli", *args], env=env, start_new_session=True,
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs,
+    )
+
+
+def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_prefect_env):
+    warehouse = tmp_path / "wh"
+    args = ["dataset", "--preset", "tiny", "--limit", "6", "--warehouse", str(warehouse)]
+    process = _da2(args, isolated_prefect_env)
+    grasp_dir = warehouse / "tables" / "grasps"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if grasp_dir.exists() and len(list(grasp_dir.glob("shard=*/data.parquet"))) >= 2:
+            break  # the empty shard + one object's: mid-run
+        time.sleep(0.05)
+    assert process.poll() is None, "run finished before it could be killed:\n" + process.stdout.read()
+    os.killpg(process.pid, signal.SIGKILL)
+    process.wait()
+
+    # Every shard on disk is complete and readable; no temp file is visible to a glob.
+    for path in (warehouse / "tables").rglob("*.parquet"):
+        pq.read_table(path)
+
+    resumed = _da2(args, isolated_prefect_env)
+    output, _ = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, output
+    assert "6 objects: 6 ok" in output
+    assert "0 failed" in output
+    leftovers = [p for p in (warehouse / "tables").rglob("*") if p.name.startswith(".")]
+    assert not leftovers
+    for path in (warehouse / "tables").rglob("*.parquet"):
+        table = path.parts[-3]
+        assert pq.read_table(path).schema.equals(SCHEMAS[table], check_metadata=False)
+    con = Warehouse(warehouse).connect()
+    assert con.sql("select count(distinct object_id) from pair_stats").fetchall()[0][0] == 6
+
+
+def test_cli_missing_meshes_folder_is_a_one_line_error(tmp_path, isolated_prefect_env):
+    result = subprocess.run(
+        [sys.executable, "-m", "flows.cli", "dataset", "--meshes", str(tmp_path / "nope"),
+         "--warehouse", str(tmp_path / "wh")],
+        env=isolated_prefect_env, capture_output=True, text=True, timeout=60,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0 and "meshes folder not found" in result.stderr
+    assert not (tmp_path / "wh").exists()

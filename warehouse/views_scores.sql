@@ -1,0 +1,61 @@
+-- Normalised measures, combined score and classes (SPEC §5, paper §IV-C).
+-- In SQL because Q_dex needs a dataset-wide maximum. Loaded after views.sql.
+
+-- The score settings of the latest run (its RunConfig.score), or the defaults on an empty
+-- warehouse: alpha, beta, gamma_w weight Q_for, Q_dex, Q_tor; thresholds is the class preset.
+CREATE OR REPLACE VIEW score_settings AS
+WITH latest AS (
+    SELECT config_json FROM runs ORDER BY finished_at DESC LIMIT 1
+)
+SELECT
+    coalesce((SELECT json_extract(config_json, '$.score.alpha')::DOUBLE FROM latest), 0.4) AS alpha,
+    coalesce((SELECT json_extract(config_json, '$.score.beta')::DOUBLE FROM latest), 0.5) AS beta,
+    coalesce((SELECT json_extract(config_json, '$.score.gamma_w')::DOUBLE FROM latest), 0.1) AS gamma_w,
+    coalesce((SELECT json_extract_string(config_json, '$.score.thresholds') FROM latest), 'balanced') AS thresholds;
+
+-- The objects whose pairs define the normalisation and the balanced thresholds: the training
+-- split once splits exist; until then every 'ok' object.
+CREATE OR REPLACE VIEW score_reference_objects AS
+SELECT object_id FROM objects WHERE status = 'ok';
+
+CREATE OR REPLACE VIEW pair_scores AS
+WITH settings AS (SELECT * FROM score_settings),
+reference AS (
+    SELECT p.* FROM pairs p SEMI JOIN score_reference_objects r USING (object_id)
+),
+normaliser AS (SELECT max(msv) AS max_msv FROM reference),
+scored AS (
+    SELECT
+        p.*,
+        1.0 - p.omega AS q_for,
+        p.msv / nullif(n.max_msv, 0) AS q_dex,
+        p.cos_theta_g AS q_tor
+    FROM pairs p CROSS JOIN normaliser n
+),
+combined AS (
+    SELECT scored.*, s.alpha * q_for + s.beta * q_dex + s.gamma_w * q_tor AS score
+    FROM scored CROSS JOIN settings s
+),
+-- Balanced thresholds: the terciles of Q over the reference pairs (the paper chose its
+-- thresholds "to balance the number of grasps in each bin"); paper thresholds: (0.85, 0.92).
+reference_scores AS (
+    SELECT c.score FROM combined c SEMI JOIN score_reference_objects r USING (object_id)
+),
+thresholds AS (
+    SELECT
+        s.thresholds AS threshold_preset,
+        CASE WHEN s.thresholds = 'paper' THEN 0.85
+             ELSE (SELECT quantile_cont(score, 1.0 / 3) FROM reference_scores) END AS threshold_medium,
+        CASE WHEN s.thresholds = 'paper' THEN 0.92
+             ELSE (SELECT quantile_cont(score, 2.0 / 3) FROM reference_scores) END AS threshold_good
+    FROM settings s
+)
+SELECT
+    combined.*,
+    CAST(CASE WHEN score >= t.threshold_good THEN 2
+              WHEN score >= t.threshold_medium THEN 1
+              ELSE 0 END AS TINYINT) AS label,
+    t.threshold_preset,
+    t.threshold_medium,
+    t.threshold_good
+FROM combined CROSS JOIN thresholds t;
