@@ -44,7 +44,7 @@ class SamplingConfig:
     dedup_center_m: float = 0.0025  # grasps closer than this (centre) ...
     dedup_axis_rad: float = 0.1  # ... and this (closing axis, sign-free) are duplicates
     max_rounds: int = 10  # sampling rounds per block before it is declared barren
-    prior_yield: float = 0.25  # grasps per sampled point assumed for a block not yet sampled
+    prior_yield: float = 0.5  # grasps per sampled point assumed for a block not yet sampled
     oversample: float = 1.2  # points drawn per block = missing grasps / yield × this
     max_points_per_block_round: int = 5000  # bounds one round's work per block
     barren_points: int = 2000  # a block with no grasp after this many points is barren
@@ -95,7 +95,19 @@ class SceneConfig:
     depth_noise_clip_m: float = 0.005  # noise clipped at ± this
     voxel_size_m: float = 0.0  # 0 keeps the full cloud; > 0 stores a voxel-downsampled copy
     min_points: int = 20  # a pair is visible when both closing volumes hold ≥ this many points
-    platform: str = "egl"  # PYOPENGL_PLATFORM: "egl" (default) or "osmesa"
+    platform: str = "egl"  # PYOPENGL_PLATFORM: "egl" (default) or "osmesa"; used only when the
+    #   environment variable is unset (the variable is the machine's choice and wins)
+    znear_m: float = 0.05  # camera near clipping plane [m]: far below the 1.45 m minimum distance
+    zfar_m: float = 6.0  # camera far plane [m]: beyond radius 2.05 m + the 1.2 m table diagonal;
+    #   a tight range keeps the 24-bit depth buffer's resolution at ~µm
+    canonical_ransac_iterations: int = 256  # plane hypotheses tried on a real cloud (SPEC §7)
+    canonical_inlier_m: float = 0.005  # a point within this of a plane supports it [m]: the depth
+    #   noise is clipped at 5 mm
+    canonical_min_height_m: float = 0.01  # points this far above the support plane are object [m]
+    canonical_max_below: float = 0.02  # a support plane has at most this fraction of the points
+    #   more than canonical_inlier_m below it (rejects the object's own faces, which the table
+    #   extends behind or under)
+    canonical_sample_points: int = 20000  # points scored per hypothesis (the refit uses all)
 
 
 @dataclass(frozen=True)

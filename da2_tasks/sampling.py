@@ -95,13 +95,16 @@ def first_hits(engine, origins: np.ndarray, directions: np.ndarray):
     return faces, locations
 
 
-def segments_hit(engine, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Does each segment start→end cross the mesh surface? (n,) bool (embree occlusion query)."""
-    vector = ends - starts
-    length = np.linalg.norm(vector, axis=1)
-    direction = (vector / length[:, None]).astype(np.float32)
+def segments_hit(engine, starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Does each segment (start, unit direction, length) cross the mesh surface? (n,) bool.
+
+    One embree occlusion query per segment (any hit within the length; no location needed).
+    """
     scene = engine._scene
-    occluded = scene.run(starts, direction, dists=(length * scene.scale).astype(np.float32), query="OCCLUDED")
+    occluded = scene.run(
+        starts, directions.astype(np.float32), dists=(lengths * scene.scale).astype(np.float32),
+        query="OCCLUDED",
+    )
     return np.asarray(occluded) == 0
 
 
@@ -141,15 +144,17 @@ class MeshCollider:
         rotations = poses[:, :3, :3]
         translations = poses[:, :3, 3]
         # (1) ray pre-filter, cheapest segments first, only on poses not yet proven colliding
-        for box_index, starts_local, ends_local in self._stages:
+        for starts_local, directions_local, lengths in self._stages:
             todo = np.flatnonzero(~colliding)
             if len(todo) == 0:
                 return colliding
-            rot = rotations[todo]
-            rot_t = rot.transpose(0, 2, 1)
+            rot_t = rotations[todo].transpose(0, 2, 1)
             starts = np.matmul(starts_local, rot_t) + translations[todo, None]  # (n, s, 3)
-            ends = np.matmul(ends_local, rot_t) + translations[todo, None]
-            hit = segments_hit(self.engine, starts.reshape(-1, 3), ends.reshape(-1, 3))
+            directions = np.matmul(directions_local, rot_t)  # (n, s, 3), unit
+            hit = segments_hit(
+                self.engine, starts.reshape(-1, 3), directions.reshape(-1, 3),
+                np.tile(lengths, len(todo)),
+            )
             colliding[todo] = hit.reshape(len(todo), -1).any(axis=1)
         # (2) containment: a box with no surface crossing is wholly inside or wholly outside
         todo = np.flatnonzero(~colliding)
@@ -184,22 +189,34 @@ class MeshCollider:
 
 
 def _segment_stages(centres: np.ndarray, half: np.ndarray):
-    """Segments inside each box (TCP frame), grouped into stages of increasing cost.
+    """Segments inside each box (TCP frame), in stages of increasing cost.
 
-    Stage 1: each box's long (z) axis; stage 2: the 4 body diagonals of every box;
-    stage 3: the x and y axes. Yields (box_index (s,), starts (s, 3), ends (s, 3)).
+    Stage 1: every box's z axis (along the approach) and the largest box's x axis (across the
+    closing direction: it crosses a wall or slab the palm would sit in); stage 2: the 4 body
+    diagonals of every box; stage 3: the remaining x and y axes.
+    Returns [(starts (s, 3), unit directions (s, 3), lengths (s,))].
     """
-    signs_diag = np.array([[1, 1, 1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1]], dtype=np.float64)
+    def segments(starts, ends):
+        vector = ends - starts
+        length = np.linalg.norm(vector, axis=1)
+        return starts, vector / length[:, None], length
+
+    unit = np.eye(3)
+    largest = int(np.argmax(np.prod(half, axis=1)))
+    stage1 = [(centres - half * unit[2], centres + half * unit[2])]
+    stage1.append((centres[largest : largest + 1] - half[largest] * unit[0],
+                   centres[largest : largest + 1] + half[largest] * unit[0]))
+    signs = np.array([[1, 1, 1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1]], dtype=np.float64)
+    stage2 = [((centres[:, None] - half[:, None] * signs).reshape(-1, 3),
+               (centres[:, None] + half[:, None] * signs).reshape(-1, 3))]
+    others = np.arange(len(centres)) != largest
+    stage3 = [(centres[others] - half[others] * unit[0], centres[others] + half[others] * unit[0]),
+              (centres - half * unit[1], centres + half * unit[1])]
     stages = []
-    axis_z = np.array([0.0, 0.0, 1.0])
-    starts = centres - half * axis_z
-    ends = centres + half * axis_z
-    stages.append((np.arange(len(centres)), starts, ends))
-    d_starts = (centres[:, None] - half[:, None] * signs_diag).reshape(-1, 3)
-    d_ends = (centres[:, None] + half[:, None] * signs_diag).reshape(-1, 3)
-    stages.append((np.repeat(np.arange(len(centres)), 4), d_starts, d_ends))
-    for axis in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
-        stages.append((np.arange(len(centres)), centres - half * axis, centres + half * axis))
+    for parts in (stage1, stage2, stage3):
+        starts = np.concatenate([p[0] for p in parts])
+        ends = np.concatenate([p[1] for p in parts])
+        stages.append(segments(starts, ends))
     return stages
 
 
