@@ -65,6 +65,7 @@ class PairConfig:
     per_tercile: int = 667  # ... 667 from each ω-tercile
     prune_rank: str = "random"  # "random" (authors' code, keeps dexterity variety) or "msv"
     batch_pairs: int = 250_000  # pairs per vectorised batch (bounds memory: ~100 B per pair)
+    threads: int = 0  # threads of the eigen kernels (results do not depend on it); 0 = all cores
 
 
 @dataclass(frozen=True)

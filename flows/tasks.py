@@ -53,7 +53,7 @@ def sample_cache_key(context, parameters) -> str:
 def label_cache_key(context, parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
     return _key(
-        "label", sampling.KERNEL_VERSION, getattr(pairing, "KERNEL_VERSION", "pairing-0"), obj["object_id"],
+        "label", sampling.KERNEL_VERSION, pairing.KERNEL_VERSION, obj["object_id"],
         config.stage_hash("sampling", "pairs"), _warehouse_part(parameters),
     )
 

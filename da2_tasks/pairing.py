@@ -1,0 +1,297 @@
+"""From an object's single grasps to its labelled, pruned grasp pairs (SPEC §5, paper §III-C).
+
+Pipeline of ``label_pairs``:
+
+1. candidates: all unordered combinations ``i < j`` of the object's grasps; those whose TCP
+   centres are closer than ``min_pair_distance_m`` are dropped;
+2. ω for every remaining combination, in batches of ``batch_pairs`` (per-grasp wrenches are
+   added, nothing 6×12 is built); λ_min(GGᵀ) only for the ω-survivors;
+3. force closure: ``ω < omega_max`` and ``λ_min ≥ lambda_eps_m2``;
+4. the force-closure pairs are sorted by ω (stable), split into three equal ω-terciles
+   (``np.array_split``); each tercile is ranked by the ``prune_rank`` strategy and its first
+   ``per_tercile`` pairs are selected;
+5. gripper–gripper collisions (incl. approach sweeps) are checked on the selected pairs only; a
+   colliding pair is replaced by the next pair in its tercile's ranking, i.e. each tercile keeps
+   the first ``per_tercile`` collision-free pairs of its ranking (checked in vectorised chunks);
+6. σ_m and cos θ_G for the kept pairs.
+
+Output order: by (tercile, ω), ties in (grasp_a, grasp_b) order — the order of ``pair_id``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from da2_tasks import measures
+from da2_tasks.config import PairConfig
+from da2_tasks.geometry import grippers_collide
+from da2_tasks.gripper import Gripper
+
+KERNEL_VERSION = "pairing-1"  # bump when label_pairs or the measures change their output
+
+N_TERCILES = 3  # paper §III-C: the force-closure pairs are split into three ω-parts
+_MIN_CHECK = 64  # smallest gripper-collision chunk (one vectorised call per chunk)
+
+
+@dataclass(frozen=True)
+class GraspSet:
+    """An object's single grasps, object frame.
+
+    poses : (g, 4, 4) float64 — T_object_tcp
+    contact1, contact2 : (g, 3) float64 — contacts [m]
+    normal1, normal2 : (g, 3) float64 — outward unit normals at the contacts
+    """
+
+    poses: np.ndarray
+    contact1: np.ndarray
+    contact2: np.ndarray
+    normal1: np.ndarray
+    normal2: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+
+@dataclass(frozen=True)
+class PairSet:
+    """An object's kept grasp pairs, ordered by (tercile, omega).
+
+    grasp_a, grasp_b : (m,) int64 — grasp indices, grasp_a < grasp_b
+    omega : (m,) float64 — ‖G c‖₂ (< omega_max)
+    msv : (m,) float64 — σ_min(G) [m]
+    lambda_min : (m,) float64 — λ_min(GGᵀ) [m²] (≥ lambda_eps_m2)
+    cos_theta_g : (m,) float64 — in [0, 1]
+    tercile : (m,) int8 — ω-tercile among the force-closure pairs, 0 = lowest ω
+    stats : counts (see ``label_pairs``) and, when m = 0, a one-line ``reason``
+    """
+
+    grasp_a: np.ndarray
+    grasp_b: np.ndarray
+    omega: np.ndarray
+    msv: np.ndarray
+    lambda_min: np.ndarray
+    cos_theta_g: np.ndarray
+    tercile: np.ndarray
+    stats: dict[str, int | str] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.grasp_a)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pruning strategies: rank one tercile's force-closure pairs, best first
+# ---------------------------------------------------------------------------------------------
+
+RankFn = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+
+
+def _rank_random(msv: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random order (the authors' code; keeps the variety of dexterity)."""
+    return rng.permutation(len(msv))
+
+
+def _rank_msv(msv: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Largest σ_m first (stable: ties keep ω order)."""
+    return np.argsort(-msv, kind="stable")
+
+
+PRUNE_RANKS: dict[str, RankFn] = {"random": _rank_random, "msv": _rank_msv}
+
+
+# ---------------------------------------------------------------------------------------------
+# The kernel
+# ---------------------------------------------------------------------------------------------
+
+
+def label_pairs(
+    grasps: GraspSet,
+    config: PairConfig,
+    gripper: Gripper,
+    approach_distance_m: float,
+    rng: np.random.Generator,
+) -> PairSet:
+    """Label and prune an object's grasp pairs (SPEC §5).
+
+    grasps : the object's single grasps (object frame)
+    config : thresholds, pruning sizes and strategy, batch size
+    gripper, approach_distance_m : collision model and its approach sweep [m]
+    rng : the object's pruning generator; the result is a function of its state
+
+    stats (all int, plus ``reason`` when no pair is kept):
+    n_candidates (C(g, 2)), n_too_close, n_omega_fail, n_lambda_fail (pairs ε removed),
+    n_force_closure, n_gripper_checks (selected pairs whose grippers were tested),
+    n_gripper_collisions_replaced (selected pairs found colliding, each replaced by the next of
+    its tercile when one is left), n_kept. n_candidates = n_too_close + n_omega_fail +
+    n_lambda_fail + n_force_closure.
+    """
+    if config.prune_rank not in PRUNE_RANKS:
+        raise ValueError(
+            f"unknown prune_rank {config.prune_rank!r}; choose one of {sorted(PRUNE_RANKS)}"
+        )
+    n_grasps = len(grasps)
+    stats: dict[str, int | str] = {
+        "n_candidates": n_grasps * (n_grasps - 1) // 2,
+        "n_too_close": 0,
+        "n_omega_fail": 0,
+        "n_lambda_fail": 0,
+        "n_force_closure": 0,
+        "n_gripper_checks": 0,
+        "n_gripper_collisions_replaced": 0,
+        "n_kept": 0,
+    }
+    if n_grasps < 2:
+        return _empty(stats, f"fewer than 2 grasps ({n_grasps})")
+
+    closure = _force_closure_pairs(grasps, config, stats)
+    if closure is None:
+        return _empty(stats, "no force-closure pair")
+    index_a, index_b, omega, lambda_min = closure
+
+    order = np.argsort(omega, kind="stable")  # ω ascending, ties in (i, j) order
+    terciles = np.array_split(order, N_TERCILES)
+    # Up to per_tercile from each part, and max_pairs in all (split as evenly as possible).
+    shares = np.array_split(np.arange(config.max_pairs), N_TERCILES)
+    quotas = [min(config.per_tercile, len(share)) for share in shares]
+    rank = PRUNE_RANKS[config.prune_rank]
+    msv_all = measures.msv(lambda_min)
+    kept_parts, tercile_parts = [], []
+    for tercile_id, (members, quota) in enumerate(zip(terciles, quotas)):
+        ranked = members[rank(msv_all[members], rng)]  # this tercile, best first
+        kept = _first_collision_free(
+            ranked, quota, index_a, index_b, grasps.poses, gripper, approach_distance_m, stats
+        )
+        kept_parts.append(kept)
+        tercile_parts.append(np.full(len(kept), tercile_id, dtype=np.int8))
+    position = np.empty(len(order), dtype=np.int64)
+    position[order] = np.arange(len(order))  # rank of each force-closure pair in ω order
+    kept = np.concatenate(kept_parts)
+    tercile = np.concatenate(tercile_parts)
+    output_order = np.argsort(position[kept], kind="stable")  # (tercile, ω): terciles are ω-ordered
+    kept, tercile = kept[output_order], tercile[output_order]
+
+    stats["n_kept"] = len(kept)
+    if len(kept) == 0:
+        return _empty(stats, "the grippers of every force-closure pair collide")
+    gram = measures.grasp_gram(grasps.contact1, grasps.contact2)
+    # λ_min comes from the filter stage, so the kept pairs satisfy λ_min ≥ ε exactly as tested.
+    _, cos = measures.pair_eigen_measures(
+        gram, index_a[kept], index_b[kept], config.eigen_tol, _threads(config)
+    )
+    return PairSet(
+        grasp_a=index_a[kept],
+        grasp_b=index_b[kept],
+        omega=omega[kept],
+        msv=msv_all[kept],
+        lambda_min=lambda_min[kept],
+        cos_theta_g=cos,
+        tercile=tercile,
+        stats=stats,
+    )
+
+
+def _force_closure_pairs(
+    grasps: GraspSet, config: PairConfig, stats: dict[str, int | str]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """Index pairs (i < j), ω and λ_min of all force-closure pairs, computed in batches."""
+    centres = grasps.poses[:, :3, 3]
+    wrench = measures.grasp_wrench(grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2)
+    gram = measures.grasp_gram(grasps.contact1, grasps.contact2)  # (g, 6, 6)
+    min_distance_sq = config.min_pair_distance_m**2
+    found: list[tuple[np.ndarray, ...]] = []
+    for index_a, index_b in _combination_batches(len(grasps), config.batch_pairs):
+        gap = centres[index_a] - centres[index_b]
+        far = np.einsum("ni,ni->n", gap, gap) >= min_distance_sq
+        stats["n_too_close"] += int(np.count_nonzero(~far))
+        index_a, index_b = index_a[far], index_b[far]
+        omega = measures.omega(wrench[index_a], wrench[index_b])
+        stable = omega < config.omega_max
+        stats["n_omega_fail"] += int(np.count_nonzero(~stable))
+        index_a, index_b, omega = index_a[stable], index_b[stable], omega[stable]
+        lambda_min = measures.pair_lambda_min(gram, index_a, index_b, _threads(config))
+        closure = lambda_min >= config.lambda_eps_m2
+        stats["n_lambda_fail"] += int(np.count_nonzero(~closure))
+        found.append((index_a[closure], index_b[closure], omega[closure], lambda_min[closure]))
+    index_a, index_b, omega, lambda_min = (np.concatenate(column) for column in zip(*found))
+    stats["n_force_closure"] = len(omega)
+    if len(omega) == 0:
+        return None
+    return index_a.astype(np.int64), index_b.astype(np.int64), omega, lambda_min
+
+
+def _combination_batches(n: int, batch_pairs: int):
+    """Yield all index pairs i < j of n items, row-major, in batches of about batch_pairs.
+
+    A batch holds whole rows i (at least one), so memory stays O(batch_pairs + n).
+    Yields (index_a, index_b), each (k,) int64.
+    """
+    per_row = np.arange(n - 1, -1, -1, dtype=np.int64)  # row i pairs with j = i+1 .. n-1
+    ends = np.cumsum(per_row)
+    row = 0
+    while row < n - 1:
+        done = ends[row - 1] if row > 0 else 0
+        last = max(row + 1, int(np.searchsorted(ends, done + batch_pairs, side="right")))
+        last = min(last, n - 1)
+        rows = np.arange(row, last, dtype=np.int64)
+        counts = per_row[row:last]
+        index_a = np.repeat(rows, counts)
+        first_of_row = np.repeat(np.cumsum(counts) - counts, counts)
+        index_b = index_a + 1 + (np.arange(len(index_a), dtype=np.int64) - first_of_row)
+        yield index_a, index_b
+        row = last
+
+
+def _first_collision_free(
+    ranked: np.ndarray,
+    quota: int,
+    index_a: np.ndarray,
+    index_b: np.ndarray,
+    poses: np.ndarray,
+    gripper: Gripper,
+    approach_distance_m: float,
+    stats: dict[str, int | str],
+) -> np.ndarray:
+    """The first ``quota`` entries of ``ranked`` whose grippers do not collide.
+
+    Equivalent to selecting the first ``quota`` and replacing each colliding one by the next
+    unchecked entry. Checked in vectorised chunks of at least ``_MIN_CHECK`` pairs (fewer rounds
+    when collisions are frequent); pairs checked past the last one needed are not counted.
+    """
+    kept: list[np.ndarray] = []
+    n_kept, cursor = 0, 0
+    while n_kept < quota and cursor < len(ranked):
+        need = quota - n_kept
+        chunk = ranked[cursor : cursor + max(need, _MIN_CHECK)]
+        collide = grippers_collide(
+            gripper, poses[index_a[chunk]], poses[index_b[chunk]], approach_distance_m
+        )
+        free = np.flatnonzero(~collide)
+        used = len(chunk) if len(free) < need else free[need - 1] + 1  # entries consumed
+        stats["n_gripper_checks"] += int(used)
+        stats["n_gripper_collisions_replaced"] += int(np.count_nonzero(collide[:used]))
+        kept.append(chunk[free[:need]])
+        n_kept += len(kept[-1])
+        cursor += used
+    return np.concatenate(kept) if kept else np.zeros(0, dtype=np.int64)
+
+
+def _threads(config: PairConfig) -> int | None:
+    return config.threads or None  # 0: every core this process may use
+
+
+def _empty(stats: dict[str, int | str], reason: str) -> PairSet:
+    stats["n_kept"] = 0
+    stats["reason"] = reason
+    empty_float = np.zeros(0, dtype=np.float64)
+    return PairSet(
+        grasp_a=np.zeros(0, dtype=np.int64),
+        grasp_b=np.zeros(0, dtype=np.int64),
+        omega=empty_float,
+        msv=empty_float.copy(),
+        lambda_min=empty_float.copy(),
+        cos_theta_g=empty_float.copy(),
+        tercile=np.zeros(0, dtype=np.int8),
+        stats=stats,
+    )
