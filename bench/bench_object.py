@@ -1,0 +1,78 @@
+"""One object end to end: normalise → 1,000 single grasps → ≤ 2,001 labelled pairs.
+
+Target (issue 3): ≤ 5 s per object on this 2-core machine. The baseline, measured in the same
+run on subsets and extrapolated to the same work, is the straightforward implementation: each
+grasp candidate checked alone with FCL in a Python loop (bench_sampling's naive loop) and each
+candidate pair labelled alone with an explicit 6×12 G and ``np.linalg.svd``
+(bench_measures' naive loop).
+
+Run: .venv/bin/python bench/bench_object.py
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from bench_measures import naive_eigen, naive_omega  # noqa: E402
+from bench_sampling import naive_grasps_per_second  # noqa: E402
+
+from da2_tasks.config import IngestConfig, PairConfig, SamplingConfig  # noqa: E402
+from da2_tasks.gripper import load_gripper  # noqa: E402
+from da2_tasks.ingest import normalise  # noqa: E402
+from da2_tasks.pairing import GraspSet, label_pairs  # noqa: E402
+from da2_tasks.procedural import builtin_objects  # noqa: E402
+from da2_tasks.sampling import sample_grasps  # noqa: E402
+
+OBJECTS = ("stool4_00", "chair_00", "tripod_00", "bucket_00", "keyboard_00")
+NAIVE_PAIRS = 2000
+
+
+def naive_pairs_per_second(grasps, rng) -> float:
+    a = rng.integers(0, len(grasps), NAIVE_PAIRS)
+    b = (a + 1 + rng.integers(0, len(grasps) - 1, NAIVE_PAIRS)) % len(grasps)
+    contacts = np.stack([grasps.contact1[a], grasps.contact2[a], grasps.contact1[b], grasps.contact2[b]], 1)
+    normals = np.stack([grasps.normal1[a], grasps.normal2[a], grasps.normal1[b], grasps.normal2[b]], 1)
+    started = time.perf_counter()
+    naive_omega(contacts, normals)
+    naive_eigen(contacts)
+    return NAIVE_PAIRS / (time.perf_counter() - started)
+
+
+def main() -> str:
+    gripper = load_gripper()
+    sampling, pairs = SamplingConfig(), PairConfig()
+    objects = {o.name: o for o in builtin_objects(2)}
+    rows = []
+    for name in OBJECTS:
+        rng = np.random.default_rng(0)
+        started = time.perf_counter()
+        mesh = normalise(objects[name].mesh, (0, 0, 1), IngestConfig(), rng).mesh
+        grasps = sample_grasps(mesh, sampling, gripper, rng, mesh_key=name)
+        sampled = time.perf_counter()
+        grasp_set = GraspSet(grasps.poses, grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2)
+        labelled = label_pairs(grasp_set, pairs, gripper, sampling.approach_distance_m, rng)
+        finished = time.perf_counter()
+        n_candidates = labelled.stats["n_candidates"]
+        naive = (len(grasps) / naive_grasps_per_second(mesh, sampling, gripper, np.random.default_rng(1))
+                 + n_candidates / naive_pairs_per_second(grasps, np.random.default_rng(2)))
+        total = finished - started
+        rows.append(
+            f"| {name} | {len(mesh.faces)} | {len(grasps)} | {n_candidates:,} | {len(labelled.grasp_a)} | "
+            f"{sampled - started:.2f} | {finished - sampled:.2f} | **{total:.2f}** | {naive:,.0f} | "
+            f"{naive / total:,.0f}× |"
+        )
+    return "\n".join([
+        "| object | faces | grasps | candidate pairs | kept pairs | sampling [s] | labelling [s] | total [s] | naive, extrapolated [s] | speed-up |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        *rows,
+    ])
+
+
+if __name__ == "__main__":
+    print(main())
