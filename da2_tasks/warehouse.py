@@ -80,9 +80,14 @@ class Warehouse:
         return pq.read_table(self.shard_path(table, key), schema=SCHEMAS[table])
 
     def connect(self, read_only_file: bool = False):
-        """An in-memory DuckDB connection with every table as a view."""
+        """An in-memory DuckDB connection with every table as a view.
+
+        Tables added to the schemas after this warehouse was built get their zero-row shard
+        here, so the views of an older warehouse stay valid.
+        """
         import duckdb
 
+        self.init()
         con = duckdb.connect()
         con.execute("SET VARIABLE da2_root = ?", [str(self.root.resolve())])
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")

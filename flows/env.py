@@ -16,7 +16,10 @@ PROJECT_ROOT = Path(__file__).resolve().parent.parent
 def configure_prefect_env() -> None:
     os.environ.setdefault("PREFECT_HOME", str(PROJECT_ROOT / ".prefect"))
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+    # INFO reaches the API (the UI shows each run's log); the console shows warnings only,
+    # the CLI prints its own progress lines.
+    os.environ.setdefault("PREFECT_LOGGING_LEVEL", "INFO")
+    os.environ.setdefault("PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL", "WARNING")
     # The ephemeral server (a subprocess stopped at exit) logs a CancelledError traceback per
     # task-run event still queued when it stops; the run itself is complete. A dedicated
     # server (`make ui`) keeps running, so nothing is lost there.

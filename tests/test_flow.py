@@ -196,3 +196,21 @@ def test_cli_missing_meshes_folder_is_a_one_line_error(tmp_path, isolated_prefec
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0 and "meshes folder not found" in result.stderr
     assert not (tmp_path / "wh").exists()
+
+
+def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp_path):
+    """The flows run unchanged on a Dask cluster (prefect-dask), worker processes included,
+    and produce the same tables as the local thread runner."""
+    from prefect_dask import DaskTaskRunner
+
+    from flows.dataset import run_dataset
+
+    folder = tmp_path / "meshes"
+    _good_meshes(folder)
+    local = run_dataset(tmp_path / "local", CONFIG, folder, preset="tiny")
+    runner = DaskTaskRunner(cluster_kwargs={"n_workers": 2, "threads_per_worker": 1, "processes": True})
+    on_dask = run_dataset(tmp_path / "dask", CONFIG, folder, preset="tiny", task_runner=runner)
+    assert on_dask["n_failed"] == 0 and on_dask["n_executed"] == on_dask["n_tasks"] > 0
+    for table in TABLES_BY_OBJECT:
+        assert (_table_rows(Warehouse(tmp_path / "dask"), table, "all")
+                == _table_rows(Warehouse(tmp_path / "local"), table, "all")), table
