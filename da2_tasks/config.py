@@ -48,7 +48,6 @@ class SamplingConfig:
     oversample: float = 1.2  # points drawn per block = missing grasps / yield × this
     max_points_per_block_round: int = 5000  # bounds one round's work per block
     barren_points: int = 2000  # a block with no grasp after this many points is barren
-    max_pool_points: int = 400_000  # uniform surface points drawn per round to fill the blocks
     area_estimate_points: int = 20000  # surface samples used to estimate each block's area share
 
 

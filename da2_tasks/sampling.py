@@ -28,7 +28,7 @@ from da2_tasks.gripper import Gripper, approach_directions, tcp_poses
 
 log = logging.getLogger(__name__)
 
-KERNEL_VERSION = "sampling-1"
+KERNEL_VERSION = "sampling-2"  # bump when sampled grasps change
 
 
 class SlowRayEngineWarning(RuntimeWarning):
@@ -191,9 +191,10 @@ class MeshCollider:
 def _segment_stages(centres: np.ndarray, half: np.ndarray):
     """Segments inside each box (TCP frame), in stages of increasing cost.
 
-    Stage 1: every box's z axis (along the approach) and the largest box's x axis (across the
-    closing direction: it crosses a wall or slab the palm would sit in); stage 2: the 4 body
-    diagonals of every box; stage 3: the remaining x and y axes.
+    Stage 1: the largest box's (the palm's) z axis (along the approach) and x axis (across the
+    closing direction: it crosses a wall or slab the palm would sit in); stage 2: the other
+    boxes' z axes; stage 3: the 4 body diagonals of every box; stage 4: the remaining x and y
+    axes. Measured: most colliding poses are decided by stage 1.
     Returns [(starts (s, 3), unit directions (s, 3), lengths (s,))].
     """
     def segments(starts, ends):
@@ -203,17 +204,18 @@ def _segment_stages(centres: np.ndarray, half: np.ndarray):
 
     unit = np.eye(3)
     largest = int(np.argmax(np.prod(half, axis=1)))
-    stage1 = [(centres - half * unit[2], centres + half * unit[2])]
-    stage1.append((centres[largest : largest + 1] - half[largest] * unit[0],
-                   centres[largest : largest + 1] + half[largest] * unit[0]))
-    signs = np.array([[1, 1, 1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1]], dtype=np.float64)
-    stage2 = [((centres[:, None] - half[:, None] * signs).reshape(-1, 3),
-               (centres[:, None] + half[:, None] * signs).reshape(-1, 3))]
     others = np.arange(len(centres)) != largest
-    stage3 = [(centres[others] - half[others] * unit[0], centres[others] + half[others] * unit[0]),
+    big = slice(largest, largest + 1)
+    stage1 = [(centres[big] - half[big] * unit[2], centres[big] + half[big] * unit[2]),
+              (centres[big] - half[big] * unit[0], centres[big] + half[big] * unit[0])]
+    stage2 = [(centres[others] - half[others] * unit[2], centres[others] + half[others] * unit[2])]
+    signs = np.array([[1, 1, 1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1]], dtype=np.float64)
+    stage3 = [((centres[:, None] - half[:, None] * signs).reshape(-1, 3),
+               (centres[:, None] + half[:, None] * signs).reshape(-1, 3))]
+    stage4 = [(centres[others] - half[others] * unit[0], centres[others] + half[others] * unit[0]),
               (centres - half * unit[1], centres + half * unit[1])]
     stages = []
-    for parts in (stage1, stage2, stage3):
+    for parts in (stage1, stage2, stage3, stage4):
         starts = np.concatenate([p[0] for p in parts])
         ends = np.concatenate([p[1] for p in parts])
         stages.append(segments(starts, ends))
@@ -250,6 +252,63 @@ def sample_surface(mesh, count: int, rng: np.random.Generator):
     r2 = rng.random(count)
     weights = np.stack([1 - r1, r1 * (1 - r2), r1 * r2], axis=1)  # (n, 3)
     return np.einsum("nk,nki->ni", weights, triangles), faces
+
+
+class BlockSurface:
+    """Area-uniform sampling of the surface inside each block.
+
+    Faces whose bounding box meets a block are that block's candidates; points are drawn on
+    them area-uniformly and those outside the block rejected, which is exactly area-uniform
+    on the part of the surface inside the block, and costs work only where points are needed.
+    """
+
+    def __init__(self, mesh, bounds: np.ndarray, blocks_per_axis: int):
+        self.mesh = mesh
+        self.bounds = bounds
+        self.blocks_per_axis = blocks_per_axis
+        triangles = mesh.triangles
+        lo, hi = triangles.min(axis=1), triangles.max(axis=1)  # (f, 3)
+        size = (bounds[1] - bounds[0]) / blocks_per_axis
+        grid = np.stack(np.meshgrid(*[np.arange(blocks_per_axis)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        block_lo = bounds[0] + grid * size  # (b, 3), x-major like block_index
+        block_hi = block_lo + size
+        overlap = np.all(lo[None] <= block_hi[:, None] + 1e-12, axis=2) & np.all(
+            hi[None] >= block_lo[:, None] - 1e-12, axis=2
+        )  # (b, f)
+        areas = mesh.area_faces
+        self.faces = [np.flatnonzero(row) for row in overlap]
+        self.cumulative = [np.cumsum(areas[f]) for f in self.faces]
+        self.acceptance = np.ones(len(self.faces))  # running estimate of in-block fraction
+
+    def sample(self, needed: np.ndarray, rng: np.random.Generator, max_tries: int = 4):
+        """Up to ``needed[b]`` points in each block b: (points (n, 3), faces (n,), blocks (n,))."""
+        points, faces, blocks = [], [], []
+        triangles = self.mesh.triangles
+        for block in np.flatnonzero(needed > 0):  # a loop over blocks (i³), not over points
+            candidates, cumulative = self.faces[block], self.cumulative[block]
+            if len(candidates) == 0:
+                continue
+            got = 0
+            for _ in range(max_tries):
+                want = int(needed[block]) - got
+                if want <= 0:
+                    break
+                draw = int(np.ceil(want / max(self.acceptance[block], 0.02) * 1.1)) + 8
+                pick = np.searchsorted(cumulative, rng.random(draw) * cumulative[-1], side="right")
+                face = candidates[np.minimum(pick, len(candidates) - 1)]
+                r1, r2 = np.sqrt(rng.random(draw)), rng.random(draw)
+                weights = np.stack([1 - r1, r1 * (1 - r2), r1 * r2], axis=1)
+                point = np.einsum("nk,nki->ni", weights, triangles[face])
+                inside = block_index(point, self.bounds, self.blocks_per_axis) == block
+                self.acceptance[block] = max(inside.mean(), 1e-3)
+                point, face = point[inside][:want], face[inside][:want]
+                points.append(point)
+                faces.append(face)
+                blocks.append(np.full(len(point), block, dtype=np.int64))
+                got += len(point)
+        if not points:
+            return np.zeros((0, 3)), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return np.concatenate(points), np.concatenate(faces), np.concatenate(blocks)
 
 
 def block_index(points: np.ndarray, bounds: np.ndarray, blocks_per_axis: int) -> np.ndarray:
@@ -380,6 +439,7 @@ def sample_grasps(
     share = share / share.sum()
     quota = np.ceil(target * share).astype(np.int64)  # (n_blocks,)
 
+    block_surface = BlockSurface(mesh, bounds, config.blocks_per_axis)
     kept: dict[str, list[np.ndarray]] = {k: [] for k in ("pose", "p1", "p2", "n1", "n2", "block", "k")}
     count = np.zeros(n_blocks, dtype=np.int64)  # grasps kept per block
     tried = np.zeros(n_blocks, dtype=np.int64)  # first contacts processed per block
@@ -394,11 +454,7 @@ def sample_grasps(
         needed = np.ceil(missing / yield_rate * config.oversample).astype(np.int64)
         needed = np.minimum(needed, config.max_points_per_block_round)
         needed[(found == 0) & (tried >= config.barren_points)] = 0  # barren: leave to top-up
-        pool = int(min(config.max_pool_points, np.max(needed / np.maximum(share, 1e-9), initial=0)))
-        points, faces = sample_surface(mesh, max(pool, 1), rng)
-        blocks = block_index(points, bounds, config.blocks_per_axis)
-        take = _rank_within(blocks) < needed[blocks]
-        points, faces, blocks = points[take], faces[take], blocks[take]
+        points, faces, blocks = block_surface.sample(needed, rng)
         np.add.at(tried, blocks, 1)
         stats["n_points"] += len(points)
         index, p2, n1, n2 = antipodal_contacts(
