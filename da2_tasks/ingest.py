@@ -129,6 +129,11 @@ def load_mesh(data: bytes, suffix: str):
         raise MeshRejected(f"not a readable {file_type.upper()} mesh: {message}") from error
     if not isinstance(loaded, trimesh.Trimesh):
         raise MeshRejected(f"not a mesh: the {file_type.upper()} file holds {type(loaded).__name__}")
+    if len(loaded.faces) == 0:
+        raise MeshRejected(
+            f"empty mesh: no faces read from the {file_type.upper()} file "
+            f"({len(loaded.vertices)} vertices; not a mesh, or a point cloud)"
+        )
     return loaded
 
 
