@@ -19,7 +19,7 @@ import numpy as np
 
 from da2_tasks.config import IngestConfig, object_rng
 
-KERNEL_VERSION = "ingest-1"  # bump when normalisation changes its output
+KERNEL_VERSION = "ingest-2"  # bump when normalisation changes its output
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 METADATA_FILE = "metadata.csv"
 RNG_STREAM_SCALE = 0  # object_rng stream used for the scale draw
