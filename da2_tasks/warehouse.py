@@ -135,6 +135,13 @@ def to_table(table: str, rows: pa.Table | dict) -> pa.Table:
         raise SchemaError(f"{table}: {error}") from error
 
 
+def _umask_mode() -> int:
+    """Permissions an ordinary new file gets (mkstemp makes 0600 files)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write_table(data: pa.Table, path: Path) -> None:
     """Write a Parquet file via a temp file in the same folder and ``os.replace``."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -142,6 +149,7 @@ def atomic_write_table(data: pa.Table, path: Path) -> None:
     os.close(fd)
     try:
         pq.write_table(data, tmp, compression="zstd")
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -154,6 +162,7 @@ def atomic_write_bytes(data: bytes, path: Path) -> None:
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -86,3 +86,11 @@ def test_atomic_write_replaces_in_one_step(tmp_path):
     inode_before = os.stat(target).st_ino
     atomic_write_table(SCHEMAS["runs"].empty_table(), target)
     assert os.stat(target).st_ino != inode_before  # a new file moved into place, not rewritten
+
+
+def test_shards_get_ordinary_file_permissions(tmp_path):
+    """Atomic writes go through mkstemp (0600); the final file must be readable by others."""
+    path = Warehouse(tmp_path).init().write("objects", "ffff", _object_row("ffff"))
+    mask = os.umask(0)
+    os.umask(mask)
+    assert os.stat(path).st_mode & 0o777 == 0o666 & ~mask
