@@ -100,14 +100,17 @@ class SceneConfig:
     znear_m: float = 0.05  # camera near clipping plane [m]: far below the 1.45 m minimum distance
     zfar_m: float = 6.0  # camera far plane [m]: beyond radius 2.05 m + the 1.2 m table diagonal;
     #   a tight range keeps the 24-bit depth buffer's resolution at ~µm
-    canonical_ransac_iterations: int = 256  # plane hypotheses tried on a real cloud (SPEC §7)
+    canonical_ransac_iterations: int = 1000  # plane hypotheses tried on a real cloud (SPEC §7):
+    #   three table points are drawn together with probability f³ (f ≈ 0.2 at 10° elevation)
     canonical_inlier_m: float = 0.005  # a point within this of a plane supports it [m]: the depth
     #   noise is clipped at 5 mm
-    canonical_min_height_m: float = 0.01  # points this far above the support plane are object [m]
-    canonical_max_below: float = 0.02  # a support plane has at most this fraction of the points
-    #   more than canonical_inlier_m below it (rejects the object's own faces, which the table
-    #   extends behind or under)
-    canonical_sample_points: int = 20000  # points scored per hypothesis (the refit uses all)
+    canonical_min_height_m: float = 0.006  # points this far above the support plane are object
+    #   [m]: just above the inlier band (noise is clipped at 5 mm); thinner parts look like table
+    canonical_sample_points: int = 4000  # points scoring each hypothesis (the refits use all)
+    canonical_max_planes: int = 4  # planes peeled off by sequential RANSAC; the largest in area
+    #   is the support (the table is larger than any face of a ≤ 1 m object)
+    canonical_cell_m: float = 0.02  # grid cell measuring a plane's covered area [m]
+    canonical_min_area_m2: float = 0.1  # a support plane covers at least this [m²] (a table)
 
 
 @dataclass(frozen=True)

@@ -201,7 +201,7 @@ def cmd_config(args) -> int:
 
 
 COMMANDS = {"dataset": cmd_dataset, "sql": cmd_sql, "info": cmd_info, "config": cmd_config}
-COMMAND_MODULES: tuple[str, ...] = ()  # modules with register(subparsers, formatter_class)
+COMMAND_MODULES: tuple[str, ...] = ("flows.cli_scenes", "flows.cli_stats")  # modules with register(subparsers, formatter_class)
 
 
 def main(argv: list[str] | None = None) -> int:

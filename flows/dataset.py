@@ -1,8 +1,14 @@
-"""The ``dataset`` flow: ingest → sample grasps → label pairs (→ render scenes), per object.
+"""The ``dataset`` flow: ingest → sample grasps → label pairs → render scenes, per object.
 
 Reads like the paper's pipeline: each stage is one cached task per object, submitted to a
 concurrent task runner (threads by default; processes or a Dask cluster on request). A failure
 in one object's task is recorded with the object's name and the run goes on.
+
+The render stage (one task per scene, ``scenes_per_object`` per object with pairs) first checks
+once that this machine can render offscreen. If it cannot, that is a machine problem, not an
+object problem: the stage is skipped with one error naming ``PYOPENGL_PLATFORM`` and what to
+install, counted as one failure (so ``da2 dataset`` exits non-zero), while the ingest, sample
+and label results and the ``runs`` row are still written.
 """
 
 from __future__ import annotations
@@ -24,9 +30,11 @@ from prefect.runtime import flow_run
 from da2_tasks import __version__, ingest
 from da2_tasks.config import RunConfig
 from da2_tasks.warehouse import Warehouse, atomic_write_bytes
+from flows import scenes as scene_tasks
 from flows import tasks
 
 BUILTIN_SET = "builtin"
+DEFAULT_STAGES = ("ingest", "sample", "label", "render")
 
 
 @dataclass
@@ -40,6 +48,10 @@ class RunSummary:
     n_failed: int = 0
     n_grasps: int = 0
     n_pairs: int = 0
+    n_scenes: int = 0  # scenes rendered (status 'ok')
+    n_scenes_skipped: int = 0  # scenes of objects without a usable stable pose
+    n_visible: int = 0  # (scene, pair) rows visible in both closing volumes
+    n_usable: int = 0  # ... and free of the table
     failures: list[str] = field(default_factory=list)
     rejected: list[str] = field(default_factory=list)
     task_states: list[tuple[str, str]] = field(default_factory=list)  # (task run name, state)
@@ -49,6 +61,8 @@ class RunSummary:
         return (
             f"{self.n_objects} objects: {self.n_ok} ok, {self.n_rejected} rejected; "
             f"{self.n_grasps} grasps, {self.n_pairs} pairs; "
+            f"{self.n_scenes} scenes ({self.n_scenes_skipped} skipped), "
+            f"{self.n_visible} visible / {self.n_usable} usable scene pairs; "
             f"{self.n_tasks} tasks ({self.n_executed} executed, {cached} cached, "
             f"{self.n_failed} failed)"
         )
@@ -90,7 +104,7 @@ def dataset_flow(
     config: dict,
     meshes: str | None = None,
     preset: str = "default",
-    stages: tuple[str, ...] = ("ingest", "sample", "label"),
+    stages: tuple[str, ...] = DEFAULT_STAGES,
 ) -> dict:
     """Build (or refresh) the warehouse from a meshes folder, or the embedded set.
 
@@ -143,6 +157,7 @@ def dataset_flow(
         raise RuntimeError("run the dataset flow through flows.dataset.run_dataset (it points "
                            "Prefect's result storage at the warehouse's cache)")
     ingest_task, sample_task, label_task = tasks.ingest_object, tasks.sample_object, tasks.label_object
+    render_task = scene_tasks.render_scene
     ingest_futures = [ingest_task.submit(s, warehouse, run_config) for s in sources]
     ok = []
     for source, future in zip(sources, ingest_futures):
@@ -168,6 +183,9 @@ def dataset_flow(
             summary.n_grasps += result["n_grasps"]
             if "label" in stages:
                 label_futures[label_task.submit(result, warehouse, run_config)] = obj
+        render_ok = ("render" in stages and run_config.scenes.scenes_per_object > 0
+                     and _render_available(run_config, summary, logger))
+        render_futures = {}
         for future in as_completed(list(label_futures)):
             obj = label_futures[future]
             result = account(future, f"label {obj['name']} ({obj['object_id']})")
@@ -176,6 +194,24 @@ def dataset_flow(
                 print(f"  {obj['name']:<24} {result['n_grasps']:>5} grasps {result['n_pairs']:>5} pairs"
                       + (f"  ({result['pair_reason'] or result['grasp_reason']})"
                          if result["n_pairs"] == 0 else ""))
+                if render_ok and result["n_pairs"] > 0:
+                    for index in range(run_config.scenes.scenes_per_object):
+                        render_futures[render_task.submit(result, index, warehouse, run_config)] = (obj, index)
+        for future in as_completed(list(render_futures)):
+            obj, index = render_futures[future]
+            result = account(future, f"render {obj['name']} #{index} ({obj['object_id']})")
+            if result is None:
+                continue
+            if result["status"] == "ok":
+                summary.n_scenes += 1
+                summary.n_visible += result["n_visible"]
+                summary.n_usable += result["n_usable"]
+                print(f"  {obj['name']:<24} scene {index}: {result['n_points']:>7} points, "
+                      f"{result['n_visible']:>4}/{result['n_pairs']} pairs visible, "
+                      f"{result['n_usable']} usable")
+            else:
+                summary.n_scenes_skipped += 1
+                summary.rejected.append(f"scene {result['scene_id']}: {result['reason']}")
 
     finished = dt.datetime.now(dt.timezone.utc)
     wh.write("runs", summary.run_id, {
@@ -200,13 +236,28 @@ def dataset_flow(
     return summary.__dict__
 
 
+def _render_available(run_config: RunConfig, summary: RunSummary, logger) -> bool:
+    """Can this machine render? If not: one error, one failure, and the stage is skipped."""
+    from da2_tasks.render import RenderUnavailable, check_gl
+
+    try:
+        check_gl(run_config.scenes.platform)
+    except RenderUnavailable as error:
+        message = f"render stage skipped: {error}"
+        summary.n_failed += 1
+        summary.failures.append(message)
+        logger.error("%s", message)
+        return False
+    return True
+
+
 def run_dataset(
     warehouse: Path,
     config: RunConfig,
     meshes: Path | None = None,
     preset: str = "default",
     task_runner=None,
-    stages: tuple[str, ...] = ("ingest", "sample", "label"),
+    stages: tuple[str, ...] = DEFAULT_STAGES,
 ) -> dict:
     """Run the dataset flow with Prefect's result storage (the cache) inside the warehouse.
 

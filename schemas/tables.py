@@ -114,13 +114,79 @@ RUNS = pa.schema(
     ]
 )
 
+INTRINSICS = pa.list_(pa.float64(), 6)  # fx, fy, cx, cy, width, height
+PAIR2 = pa.list_(pa.float64(), 2)  # one value per camera (camera 1, camera 2)
+
+SCENES = pa.schema(
+    [
+        _f("scene_id", pa.string(), "'<object_id>-<scene_index, 3 digits>'; stable across runs"),
+        _f("object_id", pa.string(), "object standing in this scene"),
+        _f("scene_index", pa.int32(), "k of the object's scenes 0..K-1 (its RNG is child k of the object's stream 3)"),
+        _f("status", pa.string(), "'ok', or 'skipped' when the object has no usable stable pose (poses NaN, no cloud)"),
+        _f("reason", pa.string(), "one-line reason when skipped, else null", nullable=True),
+        _f("T_world_object", POSE, "object frame → world (table top z = 0, +z up): standing stable pose, uniform yaw, resting on z = 0, bbox centred at x = y = 0 [m]"),
+        _f("T_object_world", POSE, "ground-truth canonical transform T_obj←table (SPEC §7); T_obj←cam_i = T_object_world · T_world_camera_i [m]"),
+        _f("T_world_camera1", POSE, "camera 1 → world, OpenCV convention (x right, y down, z forward) [m]"),
+        _f("T_world_camera2", POSE, "camera 2 (antipodal to camera 1, perturbed) → world, OpenCV convention [m]"),
+        _f("intrinsics", INTRINSICS, "fx, fy, cx, cy [px], width, height [px]; OpenCV pixel centres (pixel (u, v) centred at (u, v))"),
+        _f("intrinsics_preset", pa.string(), "intrinsics preset name ('kinect_azure', 'realsense')"),
+        _f("look_at", VEC3, "point both cameras aim at: the centre of the placed object's bounding box, world [m]"),
+        _f("yaw_rad", pa.float64(), "uniform yaw about world +z applied after the stable pose [rad]"),
+        _f("camera_radius_m", PAIR2, "camera distance to look_at, cameras 1 and 2 [m]"),
+        _f("camera_elevation_rad", PAIR2, "camera elevation above the table plane, cameras 1 and 2 [rad]"),
+        _f("camera_azimuth_rad", PAIR2, "camera azimuth about look_at in [0, 2π), cameras 1 and 2 [rad]"),
+        _f("points_path", pa.string(), "object cloud, relative to the warehouse: clouds/<scene_id>.npz with 'points' (n, 3) float32 world frame [m] and 'view' (n,) uint8 (0 camera 1, 1 camera 2); null when skipped", nullable=True),
+        _f("n_points", pa.int64(), "object points stored (both views, after voxel downsampling if any)"),
+        _f("n_points_camera1", pa.int64(), "object pixels with depth seen by camera 1 (before downsampling)"),
+        _f("n_points_camera2", pa.int64(), "object pixels with depth seen by camera 2 (before downsampling)"),
+        _f("voxel_size_m", pa.float64(), "voxel edge of the stored cloud's downsampling [m]; 0 = the full cloud"),
+        _f("depth_noise_m", pa.float64(), "σ of the Gaussian depth noise added on valid pixels [m] (clipped at ±depth_noise_clip_m)"),
+        _f("n_pairs", pa.int32(), "the object's pairs (rows of scene_pairs for this scene)"),
+        _f("n_visible", pa.int32(), "pairs with ≥ min_points points in both closing volumes"),
+        _f("n_table_collision", pa.int32(), "pairs with a gripper (or its approach) intersecting the table"),
+        _f("n_usable", pa.int32(), "pairs visible and free of the table (training pairs)"),
+        _f("seed", pa.int64(), "global seed of the run that produced this row"),
+    ]
+)
+
+SCENE_PAIRS = pa.schema(
+    [
+        _f("scene_id", pa.string(), "scene (see scenes.scene_id)"),
+        _f("object_id", pa.string(), "object; (object_id, pair_id) joins pairs"),
+        _f("pair_id", pa.int32(), "pairs.pair_id of the object"),
+        _f("n_points_a", pa.int32(), "stored object points inside grasp_a's closing volume (TCP-frame box, SPEC §2)"),
+        _f("n_points_b", pa.int32(), "stored object points inside grasp_b's closing volume"),
+        _f("visible", pa.bool_(), "n_points_a ≥ min_points and n_points_b ≥ min_points (SPEC §7)"),
+        _f("table_collision", pa.bool_(), "either gripper, or its approach path (approach_distance_m back along −z), intersects the table box"),
+        _f("usable", pa.bool_(), "visible and not table_collision: the pair is a training sample of this scene"),
+    ]
+)
+
+IMPORTED_QUALITIES = pa.schema(
+    [
+        _f("object_id", pa.string(), "object; (object_id, pair_id) joins pairs"),
+        _f("pair_id", pa.int32(), "pairs.pair_id the file's row became"),
+        _f("source_format", pa.string(), "layout the row was read from ('da2-h5': the DA² authors' per-object h5)"),
+        _f("source_file", pa.string(), "h5 file, relative to the imported folder"),
+        _f("source_index", pa.int64(), "row of the pair in the file's grasps/* datasets"),
+        _f("arms_swapped", pa.bool_(), "the file's arm 0 became grasp_b (pairs keep grasp_a < grasp_b); measures are invariant"),
+        _f("force_closure", pa.float64(), "grasps/qualities/Force_closure as stored (authors: 1 − ω; pairs.omega = 1 − this)", nullable=True),
+        _f("dexterity", pa.float64(), "grasps/qualities/Dexterity as stored (the authors' files: 2·σ_min((GGᵀ)⁻¹G); files da2 export writes: σ_m [m]); pairs.msv = this", nullable=True),
+        _f("torque_optimization", pa.float64(), "grasps/qualities/Torque_optimization as stored (the authors' files: ½ + ½·v_z/‖v_f‖; files da2 export writes: cos θ_G); pairs.cos_theta_g = this", nullable=True),
+        _f("object_origin_in_file", VEC3, "our object frame's origin in the file's frame [m] (pose_ours = pose_file − this); zeros when the mesh was not found"),
+    ]
+)
+
 SCHEMAS: dict[str, pa.Schema] = {
     "objects": OBJECTS,
     "grasps": GRASPS,
     "grasp_stats": GRASP_STATS,
     "pairs": PAIRS,
     "pair_stats": PAIR_STATS,
+    "scenes": SCENES,
+    "scene_pairs": SCENE_PAIRS,
     "runs": RUNS,
+    "imported_qualities": IMPORTED_QUALITIES,
 }
 
 # The column that names each table's shard (one file per value).
@@ -130,7 +196,10 @@ PARTITION_KEY: dict[str, str] = {
     "grasp_stats": "object_id",
     "pairs": "object_id",
     "pair_stats": "object_id",
+    "scenes": "scene_id",
+    "scene_pairs": "scene_id",
     "runs": "run_id",
+    "imported_qualities": "object_id",
 }
 
 TABLE_DOCS: dict[str, str] = {
@@ -139,7 +208,10 @@ TABLE_DOCS: dict[str, str] = {
     "grasp_stats": "one row per object: how the grasp sampler fared",
     "pairs": "one row per kept grasp pair, with its dexterity measures",
     "pair_stats": "one row per object: how many pairs each filter removed",
+    "scenes": "one row per rendered scene: poses, cameras, cloud file",
+    "scene_pairs": "one row per (scene, pair): closing-volume point counts, visibility",
     "runs": "one row per pipeline run",
+    "imported_qualities": "one row per imported pair: the qualities as the h5 file stored them",
 }
 
 

@@ -25,3 +25,15 @@ FROM read_parquet(da2_root() || '/tables/pair_stats/*/*.parquet', hive_partition
 CREATE OR REPLACE VIEW runs AS
 SELECT * EXCLUDE (shard)
 FROM read_parquet(da2_root() || '/tables/runs/*/*.parquet', hive_partitioning = true, union_by_name = true);
+
+CREATE OR REPLACE VIEW scenes AS
+SELECT * EXCLUDE (shard)
+FROM read_parquet(da2_root() || '/tables/scenes/*/*.parquet', hive_partitioning = true, union_by_name = true);
+
+CREATE OR REPLACE VIEW scene_pairs AS
+SELECT * EXCLUDE (shard)
+FROM read_parquet(da2_root() || '/tables/scene_pairs/*/*.parquet', hive_partitioning = true, union_by_name = true);
+
+CREATE OR REPLACE VIEW imported_qualities AS
+SELECT * EXCLUDE (shard)
+FROM read_parquet(da2_root() || '/tables/imported_qualities/*/*.parquet', hive_partitioning = true, union_by_name = true);

@@ -1,0 +1,194 @@
+"""Thin Prefect task of the render stage: one task per (object, scene index).
+
+Reads the object's mesh, grasps and pairs → ``da2_tasks.scenes.build_scene`` (placement, two
+depth views, the object cloud, every pair's closing-volume counts) → writes the cloud file and
+the ``scenes`` and ``scene_pairs`` shards (key ``scene_id``), each atomically.
+
+Warehouse layout added by this stage: ``clouds/<scene_id>.npz`` (uncompressed ``np.savez``:
+``points`` (n, 3) float32 world frame [m], ``view`` (n,) uint8), referenced by
+``scenes.points_path`` relative to the warehouse.
+
+Cache key (SPEC §9): the object id + the hash of the sampling, pairs and scenes config sections
+(the stages this one depends on) with ``scenes_per_object`` left out — scene k does not depend
+on how many scenes there are, so raising K renders only the new ones — + the scene index + the
+KERNEL_VERSION of every kernel the scene's content goes through + the warehouse.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import threading
+from pathlib import Path
+
+import numpy as np
+from prefect import task
+
+from da2_tasks import canonical, crops, ingest, pairing, render, sampling, scenes
+from da2_tasks.config import RunConfig
+from da2_tasks.gripper import load_gripper
+from da2_tasks.warehouse import Warehouse, atomic_write_bytes
+from flows.tasks import _fixed, _key, _warehouse_part
+
+CLOUDS_DIR = "clouds"
+
+_STANDING: dict[str, np.ndarray | scenes.NoStablePose] = {}  # object_id → rotation, per process
+_STANDING_LOCK = threading.Lock()
+
+
+def scene_stage_hash(config: RunConfig) -> str:
+    """Hash of the config sections a scene depends on, without ``scenes_per_object``."""
+    unscaled = dataclasses.replace(
+        config, scenes=dataclasses.replace(config.scenes, scenes_per_object=0)
+    )
+    return unscaled.stage_hash("sampling", "pairs", "scenes")
+
+
+def render_cache_key(context, parameters) -> str:
+    obj, config = parameters["obj"], parameters["config"]
+    return _key(
+        "render", scenes.KERNEL_VERSION, render.KERNEL_VERSION, crops.KERNEL_VERSION,
+        sampling.KERNEL_VERSION, getattr(pairing, "KERNEL_VERSION", "pairing-0"),
+        obj["object_id"], str(parameters["scene_index"]), scene_stage_hash(config),
+        _warehouse_part(parameters),
+    )
+
+
+def cloud_path(wh: Warehouse, scene_id: str) -> Path:
+    return wh.root / CLOUDS_DIR / f"{scene_id}.npz"
+
+
+def load_cloud(wh: Warehouse, points_path: str) -> tuple[np.ndarray, np.ndarray]:
+    """A stored cloud: points (n, 3) float32 world [m], view (n,) uint8."""
+    with np.load(wh.root / points_path) as data:
+        return data["points"], data["view"]
+
+
+def _standing_rotation(object_id: str, mesh) -> np.ndarray:
+    """The object's standing rotation, computed once per process (meshes are content-addressed)."""
+    with _STANDING_LOCK:
+        if object_id not in _STANDING:
+            try:
+                _STANDING[object_id] = scenes.standing_rotation(mesh)
+            except scenes.NoStablePose as error:
+                _STANDING[object_id] = error
+        value = _STANDING[object_id]
+    if isinstance(value, scenes.NoStablePose):
+        raise value
+    return value
+
+
+def _nan_pose() -> list[float]:
+    return [float("nan")] * 16
+
+
+@task(name="render-scene", cache_key_fn=render_cache_key, persist_result=True,
+      task_run_name="render-{obj[name]}-{scene_index}")
+def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig) -> dict:
+    """Render scene ``scene_index`` of one object; writes its cloud, ``scenes`` and ``scene_pairs``.
+
+    obj : the label task's result (object_id, source_sha256, name, ...)
+    Returns a summary dict (scene_id, status, reason, n_points, n_pairs, n_visible, n_usable,
+    shards). An object without a usable stable pose gives status 'skipped' (recorded in
+    ``scenes``); a machine without GL raises ``render.RenderUnavailable``.
+    """
+    wh = Warehouse(Path(warehouse))
+    object_id = obj["object_id"]
+    scene_id = scenes.scene_id_for(object_id, scene_index)
+    scene_config = config.scenes
+    mesh = ingest.load_normalised(wh.mesh_path(object_id))
+    grasps = wh.read("grasps", object_id)
+    pairs = wh.read("pairs", object_id)
+    grasp_poses = np.zeros((0, 4, 4))
+    if grasps.num_rows:
+        poses = _fixed(grasps, "pose", 16).reshape(-1, 4, 4)
+        grasp_ids = grasps.column("grasp_id").to_numpy()
+        grasp_poses = np.zeros((int(grasp_ids.max()) + 1, 4, 4))
+        grasp_poses[grasp_ids] = poses
+    pair_id = pairs.column("pair_id").to_numpy().astype(np.int32)
+    grasp_a = pairs.column("grasp_a").to_numpy().astype(np.int64)
+    grasp_b = pairs.column("grasp_b").to_numpy().astype(np.int64)
+    base = {
+        "scene_id": [scene_id], "object_id": [object_id], "scene_index": [scene_index],
+        "intrinsics_preset": [scene_config.intrinsics],
+        "voxel_size_m": [scene_config.voxel_size_m], "depth_noise_m": [scene_config.depth_noise_m],
+        "seed": [config.seed],
+    }
+    summary = {"scene_id": scene_id, "object_id": object_id, "name": obj.get("name", object_id)}
+
+    try:
+        rotation = _standing_rotation(object_id, mesh)
+    except scenes.NoStablePose as error:
+        nan2 = [float("nan")] * 2
+        row = {
+            **base, "status": ["skipped"], "reason": [str(error)],
+            "T_world_object": [_nan_pose()], "T_object_world": [_nan_pose()],
+            "T_world_camera1": [_nan_pose()], "T_world_camera2": [_nan_pose()],
+            "intrinsics": [scenes.intrinsics_preset(scene_config.intrinsics).as_list()],
+            "look_at": [[float("nan")] * 3], "yaw_rad": [float("nan")],
+            "camera_radius_m": [nan2], "camera_elevation_rad": [nan2], "camera_azimuth_rad": [nan2],
+            "points_path": [None], "n_points": [0], "n_points_camera1": [0], "n_points_camera2": [0],
+            "n_pairs": [0], "n_visible": [0], "n_table_collision": [0], "n_usable": [0],
+        }
+        shards = [str(wh.write("scenes", scene_id, row)),
+                  str(wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id)))]
+        return {**summary, "status": "skipped", "reason": str(error), "n_points": 0,
+                "n_pairs": 0, "n_visible": 0, "n_usable": 0, "shards": shards}
+
+    renderer = render.get_renderer(scene_config.platform)
+    result = scenes.build_scene(
+        renderer, mesh, object_id, rotation, grasp_poses, grasp_a, grasp_b, scene_config,
+        load_gripper(config.sampling.gripper), config.sampling.approach_distance_m,
+        scenes.scene_rng(config.seed, obj["source_sha256"], scene_index),
+    )
+    plan = result.plan
+    buffer = io.BytesIO()
+    np.savez(buffer, points=result.points, view=result.view)
+    path = cloud_path(wh, scene_id)
+    atomic_write_bytes(buffer.getvalue(), path)
+    usable = result.visible & ~result.table_collision
+    row = {
+        **base, "status": ["ok"], "reason": [None],
+        "T_world_object": [plan.pose_world_object.reshape(16)],
+        "T_object_world": [canonical.invert_rigid(plan.pose_world_object).reshape(16)],
+        "T_world_camera1": [plan.cameras.poses[0].reshape(16)],
+        "T_world_camera2": [plan.cameras.poses[1].reshape(16)],
+        "intrinsics": [plan.intrinsics.as_list()],
+        "look_at": [plan.cameras.target], "yaw_rad": [plan.yaw],
+        "camera_radius_m": [plan.cameras.radius], "camera_elevation_rad": [plan.cameras.elevation],
+        "camera_azimuth_rad": [plan.cameras.azimuth],
+        "points_path": [str(path.relative_to(wh.root))], "n_points": [len(result.points)],
+        "n_points_camera1": [int(result.n_points_view[0])],
+        "n_points_camera2": [int(result.n_points_view[1])],
+        "n_pairs": [len(pair_id)], "n_visible": [int(result.visible.sum())],
+        "n_table_collision": [int(result.table_collision.sum())], "n_usable": [int(usable.sum())],
+    }
+    shards = [
+        str(path),
+        str(wh.write("scenes", scene_id, row)),
+        str(wh.write("scene_pairs", scene_id, _pair_rows(
+            scene_id, object_id, pair_id, result.n_points_a, result.n_points_b, result.visible,
+            result.table_collision))),
+    ]
+    return {**summary, "status": "ok", "reason": None, "n_points": len(result.points),
+            "n_pairs": len(pair_id), "n_visible": int(result.visible.sum()),
+            "n_usable": int(usable.sum()), "shards": shards}
+
+
+def _pair_rows(scene_id, object_id, pair_id=None, n_points_a=None, n_points_b=None,
+               visible=None, table_collision=None) -> dict:
+    if pair_id is None:  # a skipped scene: no pair rows
+        pair_id = np.zeros(0, dtype=np.int32)
+        n_points_a = n_points_b = np.zeros(0, dtype=np.int32)
+        visible = table_collision = np.zeros(0, dtype=bool)
+    m = len(pair_id)
+    return {
+        "scene_id": [scene_id] * m,
+        "object_id": [object_id] * m,
+        "pair_id": pair_id,
+        "n_points_a": n_points_a,
+        "n_points_b": n_points_b,
+        "visible": visible,
+        "table_collision": table_collision,
+        "usable": visible & ~table_collision,
+    }
