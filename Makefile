@@ -30,6 +30,10 @@ test: setup
 test-fast: setup
 	$(BIN)/python -m pytest -m "not slow"
 
+# Statistics report, figures, dataset card and manifest of warehouse/ into warehouse/reports/.
+stats: setup
+	$(BIN)/da2 stats
+
 bench: setup
 	$(BIN)/python bench/run_all.py
 

@@ -1,0 +1,289 @@
+"""Pictures of an object with its best grasp pairs, as the paper's Fig. 1 (offscreen pyrender).
+
+What is drawn. The object's normalised mesh (grey), and for each of its ``top_k`` best pairs by
+combined score (``warehouse/queries/object_top_pairs.sql``) both grippers at ``T_object_tcp`` in
+the colour of the pair's score (``colormap`` over the drawn scores): by default as the authors'
+stick-figure marker (fingers, cross bar, stem; built from the gripper's boxes, so it keeps their
+dimensions), or as the 2F-85 collision boxes of ``Gripper.visual_mesh()``
+(``gripper_style="boxes"``). As in the paper, a single grasp may belong to several pairs;
+the paper attaches one sphere per pair to such a grasp, so that the number of spheres tells how
+often the grasp is reused. Here a grasp used by at least ``min_uses_for_spheres`` of the drawn
+pairs carries one sphere per pair, in that pair's colour, stacked behind its palm along −z of the
+TCP frame (``sphere_spacing_m`` apart, the first just behind the palm's back face), as the
+authors' viewer stacks them along the gripper's stem.
+
+Rendering is offscreen (``PYOPENGL_PLATFORM=egl`` by default, set by ``flows/env.py`` or here
+through ``render.gl_platform``); pyrender is imported inside the functions. The rendered image is
+framed with matplotlib (title, score colour bar) into a PNG of exactly ``figure_size_px``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+class PictureError(RuntimeError):
+    """A picture that cannot be drawn (unknown object, no mesh, no offscreen GL)."""
+
+
+@dataclass(frozen=True)
+class PictureConfig:
+    """Fig. 1-style object pictures."""
+
+    top_k: int = 30  # best pairs (by combined score) drawn
+    render_size_px: tuple[int, int] = (1000, 800)  # the 3-D render, width × height [px]
+    figure_size_px: tuple[int, int] = (1200, 900)  # the PNG written (render + title + colour bar)
+    figure_dpi: int = 120  # text size of the frame; the pixel size stays figure_size_px
+    yfov_rad: float = 0.7  # vertical field of view of the camera
+    elevation_deg: float = 30.0  # camera elevation above the object's xy-plane (z-up)
+    azimuth_deg: float = -55.0  # camera azimuth about the object's z axis (from +x)
+    margin: float = 1.08  # the bounding sphere of object + grippers fills 1/margin of the view
+    colormap: str = "viridis"  # pair score → colour (low = purple, high = yellow)
+    object_rgba: tuple[float, float, float, float] = (0.72, 0.72, 0.74, 1.0)
+    sphere_radius_m: float = 0.01  # the authors' marker spheres have a 1 cm radius
+    sphere_spacing_m: float = 0.02  # ... and sit 2 cm apart along the gripper's stem
+    min_uses_for_spheres: int = 2  # spheres only on grasps reused by at least this many pairs
+    gripper_style: str = "sticks"  # "sticks": the authors' stick-figure marker, built from the
+    #   gripper's boxes (fingers, cross bar, stem; the object stays visible), or "boxes": the
+    #   collision boxes themselves (Gripper.visual_mesh())
+    stick_radius_m: float = 0.004  # radius of the stick-figure's cylinders
+    ambient: float = 0.3  # ambient light level (0..1)
+    light_intensity: float = 2.0  # directional light from the camera (another, weaker, from above)
+    platform: str = "egl"  # PYOPENGL_PLATFORM when the environment does not set one
+
+
+@dataclass(frozen=True)
+class PairDrawing:
+    """One pair to draw.
+
+    poses : (2, 4, 4) float64 — T_object_tcp of both grasps
+    score : the pair's combined score (colour)
+    sphere_index : (2,) int — this pair's sphere slot on each grasp, −1 for no sphere
+    """
+
+    poses: np.ndarray
+    score: float
+    sphere_index: np.ndarray
+
+
+def score_colours(scores: np.ndarray, colormap: str) -> tuple[np.ndarray, float, float]:
+    """(n, 4) RGBA in [0, 1] for scores normalised over their own range; and that range."""
+    import matplotlib
+
+    scores = np.asarray(scores, dtype=np.float64)
+    lo, hi = (float(scores.min()), float(scores.max())) if len(scores) else (0.0, 1.0)
+    span = hi - lo if hi > lo else 1.0
+    return matplotlib.colormaps[colormap]((scores - lo) / span), lo, hi
+
+
+def sphere_centres(poses: np.ndarray, sphere_index: np.ndarray, palm_back_z: float,
+                   radius_m: float, spacing_m: float) -> np.ndarray:
+    """Object-frame centres of marker spheres behind the palm.
+
+    poses : (n, 4, 4) T_object_tcp; sphere_index : (n,) int ≥ 0 — slot along −z of the TCP
+    palm_back_z : z of the palm's back face in the TCP frame [m] (negative)
+    Returns (n, 3) [m].
+    """
+    z = palm_back_z - radius_m - spacing_m * np.asarray(sphere_index, dtype=np.float64)  # (n,)
+    local = np.stack([np.zeros_like(z), np.zeros_like(z), z, np.ones_like(z)], axis=1)  # (n, 4)
+    return np.einsum("nij,nj->ni", poses, local)[:, :3]
+
+
+def stick_gripper(gripper, radius_m: float):
+    """The gripper as a stick figure in its TCP frame (trimesh), as the authors' marker draws it.
+
+    Fingers: the boxes reaching the top (largest z_max), one cylinder each along z through the
+    box's centre line; a cross bar joining the fingers at their lowest z; a stem from there back
+    along −z to the palm's back face (the lowest z of all boxes).
+    """
+    import trimesh
+
+    top = gripper.box_max[:, 2].max()
+    fingers = np.flatnonzero(np.isclose(gripper.box_max[:, 2], top))
+    centres = (gripper.box_min + gripper.box_max) / 2.0  # (k, 3)
+    base_z = float(gripper.box_min[fingers, 2].min())
+    back_z = float(gripper.box_min[:, 2].min())
+    parts = []
+    for index in fingers:
+        x = centres[index, 0]
+        parts.append(trimesh.creation.cylinder(radius=radius_m, segment=[[x, 0.0, base_z], [x, 0.0, top]]))
+    xs = centres[fingers, 0]
+    parts.append(trimesh.creation.cylinder(radius=radius_m, segment=[[xs.min(), 0.0, base_z], [xs.max(), 0.0, base_z]]))
+    parts.append(trimesh.creation.cylinder(radius=radius_m, segment=[[0.0, 0.0, back_z], [0.0, 0.0, base_z]]))
+    return trimesh.util.concatenate(parts)
+
+
+def look_at_pose(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """(4, 4) camera pose in the OpenGL convention (looks along −z, y up) at ``target``."""
+    z_axis = eye - target
+    z_axis = z_axis / np.linalg.norm(z_axis)
+    x_axis = np.cross(np.asarray(up, dtype=np.float64), z_axis)
+    if np.linalg.norm(x_axis) < 1e-9:  # looking straight down: any horizontal x will do
+        x_axis = np.array([1.0, 0.0, 0.0])
+    x_axis = x_axis / np.linalg.norm(x_axis)
+    y_axis = np.cross(z_axis, x_axis)
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, eye
+    return pose
+
+
+def render_pairs(mesh, pairs: list[PairDrawing], gripper, config: PictureConfig = PictureConfig()) -> np.ndarray:
+    """Render the object and the pairs' grippers offscreen.
+
+    mesh : trimesh.Trimesh in the object frame; gripper : ``da2_tasks.gripper.Gripper``
+    Returns the colour image, (h, w, 3) uint8 with (w, h) = ``render_size_px``.
+    Raises PictureError when offscreen OpenGL is not available.
+    """
+    import trimesh
+
+    from da2_tasks.render import GL_HELP, gl_platform
+
+    platform = gl_platform(config.platform)
+    try:
+        import pyrender
+    except Exception as error:  # ImportError, or PyOpenGL failing to find the platform's library
+        raise PictureError(f"pyrender cannot load (PYOPENGL_PLATFORM={platform}): {error}. {GL_HELP}") from error
+
+    if config.gripper_style not in ("sticks", "boxes"):
+        raise ValueError(f"unknown gripper_style {config.gripper_style!r}; choose 'sticks' or 'boxes'")
+    scene = pyrender.Scene(bg_color=(1.0, 1.0, 1.0, 1.0), ambient_light=(config.ambient,) * 3)
+    object_material = pyrender.MetallicRoughnessMaterial(baseColorFactor=config.object_rgba,
+                                                         metallicFactor=0.0, roughnessFactor=0.8)
+    scene.add(pyrender.Mesh.from_trimesh(mesh, material=object_material, smooth=False))
+    colours, _, _ = score_colours(np.array([p.score for p in pairs]), config.colormap)
+    hand = (stick_gripper(gripper, config.stick_radius_m) if config.gripper_style == "sticks"
+            else gripper.visual_mesh())
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=config.sphere_radius_m)
+    palm_back_z = float(gripper.box_min[:, 2].min())
+    points = [np.asarray(mesh.vertices)]
+    for pair, colour in zip(pairs, colours):
+        material = pyrender.MetallicRoughnessMaterial(baseColorFactor=tuple(colour), metallicFactor=0.0,
+                                                      roughnessFactor=0.6)
+        primitive = pyrender.Mesh.from_trimesh(hand, material=material, smooth=False)
+        for pose in pair.poses:
+            scene.add(primitive, pose=pose)
+            points.append(trimesh.transform_points(hand.vertices, pose))
+        marked = pair.sphere_index >= 0
+        if np.any(marked):
+            centres = sphere_centres(pair.poses[marked], pair.sphere_index[marked], palm_back_z,
+                                     config.sphere_radius_m, config.sphere_spacing_m)
+            ball = pyrender.Mesh.from_trimesh(sphere, material=material, smooth=True)
+            for centre in centres:
+                pose = np.eye(4)
+                pose[:3, 3] = centre
+                scene.add(ball, pose=pose)
+                points.append(centre[None])
+    everything = np.concatenate(points)  # (m, 3)
+    centre = (everything.min(axis=0) + everything.max(axis=0)) / 2.0
+    radius = float(np.linalg.norm(everything - centre, axis=1).max())
+    width, height = config.render_size_px
+    fov = min(config.yfov_rad, 2 * np.arctan(np.tan(config.yfov_rad / 2) * width / height))
+    distance = radius * config.margin / np.sin(fov / 2)
+    elevation, azimuth = np.radians(config.elevation_deg), np.radians(config.azimuth_deg)
+    direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                          np.sin(elevation)])
+    camera_pose = look_at_pose(centre + distance * direction, centre)
+    camera = pyrender.PerspectiveCamera(yfov=config.yfov_rad, aspectRatio=width / height,
+                                        znear=max(distance - 2 * radius, 1e-3), zfar=distance + 2 * radius)
+    scene.add(camera, pose=camera_pose)
+    scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=config.light_intensity), pose=camera_pose)
+    scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=0.5 * config.light_intensity),
+              pose=look_at_pose(centre + np.array([0.0, 0.0, 1.0]), centre, up=(0.0, 1.0, 0.0)))
+    try:
+        renderer = pyrender.OffscreenRenderer(width, height)
+    except Exception as error:  # EGL/OSMesa errors, missing libGL
+        raise PictureError(f"offscreen OpenGL does not work here (PYOPENGL_PLATFORM={platform}): "
+                           f"{type(error).__name__}: {error}. {GL_HELP}") from error
+    try:
+        colour, _depth = renderer.render(scene)
+    finally:
+        renderer.delete()
+    return np.ascontiguousarray(colour[..., :3])
+
+
+def frame_picture(image: np.ndarray, scores: np.ndarray, title: str, out: Path,
+                  config: PictureConfig = PictureConfig()) -> Path:
+    """Write ``image`` with a title and a score colour bar as a PNG of ``figure_size_px``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    _, lo, hi = score_colours(np.asarray(scores), config.colormap)
+    width, height = config.figure_size_px
+    figure = plt.figure(figsize=(width / config.figure_dpi, height / config.figure_dpi), dpi=config.figure_dpi)
+    image_axes = figure.add_axes((0.01, 0.02, 0.86, 0.9))
+    image_axes.imshow(image)
+    image_axes.set_axis_off()
+    bar_axes = figure.add_axes((0.89, 0.15, 0.025, 0.65))
+    mappable = ScalarMappable(norm=Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1e-9),
+                              cmap=config.colormap)
+    figure.colorbar(mappable, cax=bar_axes, label="combined score Q")
+    figure.suptitle(title, fontsize=9)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=config.figure_dpi)
+    plt.close(figure)
+    return out
+
+
+def pair_drawings(top_pairs: list[dict], min_uses: int) -> list[PairDrawing]:
+    """PairDrawings from rows of ``object_top_pairs.sql`` (best first)."""
+    drawings = []
+    for row in top_pairs:
+        poses = np.array([row["pose_a"], row["pose_b"]], dtype=np.float64).reshape(2, 4, 4)
+        uses = np.array([row["uses_a"], row["uses_b"]])
+        slots = np.array([row["use_index_a"], row["use_index_b"]])
+        drawings.append(PairDrawing(poses=poses, score=float(row["score"]),
+                                    sphere_index=np.where(uses >= min_uses, slots, -1)))
+    return drawings
+
+
+def write_object_picture(root: Path, object_id: str, out: Path, config: PictureConfig = PictureConfig(),
+                         gripper_name: str | None = None) -> Path:
+    """Draw object ``object_id`` of the warehouse at ``root`` with its ``top_k`` best pairs.
+
+    Raises PictureError for an unknown object, one without a mesh or pairs, or no offscreen GL.
+    """
+    from da2_tasks.gripper import load_gripper
+    from da2_tasks.ingest import load_normalised
+    from da2_tasks.stats import connect, rows
+
+    root = Path(root)
+    con = connect(root)
+    found = con.execute(
+        "select source_name, category, mesh_path from objects where object_id = ?", [object_id]).fetchall()
+    if not found:
+        raise PictureError(f"no object {object_id!r} in {root}")
+    name, category, mesh_path = found[0]
+    if mesh_path is None or not (root / mesh_path).is_file():
+        raise PictureError(f"object {object_id} has no normalised mesh in the warehouse ({mesh_path})")
+    top = rows(con, "object_top_pairs", object_id=object_id, k=config.top_k)
+    if not top:
+        raise PictureError(f"object {object_id} ({name}) has no kept pairs to draw")
+    if gripper_name is None:
+        gripper_name = _run_gripper(con)
+    mesh = load_normalised(root / mesh_path)
+    drawings = pair_drawings(top, config.min_uses_for_spheres)
+    image = render_pairs(mesh, drawings, load_gripper(gripper_name), config)
+    reused = sum(1 for row in top for uses in (row["uses_a"], row["uses_b"]) if uses >= config.min_uses_for_spheres)
+    title = (f"{name} ({category}, {object_id}): its {len(top)} best pairs by score; "
+             f"{reused} arms on grasps reused by ≥ {config.min_uses_for_spheres} pairs carry one sphere per pair")
+    return frame_picture(image, np.array([p.score for p in drawings]), title, out, config)
+
+
+def _run_gripper(con) -> str:
+    """The gripper of the latest run (sampling.gripper), or the default one."""
+    import json
+
+    latest = con.sql("select config_json from runs order by finished_at desc limit 1").fetchall()
+    if latest:
+        name = json.loads(latest[0][0]).get("sampling", {}).get("gripper")
+        if name:
+            return name
+    return "robotiq_2f85"

@@ -1,0 +1,292 @@
+"""``da2 stats``, ``da2 show object``, ``da2 export``, ``da2 import`` and ``da2 card``.
+
+    da2 stats [--warehouse DIR] [--out DIR] [--no-sweep] [--no-picture]
+    da2 stats gamma-sweep [--warehouse DIR] [--gammas 0.2 0.3 0.4] [--sweep-limit N] [--preset ...]
+    da2 show object OBJECT_ID [--out object.png] [--top-k K] [--style sticks|boxes]
+    da2 export --format da2-h5|acronym-h5 DIR [--warehouse DIR]
+    da2 import --format da2-h5 DIR [--meshes ROOT] [--warehouse DIR]
+    da2 card [--warehouse DIR] [--out DIR]
+
+``stats`` writes the figures (the paper's Fig. 3a/3b, measure distributions, class balance, per
+category, a Fig. 1-style picture), ``report.md`` / ``report.html``, ``DATASET_CARD.md`` and
+``manifest.json`` into ``<warehouse>/reports/``; every number comes from
+``warehouse/queries/*.sql``. ``stats gamma-sweep`` samples the first ``--sweep-limit`` objects
+once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``) and
+compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
+``--no-sweep`` (the sweep reuses the warehouse's latest run configuration, so a ``tiny`` warehouse
+gets a ``tiny`` sweep).
+
+``show`` is shared with ``flows/cli_scenes.py`` (``show scene``): whichever module registers
+first creates the ``show`` parser and its sub-commands; the other adds to it (``show_commands``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+STATS_MODES = ("report", "gamma-sweep")
+
+
+def show_commands(subparsers, formatter_class):
+    """The sub-commands action of the shared ``show`` parser, created if no module made it yet."""
+    parser = subparsers.choices.get("show")
+    if parser is None:
+        parser = subparsers.add_parser("show", help="draw warehouse contents as pictures",
+                                       formatter_class=formatter_class)
+    for action in parser._actions:  # argparse keeps a parser's sub-commands as one action
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    return parser.add_subparsers(dest="what", required=True)
+
+
+def register(subparsers, formatter_class) -> None:
+    from da2_tasks.interop import FORMATS
+    from da2_tasks.stats import StatsConfig
+    from flows.cli import _warehouse_arg
+
+    defaults = StatsConfig()
+    p = subparsers.add_parser(
+        "stats", formatter_class=formatter_class,
+        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) from committed SQL")
+    p.add_argument("mode", nargs="?", default="report", choices=STATS_MODES,
+                   help="report: figures + report + card + manifest; gamma-sweep: sample the first "
+                        "objects once per γ into <warehouse>/sweeps/ and compare them (Fig. 3a)")
+    _warehouse_arg(p)
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)")
+    p.add_argument("--no-sweep", action="store_true",
+                   help="report without running the γ-sweep (by default it runs first; cached per object, "
+                        "a re-run costs seconds)")
+    p.add_argument("--no-picture", action="store_true", help="skip the Fig. 1-style picture (needs offscreen GL)")
+    p.add_argument("--gammas", type=float, nargs="+", default=list(defaults.sweep_gammas),
+                   help="cone γ = tan(α/2) values of the sweep")
+    p.add_argument("--sweep-limit", type=int, default=defaults.sweep_limit,
+                   help="objects (the first N sources) sampled per γ")
+    p.add_argument("--meshes", type=Path, default=None,
+                   help="meshes folder for the sweep (default: the warehouse's latest run's, or the embedded set)")
+    p.add_argument("--preset", default=None, choices=["tiny", "default", "paper"],
+                   help="configuration of the sweep runs (default: the warehouse's latest run's)")
+    p.add_argument("--config", type=Path, default=None, help="TOML/JSON file overriding config fields of the sweep")
+    p.add_argument("--seed", type=int, default=None, help="global seed of the sweep (default: the configuration's)")
+    p.add_argument("--workers", type=int, default=2, help="concurrent tasks of the sweep (threads)")
+    p.set_defaults(func=cmd_stats)
+
+    what = show_commands(subparsers, formatter_class)
+    s = what.add_parser("object", formatter_class=formatter_class,
+                        help="an object with its best pairs as grippers coloured by score (the paper's Fig. 1)")
+    s.add_argument("object_id", help="objects.object_id, e.g. from `da2 sql \"select object_id, source_name from objects\"`")
+    s.add_argument("--out", type=Path, default=Path("object.png"), help="PNG file to write")
+    s.add_argument("--top-k", type=int, default=defaults.picture_top_k, help="best pairs (by score) drawn")
+    s.add_argument("--style", default="sticks", choices=["sticks", "boxes"],
+                   help="grippers as the authors' stick figure, or as our collision boxes")
+    _warehouse_arg(s)
+    s.set_defaults(func=cmd_show_object)
+
+    p = subparsers.add_parser("export", formatter_class=formatter_class,
+                              help="write h5 files: the DA² authors' per-object layout, or ACRONYM's")
+    p.add_argument("--format", required=True, choices=FORMATS, dest="fmt",
+                   help="da2-h5: pairs in the authors' layout; acronym-h5: single grasps, ACRONYM's layout")
+    p.add_argument("dir", type=Path, help="folder to write (one .h5 per object, meshes/ beside them)")
+    _warehouse_arg(p)
+    p.set_defaults(func=cmd_export)
+
+    p = subparsers.add_parser("import", formatter_class=formatter_class,
+                              help="load h5 files of the DA² authors' layout into the warehouse")
+    p.add_argument("--format", required=True, choices=["da2-h5"], dest="fmt", help="layout of the files")
+    p.add_argument("dir", type=Path, help="folder of .h5 files (searched recursively)")
+    p.add_argument("--meshes", type=Path, default=None,
+                   help="root the files' object/file is relative to (default: DIR)")
+    _warehouse_arg(p)
+    p.set_defaults(func=cmd_import)
+
+    p = subparsers.add_parser("card", formatter_class=formatter_class,
+                              help="write the dataset card and manifest (counts, config, seeds, sources, shard hashes)")
+    _warehouse_arg(p)
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)")
+    p.set_defaults(func=cmd_card)
+
+
+def _require_warehouse(path: Path) -> bool:
+    if not (path / "tables").is_dir():
+        print(f"da2: error: no warehouse at {path} (run `da2 dataset` first)", file=sys.stderr)
+        return False
+    return True
+
+
+def _stats_config(args):
+    from da2_tasks.stats import StatsConfig
+
+    return dataclasses.replace(StatsConfig(), sweep_gammas=tuple(args.gammas), sweep_limit=args.sweep_limit)
+
+
+def cmd_stats(args) -> int:
+    if not _require_warehouse(args.warehouse):
+        return 2
+    sweep_code = 0
+    if args.mode == "gamma-sweep" or not args.no_sweep:
+        sweep_code = run_gamma_sweep(args)
+        if args.mode == "gamma-sweep":
+            return sweep_code
+    from da2_tasks import stats
+
+    config = _stats_config(args)
+    started = time.perf_counter()
+    files = stats.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
+    card, manifest = stats.write_card(args.warehouse, args.out, config)
+    print(f"da2 stats: wrote {files.report_md} and {files.report_html}, {len(files.figures)} figures"
+          + (f", {files.picture.name}" if files.picture else "") + f", {card.name}, {manifest.name} "
+          f"in {time.perf_counter() - started:.1f} s")
+    if files.picture_error:
+        print(f"  picture skipped: {files.picture_error}")
+    return sweep_code
+
+
+def _sweep_base_config(args):
+    """The configuration each γ run starts from: flags if given, else the warehouse's latest run."""
+    import json
+
+    from da2_tasks.config import RunConfig, load_config, load_config_dict
+    from da2_tasks.stats import connect, rows
+
+    if args.preset is not None or args.config is not None:
+        return load_config(args.preset or "default", args.config, seed=args.seed), args.preset or "default"
+    runs = rows(connect(args.warehouse), "runs_summary")
+    if runs:
+        data, dropped = known_fields(json.loads(runs[0]["config_json"]), RunConfig)
+        if dropped:
+            print(f"  the latest run's configuration has fields this code lacks, ignored: {', '.join(dropped)}")
+        return load_config_dict(data), runs[0]["preset"]
+    return load_config("default", None, seed=args.seed), "default"
+
+
+def known_fields(data: dict, cls, prefix: str = "") -> tuple[dict, list[str]]:
+    """``data`` (a ``RunConfig.to_dict()`` of some code version) restricted to the fields of the
+    dataclass ``cls`` now; returns it and the dotted names of the fields dropped."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kept, dropped = {}, []
+    for key, value in data.items():
+        if key not in fields:
+            dropped.append(prefix + key)
+            continue
+        default = getattr(cls(), key) if dataclasses.is_dataclass(cls) else None
+        if dataclasses.is_dataclass(default) and isinstance(value, dict):
+            value, more = known_fields(value, type(default), f"{prefix}{key}.")
+            dropped += more
+        kept[key] = value
+    return kept, dropped
+
+
+def _reset_if_other_config(target: Path, config_hash: str) -> None:
+    """Delete a sweep warehouse built with another configuration (its shards would mix with the
+    new run's: shards are per object, and another limit or seed leaves other objects behind)."""
+    import shutil
+
+    from da2_tasks.stats import connect, rows
+
+    if not (target / "tables").is_dir():
+        return
+    runs = rows(connect(target), "runs_summary")
+    if runs and runs[0]["config_hash"] != config_hash:
+        print(f"  {target}: built with config {runs[0]['config_hash']}, now {config_hash}: rebuilding")
+        shutil.rmtree(target)
+
+
+def run_gamma_sweep(args) -> int:
+    """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's table."""
+    from prefect.task_runners import ThreadPoolTaskRunner
+
+    from da2_tasks import stats
+    from flows.cli import _summary_line
+    from flows.dataset import run_dataset
+
+    if args.sweep_limit < 1:
+        print("da2 stats: error: --sweep-limit must be >= 1", file=sys.stderr)
+        return 2
+    base, preset = _sweep_base_config(args)
+    if args.seed is not None:
+        base = dataclasses.replace(base, seed=args.seed)
+    meshes = args.meshes
+    if meshes is None:
+        runs = stats.rows(stats.connect(args.warehouse), "runs_summary")
+        if runs and runs[0]["meshes"] != "builtin":
+            meshes = Path(runs[0]["meshes"])
+    failed = 0
+    started = time.perf_counter()
+    for gamma in args.gammas:
+        config = dataclasses.replace(base, limit=args.sweep_limit,
+                                     sampling=dataclasses.replace(base.sampling, cone_tan=gamma))
+        target = stats.sweep_warehouse(args.warehouse, gamma)
+        _reset_if_other_config(target, config.config_hash)
+        summary = run_dataset(target, config, meshes, preset, ThreadPoolTaskRunner(max_workers=args.workers),
+                              stages=("ingest", "sample", "label"))
+        failed += summary["n_failed"]
+        print(f"  γ = {gamma:g}: {_summary_line(summary)} -> {target}")
+        for line in summary["failures"]:
+            print(f"    FAILED {line}")
+    config = _stats_config(args)
+    curves = stats.sweep_curves(args.warehouse, config.bins_q_for)
+    out = (args.out or args.warehouse / stats.REPORT_DIR) / "fig3a_gamma_sweep.png"
+    stats.figure_pairs_by_q_for(curves, out, config, from_sweep=True)
+    print(f"{'curve':<24} {'objects':>7} {'pairs':>7} {'mean Q_for':>10} {'median Q_for':>12}")
+    for curve in curves:  # q_for_by_gamma.sql of each sweep warehouse
+        row = curve.summary
+        print(f"{stats._gamma_label(curve.cone_tan):<24} {row['n_objects']:>7} {row['n_pairs']:>7} "
+              f"{row['mean_q_for']:>10.4f} {row['median_q_for']:>12.4f}")
+    print(f"da2 stats gamma-sweep: {len(args.gammas)} runs in {time.perf_counter() - started:.1f} s -> {out}")
+    return 1 if failed else 0
+
+
+def cmd_show_object(args) -> int:
+    from da2_tasks import pictures
+
+    if not _require_warehouse(args.warehouse):
+        return 2
+    config = dataclasses.replace(pictures.PictureConfig(), top_k=args.top_k, gripper_style=args.style)
+    try:
+        out = pictures.write_object_picture(args.warehouse, args.object_id, args.out, config)
+    except pictures.PictureError as error:
+        print(f"da2 show: error: {error}", file=sys.stderr)
+        return 2
+    print(f"da2 show: wrote {out}")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from da2_tasks import interop
+
+    if not _require_warehouse(args.warehouse):
+        return 2
+    summary = interop.export_warehouse(args.warehouse, args.dir, args.fmt)
+    for line in summary.skipped:
+        print(f"  skipped {line}")
+    what = "pairs" if args.fmt == interop.DA2_FORMAT else "single grasps"
+    print(f"da2 export: {summary.n_objects} objects, {summary.n_rows:,} {what} -> {args.dir} ({args.fmt})")
+    return 0
+
+
+def cmd_import(args) -> int:
+    from da2_tasks import interop
+
+    try:
+        summary = interop.import_da2_folder(args.warehouse, args.dir, args.meshes)
+    except interop.InteropError as error:
+        print(f"da2 import: error: {error}", file=sys.stderr)
+        return 2
+    for name in summary.without_mesh:
+        print(f"  {name}: mesh not found; poses kept in the file's frame, normals from the closing axis")
+    print(f"da2 import: {summary.n_files} files: {summary.n_objects} objects, {summary.n_grasps:,} grasps, "
+          f"{summary.n_pairs:,} pairs -> {args.warehouse}")
+    return 0
+
+
+def cmd_card(args) -> int:
+    from da2_tasks import stats
+
+    if not _require_warehouse(args.warehouse):
+        return 2
+    card, manifest = stats.write_card(args.warehouse, args.out)
+    print(f"da2 card: wrote {card} and {manifest}")
+    return 0
