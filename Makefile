@@ -43,4 +43,4 @@ ui: setup
 	$(BIN)/prefect server start --host 127.0.0.1
 
 clean-warehouse:
-	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/da2.duckdb warehouse/reports
+	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/da2.duckdb

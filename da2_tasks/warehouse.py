@@ -4,6 +4,7 @@ Layout under a warehouse root::
 
     tables/<table>/shard=<key>/data.parquet   one shard per (table, object|scene|run)
     meshes/<object_id>.ply                    normalised meshes (object frame), written once
+    clouds/<scene_id>.npz                     each scene's object points (float32, world frame)
     sources/builtin/                          the embedded procedural set, as mesh files
     cache/                                    Prefect task results (the cache records)
     da2.duckdb                                the same views, for the DuckDB CLI

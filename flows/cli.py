@@ -182,7 +182,7 @@ def cmd_info(args) -> int:
     print(f"warehouse {args.warehouse.resolve()}")
     for table in SCHEMAS:
         n = con.sql(f"select count(*) from {table}").fetchall()[0][0]  # table names are ours
-        print(f"  {table:<12} {n:>9} rows  {TABLE_DOCS[table]}")
+        print(f"  {table:<18} {n:>9} rows  {TABLE_DOCS[table]}")
     row = con.sql(
         "select count(*) filter (where status = 'ok'), count(*) filter (where status = 'rejected'),"
         " count(distinct category) from objects").fetchall()[0]

@@ -94,11 +94,13 @@ def materialise_builtin(root: Path, per_category: int, seed: int) -> Path:
     return folder
 
 
-def _state_name(future) -> str:
-    return future.state.name
+def _progress(logger, line: str) -> None:
+    """A progress line on the console (the CLI's) and in the run's log (the UI's)."""
+    print(line, flush=True)
+    logger.info("%s", line.strip())
 
 
-@flow(name="dataset", log_prints=True)
+@flow(name="dataset")
 def dataset_flow(
     warehouse: str,
     config: dict,
@@ -191,9 +193,10 @@ def dataset_flow(
             result = account(future, f"label {obj['name']} ({obj['object_id']})")
             if result is not None:
                 summary.n_pairs += result["n_pairs"]
-                print(f"  {obj['name']:<24} {result['n_grasps']:>5} grasps {result['n_pairs']:>5} pairs"
-                      + (f"  ({result['pair_reason'] or result['grasp_reason']})"
-                         if result["n_pairs"] == 0 else ""))
+                _progress(logger, f"  {obj['name']:<24} {result['n_grasps']:>5} grasps "
+                          f"{result['n_pairs']:>5} pairs"
+                          + (f"  ({result['pair_reason'] or result['grasp_reason']})"
+                             if result["n_pairs"] == 0 else ""))
                 if render_ok and result["n_pairs"] > 0:
                     for index in range(run_config.scenes.scenes_per_object):
                         render_futures[render_task.submit(result, index, warehouse, run_config)] = (obj, index)
@@ -206,9 +209,9 @@ def dataset_flow(
                 summary.n_scenes += 1
                 summary.n_visible += result["n_visible"]
                 summary.n_usable += result["n_usable"]
-                print(f"  {obj['name']:<24} scene {index}: {result['n_points']:>7} points, "
-                      f"{result['n_visible']:>4}/{result['n_pairs']} pairs visible, "
-                      f"{result['n_usable']} usable")
+                _progress(logger, f"  {obj['name']:<24} scene {index}: {result['n_points']:>7} points, "
+                          f"{result['n_visible']:>4}/{result['n_pairs']} pairs visible, "
+                          f"{result['n_usable']} usable")
             else:
                 summary.n_scenes_skipped += 1
                 summary.rejected.append(f"scene {result['scene_id']}: {result['reason']}")

@@ -48,7 +48,7 @@ def render_cache_key(context, parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
     return _key(
         "render", scenes.KERNEL_VERSION, render.KERNEL_VERSION, crops.KERNEL_VERSION,
-        sampling.KERNEL_VERSION, getattr(pairing, "KERNEL_VERSION", "pairing-0"),
+        sampling.KERNEL_VERSION, pairing.KERNEL_VERSION,
         obj["object_id"], str(parameters["scene_index"]), scene_stage_hash(config),
         _warehouse_part(parameters),
     )
