@@ -74,7 +74,9 @@ class ScoreConfig:
     alpha: float = 0.4  # weight of Q_for = 1 − ω
     beta: float = 0.5  # weight of Q_dex = σ_m / max σ_m
     gamma_w: float = 0.1  # weight of Q_tor = cos θ_G
-    thresholds: str = "balanced"  # "balanced" (terciles of Q) or "paper" = (0.85, 0.92)
+    thresholds: str = "balanced"  # "balanced" (terciles of Q) or "paper" (the two below)
+    paper_threshold_medium: float = 0.85  # paper §IV-C: Q ≥ this is medium ...
+    paper_threshold_good: float = 0.92  # ... and Q ≥ this good (tuned to the authors' formulas)
 
 
 @dataclass(frozen=True)

@@ -61,8 +61,6 @@ class StatsConfig:
     bins_measures: int = 30  # measure histograms: equal bins between each measure's min and max
     sweep_gammas: tuple[float, ...] = (0.2, 0.3, 0.4)  # paper §IV-A: the cone γ Fig. 3a compares
     sweep_limit: int = 6  # objects (the first N sources) sampled with each γ in the sweep
-    paper_thresholds: tuple[float, float] = (0.85, 0.92)  # paper §IV-C class thresholds; the
-    #   same pair as the 'paper' preset of warehouse/views_scores.sql
     figure_size_px: tuple[int, int] = (960, 540)  # every statistics figure, width × height [px]
     figure_dpi: int = 120  # matplotlib dots per inch (text size; the pixel size stays fixed)
     picture_top_k: int = 30  # pairs drawn in the report's Fig. 1-style object picture
@@ -210,6 +208,12 @@ def sweep_curves(root: Path, bins: int) -> list[SweepCurve]:
     return sorted(curves, key=lambda c: c.cone_tan)
 
 
+def paper_thresholds(con) -> tuple[float, float]:
+    """The 'paper' preset's thresholds in force (ScoreConfig of the latest run, via SQL)."""
+    medium, good = con.sql("select paper_medium, paper_good from score_settings").fetchall()[0]
+    return float(medium), float(good)
+
+
 def collect(root: Path, config: StatsConfig = StatsConfig()) -> Statistics:
     """Run every statistics query over the warehouse at ``root`` (and its γ-sweep, if any)."""
     con = connect(root)
@@ -217,7 +221,7 @@ def collect(root: Path, config: StatsConfig = StatsConfig()) -> Statistics:
     from_sweep = bool(curves)
     if not curves:
         curves = q_for_curves(con, config.bins_q_for, ".")
-    medium, good = config.paper_thresholds
+    medium, good = paper_thresholds(con)
     runs = rows(con, "runs_summary")
     stats = Statistics(
         table1=rows(con, "table1_dataset_row")[0],
@@ -734,7 +738,7 @@ def build_manifest(root: Path, config: StatsConfig = StatsConfig()) -> dict:
     from da2_tasks import __version__
 
     con = connect(root)
-    medium, good = config.paper_thresholds
+    medium, good = paper_thresholds(con)
     runs = rows(con, "runs_summary")
     balance = rows(con, "class_balance", paper_medium=medium, paper_good=good)
     presets = {}

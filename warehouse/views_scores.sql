@@ -1,8 +1,9 @@
 -- Normalised measures, combined score and classes (SPEC §5, paper §IV-C).
 -- In SQL because Q_dex needs a dataset-wide maximum. Loaded after views.sql.
 
--- The score settings of the latest run (its RunConfig.score), or the defaults on an empty
--- warehouse: alpha, beta, gamma_w weight Q_for, Q_dex, Q_tor; thresholds is the class preset.
+-- The score settings of the latest run (its RunConfig.score), or ScoreConfig's defaults on an
+-- empty warehouse: alpha, beta, gamma_w weight Q_for, Q_dex, Q_tor; thresholds is the class
+-- preset; paper_medium, paper_good are the 'paper' preset's thresholds.
 CREATE OR REPLACE VIEW score_settings AS
 WITH latest AS (
     SELECT config_json FROM runs ORDER BY finished_at DESC LIMIT 1
@@ -11,7 +12,9 @@ SELECT
     coalesce((SELECT json_extract(config_json, '$.score.alpha')::DOUBLE FROM latest), 0.4) AS alpha,
     coalesce((SELECT json_extract(config_json, '$.score.beta')::DOUBLE FROM latest), 0.5) AS beta,
     coalesce((SELECT json_extract(config_json, '$.score.gamma_w')::DOUBLE FROM latest), 0.1) AS gamma_w,
-    coalesce((SELECT json_extract_string(config_json, '$.score.thresholds') FROM latest), 'balanced') AS thresholds;
+    coalesce((SELECT json_extract_string(config_json, '$.score.thresholds') FROM latest), 'balanced') AS thresholds,
+    coalesce((SELECT json_extract(config_json, '$.score.paper_threshold_medium')::DOUBLE FROM latest), 0.85) AS paper_medium,
+    coalesce((SELECT json_extract(config_json, '$.score.paper_threshold_good')::DOUBLE FROM latest), 0.92) AS paper_good;
 
 -- The objects whose pairs define the normalisation and the balanced thresholds: the training
 -- split once splits exist; until then every 'ok' object.
@@ -37,16 +40,16 @@ combined AS (
     FROM scored CROSS JOIN settings s
 ),
 -- Balanced thresholds: the terciles of Q over the reference pairs (the paper chose its
--- thresholds "to balance the number of grasps in each bin"); paper thresholds: (0.85, 0.92).
+-- thresholds "to balance the number of grasps in each bin"); paper: (paper_medium, paper_good).
 reference_scores AS (
     SELECT c.score FROM combined c SEMI JOIN score_reference_objects r USING (object_id)
 ),
 thresholds AS (
     SELECT
         s.thresholds AS threshold_preset,
-        CASE WHEN s.thresholds = 'paper' THEN 0.85
+        CASE WHEN s.thresholds = 'paper' THEN s.paper_medium
              ELSE (SELECT quantile_cont(score, 1.0 / 3) FROM reference_scores) END AS threshold_medium,
-        CASE WHEN s.thresholds = 'paper' THEN 0.92
+        CASE WHEN s.thresholds = 'paper' THEN s.paper_good
              ELSE (SELECT quantile_cont(score, 2.0 / 3) FROM reference_scores) END AS threshold_good
     FROM settings s
 )
