@@ -26,69 +26,18 @@ import trimesh
 
 from da2_tasks import measures
 from da2_tasks.config import PairConfig, SamplingConfig
-from da2_tasks.gripper import approach_directions, load_gripper, tcp_poses
+from da2_tasks.gripper import load_gripper
+from da2_tasks.sampling import sample_grasps
 from da2_tasks.pairing import GraspSet, label_pairs
 
 
-def ring_grasps(
-    rng: np.random.Generator, n: int, cone_tan: float = 0.4, max_width: float = 0.085
-) -> GraspSet:
-    """Antipodal grasps on a hoop (torus 0.66 m across, tube Ø 6 cm) by ray casting."""
-    mesh = trimesh.creation.torus(
-        major_radius=0.3, minor_radius=0.03, major_sections=64, minor_sections=24
-    )
-    cos_cone = 1.0 / np.sqrt(1.0 + cone_tan**2)
-    found, total = [], 0
-    while total < n:
-        k = 4 * n
-        face = rng.choice(len(mesh.faces), size=k, p=mesh.area_faces / mesh.area)
-        bary = rng.random((k, 2))
-        bary = np.where(bary.sum(1, keepdims=True) > 1.0, 1.0 - bary, bary)
-        corner = mesh.triangles[face]
-        contact1 = (
-            corner[:, 0]
-            + bary[:, :1] * (corner[:, 1] - corner[:, 0])
-            + bary[:, 1:] * (corner[:, 2] - corner[:, 0])
-        )
-        normal1 = mesh.face_normals[face]
-        cos_t = rng.uniform(cos_cone, 1.0, k)
-        phi = rng.uniform(0.0, 2.0 * np.pi, k)
-        axis = -normal1
-        helper = np.where(np.abs(axis[:, 2:]) < 0.9, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
-        u = np.cross(axis, helper)
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        v = np.cross(axis, u)
-        sin_t = np.sqrt(1.0 - cos_t**2)[:, None]
-        direction = cos_t[:, None] * axis + sin_t * (
-            np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
-        )
-        hits, ray, triangle = mesh.ray.intersects_location(
-            contact1 + 1e-4 * direction, direction, multiple_hits=False
-        )
-        contact1, normal1, contact2, normal2 = (
-            contact1[ray],
-            normal1[ray],
-            hits,
-            mesh.face_normals[triangle],
-        )
-        chord = contact1 - contact2
-        width = np.linalg.norm(chord, axis=1)
-        keep = (width > 1e-3) & (width <= max_width)
-        keep &= np.einsum("ni,ni->n", -normal1, -chord) >= cos_cone * width
-        keep &= np.einsum("ni,ni->n", -normal2, chord) >= cos_cone * width
-        closing = chord[keep] / width[keep, None]
-        approach = approach_directions(closing, 1, rng.uniform(0, 2 * np.pi, len(closing)))[:, 0]
-        found.append(
-            (
-                tcp_poses(contact1[keep], contact2[keep], approach),
-                contact1[keep],
-                contact2[keep],
-                normal1[keep],
-                normal2[keep],
-            )
-        )
-        total += len(closing)
-    return GraspSet(*(np.concatenate(column)[:n] for column in zip(*found)))
+def ring_grasps(rng: np.random.Generator, n: int, cone_tan: float = 0.4) -> GraspSet:
+    """n collision-free grasps on a hoop (torus 0.66 m across, tube Ø 6 cm), by the real sampler."""
+    hoop = trimesh.creation.torus(major_radius=0.3, minor_radius=0.03, major_sections=64, minor_sections=24)
+    config = SamplingConfig(target_grasps=n, cone_tan=cone_tan)
+    grasps = sample_grasps(hoop, config, load_gripper(), rng, mesh_key="hoop")
+    assert len(grasps) == n, grasps.stats
+    return GraspSet(grasps.poses, grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2)
 
 
 def skew(p: np.ndarray) -> np.ndarray:
