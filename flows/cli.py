@@ -74,6 +74,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def show_commands(subparsers, formatter_class):
+    """The sub-commands of the shared ``show`` parser (created by whichever module asks first)."""
+    parser = subparsers.choices.get("show")
+    if parser is None:
+        parser = subparsers.add_parser("show", help="draw warehouse contents as pictures",
+                                       formatter_class=formatter_class)
+    for action in parser._actions:  # argparse keeps a parser's sub-commands as one action
+        if isinstance(action, argparse._SubParsersAction):
+            return action
+    return parser.add_subparsers(dest="what", required=True)
+
+
 def _load_config(args):
     from da2_tasks.config import load_config
 

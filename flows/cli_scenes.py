@@ -19,7 +19,7 @@ from pathlib import Path
 
 
 def register(subparsers, formatter_class) -> None:
-    from flows.cli import _add_config_args, _warehouse_arg
+    from flows.cli import _add_config_args, _warehouse_arg, show_commands
 
     p = subparsers.add_parser("render", help="render scenes (cached per scene); runs earlier stages as needed",
                               formatter_class=formatter_class)
@@ -32,9 +32,7 @@ def register(subparsers, formatter_class) -> None:
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks (threads)")
     p.set_defaults(func=cmd_render)
 
-    p = subparsers.add_parser("show", help="draw warehouse contents as pictures",
-                              formatter_class=formatter_class)
-    what = p.add_subparsers(dest="what", required=True)
+    what = show_commands(subparsers, formatter_class)
     s = what.add_parser("scene", help="a scene's cloud with its best and worst usable pair",
                         formatter_class=formatter_class)
     s.add_argument("scene_id", help="scenes.scene_id, e.g. from `da2 sql \"select scene_id from scenes\"`")

@@ -17,12 +17,11 @@ compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the
 gets a ``tiny`` sweep).
 
 ``show`` is shared with ``flows/cli_scenes.py`` (``show scene``): whichever module registers
-first creates the ``show`` parser and its sub-commands; the other adds to it (``show_commands``).
+first creates the ``show`` parser and its sub-commands; the other adds to it (``flows.cli.show_commands``).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -31,22 +30,10 @@ from pathlib import Path
 STATS_MODES = ("report", "gamma-sweep")
 
 
-def show_commands(subparsers, formatter_class):
-    """The sub-commands action of the shared ``show`` parser, created if no module made it yet."""
-    parser = subparsers.choices.get("show")
-    if parser is None:
-        parser = subparsers.add_parser("show", help="draw warehouse contents as pictures",
-                                       formatter_class=formatter_class)
-    for action in parser._actions:  # argparse keeps a parser's sub-commands as one action
-        if isinstance(action, argparse._SubParsersAction):
-            return action
-    return parser.add_subparsers(dest="what", required=True)
-
-
 def register(subparsers, formatter_class) -> None:
     from da2_tasks.interop import FORMATS
     from da2_tasks.stats import StatsConfig
-    from flows.cli import _warehouse_arg
+    from flows.cli import _warehouse_arg, show_commands
 
     defaults = StatsConfig()
     p = subparsers.add_parser(
