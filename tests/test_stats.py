@@ -446,7 +446,7 @@ def test_show_is_shared_whichever_module_registers_first():
     import argparse
 
     from flows import cli
-    from flows.cli_stats import show_commands
+    from flows.cli import show_commands
 
     parser = cli.build_parser()
     assert parser.parse_args(["show", "object", "abc"]).object_id == "abc"
@@ -457,4 +457,11 @@ def test_show_is_shared_whichever_module_registers_first():
 
     cli_stats.register(sub, argparse.HelpFormatter)
     show_commands(sub, argparse.HelpFormatter).add_parser("scene")
+    assert set(show_commands(sub, argparse.HelpFormatter).choices) == {"object", "scene"}
+    # And the real modules in the reverse order.
+    sub = argparse.ArgumentParser().add_subparsers(dest="command")
+    from flows import cli_scenes
+
+    cli_stats.register(sub, argparse.HelpFormatter)
+    cli_scenes.register(sub, argparse.HelpFormatter)
     assert set(show_commands(sub, argparse.HelpFormatter).choices) == {"object", "scene"}
