@@ -125,6 +125,12 @@ def test_flow_rejects_bad_meshes_caches_and_reruns_only_what_changed(
     assert states.count("Completed") == len(executed)
     assert sum(1 for name in executed if name.startswith("ingest")) == 1
 
+    # A cache record cut short (kill -9 while Prefect wrote it) is a miss, not a failure.
+    record = max((warehouse / "cache").iterdir(), key=lambda p: p.stat().st_mtime_ns)
+    record.write_bytes(record.read_bytes()[:40])
+    fourth = run_dataset(warehouse, CONFIG, mixed_folder, preset="tiny")
+    assert fourth["n_failed"] == 0 and fourth["n_executed"] == 1, fourth["task_states"]
+
 
 def test_same_seed_gives_identical_tables(prefect_harness, tmp_path):
     from flows.dataset import run_dataset
