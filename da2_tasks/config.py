@@ -138,12 +138,24 @@ class RunConfig:
         A task's cache key uses the stages it depends on, so that changing a scene
         parameter does not invalidate the (expensive) grasp sampling.
         """
-        blob = {"seed": self.seed, **{s: dataclasses.asdict(getattr(self, s)) for s in stages}}
+        blob = {"seed": self.seed, **{s: _result_fields(s, getattr(self, s)) for s in stages}}
         return _hash_json(blob)
 
     @property
     def config_hash(self) -> str:
         return _hash_json(self.to_dict())
+
+
+# Fields that change how a stage runs but never what it produces: left out of cache keys, so
+# running with other settings reuses the cache.
+EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {"pairs": frozenset({"threads"})}
+
+
+def _result_fields(stage: str, section: Any) -> dict[str, Any]:
+    fields = dataclasses.asdict(section)
+    for name in EXECUTION_ONLY_FIELDS.get(stage, ()):
+        fields.pop(name, None)
+    return fields
 
 
 def _hash_json(blob: Any) -> str:
