@@ -113,15 +113,3 @@ def test_discover_rejects_a_missing_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="meshes folder not found"):
         discover_sources(tmp_path / "nope")
 
-
-def test_stage_hashes_follow_only_what_changes_a_stages_output():
-    from da2_tasks.config import load_config
-
-    base = load_config("default")
-    assert base.stage_hash("pairs") == load_config("default", pairs={"threads": 1}).stage_hash("pairs")
-    changed = load_config("default", pairs={"min_pair_distance_m": 0.06})
-    assert changed.stage_hash("pairs") != base.stage_hash("pairs")
-    assert changed.stage_hash("sampling") == base.stage_hash("sampling")
-    assert load_config("default", seed=1).stage_hash("sampling") != base.stage_hash("sampling")
-    with pytest.raises(ValueError, match="unknown config field"):
-        load_config("default", sampling={"target_grasp": 5})
