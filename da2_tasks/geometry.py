@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+KERNEL_VERSION = "geometry-1"  # bump when box overlap or gripper collisions change their answers
+
 from da2_tasks.gripper import Gripper
 
 PARALLEL_EPS = 1e-9  # added to |R_ij|: keeps near-parallel edge axes (a×b ≈ 0) from separating

@@ -28,6 +28,7 @@ from schemas import SCHEMAS
 
 SQL_DIR = Path(__file__).resolve().parent.parent / "warehouse"
 EMPTY_SHARD = "_empty"
+FINGERPRINT_KEY = b"da2.fingerprint"  # Parquet metadata: the cache key of the task that wrote it
 
 
 class SchemaError(ValueError):
@@ -70,12 +71,29 @@ class Warehouse:
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         return self
 
-    def write(self, table: str, key: str, rows: pa.Table | dict) -> Path:
-        """Validate ``rows`` against the table's schema and write its shard atomically."""
+    def write(self, table: str, key: str, rows: pa.Table | dict, fingerprint: str | None = None) -> Path:
+        """Validate ``rows`` against the table's schema and write its shard atomically.
+
+        fingerprint : the cache key of the task writing it, kept in the file's metadata, so a
+            later cache hit can tell whether the shard on disk is still the one it produced.
+        """
         data = to_table(table, rows)
+        if fingerprint is not None:
+            data = data.replace_schema_metadata(
+                {**(data.schema.metadata or {}), FINGERPRINT_KEY: fingerprint.encode()}
+            )
         path = self.shard_path(table, key)
         atomic_write_table(data, path)
         return path
+
+    def shard_fingerprint(self, table: str, key: str) -> str | None:
+        """The fingerprint a shard was written with (None: no shard, or none recorded)."""
+        try:
+            metadata = pq.read_schema(self.shard_path(table, key)).metadata or {}
+        except (OSError, pa.ArrowInvalid):
+            return None
+        value = metadata.get(FINGERPRINT_KEY)
+        return value.decode() if value is not None else None
 
     def read(self, table: str, key: str) -> pa.Table:
         return pq.read_table(self.shard_path(table, key), schema=SCHEMAS[table])
@@ -136,6 +154,33 @@ def to_table(table: str, rows: pa.Table | dict) -> pa.Table:
         raise SchemaError(f"{table}: {error}") from error
 
 
+def _temp_prefix() -> str:
+    """Temp files carry their writer's PID, so a later run can tell abandoned ones."""
+    return f".{os.getpid()}-"
+
+
+def remove_abandoned_temp_files(root: Path) -> list[Path]:
+    """Delete temp files whose writer is gone (killed mid-write); those of live writers stay.
+
+    They are invisible to the views (not ``*.parquet``) but would pile up after kills.
+    """
+    removed = []
+    for path in Path(root).rglob(".*.tmp"):
+        pid_text = path.name[1:].split("-", 1)[0]
+        if not pid_text.isdigit():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+            continue  # the writer is alive: its write is in progress
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue  # alive, another user's
+        path.unlink(missing_ok=True)
+        removed.append(path)
+    return removed
+
+
 def _umask_mode() -> int:
     """Permissions an ordinary new file gets (mkstemp makes 0600 files)."""
     mask = os.umask(0)
@@ -146,7 +191,7 @@ def _umask_mode() -> int:
 def atomic_write_table(data: pa.Table, path: Path) -> None:
     """Write a Parquet file via a temp file in the same folder and ``os.replace``."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".", suffix=".parquet.tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_temp_prefix(), suffix=".parquet.tmp")
     os.close(fd)
     try:
         pq.write_table(data, tmp, compression="zstd")
@@ -159,7 +204,7 @@ def atomic_write_table(data: pa.Table, path: Path) -> None:
 
 def atomic_write_bytes(data: bytes, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_temp_prefix(), suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)

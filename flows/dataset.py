@@ -29,7 +29,7 @@ from prefect.runtime import flow_run
 
 from da2_tasks import __version__, ingest
 from da2_tasks.config import RunConfig
-from da2_tasks.warehouse import Warehouse, atomic_write_bytes
+from da2_tasks.warehouse import Warehouse, atomic_write_bytes, remove_abandoned_temp_files
 from flows import scenes as scene_tasks
 from flows import tasks
 
@@ -94,6 +94,37 @@ def materialise_builtin(root: Path, per_category: int, seed: int) -> Path:
     return folder
 
 
+def _unique_sources(sources: list[ingest.SourceMesh]):
+    """Sources with distinct content: two files of equal bytes and up-vector are one object
+    (SPEC §3: identity is content, never the name), ingested once under the first path."""
+    first: dict[tuple, ingest.SourceMesh] = {}
+    unique, duplicates = [], []
+    for source in sources:
+        identity = (ingest.sha256_bytes(Path(source.path).read_bytes()), source.up)
+        if identity in first:
+            duplicates.append(f"{source.rel_path}: same content as {first[identity].rel_path}, "
+                              "ingested once")
+            continue
+        first[identity] = source
+        unique.append(source)
+    return unique, duplicates
+
+
+def code_version() -> str:
+    """Package version, every stage's KERNEL_VERSION, and the git commit when known."""
+    import subprocess
+
+    from da2_tasks.stats import kernel_versions
+
+    kernels = " ".join(f"{module}={version}" for module, version in kernel_versions().items())
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{__version__} {kernels}" + (f" git={commit}" if commit else "")
+
+
 def _progress(logger, line: str) -> None:
     """A progress line on the console (the CLI's) and in the run's log (the UI's)."""
     print(line, flush=True)
@@ -130,6 +161,8 @@ def dataset_flow(
     if run_config.limit is not None:
         sources = sources[: run_config.limit]
     summary.n_objects = len(sources)
+    sources, duplicates = _unique_sources(sources)
+    summary.rejected.extend(duplicates)
     logger.info("%d source meshes", len(sources))
 
     def account(future, what: str):
@@ -220,7 +253,7 @@ def dataset_flow(
     wh.write("runs", summary.run_id, {
         "run_id": [summary.run_id],
         "config_hash": [run_config.config_hash],
-        "code_version": [__version__],
+        "code_version": [code_version()],
         "seed": [run_config.seed],
         "preset": [preset],
         "meshes": [meshes or BUILTIN_SET],
@@ -270,6 +303,7 @@ def run_dataset(
     import os
 
     wh = Warehouse(Path(warehouse).resolve()).init()
+    remove_abandoned_temp_files(wh.root)  # left by a run killed mid-write
     os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)  # for process/Dask workers
     flow_fn = dataset_flow if task_runner is None else dataset_flow.with_options(task_runner=task_runner)
     with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):

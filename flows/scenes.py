@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 from prefect import task
 
-from da2_tasks import canonical, crops, ingest, pairing, render, sampling, scenes
+from da2_tasks import canonical, crops, geometry, ingest, pairing, render, sampling, scenes
 from da2_tasks.config import RunConfig
 from da2_tasks.gripper import load_gripper
 from da2_tasks.warehouse import Warehouse, atomic_write_bytes
-from flows.tasks import _fixed, _key, _warehouse_part
+from flows.tasks import _fixed, _key, _warehouse_part, gripper_hash, guarded_key
 
 CLOUDS_DIR = "clouds"
 
@@ -44,14 +44,19 @@ def scene_stage_hash(config: RunConfig) -> str:
     return unscaled.stage_hash("sampling", "pairs", "scenes")
 
 
-def render_cache_key(context, parameters) -> str:
+def render_base_key(parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
     return _key(
         "render", scenes.KERNEL_VERSION, render.KERNEL_VERSION, crops.KERNEL_VERSION,
-        sampling.KERNEL_VERSION, pairing.KERNEL_VERSION,
+        sampling.KERNEL_VERSION, pairing.KERNEL_VERSION, geometry.KERNEL_VERSION,
         obj["object_id"], str(parameters["scene_index"]), scene_stage_hash(config),
-        _warehouse_part(parameters),
+        gripper_hash(config.sampling.gripper), _warehouse_part(parameters),
     )
+
+
+def render_cache_key(context, parameters) -> str:
+    scene_id = scenes.scene_id_for(parameters["obj"]["object_id"], parameters["scene_index"])
+    return guarded_key(render_base_key(parameters), parameters["warehouse"], "scene_pairs", scene_id)
 
 
 def cloud_path(wh: Warehouse, scene_id: str) -> Path:
@@ -95,6 +100,8 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     wh = Warehouse(Path(warehouse))
     object_id = obj["object_id"]
     scene_id = scenes.scene_id_for(object_id, scene_index)
+    fingerprint = render_base_key(  # scene_pairs is written last: it marks the task complete
+        {"obj": obj, "scene_index": scene_index, "warehouse": warehouse, "config": config})
     scene_config = config.scenes
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
     grasps = wh.read("grasps", object_id)
@@ -130,8 +137,9 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
             "points_path": [None], "n_points": [0], "n_points_camera1": [0], "n_points_camera2": [0],
             "n_pairs": [0], "n_visible": [0], "n_table_collision": [0], "n_usable": [0],
         }
-        shards = [str(wh.write("scenes", scene_id, row)),
-                  str(wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id)))]
+        shards = [str(wh.write("scenes", scene_id, row, fingerprint)),
+                  str(wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id),
+                               fingerprint))]
         return {**summary, "status": "skipped", "reason": str(error), "n_points": 0,
                 "n_pairs": 0, "n_visible": 0, "n_usable": 0, "shards": shards}
 
@@ -165,8 +173,8 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     }
     shards = [
         str(path),
-        str(wh.write("scenes", scene_id, row)),
-        str(wh.write("scene_pairs", scene_id, _pair_rows(
+        str(wh.write("scenes", scene_id, row, fingerprint)),
+        str(wh.write("scene_pairs", scene_id, fingerprint=fingerprint, rows=_pair_rows(
             scene_id, object_id, pair_id, result.n_points_a, result.n_points_b, result.visible,
             result.table_collision))),
     ]

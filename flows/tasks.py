@@ -9,15 +9,16 @@ meshes or arrays.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from pathlib import Path
 
 import numpy as np
 from prefect import task
 
-from da2_tasks import ingest, pairing, sampling
+from da2_tasks import geometry, ingest, pairing, sampling
 from da2_tasks.config import RunConfig, object_rng
-from da2_tasks.gripper import load_gripper
+from da2_tasks.gripper import GRIPPER_DIR, load_gripper
 from da2_tasks.warehouse import Warehouse, atomic_write_bytes
 
 RNG_STREAM_SAMPLING = 1
@@ -32,30 +33,71 @@ def _warehouse_part(parameters) -> str:
     return str(Path(parameters["warehouse"]).resolve())
 
 
-def ingest_cache_key(context, parameters) -> str:
+@functools.cache
+def gripper_hash(name: str) -> str:
+    """Content hash of a gripper's data file: editing its boxes changes every grasp."""
+    return hashlib.sha256((GRIPPER_DIR / f"{name}.json").read_bytes()).hexdigest()[:16]
+
+
+def guarded_key(base: str, warehouse: str, table: str, shard: str) -> str:
+    """The cache key ``base`` (SPEC §9), unless the shard on disk is no longer the one it wrote.
+
+    Shards are keyed by object or scene, cache records by configuration: a run with another
+    config rewrites the shard, and a later cache hit for the first config would then leave the
+    other config's rows in place. The task writes ``base`` into the shard's metadata; when the
+    shard there carries another fingerprint (or vanished while the record remains) the key
+    changes, so the task runs again and rewrites it. ``shard`` names the task's last-written
+    shard, so an interrupted task is re-run too.
+    """
+    wh = Warehouse(Path(warehouse))
+    found = wh.shard_fingerprint(table, shard)
+    if found == base or (found is None and not (wh.cache_dir / base).exists()):
+        return base
+    return _key(base, "rewrite", found or "absent")
+
+
+def ingest_base_key(parameters) -> tuple[str, str]:
+    """(base key, object_id) of an ingest task."""
     source: ingest.SourceMesh = parameters["source"]
     config: RunConfig = parameters["config"]
     sha = ingest.sha256_bytes(Path(source.path).read_bytes())
-    return _key(
+    base = _key(
         "ingest", ingest.KERNEL_VERSION, sha, source.rel_path, source.category, repr(source.up),
         source.source_set, config.stage_hash("ingest"), _warehouse_part(parameters),
     )
+    return base, ingest.object_id_for(sha, source.up, config.ingest, config.seed)
 
 
-def sample_cache_key(context, parameters) -> str:
+def sample_base_key(parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
     return _key(
         "sample", sampling.KERNEL_VERSION, obj["object_id"], config.stage_hash("sampling"),
-        _warehouse_part(parameters),
+        gripper_hash(config.sampling.gripper), _warehouse_part(parameters),
     )
+
+
+def label_base_key(parameters) -> str:
+    obj, config = parameters["obj"], parameters["config"]
+    return _key(
+        "label", sampling.KERNEL_VERSION, pairing.KERNEL_VERSION, geometry.KERNEL_VERSION,
+        obj["object_id"], config.stage_hash("sampling", "pairs"),
+        gripper_hash(config.sampling.gripper), _warehouse_part(parameters),
+    )
+
+
+def ingest_cache_key(context, parameters) -> str:
+    base, object_id = ingest_base_key(parameters)
+    return guarded_key(base, parameters["warehouse"], "objects", object_id)
+
+
+def sample_cache_key(context, parameters) -> str:
+    return guarded_key(sample_base_key(parameters), parameters["warehouse"], "grasp_stats",
+                       parameters["obj"]["object_id"])
 
 
 def label_cache_key(context, parameters) -> str:
-    obj, config = parameters["obj"], parameters["config"]
-    return _key(
-        "label", sampling.KERNEL_VERSION, pairing.KERNEL_VERSION, obj["object_id"],
-        config.stage_hash("sampling", "pairs"), _warehouse_part(parameters),
-    )
+    return guarded_key(label_base_key(parameters), parameters["warehouse"], "pair_stats",
+                       parameters["obj"]["object_id"])
 
 
 @task(name="ingest", cache_key_fn=ingest_cache_key, persist_result=True,
@@ -63,6 +105,7 @@ def label_cache_key(context, parameters) -> str:
 def ingest_object(source: ingest.SourceMesh, warehouse: str, config: RunConfig) -> dict:
     """Normalise one source mesh; write its ``objects`` row (ok or rejected) and its mesh."""
     wh = Warehouse(Path(warehouse))
+    fingerprint, _ = ingest_base_key({"source": source, "warehouse": warehouse, "config": config})
     row, ply = ingest.ingest_source(source, config.ingest, config.seed)
     shards = []
     if ply is not None:
@@ -71,7 +114,8 @@ def ingest_object(source: ingest.SourceMesh, warehouse: str, config: RunConfig) 
             atomic_write_bytes(ply, mesh_path)
         row["mesh_path"] = str(mesh_path.relative_to(wh.root))
         shards.append(str(mesh_path))
-    shards.append(str(wh.write("objects", row["object_id"], {k: [v] for k, v in row.items()})))
+    shards.append(str(wh.write("objects", row["object_id"], {k: [v] for k, v in row.items()},
+                               fingerprint)))
     return {
         "object_id": row["object_id"],
         "source_sha256": row["source_sha256"],
@@ -110,9 +154,10 @@ def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     stats = {k: [grasps.stats[k]] for k in (
         "target", "n_grasps", "shortfall", "n_points", "n_antipodal", "n_collision_free",
         "n_fcl_queries", "rounds", "reason")}
-    shards = [
-        str(wh.write("grasps", object_id, rows)),
-        str(wh.write("grasp_stats", object_id, {"object_id": [object_id], **stats})),
+    fingerprint = sample_base_key({"obj": obj, "warehouse": warehouse, "config": config})
+    shards = [  # grasp_stats last: its fingerprint marks the task complete (guarded_key)
+        str(wh.write("grasps", object_id, rows, fingerprint)),
+        str(wh.write("grasp_stats", object_id, {"object_id": [object_id], **stats}, fingerprint)),
     ]
     return {**obj, "n_grasps": n, "grasp_reason": grasps.stats["reason"], "shards": shards}
 
@@ -154,9 +199,10 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
                  "n_force_closure", "n_gripper_collisions_replaced", "n_kept"):
         stat_rows[name] = [stats.get(name, 0)]
     stat_rows["reason"] = [stats.get("reason")]
-    shards = [
-        str(wh.write("pairs", object_id, rows)),
-        str(wh.write("pair_stats", object_id, stat_rows)),
+    fingerprint = label_base_key({"obj": obj, "warehouse": warehouse, "config": config})
+    shards = [  # pair_stats last: its fingerprint marks the task complete (guarded_key)
+        str(wh.write("pairs", object_id, rows, fingerprint)),
+        str(wh.write("pair_stats", object_id, stat_rows, fingerprint)),
     ]
     return {**obj, "n_pairs": m, "pair_reason": stats.get("reason"), "shards": shards}
 

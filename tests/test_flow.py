@@ -220,3 +220,30 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
     for table in TABLES_BY_OBJECT:
         assert (_table_rows(Warehouse(tmp_path / "dask"), table, "all")
                 == _table_rows(Warehouse(tmp_path / "local"), table, "all")), table
+
+
+def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness, tmp_path):
+    """Shards are keyed by object, cache records by config: after A → B → A the tables must
+    hold A's rows again, not B's left behind by a cache hit."""
+    from flows.dataset import run_dataset
+
+    folder = tmp_path / "meshes"
+    _good_meshes(folder)
+    (folder / "plank_copy.stl").write_bytes((folder / "plank.stl").read_bytes())
+    wh = Warehouse(tmp_path / "wh")
+    smaller = load_config("tiny", limit=100, sampling={"target_grasps": 40},
+                          pairs={"max_pairs": 60, "per_tercile": 20}, scenes={"scenes_per_object": 1})
+
+    first = run_dataset(wh.root, CONFIG, folder, preset="tiny")
+    assert first["n_failed"] == 0
+    assert any("plank_copy.stl: same content as plank.stl" in line for line in first["rejected"])
+    assert len(_table_rows(wh, "objects", "all")) == 2  # one object per content
+    tables_a = {t: _table_rows(wh, t, "all") for t in TABLES_BY_OBJECT}
+    run_dataset(wh.root, smaller, folder, preset="tiny")
+    assert {r["target"] for r in _table_rows(wh, "grasp_stats", "all")} == {40}
+    again = run_dataset(wh.root, CONFIG, folder, preset="tiny")
+    assert again["n_failed"] == 0 and again["n_executed"] > 0
+    for table in TABLES_BY_OBJECT:
+        assert _table_rows(wh, table, "all") == tables_a[table], table
+    # ... and with the shards right again, the next run is all cache hits.
+    assert run_dataset(wh.root, CONFIG, folder, preset="tiny")["n_executed"] == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import subprocess
 
 import duckdb
 import pyarrow.parquet as pq
@@ -94,3 +95,23 @@ def test_shards_get_ordinary_file_permissions(tmp_path):
     mask = os.umask(0)
     os.umask(mask)
     assert os.stat(path).st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_abandoned_temp_files_are_removed_and_live_ones_kept(tmp_path):
+    from da2_tasks.warehouse import remove_abandoned_temp_files
+
+    folder = tmp_path / "tables" / "grasps" / "shard=x"
+    folder.mkdir(parents=True)
+    dead = _dead_pid()
+    abandoned = folder / f".{dead}-abc.parquet.tmp"
+    live = folder / f".{os.getpid()}-def.parquet.tmp"
+    abandoned.write_bytes(b"partial")
+    live.write_bytes(b"in progress")
+    assert remove_abandoned_temp_files(tmp_path) == [abandoned]
+    assert not abandoned.exists() and live.exists()
+
+
+def _dead_pid() -> int:
+    process = subprocess.Popen(["true"])
+    process.wait()
+    return process.pid
