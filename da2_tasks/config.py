@@ -25,7 +25,8 @@ class IngestConfig:
     scale_min_m: float = 0.6  # paper §III-A: longest bounding-box side drawn in [0.6, 1.0] m
     scale_max_m: float = 1.0  # ... objects above 1 m exceed a dual-arm workspace
     default_up: tuple[float, float, float] = (0.0, 0.0, 1.0)  # up-vector when no metadata gives one
-    merge_tolerance_m: float = 1e-8  # vertices closer than this (after load, file units) are merged
+    merge_tolerance_m: float = 1e-8  # vertices equal to this many decimals (file units) are
+    #   merged, and faces lower than this are degenerate (dropped)
     min_area_m2: float = 1e-12  # a mesh with less total area than this is rejected as degenerate
 
 

@@ -12,6 +12,7 @@ import csv
 import hashlib
 import io
 import json
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from da2_tasks.config import IngestConfig, object_rng
 
-KERNEL_VERSION = "ingest-2"  # bump when normalisation changes its output
+KERNEL_VERSION = "ingest-3"  # bump when normalisation changes its output
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 METADATA_FILE = "metadata.csv"
 RNG_STREAM_SCALE = 0  # object_rng stream used for the scale draw
@@ -106,9 +107,11 @@ def sha256_bytes(data: bytes) -> str:
 
 
 def object_id_for(source_sha256: str, up, config: IngestConfig, seed: int) -> str:
-    """The object's identity: source bytes + normalisation parameters (+ seed, which draws s)."""
+    """The object's identity: source bytes + normalisation parameters (+ seed, which draws s,
+    and the normalisation code's KERNEL_VERSION: a changed normalisation is another mesh)."""
     params = json.dumps(
-        {"sha": source_sha256, "up": list(up), "ingest": asdict(config), "seed": seed},
+        {"sha": source_sha256, "up": list(up), "ingest": asdict(config), "seed": seed,
+         "kernel": KERNEL_VERSION},
         sort_keys=True,
         default=list,
     )
@@ -152,7 +155,8 @@ def normalise(mesh, up, config: IngestConfig, rng: np.random.Generator) -> Norma
         raise MeshRejected("faces index vertices that do not exist")
 
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    digits = max(0, int(round(-math.log10(config.merge_tolerance_m))))
+    mesh.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=digits)
     mesh.update_faces(mesh.nondegenerate_faces(height=config.merge_tolerance_m))
     mesh.remove_unreferenced_vertices()
     if len(mesh.faces) == 0 or mesh.area <= config.min_area_m2:
