@@ -28,7 +28,7 @@ from da2_tasks.gripper import Gripper, approach_directions, tcp_poses
 
 log = logging.getLogger(__name__)
 
-KERNEL_VERSION = "sampling-2"  # bump when sampled grasps change
+KERNEL_VERSION = "sampling-3"  # bump when sampled grasps change
 
 
 class SlowRayEngineWarning(RuntimeWarning):
@@ -446,7 +446,9 @@ def sample_grasps(
     found = np.zeros(n_blocks, dtype=np.int64)  # collision-free contact pairs per block
     stats = dict(n_points=0, n_antipodal=0, n_collision_free=0, rounds=0)
 
-    def one_round(active_quota: np.ndarray) -> None:
+    def one_round(active_quota: np.ndarray, pooled: int | None = None) -> None:
+        """One sampling round; ``pooled`` (top-up) keeps up to that many new grasps in all,
+        in order of discovery, instead of capping each block at its quota."""
         # Points each block needs, from its observed yield (a prior before it has one), so
         # that blocks are not over-sampled: every surplus grasp costs exact FCL checks.
         missing = np.clip(active_quota - count, 0, None)
@@ -477,7 +479,10 @@ def sample_grasps(
         order = np.flatnonzero(unique)
         # Fill each block up to its quota, in order of discovery.
         rank = _rank_within(blocks[order])
-        order = order[rank < (active_quota - count)[blocks[order]]]
+        if pooled is None:
+            order = order[rank < (active_quota - count)[blocks[order]]]
+        else:
+            order = order[:pooled]
         for name, array in zip(kept, (poses, p1, p2, n1, n2, blocks, approach)):
             kept[name].append(array[order])
         np.add.at(count, blocks[order], 1)
@@ -495,7 +500,7 @@ def sample_grasps(
         stats["rounds"] += 1
         extra = np.zeros(n_blocks, dtype=np.int64)
         extra[productive] = np.ceil(shortfall * share[productive] / share[productive].sum())
-        one_round(count + extra)
+        one_round(count + extra, pooled=shortfall)
 
     arrays = {name: (np.concatenate(v) if v else None) for name, v in kept.items()}
     n = 0 if arrays["pose"] is None else len(arrays["pose"])

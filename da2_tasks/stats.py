@@ -682,7 +682,7 @@ def kernel_versions() -> dict[str, str]:
     import importlib
 
     versions = {}
-    for module in ("ingest", "sampling", "pairing", "scenes", "render", "crops", "canonical"):
+    for module in ("ingest", "sampling", "pairing", "geometry", "scenes", "render", "crops", "canonical"):
         try:
             version = getattr(importlib.import_module(f"da2_tasks.{module}"), "KERNEL_VERSION", None)
         except ImportError:  # an optional stage's library is missing
