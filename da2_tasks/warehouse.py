@@ -24,7 +24,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from schemas import SCHEMAS
+from schemas import PARTITION_KEY, SCHEMAS
 
 SQL_DIR = Path(__file__).resolve().parent.parent / "warehouse"
 EMPTY_SHARD = "_empty"
@@ -85,6 +85,35 @@ class Warehouse:
         path = self.shard_path(table, key)
         atomic_write_table(data, path)
         return path
+
+    def supersede(self, object_ids: set[str], label: str) -> list[Path]:
+        """Move every shard and cloud of these objects to ``superseded/<label>/``.
+
+        For objects replaced by a newer version of the same source (another seed, config or
+        normalisation): the views stop seeing them, and nothing is deleted.
+        """
+        if not object_ids:
+            return []
+        destination = self.root / "superseded" / label
+        moved = []
+        for table, key in PARTITION_KEY.items():
+            if key not in ("object_id", "scene_id"):
+                continue
+            for folder in sorted((self.tables_dir / table).glob("shard=*")):
+                shard = folder.name.removeprefix("shard=")
+                owner = shard if key == "object_id" else shard.rsplit("-", 1)[0]
+                if owner in object_ids:
+                    target = destination / "tables" / table / folder.name
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(folder, target)
+                    moved.append(target)
+        for cloud in sorted((self.root / "clouds").glob("*.npz")):
+            if cloud.stem.rsplit("-", 1)[0] in object_ids:
+                target = destination / "clouds" / cloud.name
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(cloud, target)
+                moved.append(target)
+        return moved
 
     def shard_fingerprint(self, table: str, key: str) -> str | None:
         """The fingerprint a shard was written with (None: no shard, or none recorded)."""

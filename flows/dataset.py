@@ -125,6 +125,32 @@ def code_version() -> str:
     return f"{__version__} {kernels}" + (f" git={commit}" if commit else "")
 
 
+def _supersede_older_versions(wh: Warehouse, ingested: list[dict], run_id: str) -> set[str]:
+    """Objects of an earlier run made from the same source file (same source set and path)
+    under other parameters — another seed, ingest config or normalisation code — are
+    superseded by this run's version: their shards move out of the views' sight."""
+    if not ingested:
+        return set()
+    import pyarrow as pa
+
+    current = pa.table({
+        "source_set": [r["source_set"] for r in ingested],
+        "source_path": [r["source_path"] for r in ingested],
+        "object_id": [r["object_id"] for r in ingested],
+    })
+    con = wh.connect()
+    con.register("current_sources", current)
+    rows = con.sql(
+        "select distinct o.object_id from objects o join current_sources c "
+        "using (source_set, source_path) where o.object_id not in "
+        "(select object_id from current_sources)"
+    ).fetchall()
+    con.close()
+    stale = {row[0] for row in rows}
+    wh.supersede(stale, run_id)
+    return stale
+
+
 def _progress(logger, line: str) -> None:
     """A progress line on the console (the CLI's) and in the run's log (the UI's)."""
     print(line, flush=True)
@@ -194,12 +220,14 @@ def dataset_flow(
     ingest_task, sample_task, label_task = tasks.ingest_object, tasks.sample_object, tasks.label_object
     render_task = scene_tasks.render_scene
     ingest_futures = [ingest_task.submit(s, warehouse, run_config) for s in sources]
-    ok = []
+    ok, ingested = [], []
     for source, future in zip(sources, ingest_futures):
         future.wait()
         result = account(future, f"ingest {source.rel_path}")
         if result is None:
             continue
+        ingested.append({"source_set": source.source_set, "source_path": source.rel_path,
+                         "object_id": result["object_id"]})
         if result["status"] == "ok":
             ok.append(result)
         else:
@@ -248,6 +276,10 @@ def dataset_flow(
             else:
                 summary.n_scenes_skipped += 1
                 summary.rejected.append(f"scene {result['scene_id']}: {result['reason']}")
+
+    superseded = _supersede_older_versions(wh, ingested, summary.run_id)
+    if superseded:
+        logger.info("%d older object versions moved to superseded/%s", len(superseded), summary.run_id)
 
     finished = dt.datetime.now(dt.timezone.utc)
     wh.write("runs", summary.run_id, {

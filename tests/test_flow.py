@@ -247,3 +247,27 @@ def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness,
         assert _table_rows(wh, table, "all") == tables_a[table], table
     # ... and with the shards right again, the next run is all cache hits.
     assert run_dataset(wh.root, CONFIG, folder, preset="tiny")["n_executed"] == 0
+
+
+def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_path):
+    """Same file, another seed: the new object replaces the old in the views; the old shards
+    move to superseded/ (nothing is deleted)."""
+    from flows.dataset import run_dataset
+
+    folder = tmp_path / "meshes"
+    _good_meshes(folder)
+    wh = Warehouse(tmp_path / "wh")
+    run_dataset(wh.root, CONFIG, folder, preset="tiny")
+    old_ids = {r["object_id"] for r in _table_rows(wh, "objects", "all")}
+    reseeded = load_config("tiny", limit=100, seed=5, sampling={"target_grasps": 60},
+                           pairs={"max_pairs": 60, "per_tercile": 20}, scenes={"scenes_per_object": 1})
+    summary = run_dataset(wh.root, reseeded, folder, preset="tiny")
+    assert summary["n_failed"] == 0
+    con = wh.connect()
+    for table in ("objects", "grasps", "pairs", "scenes", "scene_pairs"):
+        ids = {row[0] for row in con.sql(f"select distinct object_id from {table}").fetchall()}
+        assert len(ids) == 2 and not ids & old_ids, table
+    con.close()
+    kept = {p.name.removeprefix("shard=") for p in (wh.root / "superseded").rglob("shard=*")
+            if p.parent.name == "objects"}
+    assert kept == old_ids
