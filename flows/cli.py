@@ -55,6 +55,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dask-address", default=None,
                    help="scheduler address of an existing Dask cluster (with --runner dask)")
 
+    p = sub.add_parser("serve", help="re-generate the dataset on a cron schedule (Prefect deployment)",
+                       formatter_class=fmt)
+    p.add_argument("--cron", required=True, help='schedule, e.g. "0 3 * * *" (03:00 daily)')
+    p.add_argument("--meshes", type=Path, default=None, help="meshes folder (default: the embedded set)")
+    _warehouse_arg(p)
+    _add_config_args(p)
+
     p = sub.add_parser("sql", help="run a SQL query over the warehouse views", formatter_class=fmt)
     p.add_argument("query", help="SQL text, e.g. \"select category, count(*) from objects group by 1\"")
     _warehouse_arg(p)
@@ -125,6 +132,26 @@ def cmd_dataset(args) -> int:
     elapsed = time.perf_counter() - started
     print(f"da2 dataset: {_summary_line(summary)} in {elapsed:.1f} s -> {args.warehouse}")
     return 1 if summary["n_failed"] else 0
+
+
+def cmd_serve(args) -> int:
+    if args.meshes is not None and not args.meshes.is_dir():
+        print(f"da2: error: meshes folder not found: {args.meshes}", file=sys.stderr)
+        return 2
+    import os
+
+    if not os.environ.get("PREFECT_API_URL"):
+        print("da2 serve: error: schedules need a running Prefect server (the temporary one runs "
+              "none): start `make ui`, then PREFECT_API_URL=http://127.0.0.1:4200/api da2 serve ...",
+              file=sys.stderr)
+        return 2
+    from flows.schedule import dataset_deployment, serve
+
+    deployment = dataset_deployment(args.warehouse, _load_config(args), args.meshes, args.preset,
+                                    args.cron)
+    print(f"da2 serve: deployment {deployment.name!r} on {args.cron!r}; Ctrl-C stops it")
+    serve(deployment)
+    return 0
 
 
 def _summary_line(summary: dict) -> str:
@@ -212,7 +239,8 @@ def cmd_config(args) -> int:
     return 0
 
 
-COMMANDS = {"dataset": cmd_dataset, "sql": cmd_sql, "info": cmd_info, "config": cmd_config}
+COMMANDS = {"dataset": cmd_dataset, "sql": cmd_sql, "info": cmd_info, "config": cmd_config,
+            "serve": cmd_serve}
 COMMAND_MODULES: tuple[str, ...] = ("flows.cli_scenes", "flows.cli_stats")  # modules with register(subparsers, formatter_class)
 
 

@@ -1,0 +1,35 @@
+"""Scheduled re-generation: the deployment carries the schedule and the run's parameters."""
+
+from __future__ import annotations
+
+import os
+
+from da2_tasks.config import load_config
+from flows.dataset import dataset_flow
+from flows.schedule import dataset_deployment
+
+
+def test_deployment_runs_the_dataset_flow_on_the_schedule_into_the_warehouse(tmp_path, monkeypatch):
+    monkeypatch.delenv("PREFECT_LOCAL_STORAGE_PATH", raising=False)
+    config = load_config("tiny", seed=3)
+    deployment = dataset_deployment(tmp_path / "wh", config, tmp_path, "tiny", "0 3 * * *")
+    assert deployment.flow_name == dataset_flow.name
+    assert [s.schedule.cron for s in deployment.schedules] == ["0 3 * * *"]
+    parameters = deployment.parameters
+    assert parameters["warehouse"] == str((tmp_path / "wh").resolve())
+    assert parameters["meshes"] == str(tmp_path.resolve()) and parameters["preset"] == "tiny"
+    assert parameters["config"] == config.to_dict()
+    # Flow runs it starts inherit this: their task results land in the warehouse's cache.
+    assert os.environ["PREFECT_LOCAL_STORAGE_PATH"] == str((tmp_path / "wh" / "cache").resolve())
+
+
+def test_serve_refuses_without_a_prefect_server(tmp_path, isolated_prefect_env):
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, "-m", "flows.cli", "serve", "--cron", "0 3 * * *",
+         "--warehouse", str(tmp_path / "wh")],
+        env=isolated_prefect_env, capture_output=True, text=True, timeout=60,
+    )
+    assert result.returncode == 2 and "needs a running Prefect server" in result.stderr
