@@ -32,4 +32,4 @@ def test_serve_refuses_without_a_prefect_server(tmp_path, isolated_prefect_env):
          "--warehouse", str(tmp_path / "wh")],
         env=isolated_prefect_env, capture_output=True, text=True, timeout=60,
     )
-    assert result.returncode == 2 and "needs a running Prefect server" in result.stderr
+    assert result.returncode == 2 and "need a running Prefect server" in result.stderr
