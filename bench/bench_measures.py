@@ -96,24 +96,8 @@ def main() -> None:
     n_pairs = len(index_a)
     sample = rng.choice(n_pairs, size=min(args.eigen_pairs, n_pairs), replace=False)
     naive_sample = sample[: args.naive_pairs]
-    contacts = np.stack(
-        [
-            grasps.contact1[index_a],
-            grasps.contact2[index_a],
-            grasps.contact1[index_b],
-            grasps.contact2[index_b],
-        ],
-        axis=1,
-    )
-    normals = np.stack(
-        [
-            grasps.normal1[index_a],
-            grasps.normal2[index_a],
-            grasps.normal1[index_b],
-            grasps.normal2[index_b],
-        ],
-        axis=1,
-    )
+    # Only the naive baseline needs explicit contacts, and only for its sample.
+    contacts, normals = grasps.pair_contacts(index_a[naive_sample], index_b[naive_sample])
 
     def fast_omega():
         wrench = measures.grasp_wrench(
@@ -149,9 +133,9 @@ def main() -> None:
     t_lambda, lam_only = best_of(args.repeats, fast_lambda)
     t_lambda_1, _ = best_of(args.repeats, lambda: fast_lambda(threads=1))
     t_naive_omega, naive_w = best_of(
-        1, lambda: naive_omega(contacts[naive_sample], normals[naive_sample])
+        1, lambda: naive_omega(contacts, normals)
     )
-    t_naive_eigen, (naive_lam, naive_cos) = best_of(1, lambda: naive_eigen(contacts[naive_sample]))
+    t_naive_eigen, (naive_lam, naive_cos) = best_of(1, lambda: naive_eigen(contacts))
     # The fast and naive results agree (a benchmark of wrong numbers is worthless).
     np.testing.assert_allclose(omega[naive_sample], naive_w, rtol=1e-10)
     np.testing.assert_allclose(lam[: len(naive_sample)], naive_lam, rtol=1e-6, atol=1e-13)

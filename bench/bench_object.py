@@ -36,8 +36,7 @@ NAIVE_PAIRS = 2000
 def naive_pairs_per_second(grasps, rng) -> float:
     a = rng.integers(0, len(grasps), NAIVE_PAIRS)
     b = (a + 1 + rng.integers(0, len(grasps) - 1, NAIVE_PAIRS)) % len(grasps)
-    contacts = np.stack([grasps.contact1[a], grasps.contact2[a], grasps.contact1[b], grasps.contact2[b]], 1)
-    normals = np.stack([grasps.normal1[a], grasps.normal2[a], grasps.normal1[b], grasps.normal2[b]], 1)
+    contacts, normals = grasps.pair_contacts(a, b)
     started = time.perf_counter()
     naive_omega(contacts, normals)
     naive_eigen(contacts)
@@ -60,7 +59,7 @@ def main() -> str:
         finished = time.perf_counter()
         n_candidates = labelled.stats["n_candidates"]
         naive = (len(grasps) / naive_grasps_per_second(mesh, sampling, gripper, np.random.default_rng(1))
-                 + n_candidates / naive_pairs_per_second(grasps, np.random.default_rng(2)))
+                 + n_candidates / naive_pairs_per_second(grasp_set, np.random.default_rng(2)))
         total = finished - started
         rows.append(
             f"| {name} | {len(mesh.faces)} | {len(grasps)} | {n_candidates:,} | {len(labelled.grasp_a)} | "

@@ -54,6 +54,22 @@ class GraspSet:
     def __len__(self) -> int:
         return len(self.poses)
 
+    def pair_contacts(self, index_a: np.ndarray, index_b: np.ndarray):
+        """Contacts and normals of pairs in the order ``[a.p1, a.p2, b.p1, b.p2]``: the input
+        of ``measures.pair_measures`` and of any explicit-G reference (tests, benchmarks).
+
+        Returns contacts (n, 4, 3) [m], normals (n, 4, 3).
+        """
+        contacts = np.stack(
+            [self.contact1[index_a], self.contact2[index_a], self.contact1[index_b], self.contact2[index_b]],
+            axis=1,
+        )
+        normals = np.stack(
+            [self.normal1[index_a], self.normal2[index_a], self.normal1[index_b], self.normal2[index_b]],
+            axis=1,
+        )
+        return contacts, normals
+
 
 @dataclass(frozen=True)
 class PairSet:

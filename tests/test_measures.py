@@ -97,33 +97,6 @@ def ring_grasps(rng: np.random.Generator, n: int, cone_tan: float = 0.4) -> Gras
     return GraspSet(grasps.poses, grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2)
 
 
-def pair_arrays(grasps: GraspSet, index_a: np.ndarray, index_b: np.ndarray):
-    contacts = np.stack(
-        [
-            grasps.contact1[index_a],
-            grasps.contact2[index_a],
-            grasps.contact1[index_b],
-            grasps.contact2[index_b],
-        ],
-        axis=1,
-    )
-    normals = np.stack(
-        [
-            grasps.normal1[index_a],
-            grasps.normal2[index_a],
-            grasps.normal1[index_b],
-            grasps.normal2[index_b],
-        ],
-        axis=1,
-    )
-    return contacts, normals
-
-
-# ---------------------------------------------------------------------------------------------
-# Measures
-# ---------------------------------------------------------------------------------------------
-
-
 def test_symmetric_box_pair_has_zero_omega_and_width_msv():
     # Box 0.6 × 0.4 × 0.3 m at the origin; each arm pinches the top and bottom faces (z = ±h)
     # with antipodal normals, the two grasps mirrored through the origin.
@@ -471,7 +444,7 @@ def check_pair_set(pairs, grasps: GraspSet, config: PairConfig):
         if len(low) and len(high):
             assert low.max() <= high.min()
     # The stored measures are those of the naive reference.
-    naive = naive_measures(*pair_arrays(grasps, pairs.grasp_a, pairs.grasp_b))
+    naive = naive_measures(*grasps.pair_contacts(pairs.grasp_a, pairs.grasp_b))
     np.testing.assert_allclose(pairs.omega, naive["omega"], rtol=1e-10)
     np.testing.assert_allclose(pairs.lambda_min, naive["lambda_min"], rtol=1e-7, atol=1e-14)
     np.testing.assert_allclose(pairs.msv, np.sqrt(naive["lambda_min"]), rtol=1e-7)
@@ -538,7 +511,7 @@ def test_label_pairs_against_naive_reference(prune_rank):
     index_a, index_b = np.triu_indices(len(grasps), k=1)
     centres = grasps.poses[:, :3, 3]
     far = np.linalg.norm(centres[index_a] - centres[index_b], axis=1) >= config.min_pair_distance_m
-    naive = naive_measures(*pair_arrays(grasps, index_a, index_b))
+    naive = naive_measures(*grasps.pair_contacts(index_a, index_b))
     closure = (
         far & (naive["omega"] < config.omega_max) & (naive["lambda_min"] >= config.lambda_eps_m2)
     )
