@@ -13,6 +13,7 @@ import hashlib
 import io
 import json
 import math
+import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -45,6 +46,14 @@ class SourceMesh:
     category: str
     up: tuple[float, float, float]
     source_set: str
+    sha256: str = ""  # of the file's bytes, filled once by ``hashed``; "" until then
+
+
+def hashed(source: SourceMesh) -> SourceMesh:
+    """The source with its content hash: read once, then used by every cache key."""
+    if source.sha256:
+        return source
+    return dataclasses.replace(source, sha256=sha256_bytes(Path(source.path).read_bytes()))
 
 
 @dataclass(frozen=True)

@@ -99,8 +99,8 @@ def _unique_sources(sources: list[ingest.SourceMesh]):
     (SPEC §3: identity is content, never the name), ingested once under the first path."""
     first: dict[tuple, ingest.SourceMesh] = {}
     unique, duplicates = [], []
-    for source in sources:
-        identity = (ingest.sha256_bytes(Path(source.path).read_bytes()), source.up)
+    for source in map(ingest.hashed, sources):  # each file read once here
+        identity = (source.sha256, source.up)
         if identity in first:
             duplicates.append(f"{source.rel_path}: same content as {first[identity].rel_path}, "
                               "ingested once")
