@@ -207,11 +207,13 @@ def dataset_flow(
             summary.n_executed += 1
         result = future.result()
         missing = [p for p in result.get("shards", []) if not Path(p).exists()]
-        if missing:
-            raise RuntimeError(
-                f"{what}: cached result names shards that no longer exist ({missing[0]}); "
-                f"delete {wh.cache_dir} or the whole warehouse and run again"
-            )
+        if missing:  # a mesh or cloud deleted by hand (Parquet shards are guarded by the key)
+            summary.n_failed += 1
+            message = (f"{what}: cached result names files that no longer exist ({missing[0]}); "
+                       "run again with PREFECT_TASKS_REFRESH_CACHE=true")
+            summary.failures.append(message)
+            logger.error("%s", message)
+            return None
         return result
 
     if Path(PREFECT_LOCAL_STORAGE_PATH.value()).resolve() != wh.cache_dir.resolve():

@@ -56,7 +56,8 @@ def render_base_key(parameters) -> str:
 
 def render_cache_key(context, parameters) -> str:
     scene_id = scenes.scene_id_for(parameters["obj"]["object_id"], parameters["scene_index"])
-    return guarded_key(render_base_key(parameters), parameters["warehouse"], "scene_pairs", scene_id)
+    return guarded_key(render_base_key(parameters), parameters["warehouse"],
+                       [("scenes", scene_id), ("scene_pairs", scene_id)])
 
 
 def cloud_path(wh: Warehouse, scene_id: str) -> Path:
@@ -100,7 +101,7 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     wh = Warehouse(Path(warehouse))
     object_id = obj["object_id"]
     scene_id = scenes.scene_id_for(object_id, scene_index)
-    fingerprint = render_base_key(  # scene_pairs is written last: it marks the task complete
+    fingerprint = render_base_key(
         {"obj": obj, "scene_index": scene_index, "warehouse": warehouse, "config": config})
     scene_config = config.scenes
     mesh = ingest.load_normalised(wh.mesh_path(object_id))

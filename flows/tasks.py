@@ -39,28 +39,31 @@ def gripper_hash(name: str) -> str:
     return hashlib.sha256((GRIPPER_DIR / f"{name}.json").read_bytes()).hexdigest()[:16]
 
 
-def guarded_key(base: str, warehouse: str, table: str, shard: str) -> str:
-    """The cache key ``base`` (SPEC §9), unless the shard on disk is no longer the one it wrote.
+def guarded_key(base: str, warehouse: str, shards: list[tuple[str, str]]) -> str:
+    """The cache key ``base`` (SPEC §9), unless the task's shards on disk are not the ones it wrote.
 
     Shards are keyed by object or scene, cache records by configuration: a run with another
-    config rewrites the shard, and a later cache hit for the first config would then leave the
-    other config's rows in place. The task writes ``base`` into the shard's metadata; when the
-    shard there carries another fingerprint (or vanished while the record remains) the key
-    changes, so the task runs again and rewrites it. ``shard`` names the task's last-written
-    shard, so an interrupted task is re-run too.
+    config rewrites the shards, and a later cache hit for the first config would then leave the
+    other config's rows in place. Tasks write ``base`` into each shard's metadata; when a shard
+    there carries another fingerprint, or is missing while the record remains (a deleted
+    shard, a task killed between two writes), the key changes, so the task runs again.
+
+    shards : [(table, shard key)] — every shard the task writes
     """
     wh = Warehouse(Path(warehouse))
-    found = wh.shard_fingerprint(table, shard)
-    if found == base or (found is None and not (wh.cache_dir / base).exists()):
+    found = [wh.shard_fingerprint(table, key) for table, key in shards]
+    if all(f == base for f in found):
         return base
-    return _key(base, "rewrite", found or "absent")
+    if all(f is None for f in found) and not (wh.cache_dir / base).exists():
+        return base  # never run here
+    return _key(base, "rewrite", *(f or "absent" for f in found))
 
 
 def ingest_base_key(parameters) -> tuple[str, str]:
     """(base key, object_id) of an ingest task."""
     source: ingest.SourceMesh = parameters["source"]
     config: RunConfig = parameters["config"]
-    sha = ingest.sha256_bytes(Path(source.path).read_bytes())
+    sha = ingest.hashed(source).sha256
     base = _key(
         "ingest", ingest.KERNEL_VERSION, sha, source.rel_path, source.category, repr(source.up),
         source.source_set, config.stage_hash("ingest"), _warehouse_part(parameters),
@@ -87,17 +90,19 @@ def label_base_key(parameters) -> str:
 
 def ingest_cache_key(context, parameters) -> str:
     base, object_id = ingest_base_key(parameters)
-    return guarded_key(base, parameters["warehouse"], "objects", object_id)
+    return guarded_key(base, parameters["warehouse"], [("objects", object_id)])
 
 
 def sample_cache_key(context, parameters) -> str:
-    return guarded_key(sample_base_key(parameters), parameters["warehouse"], "grasp_stats",
-                       parameters["obj"]["object_id"])
+    object_id = parameters["obj"]["object_id"]
+    return guarded_key(sample_base_key(parameters), parameters["warehouse"],
+                       [("grasps", object_id), ("grasp_stats", object_id)])
 
 
 def label_cache_key(context, parameters) -> str:
-    return guarded_key(label_base_key(parameters), parameters["warehouse"], "pair_stats",
-                       parameters["obj"]["object_id"])
+    object_id = parameters["obj"]["object_id"]
+    return guarded_key(label_base_key(parameters), parameters["warehouse"],
+                       [("pairs", object_id), ("pair_stats", object_id)])
 
 
 @task(name="ingest", cache_key_fn=ingest_cache_key, persist_result=True,
@@ -155,7 +160,7 @@ def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         "target", "n_grasps", "shortfall", "n_points", "n_antipodal", "n_collision_free",
         "n_fcl_queries", "rounds", "reason")}
     fingerprint = sample_base_key({"obj": obj, "warehouse": warehouse, "config": config})
-    shards = [  # grasp_stats last: its fingerprint marks the task complete (guarded_key)
+    shards = [
         str(wh.write("grasps", object_id, rows, fingerprint)),
         str(wh.write("grasp_stats", object_id, {"object_id": [object_id], **stats}, fingerprint)),
     ]
@@ -200,7 +205,7 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         stat_rows[name] = [stats.get(name, 0)]
     stat_rows["reason"] = [stats.get("reason")]
     fingerprint = label_base_key({"obj": obj, "warehouse": warehouse, "config": config})
-    shards = [  # pair_stats last: its fingerprint marks the task complete (guarded_key)
+    shards = [
         str(wh.write("pairs", object_id, rows, fingerprint)),
         str(wh.write("pair_stats", object_id, stat_rows, fingerprint)),
     ]

@@ -271,3 +271,24 @@ def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_p
     kept = {p.name.removeprefix("shard=") for p in (wh.root / "superseded").rglob("shard=*")
             if p.parent.name == "objects"}
     assert kept == old_ids
+
+
+def test_a_deleted_shard_is_rewritten_on_the_next_run(prefect_harness, tmp_path):
+    """Cache records outlive shards deleted by hand, or a task killed between two writes:
+    such a task runs again instead of being a hit that names missing data."""
+    from flows.dataset import run_dataset
+
+    folder = tmp_path / "meshes"
+    _good_meshes(folder)
+    wh = Warehouse(tmp_path / "wh")
+    run_dataset(wh.root, CONFIG, folder, preset="tiny")
+    before = _table_rows(wh, "grasps", "all")
+    victim = next(p for p in (wh.tables_dir / "grasps").glob("shard=*") if "_empty" not in p.name)
+    (victim / "data.parquet").unlink()
+    again = run_dataset(wh.root, CONFIG, folder, preset="tiny")
+    assert again["n_failed"] == 0
+    assert [name for name, state in again["task_states"] if state != "Cached"] == [
+        name for name, _ in again["task_states"] if name.startswith("sample")
+        and victim.name.removeprefix("shard=") in name
+    ]
+    assert _table_rows(wh, "grasps", "all") == before
