@@ -517,7 +517,7 @@ def sample_grasps(
         shortfall=target - n_grasps,
         n_fcl_queries=collider.n_fcl_queries - fcl_before,
         seconds=time.perf_counter() - started,
-        reason=_shortfall_reason(stats, n_grasps, target, mesh),
+        reason=_shortfall_reason(stats, n_grasps, target),
     )
     return GraspSamples(
         poses=arrays["pose"][order],
@@ -544,7 +544,7 @@ def _rank_within(groups: np.ndarray) -> np.ndarray:
     return rank
 
 
-def _shortfall_reason(stats: dict, n_grasps: int, target: int, mesh) -> str | None:
+def _shortfall_reason(stats: dict, n_grasps: int, target: int) -> str | None:
     if n_grasps >= target:
         return None
     if stats["n_antipodal"] == 0:

@@ -11,7 +11,6 @@ by ω, lower is better).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time

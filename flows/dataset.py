@@ -17,7 +17,6 @@ import csv
 import datetime as dt
 import io
 import json
-import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 

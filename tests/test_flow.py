@@ -213,7 +213,7 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
 
     folder = tmp_path / "meshes"
     _good_meshes(folder)
-    local = run_dataset(tmp_path / "local", CONFIG, folder, preset="tiny")
+    run_dataset(tmp_path / "local", CONFIG, folder, preset="tiny")
     runner = DaskTaskRunner(cluster_kwargs={"n_workers": 2, "threads_per_worker": 1, "processes": True})
     on_dask = run_dataset(tmp_path / "dask", CONFIG, folder, preset="tiny", task_runner=runner)
     assert on_dask["n_failed"] == 0 and on_dask["n_executed"] == on_dask["n_tasks"] > 0
