@@ -24,11 +24,11 @@ import time
 import numpy as np
 import trimesh
 
-from da2_tasks import measures
+from da2_tasks.grasps import measures
 from da2_tasks.config import PairConfig, SamplingConfig
-from da2_tasks.gripper import load_gripper
-from da2_tasks.sampling import sample_grasps
-from da2_tasks.pairing import GraspSet, label_pairs
+from da2_tasks.grasps.gripper import load_gripper
+from da2_tasks.grasps.sampling import sample_grasps
+from da2_tasks.grasps.pairing import GraspSet, label_pairs
 
 
 def ring_grasps(rng: np.random.Generator, n: int, cone_tan: float = 0.4) -> GraspSet:

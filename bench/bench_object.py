@@ -23,11 +23,11 @@ from bench_measures import naive_eigen, naive_omega  # noqa: E402
 from bench_sampling import naive_grasps_per_second  # noqa: E402
 
 from da2_tasks.config import IngestConfig, PairConfig, SamplingConfig  # noqa: E402
-from da2_tasks.gripper import load_gripper  # noqa: E402
-from da2_tasks.ingest import normalise  # noqa: E402
-from da2_tasks.pairing import GraspSet, label_pairs  # noqa: E402
-from da2_tasks.procedural import builtin_objects  # noqa: E402
-from da2_tasks.sampling import sample_grasps  # noqa: E402
+from da2_tasks.grasps.gripper import load_gripper  # noqa: E402
+from da2_tasks.objects.ingest import normalise  # noqa: E402
+from da2_tasks.grasps.pairing import GraspSet, label_pairs  # noqa: E402
+from da2_tasks.objects.procedural import builtin_objects  # noqa: E402
+from da2_tasks.grasps.sampling import sample_grasps  # noqa: E402
 
 OBJECTS = ("stool4_00", "chair_00", "tripod_00", "bucket_00", "keyboard_00")
 NAIVE_PAIRS = 2000

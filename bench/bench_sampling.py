@@ -16,10 +16,10 @@ import time
 import numpy as np
 
 from da2_tasks.config import IngestConfig, SamplingConfig
-from da2_tasks.gripper import approach_directions, load_gripper, tcp_poses
-from da2_tasks.ingest import normalise
-from da2_tasks.procedural import builtin_objects
-from da2_tasks.sampling import MeshCollider, antipodal_contacts, ray_engine, sample_grasps, sample_surface
+from da2_tasks.grasps.gripper import approach_directions, load_gripper, tcp_poses
+from da2_tasks.objects.ingest import normalise
+from da2_tasks.objects.procedural import builtin_objects
+from da2_tasks.grasps.sampling import MeshCollider, antipodal_contacts, ray_engine, sample_grasps, sample_surface
 
 OBJECTS = ("keyboard_00", "tripod_00", "bucket_00", "stool3_00", "chair_00")
 BASELINE_PAIRS = 400  # contact pairs timed in the baseline loop (then extrapolated)

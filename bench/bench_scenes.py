@@ -32,9 +32,10 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from da2_tasks import crops, ingest, procedural, render, scenes  # noqa: E402
+from da2_tasks.objects import ingest, procedural  # noqa: E402
+from da2_tasks.scenes import cameras, compose, crops, placement, render  # noqa: E402
 from da2_tasks.config import IngestConfig, SceneConfig  # noqa: E402
-from da2_tasks.gripper import load_gripper, tcp_poses  # noqa: E402
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses  # noqa: E402
 
 
 def bench_objects(rng: np.random.Generator, n_grasps: int, n_pairs: int):
@@ -52,13 +53,13 @@ def bench_objects(rng: np.random.Generator, n_grasps: int, n_pairs: int):
         poses = tcp_poses(centre + 0.02 * closing, centre - 0.02 * closing, -normals)
         a, b = np.triu_indices(n_grasps, k=1)
         pick = rng.choice(len(a), size=min(n_pairs, len(a)), replace=False)
-        objects.append((name, mesh, scenes.standing_rotation(mesh), poses, a[pick], b[pick]))
+        objects.append((name, mesh, placement.standing_rotation(mesh), poses, a[pick], b[pick]))
     return objects
 
 
-def one_scene(renderer, obj, config, gripper, rng) -> scenes.SceneResult:
+def one_scene(renderer, obj, config, gripper, rng) -> compose.SceneResult:
     name, mesh, rotation, poses, grasp_a, grasp_b = obj
-    result = scenes.build_scene(renderer, mesh, name, rotation, poses, grasp_a, grasp_b, config,
+    result = compose.build_scene(renderer, mesh, name, rotation, poses, grasp_a, grasp_b, config,
                                 gripper, 0.05, rng)
     buffer = io.BytesIO()
     np.savez(buffer, points=result.points, view=result.view)
@@ -76,14 +77,14 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=28, help="timed scenes per way (cycling the objects)")
     parser.add_argument("--grasps", type=int, default=1000, help="grasps per object")
     parser.add_argument("--pairs", type=int, default=2001, help="pairs per object (SPEC §5: ≤ 2001)")
-    parser.add_argument("--intrinsics", default="kinect_azure", choices=sorted(scenes.INTRINSICS))
+    parser.add_argument("--intrinsics", default="kinect_azure", choices=sorted(cameras.INTRINSICS))
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     config = SceneConfig(intrinsics=args.intrinsics)
     gripper = load_gripper()
     objects = bench_objects(rng, args.grasps, args.pairs)
-    intrinsics = scenes.intrinsics_preset(config.intrinsics)
+    intrinsics = cameras.intrinsics_preset(config.intrinsics)
 
     renderer = render.get_renderer()
     gl = renderer.gl_info()
@@ -114,7 +115,7 @@ def main() -> None:
     name, mesh, rotation, poses, grasp_a, grasp_b = order[densest]
     plan = plans[densest]
     stages = {
-        "placement + cameras": timed(lambda: scenes.plan_scene(mesh.vertices, rotation, config,
+        "placement + cameras": timed(lambda: placement.plan_scene(mesh.vertices, rotation, config,
                                                                np.random.default_rng(1))),
         "render 2 views (SEG: depth + mask)": timed(lambda: renderer.render(
             name, mesh, plan.pose_world_object, plan.cameras.poses, intrinsics, config.znear_m,
@@ -125,11 +126,11 @@ def main() -> None:
     }
     cloud, _, _ = render.render_cloud(renderer, mesh, name, plan.pose_world_object, plan.cameras.poses,
                                       intrinsics, config, np.random.default_rng(2))
-    world = scenes.poses_in_world(plan.pose_world_object, poses)
+    world = placement.poses_in_world(plan.pose_world_object, poses)
     used = np.unique(np.concatenate([grasp_a, grasp_b]))
     stages[f"closing-volume counts ({len(used)} grasps, {len(grasp_a)} pairs)"] = timed(
         lambda: crops.closing_volume_counts(cloud, world[used], gripper))
-    stages["table collisions"] = timed(lambda: scenes.table_collisions(gripper, world[used], 0.05,
+    stages["table collisions"] = timed(lambda: placement.table_collisions(gripper, world[used], 0.05,
                                                                         config.table_size_m))
 
     median_reused, median_rebuilt = np.median(reused), np.median(rebuilt)

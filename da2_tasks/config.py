@@ -214,14 +214,3 @@ def load_config(
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
     return _merge(RunConfig(), data)
-
-
-def object_rng(seed: int, sha256: str, stream: int = 0):
-    """The object's own generator (SPEC §9): independent of scheduling order.
-
-    ``stream`` separates independent uses (0 ingest scale, 1 sampling, 2 pruning, 3 scenes)
-    so that changing one stage does not shift the random numbers of another.
-    """
-    import numpy as np
-
-    return np.random.default_rng(np.random.SeedSequence([seed, int(sha256[:16], 16), stream]))

@@ -1,6 +1,6 @@
 """Thin Prefect task of the render stage: one task per (object, scene index).
 
-Reads the object's mesh, grasps and pairs → ``da2_tasks.scenes.build_scene`` (placement, two
+Reads the object's mesh, grasps and pairs → ``da2_tasks.scenes.compose.build_scene`` (placement, two
 depth views, the object cloud, every pair's closing-volume counts) → writes the cloud file and
 the ``scenes`` and ``scene_pairs`` shards (key ``scene_id``), each atomically.
 
@@ -24,15 +24,23 @@ from pathlib import Path
 import numpy as np
 from prefect import task
 
-from da2_tasks import canonical, crops, geometry, ingest, pairing, render, sampling, scenes
+from da2_tasks.scenes import canonical
+from da2_tasks.scenes import crops
+from da2_tasks.grasps import collision
+from da2_tasks.objects import ingest
+from da2_tasks.grasps import pairing
+from da2_tasks.scenes import render
+from da2_tasks.grasps import sampling
+from da2_tasks.scenes import cameras, compose, placement
 from da2_tasks.config import RunConfig
-from da2_tasks.gripper import load_gripper
-from da2_tasks.warehouse import Warehouse, atomic_write_bytes
-from flows.tasks import _fixed, _key, _warehouse_part, gripper_hash, guarded_key
+from da2_tasks.grasps.gripper import load_gripper
+from da2_tasks.versions import stage_versions
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, fixed_width
+from flows.keys import guarded_key, gripper_hash, hash_key, warehouse_part
 
 CLOUDS_DIR = "clouds"
 
-_STANDING: dict[str, np.ndarray | scenes.NoStablePose] = {}  # object_id → rotation, per process
+_STANDING: dict[str, np.ndarray | placement.NoStablePose] = {}  # object_id → rotation, per process
 _STANDING_LOCK = threading.Lock()
 
 
@@ -46,16 +54,15 @@ def scene_stage_hash(config: RunConfig) -> str:
 
 def render_base_key(parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
-    return _key(
-        "render", scenes.KERNEL_VERSION, render.KERNEL_VERSION, crops.KERNEL_VERSION,
-        sampling.KERNEL_VERSION, pairing.KERNEL_VERSION, geometry.KERNEL_VERSION,
+    return hash_key(
+        "render", *stage_versions("render"),
         obj["object_id"], str(parameters["scene_index"]), scene_stage_hash(config),
-        gripper_hash(config.sampling.gripper), _warehouse_part(parameters),
+        gripper_hash(config.sampling.gripper), warehouse_part(parameters),
     )
 
 
 def render_cache_key(context, parameters) -> str:
-    scene_id = scenes.scene_id_for(parameters["obj"]["object_id"], parameters["scene_index"])
+    scene_id = placement.scene_id_for(parameters["obj"]["object_id"], parameters["scene_index"])
     return guarded_key(render_base_key(parameters), parameters["warehouse"],
                        [("scenes", scene_id), ("scene_pairs", scene_id)])
 
@@ -75,11 +82,11 @@ def _standing_rotation(object_id: str, mesh) -> np.ndarray:
     with _STANDING_LOCK:
         if object_id not in _STANDING:
             try:
-                _STANDING[object_id] = scenes.standing_rotation(mesh)
-            except scenes.NoStablePose as error:
+                _STANDING[object_id] = placement.standing_rotation(mesh)
+            except placement.NoStablePose as error:
                 _STANDING[object_id] = error
         value = _STANDING[object_id]
-    if isinstance(value, scenes.NoStablePose):
+    if isinstance(value, placement.NoStablePose):
         raise value
     return value
 
@@ -100,7 +107,7 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     """
     wh = Warehouse(Path(warehouse))
     object_id = obj["object_id"]
-    scene_id = scenes.scene_id_for(object_id, scene_index)
+    scene_id = placement.scene_id_for(object_id, scene_index)
     fingerprint = render_base_key(
         {"obj": obj, "scene_index": scene_index, "warehouse": warehouse, "config": config})
     scene_config = config.scenes
@@ -109,7 +116,7 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     pairs = wh.read("pairs", object_id)
     grasp_poses = np.zeros((0, 4, 4))
     if grasps.num_rows:
-        poses = _fixed(grasps, "pose", 16).reshape(-1, 4, 4)
+        poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
         grasp_ids = grasps.column("grasp_id").to_numpy()
         grasp_poses = np.zeros((int(grasp_ids.max()) + 1, 4, 4))
         grasp_poses[grasp_ids] = poses
@@ -126,13 +133,13 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
 
     try:
         rotation = _standing_rotation(object_id, mesh)
-    except scenes.NoStablePose as error:
+    except placement.NoStablePose as error:
         nan2 = [float("nan")] * 2
         row = {
             **base, "status": ["skipped"], "reason": [str(error)],
             "T_world_object": [_nan_pose()], "T_object_world": [_nan_pose()],
             "T_world_camera1": [_nan_pose()], "T_world_camera2": [_nan_pose()],
-            "intrinsics": [scenes.intrinsics_preset(scene_config.intrinsics).as_list()],
+            "intrinsics": [cameras.intrinsics_preset(scene_config.intrinsics).as_list()],
             "look_at": [[float("nan")] * 3], "yaw_rad": [float("nan")],
             "camera_radius_m": [nan2], "camera_elevation_rad": [nan2], "camera_azimuth_rad": [nan2],
             "points_path": [None], "n_points": [0], "n_points_camera1": [0], "n_points_camera2": [0],
@@ -145,10 +152,10 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
                 "n_pairs": 0, "n_visible": 0, "n_usable": 0, "shards": shards}
 
     renderer = render.get_renderer(scene_config.platform)
-    result = scenes.build_scene(
+    result = compose.build_scene(
         renderer, mesh, object_id, rotation, grasp_poses, grasp_a, grasp_b, scene_config,
         load_gripper(config.sampling.gripper), config.sampling.approach_distance_m,
-        scenes.scene_rng(config.seed, obj["source_sha256"], scene_index),
+        placement.scene_rng(config.seed, obj["source_sha256"], scene_index),
     )
     plan = result.plan
     buffer = io.BytesIO()

@@ -13,8 +13,8 @@ import os
 from pathlib import Path
 
 from da2_tasks.config import RunConfig
-from da2_tasks.warehouse import Warehouse
-from flows.dataset import dataset_flow
+from da2_tasks.store.warehouse import Warehouse
+from flows.pipeline import dataset_flow
 
 
 def dataset_deployment(

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import flows.env  # noqa: F401  (Prefect environment before Prefect is imported)
+import flows  # noqa: F401  (configures Prefect's environment before Prefect is imported)
 
 
 @pytest.fixture

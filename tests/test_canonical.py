@@ -7,9 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from da2_tasks import canonical, render, scenes
+from da2_tasks.scenes import canonical
+from da2_tasks.scenes import render
+from da2_tasks.scenes import placement
 from da2_tasks.config import SceneConfig
-from da2_tasks.procedural import build_chair, build_crate, build_stool4
+from da2_tasks.objects.procedural import build_chair, build_crate, build_stool4
 
 CONFIG = SceneConfig(intrinsics="realsense")
 
@@ -63,7 +65,7 @@ def _scene_cloud(renderer, mesh, elevation_deg: float, seed: int):
     mesh.apply_translation(-mesh.center_mass)
     rng = np.random.default_rng(seed)
     config = dataclasses.replace(CONFIG, elevation_min_deg=elevation_deg, elevation_max_deg=elevation_deg)
-    plan = scenes.plan_scene(mesh.vertices, scenes.standing_rotation(mesh), config, rng)
+    plan = placement.plan_scene(mesh.vertices, placement.standing_rotation(mesh), config, rng)
     camera = plan.cameras.poses[0]
     views = renderer.render(f"canonical-{seed}", mesh, plan.pose_world_object, camera[None],
                             plan.intrinsics, config.znear_m, config.zfar_m, config.table_size_m)

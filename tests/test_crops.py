@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from da2_tasks import crops
-from da2_tasks.gripper import load_gripper
+from da2_tasks.scenes import crops
+from da2_tasks.grasps.gripper import load_gripper
 
 GRIPPER = load_gripper()
 

@@ -20,7 +20,7 @@ import pytest
 import trimesh
 
 from da2_tasks.config import load_config
-from da2_tasks.warehouse import Warehouse
+from da2_tasks.store.warehouse import Warehouse
 from schemas import SCHEMAS
 from tests.conftest import write_mesh
 from tests.test_ingest import BAD_MESHES
@@ -45,7 +45,7 @@ def _table_rows(wh: Warehouse, table: str, order: str) -> list[dict]:
 
 
 def _good_meshes(folder: Path) -> None:
-    from da2_tasks.procedural import builtin_objects
+    from da2_tasks.objects.procedural import builtin_objects
 
     stool = next(o for o in builtin_objects(1) if o.category == "stool4")
     write_mesh(folder / "stool.ply", stool.mesh)
@@ -83,7 +83,7 @@ def _task_run_states(run_id: str, expected: int) -> list[str]:
 def test_flow_rejects_bad_meshes_caches_and_reruns_only_what_changed(
     prefect_harness, mixed_folder, warehouse
 ):
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
 
     first = run_dataset(warehouse, CONFIG, mixed_folder, preset="tiny")
     assert first["n_failed"] == 0, first["failures"]
@@ -133,7 +133,7 @@ def test_flow_rejects_bad_meshes_caches_and_reruns_only_what_changed(
 
 
 def test_same_seed_gives_identical_tables(prefect_harness, tmp_path):
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
 
     folder = tmp_path / "meshes"
     _good_meshes(folder)
@@ -209,7 +209,7 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
     and produce the same tables as the local thread runner."""
     from prefect_dask import DaskTaskRunner
 
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
 
     folder = tmp_path / "meshes"
     _good_meshes(folder)
@@ -225,7 +225,7 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
 def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness, tmp_path):
     """Shards are keyed by object, cache records by config: after A → B → A the tables must
     hold A's rows again, not B's left behind by a cache hit."""
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
 
     folder = tmp_path / "meshes"
     _good_meshes(folder)
@@ -252,7 +252,7 @@ def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness,
 def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_path):
     """Same file, another seed: the new object replaces the old in the views; the old shards
     move to superseded/ (nothing is deleted)."""
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
 
     folder = tmp_path / "meshes"
     _good_meshes(folder)
@@ -276,7 +276,7 @@ def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_p
 def test_a_deleted_shard_is_rewritten_on_the_next_run(prefect_harness, tmp_path):
     """Cache records outlive shards deleted by hand, or a task killed between two writes:
     such a task runs again instead of being a hit that names missing data."""
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
 
     folder = tmp_path / "meshes"
     _good_meshes(folder)

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from da2_tasks.config import IngestConfig
-from da2_tasks.ingest import discover_sources, ingest_source, load_normalised, normalise
+from da2_tasks.objects.ingest import discover_sources, ingest_source, load_normalised, normalise
 from tests.conftest import write_mesh
 
 CONFIG = IngestConfig()

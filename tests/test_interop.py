@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from da2_tasks import interop
+from da2_tasks.interop import h5 as interop
 from da2_tasks.config import PairConfig, SamplingConfig
-from da2_tasks.gripper import load_gripper, tcp_poses
-from da2_tasks.interop import InteropConfig
-from da2_tasks.stats import connect
-from da2_tasks.warehouse import Warehouse, atomic_write_bytes
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.interop.h5 import InteropConfig
+from da2_tasks.reports.stats import connect
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
 
 GRIPPER = load_gripper()
 OBJECT_ID = "00112233aabbccdd"
@@ -106,7 +106,8 @@ def l_shape() -> trimesh.Trimesh:
 
 
 def build_real(root: Path) -> Warehouse:
-    from da2_tasks import pairing, sampling
+    from da2_tasks.grasps import pairing
+    from da2_tasks.grasps import sampling
 
     wh = Warehouse(root).init()
     mesh = l_shape()

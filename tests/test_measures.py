@@ -11,12 +11,12 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from da2_tasks import measures
+from da2_tasks.grasps import measures
 from da2_tasks.config import PairConfig, SamplingConfig
-from da2_tasks.geometry import grippers_collide, obb_overlap
-from da2_tasks.gripper import load_gripper, tcp_poses
-from da2_tasks.sampling import sample_grasps
-from da2_tasks.pairing import GraspSet, label_pairs
+from da2_tasks.grasps.collision import grippers_collide, obb_overlap
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.grasps.sampling import sample_grasps
+from da2_tasks.grasps.pairing import GraspSet, label_pairs
 
 APPROACH_M = SamplingConfig().approach_distance_m
 SMALL_PAIRS = PairConfig(max_pairs=300, per_tercile=100)

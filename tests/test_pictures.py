@@ -10,10 +10,10 @@ import pytest
 import trimesh
 from PIL import Image
 
-from da2_tasks import pictures
-from da2_tasks.gripper import load_gripper, tcp_poses
-from da2_tasks.pictures import PairDrawing, PictureConfig
-from da2_tasks.warehouse import Warehouse, atomic_write_bytes
+from da2_tasks.reports import pictures
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.reports.pictures import PairDrawing, PictureConfig
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
 
 GRIPPER = load_gripper()
 SMALL = PictureConfig(render_size_px=(320, 240), figure_size_px=(400, 300), figure_dpi=50, top_k=6)
@@ -95,7 +95,7 @@ def test_look_at_pose_points_the_camera_at_the_target():
 
 
 def test_pair_drawings_mark_only_reused_grasps(plate_root):
-    from da2_tasks.stats import connect, rows
+    from da2_tasks.reports.stats import connect, rows
 
     top = rows(connect(plate_root), "object_top_pairs", object_id="plate", k=4)
     drawings = pictures.pair_drawings(top, min_uses=2)
@@ -107,7 +107,7 @@ def test_pair_drawings_mark_only_reused_grasps(plate_root):
 
 
 def test_the_rendered_pairs_change_the_picture(plate_root):
-    from da2_tasks.ingest import load_normalised
+    from da2_tasks.objects.ingest import load_normalised
 
     mesh = load_normalised(plate_root / "meshes" / "plate.ply")
     poses = plate_grasps(2, np.random.default_rng(1))
@@ -147,7 +147,7 @@ def test_da2_show_object(plate_root, tmp_path, capsys):
 
 
 def test_the_report_carries_the_fig1_picture(plate_root, tmp_path):
-    from da2_tasks import stats
+    from da2_tasks.reports import stats
 
     config = stats.StatsConfig(figure_size_px=(320, 180), figure_dpi=40, picture_top_k=4)
     files = stats.write_report(plate_root, tmp_path / "report", config, picture=True)

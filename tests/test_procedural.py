@@ -18,9 +18,9 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from trimesh.transformations import translation_matrix
 
-from da2_tasks import procedural
+from da2_tasks.objects import procedural
 from da2_tasks.config import IngestConfig
-from da2_tasks.procedural import (
+from da2_tasks.objects.procedural import (
     CATEGORIES,
     Count,
     ProceduralObject,
@@ -28,7 +28,7 @@ from da2_tasks.procedural import (
     builtin_objects,
     export_bytes,
     make_object,
-    object_rng,
+    shape_rng,
 )
 
 REQUIRED_CATEGORIES = {
@@ -303,12 +303,12 @@ def test_an_object_depends_only_on_its_own_generator(objects):
     # building one object alone (any order, any per_category) gives the same mesh
     for obj in objects[::5]:
         index = int(obj.name.rsplit("_", 1)[1])
-        alone = make_object(obj.category, object_rng(0, obj.category, index))
+        alone = make_object(obj.category, shape_rng(0, obj.category, index))
         np.testing.assert_array_equal(alone.vertices, obj.mesh.vertices)
         np.testing.assert_array_equal(alone.faces, obj.mesh.faces)
     # the generator is the documented one: SeedSequence([seed, category_index, index])
     documented = np.random.default_rng(np.random.SeedSequence([5, CATEGORIES.index("bench"), 1]))
-    np.testing.assert_array_equal(object_rng(5, "bench", 1).random(4), documented.random(4))
+    np.testing.assert_array_equal(shape_rng(5, "bench", 1).random(4), documented.random(4))
 
 
 def test_different_seeds_and_indices_give_different_proportions(objects):

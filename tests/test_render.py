@@ -12,11 +12,12 @@ import pytest
 import trimesh
 from trimesh.transformations import rotation_matrix
 
-from da2_tasks import render, scenes
+from da2_tasks.scenes import render
+from da2_tasks.scenes import cameras, placement
 from da2_tasks.config import SceneConfig
-from da2_tasks.procedural import build_chair
+from da2_tasks.objects.procedural import build_chair
 
-REALSENSE = scenes.INTRINSICS["realsense"]
+REALSENSE = cameras.INTRINSICS["realsense"]
 NOISE_OFF = SceneConfig(intrinsics="realsense", depth_noise_m=0.0)
 
 
@@ -46,8 +47,8 @@ def _random_rotation(rng) -> np.ndarray:
 def test_opencv_opengl_conversion_flips_y_and_z(rng):
     pose_cv = _random_rotation(rng)
     pose_cv[:3, 3] = rng.normal(size=3)
-    pose_gl = scenes.gl_from_cv(pose_cv)
-    np.testing.assert_allclose(scenes.cv_from_gl(pose_gl), pose_cv, atol=1e-15)
+    pose_gl = cameras.gl_from_cv(pose_cv)
+    np.testing.assert_allclose(cameras.cv_from_gl(pose_gl), pose_cv, atol=1e-15)
     np.testing.assert_allclose(pose_gl[:3, 0], pose_cv[:3, 0])  # x shared
     np.testing.assert_allclose(pose_gl[:3, 1], -pose_cv[:3, 1])  # y up vs down
     np.testing.assert_allclose(pose_gl[:3, 2], -pose_cv[:3, 2])  # z backward vs forward
@@ -62,7 +63,7 @@ def test_look_at_is_level_and_aims_at_the_target(rng):
     for _ in range(20):
         target = rng.uniform(-0.3, 0.3, 3)
         eye = target + rng.uniform(0.5, 2.0) * np.array([*rng.normal(size=2), rng.uniform(0.2, 1.0)])
-        pose = scenes.look_at_cv(eye, target)
+        pose = cameras.look_at_cv(eye, target)
         rotation = pose[:3, :3]
         np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
         assert np.linalg.det(rotation) == pytest.approx(1.0)
@@ -75,11 +76,11 @@ def test_look_at_is_level_and_aims_at_the_target(rng):
 
 def test_a_wrong_camera_convention_would_be_caught(renderer, chair):
     """The object is seen (in the image centre) only with the OpenCV → OpenGL conversion."""
-    camera = scenes.look_at_cv(np.array([1.6, 0.2, 0.9]), np.zeros(3))
+    camera = cameras.look_at_cv(np.array([1.6, 0.2, 0.9]), np.zeros(3))
     good = renderer.render("chair", chair, np.eye(4), camera[None], REALSENSE, 0.05, 6.0)
     assert good.mask[0, REALSENSE.height // 2 - 40: REALSENSE.height // 2 + 40,
                      REALSENSE.width // 2 - 40: REALSENSE.width // 2 + 40].any()
-    flipped = scenes.gl_from_cv(camera)  # handing an OpenGL pose where OpenCV is expected
+    flipped = cameras.gl_from_cv(camera)  # handing an OpenGL pose where OpenCV is expected
     wrong = renderer.render("chair", chair, np.eye(4), flipped[None], REALSENSE, 0.05, 6.0)
     assert not wrong.mask.any()  # it looks away from the object
 
@@ -92,7 +93,7 @@ def test_a_wrong_camera_convention_would_be_caught(renderer, chair):
 def test_tilted_plane_back_projects_onto_itself_to_microns(renderer):
     """Pixel centres: half a pixel off would put these points ~1 mm off the plane."""
     slab = trimesh.creation.box((3.0, 3.0, 0.01))
-    camera = scenes.look_at_cv(np.array([0.0, 0.0, 1.5]), np.array([0.0, 0.001, 0.0]))
+    camera = cameras.look_at_cv(np.array([0.0, 0.0, 1.5]), np.array([0.0, 0.001, 0.0]))
     for axis in ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]):
         pose = rotation_matrix(0.6, axis)
         views = renderer.render("slab", slab, pose, camera[None], REALSENSE, 0.05, 6.0)
@@ -104,8 +105,8 @@ def test_tilted_plane_back_projects_onto_itself_to_microns(renderer):
 
 def test_noise_free_points_lie_on_the_posed_mesh(renderer, chair):
     config = NOISE_OFF
-    rotation = scenes.standing_rotation(chair)
-    plan = scenes.plan_scene(chair.vertices, rotation, config, np.random.default_rng(7))
+    rotation = placement.standing_rotation(chair)
+    plan = placement.plan_scene(chair.vertices, rotation, config, np.random.default_rng(7))
     points, view, n_view = render.render_cloud(
         renderer, chair, "chair", plan.pose_world_object, plan.cameras.poses, plan.intrinsics,
         config, np.random.default_rng(0),
@@ -123,8 +124,8 @@ def test_noise_free_points_lie_on_the_posed_mesh(renderer, chair):
 
 def test_object_only_render_equals_segmentation_against_the_table(renderer, chair):
     """The cheap path (object alone) gives exactly the object pixels of a table + object render."""
-    rotation = scenes.standing_rotation(chair)
-    plan = scenes.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(11))
+    rotation = placement.standing_rotation(chair)
+    plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(11))
     alone = renderer.render("chair", chair, plan.pose_world_object, plan.cameras.poses,
                             REALSENSE, 0.05, 6.0)
     with_table = renderer.render("chair", chair, plan.pose_world_object, plan.cameras.poses,
@@ -137,8 +138,8 @@ def test_object_only_render_equals_segmentation_against_the_table(renderer, chai
 
 
 def test_depth_noise_is_bounded_and_only_on_valid_pixels(renderer, chair):
-    rotation = scenes.standing_rotation(chair)
-    plan = scenes.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(5))
+    rotation = placement.standing_rotation(chair)
+    plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(5))
     args = (renderer, chair, "chair", plan.pose_world_object, plan.cameras.poses, plan.intrinsics)
     clean, _, clean_n = render.render_cloud(*args, NOISE_OFF, np.random.default_rng(0))
     noisy_config = dataclasses.replace(NOISE_OFF, depth_noise_m=0.001, depth_noise_clip_m=0.005)
@@ -154,11 +155,11 @@ def test_depth_noise_is_bounded_and_only_on_valid_pixels(renderer, chair):
 
 def test_a_camera_below_the_table_top_sees_no_object_through_the_table(renderer, chair):
     """With a camera at z < 0 the table is drawn and segmented: it hides the object."""
-    rotation = scenes.standing_rotation(chair)
-    plan = scenes.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(2))
+    rotation = placement.standing_rotation(chair)
+    plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(2))
     target = plan.cameras.target
-    below = scenes.look_at_cv(np.array([0.4, 0.0, -0.6]), target)  # under the table, looking up
-    above = scenes.look_at_cv(target + [1.6, 0.0, 0.6], target)
+    below = cameras.look_at_cv(np.array([0.4, 0.0, -0.6]), target)  # under the table, looking up
+    above = cameras.look_at_cv(target + [1.6, 0.0, 0.6], target)
     points, _, n_view = render.render_cloud(renderer, chair, "chair", plan.pose_world_object,
                                             np.stack([below, above]), REALSENSE, NOISE_OFF,
                                             np.random.default_rng(0))
@@ -169,8 +170,8 @@ def test_a_camera_below_the_table_top_sees_no_object_through_the_table(renderer,
 
 
 def test_voxel_downsampled_cloud_is_a_subset_of_the_full_one(renderer, chair):
-    rotation = scenes.standing_rotation(chair)
-    plan = scenes.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(4))
+    rotation = placement.standing_rotation(chair)
+    plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(4))
     args = (renderer, chair, "chair", plan.pose_world_object, plan.cameras.poses, REALSENSE)
     full, _, n_full = render.render_cloud(*args, NOISE_OFF, np.random.default_rng(0))
     voxel = dataclasses.replace(NOISE_OFF, voxel_size_m=0.005)
@@ -196,7 +197,7 @@ def test_voxel_downsample_keeps_one_point_per_voxel(rng):
 def test_one_renderer_per_process_uploads_each_mesh_once(renderer, chair):
     assert render.get_renderer() is renderer
     box = trimesh.creation.box((0.2, 0.2, 0.2))
-    camera = scenes.look_at_cv(np.array([1.5, 0.0, 0.5]), np.zeros(3))
+    camera = cameras.look_at_cv(np.array([1.5, 0.0, 0.5]), np.zeros(3))
     renderer.render("box-upload-test", box, np.eye(4), camera[None], REALSENSE, 0.05, 6.0)
     uploads = renderer.n_uploads
     for _ in range(3):
@@ -207,7 +208,7 @@ def test_one_renderer_per_process_uploads_each_mesh_once(renderer, chair):
 def test_renderer_is_usable_from_other_threads(renderer, chair):
     from concurrent.futures import ThreadPoolExecutor
 
-    camera = scenes.look_at_cv(np.array([1.6, 0.2, 0.9]), np.zeros(3))
+    camera = cameras.look_at_cv(np.array([1.6, 0.2, 0.9]), np.zeros(3))
 
     def job(_):
         return renderer.render("chair", chair, np.eye(4), camera[None], REALSENSE, 0.05, 6.0).mask.sum()
@@ -220,7 +221,7 @@ def test_renderer_is_usable_from_other_threads(renderer, chair):
 def test_a_machine_without_gl_gets_one_clear_error():
     env = dict(os.environ, PYOPENGL_PLATFORM="da2-no-such-platform")
     code = (
-        "from da2_tasks import render\n"
+        "from da2_tasks.scenes import render\n"
         "try:\n    render.get_renderer()\nexcept render.RenderUnavailable as error:\n"
         "    print(error)\n"
     )
@@ -233,7 +234,7 @@ def test_a_machine_without_gl_gets_one_clear_error():
 
 
 def test_render_stage_is_skipped_with_one_failure_when_gl_is_missing(monkeypatch):
-    from flows import dataset
+    from flows import pipeline as dataset
 
     def broken(platform="egl"):
         raise render.RenderUnavailable("no GL here. " + render.GL_HELP)

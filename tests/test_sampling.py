@@ -9,8 +9,8 @@ import pytest
 import trimesh
 
 from da2_tasks.config import SamplingConfig
-from da2_tasks.gripper import load_gripper, tcp_poses
-from da2_tasks.sampling import (
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.grasps.sampling import (
     MeshCollider, block_index, cone_directions, sample_grasps, sample_surface,
 )
 
@@ -20,7 +20,7 @@ CONFIG = SamplingConfig(target_grasps=200)
 
 @pytest.fixture(scope="module")
 def stool():
-    from da2_tasks.procedural import builtin_objects
+    from da2_tasks.objects.procedural import builtin_objects
 
     mesh = next(o for o in builtin_objects(1) if o.category == "stool4").mesh.copy()
     mesh.apply_translation(-mesh.center_mass)

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from da2_tasks import scenes
+from da2_tasks.scenes import cameras, placement
 from da2_tasks.config import SceneConfig, load_config
-from da2_tasks.gripper import load_gripper, tcp_poses
-from da2_tasks.procedural import build_stool4, export_bytes
-from da2_tasks.warehouse import Warehouse
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.objects.procedural import build_stool4, export_bytes
+from da2_tasks.store.warehouse import Warehouse
 from schemas import SCHEMAS
 
 GRIPPER = load_gripper()
@@ -30,7 +30,7 @@ def _random_rotation(rng) -> np.ndarray:
 
 def test_a_tall_box_stands_upright():
     box = trimesh.creation.box((0.3, 0.4, 0.8))
-    rotation = scenes.standing_rotation(box)
+    rotation = placement.standing_rotation(box)
     np.testing.assert_allclose(rotation[:, 2] @ [0, 0, 1], 1.0, atol=1e-9)  # object +z = world +z
     np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-9)
 
@@ -39,7 +39,7 @@ def test_standing_is_the_most_aligned_stable_pose(rng):
     mesh = build_stool4(rng)
     mesh.apply_translation(-mesh.center_mass)
     mesh.apply_transform(np.r_[np.c_[_random_rotation(rng), np.zeros(3)], [[0, 0, 0, 1]]])
-    rotation = scenes.standing_rotation(mesh)
+    rotation = placement.standing_rotation(mesh)
     transforms, _ = mesh.compute_stable_poses(center_mass=np.zeros(3))
     assert rotation[2, 2] >= transforms[:, 2, 2].max() - 1e-9
 
@@ -47,9 +47,9 @@ def test_standing_is_the_most_aligned_stable_pose(rng):
 def test_placement_rests_on_the_table_centre(rng):
     mesh = build_stool4(rng)
     mesh.apply_translation(-mesh.center_mass)
-    rotation = scenes.standing_rotation(mesh)
+    rotation = placement.standing_rotation(mesh)
     for yaw in rng.uniform(0, 2 * np.pi, 5):
-        pose = scenes.place_object(mesh.vertices, rotation, yaw)
+        pose = placement.place_object(mesh.vertices, rotation, yaw)
         world = mesh.vertices @ pose[:3, :3].T + pose[:3, 3]
         assert world[:, 2].min() == pytest.approx(0.0, abs=1e-12)
         np.testing.assert_allclose((world.min(0) + world.max(0))[:2] / 2, 0.0, atol=1e-12)
@@ -59,8 +59,8 @@ def test_placement_rests_on_the_table_centre(rng):
 def test_a_flat_mesh_has_no_usable_stable_pose():
     flat = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
                            faces=[[0, 1, 2], [1, 3, 2]], process=False)
-    with pytest.raises(scenes.NoStablePose):
-        scenes.standing_rotation(flat)
+    with pytest.raises(placement.NoStablePose):
+        placement.standing_rotation(flat)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -72,7 +72,7 @@ def test_cameras_follow_the_spec_ranges_and_are_antipodal():
     config = SceneConfig()
     target = np.array([0.02, -0.01, 0.4])
     for seed in range(200):
-        rig = scenes.sample_cameras(target, config, np.random.default_rng(seed))
+        rig = cameras.sample_cameras(target, config, np.random.default_rng(seed))
         assert config.radius_min_m <= rig.radius[0] <= config.radius_max_m
         assert abs(rig.radius[1] - rig.radius[0]) <= config.second_radius_jitter_m
         low, high = np.radians([config.elevation_min_deg, config.elevation_max_deg])
@@ -90,28 +90,28 @@ def test_cameras_follow_the_spec_ranges_and_are_antipodal():
 
 def test_camera_one_azimuth_covers_the_circle():
     config = SceneConfig()
-    azimuth = np.array([scenes.sample_cameras(np.zeros(3), config, np.random.default_rng(s)).azimuth[0]
+    azimuth = np.array([cameras.sample_cameras(np.zeros(3), config, np.random.default_rng(s)).azimuth[0]
                         for s in range(400)])
     counts, _ = np.histogram(azimuth, bins=4, range=(0, 2 * np.pi))
     assert counts.min() > 60  # roughly uniform
 
 
 def test_intrinsics_presets():
-    assert scenes.intrinsics_preset("kinect_azure").as_list() == [631.55, 631.21, 638.44, 366.50, 1280, 720]
-    assert scenes.intrinsics_preset("realsense").as_list() == [616.37, 616.20, 310.26, 236.60, 640, 480]
+    assert cameras.intrinsics_preset("kinect_azure").as_list() == [631.55, 631.21, 638.44, 366.50, 1280, 720]
+    assert cameras.intrinsics_preset("realsense").as_list() == [616.37, 616.20, 310.26, 236.60, 640, 480]
     with pytest.raises(ValueError, match="kinect_azure"):
-        scenes.intrinsics_preset("webcam")
+        cameras.intrinsics_preset("webcam")
 
 
 def test_scene_rng_is_a_spawned_child_independent_of_the_count():
     sha = "ab" * 32
-    from da2_tasks.config import object_rng
+    from da2_tasks.rng import RngStream, object_rng
 
-    children = object_rng(0, sha, scenes.RNG_STREAM_SCENES).bit_generator.seed_seq.spawn(5)
+    children = object_rng(0, sha, RngStream.SCENES).bit_generator.seed_seq.spawn(5)
     for k in (0, 3):
         expected = np.random.default_rng(children[k]).random(4)
-        np.testing.assert_array_equal(scenes.scene_rng(0, sha, k).random(4), expected)
-    assert scenes.scene_rng(0, sha, 0).random() != scenes.scene_rng(0, sha, 1).random()
+        np.testing.assert_array_equal(placement.scene_rng(0, sha, k).random(4), expected)
+    assert placement.scene_rng(0, sha, 0).random() != placement.scene_rng(0, sha, 1).random()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -139,7 +139,7 @@ def test_table_collision_thresholds_match_the_gripper_geometry():
         _vertical_pose(-back + eps, down=False), _vertical_pose(-back - eps, down=False),
         _vertical_pose(0.01, down=False, x=0.9),  # beside the table: no contact
     ])
-    hits = scenes.table_collisions(GRIPPER, poses, approach, size)
+    hits = placement.table_collisions(GRIPPER, poses, approach, size)
     assert hits.tolist() == [False, True, False, True, False]
 
 
@@ -156,7 +156,7 @@ def test_table_collisions_agree_with_corner_points(rng):
     signs = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T  # (8, 3)
     corners = centres[:, :, None, :] + np.einsum("nij,ckj->ncki", rots, signs[None] * half[:, None])
     expected = (corners[..., 2] <= 0.0).any(axis=(1, 2))
-    assert np.array_equal(scenes.table_collisions(GRIPPER, poses, approach, size), expected)
+    assert np.array_equal(placement.table_collisions(GRIPPER, poses, approach, size), expected)
     assert 0 < expected.sum() < 300
 
 
@@ -228,9 +228,9 @@ def test_render_task_writes_scene_rows_cloud_and_pair_counts(small_scene):
     world_object = np.array(scene["T_world_object"]).reshape(4, 4)
     object_world = np.array(scene["T_object_world"]).reshape(4, 4)
     np.testing.assert_allclose(world_object @ object_world, np.eye(4), atol=1e-12)
-    assert scene["intrinsics"] == scenes.INTRINSICS["realsense"].as_list()
+    assert scene["intrinsics"] == cameras.INTRINSICS["realsense"].as_list()
     # Counts equal a brute-force count on the stored cloud.
-    grasps_world = scenes.poses_in_world(world_object, poses)
+    grasps_world = placement.poses_in_world(world_object, poses)
     stored = wh.read("pairs", obj["object_id"])
     grasp_a, grasp_b = stored.column("grasp_a").to_numpy(), stored.column("grasp_b").to_numpy()
     brute = np.array([_brute_count(points, pose) for pose in grasps_world])
@@ -310,7 +310,7 @@ def test_the_warehouse_views_see_scenes(small_scene):
 
 @pytest.mark.slow
 def test_dataset_flow_renders_scenes_end_to_end(tmp_path, prefect_harness):
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
 
     config = load_config("tiny", limit=1)
     summary = run_dataset(tmp_path / "wh", config)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from da2_tasks.config import load_config
-from flows.dataset import dataset_flow
+from flows.pipeline import dataset_flow
 from flows.schedule import dataset_deployment
 
 

@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from da2_tasks import stats
+from da2_tasks.reports import stats
 from da2_tasks.config import RunConfig
-from da2_tasks.stats import StatsConfig, query_names, rows
-from da2_tasks.warehouse import Warehouse
+from da2_tasks.reports.stats import StatsConfig
+from da2_tasks.store import queries
+from da2_tasks.store.queries import query_names, rows
+from da2_tasks.store.warehouse import Warehouse
 
 # object -> (category, status, cone_tan, n_grasps, pairs [(grasp_a, grasp_b, omega, msv, cos θ_G)])
 KNOWN = {
@@ -110,7 +112,7 @@ def known_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def con(known_root):
-    return stats.connect(known_root)
+    return queries.connect(known_root)
 
 
 def all_pairs():
@@ -284,16 +286,16 @@ def test_export_queries(con):
 
 
 def test_run_query_refuses_wrong_parameters(con):
-    with pytest.raises(stats.QueryError, match="binds"):
+    with pytest.raises(queries.QueryError, match="binds"):
         rows(con, "pairs_by_score")
-    with pytest.raises(stats.QueryError, match="binds"):
+    with pytest.raises(queries.QueryError, match="binds"):
         rows(con, "table1_dataset_row", bins=3)
-    with pytest.raises(stats.QueryError, match="no committed query"):
+    with pytest.raises(queries.QueryError, match="no committed query"):
         rows(con, "no_such_query")
 
 
 def test_queries_on_an_empty_warehouse(tmp_path):
-    con = stats.connect(tmp_path / "empty")
+    con = queries.connect(tmp_path / "empty")
     assert rows(con, "table1_dataset_row")[0]["n_pairs"] == 0
     assert rows(con, "pairs_by_q_for", bins=5) == []
     assert [r["n_pairs"] for r in rows(con, "pairs_by_score", bins=5)] == [0] * 5
@@ -301,7 +303,7 @@ def test_queries_on_an_empty_warehouse(tmp_path):
 
 
 def test_every_committed_query_is_tested():
-    """Each file in warehouse/queries/ is run by a test of this module against a known answer."""
+    """Each file in da2_tasks/store/sql/queries/ is run by a test of this module against a known answer."""
     import re
 
     called = set(re.findall(r'query\(con, "(\w+)"', Path(__file__).read_text()))
@@ -382,7 +384,7 @@ def test_sweep_curves_take_gamma_from_the_data_not_the_folder(tmp_path):
 
 
 def test_gamma_sweep_runs_one_warehouse_per_gamma_with_the_latest_run_config(tmp_path, monkeypatch):
-    import flows.dataset
+    import flows.pipeline
     from flows import cli
 
     root = build_known(tmp_path / "warehouse")
@@ -393,11 +395,11 @@ def test_gamma_sweep_runs_one_warehouse_per_gamma_with_the_latest_run_config(tmp
         known = {oid: (spec[0], spec[1], config.sampling.cone_tan, spec[3], spec[4]) for oid, spec in KNOWN.items()}
         build_known(Path(warehouse), known, with_run=False)
         Warehouse(Path(warehouse)).write("runs", "r", run_row("r", config))
-        return {"n_failed": 0, "failures": [], **{k: 0 for k in flows.dataset.RunSummary.__dataclass_fields__
+        return {"n_failed": 0, "failures": [], **{k: 0 for k in flows.pipeline.RunSummary.__dataclass_fields__
                                                   if k not in ("failures", "rejected", "task_states")},
                 "run_id": "r", "rejected": [], "task_states": []}
 
-    monkeypatch.setattr(flows.dataset, "run_dataset", fake_run_dataset)
+    monkeypatch.setattr(flows.pipeline, "run_dataset", fake_run_dataset)
     code = cli.main(["stats", "gamma-sweep", "--warehouse", str(root), "--gammas", "0.2", "0.3",
                      "--sweep-limit", "2"])
     assert code == 0
@@ -413,7 +415,7 @@ def test_gamma_sweep_runs_one_warehouse_per_gamma_with_the_latest_run_config(tmp
 
 
 def test_known_fields_drops_what_the_code_no_longer_has():
-    from flows.cli_stats import known_fields
+    from flows.cli.stats import known_fields
 
     data = RunConfig().to_dict()
     data["sampling"]["retired_field"] = 1
@@ -442,26 +444,11 @@ def test_da2_stats_and_card_commands(known_root, tmp_path, capsys):
     assert cli.main(["stats", "--no-sweep", "--warehouse", str(tmp_path / "missing")]) == 2
 
 
-def test_show_is_shared_whichever_module_registers_first():
-    import argparse
-
+def test_every_command_parses_and_show_holds_both_pictures():
     from flows import cli
-    from flows.cli import show_commands
 
     parser = cli.build_parser()
     assert parser.parse_args(["show", "object", "abc"]).object_id == "abc"
     assert parser.parse_args(["show", "scene", "x-000"]).scene_id == "x-000"
-    # Stats first: a later module asking for `show` gets the same sub-commands.
-    sub = argparse.ArgumentParser().add_subparsers(dest="command")
-    from flows import cli_stats
-
-    cli_stats.register(sub, argparse.HelpFormatter)
-    show_commands(sub, argparse.HelpFormatter).add_parser("scene")
-    assert set(show_commands(sub, argparse.HelpFormatter).choices) == {"object", "scene"}
-    # And the real modules in the reverse order.
-    sub = argparse.ArgumentParser().add_subparsers(dest="command")
-    from flows import cli_scenes
-
-    cli_stats.register(sub, argparse.HelpFormatter)
-    cli_scenes.register(sub, argparse.HelpFormatter)
-    assert set(show_commands(sub, argparse.HelpFormatter).choices) == {"object", "scene"}
+    for command in ("dataset", "render", "stats", "card", "info", "config"):
+        assert callable(parser.parse_args([command]).func), command

@@ -2,13 +2,13 @@
 counts, the measure distributions, class balance; the figures, a one-page report, the dataset
 card and the manifest.
 
-Every number comes from a query in ``warehouse/queries/<name>.sql`` (one query per file, named
+Every number comes from a query in ``da2_tasks/store/sql/queries/<name>.sql`` (one query per file, named
 for what it answers, parameters bound), run through ``Warehouse.connect()``; this module only
 formats and draws. Figures use matplotlib's Agg backend (no display) at a fixed pixel size
 (``StatsConfig.figure_size_px``), so their size is a contract the tests check.
 
 Fig. 3a and the γ-sweep. The paper compares the distribution of Q_for = 1 − ω for cone
-γ ∈ {0.2, 0.3, 0.4}. ``da2 stats gamma-sweep`` (``flows/cli_stats.py``) builds one warehouse
+γ ∈ {0.2, 0.3, 0.4}. ``da2 stats gamma-sweep`` (``flows/cli/stats.py``) builds one warehouse
 per γ under ``<warehouse>/sweeps/gamma-<γ>/`` — the grasps table is keyed by object, so runs
 with different γ must not share shards — from the same first ``sweep_limit`` objects; the γ of
 each curve is read from the data (``grasps.cone_tan``), never from the folder's name. Without a
@@ -38,18 +38,14 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from da2_tasks.warehouse import SQL_DIR, Warehouse, atomic_write_bytes
+from da2_tasks.store.queries import connect, rows
+from da2_tasks.versions import kernel_versions
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, write_public
 
 logger = logging.getLogger(__name__)
 
-QUERY_DIR = SQL_DIR / "queries"
 SWEEP_DIR = "sweeps"  # <warehouse>/sweeps/gamma-<γ>/: one warehouse per swept γ
 REPORT_DIR = "reports"  # <warehouse>/reports/: report, figures, card, manifest
-_PARAMETER = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
-
-
-class QueryError(ValueError):
-    """A committed query that does not exist or was given the wrong parameters."""
 
 
 @dataclass(frozen=True)
@@ -69,61 +65,6 @@ class StatsConfig:
         ("da2-h5", "that of the imported h5 files' origin: the DA² authors' dataset is built on "
                    "ShapeNetSem (ShapeNet terms of use); files from `da2 export` keep their warehouse's"),
     )  # licence of each known objects.source_set; other sets: looked up in the meshes folder
-
-
-# ----------------------------------------------------------------------------------------------
-# Queries
-# ----------------------------------------------------------------------------------------------
-
-
-def query_names() -> list[str]:
-    """Names of the committed queries (file stems under warehouse/queries/)."""
-    return sorted(p.stem for p in QUERY_DIR.glob("*.sql"))
-
-
-def query_text(name: str) -> str:
-    path = QUERY_DIR / f"{name}.sql"
-    if not path.is_file():
-        raise QueryError(f"no committed query {name!r}; known: {query_names()}")
-    return path.read_text()
-
-
-def query_parameters(sql: str) -> set[str]:
-    """The ``$name`` parameters a query binds (comments ignored)."""
-    code = "\n".join(line.split("--", 1)[0] for line in sql.splitlines())
-    return set(_PARAMETER.findall(code))
-
-
-def run_query(con, name: str, **params: Any) -> pa.Table:
-    """Run ``warehouse/queries/<name>.sql`` with bound parameters; its result as a pyarrow Table.
-
-    Raises QueryError when a parameter the query binds is missing or an unknown one is given.
-    """
-    sql = query_text(name)
-    wanted = query_parameters(sql)
-    if wanted != set(params):
-        raise QueryError(f"query {name!r} binds {sorted(wanted)}, got {sorted(params)}")
-    relation = con.sql(sql, params=params) if params else con.sql(sql)
-    return relation.to_arrow_table()
-
-
-def rows(con, name: str, **params: Any) -> list[dict]:
-    """``run_query`` as a list of row dicts."""
-    return run_query(con, name, **params).to_pylist()
-
-
-def write_public(data: bytes, path: Path) -> Path:
-    """``atomic_write_bytes``, then world-readable (reports are for people to open and share)."""
-    import os
-
-    atomic_write_bytes(data, path)
-    os.chmod(path, 0o644)
-    return path
-
-
-def connect(root: Path):
-    """A connection with every view; creates the zero-row shards a newer schema added."""
-    return Warehouse(Path(root)).init().connect()
 
 
 # ----------------------------------------------------------------------------------------------
@@ -543,7 +484,7 @@ def write_report(root: Path, out_dir: Path | None = None, config: StatsConfig = 
     picture_path, picture_error, picture_object = None, None, None
     with_pairs = [o for o in stats.objects if o["n_pairs"] > 0]
     if picture and with_pairs:
-        from da2_tasks import pictures
+        from da2_tasks.reports import pictures
 
         picture_object = with_pairs[0]
         try:
@@ -577,7 +518,7 @@ def _report_document(root, stats: Statistics, figures, picture_path, picture_err
             f"Warehouse `{Path(root).resolve()}`; latest run `{latest['run_id']}` (preset "
             f"`{latest['preset']}`, seed {latest['seed']}, config `{latest['config_hash']}`, code "
             f"{latest['code_version']}), finished {latest['finished_at']}. Every number below comes "
-            f"from a committed query in `warehouse/queries/` (named in each section).")
+            f"from a committed query in `da2_tasks/store/sql/queries/` (named in each section).")
     else:
         doc.paragraph(f"Warehouse `{Path(root).resolve()}`: no pipeline run recorded.")
 
@@ -659,7 +600,7 @@ def _report_document(root, stats: Statistics, figures, picture_path, picture_err
 
     doc.heading("Queries")
     doc.paragraph(", ".join(f"`{name}`" for name in stats.queries + ["object_top_pairs"])
-                  + " — in `warehouse/queries/`; run any of them with `da2 sql \"$(cat warehouse/queries/NAME.sql)\"` "
+                  + " — in `da2_tasks/store/sql/queries/`; run any of them with `da2 sql \"$(cat da2_tasks/store/sql/queries/NAME.sql)\"` "
                     "(queries with `$` parameters need bound values).")
     return doc
 
@@ -675,21 +616,6 @@ def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
         for block in iter(lambda: handle.read(chunk), b""):
             digest.update(block)
     return digest.hexdigest()
-
-
-def kernel_versions() -> dict[str, str]:
-    """KERNEL_VERSION of every stage module that declares one (imported lazily; no GL needed)."""
-    import importlib
-
-    versions = {}
-    for module in ("ingest", "sampling", "pairing", "geometry", "scenes", "render", "crops", "canonical"):
-        try:
-            version = getattr(importlib.import_module(f"da2_tasks.{module}"), "KERNEL_VERSION", None)
-        except ImportError:  # an optional stage's library is missing
-            version = None
-        if version is not None:
-            versions[module] = str(version)
-    return versions
 
 
 def licence_of(source_set: str, runs: list[dict], config: StatsConfig) -> str:

@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from da2_tasks.config import SceneConfig
-from da2_tasks.scenes import Intrinsics, gl_from_cv, table_box
+from da2_tasks.scenes.cameras import Intrinsics, gl_from_cv
+from da2_tasks.scenes.placement import table_box
 
 KERNEL_VERSION = "render-1"  # bump when rendering, noise or back-projection change their output
 PLATFORMS = ("egl", "osmesa")

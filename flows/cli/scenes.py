@@ -16,37 +16,35 @@ import sys
 import time
 from pathlib import Path
 
+from flows.cli import common
 
-def register(subparsers, formatter_class) -> None:
-    from flows.cli import _add_config_args, _warehouse_arg, show_commands
 
+def register(subparsers, show, formatter_class) -> None:
     p = subparsers.add_parser("render", help="render scenes (cached per scene); runs earlier stages as needed",
                               formatter_class=formatter_class)
     p.add_argument("--scenes-per-object", type=int, default=None,
                    help="scenes per object (None: the preset's scenes.scenes_per_object)")
     p.add_argument("--meshes", type=Path, default=None,
                    help="folder of meshes, as for `da2 dataset` (default: the embedded set)")
-    _warehouse_arg(p)
-    _add_config_args(p)
+    common.warehouse_arg(p)
+    common.add_config_args(p)
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks (threads)")
     p.set_defaults(func=cmd_render)
 
-    what = show_commands(subparsers, formatter_class)
-    s = what.add_parser("scene", help="a scene's cloud with its best and worst usable pair",
+    s = show.add_parser("scene", help="a scene's cloud with its best and worst usable pair",
                         formatter_class=formatter_class)
     s.add_argument("scene_id", help="scenes.scene_id, e.g. from `da2 sql \"select scene_id from scenes\"`")
     s.add_argument("--out", type=Path, default=Path("scene.png"), help="PNG file to write")
     s.add_argument("--max-points", type=int, default=30000, help="cloud points drawn at most")
-    _warehouse_arg(s)
+    common.warehouse_arg(s)
     s.set_defaults(func=cmd_show_scene)
 
 
 def cmd_render(args) -> int:
-    from flows.cli import _load_config, _summary_line
-    from flows.dataset import run_dataset
+    from flows.pipeline import run_dataset
     from prefect.task_runners import ThreadPoolTaskRunner
 
-    config = _load_config(args)
+    config = common.load_config(args)
     if args.scenes_per_object is not None:
         if args.scenes_per_object < 0:
             print("da2 render: error: --scenes-per-object must be >= 0", file=sys.stderr)
@@ -60,7 +58,7 @@ def cmd_render(args) -> int:
         print(f"  skipped {line}")
     for line in summary["failures"]:
         print(f"  FAILED {line}")
-    print(f"da2 render: {_summary_line(summary)} in {time.perf_counter() - started:.1f} s "
+    print(f"da2 render: {common.summary_line(summary)} in {time.perf_counter() - started:.1f} s "
           f"-> {args.warehouse}")
     return 1 if summary["n_failed"] else 0
 
@@ -84,12 +82,11 @@ def _ranked_pairs(con, scene_id: str):
 def cmd_show_scene(args) -> int:
     import numpy as np
 
-    from da2_tasks.warehouse import Warehouse
-    from flows.cli import _connect
+    from da2_tasks.store.warehouse import Warehouse
     from flows.scenes import load_cloud
-    from flows.tasks import _fixed
+    from da2_tasks.store.warehouse import fixed_width
 
-    con = _connect(args.warehouse)
+    con = common.connect(args.warehouse)
     rows = con.execute(
         "select object_id, status, reason, points_path, T_world_object, n_pairs, n_visible, "
         "n_usable from scenes where scene_id = ?",
@@ -104,7 +101,7 @@ def cmd_show_scene(args) -> int:
     wh = Warehouse(args.warehouse)
     points, _view = load_cloud(wh, points_path)
     grasps = wh.read("grasps", object_id)
-    grasp_poses = _fixed(grasps, "pose", 16).reshape(-1, 4, 4)
+    grasp_poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
     by_id = dict(zip(grasps.column("grasp_id").to_pylist(), range(grasps.num_rows)))
     ranked, score_name = _ranked_pairs(con, args.scene_id)
     world_object = np.array(world_object).reshape(4, 4)
@@ -136,7 +133,7 @@ def draw_scene(points, pairs, title: str, out: Path, max_points: int) -> None:
     import numpy as np
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from da2_tasks.gripper import load_gripper
+    from da2_tasks.grasps.gripper import load_gripper
 
     gripper = load_gripper()
     if len(points) > max_points:  # a random subset: a stride would draw the image's scanlines

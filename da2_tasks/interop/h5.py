@@ -97,8 +97,8 @@ from pathlib import Path
 
 import numpy as np
 
-from da2_tasks.stats import write_public
-from da2_tasks.warehouse import Warehouse, atomic_write_bytes
+from da2_tasks.store.warehouse import write_public
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
 
 
 DA2_FORMAT = "da2-h5"
@@ -240,7 +240,7 @@ def _bytes(text: str) -> np.bytes_:
 
 
 def _gripper(config: InteropConfig):
-    from da2_tasks.gripper import load_gripper
+    from da2_tasks.grasps.gripper import load_gripper
 
     return load_gripper(config.gripper)
 
@@ -248,7 +248,7 @@ def _gripper(config: InteropConfig):
 def export_warehouse(root: Path, out_dir: Path, fmt: str, config: InteropConfig = InteropConfig()) -> ExportSummary:
     """Write one h5 file per 'ok' object with pairs (``fmt``: 'da2-h5' or 'acronym-h5'), with
     the meshes they name under ``out_dir/meshes/``."""
-    from da2_tasks.stats import connect, rows
+    from da2_tasks.store.queries import connect, rows
 
     if fmt not in FORMATS:
         raise InteropError(f"unknown format {fmt!r}; choose one of {FORMATS}")
@@ -297,7 +297,7 @@ def _write_h5(path: Path, fill) -> Path:
 
 def _export_da2_object(root: Path, out_dir: Path, obj: dict, arms: list[dict], gripper,
                        config: InteropConfig) -> Path:
-    from da2_tasks.ingest import load_normalised
+    from da2_tasks.objects.ingest import load_normalised
 
     object_id = obj["object_id"]
     mesh = load_normalised(root / obj["mesh_path"])

@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from da2_tasks.config import IngestConfig, object_rng
+from da2_tasks.config import IngestConfig
+from da2_tasks.rng import RngStream, object_rng
 
 KERNEL_VERSION = "ingest-3"  # bump when normalisation changes its output
 MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb", ".gltf")
 METADATA_FILE = "metadata.csv"
-RNG_STREAM_SCALE = 0  # object_rng stream used for the scale draw
 
 
 class MeshRejected(ValueError):
@@ -223,7 +223,7 @@ def ingest_source(source: SourceMesh, config: IngestConfig, seed: int) -> tuple[
     }
     try:
         mesh = load_mesh(data, Path(source.path).suffix)
-        normalised = normalise(mesh, source.up, config, object_rng(seed, sha, RNG_STREAM_SCALE))
+        normalised = normalise(mesh, source.up, config, object_rng(seed, sha, RngStream.INGEST_SCALE))
     except MeshRejected as rejection:
         row["reason"] = str(rejection)
         return row, None

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from da2_tasks.gripper import Gripper
+from da2_tasks.grasps.gripper import Gripper
 
 KERNEL_VERSION = "crops-1"  # bump when counting or cropping change their output
 

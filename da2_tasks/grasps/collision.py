@@ -11,7 +11,7 @@ import numpy as np
 
 KERNEL_VERSION = "geometry-1"  # bump when box overlap or gripper collisions change their answers
 
-from da2_tasks.gripper import Gripper
+from da2_tasks.grasps.gripper import Gripper
 
 PARALLEL_EPS = 1e-9  # added to |R_ij|: keeps near-parallel edge axes (a×b ≈ 0) from separating
 _NEXT = np.array([1, 2, 0])  # (i + 1) mod 3

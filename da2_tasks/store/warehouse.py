@@ -9,7 +9,7 @@ Layout under a warehouse root::
     cache/                                    Prefect task results (the cache records)
     da2.duckdb                                the same views, for the DuckDB CLI
 
-Parquet is the truth; DuckDB only reads it through the views in ``warehouse/views.sql``
+Parquet is the truth; DuckDB only reads it through the views in ``da2_tasks/store/sql/views.sql``
 (committed SQL). Every shard is written to a temporary file in its own folder and
 ``os.replace``d, so an interrupted run never leaves a partial shard.
 """
@@ -21,12 +21,13 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from schemas import PARTITION_KEY, SCHEMAS
 
-SQL_DIR = Path(__file__).resolve().parent.parent / "warehouse"
+SQL_DIR = Path(__file__).resolve().parent / "sql"  # committed SQL, shipped as package data
 EMPTY_SHARD = "_empty"
 FINGERPRINT_KEY = b"da2.fingerprint"  # Parquet metadata: the cache key of the task that wrote it
 
@@ -242,3 +243,16 @@ def atomic_write_bytes(data: bytes, path: Path) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_public(data: bytes, path: Path) -> Path:
+    """``atomic_write_bytes``, then world-readable (reports are for people to open and share)."""
+    atomic_write_bytes(data, path)
+    os.chmod(path, 0o644)
+    return path
+
+
+def fixed_width(table: pa.Table, column: str, width: int) -> np.ndarray:
+    """A fixed_size_list column as an (n, width) float64 array (zero-copy where possible)."""
+    values = table.column(column).combine_chunks().flatten().to_numpy(zero_copy_only=False)
+    return np.asarray(values, dtype=np.float64).reshape(-1, width)

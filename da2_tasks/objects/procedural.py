@@ -15,7 +15,7 @@ Frame: metres, z up, the object resting on the floor (lowest point at z = 0) and
 bounding box in x and y. Ingestion later recentres and rescales (SPEC §3).
 
 Randomness: every proportion is drawn, in a fixed order, from the object's own generator
-``default_rng(SeedSequence([seed, category_index, index]))`` (see ``object_rng``); nothing reads the
+``default_rng(SeedSequence([seed, category_index, index]))`` (see ``shape_rng``); nothing reads the
 global numpy RNG, so the same seed gives byte-identical meshes.
 """
 
@@ -810,7 +810,7 @@ def build_step_stool(rng: np.random.Generator) -> trimesh.Trimesh:
 # Public API
 # ----------------------------------------------------------------------------------------------
 
-# Append only: a category's position is part of its objects' seeds (object_rng).
+# Append only: a category's position is part of its objects' seeds (shape_rng).
 _BUILDERS: dict[str, Callable[[np.random.Generator], trimesh.Trimesh]] = {
     "stool3": build_stool3,
     "stool4": build_stool4,
@@ -868,7 +868,7 @@ def make_object(category: str, rng: np.random.Generator) -> trimesh.Trimesh:
     return _finish(builder(rng), category)
 
 
-def object_rng(seed: int, category: str, index: int) -> np.random.Generator:
+def shape_rng(seed: int, category: str, index: int) -> np.random.Generator:
     """The generator of object ``index`` of ``category``.
 
     ``default_rng(SeedSequence([seed, category_index, index]))``, category_index being the
@@ -896,7 +896,7 @@ def builtin_objects(per_category: int = 2, seed: int = 0) -> list[ProceduralObje
         ProceduralObject(
             name=object_name(category, index),
             category=category,
-            mesh=make_object(category, object_rng(seed, category, index)),
+            mesh=make_object(category, shape_rng(seed, category, index)),
         )
         for category in CATEGORIES
         for index in range(per_category)

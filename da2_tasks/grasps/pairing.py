@@ -25,10 +25,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from da2_tasks import measures
+from da2_tasks.grasps import measures
 from da2_tasks.config import PairConfig
-from da2_tasks.geometry import grippers_collide
-from da2_tasks.gripper import Gripper
+from da2_tasks.grasps.collision import grippers_collide
+from da2_tasks.grasps.gripper import Gripper
 
 KERNEL_VERSION = "pairing-1"  # bump when label_pairs or the measures change their output
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from da2_tasks.config import SamplingConfig
-from da2_tasks.gripper import Gripper, approach_directions, tcp_poses
+from da2_tasks.grasps.gripper import Gripper, approach_directions, tcp_poses
 
 log = logging.getLogger(__name__)
 

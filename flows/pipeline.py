@@ -20,17 +20,18 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import flows.env  # noqa: F401  (Prefect environment before Prefect)
 from prefect import flow, get_run_logger
 from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 from prefect.futures import as_completed
 from prefect.runtime import flow_run
 
-from da2_tasks import __version__, ingest
+from da2_tasks import __version__
+from da2_tasks.objects import ingest
 from da2_tasks.config import RunConfig
-from da2_tasks.warehouse import Warehouse, atomic_write_bytes, remove_abandoned_temp_files
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, remove_abandoned_temp_files
+from flows import grasps as grasp_tasks
+from flows import objects as object_tasks
 from flows import scenes as scene_tasks
-from flows import tasks
 
 BUILTIN_SET = "builtin"
 DEFAULT_STAGES = ("ingest", "sample", "label", "render")
@@ -73,7 +74,7 @@ def materialise_builtin(root: Path, per_category: int, seed: int) -> Path:
     Files are rewritten only when their bytes change, so their hashes (the cache keys) are
     stable across runs.
     """
-    from da2_tasks.procedural import builtin_objects, export_bytes
+    from da2_tasks.objects.procedural import builtin_objects, export_bytes
 
     folder = root / "sources" / BUILTIN_SET
     folder.mkdir(parents=True, exist_ok=True)
@@ -113,7 +114,7 @@ def code_version() -> str:
     """Package version, every stage's KERNEL_VERSION, and the git commit when known."""
     import subprocess
 
-    from da2_tasks.stats import kernel_versions
+    from da2_tasks.versions import kernel_versions
 
     kernels = " ".join(f"{module}={version}" for module, version in kernel_versions().items())
     try:
@@ -216,9 +217,10 @@ def dataset_flow(
         return result
 
     if Path(PREFECT_LOCAL_STORAGE_PATH.value()).resolve() != wh.cache_dir.resolve():
-        raise RuntimeError("run the dataset flow through flows.dataset.run_dataset (it points "
+        raise RuntimeError("run the dataset flow through flows.pipeline.run_dataset (it points "
                            "Prefect's result storage at the warehouse's cache)")
-    ingest_task, sample_task, label_task = tasks.ingest_object, tasks.sample_object, tasks.label_object
+    ingest_task = object_tasks.ingest_object
+    sample_task, label_task = grasp_tasks.sample_object, grasp_tasks.label_object
     render_task = scene_tasks.render_scene
     ingest_futures = [ingest_task.submit(s, warehouse, run_config) for s in sources]
     ok, ingested = [], []
@@ -307,7 +309,7 @@ def dataset_flow(
 
 def _render_available(run_config: RunConfig, summary: RunSummary, logger) -> bool:
     """Can this machine render? If not: one error, one failure, and the stage is skipped."""
-    from da2_tasks.render import RenderUnavailable, check_gl
+    from da2_tasks.scenes.render import RenderUnavailable, check_gl
 
     try:
         check_gl(run_config.scenes.platform)

@@ -1,7 +1,7 @@
 """Pictures of an object with its best grasp pairs, as the paper's Fig. 1 (offscreen pyrender).
 
 What is drawn. The object's normalised mesh (grey), and for each of its ``top_k`` best pairs by
-combined score (``warehouse/queries/object_top_pairs.sql``) both grippers at ``T_object_tcp`` in
+combined score (``da2_tasks/store/sql/queries/object_top_pairs.sql``) both grippers at ``T_object_tcp`` in
 the colour of the pair's score (``colormap`` over the drawn scores): by default as the authors'
 stick-figure marker (fingers, cross bar, stem; built from the gripper's boxes, so it keeps their
 dimensions), or as the 2F-85 collision boxes of ``Gripper.visual_mesh()``
@@ -139,7 +139,7 @@ def render_pairs(mesh, pairs: list[PairDrawing], gripper, config: PictureConfig 
     """
     import trimesh
 
-    from da2_tasks.render import GL_HELP, gl_platform
+    from da2_tasks.scenes.render import GL_HELP, gl_platform
 
     platform = gl_platform(config.platform)
     try:
@@ -250,9 +250,9 @@ def write_object_picture(root: Path, object_id: str, out: Path, config: PictureC
 
     Raises PictureError for an unknown object, one without a mesh or pairs, or no offscreen GL.
     """
-    from da2_tasks.gripper import load_gripper
-    from da2_tasks.ingest import load_normalised
-    from da2_tasks.stats import connect, rows
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.objects.ingest import load_normalised
+    from da2_tasks.store.queries import connect, rows
 
     root = Path(root)
     con = connect(root)

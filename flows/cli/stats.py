@@ -10,14 +10,13 @@
 ``stats`` writes the figures (the paper's Fig. 3a/3b, measure distributions, class balance, per
 category, a Fig. 1-style picture), ``report.md`` / ``report.html``, ``DATASET_CARD.md`` and
 ``manifest.json`` into ``<warehouse>/reports/``; every number comes from
-``warehouse/queries/*.sql``. ``stats gamma-sweep`` samples the first ``--sweep-limit`` objects
+``da2_tasks/store/sql/queries/*.sql``. ``stats gamma-sweep`` samples the first ``--sweep-limit`` objects
 once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``) and
 compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
 ``--no-sweep`` (the sweep reuses the warehouse's latest run configuration, so a ``tiny`` warehouse
 gets a ``tiny`` sweep).
 
-``show`` is shared with ``flows/cli_scenes.py`` (``show scene``): whichever module registers
-first creates the ``show`` parser and its sub-commands; the other adds to it (``flows.cli.show_commands``).
+``show object`` is registered on the ``show`` parser that ``flows.cli.build_parser`` creates.
 """
 
 from __future__ import annotations
@@ -27,13 +26,14 @@ import sys
 import time
 from pathlib import Path
 
+from flows.cli import common
+
 STATS_MODES = ("report", "gamma-sweep")
 
 
-def register(subparsers, formatter_class) -> None:
-    from da2_tasks.interop import FORMATS
-    from da2_tasks.stats import StatsConfig
-    from flows.cli import _warehouse_arg, show_commands
+def register(subparsers, show, formatter_class) -> None:
+    from da2_tasks.interop.h5 import FORMATS
+    from da2_tasks.reports.stats import StatsConfig
 
     defaults = StatsConfig()
     p = subparsers.add_parser(
@@ -42,7 +42,7 @@ def register(subparsers, formatter_class) -> None:
     p.add_argument("mode", nargs="?", default="report", choices=STATS_MODES,
                    help="report: figures + report + card + manifest; gamma-sweep: sample the first "
                         "objects once per γ into <warehouse>/sweeps/ and compare them (Fig. 3a)")
-    _warehouse_arg(p)
+    common.warehouse_arg(p)
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)")
     p.add_argument("--no-sweep", action="store_true",
                    help="report without running the γ-sweep (by default it runs first; cached per object, "
@@ -61,15 +61,14 @@ def register(subparsers, formatter_class) -> None:
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks of the sweep (threads)")
     p.set_defaults(func=cmd_stats)
 
-    what = show_commands(subparsers, formatter_class)
-    s = what.add_parser("object", formatter_class=formatter_class,
+    s = show.add_parser("object", formatter_class=formatter_class,
                         help="an object with its best pairs as grippers coloured by score (the paper's Fig. 1)")
     s.add_argument("object_id", help="objects.object_id, e.g. from `da2 sql \"select object_id, source_name from objects\"`")
     s.add_argument("--out", type=Path, default=Path("object.png"), help="PNG file to write")
     s.add_argument("--top-k", type=int, default=defaults.picture_top_k, help="best pairs (by score) drawn")
     s.add_argument("--style", default="sticks", choices=["sticks", "boxes"],
                    help="grippers as the authors' stick figure, or as our collision boxes")
-    _warehouse_arg(s)
+    common.warehouse_arg(s)
     s.set_defaults(func=cmd_show_object)
 
     p = subparsers.add_parser("export", formatter_class=formatter_class,
@@ -77,7 +76,7 @@ def register(subparsers, formatter_class) -> None:
     p.add_argument("--format", required=True, choices=FORMATS, dest="fmt",
                    help="da2-h5: pairs in the authors' layout; acronym-h5: single grasps, ACRONYM's layout")
     p.add_argument("dir", type=Path, help="folder to write (one .h5 per object, meshes/ beside them)")
-    _warehouse_arg(p)
+    common.warehouse_arg(p)
     p.set_defaults(func=cmd_export)
 
     p = subparsers.add_parser("import", formatter_class=formatter_class,
@@ -86,12 +85,12 @@ def register(subparsers, formatter_class) -> None:
     p.add_argument("dir", type=Path, help="folder of .h5 files (searched recursively)")
     p.add_argument("--meshes", type=Path, default=None,
                    help="root the files' object/file is relative to (default: DIR)")
-    _warehouse_arg(p)
+    common.warehouse_arg(p)
     p.set_defaults(func=cmd_import)
 
     p = subparsers.add_parser("card", formatter_class=formatter_class,
                               help="write the dataset card and manifest (counts, config, seeds, sources, shard hashes)")
-    _warehouse_arg(p)
+    common.warehouse_arg(p)
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)")
     p.set_defaults(func=cmd_card)
 
@@ -104,7 +103,7 @@ def _require_warehouse(path: Path) -> bool:
 
 
 def _stats_config(args):
-    from da2_tasks.stats import StatsConfig
+    from da2_tasks.reports.stats import StatsConfig
 
     return dataclasses.replace(StatsConfig(), sweep_gammas=tuple(args.gammas), sweep_limit=args.sweep_limit)
 
@@ -117,7 +116,7 @@ def cmd_stats(args) -> int:
         sweep_code = run_gamma_sweep(args)
         if args.mode == "gamma-sweep":
             return sweep_code
-    from da2_tasks import stats
+    from da2_tasks.reports import stats
 
     config = _stats_config(args)
     started = time.perf_counter()
@@ -136,7 +135,7 @@ def _sweep_base_config(args):
     import json
 
     from da2_tasks.config import RunConfig, load_config, load_config_dict
-    from da2_tasks.stats import connect, rows
+    from da2_tasks.store.queries import connect, rows
 
     if args.preset is not None or args.config is not None:
         return load_config(args.preset or "default", args.config, seed=args.seed), args.preset or "default"
@@ -171,7 +170,7 @@ def _reset_if_other_config(target: Path, config_hash: str) -> None:
     new run's: shards are per object, and another limit or seed leaves other objects behind)."""
     import shutil
 
-    from da2_tasks.stats import connect, rows
+    from da2_tasks.store.queries import connect, rows
 
     if not (target / "tables").is_dir():
         return
@@ -185,9 +184,9 @@ def run_gamma_sweep(args) -> int:
     """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's table."""
     from prefect.task_runners import ThreadPoolTaskRunner
 
-    from da2_tasks import stats
-    from flows.cli import _summary_line
-    from flows.dataset import run_dataset
+    from da2_tasks.reports import stats
+    from da2_tasks.store import queries
+    from flows.pipeline import run_dataset
 
     if args.sweep_limit < 1:
         print("da2 stats: error: --sweep-limit must be >= 1", file=sys.stderr)
@@ -197,7 +196,7 @@ def run_gamma_sweep(args) -> int:
         base = dataclasses.replace(base, seed=args.seed)
     meshes = args.meshes
     if meshes is None:
-        runs = stats.rows(stats.connect(args.warehouse), "runs_summary")
+        runs = queries.rows(queries.connect(args.warehouse), "runs_summary")
         if runs and runs[0]["meshes"] != "builtin":
             meshes = Path(runs[0]["meshes"])
     failed = 0
@@ -210,7 +209,7 @@ def run_gamma_sweep(args) -> int:
         summary = run_dataset(target, config, meshes, preset, ThreadPoolTaskRunner(max_workers=args.workers),
                               stages=("ingest", "sample", "label"))
         failed += summary["n_failed"]
-        print(f"  γ = {gamma:g}: {_summary_line(summary)} -> {target}")
+        print(f"  γ = {gamma:g}: {common.summary_line(summary)} -> {target}")
         for line in summary["failures"]:
             print(f"    FAILED {line}")
     config = _stats_config(args)
@@ -227,7 +226,7 @@ def run_gamma_sweep(args) -> int:
 
 
 def cmd_show_object(args) -> int:
-    from da2_tasks import pictures
+    from da2_tasks.reports import pictures
 
     if not _require_warehouse(args.warehouse):
         return 2
@@ -242,7 +241,7 @@ def cmd_show_object(args) -> int:
 
 
 def cmd_export(args) -> int:
-    from da2_tasks import interop
+    from da2_tasks.interop import h5 as interop
 
     if not _require_warehouse(args.warehouse):
         return 2
@@ -255,7 +254,7 @@ def cmd_export(args) -> int:
 
 
 def cmd_import(args) -> int:
-    from da2_tasks import interop
+    from da2_tasks.interop import h5 as interop
 
     try:
         summary = interop.import_da2_folder(args.warehouse, args.dir, args.meshes)
@@ -270,7 +269,7 @@ def cmd_import(args) -> int:
 
 
 def cmd_card(args) -> int:
-    from da2_tasks import stats
+    from da2_tasks.reports import stats
 
     if not _require_warehouse(args.warehouse):
         return 2

@@ -1,0 +1,65 @@
+"""The query API: committed SQL files run with bound parameters over a warehouse's views.
+
+Every statistic of the report comes from one file under ``da2_tasks/store/sql/queries/`` (one
+question per file, named for what it answers, ``$name`` parameters bound, never formatted in).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from da2_tasks.store.warehouse import SQL_DIR, Warehouse
+
+QUERY_DIR = SQL_DIR / "queries"
+_PARAMETER = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
+
+
+class QueryError(ValueError):
+    """A committed query that does not exist or was given the wrong parameters."""
+
+
+
+
+def query_names() -> list[str]:
+    """Names of the committed queries (file stems under da2_tasks/store/sql/queries/)."""
+    return sorted(p.stem for p in QUERY_DIR.glob("*.sql"))
+
+
+def query_text(name: str) -> str:
+    path = QUERY_DIR / f"{name}.sql"
+    if not path.is_file():
+        raise QueryError(f"no committed query {name!r}; known: {query_names()}")
+    return path.read_text()
+
+
+def query_parameters(sql: str) -> set[str]:
+    """The ``$name`` parameters a query binds (comments ignored)."""
+    code = "\n".join(line.split("--", 1)[0] for line in sql.splitlines())
+    return set(_PARAMETER.findall(code))
+
+
+def run_query(con, name: str, **params: Any) -> pa.Table:
+    """Run ``da2_tasks/store/sql/queries/<name>.sql`` with bound parameters; its result as a pyarrow Table.
+
+    Raises QueryError when a parameter the query binds is missing or an unknown one is given.
+    """
+    sql = query_text(name)
+    wanted = query_parameters(sql)
+    if wanted != set(params):
+        raise QueryError(f"query {name!r} binds {sorted(wanted)}, got {sorted(params)}")
+    relation = con.sql(sql, params=params) if params else con.sql(sql)
+    return relation.to_arrow_table()
+
+
+def rows(con, name: str, **params: Any) -> list[dict]:
+    """``run_query`` as a list of row dicts."""
+    return run_query(con, name, **params).to_pylist()
+
+
+def connect(root: Path):
+    """A connection with every view; creates the zero-row shards a newer schema added."""
+    return Warehouse(Path(root)).init().connect()

@@ -1,0 +1,46 @@
+"""Which kernels each stage's output goes through: the one list behind cache keys and ``runs``.
+
+Prefect's default cache policy hashes only a task's own source, not the kernels it calls; each
+kernel module therefore declares a ``KERNEL_VERSION`` (bumped when its output changes), and a
+stage's cache key holds the versions of every kernel its output depends on, in this order
+(SPEC §9). ``runs.code_version`` records them all.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+# kernel name → module declaring its KERNEL_VERSION (imported lazily: no GL or torch needed)
+KERNEL_MODULES: dict[str, str] = {
+    "ingest": "da2_tasks.objects.ingest",
+    "sampling": "da2_tasks.grasps.sampling",
+    "pairing": "da2_tasks.grasps.pairing",
+    "geometry": "da2_tasks.grasps.collision",
+    "scenes": "da2_tasks.scenes.placement",  # placement, cameras and the per-scene composition
+    "render": "da2_tasks.scenes.render",
+    "crops": "da2_tasks.scenes.crops",
+    "canonical": "da2_tasks.scenes.canonical",
+}
+
+# stage → the kernels its output depends on, in cache-key order
+STAGE_KERNELS: dict[str, tuple[str, ...]] = {
+    "ingest": ("ingest",),
+    "sample": ("sampling",),
+    "label": ("sampling", "pairing", "geometry"),
+    "render": ("scenes", "render", "crops", "sampling", "pairing", "geometry"),
+}
+
+
+def kernel_version(kernel: str) -> str:
+    """The ``KERNEL_VERSION`` of one kernel module."""
+    return str(importlib.import_module(KERNEL_MODULES[kernel]).KERNEL_VERSION)
+
+
+def stage_versions(stage: str) -> tuple[str, ...]:
+    """The kernel versions a stage's cache key holds, in order."""
+    return tuple(kernel_version(kernel) for kernel in STAGE_KERNELS[stage])
+
+
+def kernel_versions() -> dict[str, str]:
+    """Every kernel's version (for ``runs.code_version`` and the manifest)."""
+    return {kernel: kernel_version(kernel) for kernel in KERNEL_MODULES}

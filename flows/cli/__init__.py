@@ -1,0 +1,36 @@
+"""The ``da2`` command line: one module per group of sub-commands.
+
+``core`` (dataset, serve, sql, info, config), ``scenes`` (render, show scene), ``stats`` (stats,
+show object, export, import, card). Each module's ``register(subparsers, show, formatter_class)``
+adds its parsers, whose defaults carry ``func``; ``show`` is the sub-command set of ``da2 show``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMAND_MODULES: tuple[str, ...] = ("flows.cli.core", "flows.cli.scenes", "flows.cli.stats")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    parser = argparse.ArgumentParser(
+        prog="da2", formatter_class=fmt,
+        description="Dual-arm grasp datasets for large objects (DA², Zhai et al. 2022)")
+    sub = parser.add_subparsers(dest="command", required=True)
+    show_parser = sub.add_parser("show", help="draw warehouse contents as pictures", formatter_class=fmt)
+    show = show_parser.add_subparsers(dest="what", required=True)
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).register(sub, show, fmt)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
