@@ -24,16 +24,18 @@ import time
 import numpy as np
 import trimesh
 
-from da2_tasks.grasps import measures
 from da2_tasks.config import PairConfig, SamplingConfig
+from da2_tasks.grasps import measures
 from da2_tasks.grasps.gripper import load_gripper
-from da2_tasks.grasps.sampling import sample_grasps
 from da2_tasks.grasps.pairing import GraspSet, label_pairs
+from da2_tasks.grasps.sampling import sample_grasps
 
 
 def ring_grasps(rng: np.random.Generator, n: int, cone_tan: float = 0.4) -> GraspSet:
     """n collision-free grasps on a hoop (torus 0.66 m across, tube Ø 6 cm), by the real sampler."""
-    hoop = trimesh.creation.torus(major_radius=0.3, minor_radius=0.03, major_sections=64, minor_sections=24)
+    hoop = trimesh.creation.torus(
+        major_radius=0.3, minor_radius=0.03, major_sections=64, minor_sections=24
+    )
     config = SamplingConfig(target_grasps=n, cone_tan=cone_tan)
     grasps = sample_grasps(hoop, config, load_gripper(), rng, mesh_key="hoop")
     assert len(grasps) == n, grasps.stats
@@ -132,9 +134,7 @@ def main() -> None:
     t_eigh_1, _ = best_of(args.repeats, lambda: eigh_reference(threads=1))
     t_lambda, lam_only = best_of(args.repeats, fast_lambda)
     t_lambda_1, _ = best_of(args.repeats, lambda: fast_lambda(threads=1))
-    t_naive_omega, naive_w = best_of(
-        1, lambda: naive_omega(contacts, normals)
-    )
+    t_naive_omega, naive_w = best_of(1, lambda: naive_omega(contacts, normals))
     t_naive_eigen, (naive_lam, naive_cos) = best_of(1, lambda: naive_eigen(contacts))
     # The fast and naive results agree (a benchmark of wrong numbers is worthless).
     np.testing.assert_allclose(omega[naive_sample], naive_w, rtol=1e-10)

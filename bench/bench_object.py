@@ -19,15 +19,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from bench_measures import naive_eigen, naive_omega  # noqa: E402
-from bench_sampling import naive_grasps_per_second  # noqa: E402
+from bench_measures import naive_eigen, naive_omega
+from bench_sampling import naive_grasps_per_second
 
-from da2_tasks.config import IngestConfig, PairConfig, SamplingConfig  # noqa: E402
-from da2_tasks.grasps.gripper import load_gripper  # noqa: E402
-from da2_tasks.objects.ingest import normalise  # noqa: E402
-from da2_tasks.grasps.pairing import GraspSet, label_pairs  # noqa: E402
-from da2_tasks.objects.procedural import builtin_objects  # noqa: E402
-from da2_tasks.grasps.sampling import sample_grasps  # noqa: E402
+from da2_tasks.config import IngestConfig, PairConfig, SamplingConfig
+from da2_tasks.grasps.gripper import load_gripper
+from da2_tasks.grasps.pairing import GraspSet, label_pairs
+from da2_tasks.grasps.sampling import sample_grasps
+from da2_tasks.objects.ingest import normalise
+from da2_tasks.objects.procedural import builtin_objects
 
 OBJECTS = ("stool4_00", "chair_00", "tripod_00", "bucket_00", "keyboard_00")
 NAIVE_PAIRS = 2000
@@ -54,23 +54,28 @@ def main() -> str:
         mesh = normalise(objects[name].mesh, (0, 0, 1), IngestConfig(), rng).mesh
         grasps = sample_grasps(mesh, sampling, gripper, rng, mesh_key=name)
         sampled = time.perf_counter()
-        grasp_set = GraspSet(grasps.poses, grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2)
+        grasp_set = GraspSet(
+            grasps.poses, grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2
+        )
         labelled = label_pairs(grasp_set, pairs, gripper, sampling.approach_distance_m, rng)
         finished = time.perf_counter()
         n_candidates = labelled.stats["n_candidates"]
-        naive = (len(grasps) / naive_grasps_per_second(mesh, sampling, gripper, np.random.default_rng(1))
-                 + n_candidates / naive_pairs_per_second(grasp_set, np.random.default_rng(2)))
+        naive = len(grasps) / naive_grasps_per_second(
+            mesh, sampling, gripper, np.random.default_rng(1)
+        ) + n_candidates / naive_pairs_per_second(grasp_set, np.random.default_rng(2))
         total = finished - started
         rows.append(
             f"| {name} | {len(mesh.faces)} | {len(grasps)} | {n_candidates:,} | {len(labelled.grasp_a)} | "
             f"{sampled - started:.2f} | {finished - sampled:.2f} | **{total:.2f}** | {naive:,.0f} | "
             f"{naive / total:,.0f}× |"
         )
-    return "\n".join([
-        "| object | faces | grasps | candidate pairs | kept pairs | sampling [s] | labelling [s] | total [s] | naive, extrapolated [s] | speed-up |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-        *rows,
-    ])
+    return "\n".join(
+        [
+            "| object | faces | grasps | candidate pairs | kept pairs | sampling [s] | labelling [s] | total [s] | naive, extrapolated [s] | speed-up |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+            *rows,
+        ]
+    )
 
 
 if __name__ == "__main__":

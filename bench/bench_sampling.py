@@ -17,9 +17,15 @@ import numpy as np
 
 from da2_tasks.config import IngestConfig, SamplingConfig
 from da2_tasks.grasps.gripper import approach_directions, load_gripper, tcp_poses
+from da2_tasks.grasps.sampling import (
+    MeshCollider,
+    antipodal_contacts,
+    ray_engine,
+    sample_grasps,
+    sample_surface,
+)
 from da2_tasks.objects.ingest import normalise
 from da2_tasks.objects.procedural import builtin_objects
-from da2_tasks.grasps.sampling import MeshCollider, antipodal_contacts, ray_engine, sample_grasps, sample_surface
 
 OBJECTS = ("keyboard_00", "tripod_00", "bucket_00", "stool3_00", "chair_00")
 BASELINE_PAIRS = 400  # contact pairs timed in the baseline loop (then extrapolated)
@@ -30,7 +36,9 @@ def naive_grasps_per_second(mesh, config, gripper, rng) -> float:
     collider = MeshCollider(mesh, gripper, config.approach_distance_m)
     engine = ray_engine(mesh)
     points, faces = sample_surface(mesh, 20000, rng)
-    index, p2, _, _ = antipodal_contacts(mesh, engine, points, faces, config, gripper.max_width_m, rng)
+    index, p2, _, _ = antipodal_contacts(
+        mesh, engine, points, faces, config, gripper.max_width_m, rng
+    )
     p1 = points[index][:BASELINE_PAIRS]
     p2 = p2[:BASELINE_PAIRS]
     axis = (p1 - p2) / np.linalg.norm(p1 - p2, axis=1, keepdims=True)
@@ -55,7 +63,9 @@ def main() -> str:
     objects = {o.name: o for o in builtin_objects(2)}
     rows = []
     for name in OBJECTS:
-        mesh = normalise(objects[name].mesh, (0, 0, 1), IngestConfig(), np.random.default_rng(0)).mesh
+        mesh = normalise(
+            objects[name].mesh, (0, 0, 1), IngestConfig(), np.random.default_rng(0)
+        ).mesh
         sample_grasps(mesh, config, gripper, np.random.default_rng(1), mesh_key=name)  # warm-up
         started = time.perf_counter()
         result = sample_grasps(mesh, config, gripper, np.random.default_rng(2), mesh_key=name)
@@ -67,11 +77,13 @@ def main() -> str:
             f"{elapsed:.2f} | {fast:,.0f} | {naive:,.0f} | {fast / max(naive, 1e-9):.1f}× | "
             f"{result.stats['n_fcl_queries']:,} |"
         )
-    table = "\n".join([
-        "| object | faces | longest side [m] | grasps | seconds | grasps/s | naive loop grasps/s | speed-up | FCL queries |",
-        "|---|---|---|---|---|---|---|---|---|",
-        *rows,
-    ])
+    table = "\n".join(
+        [
+            "| object | faces | longest side [m] | grasps | seconds | grasps/s | naive loop grasps/s | speed-up | FCL queries |",
+            "|---|---|---|---|---|---|---|---|---|",
+            *rows,
+        ]
+    )
     return table
 
 

@@ -29,13 +29,13 @@ import time
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-import numpy as np  # noqa: E402
-import trimesh  # noqa: E402
+import numpy as np
+import trimesh
 
-from da2_tasks.objects import ingest, procedural  # noqa: E402
-from da2_tasks.scenes import cameras, compose, crops, placement, render  # noqa: E402
-from da2_tasks.config import IngestConfig, SceneConfig  # noqa: E402
-from da2_tasks.grasps.gripper import load_gripper, tcp_poses  # noqa: E402
+from da2_tasks.config import IngestConfig, SceneConfig
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.objects import ingest, procedural
+from da2_tasks.scenes import cameras, compose, crops, placement, render
 
 
 def bench_objects(rng: np.random.Generator, n_grasps: int, n_pairs: int):
@@ -44,7 +44,9 @@ def bench_objects(rng: np.random.Generator, n_grasps: int, n_pairs: int):
     for builtin in procedural.builtin_objects(1, 0):
         name = builtin.name
         mesh = ingest.normalise(builtin.mesh, (0.0, 0.0, 1.0), IngestConfig(), rng).mesh
-        points, faces = trimesh.sample.sample_surface(mesh, n_grasps, seed=int(rng.integers(1 << 31)))
+        points, faces = trimesh.sample.sample_surface(
+            mesh, n_grasps, seed=int(rng.integers(1 << 31))
+        )
         normals = mesh.face_normals[faces]
         helper = np.where(np.abs(normals[:, 2:]) < 0.9, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
         closing = np.cross(normals, helper)
@@ -59,8 +61,9 @@ def bench_objects(rng: np.random.Generator, n_grasps: int, n_pairs: int):
 
 def one_scene(renderer, obj, config, gripper, rng) -> compose.SceneResult:
     name, mesh, rotation, poses, grasp_a, grasp_b = obj
-    result = compose.build_scene(renderer, mesh, name, rotation, poses, grasp_a, grasp_b, config,
-                                gripper, 0.05, rng)
+    result = compose.build_scene(
+        renderer, mesh, name, rotation, poses, grasp_a, grasp_b, config, gripper, 0.05, rng
+    )
     buffer = io.BytesIO()
     np.savez(buffer, points=result.points, view=result.view)
     return result
@@ -74,9 +77,13 @@ def timed(func) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenes", type=int, default=28, help="timed scenes per way (cycling the objects)")
+    parser.add_argument(
+        "--scenes", type=int, default=28, help="timed scenes per way (cycling the objects)"
+    )
     parser.add_argument("--grasps", type=int, default=1000, help="grasps per object")
-    parser.add_argument("--pairs", type=int, default=2001, help="pairs per object (SPEC §5: ≤ 2001)")
+    parser.add_argument(
+        "--pairs", type=int, default=2001, help="pairs per object (SPEC §5: ≤ 2001)"
+    )
     parser.add_argument("--intrinsics", default="kinect_azure", choices=sorted(cameras.INTRINSICS))
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -115,38 +122,74 @@ def main() -> None:
     name, mesh, rotation, poses, grasp_a, grasp_b = order[densest]
     plan = plans[densest]
     stages = {
-        "placement + cameras": timed(lambda: placement.plan_scene(mesh.vertices, rotation, config,
-                                                               np.random.default_rng(1))),
-        "render 2 views (SEG: depth + mask)": timed(lambda: renderer.render(
-            name, mesh, plan.pose_world_object, plan.cameras.poses, intrinsics, config.znear_m,
-            config.zfar_m)),
-        "render + cloud (noise, back-projection)": timed(lambda: render.render_cloud(
-            renderer, mesh, name, plan.pose_world_object, plan.cameras.poses, intrinsics, config,
-            np.random.default_rng(2))),
+        "placement + cameras": timed(
+            lambda: placement.plan_scene(mesh.vertices, rotation, config, np.random.default_rng(1))
+        ),
+        "render 2 views (SEG: depth + mask)": timed(
+            lambda: renderer.render(
+                name,
+                mesh,
+                plan.pose_world_object,
+                plan.cameras.poses,
+                intrinsics,
+                config.znear_m,
+                config.zfar_m,
+            )
+        ),
+        "render + cloud (noise, back-projection)": timed(
+            lambda: render.render_cloud(
+                renderer,
+                mesh,
+                name,
+                plan.pose_world_object,
+                plan.cameras.poses,
+                intrinsics,
+                config,
+                np.random.default_rng(2),
+            )
+        ),
     }
-    cloud, _, _ = render.render_cloud(renderer, mesh, name, plan.pose_world_object, plan.cameras.poses,
-                                      intrinsics, config, np.random.default_rng(2))
+    cloud, _, _ = render.render_cloud(
+        renderer,
+        mesh,
+        name,
+        plan.pose_world_object,
+        plan.cameras.poses,
+        intrinsics,
+        config,
+        np.random.default_rng(2),
+    )
     world = placement.poses_in_world(plan.pose_world_object, poses)
     used = np.unique(np.concatenate([grasp_a, grasp_b]))
     stages[f"closing-volume counts ({len(used)} grasps, {len(grasp_a)} pairs)"] = timed(
-        lambda: crops.closing_volume_counts(cloud, world[used], gripper))
-    stages["table collisions"] = timed(lambda: placement.table_collisions(gripper, world[used], 0.05,
-                                                                        config.table_size_m))
+        lambda: crops.closing_volume_counts(cloud, world[used], gripper)
+    )
+    stages["table collisions"] = timed(
+        lambda: placement.table_collisions(gripper, world[used], 0.05, config.table_size_m)
+    )
 
     median_reused, median_rebuilt = np.median(reused), np.median(rebuilt)
-    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
-          f"{platform.python_version()}, numpy {np.__version__}; GL: {gl} "
-          f"(PYOPENGL_PLATFORM={os.environ.get('PYOPENGL_PLATFORM')}); {dt.date.today().isoformat()}")
-    print(f"{args.scenes} scenes per way over {len(objects)} objects (the embedded set, one per "
-          f"category; {args.grasps} grasps, {args.pairs} pairs each), {intrinsics.width}×"
-          f"{intrinsics.height}, 2 views; object points per scene: median {int(np.median(points)):,}, "
-          f"max {max(points):,}; {np.mean(visible):.0%} of pairs visible\n")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
+        f"{platform.python_version()}, numpy {np.__version__}; GL: {gl} "
+        f"(PYOPENGL_PLATFORM={os.environ.get('PYOPENGL_PLATFORM')}); {dt.date.today().isoformat()}"
+    )
+    print(
+        f"{args.scenes} scenes per way over {len(objects)} objects (the embedded set, one per "
+        f"category; {args.grasps} grasps, {args.pairs} pairs each), {intrinsics.width}×"
+        f"{intrinsics.height}, 2 views; object points per scene: median {int(np.median(points)):,}, "
+        f"max {max(points):,}; {np.mean(visible):.0%} of pairs visible\n"
+    )
     print("| way | s/scene (median) | s/scene (mean) | s/scene (max) | scenes/s | vs rebuilt |")
     print("|---|---:|---:|---:|---:|---:|")
-    print(f"| renderer reused (ours) | {median_reused:.3f} | {np.mean(reused):.3f} | "
-          f"{max(reused):.3f} | {1 / np.mean(reused):.1f} | {np.mean(rebuilt) / np.mean(reused):.2f}× |")
-    print(f"| renderer rebuilt per scene (authors') | {median_rebuilt:.3f} | {np.mean(rebuilt):.3f} | "
-          f"{max(rebuilt):.3f} | {1 / np.mean(rebuilt):.1f} | 1.00× |")
+    print(
+        f"| renderer reused (ours) | {median_reused:.3f} | {np.mean(reused):.3f} | "
+        f"{max(reused):.3f} | {1 / np.mean(reused):.1f} | {np.mean(rebuilt) / np.mean(reused):.2f}× |"
+    )
+    print(
+        f"| renderer rebuilt per scene (authors') | {median_rebuilt:.3f} | {np.mean(rebuilt):.3f} | "
+        f"{max(rebuilt):.3f} | {1 / np.mean(rebuilt):.1f} | 1.00× |"
+    )
     print(f"\n| stage (reused renderer, densest scene: {name}, {max(points):,} points) | s |")
     print("|---|---:|")
     for stage, seconds in stages.items():

@@ -42,8 +42,13 @@ def machine() -> str:
 
 def commit() -> str:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=BENCH_DIR, check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=BENCH_DIR,
+            check=True,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -53,19 +58,22 @@ def main() -> int:
     failed = []
     for script in sorted(BENCH_DIR.glob("bench_*.py")):
         print(f"running {script.name} …", flush=True)
-        result = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                                cwd=BENCH_DIR.parent)
+        result = subprocess.run(
+            [sys.executable, str(script)], capture_output=True, text=True, cwd=BENCH_DIR.parent
+        )
         if result.returncode != 0:
             failed.append(script.name)
             body = f"FAILED (exit {result.returncode}):\n\n```\n{result.stderr[-2000:]}\n```"
         else:
             body = result.stdout.strip()
         target = TARGETS.get(script.stem, "")
-        sections.append(f"## {script.stem}\n\n" + (f"Target: {target}.\n\n" if target else "") + body)
+        sections.append(
+            f"## {script.stem}\n\n" + (f"Target: {target}.\n\n" if target else "") + body
+        )
         print(body)
     header = (
         "# Benchmark results\n\n"
-        f"Machine: {machine()}. Date: {dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC. "
+        f"Machine: {machine()}. Date: {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC. "
         f"Commit: {commit()}.\n\n"
         "Each table compares against a simple baseline measured in the same run "
         "(`make bench` regenerates this file).\n"

@@ -196,9 +196,7 @@ def _merge(base: Any, overrides: dict[str, Any]) -> Any:
     return dataclasses.replace(base, **updates)
 
 
-def load_config(
-    preset: str = "default", path: Path | None = None, **overrides: Any
-) -> RunConfig:
+def load_config(preset: str = "default", path: Path | None = None, **overrides: Any) -> RunConfig:
     """Build a RunConfig from a preset, an optional TOML/JSON file, then keyword overrides."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")

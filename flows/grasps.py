@@ -14,48 +14,64 @@ from pathlib import Path
 import numpy as np
 from prefect import task
 
-from da2_tasks.grasps import collision
-from da2_tasks.objects import ingest
-from da2_tasks.grasps import pairing
-from da2_tasks.grasps import sampling
 from da2_tasks.config import RunConfig
-from da2_tasks.rng import RngStream, object_rng
-from da2_tasks.versions import stage_versions
+from da2_tasks.grasps import pairing, sampling
 from da2_tasks.grasps.gripper import load_gripper
+from da2_tasks.objects import ingest
+from da2_tasks.rng import RngStream, object_rng
 from da2_tasks.store.warehouse import Warehouse, fixed_width
-from flows.keys import guarded_key, gripper_hash, hash_key, warehouse_part
+from da2_tasks.versions import stage_versions
+from flows.keys import gripper_hash, guarded_key, hash_key, warehouse_part
+
 
 def sample_base_key(parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
     return hash_key(
-        "sample", *stage_versions("sample"), obj["object_id"], config.stage_hash("sampling"),
-        gripper_hash(config.sampling.gripper), warehouse_part(parameters),
+        "sample",
+        *stage_versions("sample"),
+        obj["object_id"],
+        config.stage_hash("sampling"),
+        gripper_hash(config.sampling.gripper),
+        warehouse_part(parameters),
     )
 
 
 def label_base_key(parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
     return hash_key(
-        "label", *stage_versions("label"),
-        obj["object_id"], config.stage_hash("sampling", "pairs"),
-        gripper_hash(config.sampling.gripper), warehouse_part(parameters),
+        "label",
+        *stage_versions("label"),
+        obj["object_id"],
+        config.stage_hash("sampling", "pairs"),
+        gripper_hash(config.sampling.gripper),
+        warehouse_part(parameters),
     )
 
 
 def sample_cache_key(context, parameters) -> str:
     object_id = parameters["obj"]["object_id"]
-    return guarded_key(sample_base_key(parameters), parameters["warehouse"],
-                       [("grasps", object_id), ("grasp_stats", object_id)])
+    return guarded_key(
+        sample_base_key(parameters),
+        parameters["warehouse"],
+        [("grasps", object_id), ("grasp_stats", object_id)],
+    )
 
 
 def label_cache_key(context, parameters) -> str:
     object_id = parameters["obj"]["object_id"]
-    return guarded_key(label_base_key(parameters), parameters["warehouse"],
-                       [("pairs", object_id), ("pair_stats", object_id)])
+    return guarded_key(
+        label_base_key(parameters),
+        parameters["warehouse"],
+        [("pairs", object_id), ("pair_stats", object_id)],
+    )
 
 
-@task(name="sample-grasps", cache_key_fn=sample_cache_key, persist_result=True,
-      task_run_name="sample-{obj[name]}")
+@task(
+    name="sample-grasps",
+    cache_key_fn=sample_cache_key,
+    persist_result=True,
+    task_run_name="sample-{obj[name]}",
+)
 def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     """Block antipodal sampling for one object; writes ``grasps`` and ``grasp_stats``."""
     wh = Warehouse(Path(warehouse))
@@ -78,9 +94,20 @@ def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         "approach_index": grasps.approach_index,
         "cone_tan": np.full(n, config.sampling.cone_tan),
     }
-    stats = {k: [grasps.stats[k]] for k in (
-        "target", "n_grasps", "shortfall", "n_points", "n_antipodal", "n_collision_free",
-        "n_fcl_queries", "rounds", "reason")}
+    stats = {
+        k: [grasps.stats[k]]
+        for k in (
+            "target",
+            "n_grasps",
+            "shortfall",
+            "n_points",
+            "n_antipodal",
+            "n_collision_free",
+            "n_fcl_queries",
+            "rounds",
+            "reason",
+        )
+    }
     fingerprint = sample_base_key({"obj": obj, "warehouse": warehouse, "config": config})
     shards = [
         str(wh.write("grasps", object_id, rows, fingerprint)),
@@ -89,8 +116,12 @@ def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     return {**obj, "n_grasps": n, "grasp_reason": grasps.stats["reason"], "shards": shards}
 
 
-@task(name="label-pairs", cache_key_fn=label_cache_key, persist_result=True,
-      task_run_name="label-{obj[name]}")
+@task(
+    name="label-pairs",
+    cache_key_fn=label_cache_key,
+    persist_result=True,
+    task_run_name="label-{obj[name]}",
+)
 def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     """Pair the object's grasps, compute the dexterity measures, prune; writes ``pairs``."""
     wh = Warehouse(Path(warehouse))
@@ -105,8 +136,11 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     )
     rng = object_rng(config.seed, obj["source_sha256"], RngStream.PAIRS)
     pairs = pairing.label_pairs(
-        grasp_set, config.pairs, load_gripper(config.sampling.gripper),
-        config.sampling.approach_distance_m, rng,
+        grasp_set,
+        config.pairs,
+        load_gripper(config.sampling.gripper),
+        config.sampling.approach_distance_m,
+        rng,
     )
     m = len(pairs.grasp_a)
     rows = {
@@ -122,8 +156,15 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     }
     stats = dict(pairs.stats)
     stat_rows = {"object_id": [object_id], "n_grasps": [len(grasp_set.poses)]}
-    for name in ("n_candidates", "n_too_close", "n_omega_fail", "n_lambda_fail",
-                 "n_force_closure", "n_gripper_collisions_replaced", "n_kept"):
+    for name in (
+        "n_candidates",
+        "n_too_close",
+        "n_omega_fail",
+        "n_lambda_fail",
+        "n_force_closure",
+        "n_gripper_collisions_replaced",
+        "n_kept",
+    ):
         stat_rows[name] = [stats.get(name, 0)]
     stat_rows["reason"] = [stats.get("reason")]
     fingerprint = label_base_key({"obj": obj, "warehouse": warehouse, "config": config})
@@ -132,5 +173,3 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         str(wh.write("pair_stats", object_id, stat_rows, fingerprint)),
     ]
     return {**obj, "n_pairs": m, "pair_reason": stats.get("reason"), "shards": shards}
-
-

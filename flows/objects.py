@@ -8,8 +8,8 @@ from prefect import task
 
 from da2_tasks.config import RunConfig
 from da2_tasks.objects import ingest
-from da2_tasks.versions import stage_versions
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
+from da2_tasks.versions import stage_versions
 from flows.keys import guarded_key, hash_key, warehouse_part
 
 
@@ -19,8 +19,15 @@ def ingest_base_key(parameters) -> tuple[str, str]:
     config: RunConfig = parameters["config"]
     sha = ingest.hashed(source).sha256
     base = hash_key(
-        "ingest", *stage_versions("ingest"), sha, source.rel_path, source.category, repr(source.up),
-        source.source_set, config.stage_hash("ingest"), warehouse_part(parameters),
+        "ingest",
+        *stage_versions("ingest"),
+        sha,
+        source.rel_path,
+        source.category,
+        repr(source.up),
+        source.source_set,
+        config.stage_hash("ingest"),
+        warehouse_part(parameters),
     )
     return base, ingest.object_id_for(sha, source.up, config.ingest, config.seed)
 
@@ -30,8 +37,12 @@ def ingest_cache_key(context, parameters) -> str:
     return guarded_key(base, parameters["warehouse"], [("objects", object_id)])
 
 
-@task(name="ingest", cache_key_fn=ingest_cache_key, persist_result=True,
-      task_run_name="ingest-{source.name}")
+@task(
+    name="ingest",
+    cache_key_fn=ingest_cache_key,
+    persist_result=True,
+    task_run_name="ingest-{source.name}",
+)
 def ingest_object(source: ingest.SourceMesh, warehouse: str, config: RunConfig) -> dict:
     """Normalise one source mesh; write its ``objects`` row (ok or rejected) and its mesh."""
     wh = Warehouse(Path(warehouse))
@@ -44,8 +55,9 @@ def ingest_object(source: ingest.SourceMesh, warehouse: str, config: RunConfig) 
             atomic_write_bytes(ply, mesh_path)
         row["mesh_path"] = str(mesh_path.relative_to(wh.root))
         shards.append(str(mesh_path))
-    shards.append(str(wh.write("objects", row["object_id"], {k: [v] for k, v in row.items()},
-                               fingerprint)))
+    shards.append(
+        str(wh.write("objects", row["object_id"], {k: [v] for k, v in row.items()}, fingerprint))
+    )
     return {
         "object_id": row["object_id"],
         "source_sha256": row["source_sha256"],

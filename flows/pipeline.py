@@ -21,13 +21,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from prefect import flow, get_run_logger
-from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 from prefect.futures import as_completed
 from prefect.runtime import flow_run
+from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 
 from da2_tasks import __version__
-from da2_tasks.objects import ingest
 from da2_tasks.config import RunConfig
+from da2_tasks.objects import ingest
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, remove_abandoned_temp_files
 from flows import grasps as grasp_tasks
 from flows import objects as object_tasks
@@ -102,8 +102,9 @@ def _unique_sources(sources: list[ingest.SourceMesh]):
     for source in map(ingest.hashed, sources):  # each file read once here
         identity = (source.sha256, source.up)
         if identity in first:
-            duplicates.append(f"{source.rel_path}: same content as {first[identity].rel_path}, "
-                              "ingested once")
+            duplicates.append(
+                f"{source.rel_path}: same content as {first[identity].rel_path}, ingested once"
+            )
             continue
         first[identity] = source
         unique.append(source)
@@ -118,8 +119,13 @@ def code_version() -> str:
 
     kernels = " ".join(f"{module}={version}" for module, version in kernel_versions().items())
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, cwd=Path(__file__).parent, timeout=5).stdout.strip()
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).parent,
+            timeout=5,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         commit = ""
     return f"{__version__} {kernels}" + (f" git={commit}" if commit else "")
@@ -133,11 +139,13 @@ def _supersede_older_versions(wh: Warehouse, ingested: list[dict], run_id: str) 
         return set()
     import pyarrow as pa
 
-    current = pa.table({
-        "source_set": [r["source_set"] for r in ingested],
-        "source_path": [r["source_path"] for r in ingested],
-        "object_id": [r["object_id"] for r in ingested],
-    })
+    current = pa.table(
+        {
+            "source_set": [r["source_set"] for r in ingested],
+            "source_path": [r["source_path"] for r in ingested],
+            "object_id": [r["object_id"] for r in ingested],
+        }
+    )
     con = wh.connect()
     con.register("current_sources", current)
     rows = con.sql(
@@ -175,12 +183,14 @@ def dataset_flow(
 
     logger = get_run_logger()
     run_config: RunConfig = load_config_dict(config)
-    started = dt.datetime.now(dt.timezone.utc)
+    started = dt.datetime.now(dt.UTC)
     wh = Warehouse(Path(warehouse)).init()
     summary = RunSummary(run_id=str(flow_run.id or "local"))
 
     if meshes is None:
-        folder = materialise_builtin(wh.root, run_config.builtin_per_category, run_config.builtin_seed)
+        folder = materialise_builtin(
+            wh.root, run_config.builtin_per_category, run_config.builtin_seed
+        )
         sources = ingest.discover_sources(folder, run_config.ingest.default_up, BUILTIN_SET)
     else:
         sources = ingest.discover_sources(Path(meshes), run_config.ingest.default_up)
@@ -209,16 +219,20 @@ def dataset_flow(
         missing = [p for p in result.get("shards", []) if not Path(p).exists()]
         if missing:  # a mesh or cloud deleted by hand (Parquet shards are guarded by the key)
             summary.n_failed += 1
-            message = (f"{what}: cached result names files that no longer exist ({missing[0]}); "
-                       "run again with PREFECT_TASKS_REFRESH_CACHE=true")
+            message = (
+                f"{what}: cached result names files that no longer exist ({missing[0]}); "
+                "run again with PREFECT_TASKS_REFRESH_CACHE=true"
+            )
             summary.failures.append(message)
             logger.error("%s", message)
             return None
         return result
 
     if Path(PREFECT_LOCAL_STORAGE_PATH.value()).resolve() != wh.cache_dir.resolve():
-        raise RuntimeError("run the dataset flow through flows.pipeline.run_dataset (it points "
-                           "Prefect's result storage at the warehouse's cache)")
+        raise RuntimeError(
+            "run the dataset flow through flows.pipeline.run_dataset (it points "
+            "Prefect's result storage at the warehouse's cache)"
+        )
     ingest_task = object_tasks.ingest_object
     sample_task, label_task = grasp_tasks.sample_object, grasp_tasks.label_object
     render_task = scene_tasks.render_scene
@@ -229,8 +243,13 @@ def dataset_flow(
         result = account(future, f"ingest {source.rel_path}")
         if result is None:
             continue
-        ingested.append({"source_set": source.source_set, "source_path": source.rel_path,
-                         "object_id": result["object_id"]})
+        ingested.append(
+            {
+                "source_set": source.source_set,
+                "source_path": source.rel_path,
+                "object_id": result["object_id"],
+            }
+        )
         if result["status"] == "ok":
             ok.append(result)
         else:
@@ -249,21 +268,33 @@ def dataset_flow(
             summary.n_grasps += result["n_grasps"]
             if "label" in stages:
                 label_futures[label_task.submit(result, warehouse, run_config)] = obj
-        render_ok = ("render" in stages and run_config.scenes.scenes_per_object > 0
-                     and _render_available(run_config, summary, logger))
+        render_ok = (
+            "render" in stages
+            and run_config.scenes.scenes_per_object > 0
+            and _render_available(run_config, summary, logger)
+        )
         render_futures = {}
         for future in as_completed(list(label_futures)):
             obj = label_futures[future]
             result = account(future, f"label {obj['name']} ({obj['object_id']})")
             if result is not None:
                 summary.n_pairs += result["n_pairs"]
-                _progress(logger, f"  {obj['name']:<24} {result['n_grasps']:>5} grasps "
-                          f"{result['n_pairs']:>5} pairs"
-                          + (f"  ({result['pair_reason'] or result['grasp_reason']})"
-                             if result["n_pairs"] == 0 else ""))
+                _progress(
+                    logger,
+                    f"  {obj['name']:<24} {result['n_grasps']:>5} grasps "
+                    f"{result['n_pairs']:>5} pairs"
+                    + (
+                        f"  ({result['pair_reason'] or result['grasp_reason']})"
+                        if result["n_pairs"] == 0
+                        else ""
+                    ),
+                )
                 if render_ok and result["n_pairs"] > 0:
                     for index in range(run_config.scenes.scenes_per_object):
-                        render_futures[render_task.submit(result, index, warehouse, run_config)] = (obj, index)
+                        render_futures[render_task.submit(result, index, warehouse, run_config)] = (
+                            obj,
+                            index,
+                        )
         for future in as_completed(list(render_futures)):
             obj, index = render_futures[future]
             result = account(future, f"render {obj['name']} #{index} ({obj['object_id']})")
@@ -273,35 +304,44 @@ def dataset_flow(
                 summary.n_scenes += 1
                 summary.n_visible += result["n_visible"]
                 summary.n_usable += result["n_usable"]
-                _progress(logger, f"  {obj['name']:<24} scene {index}: {result['n_points']:>7} points, "
-                          f"{result['n_visible']:>4}/{result['n_pairs']} pairs visible, "
-                          f"{result['n_usable']} usable")
+                _progress(
+                    logger,
+                    f"  {obj['name']:<24} scene {index}: {result['n_points']:>7} points, "
+                    f"{result['n_visible']:>4}/{result['n_pairs']} pairs visible, "
+                    f"{result['n_usable']} usable",
+                )
             else:
                 summary.n_scenes_skipped += 1
                 summary.rejected.append(f"scene {result['scene_id']}: {result['reason']}")
 
     superseded = _supersede_older_versions(wh, ingested, summary.run_id)
     if superseded:
-        logger.info("%d older object versions moved to superseded/%s", len(superseded), summary.run_id)
+        logger.info(
+            "%d older object versions moved to superseded/%s", len(superseded), summary.run_id
+        )
 
-    finished = dt.datetime.now(dt.timezone.utc)
-    wh.write("runs", summary.run_id, {
-        "run_id": [summary.run_id],
-        "config_hash": [run_config.config_hash],
-        "code_version": [code_version()],
-        "seed": [run_config.seed],
-        "preset": [preset],
-        "meshes": [meshes or BUILTIN_SET],
-        "started_at": [started],
-        "finished_at": [finished],
-        "n_objects": [summary.n_objects],
-        "n_ok": [summary.n_ok],
-        "n_rejected": [summary.n_rejected],
-        "n_tasks": [summary.n_tasks],
-        "n_executed": [summary.n_executed],
-        "n_failed": [summary.n_failed],
-        "config_json": [json.dumps(run_config.to_dict(), sort_keys=True)],
-    })
+    finished = dt.datetime.now(dt.UTC)
+    wh.write(
+        "runs",
+        summary.run_id,
+        {
+            "run_id": [summary.run_id],
+            "config_hash": [run_config.config_hash],
+            "code_version": [code_version()],
+            "seed": [run_config.seed],
+            "preset": [preset],
+            "meshes": [meshes or BUILTIN_SET],
+            "started_at": [started],
+            "finished_at": [finished],
+            "n_objects": [summary.n_objects],
+            "n_ok": [summary.n_ok],
+            "n_rejected": [summary.n_rejected],
+            "n_tasks": [summary.n_tasks],
+            "n_executed": [summary.n_executed],
+            "n_failed": [summary.n_failed],
+            "config_json": [json.dumps(run_config.to_dict(), sort_keys=True)],
+        },
+    )
     wh.write_duckdb_file()
     logger.info("%s", summary.line())
     return summary.__dict__
@@ -340,7 +380,9 @@ def run_dataset(
     wh = Warehouse(Path(warehouse).resolve()).init()
     remove_abandoned_temp_files(wh.root)  # left by a run killed mid-write
     os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)  # for process/Dask workers
-    flow_fn = dataset_flow if task_runner is None else dataset_flow.with_options(task_runner=task_runner)
+    flow_fn = (
+        dataset_flow if task_runner is None else dataset_flow.with_options(task_runner=task_runner)
+    )
     with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
         return flow_fn(
             warehouse=str(wh.root),

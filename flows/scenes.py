@@ -24,19 +24,13 @@ from pathlib import Path
 import numpy as np
 from prefect import task
 
-from da2_tasks.scenes import canonical
-from da2_tasks.scenes import crops
-from da2_tasks.grasps import collision
-from da2_tasks.objects import ingest
-from da2_tasks.grasps import pairing
-from da2_tasks.scenes import render
-from da2_tasks.grasps import sampling
-from da2_tasks.scenes import cameras, compose, placement
 from da2_tasks.config import RunConfig
 from da2_tasks.grasps.gripper import load_gripper
-from da2_tasks.versions import stage_versions
+from da2_tasks.objects import ingest
+from da2_tasks.scenes import cameras, canonical, compose, placement, render
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, fixed_width
-from flows.keys import guarded_key, gripper_hash, hash_key, warehouse_part
+from da2_tasks.versions import stage_versions
+from flows.keys import gripper_hash, guarded_key, hash_key, warehouse_part
 
 CLOUDS_DIR = "clouds"
 
@@ -55,16 +49,23 @@ def scene_stage_hash(config: RunConfig) -> str:
 def render_base_key(parameters) -> str:
     obj, config = parameters["obj"], parameters["config"]
     return hash_key(
-        "render", *stage_versions("render"),
-        obj["object_id"], str(parameters["scene_index"]), scene_stage_hash(config),
-        gripper_hash(config.sampling.gripper), warehouse_part(parameters),
+        "render",
+        *stage_versions("render"),
+        obj["object_id"],
+        str(parameters["scene_index"]),
+        scene_stage_hash(config),
+        gripper_hash(config.sampling.gripper),
+        warehouse_part(parameters),
     )
 
 
 def render_cache_key(context, parameters) -> str:
     scene_id = placement.scene_id_for(parameters["obj"]["object_id"], parameters["scene_index"])
-    return guarded_key(render_base_key(parameters), parameters["warehouse"],
-                       [("scenes", scene_id), ("scene_pairs", scene_id)])
+    return guarded_key(
+        render_base_key(parameters),
+        parameters["warehouse"],
+        [("scenes", scene_id), ("scene_pairs", scene_id)],
+    )
 
 
 def cloud_path(wh: Warehouse, scene_id: str) -> Path:
@@ -95,8 +96,12 @@ def _nan_pose() -> list[float]:
     return [float("nan")] * 16
 
 
-@task(name="render-scene", cache_key_fn=render_cache_key, persist_result=True,
-      task_run_name="render-{obj[name]}-{scene_index}")
+@task(
+    name="render-scene",
+    cache_key_fn=render_cache_key,
+    persist_result=True,
+    task_run_name="render-{obj[name]}-{scene_index}",
+)
 def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig) -> dict:
     """Render scene ``scene_index`` of one object; writes its cloud, ``scenes`` and ``scene_pairs``.
 
@@ -109,7 +114,8 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     object_id = obj["object_id"]
     scene_id = placement.scene_id_for(object_id, scene_index)
     fingerprint = render_base_key(
-        {"obj": obj, "scene_index": scene_index, "warehouse": warehouse, "config": config})
+        {"obj": obj, "scene_index": scene_index, "warehouse": warehouse, "config": config}
+    )
     scene_config = config.scenes
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
     grasps = wh.read("grasps", object_id)
@@ -124,9 +130,12 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     grasp_a = pairs.column("grasp_a").to_numpy().astype(np.int64)
     grasp_b = pairs.column("grasp_b").to_numpy().astype(np.int64)
     base = {
-        "scene_id": [scene_id], "object_id": [object_id], "scene_index": [scene_index],
+        "scene_id": [scene_id],
+        "object_id": [object_id],
+        "scene_index": [scene_index],
         "intrinsics_preset": [scene_config.intrinsics],
-        "voxel_size_m": [scene_config.voxel_size_m], "depth_noise_m": [scene_config.depth_noise_m],
+        "voxel_size_m": [scene_config.voxel_size_m],
+        "depth_noise_m": [scene_config.depth_noise_m],
         "seed": [config.seed],
     }
     summary = {"scene_id": scene_id, "object_id": object_id, "name": obj.get("name", object_id)}
@@ -136,25 +145,55 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     except placement.NoStablePose as error:
         nan2 = [float("nan")] * 2
         row = {
-            **base, "status": ["skipped"], "reason": [str(error)],
-            "T_world_object": [_nan_pose()], "T_object_world": [_nan_pose()],
-            "T_world_camera1": [_nan_pose()], "T_world_camera2": [_nan_pose()],
+            **base,
+            "status": ["skipped"],
+            "reason": [str(error)],
+            "T_world_object": [_nan_pose()],
+            "T_object_world": [_nan_pose()],
+            "T_world_camera1": [_nan_pose()],
+            "T_world_camera2": [_nan_pose()],
             "intrinsics": [cameras.intrinsics_preset(scene_config.intrinsics).as_list()],
-            "look_at": [[float("nan")] * 3], "yaw_rad": [float("nan")],
-            "camera_radius_m": [nan2], "camera_elevation_rad": [nan2], "camera_azimuth_rad": [nan2],
-            "points_path": [None], "n_points": [0], "n_points_camera1": [0], "n_points_camera2": [0],
-            "n_pairs": [0], "n_visible": [0], "n_table_collision": [0], "n_usable": [0],
+            "look_at": [[float("nan")] * 3],
+            "yaw_rad": [float("nan")],
+            "camera_radius_m": [nan2],
+            "camera_elevation_rad": [nan2],
+            "camera_azimuth_rad": [nan2],
+            "points_path": [None],
+            "n_points": [0],
+            "n_points_camera1": [0],
+            "n_points_camera2": [0],
+            "n_pairs": [0],
+            "n_visible": [0],
+            "n_table_collision": [0],
+            "n_usable": [0],
         }
-        shards = [str(wh.write("scenes", scene_id, row, fingerprint)),
-                  str(wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id),
-                               fingerprint))]
-        return {**summary, "status": "skipped", "reason": str(error), "n_points": 0,
-                "n_pairs": 0, "n_visible": 0, "n_usable": 0, "shards": shards}
+        shards = [
+            str(wh.write("scenes", scene_id, row, fingerprint)),
+            str(wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id), fingerprint)),
+        ]
+        return {
+            **summary,
+            "status": "skipped",
+            "reason": str(error),
+            "n_points": 0,
+            "n_pairs": 0,
+            "n_visible": 0,
+            "n_usable": 0,
+            "shards": shards,
+        }
 
     renderer = render.get_renderer(scene_config.platform)
     result = compose.build_scene(
-        renderer, mesh, object_id, rotation, grasp_poses, grasp_a, grasp_b, scene_config,
-        load_gripper(config.sampling.gripper), config.sampling.approach_distance_m,
+        renderer,
+        mesh,
+        object_id,
+        rotation,
+        grasp_poses,
+        grasp_a,
+        grasp_b,
+        scene_config,
+        load_gripper(config.sampling.gripper),
+        config.sampling.approach_distance_m,
         placement.scene_rng(config.seed, obj["source_sha256"], scene_index),
     )
     plan = result.plan
@@ -164,35 +203,69 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     atomic_write_bytes(buffer.getvalue(), path)
     usable = result.visible & ~result.table_collision
     row = {
-        **base, "status": ["ok"], "reason": [None],
+        **base,
+        "status": ["ok"],
+        "reason": [None],
         "T_world_object": [plan.pose_world_object.reshape(16)],
         "T_object_world": [canonical.invert_rigid(plan.pose_world_object).reshape(16)],
         "T_world_camera1": [plan.cameras.poses[0].reshape(16)],
         "T_world_camera2": [plan.cameras.poses[1].reshape(16)],
         "intrinsics": [plan.intrinsics.as_list()],
-        "look_at": [plan.cameras.target], "yaw_rad": [plan.yaw],
-        "camera_radius_m": [plan.cameras.radius], "camera_elevation_rad": [plan.cameras.elevation],
+        "look_at": [plan.cameras.target],
+        "yaw_rad": [plan.yaw],
+        "camera_radius_m": [plan.cameras.radius],
+        "camera_elevation_rad": [plan.cameras.elevation],
         "camera_azimuth_rad": [plan.cameras.azimuth],
-        "points_path": [str(path.relative_to(wh.root))], "n_points": [len(result.points)],
+        "points_path": [str(path.relative_to(wh.root))],
+        "n_points": [len(result.points)],
         "n_points_camera1": [int(result.n_points_view[0])],
         "n_points_camera2": [int(result.n_points_view[1])],
-        "n_pairs": [len(pair_id)], "n_visible": [int(result.visible.sum())],
-        "n_table_collision": [int(result.table_collision.sum())], "n_usable": [int(usable.sum())],
+        "n_pairs": [len(pair_id)],
+        "n_visible": [int(result.visible.sum())],
+        "n_table_collision": [int(result.table_collision.sum())],
+        "n_usable": [int(usable.sum())],
     }
     shards = [
         str(path),
         str(wh.write("scenes", scene_id, row, fingerprint)),
-        str(wh.write("scene_pairs", scene_id, fingerprint=fingerprint, rows=_pair_rows(
-            scene_id, object_id, pair_id, result.n_points_a, result.n_points_b, result.visible,
-            result.table_collision))),
+        str(
+            wh.write(
+                "scene_pairs",
+                scene_id,
+                fingerprint=fingerprint,
+                rows=_pair_rows(
+                    scene_id,
+                    object_id,
+                    pair_id,
+                    result.n_points_a,
+                    result.n_points_b,
+                    result.visible,
+                    result.table_collision,
+                ),
+            )
+        ),
     ]
-    return {**summary, "status": "ok", "reason": None, "n_points": len(result.points),
-            "n_pairs": len(pair_id), "n_visible": int(result.visible.sum()),
-            "n_usable": int(usable.sum()), "shards": shards}
+    return {
+        **summary,
+        "status": "ok",
+        "reason": None,
+        "n_points": len(result.points),
+        "n_pairs": len(pair_id),
+        "n_visible": int(result.visible.sum()),
+        "n_usable": int(usable.sum()),
+        "shards": shards,
+    }
 
 
-def _pair_rows(scene_id, object_id, pair_id=None, n_points_a=None, n_points_b=None,
-               visible=None, table_collision=None) -> dict:
+def _pair_rows(
+    scene_id,
+    object_id,
+    pair_id=None,
+    n_points_a=None,
+    n_points_b=None,
+    visible=None,
+    table_collision=None,
+) -> dict:
     if pair_id is None:  # a skipped scene: no pair rows
         pair_id = np.zeros(0, dtype=np.int32)
         n_points_a = n_points_b = np.zeros(0, dtype=np.int32)

@@ -18,7 +18,11 @@ from flows.pipeline import dataset_flow
 
 
 def dataset_deployment(
-    warehouse: Path, config: RunConfig, meshes: Path | None, preset: str, cron: str,
+    warehouse: Path,
+    config: RunConfig,
+    meshes: Path | None,
+    preset: str,
+    cron: str,
     name: str = "da2-dataset",
 ):
     """A Prefect deployment of the dataset flow with fixed parameters and a cron schedule."""

@@ -5,6 +5,6 @@ Every field carries its unit, frame and meaning in its metadata (``doc``). Poses
 one per (table, object) or (table, scene) under ``<warehouse>/tables/<table>/``.
 """
 
-from schemas.tables import SCHEMAS, TABLE_DOCS, PARTITION_KEY, describe
+from schemas.tables import PARTITION_KEY, SCHEMAS, TABLE_DOCS, describe
 
-__all__ = ["SCHEMAS", "TABLE_DOCS", "PARTITION_KEY", "describe"]
+__all__ = ["PARTITION_KEY", "SCHEMAS", "TABLE_DOCS", "describe"]

@@ -14,22 +14,48 @@ VEC3 = pa.list_(pa.float64(), 3)
 
 OBJECTS = pa.schema(
     [
-        _f("object_id", pa.string(), "hex id: sha256 of source bytes + normalisation params, 16 chars"),
+        _f(
+            "object_id",
+            pa.string(),
+            "hex id: sha256 of source bytes + normalisation params, 16 chars",
+        ),
         _f("source_path", pa.string(), "source mesh file as given (relative to the meshes folder)"),
         _f("source_sha256", pa.string(), "sha256 of the source file's bytes"),
         _f("source_name", pa.string(), "file stem, or ShapeNetSem fullId; informative only"),
         _f("source_set", pa.string(), "'builtin' (procedural) or the meshes folder's name"),
-        _f("category", pa.string(), "object category (ShapeNetSem metadata, builtin category, or 'unknown')"),
+        _f(
+            "category",
+            pa.string(),
+            "object category (ShapeNetSem metadata, builtin category, or 'unknown')",
+        ),
         _f("status", pa.string(), "'ok' or 'rejected'"),
         _f("reason", pa.string(), "one-line reason when rejected, else null", nullable=True),
-        _f("scale", pa.float64(), "factor applied to source units so the longest side is s ~ U[0.6, 1.0] m", nullable=True),
-        _f("extents_m", VEC3, "bounding-box side lengths of the normalised mesh [m]", nullable=True),
+        _f(
+            "scale",
+            pa.float64(),
+            "factor applied to source units so the longest side is s ~ U[0.6, 1.0] m",
+            nullable=True,
+        ),
+        _f(
+            "extents_m", VEC3, "bounding-box side lengths of the normalised mesh [m]", nullable=True
+        ),
         _f("n_vertices", pa.int64(), "vertices of the normalised mesh"),
         _f("n_faces", pa.int64(), "faces of the normalised mesh"),
-        _f("watertight", pa.bool_(), "normalised mesh is watertight (origin = volume centroid if so, else area centroid)"),
+        _f(
+            "watertight",
+            pa.bool_(),
+            "normalised mesh is watertight (origin = volume centroid if so, else area centroid)",
+        ),
         _f("area_m2", pa.float64(), "surface area of the normalised mesh [m²]", nullable=True),
-        _f("volume_m3", pa.float64(), "enclosed volume [m³]; null unless watertight", nullable=True),
-        _f("mesh_path", pa.string(), "normalised mesh (PLY, object frame, z-up), relative to the warehouse", nullable=True),
+        _f(
+            "volume_m3", pa.float64(), "enclosed volume [m³]; null unless watertight", nullable=True
+        ),
+        _f(
+            "mesh_path",
+            pa.string(),
+            "normalised mesh (PLY, object frame, z-up), relative to the warehouse",
+            nullable=True,
+        ),
         _f("seed", pa.int64(), "global seed of the run that produced this row"),
     ]
 )
@@ -38,14 +64,22 @@ GRASPS = pa.schema(
     [
         _f("object_id", pa.string(), "object this grasp belongs to"),
         _f("grasp_id", pa.int32(), "index of the grasp within its object, 0..n-1"),
-        _f("pose", POSE, "T_object_tcp, row-major: +z approach, +x closing axis (contact2 → contact1), origin at the contact midpoint [m]"),
+        _f(
+            "pose",
+            POSE,
+            "T_object_tcp, row-major: +z approach, +x closing axis (contact2 → contact1), origin at the contact midpoint [m]",
+        ),
         _f("contact1", VEC3, "first contact p1 on the surface, object frame [m]"),
         _f("contact2", VEC3, "second contact p2 (ray exit), object frame [m]"),
         _f("normal1", VEC3, "outward unit surface normal at contact1, object frame"),
         _f("normal2", VEC3, "outward unit surface normal at contact2, object frame"),
         _f("width_m", pa.float64(), "contact distance ‖p1 − p2‖ [m]"),
         _f("block_id", pa.int16(), "sampling block (i³ grid, x-major) holding contact1"),
-        _f("approach_index", pa.int8(), "which of the n_approach directions was the first collision-free one"),
+        _f(
+            "approach_index",
+            pa.int8(),
+            "which of the n_approach directions was the first collision-free one",
+        ),
         _f("cone_tan", pa.float64(), "γ = tan(α/2) of the friction cone used to sample this grasp"),
     ]
 )
@@ -53,13 +87,21 @@ GRASPS = pa.schema(
 PAIRS = pa.schema(
     [
         _f("object_id", pa.string(), "object this pair belongs to"),
-        _f("pair_id", pa.int32(), "index of the pair within its object, ordered by (tercile, omega)"),
+        _f(
+            "pair_id",
+            pa.int32(),
+            "index of the pair within its object, ordered by (tercile, omega)",
+        ),
         _f("grasp_a", pa.int32(), "grasp_id of the first arm's grasp (grasp_a < grasp_b)"),
         _f("grasp_b", pa.int32(), "grasp_id of the second arm's grasp"),
         _f("omega", pa.float64(), "ω = ‖G c‖₂, force-closure residual (lower is better; < 1 kept)"),
         _f("msv", pa.float64(), "σ_m = σ_min(G) = sqrt(λ_min(GGᵀ)) [m] (higher is better)"),
         _f("lambda_min", pa.float64(), "λ_min(GGᵀ) [m²]"),
-        _f("cos_theta_g", pa.float64(), "|cos| of the angle between gravity and the force ellipsoid's major axis (higher is better)"),
+        _f(
+            "cos_theta_g",
+            pa.float64(),
+            "|cos| of the angle between gravity and the force ellipsoid's major axis (higher is better)",
+        ),
         _f("tercile", pa.int8(), "ω-tercile among the object's force-closure pairs (0 = lowest ω)"),
     ]
 )
@@ -72,10 +114,19 @@ GRASP_STATS = pa.schema(
         _f("shortfall", pa.int32(), "target − n_grasps (≥ 0)"),
         _f("n_points", pa.int64(), "first contacts sampled"),
         _f("n_antipodal", pa.int64(), "contact pairs within width and both friction cones"),
-        _f("n_collision_free", pa.int64(), "contact pairs with a collision-free approach (before de-duplication)"),
+        _f(
+            "n_collision_free",
+            pa.int64(),
+            "contact pairs with a collision-free approach (before de-duplication)",
+        ),
         _f("n_fcl_queries", pa.int64(), "exact FCL checks made after the ray pre-filter"),
         _f("rounds", pa.int32(), "sampling rounds run"),
-        _f("reason", pa.string(), "why fewer than target grasps (null when target reached)", nullable=True),
+        _f(
+            "reason",
+            pa.string(),
+            "why fewer than target grasps (null when target reached)",
+            nullable=True,
+        ),
     ]
 )
 
@@ -88,7 +139,11 @@ PAIR_STATS = pa.schema(
         _f("n_omega_fail", pa.int64(), "candidates with ω ≥ omega_max"),
         _f("n_lambda_fail", pa.int64(), "candidates removed by λ_min < ε"),
         _f("n_force_closure", pa.int64(), "candidates passing both force-closure conditions"),
-        _f("n_gripper_collisions_replaced", pa.int64(), "selected pairs whose grippers collided, replaced"),
+        _f(
+            "n_gripper_collisions_replaced",
+            pa.int64(),
+            "selected pairs whose grippers collided, replaced",
+        ),
         _f("n_kept", pa.int64(), "pairs written (≤ max_pairs)"),
         _f("reason", pa.string(), "why zero pairs (null otherwise)", nullable=True),
     ]
@@ -121,29 +176,104 @@ SCENES = pa.schema(
     [
         _f("scene_id", pa.string(), "'<object_id>-<scene_index, 3 digits>'; stable across runs"),
         _f("object_id", pa.string(), "object standing in this scene"),
-        _f("scene_index", pa.int32(), "k of the object's scenes 0..K-1 (its RNG is child k of the object's stream 3)"),
-        _f("status", pa.string(), "'ok', or 'skipped' when the object has no usable stable pose (poses NaN, no cloud)"),
+        _f(
+            "scene_index",
+            pa.int32(),
+            "k of the object's scenes 0..K-1 (its RNG is child k of the object's stream 3)",
+        ),
+        _f(
+            "status",
+            pa.string(),
+            "'ok', or 'skipped' when the object has no usable stable pose (poses NaN, no cloud)",
+        ),
         _f("reason", pa.string(), "one-line reason when skipped, else null", nullable=True),
-        _f("T_world_object", POSE, "object frame → world (table top z = 0, +z up): standing stable pose, uniform yaw, resting on z = 0, bbox centred at x = y = 0 [m]"),
-        _f("T_object_world", POSE, "ground-truth canonical transform T_obj←table (SPEC §7); T_obj←cam_i = T_object_world · T_world_camera_i [m]"),
-        _f("T_world_camera1", POSE, "camera 1 → world, OpenCV convention (x right, y down, z forward) [m]"),
-        _f("T_world_camera2", POSE, "camera 2 (antipodal to camera 1, perturbed) → world, OpenCV convention [m]"),
-        _f("intrinsics", INTRINSICS, "fx, fy, cx, cy [px], width, height [px]; OpenCV pixel centres (pixel (u, v) centred at (u, v))"),
-        _f("intrinsics_preset", pa.string(), "intrinsics preset name ('kinect_azure', 'realsense')"),
-        _f("look_at", VEC3, "point both cameras aim at: the centre of the placed object's bounding box, world [m]"),
-        _f("yaw_rad", pa.float64(), "uniform yaw about world +z applied after the stable pose [rad]"),
+        _f(
+            "T_world_object",
+            POSE,
+            "object frame → world (table top z = 0, +z up): standing stable pose, uniform yaw, resting on z = 0, bbox centred at x = y = 0 [m]",
+        ),
+        _f(
+            "T_object_world",
+            POSE,
+            "ground-truth canonical transform T_obj←table (SPEC §7); T_obj←cam_i = T_object_world · T_world_camera_i [m]",
+        ),
+        _f(
+            "T_world_camera1",
+            POSE,
+            "camera 1 → world, OpenCV convention (x right, y down, z forward) [m]",
+        ),
+        _f(
+            "T_world_camera2",
+            POSE,
+            "camera 2 (antipodal to camera 1, perturbed) → world, OpenCV convention [m]",
+        ),
+        _f(
+            "intrinsics",
+            INTRINSICS,
+            "fx, fy, cx, cy [px], width, height [px]; OpenCV pixel centres (pixel (u, v) centred at (u, v))",
+        ),
+        _f(
+            "intrinsics_preset", pa.string(), "intrinsics preset name ('kinect_azure', 'realsense')"
+        ),
+        _f(
+            "look_at",
+            VEC3,
+            "point both cameras aim at: the centre of the placed object's bounding box, world [m]",
+        ),
+        _f(
+            "yaw_rad",
+            pa.float64(),
+            "uniform yaw about world +z applied after the stable pose [rad]",
+        ),
         _f("camera_radius_m", PAIR2, "camera distance to look_at, cameras 1 and 2 [m]"),
-        _f("camera_elevation_rad", PAIR2, "camera elevation above the table plane, cameras 1 and 2 [rad]"),
-        _f("camera_azimuth_rad", PAIR2, "camera azimuth about look_at in [0, 2π), cameras 1 and 2 [rad]"),
-        _f("points_path", pa.string(), "object cloud, relative to the warehouse: clouds/<scene_id>.npz with 'points' (n, 3) float32 world frame [m] and 'view' (n,) uint8 (0 camera 1, 1 camera 2); null when skipped", nullable=True),
-        _f("n_points", pa.int64(), "object points stored (both views, after voxel downsampling if any)"),
-        _f("n_points_camera1", pa.int64(), "object pixels with depth seen by camera 1 (before downsampling)"),
-        _f("n_points_camera2", pa.int64(), "object pixels with depth seen by camera 2 (before downsampling)"),
-        _f("voxel_size_m", pa.float64(), "voxel edge of the stored cloud's downsampling [m]; 0 = the full cloud"),
-        _f("depth_noise_m", pa.float64(), "σ of the Gaussian depth noise added on valid pixels [m] (clipped at ±depth_noise_clip_m)"),
+        _f(
+            "camera_elevation_rad",
+            PAIR2,
+            "camera elevation above the table plane, cameras 1 and 2 [rad]",
+        ),
+        _f(
+            "camera_azimuth_rad",
+            PAIR2,
+            "camera azimuth about look_at in [0, 2π), cameras 1 and 2 [rad]",
+        ),
+        _f(
+            "points_path",
+            pa.string(),
+            "object cloud, relative to the warehouse: clouds/<scene_id>.npz with 'points' (n, 3) float32 world frame [m] and 'view' (n,) uint8 (0 camera 1, 1 camera 2); null when skipped",
+            nullable=True,
+        ),
+        _f(
+            "n_points",
+            pa.int64(),
+            "object points stored (both views, after voxel downsampling if any)",
+        ),
+        _f(
+            "n_points_camera1",
+            pa.int64(),
+            "object pixels with depth seen by camera 1 (before downsampling)",
+        ),
+        _f(
+            "n_points_camera2",
+            pa.int64(),
+            "object pixels with depth seen by camera 2 (before downsampling)",
+        ),
+        _f(
+            "voxel_size_m",
+            pa.float64(),
+            "voxel edge of the stored cloud's downsampling [m]; 0 = the full cloud",
+        ),
+        _f(
+            "depth_noise_m",
+            pa.float64(),
+            "σ of the Gaussian depth noise added on valid pixels [m] (clipped at ±depth_noise_clip_m)",
+        ),
         _f("n_pairs", pa.int32(), "the object's pairs (rows of scene_pairs for this scene)"),
         _f("n_visible", pa.int32(), "pairs with ≥ min_points points in both closing volumes"),
-        _f("n_table_collision", pa.int32(), "pairs with a gripper (or its approach) intersecting the table"),
+        _f(
+            "n_table_collision",
+            pa.int32(),
+            "pairs with a gripper (or its approach) intersecting the table",
+        ),
         _f("n_usable", pa.int32(), "pairs visible and free of the table (training pairs)"),
         _f("seed", pa.int64(), "global seed of the run that produced this row"),
     ]
@@ -154,11 +284,23 @@ SCENE_PAIRS = pa.schema(
         _f("scene_id", pa.string(), "scene (see scenes.scene_id)"),
         _f("object_id", pa.string(), "object; (object_id, pair_id) joins pairs"),
         _f("pair_id", pa.int32(), "pairs.pair_id of the object"),
-        _f("n_points_a", pa.int32(), "stored object points inside grasp_a's closing volume (TCP-frame box, SPEC §2)"),
+        _f(
+            "n_points_a",
+            pa.int32(),
+            "stored object points inside grasp_a's closing volume (TCP-frame box, SPEC §2)",
+        ),
         _f("n_points_b", pa.int32(), "stored object points inside grasp_b's closing volume"),
         _f("visible", pa.bool_(), "n_points_a ≥ min_points and n_points_b ≥ min_points (SPEC §7)"),
-        _f("table_collision", pa.bool_(), "either gripper, or its approach path (approach_distance_m back along −z), intersects the table box"),
-        _f("usable", pa.bool_(), "visible and not table_collision: the pair is a training sample of this scene"),
+        _f(
+            "table_collision",
+            pa.bool_(),
+            "either gripper, or its approach path (approach_distance_m back along −z), intersects the table box",
+        ),
+        _f(
+            "usable",
+            pa.bool_(),
+            "visible and not table_collision: the pair is a training sample of this scene",
+        ),
     ]
 )
 
@@ -166,14 +308,41 @@ IMPORTED_QUALITIES = pa.schema(
     [
         _f("object_id", pa.string(), "object; (object_id, pair_id) joins pairs"),
         _f("pair_id", pa.int32(), "pairs.pair_id the file's row became"),
-        _f("source_format", pa.string(), "layout the row was read from ('da2-h5': the DA² authors' per-object h5)"),
+        _f(
+            "source_format",
+            pa.string(),
+            "layout the row was read from ('da2-h5': the DA² authors' per-object h5)",
+        ),
         _f("source_file", pa.string(), "h5 file, relative to the imported folder"),
         _f("source_index", pa.int64(), "row of the pair in the file's grasps/* datasets"),
-        _f("arms_swapped", pa.bool_(), "the file's arm 0 became grasp_b (pairs keep grasp_a < grasp_b); measures are invariant"),
-        _f("force_closure", pa.float64(), "grasps/qualities/Force_closure as stored (authors: 1 − ω; pairs.omega = 1 − this)", nullable=True),
-        _f("dexterity", pa.float64(), "grasps/qualities/Dexterity as stored (the authors' files: 2·σ_min((GGᵀ)⁻¹G); files da2 export writes: σ_m [m]); pairs.msv = this", nullable=True),
-        _f("torque_optimization", pa.float64(), "grasps/qualities/Torque_optimization as stored (the authors' files: ½ + ½·v_z/‖v_f‖; files da2 export writes: cos θ_G); pairs.cos_theta_g = this", nullable=True),
-        _f("object_origin_in_file", VEC3, "our object frame's origin in the file's frame [m] (pose_ours = pose_file − this); zeros when the mesh was not found"),
+        _f(
+            "arms_swapped",
+            pa.bool_(),
+            "the file's arm 0 became grasp_b (pairs keep grasp_a < grasp_b); measures are invariant",
+        ),
+        _f(
+            "force_closure",
+            pa.float64(),
+            "grasps/qualities/Force_closure as stored (authors: 1 − ω; pairs.omega = 1 − this)",
+            nullable=True,
+        ),
+        _f(
+            "dexterity",
+            pa.float64(),
+            "grasps/qualities/Dexterity as stored (the authors' files: 2·σ_min((GGᵀ)⁻¹G); files da2 export writes: σ_m [m]); pairs.msv = this",
+            nullable=True,
+        ),
+        _f(
+            "torque_optimization",
+            pa.float64(),
+            "grasps/qualities/Torque_optimization as stored (the authors' files: ½ + ½·v_z/‖v_f‖; files da2 export writes: cos θ_G); pairs.cos_theta_g = this",
+            nullable=True,
+        ),
+        _f(
+            "object_origin_in_file",
+            VEC3,
+            "our object frame's origin in the file's frame [m] (pose_ours = pose_file − this); zeros when the mesh was not found",
+        ),
     ]
 )
 
@@ -218,6 +387,5 @@ TABLE_DOCS: dict[str, str] = {
 def describe(table: str) -> list[tuple[str, str, str]]:
     """(column, type, doc) rows of a table's schema."""
     return [
-        (f.name, str(f.type), (f.metadata or {}).get(b"doc", b"").decode())
-        for f in SCHEMAS[table]
+        (f.name, str(f.type), (f.metadata or {}).get(b"doc", b"").decode()) for f in SCHEMAS[table]
     ]

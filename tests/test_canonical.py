@@ -7,17 +7,17 @@ import dataclasses
 import numpy as np
 import pytest
 
-from da2_tasks.scenes import canonical
-from da2_tasks.scenes import render
-from da2_tasks.scenes import placement
 from da2_tasks.config import SceneConfig
 from da2_tasks.objects.procedural import build_chair, build_crate, build_stool4
+from da2_tasks.scenes import canonical, placement, render
 
 CONFIG = SceneConfig(intrinsics="realsense")
 
 
 def _angle_deg(u: np.ndarray, v: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1))))
+    return float(
+        np.degrees(np.arccos(np.clip(u @ v / np.linalg.norm(u) / np.linalg.norm(v), -1, 1)))
+    )
 
 
 def test_canonical_from_plane_follows_the_paper(rng):
@@ -64,22 +64,40 @@ def _scene_cloud(renderer, mesh, elevation_deg: float, seed: int):
     """Table + object cloud of camera 1 (camera frame, noise on) and the true object mask."""
     mesh.apply_translation(-mesh.center_mass)
     rng = np.random.default_rng(seed)
-    config = dataclasses.replace(CONFIG, elevation_min_deg=elevation_deg, elevation_max_deg=elevation_deg)
+    config = dataclasses.replace(
+        CONFIG, elevation_min_deg=elevation_deg, elevation_max_deg=elevation_deg
+    )
     plan = placement.plan_scene(mesh.vertices, placement.standing_rotation(mesh), config, rng)
     camera = plan.cameras.poses[0]
-    views = renderer.render(f"canonical-{seed}", mesh, plan.pose_world_object, camera[None],
-                            plan.intrinsics, config.znear_m, config.zfar_m, config.table_size_m)
+    views = renderer.render(
+        f"canonical-{seed}",
+        mesh,
+        plan.pose_world_object,
+        camera[None],
+        plan.intrinsics,
+        config.znear_m,
+        config.zfar_m,
+        config.table_size_m,
+    )
     valid = views.depth[0] > 0
-    noise = render.depth_noise(int(valid.sum()), config.depth_noise_m, config.depth_noise_clip_m, rng)
+    noise = render.depth_noise(
+        int(valid.sum()), config.depth_noise_m, config.depth_noise_clip_m, rng
+    )
     points = render.backproject(views.depth[0], valid, plan.intrinsics, noise)  # camera frame
     is_object = views.mask[0][valid]
     return points, is_object, camera
 
 
-@pytest.mark.parametrize("build, elevation, seed", [
-    (build_chair, 10.0, 0), (build_chair, 50.0, 1), (build_crate, 10.0, 2), (build_crate, 30.0, 3),
-    (build_stool4, 45.0, 4),
-])
+@pytest.mark.parametrize(
+    "build, elevation, seed",
+    [
+        (build_chair, 10.0, 0),
+        (build_chair, 50.0, 1),
+        (build_crate, 10.0, 2),
+        (build_crate, 30.0, 3),
+        (build_stool4, 45.0, 4),
+    ],
+)
 def test_estimate_matches_the_ground_truth_of_the_same_definition(renderer, build, elevation, seed):
     mesh = build(np.random.default_rng(seed))
     points, is_object, camera = _scene_cloud(renderer, mesh, elevation, seed)

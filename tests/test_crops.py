@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from da2_tasks.scenes import crops
 from da2_tasks.grasps.gripper import load_gripper
+from da2_tasks.scenes import crops
 
 GRIPPER = load_gripper()
 
@@ -32,9 +32,9 @@ def cloud(rng):
     n = 30000
     points = rng.uniform(-0.25, 0.25, (n, 3))
     points[: n // 4, 0] = 0.05
-    points[n // 4: n // 2, 2] = -0.02
+    points[n // 4 : n // 2, 2] = -0.02
     sphere = rng.normal(size=(n // 4, 3))
-    points[n // 2: 3 * n // 4] = 0.1 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True)
+    points[n // 2 : 3 * n // 4] = 0.1 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True)
     return points.astype(np.float32)
 
 
@@ -111,5 +111,9 @@ def test_crop_pair_is_seeded_and_refuses_an_empty_volume(cloud, rng):
 
 
 def test_empty_inputs():
-    assert crops.closing_volume_counts(np.zeros((0, 3)), np.tile(np.eye(4), (3, 1, 1)), GRIPPER).tolist() == [0, 0, 0]
-    assert crops.closing_volume_counts(np.zeros((5, 3)), np.zeros((0, 4, 4)), GRIPPER).tolist() == []
+    assert crops.closing_volume_counts(
+        np.zeros((0, 3)), np.tile(np.eye(4), (3, 1, 1)), GRIPPER
+    ).tolist() == [0, 0, 0]
+    assert (
+        crops.closing_volume_counts(np.zeros((5, 3)), np.zeros((0, 4, 4)), GRIPPER).tolist() == []
+    )

@@ -142,22 +142,34 @@ def test_same_seed_gives_identical_tables(prefect_harness, tmp_path):
         wh = Warehouse(tmp_path / name)
         summary = run_dataset(wh.root, CONFIG, folder, preset="tiny")
         assert summary["n_failed"] == 0
-        tables.append({
-            t: _table_rows(wh, t, "all") for t in TABLES_BY_OBJECT
-        })
+        tables.append({t: _table_rows(wh, t, "all") for t in TABLES_BY_OBJECT})
     for table in TABLES_BY_OBJECT:
         assert tables[0][table] == tables[1][table], table
         assert tables[0][table], table
-    other = run_dataset(tmp_path / "c", load_config("tiny", seed=7, sampling={"target_grasps": 60},
-                        pairs={"max_pairs": 60, "per_tercile": 20}), folder, preset="tiny")
+    other = run_dataset(
+        tmp_path / "c",
+        load_config(
+            "tiny",
+            seed=7,
+            sampling={"target_grasps": 60},
+            pairs={"max_pairs": 60, "per_tercile": 20},
+        ),
+        folder,
+        preset="tiny",
+    )
     assert other["n_failed"] == 0
     assert _table_rows(Warehouse(tmp_path / "c"), "grasps", "all") != tables[0]["grasps"]
 
 
 def _da2(args: list[str], env: dict, **kwargs):
     return subprocess.Popen(
-        [sys.executable, "-m", "flows.cli", *args], env=env, start_new_session=True,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **kwargs,
+        [sys.executable, "-m", "flows.cli", *args],
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **kwargs,
     )
 
 
@@ -171,7 +183,9 @@ def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_
         if grasp_dir.exists() and len(list(grasp_dir.glob("shard=*/data.parquet"))) >= 2:
             break  # the empty shard + one object's: mid-run
         time.sleep(0.05)
-    assert process.poll() is None, "run finished before it could be killed:\n" + process.stdout.read()
+    assert process.poll() is None, (
+        "run finished before it could be killed:\n" + process.stdout.read()
+    )
     os.killpg(process.pid, signal.SIGKILL)
     process.wait()
 
@@ -195,9 +209,20 @@ def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_
 
 def test_cli_missing_meshes_folder_is_a_one_line_error(tmp_path, isolated_prefect_env):
     result = subprocess.run(
-        [sys.executable, "-m", "flows.cli", "dataset", "--meshes", str(tmp_path / "nope"),
-         "--warehouse", str(tmp_path / "wh")],
-        env=isolated_prefect_env, capture_output=True, text=True, timeout=60,
+        [
+            sys.executable,
+            "-m",
+            "flows.cli",
+            "dataset",
+            "--meshes",
+            str(tmp_path / "nope"),
+            "--warehouse",
+            str(tmp_path / "wh"),
+        ],
+        env=isolated_prefect_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0 and "meshes folder not found" in result.stderr
@@ -214,12 +239,15 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
     folder = tmp_path / "meshes"
     _good_meshes(folder)
     run_dataset(tmp_path / "local", CONFIG, folder, preset="tiny")
-    runner = DaskTaskRunner(cluster_kwargs={"n_workers": 2, "threads_per_worker": 1, "processes": True})
+    runner = DaskTaskRunner(
+        cluster_kwargs={"n_workers": 2, "threads_per_worker": 1, "processes": True}
+    )
     on_dask = run_dataset(tmp_path / "dask", CONFIG, folder, preset="tiny", task_runner=runner)
     assert on_dask["n_failed"] == 0 and on_dask["n_executed"] == on_dask["n_tasks"] > 0
     for table in TABLES_BY_OBJECT:
-        assert (_table_rows(Warehouse(tmp_path / "dask"), table, "all")
-                == _table_rows(Warehouse(tmp_path / "local"), table, "all")), table
+        assert _table_rows(Warehouse(tmp_path / "dask"), table, "all") == _table_rows(
+            Warehouse(tmp_path / "local"), table, "all"
+        ), table
 
 
 def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness, tmp_path):
@@ -231,8 +259,13 @@ def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness,
     _good_meshes(folder)
     (folder / "plank_copy.stl").write_bytes((folder / "plank.stl").read_bytes())
     wh = Warehouse(tmp_path / "wh")
-    smaller = load_config("tiny", limit=100, sampling={"target_grasps": 40},
-                          pairs={"max_pairs": 60, "per_tercile": 20}, scenes={"scenes_per_object": 1})
+    smaller = load_config(
+        "tiny",
+        limit=100,
+        sampling={"target_grasps": 40},
+        pairs={"max_pairs": 60, "per_tercile": 20},
+        scenes={"scenes_per_object": 1},
+    )
 
     first = run_dataset(wh.root, CONFIG, folder, preset="tiny")
     assert first["n_failed"] == 0
@@ -259,8 +292,14 @@ def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_p
     wh = Warehouse(tmp_path / "wh")
     run_dataset(wh.root, CONFIG, folder, preset="tiny")
     old_ids = {r["object_id"] for r in _table_rows(wh, "objects", "all")}
-    reseeded = load_config("tiny", limit=100, seed=5, sampling={"target_grasps": 60},
-                           pairs={"max_pairs": 60, "per_tercile": 20}, scenes={"scenes_per_object": 1})
+    reseeded = load_config(
+        "tiny",
+        limit=100,
+        seed=5,
+        sampling={"target_grasps": 60},
+        pairs={"max_pairs": 60, "per_tercile": 20},
+        scenes={"scenes_per_object": 1},
+    )
     summary = run_dataset(wh.root, reseeded, folder, preset="tiny")
     assert summary["n_failed"] == 0
     con = wh.connect()
@@ -268,8 +307,11 @@ def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_p
         ids = {row[0] for row in con.sql(f"select distinct object_id from {table}").fetchall()}
         assert len(ids) == 2 and not ids & old_ids, table
     con.close()
-    kept = {p.name.removeprefix("shard=") for p in (wh.root / "superseded").rglob("shard=*")
-            if p.parent.name == "objects"}
+    kept = {
+        p.name.removeprefix("shard=")
+        for p in (wh.root / "superseded").rglob("shard=*")
+        if p.parent.name == "objects"
+    }
     assert kept == old_ids
 
 
@@ -288,7 +330,8 @@ def test_a_deleted_shard_is_rewritten_on_the_next_run(prefect_harness, tmp_path)
     again = run_dataset(wh.root, CONFIG, folder, preset="tiny")
     assert again["n_failed"] == 0
     assert [name for name, state in again["task_states"] if state != "Cached"] == [
-        name for name, _ in again["task_states"] if name.startswith("sample")
-        and victim.name.removeprefix("shard=") in name
+        name
+        for name, _ in again["task_states"]
+        if name.startswith("sample") and victim.name.removeprefix("shard=") in name
     ]
     assert _table_rows(wh, "grasps", "all") == before

@@ -40,8 +40,8 @@ def test_non_watertight_mesh_is_accepted_and_centred_on_its_area_centroid(rng):
 def test_scale_is_drawn_from_the_objects_own_rng(tmp_path):
     write_mesh(tmp_path / "a" / "box.obj", trimesh.creation.box([1, 2, 3]))
     write_mesh(tmp_path / "b" / "renamed.obj", trimesh.creation.box([1, 2, 3]))
-    (row_a, ply_a), = _ingest_folder(tmp_path / "a").values()
-    (row_b, ply_b), = _ingest_folder(tmp_path / "b").values()
+    ((row_a, ply_a),) = _ingest_folder(tmp_path / "a").values()
+    ((row_b, ply_b),) = _ingest_folder(tmp_path / "b").values()
     # Same bytes ⇒ same identity, scale and mesh, whatever the file is called.
     assert row_a["object_id"] == row_b["object_id"]
     assert row_a["scale"] == row_b["scale"]
@@ -53,7 +53,7 @@ def test_scale_is_drawn_from_the_objects_own_rng(tmp_path):
 
 def test_normalised_mesh_round_trips_through_ply(tmp_path):
     write_mesh(tmp_path / "m" / "cyl.stl", trimesh.creation.cylinder(0.2, 1.0, sections=16))
-    (row, ply), = _ingest_folder(tmp_path / "m").values()
+    ((row, ply),) = _ingest_folder(tmp_path / "m").values()
     path = tmp_path / "out.ply"
     path.write_bytes(ply)
     mesh = load_normalised(path)
@@ -64,10 +64,14 @@ def test_normalised_mesh_round_trips_through_ply(tmp_path):
 
 def test_shapenetsem_metadata_gives_category_and_up(tmp_path):
     folder = tmp_path / "shapenetsem"
-    write_mesh(folder / "models-OBJ" / "models" / "abc123.obj", trimesh.creation.box([0.2, 1.0, 0.3]))
-    write_mesh(folder / "models-OBJ" / "models" / "nometa.obj", trimesh.creation.box([0.2, 1.0, 0.3]))
+    write_mesh(
+        folder / "models-OBJ" / "models" / "abc123.obj", trimesh.creation.box([0.2, 1.0, 0.3])
+    )
+    write_mesh(
+        folder / "models-OBJ" / "models" / "nometa.obj", trimesh.creation.box([0.2, 1.0, 0.3])
+    )
     (folder / "metadata.csv").write_text(
-        "fullId,category,up,front,unit\nwss.abc123,\"Chair,Furniture\",0\\,1\\,0,0\\,0\\,1,0.01\n"
+        'fullId,category,up,front,unit\nwss.abc123,"Chair,Furniture",0\\,1\\,0,0\\,0\\,1,0.01\n'
     )
     sources = {s.name: s for s in discover_sources(folder)}
     assert sources["wss.abc123"].category == "Chair"
@@ -112,4 +116,3 @@ def test_each_bad_mesh_is_rejected_with_a_one_line_reason(bad_folder):
 def test_discover_rejects_a_missing_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="meshes folder not found"):
         discover_sources(tmp_path / "nope")
-

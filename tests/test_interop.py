@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from da2_tasks.interop import h5 as interop
 from da2_tasks.config import PairConfig, SamplingConfig
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.interop import h5 as interop
 from da2_tasks.interop.h5 import InteropConfig
 from da2_tasks.reports.stats import connect
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
@@ -71,9 +71,13 @@ def test_field_meanings_in_our_tcp_frame(rng):
     centre, x_axis, z_axis = poses[:, :3, 3], poses[:, :3, 0], poses[:, :3, 2]
     np.testing.assert_allclose(fields.axis, -x_axis)  # contact 1 → contact 2
     np.testing.assert_allclose(fields.center, centre)
-    np.testing.assert_allclose(fields.end_points[:, 0], centre + 0.0425 * x_axis)  # contact 1's side
+    np.testing.assert_allclose(
+        fields.end_points[:, 0], centre + 0.0425 * x_axis
+    )  # contact 1's side
     np.testing.assert_allclose(fields.end_points[:, 1], centre - 0.0425 * x_axis)
-    np.testing.assert_allclose(interop.approach_from_angle(fields.axis, fields.angle), z_axis, atol=1e-12)
+    np.testing.assert_allclose(
+        interop.approach_from_angle(fields.axis, fields.angle), z_axis, atol=1e-12
+    )
     # The mesh frame: y along the approach, origin 6.75 cm behind the TCP; the authors' stick
     # marker's fingertips (x = ±0.041, y = 0.0675) sit on the closing line through the TCP.
     np.testing.assert_allclose(fields.transforms[:, :3, 1], z_axis, atol=1e-12)
@@ -86,7 +90,15 @@ def test_field_meanings_in_our_tcp_frame(rng):
 
 def test_omega_terciles_split_by_rank():
     omega = np.array([0.5, 0.1, 0.3, 0.2, 0.9, 0.0, 0.4])
-    assert interop.omega_terciles(omega).tolist() == [2, 0, 1, 0, 2, 0, 1]  # sizes 3, 2, 2 as np.array_split
+    assert interop.omega_terciles(omega).tolist() == [
+        2,
+        0,
+        1,
+        0,
+        2,
+        0,
+        1,
+    ]  # sizes 3, 2, 2 as np.array_split
 
 
 # ----------------------------------------------------------------------------------------------
@@ -97,8 +109,10 @@ def test_omega_terciles_split_by_rank():
 def l_shape() -> trimesh.Trimesh:
     """A plate with a post: watertight, its area centroid away from its volume centroid."""
     plate = trimesh.creation.box(extents=(0.5, 0.3, 0.04))
-    post = trimesh.creation.box(extents=(0.04, 0.04, 0.4), transform=trimesh.transformations.translation_matrix(
-        (0.2, 0.1, 0.2)))
+    post = trimesh.creation.box(
+        extents=(0.04, 0.04, 0.4),
+        transform=trimesh.transformations.translation_matrix((0.2, 0.1, 0.2)),
+    )
     mesh = trimesh.boolean.union([plate, post], engine="manifold")
     mesh.apply_translation(-mesh.center_mass)
     assert mesh.is_watertight and np.linalg.norm(mesh.centroid) > 0.01
@@ -106,40 +120,89 @@ def l_shape() -> trimesh.Trimesh:
 
 
 def build_real(root: Path) -> Warehouse:
-    from da2_tasks.grasps import pairing
-    from da2_tasks.grasps import sampling
+    from da2_tasks.grasps import pairing, sampling
 
     wh = Warehouse(root).init()
     mesh = l_shape()
     atomic_write_bytes(mesh.export(file_type="ply"), wh.mesh_path(OBJECT_ID))
-    wh.write("objects", OBJECT_ID, {
-        "object_id": [OBJECT_ID], "source_path": ["l.ply"], "source_sha256": ["0" * 64], "source_name": ["l_shape"],
-        "source_set": ["test"], "category": ["bracket"], "status": ["ok"], "reason": [None], "scale": [1.0],
-        "extents_m": [list(mesh.extents)], "n_vertices": [len(mesh.vertices)], "n_faces": [len(mesh.faces)],
-        "watertight": [True], "area_m2": [mesh.area], "volume_m3": [mesh.volume],
-        "mesh_path": [str(wh.mesh_path(OBJECT_ID).relative_to(wh.root))], "seed": [0],
-    })
-    grasps = sampling.sample_grasps(mesh, SamplingConfig(target_grasps=60), GRIPPER, np.random.default_rng(0),
-                                    mesh_key="l-shape")
+    wh.write(
+        "objects",
+        OBJECT_ID,
+        {
+            "object_id": [OBJECT_ID],
+            "source_path": ["l.ply"],
+            "source_sha256": ["0" * 64],
+            "source_name": ["l_shape"],
+            "source_set": ["test"],
+            "category": ["bracket"],
+            "status": ["ok"],
+            "reason": [None],
+            "scale": [1.0],
+            "extents_m": [list(mesh.extents)],
+            "n_vertices": [len(mesh.vertices)],
+            "n_faces": [len(mesh.faces)],
+            "watertight": [True],
+            "area_m2": [mesh.area],
+            "volume_m3": [mesh.volume],
+            "mesh_path": [str(wh.mesh_path(OBJECT_ID).relative_to(wh.root))],
+            "seed": [0],
+        },
+    )
+    grasps = sampling.sample_grasps(
+        mesh,
+        SamplingConfig(target_grasps=60),
+        GRIPPER,
+        np.random.default_rng(0),
+        mesh_key="l-shape",
+    )
     n = len(grasps)
-    wh.write("grasps", OBJECT_ID, {
-        "object_id": [OBJECT_ID] * n, "grasp_id": np.arange(n, dtype=np.int32), "pose": list(grasps.poses.reshape(n, 16)),
-        "contact1": list(grasps.contact1), "contact2": list(grasps.contact2), "normal1": list(grasps.normal1),
-        "normal2": list(grasps.normal2), "width_m": grasps.width_m, "block_id": grasps.block_id,
-        "approach_index": grasps.approach_index, "cone_tan": np.full(n, 0.4),
-    })
+    wh.write(
+        "grasps",
+        OBJECT_ID,
+        {
+            "object_id": [OBJECT_ID] * n,
+            "grasp_id": np.arange(n, dtype=np.int32),
+            "pose": list(grasps.poses.reshape(n, 16)),
+            "contact1": list(grasps.contact1),
+            "contact2": list(grasps.contact2),
+            "normal1": list(grasps.normal1),
+            "normal2": list(grasps.normal2),
+            "width_m": grasps.width_m,
+            "block_id": grasps.block_id,
+            "approach_index": grasps.approach_index,
+            "cone_tan": np.full(n, 0.4),
+        },
+    )
     pairs = pairing.label_pairs(
-        pairing.GraspSet(poses=grasps.poses, contact1=grasps.contact1, contact2=grasps.contact2,
-                         normal1=grasps.normal1, normal2=grasps.normal2),
-        PairConfig(max_pairs=90, per_tercile=30), GRIPPER, 0.05, np.random.default_rng(1))
+        pairing.GraspSet(
+            poses=grasps.poses,
+            contact1=grasps.contact1,
+            contact2=grasps.contact2,
+            normal1=grasps.normal1,
+            normal2=grasps.normal2,
+        ),
+        PairConfig(max_pairs=90, per_tercile=30),
+        GRIPPER,
+        0.05,
+        np.random.default_rng(1),
+    )
     m = len(pairs.grasp_a)
     assert n >= 30 and m >= 60
-    wh.write("pairs", OBJECT_ID, {
-        "object_id": [OBJECT_ID] * m, "pair_id": np.arange(m, dtype=np.int32),
-        "grasp_a": pairs.grasp_a.astype(np.int32), "grasp_b": pairs.grasp_b.astype(np.int32), "omega": pairs.omega,
-        "msv": pairs.msv, "lambda_min": pairs.lambda_min, "cos_theta_g": pairs.cos_theta_g,
-        "tercile": pairs.tercile.astype(np.int8),
-    })
+    wh.write(
+        "pairs",
+        OBJECT_ID,
+        {
+            "object_id": [OBJECT_ID] * m,
+            "pair_id": np.arange(m, dtype=np.int32),
+            "grasp_a": pairs.grasp_a.astype(np.int32),
+            "grasp_b": pairs.grasp_b.astype(np.int32),
+            "omega": pairs.omega,
+            "msv": pairs.msv,
+            "lambda_min": pairs.lambda_min,
+            "cos_theta_g": pairs.cos_theta_g,
+            "tercile": pairs.tercile.astype(np.int8),
+        },
+    )
     return wh
 
 
@@ -163,17 +226,41 @@ def test_export_writes_the_authors_layout(real):
     pairs = table(wh.root, "pairs", OBJECT_ID, "pair_id")
     n = len(pairs)
     with h5py.File(summary.files[0], "r") as h5:
-        shapes = {name: h5[name].shape for name in (
-            "grasps/axis", "grasps/angle", "grasps/center", "grasps/end_points", "grasps/grasp_points",
-            "grasps/transforms", "grasps/qualities/Force_closure", "grasps/qualities/Dexterity",
-            "grasps/qualities/Torque_optimization")}
-        assert shapes == {"grasps/axis": (n, 2, 3), "grasps/angle": (n, 2), "grasps/center": (n, 2, 3),
-                          "grasps/end_points": (n, 2, 2, 3), "grasps/grasp_points": (n, 4, 3),
-                          "grasps/transforms": (n, 2, 4, 4), "grasps/qualities/Force_closure": (n, 1),
-                          "grasps/qualities/Dexterity": (n, 1), "grasps/qualities/Torque_optimization": (n, 1)}
-        np.testing.assert_allclose(h5["grasps/qualities/Force_closure"][:, 0], [1 - p["omega"] for p in pairs])
-        np.testing.assert_allclose(h5["grasps/qualities/Dexterity"][:, 0], [p["msv"] for p in pairs])
-        assert h5["object/file"][()].decode("utf-8") == f"meshes/{OBJECT_ID}.ply" and h5["object/scale"][()] == 1.0
+        shapes = {
+            name: h5[name].shape
+            for name in (
+                "grasps/axis",
+                "grasps/angle",
+                "grasps/center",
+                "grasps/end_points",
+                "grasps/grasp_points",
+                "grasps/transforms",
+                "grasps/qualities/Force_closure",
+                "grasps/qualities/Dexterity",
+                "grasps/qualities/Torque_optimization",
+            )
+        }
+        assert shapes == {
+            "grasps/axis": (n, 2, 3),
+            "grasps/angle": (n, 2),
+            "grasps/center": (n, 2, 3),
+            "grasps/end_points": (n, 2, 2, 3),
+            "grasps/grasp_points": (n, 4, 3),
+            "grasps/transforms": (n, 2, 4, 4),
+            "grasps/qualities/Force_closure": (n, 1),
+            "grasps/qualities/Dexterity": (n, 1),
+            "grasps/qualities/Torque_optimization": (n, 1),
+        }
+        np.testing.assert_allclose(
+            h5["grasps/qualities/Force_closure"][:, 0], [1 - p["omega"] for p in pairs]
+        )
+        np.testing.assert_allclose(
+            h5["grasps/qualities/Dexterity"][:, 0], [p["msv"] for p in pairs]
+        )
+        assert (
+            h5["object/file"][()].decode("utf-8") == f"meshes/{OBJECT_ID}.ply"
+            and h5["object/scale"][()] == 1.0
+        )
 
 
 def test_the_authors_loader_finds_the_contacts_on_its_mesh(real):
@@ -190,9 +277,17 @@ def test_the_authors_loader_finds_the_contacts_on_its_mesh(real):
     _, distance, _ = trimesh.proximity.closest_point(mesh, points)
     assert distance.max() < 1e-6
     contacts = points.reshape(-1, 2, 3)  # (2N, 2, 3) per arm
-    jaws = transforms.reshape(-1, 4, 4) @ np.array([[0.0425, 0.0675, 0, 1], [-0.0425, 0.0675, 0, 1]]).T  # (2N, 4, 2)
-    np.testing.assert_allclose(np.swapaxes(jaws[:, :3], 1, 2)[:, ::-1], ends.reshape(-1, 2, 3), atol=1e-12)
-    along = np.einsum("nj,nj->n", contacts[:, 0] - contacts[:, 1], ends.reshape(-1, 2, 3)[:, 0] - ends.reshape(-1, 2, 3)[:, 1])
+    jaws = (
+        transforms.reshape(-1, 4, 4) @ np.array([[0.0425, 0.0675, 0, 1], [-0.0425, 0.0675, 0, 1]]).T
+    )  # (2N, 4, 2)
+    np.testing.assert_allclose(
+        np.swapaxes(jaws[:, :3], 1, 2)[:, ::-1], ends.reshape(-1, 2, 3), atol=1e-12
+    )
+    along = np.einsum(
+        "nj,nj->n",
+        contacts[:, 0] - contacts[:, 1],
+        ends.reshape(-1, 2, 3)[:, 0] - ends.reshape(-1, 2, 3)[:, 1],
+    )
     assert np.all(along > 0)  # end point 0 is on contact 1's side
 
 
@@ -224,7 +319,9 @@ def test_export_import_round_trip(real, tmp_path):
     imported = trimesh.load(str(tmp_path / "imported" / obj["mesh_path"]), process=False)
     np.testing.assert_allclose(imported.vertices, original.vertices, atol=1e-9)
     kept = table(tmp_path / "imported", "imported_qualities", new_id, "pair_id")
-    assert [q["force_closure"] for q in kept] == pytest.approx([1 - p["omega"] for p in before], abs=1e-15)
+    assert [q["force_closure"] for q in kept] == pytest.approx(
+        [1 - p["omega"] for p in before], abs=1e-15
+    )
     assert all(q["source_format"] == "da2-h5" for q in kept)
 
 
@@ -248,9 +345,14 @@ def test_import_of_the_authors_plain_layout(real, tmp_path):
     before = table(wh.root, "pairs", OBJECT_ID, "pair_id")
     after = table(tmp_path / "imported", "pairs", new_id, "pair_id")
     old_grasps = {g["grasp_id"]: g for g in table(wh.root, "grasps", OBJECT_ID, "grasp_id")}
-    new_grasps = {g["grasp_id"]: g for g in table(tmp_path / "imported", "grasps", new_id, "grasp_id")}
+    new_grasps = {
+        g["grasp_id"]: g for g in table(tmp_path / "imported", "grasps", new_id, "grasp_id")
+    }
     assert len(new_grasps) == len({p["grasp_a"] for p in before} | {p["grasp_b"] for p in before})
-    quality = {q["pair_id"]: q for q in table(tmp_path / "imported", "imported_qualities", new_id, "pair_id")}
+    quality = {
+        q["pair_id"]: q
+        for q in table(tmp_path / "imported", "imported_qualities", new_id, "pair_id")
+    }
     for pair in after:
         old = before[quality[pair["pair_id"]]["source_index"]]
         assert pair["omega"] == pytest.approx(old["omega"], abs=1e-12)
@@ -316,8 +418,12 @@ def test_acronym_export(real, tmp_path):
     assert transforms.shape == (len(grasps), 4, 4)
     poses = np.array([g["pose"] for g in grasps]).reshape(-1, 4, 4)
     np.testing.assert_allclose(transforms[:, :3, :3], poses[:, :3, :3])
-    np.testing.assert_allclose(transforms[:, :3, 3] + base * poses[:, :3, 2], poses[:, :3, 3], atol=1e-12)
-    uses = np.bincount([p["grasp_a"] for p in pairs] + [p["grasp_b"] for p in pairs], minlength=len(grasps))
+    np.testing.assert_allclose(
+        transforms[:, :3, 3] + base * poses[:, :3, 2], poses[:, :3, 3], atol=1e-12
+    )
+    uses = np.bincount(
+        [p["grasp_a"] for p in pairs] + [p["grasp_b"] for p in pairs], minlength=len(grasps)
+    )
     np.testing.assert_array_equal(n_pairs, uses)
     assert (tmp_path / "acronym" / mesh_file).is_file()
 
@@ -326,10 +432,39 @@ def test_cli_export_and_import(real, tmp_path, capsys):
     from flows import cli
 
     wh, _, _ = real
-    assert cli.main(["export", "--format", "da2-h5", str(tmp_path / "out"), "--warehouse", str(wh.root)]) == 0
-    assert cli.main(["import", "--format", "da2-h5", str(tmp_path / "out"), "--warehouse", str(tmp_path / "wh")]) == 0
+    assert (
+        cli.main(
+            ["export", "--format", "da2-h5", str(tmp_path / "out"), "--warehouse", str(wh.root)]
+        )
+        == 0
+    )
+    assert (
+        cli.main(
+            [
+                "import",
+                "--format",
+                "da2-h5",
+                str(tmp_path / "out"),
+                "--warehouse",
+                str(tmp_path / "wh"),
+            ]
+        )
+        == 0
+    )
     assert "da2 import: 1 files: 1 objects" in capsys.readouterr().out
-    assert cli.main(["import", "--format", "da2-h5", str(tmp_path / "nothing"), "--warehouse", str(tmp_path / "wh")]) == 2
+    assert (
+        cli.main(
+            [
+                "import",
+                "--format",
+                "da2-h5",
+                str(tmp_path / "nothing"),
+                "--warehouse",
+                str(tmp_path / "wh"),
+            ]
+        )
+        == 2
+    )
 
 
 def test_an_object_without_pairs_imports_as_empty_tables(tmp_path):

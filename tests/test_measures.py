@@ -11,12 +11,12 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from da2_tasks.grasps import measures
 from da2_tasks.config import PairConfig, SamplingConfig
+from da2_tasks.grasps import measures
 from da2_tasks.grasps.collision import grippers_collide, obb_overlap
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
-from da2_tasks.grasps.sampling import sample_grasps
 from da2_tasks.grasps.pairing import GraspSet, label_pairs
+from da2_tasks.grasps.sampling import sample_grasps
 
 APPROACH_M = SamplingConfig().approach_distance_m
 SMALL_PAIRS = PairConfig(max_pairs=300, per_tercile=100)
@@ -90,7 +90,9 @@ def fcl_grippers_collide(gripper, pose_a: np.ndarray, pose_b: np.ndarray) -> boo
 
 def ring_grasps(rng: np.random.Generator, n: int, cone_tan: float = 0.4) -> GraspSet:
     """n collision-free grasps on a hoop (torus 0.66 m across, tube Ø 6 cm), by the real sampler."""
-    hoop = trimesh.creation.torus(major_radius=0.3, minor_radius=0.03, major_sections=64, minor_sections=24)
+    hoop = trimesh.creation.torus(
+        major_radius=0.3, minor_radius=0.03, major_sections=64, minor_sections=24
+    )
     config = SamplingConfig(target_grasps=n, cone_tan=cone_tan)
     grasps = sample_grasps(hoop, config, load_gripper(), rng, mesh_key="hoop")
     assert len(grasps) == n, grasps.stats
@@ -208,7 +210,7 @@ def test_generic_major_eigenvector_path_matches_eigh(rng, ring):
     ):
         eigenvalues = np.linalg.eigvalsh(gram)
         one_dimensional = eigenvalues[:, -2] < eigenvalues[:, -1] * (1 - 1e-6)
-        assert 0.0 < one_dimensional.mean()  # the shortcut is exercised
+        assert one_dimensional.mean() > 0.0  # the shortcut is exercised
         fast_lam, fast_cos = measures._eigen_chunk(gram, 1e-6)
         ref_lam, ref_cos = measures._eigen_chunk_eigh(gram, 1e-6)
         np.testing.assert_allclose(fast_lam, ref_lam, rtol=0, atol=1e-13)

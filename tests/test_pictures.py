@@ -10,8 +10,8 @@ import pytest
 import trimesh
 from PIL import Image
 
-from da2_tasks.reports import pictures
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
+from da2_tasks.reports import pictures
 from da2_tasks.reports.pictures import PairDrawing, PictureConfig
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
 
@@ -36,33 +36,92 @@ def plate_root(tmp_path_factory) -> Path:
     wh = Warehouse(root).init()
     mesh = trimesh.creation.box(extents=(0.5, 0.3, 0.04))
     atomic_write_bytes(mesh.export(file_type="ply"), wh.mesh_path("plate"))
-    wh.write("objects", "plate", {
-        "object_id": ["plate"], "source_path": ["plate.ply"], "source_sha256": ["0" * 64], "source_name": ["plate"],
-        "source_set": ["test"], "category": ["board"], "status": ["ok"], "reason": [None], "scale": [1.0],
-        "extents_m": [[0.5, 0.3, 0.04]], "n_vertices": [8], "n_faces": [12], "watertight": [True],
-        "area_m2": [mesh.area], "volume_m3": [mesh.volume], "mesh_path": ["meshes/plate.ply"], "seed": [0],
-    })
+    wh.write(
+        "objects",
+        "plate",
+        {
+            "object_id": ["plate"],
+            "source_path": ["plate.ply"],
+            "source_sha256": ["0" * 64],
+            "source_name": ["plate"],
+            "source_set": ["test"],
+            "category": ["board"],
+            "status": ["ok"],
+            "reason": [None],
+            "scale": [1.0],
+            "extents_m": [[0.5, 0.3, 0.04]],
+            "n_vertices": [8],
+            "n_faces": [12],
+            "watertight": [True],
+            "area_m2": [mesh.area],
+            "volume_m3": [mesh.volume],
+            "mesh_path": ["meshes/plate.ply"],
+            "seed": [0],
+        },
+    )
     poses = plate_grasps(6, np.random.default_rng(7))
-    wh.write("grasps", "plate", {
-        "object_id": ["plate"] * 6, "grasp_id": np.arange(6, dtype=np.int32), "pose": list(poses.reshape(6, 16)),
-        "contact1": list(poses[:, :3, 3] + [0, 0, 0.02]), "contact2": list(poses[:, :3, 3] - [0, 0, 0.02]),
-        "normal1": [[0.0, 0.0, 1.0]] * 6, "normal2": [[0.0, 0.0, -1.0]] * 6, "width_m": np.full(6, 0.04),
-        "block_id": np.zeros(6, dtype=np.int16), "approach_index": np.zeros(6, dtype=np.int8),
-        "cone_tan": np.full(6, 0.4),
-    })
-    pairs = [(0, 1, 0.01), (0, 2, 0.02), (0, 3, 0.03), (4, 5, 0.5), (1, 4, 0.8)]  # lower ω, better score
-    wh.write("pairs", "plate", {
-        "object_id": ["plate"] * 5, "pair_id": np.arange(5, dtype=np.int32),
-        "grasp_a": np.array([p[0] for p in pairs], dtype=np.int32), "grasp_b": np.array([p[1] for p in pairs], dtype=np.int32),
-        "omega": np.array([p[2] for p in pairs]), "msv": np.full(5, 0.02), "lambda_min": np.full(5, 4e-4),
-        "cos_theta_g": np.full(5, 0.5), "tercile": np.array([0, 0, 1, 1, 2], dtype=np.int8),
-    })
-    wh.write("objects", "empty", {
-        "object_id": ["empty"], "source_path": ["e.ply"], "source_sha256": ["1" * 64], "source_name": ["e"],
-        "source_set": ["test"], "category": ["board"], "status": ["ok"], "reason": [None], "scale": [1.0],
-        "extents_m": [[0.5, 0.3, 0.04]], "n_vertices": [8], "n_faces": [12], "watertight": [True], "area_m2": [1.0],
-        "volume_m3": [0.1], "mesh_path": ["meshes/plate.ply"], "seed": [0],
-    })
+    wh.write(
+        "grasps",
+        "plate",
+        {
+            "object_id": ["plate"] * 6,
+            "grasp_id": np.arange(6, dtype=np.int32),
+            "pose": list(poses.reshape(6, 16)),
+            "contact1": list(poses[:, :3, 3] + [0, 0, 0.02]),
+            "contact2": list(poses[:, :3, 3] - [0, 0, 0.02]),
+            "normal1": [[0.0, 0.0, 1.0]] * 6,
+            "normal2": [[0.0, 0.0, -1.0]] * 6,
+            "width_m": np.full(6, 0.04),
+            "block_id": np.zeros(6, dtype=np.int16),
+            "approach_index": np.zeros(6, dtype=np.int8),
+            "cone_tan": np.full(6, 0.4),
+        },
+    )
+    pairs = [
+        (0, 1, 0.01),
+        (0, 2, 0.02),
+        (0, 3, 0.03),
+        (4, 5, 0.5),
+        (1, 4, 0.8),
+    ]  # lower ω, better score
+    wh.write(
+        "pairs",
+        "plate",
+        {
+            "object_id": ["plate"] * 5,
+            "pair_id": np.arange(5, dtype=np.int32),
+            "grasp_a": np.array([p[0] for p in pairs], dtype=np.int32),
+            "grasp_b": np.array([p[1] for p in pairs], dtype=np.int32),
+            "omega": np.array([p[2] for p in pairs]),
+            "msv": np.full(5, 0.02),
+            "lambda_min": np.full(5, 4e-4),
+            "cos_theta_g": np.full(5, 0.5),
+            "tercile": np.array([0, 0, 1, 1, 2], dtype=np.int8),
+        },
+    )
+    wh.write(
+        "objects",
+        "empty",
+        {
+            "object_id": ["empty"],
+            "source_path": ["e.ply"],
+            "source_sha256": ["1" * 64],
+            "source_name": ["e"],
+            "source_set": ["test"],
+            "category": ["board"],
+            "status": ["ok"],
+            "reason": [None],
+            "scale": [1.0],
+            "extents_m": [[0.5, 0.3, 0.04]],
+            "n_vertices": [8],
+            "n_faces": [12],
+            "watertight": [True],
+            "area_m2": [1.0],
+            "volume_m3": [0.1],
+            "mesh_path": ["meshes/plate.ply"],
+            "seed": [0],
+        },
+    )
     return root
 
 
@@ -70,7 +129,9 @@ def test_spheres_stack_behind_the_palm_along_the_approach(rng):
     poses = plate_grasps(5, rng)
     slots = np.array([0, 1, 2, 0, 3])
     centres = pictures.sphere_centres(poses, slots, PALM_BACK_Z, 0.01, 0.02)
-    local = np.einsum("nji,nj->ni", poses[:, :3, :3], centres - poses[:, :3, 3])  # back into each TCP frame
+    local = np.einsum(
+        "nji,nj->ni", poses[:, :3, :3], centres - poses[:, :3, 3]
+    )  # back into each TCP frame
     np.testing.assert_allclose(local[:, :2], 0.0, atol=1e-12)
     np.testing.assert_allclose(local[:, 2], PALM_BACK_Z - 0.01 - 0.02 * slots)
 
@@ -78,8 +139,12 @@ def test_spheres_stack_behind_the_palm_along_the_approach(rng):
 def test_stick_gripper_keeps_the_gripper_dimensions():
     sticks = pictures.stick_gripper(GRIPPER, 0.004)
     low, high = sticks.bounds
-    assert low[2] == pytest.approx(PALM_BACK_Z, abs=0.005) and high[2] == pytest.approx(0.0059, abs=0.005)
-    assert high[0] == pytest.approx(0.049 + 0.004, abs=1e-6)  # finger pads' centre lines, x = ±0.049
+    assert low[2] == pytest.approx(PALM_BACK_Z, abs=0.005) and high[2] == pytest.approx(
+        0.0059, abs=0.005
+    )
+    assert high[0] == pytest.approx(
+        0.049 + 0.004, abs=1e-6
+    )  # finger pads' centre lines, x = ±0.049
     assert low[0] == pytest.approx(-0.049 - 0.004, abs=1e-6)
 
 
@@ -100,7 +165,12 @@ def test_pair_drawings_mark_only_reused_grasps(plate_root):
     top = rows(connect(plate_root), "object_top_pairs", object_id="plate", k=4)
     drawings = pictures.pair_drawings(top, min_uses=2)
     assert [r["pair_id"] for r in top] == [0, 1, 2, 3]
-    assert [d.sphere_index[0] for d in drawings] == [0, 1, 2, -1]  # grasp 0: three pairs, three spheres
+    assert [d.sphere_index[0] for d in drawings] == [
+        0,
+        1,
+        2,
+        -1,
+    ]  # grasp 0: three pairs, three spheres
     assert [d.sphere_index[1] for d in drawings] == [-1, -1, -1, -1]
     colours, lo, hi = pictures.score_colours(np.array([d.score for d in drawings]), "viridis")
     assert colours.shape == (4, 4) and lo < hi
@@ -114,14 +184,20 @@ def test_the_rendered_pairs_change_the_picture(plate_root):
     pair = PairDrawing(poses=poses, score=0.9, sphere_index=np.array([0, -1]))
     alone = pictures.render_pairs(mesh, [], GRIPPER, SMALL)
     with_pair = pictures.render_pairs(mesh, [pair], GRIPPER, SMALL)
-    boxes = pictures.render_pairs(mesh, [pair], GRIPPER, dataclasses.replace(SMALL, gripper_style="boxes"))
+    boxes = pictures.render_pairs(
+        mesh, [pair], GRIPPER, dataclasses.replace(SMALL, gripper_style="boxes")
+    )
     assert alone.shape == (240, 320, 3) and alone.dtype == np.uint8
     assert (alone < 250).any(axis=2).mean() > 0.02  # the object is drawn on the white background
     changed = np.abs(with_pair.astype(int) - alone.astype(int)).sum(axis=2) > 30
     assert changed.sum() > 50  # two thin stick grippers and a sphere at 320 × 240
-    assert (np.abs(boxes.astype(int) - alone.astype(int)).sum(axis=2) > 30).mean() > changed.mean()  # boxes are bulkier
+    assert (
+        np.abs(boxes.astype(int) - alone.astype(int)).sum(axis=2) > 30
+    ).mean() > changed.mean()  # boxes are bulkier
     with pytest.raises(ValueError, match="gripper_style"):
-        pictures.render_pairs(mesh, [pair], GRIPPER, dataclasses.replace(SMALL, gripper_style="blobs"))
+        pictures.render_pairs(
+            mesh, [pair], GRIPPER, dataclasses.replace(SMALL, gripper_style="blobs")
+        )
 
 
 def test_object_picture_png_has_the_configured_size(plate_root, tmp_path):
@@ -139,7 +215,22 @@ def test_da2_show_object(plate_root, tmp_path, capsys):
     from flows import cli
 
     out = tmp_path / "object.png"
-    assert cli.main(["show", "object", "plate", "--out", str(out), "--top-k", "3", "--warehouse", str(plate_root)]) == 0
+    assert (
+        cli.main(
+            [
+                "show",
+                "object",
+                "plate",
+                "--out",
+                str(out),
+                "--top-k",
+                "3",
+                "--warehouse",
+                str(plate_root),
+            ]
+        )
+        == 0
+    )
     with Image.open(out) as image:
         assert image.size == PictureConfig().figure_size_px
     assert cli.main(["show", "object", "nope", "--warehouse", str(plate_root)]) == 2

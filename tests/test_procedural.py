@@ -18,8 +18,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from trimesh.transformations import translation_matrix
 
-from da2_tasks.objects import procedural
 from da2_tasks.config import IngestConfig
+from da2_tasks.objects import procedural
 from da2_tasks.objects.procedural import (
     CATEGORIES,
     Count,
@@ -203,7 +203,7 @@ def test_cross_section_regions_of_known_solids():
 
 def test_builtin_set_covers_the_categories_in_order(objects):
     assert len(CATEGORIES) >= 12
-    assert REQUIRED_CATEGORIES <= set(CATEGORIES)
+    assert set(CATEGORIES) >= REQUIRED_CATEGORIES
     assert len(set(CATEGORIES)) == len(CATEGORIES)
     assert len(objects) == 2 * len(CATEGORIES) >= 24
     assert len({obj.category for obj in objects}) >= 12

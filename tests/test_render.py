@@ -12,10 +12,9 @@ import pytest
 import trimesh
 from trimesh.transformations import rotation_matrix
 
-from da2_tasks.scenes import render
-from da2_tasks.scenes import cameras, placement
 from da2_tasks.config import SceneConfig
 from da2_tasks.objects.procedural import build_chair
+from da2_tasks.scenes import cameras, placement, render
 
 REALSENSE = cameras.INTRINSICS["realsense"]
 NOISE_OFF = SceneConfig(intrinsics="realsense", depth_noise_m=0.0)
@@ -62,7 +61,9 @@ def test_opencv_opengl_conversion_flips_y_and_z(rng):
 def test_look_at_is_level_and_aims_at_the_target(rng):
     for _ in range(20):
         target = rng.uniform(-0.3, 0.3, 3)
-        eye = target + rng.uniform(0.5, 2.0) * np.array([*rng.normal(size=2), rng.uniform(0.2, 1.0)])
+        eye = target + rng.uniform(0.5, 2.0) * np.array(
+            [*rng.normal(size=2), rng.uniform(0.2, 1.0)]
+        )
         pose = cameras.look_at_cv(eye, target)
         rotation = pose[:3, :3]
         np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
@@ -78,8 +79,11 @@ def test_a_wrong_camera_convention_would_be_caught(renderer, chair):
     """The object is seen (in the image centre) only with the OpenCV → OpenGL conversion."""
     camera = cameras.look_at_cv(np.array([1.6, 0.2, 0.9]), np.zeros(3))
     good = renderer.render("chair", chair, np.eye(4), camera[None], REALSENSE, 0.05, 6.0)
-    assert good.mask[0, REALSENSE.height // 2 - 40: REALSENSE.height // 2 + 40,
-                     REALSENSE.width // 2 - 40: REALSENSE.width // 2 + 40].any()
+    assert good.mask[
+        0,
+        REALSENSE.height // 2 - 40 : REALSENSE.height // 2 + 40,
+        REALSENSE.width // 2 - 40 : REALSENSE.width // 2 + 40,
+    ].any()
     flipped = cameras.gl_from_cv(camera)  # handing an OpenGL pose where OpenCV is expected
     wrong = renderer.render("chair", chair, np.eye(4), flipped[None], REALSENSE, 0.05, 6.0)
     assert not wrong.mask.any()  # it looks away from the object
@@ -97,7 +101,9 @@ def test_tilted_plane_back_projects_onto_itself_to_microns(renderer):
     for axis in ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]):
         pose = rotation_matrix(0.6, axis)
         views = renderer.render("slab", slab, pose, camera[None], REALSENSE, 0.05, 6.0)
-        points = render.to_world(render.backproject(views.depth[0], views.mask[0], REALSENSE), camera)
+        points = render.to_world(
+            render.backproject(views.depth[0], views.mask[0], REALSENSE), camera
+        )
         distance = np.abs((points - pose[:3, 3]) @ pose[:3, 2] - 0.005)  # to the top face
         assert len(points) > 100_000
         assert np.percentile(distance, 99) < 1e-4
@@ -108,8 +114,14 @@ def test_noise_free_points_lie_on_the_posed_mesh(renderer, chair):
     rotation = placement.standing_rotation(chair)
     plan = placement.plan_scene(chair.vertices, rotation, config, np.random.default_rng(7))
     points, view, n_view = render.render_cloud(
-        renderer, chair, "chair", plan.pose_world_object, plan.cameras.poses, plan.intrinsics,
-        config, np.random.default_rng(0),
+        renderer,
+        chair,
+        "chair",
+        plan.pose_world_object,
+        plan.cameras.poses,
+        plan.intrinsics,
+        config,
+        np.random.default_rng(0),
     )
     assert points.dtype == np.float32 and view.dtype == np.uint8
     assert n_view.min() > 2000 and np.array_equal(np.bincount(view), n_view)
@@ -126,10 +138,19 @@ def test_object_only_render_equals_segmentation_against_the_table(renderer, chai
     """The cheap path (object alone) gives exactly the object pixels of a table + object render."""
     rotation = placement.standing_rotation(chair)
     plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(11))
-    alone = renderer.render("chair", chair, plan.pose_world_object, plan.cameras.poses,
-                            REALSENSE, 0.05, 6.0)
-    with_table = renderer.render("chair", chair, plan.pose_world_object, plan.cameras.poses,
-                                 REALSENSE, 0.05, 6.0, table_size_m=NOISE_OFF.table_size_m)
+    alone = renderer.render(
+        "chair", chair, plan.pose_world_object, plan.cameras.poses, REALSENSE, 0.05, 6.0
+    )
+    with_table = renderer.render(
+        "chair",
+        chair,
+        plan.pose_world_object,
+        plan.cameras.poses,
+        REALSENSE,
+        0.05,
+        6.0,
+        table_size_m=NOISE_OFF.table_size_m,
+    )
     assert np.array_equal(alone.mask, with_table.mask)
     np.testing.assert_array_equal(alone.depth[alone.mask], with_table.depth[with_table.mask])
     table_pixels = (with_table.depth > 0) & ~with_table.mask
@@ -160,12 +181,21 @@ def test_a_camera_below_the_table_top_sees_no_object_through_the_table(renderer,
     target = plan.cameras.target
     below = cameras.look_at_cv(np.array([0.4, 0.0, -0.6]), target)  # under the table, looking up
     above = cameras.look_at_cv(target + [1.6, 0.0, 0.6], target)
-    points, _, n_view = render.render_cloud(renderer, chair, "chair", plan.pose_world_object,
-                                            np.stack([below, above]), REALSENSE, NOISE_OFF,
-                                            np.random.default_rng(0))
+    points, _, n_view = render.render_cloud(
+        renderer,
+        chair,
+        "chair",
+        plan.pose_world_object,
+        np.stack([below, above]),
+        REALSENSE,
+        NOISE_OFF,
+        np.random.default_rng(0),
+    )
     assert n_view[0] == 0 and n_view[1] > 1000
     # Without the table, that camera would see the chair: the table-drawing branch matters.
-    alone = renderer.render("chair", chair, plan.pose_world_object, below[None], REALSENSE, 0.05, 6.0)
+    alone = renderer.render(
+        "chair", chair, plan.pose_world_object, below[None], REALSENSE, 0.05, 6.0
+    )
     assert alone.mask.sum() > 1000
 
 
@@ -211,7 +241,9 @@ def test_renderer_is_usable_from_other_threads(renderer, chair):
     camera = cameras.look_at_cv(np.array([1.6, 0.2, 0.9]), np.zeros(3))
 
     def job(_):
-        return renderer.render("chair", chair, np.eye(4), camera[None], REALSENSE, 0.05, 6.0).mask.sum()
+        return renderer.render(
+            "chair", chair, np.eye(4), camera[None], REALSENSE, 0.05, 6.0
+        ).mask.sum()
 
     with ThreadPoolExecutor(max_workers=3) as pool:
         counts = list(pool.map(job, range(6)))
@@ -225,8 +257,9 @@ def test_a_machine_without_gl_gets_one_clear_error():
         "try:\n    render.get_renderer()\nexcept render.RenderUnavailable as error:\n"
         "    print(error)\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60
+    )
     message = done.stdout
     assert "PYOPENGL_PLATFORM=egl" in message and "PYOPENGL_PLATFORM=osmesa" in message
     assert "libosmesa6" in message and "libegl1" in message

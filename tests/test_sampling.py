@@ -11,7 +11,11 @@ import trimesh
 from da2_tasks.config import SamplingConfig
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
 from da2_tasks.grasps.sampling import (
-    MeshCollider, block_index, cone_directions, sample_grasps, sample_surface,
+    MeshCollider,
+    block_index,
+    cone_directions,
+    sample_grasps,
+    sample_surface,
 )
 
 GRIPPER = load_gripper()

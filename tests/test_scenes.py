@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from da2_tasks.scenes import cameras, placement
 from da2_tasks.config import SceneConfig, load_config
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
 from da2_tasks.objects.procedural import build_stool4, export_bytes
+from da2_tasks.scenes import cameras, placement
 from da2_tasks.store.warehouse import Warehouse
 from schemas import SCHEMAS
 
@@ -53,12 +53,17 @@ def test_placement_rests_on_the_table_centre(rng):
         world = mesh.vertices @ pose[:3, :3].T + pose[:3, 3]
         assert world[:, 2].min() == pytest.approx(0.0, abs=1e-12)
         np.testing.assert_allclose((world.min(0) + world.max(0))[:2] / 2, 0.0, atol=1e-12)
-        np.testing.assert_allclose(pose[:3, :3] @ [0, 0, 1], rotation @ [0, 0, 1], atol=1e-12)  # yaw keeps z
+        np.testing.assert_allclose(
+            pose[:3, :3] @ [0, 0, 1], rotation @ [0, 0, 1], atol=1e-12
+        )  # yaw keeps z
 
 
 def test_a_flat_mesh_has_no_usable_stable_pose():
-    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
-                           faces=[[0, 1, 2], [1, 3, 2]], process=False)
+    flat = trimesh.Trimesh(
+        vertices=[[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]],
+        faces=[[0, 1, 2], [1, 3, 2]],
+        process=False,
+    )
     with pytest.raises(placement.NoStablePose):
         placement.standing_rotation(flat)
 
@@ -77,28 +82,51 @@ def test_cameras_follow_the_spec_ranges_and_are_antipodal():
         assert abs(rig.radius[1] - rig.radius[0]) <= config.second_radius_jitter_m
         low, high = np.radians([config.elevation_min_deg, config.elevation_max_deg])
         assert np.all((rig.elevation >= low) & (rig.elevation <= high))
-        assert abs(rig.elevation[1] - rig.elevation[0]) <= np.radians(config.second_elevation_jitter_deg) + 1e-12
+        assert (
+            abs(rig.elevation[1] - rig.elevation[0])
+            <= np.radians(config.second_elevation_jitter_deg) + 1e-12
+        )
         gap = np.mod(rig.azimuth[1] - rig.azimuth[0], 2 * np.pi)  # π ± 10°
         assert abs(gap - np.pi) <= np.radians(config.second_azimuth_jitter_deg) + 1e-12
         for i, pose in enumerate(rig.poses):
             offset = pose[:3, 3] - target
             assert np.linalg.norm(offset) == pytest.approx(rig.radius[i], abs=1e-12)
-            assert np.arcsin(offset[2] / rig.radius[i]) == pytest.approx(rig.elevation[i], abs=1e-12)
+            assert np.arcsin(offset[2] / rig.radius[i]) == pytest.approx(
+                rig.elevation[i], abs=1e-12
+            )
             np.testing.assert_allclose(pose[:3, 2], -offset / np.linalg.norm(offset), atol=1e-12)
             assert pose[2, 3] > 0.0  # above the table
 
 
 def test_camera_one_azimuth_covers_the_circle():
     config = SceneConfig()
-    azimuth = np.array([cameras.sample_cameras(np.zeros(3), config, np.random.default_rng(s)).azimuth[0]
-                        for s in range(400)])
+    azimuth = np.array(
+        [
+            cameras.sample_cameras(np.zeros(3), config, np.random.default_rng(s)).azimuth[0]
+            for s in range(400)
+        ]
+    )
     counts, _ = np.histogram(azimuth, bins=4, range=(0, 2 * np.pi))
     assert counts.min() > 60  # roughly uniform
 
 
 def test_intrinsics_presets():
-    assert cameras.intrinsics_preset("kinect_azure").as_list() == [631.55, 631.21, 638.44, 366.50, 1280, 720]
-    assert cameras.intrinsics_preset("realsense").as_list() == [616.37, 616.20, 310.26, 236.60, 640, 480]
+    assert cameras.intrinsics_preset("kinect_azure").as_list() == [
+        631.55,
+        631.21,
+        638.44,
+        366.50,
+        1280,
+        720,
+    ]
+    assert cameras.intrinsics_preset("realsense").as_list() == [
+        616.37,
+        616.20,
+        310.26,
+        236.60,
+        640,
+        480,
+    ]
     with pytest.raises(ValueError, match="kinect_azure"):
         cameras.intrinsics_preset("webcam")
 
@@ -134,11 +162,15 @@ def test_table_collision_thresholds_match_the_gripper_geometry():
     tip = GRIPPER.box_max[:, 2].max()  # fingertips at TCP z = +0.0059
     back = GRIPPER.box_min[:, 2].min() - approach  # swept palm back at TCP z = −0.1909
     eps = 1e-4
-    poses = np.stack([
-        _vertical_pose(tip + eps, down=True), _vertical_pose(tip - eps, down=True),
-        _vertical_pose(-back + eps, down=False), _vertical_pose(-back - eps, down=False),
-        _vertical_pose(0.01, down=False, x=0.9),  # beside the table: no contact
-    ])
+    poses = np.stack(
+        [
+            _vertical_pose(tip + eps, down=True),
+            _vertical_pose(tip - eps, down=True),
+            _vertical_pose(-back + eps, down=False),
+            _vertical_pose(-back - eps, down=False),
+            _vertical_pose(0.01, down=False, x=0.9),  # beside the table: no contact
+        ]
+    )
     hits = placement.table_collisions(GRIPPER, poses, approach, size)
     assert hits.tolist() == [False, True, False, True, False]
 
@@ -183,22 +215,40 @@ def _small_warehouse(root, mesh, rng, object_id="0123456789abcdef", n_grasps=60,
     path.write_bytes(export_bytes(mesh))
     poses = _surface_grasps(mesh, rng, n_grasps)
     zeros3 = [np.zeros(3)] * n_grasps
-    wh.write("grasps", object_id, {
-        "object_id": [object_id] * n_grasps, "grasp_id": np.arange(n_grasps, dtype=np.int32),
-        "pose": list(poses.reshape(n_grasps, 16)), "contact1": zeros3, "contact2": zeros3,
-        "normal1": zeros3, "normal2": zeros3, "width_m": np.full(n_grasps, 0.04),
-        "block_id": np.zeros(n_grasps, dtype=np.int16), "approach_index": np.zeros(n_grasps, dtype=np.int8),
-        "cone_tan": np.full(n_grasps, 0.4),
-    })
+    wh.write(
+        "grasps",
+        object_id,
+        {
+            "object_id": [object_id] * n_grasps,
+            "grasp_id": np.arange(n_grasps, dtype=np.int32),
+            "pose": list(poses.reshape(n_grasps, 16)),
+            "contact1": zeros3,
+            "contact2": zeros3,
+            "normal1": zeros3,
+            "normal2": zeros3,
+            "width_m": np.full(n_grasps, 0.04),
+            "block_id": np.zeros(n_grasps, dtype=np.int16),
+            "approach_index": np.zeros(n_grasps, dtype=np.int8),
+            "cone_tan": np.full(n_grasps, 0.4),
+        },
+    )
     a, b = np.triu_indices(n_grasps, k=1)
     pick = np.sort(rng.choice(len(a), n_pairs, replace=False))
-    wh.write("pairs", object_id, {
-        "object_id": [object_id] * n_pairs, "pair_id": np.arange(n_pairs, dtype=np.int32),
-        "grasp_a": a[pick].astype(np.int32), "grasp_b": b[pick].astype(np.int32),
-        "omega": rng.uniform(0, 1, n_pairs), "msv": rng.uniform(0, 0.05, n_pairs),
-        "lambda_min": rng.uniform(0, 0.0025, n_pairs), "cos_theta_g": rng.uniform(0, 1, n_pairs),
-        "tercile": (np.arange(n_pairs) * 3 // n_pairs).astype(np.int8),
-    })
+    wh.write(
+        "pairs",
+        object_id,
+        {
+            "object_id": [object_id] * n_pairs,
+            "pair_id": np.arange(n_pairs, dtype=np.int32),
+            "grasp_a": a[pick].astype(np.int32),
+            "grasp_b": b[pick].astype(np.int32),
+            "omega": rng.uniform(0, 1, n_pairs),
+            "msv": rng.uniform(0, 0.05, n_pairs),
+            "lambda_min": rng.uniform(0, 0.0025, n_pairs),
+            "cos_theta_g": rng.uniform(0, 1, n_pairs),
+            "tercile": (np.arange(n_pairs) * 3 // n_pairs).astype(np.int8),
+        },
+    )
     obj = {"object_id": object_id, "source_sha256": "cd" * 32, "name": "stool-test"}
     return wh, obj, poses
 
@@ -246,7 +296,9 @@ def test_render_task_writes_scene_rows_cloud_and_pair_counts(small_scene):
 
 def _brute_count(points: np.ndarray, pose: np.ndarray) -> int:
     local = (points.astype(np.float64) - pose[:3, 3]) @ pose[:3, :3]  # Rᵀ (p − t)
-    return int(np.all((local >= GRIPPER.closing_min) & (local <= GRIPPER.closing_max), axis=1).sum())
+    return int(
+        np.all((local >= GRIPPER.closing_min) & (local <= GRIPPER.closing_max), axis=1).sum()
+    )
 
 
 def test_render_task_is_deterministic(small_scene, tmp_path):
@@ -263,21 +315,32 @@ def test_render_task_is_deterministic(small_scene, tmp_path):
     assert wh.read("scenes", first["scene_id"]).equals(scene_rows)
     assert wh.read("scene_pairs", first["scene_id"]).equals(pair_rows)
     other = render_scene.fn(obj, 2, str(wh.root), config)
-    assert wh.read("scenes", other["scene_id"]).column("yaw_rad")[0] != scene_rows.column("yaw_rad")[0]
+    assert (
+        wh.read("scenes", other["scene_id"]).column("yaw_rad")[0] != scene_rows.column("yaw_rad")[0]
+    )
 
 
 def test_an_object_without_stable_pose_is_recorded_and_skipped(tmp_path, rng):
     from flows.scenes import render_scene
 
-    flat = trimesh.Trimesh(vertices=[[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0], [0.5, 0.5, 0]],
-                           faces=[[0, 1, 2], [1, 3, 2]], process=False)
-    wh, obj, _, = _small_warehouse(tmp_path / "wh", flat, rng, object_id="fedcba9876543210",
-                                   n_grasps=10, n_pairs=5)
+    flat = trimesh.Trimesh(
+        vertices=[[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0], [0.5, 0.5, 0]],
+        faces=[[0, 1, 2], [1, 3, 2]],
+        process=False,
+    )
+    (
+        wh,
+        obj,
+        _,
+    ) = _small_warehouse(
+        tmp_path / "wh", flat, rng, object_id="fedcba9876543210", n_grasps=10, n_pairs=5
+    )
     result = render_scene.fn(obj, 0, str(wh.root), load_config("tiny"))
     assert result["status"] == "skipped" and "stable" in result["reason"]
     con = wh.connect()
     status, reason, path = con.execute(
-        "select status, reason, points_path from scenes where scene_id = ?", [result["scene_id"]]).fetchall()[0]
+        "select status, reason, points_path from scenes where scene_id = ?", [result["scene_id"]]
+    ).fetchall()[0]
     assert status == "skipped" and reason and path is None
     assert con.execute("select count(*) from scene_pairs").fetchall()[0][0] == 0
 
@@ -286,10 +349,21 @@ def test_cache_key_ignores_the_scene_count_but_not_the_scene(small_scene):
     from flows.scenes import render_cache_key
 
     wh, obj, _, config = small_scene
-    more = dataclasses.replace(config, scenes=dataclasses.replace(config.scenes, scenes_per_object=8))
-    noisier = dataclasses.replace(config, scenes=dataclasses.replace(config.scenes, depth_noise_m=0.002))
-    key = lambda cfg, k=0: render_cache_key(None, {"obj": obj, "config": cfg, "scene_index": k,  # noqa: E731
-                                                   "warehouse": str(wh.root)})
+    more = dataclasses.replace(
+        config, scenes=dataclasses.replace(config.scenes, scenes_per_object=8)
+    )
+    noisier = dataclasses.replace(
+        config, scenes=dataclasses.replace(config.scenes, depth_noise_m=0.002)
+    )
+    key = lambda cfg, k=0: render_cache_key(
+        None,
+        {
+            "obj": obj,
+            "config": cfg,
+            "scene_index": k,
+            "warehouse": str(wh.root),
+        },
+    )
     assert key(config) == key(more)
     assert key(config) != key(config, 1)
     assert key(config) != key(noisier)
@@ -302,7 +376,8 @@ def test_the_warehouse_views_see_scenes(small_scene):
     render_scene.fn(obj, 0, str(wh.root), config)
     con = wh.connect()
     visible, total = con.sql(
-        "select count(*) filter (where visible), count(*) from scene_pairs").fetchall()[0]
+        "select count(*) filter (where visible), count(*) from scene_pairs"
+    ).fetchall()[0]
     assert total == 150 and 0 < visible <= total
     columns = [row[0] for row in con.sql("describe scenes").fetchall()]
     assert columns == SCHEMAS["scenes"].names
@@ -317,7 +392,9 @@ def test_dataset_flow_renders_scenes_end_to_end(tmp_path, prefect_harness):
     assert summary["n_failed"] == 0, summary["failures"]
     assert summary["n_scenes"] == config.scenes.scenes_per_object
     con = Warehouse(tmp_path / "wh").connect()
-    n_scenes, n_pairs = con.sql("select count(*), sum(n_pairs) from scenes where status = 'ok'").fetchall()[0]
+    n_scenes, n_pairs = con.sql(
+        "select count(*), sum(n_pairs) from scenes where status = 'ok'"
+    ).fetchall()[0]
     assert n_scenes == 1 and n_pairs == con.sql("select count(*) from scene_pairs").fetchall()[0][0]
     again = run_dataset(tmp_path / "wh", config)
     assert again["n_executed"] == 0  # every task, the render task included, is a cache hit

@@ -28,8 +28,19 @@ def test_serve_refuses_without_a_prefect_server(tmp_path, isolated_prefect_env):
     import sys
 
     result = subprocess.run(
-        [sys.executable, "-m", "flows.cli", "serve", "--cron", "0 3 * * *",
-         "--warehouse", str(tmp_path / "wh")],
-        env=isolated_prefect_env, capture_output=True, text=True, timeout=60,
+        [
+            sys.executable,
+            "-m",
+            "flows.cli",
+            "serve",
+            "--cron",
+            "0 3 * * *",
+            "--warehouse",
+            str(tmp_path / "wh"),
+        ],
+        env=isolated_prefect_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 2 and "need a running Prefect server" in result.stderr

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from da2_tasks.reports import stats
 from da2_tasks.config import RunConfig
+from da2_tasks.reports import stats
 from da2_tasks.reports.stats import StatsConfig
 from da2_tasks.store import queries
 from da2_tasks.store.queries import query_names, rows
@@ -20,15 +20,32 @@ from da2_tasks.store.warehouse import Warehouse
 
 # object -> (category, status, cone_tan, n_grasps, pairs [(grasp_a, grasp_b, omega, msv, cos θ_G)])
 KNOWN = {
-    "a1": ("chair", "ok", 0.4, 4, [(0, 1, 0.02, 0.040, 0.9), (0, 2, 0.12, 0.030, 0.5),
-                                   (0, 3, 0.35, 0.020, 0.1), (1, 2, 0.55, 0.010, 0.0)]),
+    "a1": (
+        "chair",
+        "ok",
+        0.4,
+        4,
+        [
+            (0, 1, 0.02, 0.040, 0.9),
+            (0, 2, 0.12, 0.030, 0.5),
+            (0, 3, 0.35, 0.020, 0.1),
+            (1, 2, 0.55, 0.010, 0.0),
+        ],
+    ),
     "a2": ("chair", "ok", 0.4, 3, [(0, 1, 0.05, 0.035, 0.8), (1, 2, 0.25, 0.015, 0.3)]),
-    "b1": ("table", "ok", 0.2, 3, [(0, 1, 0.01, 0.038, 1.0), (0, 2, 0.63, 0.005, 0.2),
-                                   (1, 2, 0.88, 0.002, 0.6)]),
+    "b1": (
+        "table",
+        "ok",
+        0.2,
+        3,
+        [(0, 1, 0.01, 0.038, 1.0), (0, 2, 0.63, 0.005, 0.2), (1, 2, 0.88, 0.002, 0.6)],
+    ),
     "b2": ("table", "rejected", 0.2, 0, []),
 }
 LAMBDA_FAIL = {"a1": 2, "a2": 0, "b1": 1}
 SCORE_WEIGHTS = (0.4, 0.5, 0.1)
+
+
 def query(con, name, **params):
     return rows(con, name, **params)
 
@@ -36,21 +53,39 @@ def query(con, name, **params):
 def object_row(object_id: str, category: str, status: str, mesh_path: str | None = None) -> dict:
     ok = status == "ok"
     return {
-        "object_id": [object_id], "source_path": [f"{object_id}.ply"], "source_sha256": ["0" * 64],
-        "source_name": [f"name_{object_id}"], "source_set": ["test"], "category": [category],
-        "status": [status], "reason": [None if ok else "empty mesh"], "scale": [1.0 if ok else None],
-        "extents_m": [[0.6, 0.4, 0.8] if ok else None], "n_vertices": [8], "n_faces": [12],
-        "watertight": [True], "area_m2": [1.0], "volume_m3": [0.1], "mesh_path": [mesh_path], "seed": [0],
+        "object_id": [object_id],
+        "source_path": [f"{object_id}.ply"],
+        "source_sha256": ["0" * 64],
+        "source_name": [f"name_{object_id}"],
+        "source_set": ["test"],
+        "category": [category],
+        "status": [status],
+        "reason": [None if ok else "empty mesh"],
+        "scale": [1.0 if ok else None],
+        "extents_m": [[0.6, 0.4, 0.8] if ok else None],
+        "n_vertices": [8],
+        "n_faces": [12],
+        "watertight": [True],
+        "area_m2": [1.0],
+        "volume_m3": [0.1],
+        "mesh_path": [mesh_path],
+        "seed": [0],
     }
 
 
 def grasp_rows(object_id: str, n: int, cone_tan: float) -> dict:
     pose = np.eye(4).reshape(16)
     return {
-        "object_id": [object_id] * n, "grasp_id": np.arange(n, dtype=np.int32), "pose": [pose] * n,
-        "contact1": [[0.01 * i, 0.0, 0.02] for i in range(n)], "contact2": [[0.01 * i, 0.0, -0.02] for i in range(n)],
-        "normal1": [[0.0, 0.0, 1.0]] * n, "normal2": [[0.0, 0.0, -1.0]] * n, "width_m": np.full(n, 0.04),
-        "block_id": np.zeros(n, dtype=np.int16), "approach_index": np.zeros(n, dtype=np.int8),
+        "object_id": [object_id] * n,
+        "grasp_id": np.arange(n, dtype=np.int32),
+        "pose": [pose] * n,
+        "contact1": [[0.01 * i, 0.0, 0.02] for i in range(n)],
+        "contact2": [[0.01 * i, 0.0, -0.02] for i in range(n)],
+        "normal1": [[0.0, 0.0, 1.0]] * n,
+        "normal2": [[0.0, 0.0, -1.0]] * n,
+        "width_m": np.full(n, 0.04),
+        "block_id": np.zeros(n, dtype=np.int16),
+        "approach_index": np.zeros(n, dtype=np.int8),
         "cone_tan": np.full(n, cone_tan),
     }
 
@@ -59,10 +94,13 @@ def pair_rows(object_id: str, pairs: list[tuple]) -> dict:
     m = len(pairs)
     msv = np.array([p[3] for p in pairs], dtype=np.float64)
     return {
-        "object_id": [object_id] * m, "pair_id": np.arange(m, dtype=np.int32),
+        "object_id": [object_id] * m,
+        "pair_id": np.arange(m, dtype=np.int32),
         "grasp_a": np.array([p[0] for p in pairs], dtype=np.int32),
         "grasp_b": np.array([p[1] for p in pairs], dtype=np.int32),
-        "omega": np.array([p[2] for p in pairs], dtype=np.float64), "msv": msv, "lambda_min": msv ** 2,
+        "omega": np.array([p[2] for p in pairs], dtype=np.float64),
+        "msv": msv,
+        "lambda_min": msv**2,
         "cos_theta_g": np.array([p[4] for p in pairs], dtype=np.float64),
         "tercile": (np.arange(m) % 3).astype(np.int8),
     }
@@ -72,21 +110,38 @@ def run_row(run_id: str = "run-1", config: RunConfig | None = None) -> dict:
     import datetime as dt
 
     config = config or RunConfig()
-    when = dt.datetime(2024, 1, 1, tzinfo=dt.timezone.utc)
+    when = dt.datetime(2024, 1, 1, tzinfo=dt.UTC)
     return {
-        "run_id": [run_id], "config_hash": [config.config_hash], "code_version": ["0.1.0"], "seed": [config.seed],
-        "preset": ["default"], "meshes": ["builtin"], "started_at": [when], "finished_at": [when],
-        "n_objects": [4], "n_ok": [3], "n_rejected": [1], "n_tasks": [10], "n_executed": [10], "n_failed": [0],
+        "run_id": [run_id],
+        "config_hash": [config.config_hash],
+        "code_version": ["0.1.0"],
+        "seed": [config.seed],
+        "preset": ["default"],
+        "meshes": ["builtin"],
+        "started_at": [when],
+        "finished_at": [when],
+        "n_objects": [4],
+        "n_ok": [3],
+        "n_rejected": [1],
+        "n_tasks": [10],
+        "n_executed": [10],
+        "n_failed": [0],
         "config_json": [json.dumps(config.to_dict(), sort_keys=True)],
     }
 
 
 def pair_stats_row(object_id: str, n_kept: int) -> dict:
     return {
-        "object_id": [object_id], "n_grasps": [4], "n_candidates": [10], "n_too_close": [1],
-        "n_omega_fail": [1], "n_lambda_fail": [LAMBDA_FAIL[object_id]],
-        "n_force_closure": [8 - LAMBDA_FAIL[object_id]], "n_gripper_collisions_replaced": [1],
-        "n_kept": [n_kept], "reason": [None],
+        "object_id": [object_id],
+        "n_grasps": [4],
+        "n_candidates": [10],
+        "n_too_close": [1],
+        "n_omega_fail": [1],
+        "n_lambda_fail": [LAMBDA_FAIL[object_id]],
+        "n_force_closure": [8 - LAMBDA_FAIL[object_id]],
+        "n_gripper_collisions_replaced": [1],
+        "n_kept": [n_kept],
+        "reason": [None],
     }
 
 
@@ -117,14 +172,20 @@ def con(known_root):
 
 def all_pairs():
     """(object_id, pair_id, omega, msv, cos, cone_tan) of every known pair."""
-    return [(oid, i, p[2], p[3], p[4], spec[2]) for oid, spec in KNOWN.items() for i, p in enumerate(spec[4])]
+    return [
+        (oid, i, p[2], p[3], p[4], spec[2])
+        for oid, spec in KNOWN.items()
+        for i, p in enumerate(spec[4])
+    ]
 
 
 def scores() -> dict[tuple[str, int], float]:
     alpha, beta, gamma_w = SCORE_WEIGHTS
     max_msv = max(p[3] for p in all_pairs())
-    return {(oid, i): alpha * (1 - omega) + beta * msv / max_msv + gamma_w * cos
-            for oid, i, omega, msv, cos, _ in all_pairs()}
+    return {
+        (oid, i): alpha * (1 - omega) + beta * msv / max_msv + gamma_w * cos
+        for oid, i, omega, msv, cos, _ in all_pairs()
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -134,9 +195,16 @@ def scores() -> dict[tuple[str, int], float]:
 
 def test_table1_row(con):
     row = query(con, "table1_dataset_row")[0]
-    assert row == {"max_pairs_per_object": 4, "mean_pairs_per_object": 3.0, "n_objects": 3,
-                   "n_objects_with_pairs": 3, "n_pairs": 9, "n_grasps": 10, "n_measure_kinds": 3,
-                   "n_label_classes": 3}
+    assert row == {
+        "max_pairs_per_object": 4,
+        "mean_pairs_per_object": 3.0,
+        "n_objects": 3,
+        "n_objects_with_pairs": 3,
+        "n_pairs": 9,
+        "n_grasps": 10,
+        "n_measure_kinds": 3,
+        "n_label_classes": 3,
+    }
 
 
 def test_pairs_by_q_for_counts_each_gamma_separately_with_empty_bins(con):
@@ -144,8 +212,16 @@ def test_pairs_by_q_for_counts_each_gamma_separately_with_empty_bins(con):
     assert len(table) == 20  # two γ × ten bins, empty ones included
     counts = {(r["cone_tan"], r["bin"]): r["n_pairs"] for r in table}
     # Q_for × 10: a1 9.8 8.8 6.5 4.5, a2 9.5 7.5 (γ 0.4); b1 9.9 3.7 1.2 (γ 0.2)
-    expected = {(0.4, 9): 2, (0.4, 8): 1, (0.4, 7): 1, (0.4, 6): 1, (0.4, 4): 1,
-                (0.2, 9): 1, (0.2, 3): 1, (0.2, 1): 1}
+    expected = {
+        (0.4, 9): 2,
+        (0.4, 8): 1,
+        (0.4, 7): 1,
+        (0.4, 6): 1,
+        (0.4, 4): 1,
+        (0.2, 9): 1,
+        (0.2, 3): 1,
+        (0.2, 1): 1,
+    }
     assert {k: v for k, v in counts.items() if v} == expected
     first = next(r for r in table if r["cone_tan"] == 0.2 and r["bin"] == 3)
     assert (first["q_for_lo"], first["q_for_hi"]) == pytest.approx((0.3, 0.4))
@@ -164,14 +240,18 @@ def test_q_for_by_gamma(con):
 def test_pairs_by_score_histogram(con):
     table = query(con, "pairs_by_score", bins=10)
     assert [r["bin"] for r in table] == list(range(10))
-    expected = np.bincount(np.minimum(np.floor(np.array(list(scores().values())) * 10).astype(int), 9), minlength=10)
+    expected = np.bincount(
+        np.minimum(np.floor(np.array(list(scores().values())) * 10).astype(int), 9), minlength=10
+    )
     assert [r["n_pairs"] for r in table] == expected.tolist()
     assert sum(r["n_pairs"] for r in table) == 9
 
 
 def test_class_balance_under_both_presets(con):
     table = query(con, "class_balance", paper_medium=0.85, paper_good=0.92)
-    assert [(r["preset"], r["label"]) for r in table] == [(p, label) for p in ("balanced", "paper") for label in range(3)]
+    assert [(r["preset"], r["label"]) for r in table] == [
+        (p, label) for p in ("balanced", "paper") for label in range(3)
+    ]
     values = np.array(list(scores().values()))
     medium, good = np.quantile(values, [1 / 3, 2 / 3])  # linear interpolation = quantile_cont
     balanced = [r for r in table if r["preset"] == "balanced"]
@@ -181,7 +261,11 @@ def test_class_balance_under_both_presets(con):
     assert [r["n_pairs"] for r in balanced] == [3, 3, 3]  # nine distinct scores split in thirds
     paper = [r for r in table if r["preset"] == "paper"]
     assert not any(r["active"] for r in paper)
-    expected = [int(np.sum(values < 0.85)), int(np.sum((values >= 0.85) & (values < 0.92))), int(np.sum(values >= 0.92))]
+    expected = [
+        int(np.sum(values < 0.85)),
+        int(np.sum((values >= 0.85) & (values < 0.92))),
+        int(np.sum(values >= 0.92)),
+    ]
     assert [r["n_pairs"] for r in paper] == expected
     assert sum(r["fraction"] for r in paper) == pytest.approx(1.0)
     assert [r["label_name"] for r in paper] == ["bad", "medium", "good"]
@@ -197,9 +281,20 @@ def test_per_category_counts(con):
     table = query(con, "per_category_counts")
     assert [r["category"] for r in table] == ["chair", "table"]  # most pairs first
     chair, table_row = table
-    assert (chair["n_objects"], chair["n_ok"], chair["n_rejected"], chair["n_grasps"], chair["n_pairs"]) == (2, 2, 0, 7, 6)
-    assert (table_row["n_objects"], table_row["n_ok"], table_row["n_rejected"], table_row["n_grasps"],
-            table_row["n_pairs"]) == (2, 1, 1, 3, 3)
+    assert (
+        chair["n_objects"],
+        chair["n_ok"],
+        chair["n_rejected"],
+        chair["n_grasps"],
+        chair["n_pairs"],
+    ) == (2, 2, 0, 7, 6)
+    assert (
+        table_row["n_objects"],
+        table_row["n_ok"],
+        table_row["n_rejected"],
+        table_row["n_grasps"],
+        table_row["n_pairs"],
+    ) == (2, 1, 1, 3, 3)
     assert chair["pairs_per_object"] == 3.0 and table_row["pairs_per_object"] == 3.0
     chair_scores = [s for (oid, _), s in scores().items() if oid.startswith("a")]
     assert chair["mean_score"] == pytest.approx(np.mean(chair_scores))
@@ -208,15 +303,24 @@ def test_per_category_counts(con):
 
 def test_measure_histograms_cover_every_pair(con):
     table = query(con, "measure_histograms", bins=4)
-    assert sorted({r["measure"] for r in table}) == ["cos_theta_g", "log10_lambda_min", "msv", "omega"]
+    assert sorted({r["measure"] for r in table}) == [
+        "cos_theta_g",
+        "log10_lambda_min",
+        "msv",
+        "omega",
+    ]
     for measure in ("omega", "msv", "log10_lambda_min", "cos_theta_g"):
         part = [r for r in table if r["measure"] == measure]
         assert [r["bin"] for r in part] == [0, 1, 2, 3]
         assert sum(r["n_pairs"] for r in part) == 9
     omega = np.array([p[2] for p in all_pairs()])
     part = [r for r in table if r["measure"] == "omega"]
-    assert part[0]["bin_lo"] == pytest.approx(omega.min()) and part[-1]["bin_hi"] == pytest.approx(omega.max())
-    expected = np.bincount(np.minimum(np.floor((omega - omega.min()) / np.ptp(omega) * 4).astype(int), 3), minlength=4)
+    assert part[0]["bin_lo"] == pytest.approx(omega.min()) and part[-1]["bin_hi"] == pytest.approx(
+        omega.max()
+    )
+    expected = np.bincount(
+        np.minimum(np.floor((omega - omega.min()) / np.ptp(omega) * 4).astype(int), 3), minlength=4
+    )
     assert [r["n_pairs"] for r in part] == expected.tolist()
     lam = [r for r in table if r["measure"] == "log10_lambda_min"]
     msv = np.array([p[3] for p in all_pairs()])
@@ -234,9 +338,17 @@ def test_measure_summary(con):
 
 def test_pair_filters(con):
     row = query(con, "pair_filters")[0]
-    assert row == {"n_objects": 3, "n_candidates": 30, "n_too_close": 3, "n_omega_fail": 3, "n_lambda_fail": 3,
-                   "n_objects_lambda_fail": 2, "n_force_closure": 21, "n_gripper_collisions_replaced": 3,
-                   "n_kept": 9}
+    assert row == {
+        "n_objects": 3,
+        "n_candidates": 30,
+        "n_too_close": 3,
+        "n_omega_fail": 3,
+        "n_lambda_fail": 3,
+        "n_objects_lambda_fail": 2,
+        "n_force_closure": 21,
+        "n_gripper_collisions_replaced": 3,
+        "n_kept": 9,
+    }
 
 
 def test_object_summary(con):
@@ -244,7 +356,9 @@ def test_object_summary(con):
     assert [r["object_id"] for r in table] == ["a1", "b1", "a2", "b2"]  # pairs desc, then id
     a1 = table[0]
     assert (a1["n_grasps"], a1["n_pairs"]) == (4, 4)
-    assert a1["max_score"] == pytest.approx(max(s for (oid, _), s in scores().items() if oid == "a1"))
+    assert a1["max_score"] == pytest.approx(
+        max(s for (oid, _), s in scores().items() if oid == "a1")
+    )
     assert table[-1]["n_pairs"] == 0 and table[-1]["mean_score"] is None
 
 
@@ -252,7 +366,9 @@ def test_object_top_pairs_counts_grasp_reuse(con):
     top = query(con, "object_top_pairs", object_id="a1", k=2)
     assert [r["rank"] for r in top] == [1, 2]
     by_score = sorted(((s, i) for (oid, i), s in scores().items() if oid == "a1"), reverse=True)
-    assert [r["pair_id"] for r in top] == [i for _, i in by_score[:2]]  # pairs 0 and 1 share grasp 0
+    assert [r["pair_id"] for r in top] == [
+        i for _, i in by_score[:2]
+    ]  # pairs 0 and 1 share grasp 0
     assert [r["grasp_a"] for r in top] == [0, 0]
     assert [r["uses_a"] for r in top] == [2, 2] and [r["use_index_a"] for r in top] == [0, 1]
     assert [r["uses_b"] for r in top] == [1, 1] and [r["use_index_b"] for r in top] == [0, 0]
@@ -262,17 +378,41 @@ def test_object_top_pairs_counts_grasp_reuse(con):
 
 def test_dataset_counts(con):
     row = query(con, "dataset_counts")[0]
-    assert row == {"n_objects": 4, "n_ok": 3, "n_rejected": 1, "n_categories": 2, "n_grasps": 10, "n_pairs": 9,
-                   "n_bad": 3, "n_medium": 3, "n_good": 3, "n_scenes": 0, "n_scene_pairs": 0,
-                   "n_scene_pairs_visible": 0, "n_scene_pairs_usable": 0, "n_imported_pairs": 0}
+    assert row == {
+        "n_objects": 4,
+        "n_ok": 3,
+        "n_rejected": 1,
+        "n_categories": 2,
+        "n_grasps": 10,
+        "n_pairs": 9,
+        "n_bad": 3,
+        "n_medium": 3,
+        "n_good": 3,
+        "n_scenes": 0,
+        "n_scene_pairs": 0,
+        "n_scene_pairs_visible": 0,
+        "n_scene_pairs_usable": 0,
+        "n_imported_pairs": 0,
+    }
 
 
 def test_runs_and_sources(con):
     runs = query(con, "runs_summary")
-    assert [r["run_id"] for r in runs] == ["run-1"] and json.loads(runs[0]["config_json"])["seed"] == 0
+    assert [r["run_id"] for r in runs] == ["run-1"] and json.loads(runs[0]["config_json"])[
+        "seed"
+    ] == 0
     sources = query(con, "source_sets")
-    assert sources == [{"source_set": "test", "n_objects": 4, "n_ok": 3, "n_rejected": 1,
-                        "categories": "chair, table", "min_scale": 1.0, "max_scale": 1.0}]
+    assert sources == [
+        {
+            "source_set": "test",
+            "n_objects": 4,
+            "n_ok": 3,
+            "n_rejected": 1,
+            "categories": "chair, table",
+            "min_scale": 1.0,
+            "max_scale": 1.0,
+        }
+    ]
 
 
 def test_export_queries(con):
@@ -299,7 +439,9 @@ def test_queries_on_an_empty_warehouse(tmp_path):
     assert rows(con, "table1_dataset_row")[0]["n_pairs"] == 0
     assert rows(con, "pairs_by_q_for", bins=5) == []
     assert [r["n_pairs"] for r in rows(con, "pairs_by_score", bins=5)] == [0] * 5
-    assert [r["n_pairs"] for r in rows(con, "class_balance", paper_medium=0.85, paper_good=0.92)] == [0] * 6
+    assert [
+        r["n_pairs"] for r in rows(con, "class_balance", paper_medium=0.85, paper_good=0.92)
+    ] == [0] * 6
 
 
 def test_every_committed_query_is_tested():
@@ -331,8 +473,16 @@ def test_report_writes_fig3a_fig3b_table1_and_figures_of_the_configured_size(kno
     for path in files.figures.values():
         assert_png(path, (480, 270))
     text = files.report_md.read_text()
-    for needle in ("Table I", "Fig. 3a", "Fig. 3b", "![Fig. 3a](fig3a_pairs_by_q_for.png)", "DA² (paper)",
-                   "| this warehouse | up to 4", "Class balance", "`class_balance`"):
+    for needle in (
+        "Table I",
+        "Fig. 3a",
+        "Fig. 3b",
+        "![Fig. 3a](fig3a_pairs_by_q_for.png)",
+        "DA² (paper)",
+        "| this warehouse | up to 4",
+        "Class balance",
+        "`class_balance`",
+    ):
         assert needle in text, needle
     html = files.report_html.read_text()
     assert html.count("data:image/png;base64,") == 5 and "<table>" in html
@@ -352,14 +502,26 @@ def test_card_and_manifest(known_root, tmp_path):
     some = parquet[0]
     entry = listed[some.relative_to(known_root).as_posix()]
     assert entry["sha256"] == hashlib.sha256(some.read_bytes()).hexdigest()
-    assert manifest["counts"]["n_pairs"] == 9 and manifest["classes"]["balanced"]["counts"] == {"bad": 3, "medium": 3, "good": 3}
-    assert manifest["runs"][0]["seed"] == 0 and manifest["runs"][0]["config"]["sampling"]["cone_tan"] == 0.4
+    assert manifest["counts"]["n_pairs"] == 9 and manifest["classes"]["balanced"]["counts"] == {
+        "bad": 3,
+        "medium": 3,
+        "good": 3,
+    }
+    assert (
+        manifest["runs"][0]["seed"] == 0
+        and manifest["runs"][0]["config"]["sampling"]["cone_tan"] == 0.4
+    )
     assert "sampling" in manifest["code_version"]["kernels"]
     assert manifest["sources"][0]["licence"].startswith("unknown")
     text = card.read_text()
-    assert "| grasp pairs (bad / medium / good) | 9 (3 / 3 / 3) |" in text and "## Sources and licences" in text
+    assert (
+        "| grasp pairs (bad / medium / good) | 9 (3 / 3 / 3) |" in text
+        and "## Sources and licences" in text
+    )
     again = stats.build_manifest(known_root)
-    assert json.dumps(again, sort_keys=True, default=str) == json.dumps(manifest, sort_keys=True, default=str)
+    assert json.dumps(again, sort_keys=True, default=str) == json.dumps(
+        manifest, sort_keys=True, default=str
+    )
 
 
 def test_builtin_sources_carry_the_project_licence():
@@ -392,25 +554,63 @@ def test_gamma_sweep_runs_one_warehouse_per_gamma_with_the_latest_run_config(tmp
 
     def fake_run_dataset(warehouse, config, meshes, preset, task_runner=None, stages=()):
         calls.append((Path(warehouse), config.sampling.cone_tan, config.limit, preset, stages))
-        known = {oid: (spec[0], spec[1], config.sampling.cone_tan, spec[3], spec[4]) for oid, spec in KNOWN.items()}
+        known = {
+            oid: (spec[0], spec[1], config.sampling.cone_tan, spec[3], spec[4])
+            for oid, spec in KNOWN.items()
+        }
         build_known(Path(warehouse), known, with_run=False)
         Warehouse(Path(warehouse)).write("runs", "r", run_row("r", config))
-        return {"n_failed": 0, "failures": [], **{k: 0 for k in flows.pipeline.RunSummary.__dataclass_fields__
-                                                  if k not in ("failures", "rejected", "task_states")},
-                "run_id": "r", "rejected": [], "task_states": []}
+        return {
+            "n_failed": 0,
+            "failures": [],
+            **{
+                k: 0
+                for k in flows.pipeline.RunSummary.__dataclass_fields__
+                if k not in ("failures", "rejected", "task_states")
+            },
+            "run_id": "r",
+            "rejected": [],
+            "task_states": [],
+        }
 
     monkeypatch.setattr(flows.pipeline, "run_dataset", fake_run_dataset)
-    code = cli.main(["stats", "gamma-sweep", "--warehouse", str(root), "--gammas", "0.2", "0.3",
-                     "--sweep-limit", "2"])
+    code = cli.main(
+        [
+            "stats",
+            "gamma-sweep",
+            "--warehouse",
+            str(root),
+            "--gammas",
+            "0.2",
+            "0.3",
+            "--sweep-limit",
+            "2",
+        ]
+    )
     assert code == 0
     assert [(c[0], c[1], c[2], c[4]) for c in calls] == [
         (root / "sweeps" / "gamma-0.2", 0.2, 2, ("ingest", "sample", "label")),
-        (root / "sweeps" / "gamma-0.3", 0.3, 2, ("ingest", "sample", "label"))]
+        (root / "sweeps" / "gamma-0.3", 0.3, 2, ("ingest", "sample", "label")),
+    ]
     assert calls[0][3] == "default"  # the latest run's preset
     assert_png(root / "reports" / "fig3a_gamma_sweep.png", StatsConfig().figure_size_px)
     # A sweep warehouse built with another configuration is rebuilt, not mixed.
     calls.clear()
-    assert cli.main(["stats", "gamma-sweep", "--warehouse", str(root), "--gammas", "0.2", "--sweep-limit", "3"]) == 0
+    assert (
+        cli.main(
+            [
+                "stats",
+                "gamma-sweep",
+                "--warehouse",
+                str(root),
+                "--gammas",
+                "0.2",
+                "--sweep-limit",
+                "3",
+            ]
+        )
+        == 0
+    )
     assert calls[0][2] == 3
 
 
@@ -434,9 +634,28 @@ def test_da2_stats_and_card_commands(known_root, tmp_path, capsys):
     from flows import cli
 
     out = tmp_path / "reports"
-    assert cli.main(["stats", "--no-sweep", "--no-picture", "--warehouse", str(known_root), "--out", str(out)]) == 0
-    for name in ("report.md", "report.html", "fig3a_pairs_by_q_for.png", "fig3b_pairs_by_score.png",
-                 "DATASET_CARD.md", "manifest.json"):
+    assert (
+        cli.main(
+            [
+                "stats",
+                "--no-sweep",
+                "--no-picture",
+                "--warehouse",
+                str(known_root),
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    for name in (
+        "report.md",
+        "report.html",
+        "fig3a_pairs_by_q_for.png",
+        "fig3b_pairs_by_score.png",
+        "DATASET_CARD.md",
+        "manifest.json",
+    ):
         assert (out / name).is_file(), name
     assert oct((out / "report.md").stat().st_mode & 0o777) == "0o644"
     assert cli.main(["card", "--warehouse", str(known_root), "--out", str(tmp_path / "card")]) == 0

@@ -15,11 +15,23 @@ from schemas import PARTITION_KEY, SCHEMAS, describe
 
 def _object_row(object_id: str, category: str = "stool4") -> dict:
     return {
-        "object_id": [object_id], "source_path": ["a.ply"], "source_sha256": ["0" * 64],
-        "source_name": ["a"], "source_set": ["test"], "category": [category], "status": ["ok"],
-        "reason": [None], "scale": [1.0], "extents_m": [[0.1, 0.2, 0.8]], "n_vertices": [8],
-        "n_faces": [12], "watertight": [True], "area_m2": [1.0], "volume_m3": [0.01],
-        "mesh_path": ["meshes/x.ply"], "seed": [0],
+        "object_id": [object_id],
+        "source_path": ["a.ply"],
+        "source_sha256": ["0" * 64],
+        "source_name": ["a"],
+        "source_set": ["test"],
+        "category": [category],
+        "status": ["ok"],
+        "reason": [None],
+        "scale": [1.0],
+        "extents_m": [[0.1, 0.2, 0.8]],
+        "n_vertices": [8],
+        "n_faces": [12],
+        "watertight": [True],
+        "area_m2": [1.0],
+        "volume_m3": [0.01],
+        "mesh_path": ["meshes/x.ply"],
+        "seed": [0],
     }
 
 

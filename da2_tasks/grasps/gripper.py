@@ -105,9 +105,7 @@ def load_gripper(name: str = "robotiq_2f85") -> Gripper:
     return gripper
 
 
-def tcp_poses(
-    contact1: np.ndarray, contact2: np.ndarray, approach: np.ndarray
-) -> np.ndarray:
+def tcp_poses(contact1: np.ndarray, contact2: np.ndarray, approach: np.ndarray) -> np.ndarray:
     """TCP poses from contact pairs and approach directions.
 
     contact1, contact2 : (n, 3) — contacts [m]; the closing axis +x points from contact 2 to 1

@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from da2_tasks.grasps import measures
 from da2_tasks.config import PairConfig
+from da2_tasks.grasps import measures
 from da2_tasks.grasps.collision import grippers_collide
 from da2_tasks.grasps.gripper import Gripper
 
@@ -61,11 +61,21 @@ class GraspSet:
         Returns contacts (n, 4, 3) [m], normals (n, 4, 3).
         """
         contacts = np.stack(
-            [self.contact1[index_a], self.contact2[index_a], self.contact1[index_b], self.contact2[index_b]],
+            [
+                self.contact1[index_a],
+                self.contact2[index_a],
+                self.contact1[index_b],
+                self.contact2[index_b],
+            ],
             axis=1,
         )
         normals = np.stack(
-            [self.normal1[index_a], self.normal2[index_a], self.normal1[index_b], self.normal2[index_b]],
+            [
+                self.normal1[index_a],
+                self.normal2[index_a],
+                self.normal1[index_b],
+                self.normal2[index_b],
+            ],
             axis=1,
         )
         return contacts, normals

@@ -95,14 +95,18 @@ def first_hits(engine, origins: np.ndarray, directions: np.ndarray):
     return faces, locations
 
 
-def segments_hit(engine, starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+def segments_hit(
+    engine, starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray
+) -> np.ndarray:
     """Does each segment (start, unit direction, length) cross the mesh surface? (n,) bool.
 
     One embree occlusion query per segment (any hit within the length; no location needed).
     """
     scene = engine._scene
     occluded = scene.run(
-        starts, directions.astype(np.float32), dists=(lengths * scene.scale).astype(np.float32),
+        starts,
+        directions.astype(np.float32),
+        dists=(lengths * scene.scale).astype(np.float32),
         query="OCCLUDED",
     )
     return np.asarray(occluded) == 0
@@ -152,7 +156,9 @@ class MeshCollider:
             starts = np.matmul(starts_local, rot_t) + translations[todo, None]  # (n, s, 3)
             directions = np.matmul(directions_local, rot_t)  # (n, s, 3), unit
             hit = segments_hit(
-                self.engine, starts.reshape(-1, 3), directions.reshape(-1, 3),
+                self.engine,
+                starts.reshape(-1, 3),
+                directions.reshape(-1, 3),
                 np.tile(lengths, len(todo)),
             )
             colliding[todo] = hit.reshape(len(todo), -1).any(axis=1)
@@ -197,6 +203,7 @@ def _segment_stages(centres: np.ndarray, half: np.ndarray):
     axes. Measured: most colliding poses are decided by stage 1.
     Returns [(starts (s, 3), unit directions (s, 3), lengths (s,))].
     """
+
     def segments(starts, ends):
         vector = ends - starts
         length = np.linalg.norm(vector, axis=1)
@@ -206,14 +213,22 @@ def _segment_stages(centres: np.ndarray, half: np.ndarray):
     largest = int(np.argmax(np.prod(half, axis=1)))
     others = np.arange(len(centres)) != largest
     big = slice(largest, largest + 1)
-    stage1 = [(centres[big] - half[big] * unit[2], centres[big] + half[big] * unit[2]),
-              (centres[big] - half[big] * unit[0], centres[big] + half[big] * unit[0])]
+    stage1 = [
+        (centres[big] - half[big] * unit[2], centres[big] + half[big] * unit[2]),
+        (centres[big] - half[big] * unit[0], centres[big] + half[big] * unit[0]),
+    ]
     stage2 = [(centres[others] - half[others] * unit[2], centres[others] + half[others] * unit[2])]
     signs = np.array([[1, 1, 1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1]], dtype=np.float64)
-    stage3 = [((centres[:, None] - half[:, None] * signs).reshape(-1, 3),
-               (centres[:, None] + half[:, None] * signs).reshape(-1, 3))]
-    stage4 = [(centres[others] - half[others] * unit[0], centres[others] + half[others] * unit[0]),
-              (centres - half * unit[1], centres + half * unit[1])]
+    stage3 = [
+        (
+            (centres[:, None] - half[:, None] * signs).reshape(-1, 3),
+            (centres[:, None] + half[:, None] * signs).reshape(-1, 3),
+        )
+    ]
+    stage4 = [
+        (centres[others] - half[others] * unit[0], centres[others] + half[others] * unit[0]),
+        (centres - half * unit[1], centres + half * unit[1]),
+    ]
     stages = []
     for parts in (stage1, stage2, stage3, stage4):
         starts = np.concatenate([p[0] for p in parts])
@@ -269,7 +284,9 @@ class BlockSurface:
         triangles = mesh.triangles
         lo, hi = triangles.min(axis=1), triangles.max(axis=1)  # (f, 3)
         size = (bounds[1] - bounds[0]) / blocks_per_axis
-        grid = np.stack(np.meshgrid(*[np.arange(blocks_per_axis)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        grid = np.stack(np.meshgrid(*[np.arange(blocks_per_axis)] * 3, indexing="ij"), -1).reshape(
+            -1, 3
+        )
         block_lo = bounds[0] + grid * size  # (b, 3), x-major like block_index
         block_hi = block_lo + size
         overlap = np.all(lo[None] <= block_hi[:, None] + 1e-12, axis=2) & np.all(
@@ -355,7 +372,9 @@ def antipodal_contacts(mesh, engine, p1, face1, config: SamplingConfig, max_widt
         if not entry.any():
             break
         retry = np.flatnonzero(entry)
-        f, loc = first_hits(engine, p2[retry] + direction[retry] * config.ray_offset_m, direction[retry])
+        f, loc = first_hits(
+            engine, p2[retry] + direction[retry] * config.ray_offset_m, direction[retry]
+        )
         face2[retry], p2[retry] = f, loc
     hit = np.flatnonzero(face2 >= 0)
     p1, n1, p2, face2 = p1[hit], n1[hit], p2[hit], face2[hit]
@@ -440,7 +459,9 @@ def sample_grasps(
     quota = np.ceil(target * share).astype(np.int64)  # (n_blocks,)
 
     block_surface = BlockSurface(mesh, bounds, config.blocks_per_axis)
-    kept: dict[str, list[np.ndarray]] = {k: [] for k in ("pose", "p1", "p2", "n1", "n2", "block", "k")}
+    kept: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("pose", "p1", "p2", "n1", "n2", "block", "k")
+    }
     count = np.zeros(n_blocks, dtype=np.int64)  # grasps kept per block
     tried = np.zeros(n_blocks, dtype=np.int64)  # first contacts processed per block
     found = np.zeros(n_blocks, dtype=np.int64)  # collision-free contact pairs per block
@@ -473,8 +494,12 @@ def sample_grasps(
         np.add.at(found, blocks, 1)
         kept_poses = np.concatenate(kept["pose"]) if kept["pose"] else np.zeros((0, 4, 4))
         unique = _dedup(
-            poses[:, :3, 3], poses[:, :3, 0], kept_poses[:, :3, 3], kept_poses[:, :3, 0],
-            config.dedup_center_m, config.dedup_axis_rad,
+            poses[:, :3, 3],
+            poses[:, :3, 0],
+            kept_poses[:, :3, 3],
+            kept_poses[:, :3, 0],
+            config.dedup_center_m,
+            config.dedup_axis_rad,
         )
         order = np.flatnonzero(unique)
         # Fill each block up to its quota, in order of discovery.
@@ -507,8 +532,10 @@ def sample_grasps(
     order = np.arange(min(n, target))
     if n == 0:
         arrays = {
-            "pose": np.zeros((0, 4, 4)), **{k: np.zeros((0, 3)) for k in ("p1", "p2", "n1", "n2")},
-            "block": np.zeros(0, dtype=np.int64), "k": np.zeros(0, dtype=np.int64),
+            "pose": np.zeros((0, 4, 4)),
+            **{k: np.zeros((0, 3)) for k in ("p1", "p2", "n1", "n2")},
+            "block": np.zeros(0, dtype=np.int64),
+            "k": np.zeros(0, dtype=np.int64),
         }
     n_grasps = len(order)
     stats.update(

@@ -97,9 +97,7 @@ from pathlib import Path
 
 import numpy as np
 
-from da2_tasks.store.warehouse import write_public
-from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
-
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, write_public
 
 DA2_FORMAT = "da2-h5"
 ACRONYM_FORMAT = "acronym-h5"
@@ -134,12 +132,14 @@ class InteropConfig:
 
 def tcp_to_mesh(offset_m: float) -> np.ndarray:
     """(4, 4) T_tcp_mesh of the authors' Robotiq mesh frame (see the module docstring)."""
-    return np.array([
-        [-1.0, 0.0, 0.0, 0.0],
-        [0.0, 0.0, 1.0, 0.0],
-        [0.0, 1.0, 0.0, -offset_m],
-        [0.0, 0.0, 0.0, 1.0],
-    ])
+    return np.array(
+        [
+            [-1.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0, -offset_m],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 def rigid_inverse(transforms: np.ndarray) -> np.ndarray:
@@ -245,7 +245,9 @@ def _gripper(config: InteropConfig):
     return load_gripper(config.gripper)
 
 
-def export_warehouse(root: Path, out_dir: Path, fmt: str, config: InteropConfig = InteropConfig()) -> ExportSummary:
+def export_warehouse(
+    root: Path, out_dir: Path, fmt: str, config: InteropConfig = InteropConfig()
+) -> ExportSummary:
     """Write one h5 file per 'ok' object with pairs (``fmt``: 'da2-h5' or 'acronym-h5'), with
     the meshes they name under ``out_dir/meshes/``."""
     from da2_tasks.store.queries import connect, rows
@@ -295,8 +297,9 @@ def _write_h5(path: Path, fill) -> Path:
     return path
 
 
-def _export_da2_object(root: Path, out_dir: Path, obj: dict, arms: list[dict], gripper,
-                       config: InteropConfig) -> Path:
+def _export_da2_object(
+    root: Path, out_dir: Path, obj: dict, arms: list[dict], gripper, config: InteropConfig
+) -> Path:
     from da2_tasks.objects.ingest import load_normalised
 
     object_id = obj["object_id"]
@@ -309,13 +312,25 @@ def _export_da2_object(root: Path, out_dir: Path, obj: dict, arms: list[dict], g
     write_public(shifted.export(file_type="ply"), out_dir / mesh_rel)
 
     n = len(arms)
-    poses = np.stack([_array(arms, "pose_a", 16), _array(arms, "pose_b", 16)], axis=1).reshape(n, 2, 4, 4)
+    poses = np.stack([_array(arms, "pose_a", 16), _array(arms, "pose_b", 16)], axis=1).reshape(
+        n, 2, 4, 4
+    )
     poses = file_from_object @ poses  # (n, 2, 4, 4) T_file_tcp
     fields = tcp_to_da2(poses.reshape(-1, 4, 4), gripper.max_width_m, config.da2_mesh_offset_m)
-    contacts = np.stack([_array(arms, key, 3) for key in ("contact1_a", "contact2_a", "contact1_b", "contact2_b")],
-                        axis=1) - centroid  # (n, 4, 3)
-    normals = np.stack([_array(arms, key, 3) for key in ("normal1_a", "normal2_a", "normal1_b", "normal2_b")],
-                       axis=1)
+    contacts = (
+        np.stack(
+            [
+                _array(arms, key, 3)
+                for key in ("contact1_a", "contact2_a", "contact1_b", "contact2_b")
+            ],
+            axis=1,
+        )
+        - centroid
+    )  # (n, 4, 3)
+    normals = np.stack(
+        [_array(arms, key, 3) for key in ("normal1_a", "normal2_a", "normal1_b", "normal2_b")],
+        axis=1,
+    )
     omega = np.array([r["omega"] for r in arms], dtype=np.float64)
     msv = np.array([r["msv"] for r in arms], dtype=np.float64)
     cos_theta_g = np.array([r["cos_theta_g"] for r in arms], dtype=np.float64)
@@ -335,14 +350,18 @@ def _export_da2_object(root: Path, out_dir: Path, obj: dict, arms: list[dict], g
         obj_group["file"] = _bytes(mesh_rel)
         obj_group["scale"] = 1.0
         ext = h5.create_group(EXTENSION_GROUP)
-        ext.attrs["doc"] = ("da2 (Python reimplementation) extensions, ignored by the authors' tools; "
-                            "frames: da2_tasks/interop.py. Qualities hold our measures: Force_closure = "
-                            "1 - omega, Dexterity = sigma_m [m], Torque_optimization = cos theta_G.")
+        ext.attrs["doc"] = (
+            "da2 (Python reimplementation) extensions, ignored by the authors' tools; "
+            "frames: da2_tasks/interop.py. Qualities hold our measures: Force_closure = "
+            "1 - omega, Dexterity = sigma_m [m], Torque_optimization = cos theta_G."
+        )
         ext["object_id"] = _bytes(object_id)
         ext["category"] = _bytes(obj["category"])
         ext["source_name"] = _bytes(obj["source_name"])
         ext["T_file_object"] = file_from_object
-        ext["grasp_ids"] = np.array([[r["grasp_a"], r["grasp_b"]] for r in arms], dtype=np.int32).reshape(n, 2)
+        ext["grasp_ids"] = np.array(
+            [[r["grasp_a"], r["grasp_b"]] for r in arms], dtype=np.int32
+        ).reshape(n, 2)
         ext["pair_ids"] = np.array([r["pair_id"] for r in arms], dtype=np.int32)
         ext["tercile"] = np.array([r["tercile"] for r in arms], dtype=np.int8)
         ext["normals"] = normals
@@ -359,8 +378,9 @@ def acronym_base_offset(gripper, config: InteropConfig) -> float:
     return float(-gripper.box_min[:, 2].min())
 
 
-def _export_acronym_object(root: Path, out_dir: Path, obj: dict, grasps: list[dict], gripper,
-                           config: InteropConfig) -> Path:
+def _export_acronym_object(
+    root: Path, out_dir: Path, obj: dict, grasps: list[dict], gripper, config: InteropConfig
+) -> Path:
     object_id = obj["object_id"]
     mesh_rel = f"meshes/{object_id}.ply"
     write_public((root / obj["mesh_path"]).read_bytes(), out_dir / mesh_rel)
@@ -373,20 +393,28 @@ def _export_acronym_object(root: Path, out_dir: Path, obj: dict, grasps: list[di
         group["transforms"] = poses
         quality = group.create_group("qualities/da2")
         quality["n_pairs"] = np.array([g["n_pairs"] for g in grasps], dtype=np.int32)
-        quality["best_score"] = np.array([np.nan if g["best_score"] is None else g["best_score"]
-                                          for g in grasps], dtype=np.float64)
+        quality["best_score"] = np.array(
+            [np.nan if g["best_score"] is None else g["best_score"] for g in grasps],
+            dtype=np.float64,
+        )
         quality["width_m"] = np.array([g["width_m"] for g in grasps], dtype=np.float64)
-        quality.attrs["doc"] = ("n_pairs: kept dual-arm pairs using the grasp; best_score: their best "
-                                "combined score (NaN: none); width_m: contact distance. Not simulated.")
+        quality.attrs["doc"] = (
+            "n_pairs: kept dual-arm pairs using the grasp; best_score: their best "
+            "combined score (NaN: none); width_m: contact distance. Not simulated."
+        )
         obj_group = h5.create_group("object")
         obj_group["file"] = _bytes(mesh_rel)
         obj_group["scale"] = 1.0
         grip = h5.create_group("gripper")
         grip["type"] = _bytes(gripper.name)
         grip["tcp_offset_m"] = base
-        h5.attrs["da2py_frames"] = ("grasps/transforms = T_object_gripper, gripper frame at the base: "
-                                    f"T_object_tcp @ Translation(0, 0, -{base:g}); +z approach, +x closing axis")
-        h5.create_group(EXTENSION_GROUP)["grasp_ids"] = np.array([g["grasp_id"] for g in grasps], dtype=np.int32)
+        h5.attrs["da2py_frames"] = (
+            "grasps/transforms = T_object_gripper, gripper frame at the base: "
+            f"T_object_tcp @ Translation(0, 0, -{base:g}); +z approach, +x closing axis"
+        )
+        h5.create_group(EXTENSION_GROUP)["grasp_ids"] = np.array(
+            [g["grasp_id"] for g in grasps], dtype=np.int32
+        )
 
     return _write_h5(out_dir / f"{object_id}.h5", fill)
 
@@ -424,7 +452,9 @@ def read_da2_file(path: Path) -> Da2File:
         if transforms.size == 0:
             transforms = transforms.reshape(0, 2, 4, 4)
         if transforms.ndim != 4 or transforms.shape[1:] != (2, 4, 4):
-            raise InteropError(f"{path}: grasps/transforms has shape {transforms.shape}, expected (N, 2, 4, 4)")
+            raise InteropError(
+                f"{path}: grasps/transforms has shape {transforms.shape}, expected (N, 2, 4, 4)"
+            )
         n = len(transforms)
 
         def optional(name: str, shape: tuple[int, ...]):
@@ -434,7 +464,9 @@ def read_da2_file(path: Path) -> Da2File:
             if data.size == 0 and n == 0:
                 return data.reshape((0,) + shape)
             if data.size != n * int(np.prod(shape)):
-                raise InteropError(f"{path}: {name} has shape {data.shape}, expected ({n}, {shape})")
+                raise InteropError(
+                    f"{path}: {name} has shape {data.shape}, expected ({n}, {shape})"
+                )
             return data.reshape((n,) + shape)
 
         qualities = {}
@@ -450,7 +482,9 @@ def read_da2_file(path: Path) -> Da2File:
         if EXTENSION_GROUP in h5:
             for key, dataset in h5[EXTENSION_GROUP].items():
                 value = dataset[()]
-                extensions[key] = value.decode("utf-8") if isinstance(value, bytes) else np.asarray(value)
+                extensions[key] = (
+                    value.decode("utf-8") if isinstance(value, bytes) else np.asarray(value)
+                )
         return Da2File(
             transforms=transforms,
             grasp_points=optional("grasps/grasp_points", (4, 3)),
@@ -462,7 +496,9 @@ def read_da2_file(path: Path) -> Da2File:
         )
 
 
-def unique_arms(transforms: np.ndarray, contacts: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
+def unique_arms(
+    transforms: np.ndarray, contacts: np.ndarray, decimals: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Single grasps of the pairs' arms: rows equal to ``decimals`` are one grasp.
 
     transforms : (N, 2, 4, 4); contacts : (N, 2, 2, 3)
@@ -516,8 +552,12 @@ def _closest_normals(mesh, points: np.ndarray) -> np.ndarray:
     return np.asarray(mesh.face_normals[faces], dtype=np.float64)
 
 
-def import_da2_folder(root: Path, in_dir: Path, meshes_dir: Path | None = None,
-                      config: InteropConfig = InteropConfig()) -> ImportSummary:
+def import_da2_folder(
+    root: Path,
+    in_dir: Path,
+    meshes_dir: Path | None = None,
+    config: InteropConfig = InteropConfig(),
+) -> ImportSummary:
     """Load every ``*.h5`` file of the authors' layout under ``in_dir`` into the warehouse.
 
     meshes_dir : root the files' ``object/file`` is relative to (default: ``in_dir``)
@@ -532,7 +572,9 @@ def import_da2_folder(root: Path, in_dir: Path, meshes_dir: Path | None = None,
     summary = ImportSummary(in_dir=in_dir)
     for path in sorted(in_dir.rglob("*.h5")):
         summary.n_files += 1
-        object_id, n_grasps, n_pairs, has_mesh = import_da2_file(wh, path, in_dir, meshes_dir, config)
+        object_id, n_grasps, n_pairs, has_mesh = import_da2_file(
+            wh, path, in_dir, meshes_dir, config
+        )
         summary.object_ids.append(object_id)
         summary.n_objects += 1
         summary.n_grasps += n_grasps
@@ -543,8 +585,13 @@ def import_da2_folder(root: Path, in_dir: Path, meshes_dir: Path | None = None,
     return summary
 
 
-def import_da2_file(wh: Warehouse, path: Path, in_dir: Path, meshes_dir: Path,
-                    config: InteropConfig = InteropConfig()) -> tuple[str, int, int, bool]:
+def import_da2_file(
+    wh: Warehouse,
+    path: Path,
+    in_dir: Path,
+    meshes_dir: Path,
+    config: InteropConfig = InteropConfig(),
+) -> tuple[str, int, int, bool]:
     """Import one file; returns (object_id, single grasps, pairs, mesh found)."""
     data = read_da2_file(path)
     raw = path.read_bytes()
@@ -576,8 +623,13 @@ def import_da2_file(wh: Warehouse, path: Path, in_dir: Path, meshes_dir: Path,
         contacts = data.end_points - origin  # jaw positions, not surface contacts
     else:
         half = _gripper(config).max_width_m / 2.0
-        contacts = np.stack([poses[..., :3, 3] + half * poses[..., :3, 0],
-                             poses[..., :3, 3] - half * poses[..., :3, 0]], axis=2)
+        contacts = np.stack(
+            [
+                poses[..., :3, 3] + half * poses[..., :3, 0],
+                poses[..., :3, 3] - half * poses[..., :3, 0],
+            ],
+            axis=2,
+        )
 
     if "grasp_ids" in ext:
         grasp_ids = np.asarray(ext["grasp_ids"], dtype=np.int64).reshape(n, 2)
@@ -602,13 +654,18 @@ def import_da2_file(wh: Warehouse, path: Path, in_dir: Path, meshes_dir: Path,
         flat_normals = np.stack([x_axis, -x_axis], axis=1)
     g = len(first)
 
-    quality = {name: (values if values is not None else np.full(n, np.nan))
-               for name, values in data.qualities.items()}
+    quality = {
+        name: (values if values is not None else np.full(n, np.nan))
+        for name, values in data.qualities.items()
+    }
     omega = 1.0 - quality["Force_closure"]
     msv = quality["Dexterity"]
-    lambda_min = np.asarray(ext["lambda_min"], dtype=np.float64) if "lambda_min" in ext else msv ** 2
-    tercile = (np.asarray(ext["tercile"], dtype=np.int8) if "tercile" in ext
-               else omega_terciles(np.nan_to_num(omega, nan=np.inf)))
+    lambda_min = np.asarray(ext["lambda_min"], dtype=np.float64) if "lambda_min" in ext else msv**2
+    tercile = (
+        np.asarray(ext["tercile"], dtype=np.int8)
+        if "tercile" in ext
+        else omega_terciles(np.nan_to_num(omega, nan=np.inf))
+    )
     if "pair_ids" in ext:
         pair_ids = np.asarray(ext["pair_ids"], dtype=np.int32)
     else:
@@ -626,61 +683,77 @@ def import_da2_file(wh: Warehouse, path: Path, in_dir: Path, meshes_dir: Path,
         atomic_write_bytes(mesh.export(file_type="ply"), mesh_path)
         mesh_rel = str(mesh_path.relative_to(wh.root))
     category = ext.get("category", "unknown")
-    wh.write("objects", object_id, {
-        "object_id": [object_id],
-        "source_path": [str(path.relative_to(in_dir))],
-        "source_sha256": [sha],
-        "source_name": [ext.get("source_name") or Path(data.mesh_file or path.name).stem],
-        "source_set": [DA2_FORMAT],
-        "category": [category if isinstance(category, str) else "unknown"],
-        "status": ["ok"],
-        "reason": [None],
-        "scale": [data.scale],
-        "extents_m": [[float(v) for v in mesh.extents] if mesh is not None else None],
-        "n_vertices": [len(mesh.vertices) if mesh is not None else 0],
-        "n_faces": [len(mesh.faces) if mesh is not None else 0],
-        "watertight": [watertight],
-        "area_m2": [float(mesh.area) if mesh is not None else None],
-        "volume_m3": [float(mesh.volume) if watertight else None],
-        "mesh_path": [mesh_rel],
-        "seed": [config.import_seed],
-    })
-    wh.write("grasps", object_id, {
-        "object_id": [object_id] * g,
-        "grasp_id": unique_ids.astype(np.int32),
-        "pose": list(flat_poses.reshape(g, 16)),
-        "contact1": list(flat_contacts[:, 0]),
-        "contact2": list(flat_contacts[:, 1]),
-        "normal1": list(flat_normals[:, 0]),
-        "normal2": list(flat_normals[:, 1]),
-        "width_m": np.linalg.norm(flat_contacts[:, 0] - flat_contacts[:, 1], axis=1),
-        "block_id": np.full(g, -1, dtype=np.int16),
-        "approach_index": np.full(g, -1, dtype=np.int8),
-        "cone_tan": np.full(g, np.nan),
-    })
-    wh.write("pairs", object_id, {
-        "object_id": [object_id] * n,
-        "pair_id": pair_ids[by_pair],
-        "grasp_a": grasp_a[by_pair],
-        "grasp_b": grasp_b[by_pair],
-        "omega": omega[by_pair],
-        "msv": msv[by_pair],
-        "lambda_min": lambda_min[by_pair],
-        "cos_theta_g": quality["Torque_optimization"][by_pair],
-        "tercile": tercile[by_pair],
-    })
-    wh.write("imported_qualities", object_id, {
-        "object_id": [object_id] * n,
-        "pair_id": pair_ids[by_pair],
-        "source_format": [DA2_FORMAT] * n,
-        "source_file": [str(path.relative_to(in_dir))] * n,
-        "source_index": by_pair.astype(np.int64),
-        "arms_swapped": swapped[by_pair],
-        "force_closure": _nullable(data.qualities["Force_closure"], by_pair, n),
-        "dexterity": _nullable(data.qualities["Dexterity"], by_pair, n),
-        "torque_optimization": _nullable(data.qualities["Torque_optimization"], by_pair, n),
-        "object_origin_in_file": [list(origin)] * n,
-    })
+    wh.write(
+        "objects",
+        object_id,
+        {
+            "object_id": [object_id],
+            "source_path": [str(path.relative_to(in_dir))],
+            "source_sha256": [sha],
+            "source_name": [ext.get("source_name") or Path(data.mesh_file or path.name).stem],
+            "source_set": [DA2_FORMAT],
+            "category": [category if isinstance(category, str) else "unknown"],
+            "status": ["ok"],
+            "reason": [None],
+            "scale": [data.scale],
+            "extents_m": [[float(v) for v in mesh.extents] if mesh is not None else None],
+            "n_vertices": [len(mesh.vertices) if mesh is not None else 0],
+            "n_faces": [len(mesh.faces) if mesh is not None else 0],
+            "watertight": [watertight],
+            "area_m2": [float(mesh.area) if mesh is not None else None],
+            "volume_m3": [float(mesh.volume) if watertight else None],
+            "mesh_path": [mesh_rel],
+            "seed": [config.import_seed],
+        },
+    )
+    wh.write(
+        "grasps",
+        object_id,
+        {
+            "object_id": [object_id] * g,
+            "grasp_id": unique_ids.astype(np.int32),
+            "pose": list(flat_poses.reshape(g, 16)),
+            "contact1": list(flat_contacts[:, 0]),
+            "contact2": list(flat_contacts[:, 1]),
+            "normal1": list(flat_normals[:, 0]),
+            "normal2": list(flat_normals[:, 1]),
+            "width_m": np.linalg.norm(flat_contacts[:, 0] - flat_contacts[:, 1], axis=1),
+            "block_id": np.full(g, -1, dtype=np.int16),
+            "approach_index": np.full(g, -1, dtype=np.int8),
+            "cone_tan": np.full(g, np.nan),
+        },
+    )
+    wh.write(
+        "pairs",
+        object_id,
+        {
+            "object_id": [object_id] * n,
+            "pair_id": pair_ids[by_pair],
+            "grasp_a": grasp_a[by_pair],
+            "grasp_b": grasp_b[by_pair],
+            "omega": omega[by_pair],
+            "msv": msv[by_pair],
+            "lambda_min": lambda_min[by_pair],
+            "cos_theta_g": quality["Torque_optimization"][by_pair],
+            "tercile": tercile[by_pair],
+        },
+    )
+    wh.write(
+        "imported_qualities",
+        object_id,
+        {
+            "object_id": [object_id] * n,
+            "pair_id": pair_ids[by_pair],
+            "source_format": [DA2_FORMAT] * n,
+            "source_file": [str(path.relative_to(in_dir))] * n,
+            "source_index": by_pair.astype(np.int64),
+            "arms_swapped": swapped[by_pair],
+            "force_closure": _nullable(data.qualities["Force_closure"], by_pair, n),
+            "dexterity": _nullable(data.qualities["Dexterity"], by_pair, n),
+            "torque_optimization": _nullable(data.qualities["Torque_optimization"], by_pair, n),
+            "object_origin_in_file": [list(origin)] * n,
+        },
+    )
     return object_id, g, n, mesh is not None
 
 

@@ -9,11 +9,11 @@ own RNG), centre at the volume centroid (watertight) or the area centroid (other
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
 import math
-import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -119,8 +119,13 @@ def object_id_for(source_sha256: str, up, config: IngestConfig, seed: int) -> st
     """The object's identity: source bytes + normalisation parameters (+ seed, which draws s,
     and the normalisation code's KERNEL_VERSION: a changed normalisation is another mesh)."""
     params = json.dumps(
-        {"sha": source_sha256, "up": list(up), "ingest": asdict(config), "seed": seed,
-         "kernel": KERNEL_VERSION},
+        {
+            "sha": source_sha256,
+            "up": list(up),
+            "ingest": asdict(config),
+            "seed": seed,
+            "kernel": KERNEL_VERSION,
+        },
         sort_keys=True,
         default=list,
     )
@@ -140,7 +145,9 @@ def load_mesh(data: bytes, suffix: str):
         message = str(error).splitlines()[0][:160] if str(error) else type(error).__name__
         raise MeshRejected(f"not a readable {file_type.upper()} mesh: {message}") from error
     if not isinstance(loaded, trimesh.Trimesh):
-        raise MeshRejected(f"not a mesh: the {file_type.upper()} file holds {type(loaded).__name__}")
+        raise MeshRejected(
+            f"not a mesh: the {file_type.upper()} file holds {type(loaded).__name__}"
+        )
     if len(loaded.faces) == 0:
         raise MeshRejected(
             f"empty mesh: no faces read from the {file_type.upper()} file "
@@ -223,7 +230,9 @@ def ingest_source(source: SourceMesh, config: IngestConfig, seed: int) -> tuple[
     }
     try:
         mesh = load_mesh(data, Path(source.path).suffix)
-        normalised = normalise(mesh, source.up, config, object_rng(seed, sha, RngStream.INGEST_SCALE))
+        normalised = normalise(
+            mesh, source.up, config, object_rng(seed, sha, RngStream.INGEST_SCALE)
+        )
     except MeshRejected as rejection:
         row["reason"] = str(rejection)
         return row, None

@@ -329,8 +329,14 @@ def _half_space_above(z: float) -> trimesh.Trimesh:
 def _oblique_leg(foot: np.ndarray, joint: np.ndarray, radius: float) -> trimesh.Trimesh:
     """A splayed leg standing flat on the floor: the hull of a horizontal circle of radius [m]
     around foot (3,) at z = 0 and one around joint (3,) [m]; every horizontal cut is a circle."""
-    return _hull(np.vstack([_circle(radius, 0.0) + [foot[0], foot[1], 0.0],
-                            _circle(radius, joint[2]) + [joint[0], joint[1], 0.0]]))
+    return _hull(
+        np.vstack(
+            [
+                _circle(radius, 0.0) + [foot[0], foot[1], 0.0],
+                _circle(radius, joint[2]) + [joint[0], joint[1], 0.0],
+            ]
+        )
+    )
 
 
 def _simplified(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -536,8 +542,11 @@ def build_crate(rng: np.random.Generator) -> trimesh.Trimesh:
         x_in, x_out = sx * (length / 2.0 - 2.0 * wall), sx * (length / 2.0 + wall)
         cutters.append(_box((3.0 * wall, straight, slot_h), (sx * length / 2.0, 0.0, slot_z)))
         cutters += [
-            _rod(np.array([x_in, sy * straight / 2.0, slot_z]),
-                 np.array([x_out, sy * straight / 2.0, slot_z]), slot_h / 2.0)
+            _rod(
+                np.array([x_in, sy * straight / 2.0, slot_z]),
+                np.array([x_out, sy * straight / 2.0, slot_z]),
+                slot_h / 2.0,
+            )
             for sy in (-1.0, 1.0)
         ]
     return _difference(outer, [cavity, *cutters])
@@ -573,7 +582,9 @@ def build_keyboard(rng: np.random.Generator) -> trimesh.Trimesh:
     pitch_y = (depth - 2.0 * margin) / rows
     key_z = base_h + (p["key_height_m"] - OVERLAP_M) / 2.0  # keycaps sink OVERLAP_M into the case
     key_size = (
-        p["key_fill_frac"] * pitch_x, p["key_fill_frac"] * pitch_y, p["key_height_m"] + OVERLAP_M
+        p["key_fill_frac"] * pitch_x,
+        p["key_fill_frac"] * pitch_y,
+        p["key_height_m"] + OVERLAP_M,
     )
 
     def key_center(row: int, column: float) -> Vec3:
@@ -612,23 +623,30 @@ def build_chair(rng: np.random.Generator) -> trimesh.Trimesh:
     back_top = seat_top + p["back_height_m"]
     leg_top = seat_bottom + OVERLAP_M
     front_legs = [
-        _box_between((sx * half_x - leg_w / 2.0, -half_y - leg_w / 2.0, 0.0),
-                     (sx * half_x + leg_w / 2.0, -half_y + leg_w / 2.0, leg_top))
+        _box_between(
+            (sx * half_x - leg_w / 2.0, -half_y - leg_w / 2.0, 0.0),
+            (sx * half_x + leg_w / 2.0, -half_y + leg_w / 2.0, leg_top),
+        )
         for sx in (-1.0, 1.0)
     ]
     rear_posts = [
-        _box_between((sx * half_x - leg_w / 2.0, half_y - leg_w / 2.0, 0.0),
-                     (sx * half_x + leg_w / 2.0, half_y + leg_w / 2.0, back_top))
+        _box_between(
+            (sx * half_x - leg_w / 2.0, half_y - leg_w / 2.0, 0.0),
+            (sx * half_x + leg_w / 2.0, half_y + leg_w / 2.0, back_top),
+        )
         for sx in (-1.0, 1.0)
     ]
     rail_bottom = back_top - p["rail_height_m"]
-    top_rail = _box_between((-half_x, half_y - rail_t / 2.0, rail_bottom),
-                            (half_x, half_y + rail_t / 2.0, back_top))
+    top_rail = _box_between(
+        (-half_x, half_y - rail_t / 2.0, rail_bottom), (half_x, half_y + rail_t / 2.0, back_top)
+    )
     slat_x = np.linspace(-half_x, half_x, int(p["slats_count"]) + 2)[1:-1]  # between the posts
     slat_t = CHAIR_SLAT_DEPTH_FRAC * rail_t
     slats = [
-        _box_between((x - p["slat_width_m"] / 2.0, half_y - slat_t / 2.0, seat_top - OVERLAP_M),
-                     (x + p["slat_width_m"] / 2.0, half_y + slat_t / 2.0, rail_bottom + OVERLAP_M))
+        _box_between(
+            (x - p["slat_width_m"] / 2.0, half_y - slat_t / 2.0, seat_top - OVERLAP_M),
+            (x + p["slat_width_m"] / 2.0, half_y + slat_t / 2.0, rail_bottom + OVERLAP_M),
+        )
         for x in slat_x
     ]
     z_stretcher = p["stretcher_height_frac"] * seat_top
@@ -645,9 +663,7 @@ def build_table(rng: np.random.Generator) -> trimesh.Trimesh:
     p = draw_proportions(TABLE, rng)
     top_t, leg_w = p["top_thickness_m"], p["leg_width_m"]
     top_bottom = p["height_m"] - top_t
-    top = _box(
-        (p["top_length_m"], p["top_width_m"], top_t), (0.0, 0.0, top_bottom + top_t / 2.0)
-    )
+    top = _box((p["top_length_m"], p["top_width_m"], top_t), (0.0, 0.0, top_bottom + top_t / 2.0))
     half_x = p["top_length_m"] / 2.0 - p["leg_inset_m"] - leg_w / 2.0
     half_y = p["top_width_m"] / 2.0 - p["leg_inset_m"] - leg_w / 2.0
     apron_z = top_bottom - (p["apron_height_m"] - OVERLAP_M) / 2.0  # tops buried in the top
@@ -722,8 +738,11 @@ def build_bucket(rng: np.random.Generator) -> trimesh.Trimesh:
     arc = trimesh.boolean.intersection([ring, _half_space_above(z_pivot)], engine=BOOLEAN_ENGINE)
     lug_radius = BUCKET_LUG_RADIUS_FRAC * tube
     lugs = [
-        _rod(np.array([sx * (r_outer(z_pivot) - wall / 2.0), 0.0, z_pivot]),
-             np.array([sx * (arc_radius + tube), 0.0, z_pivot]), lug_radius)
+        _rod(
+            np.array([sx * (r_outer(z_pivot) - wall / 2.0), 0.0, z_pivot]),
+            np.array([sx * (arc_radius + tube), 0.0, z_pivot]),
+            lug_radius,
+        )
         for sx in (-1.0, 1.0)
     ]
     return _union([pail, arc, *lugs])
@@ -765,8 +784,11 @@ def build_suitcase(rng: np.random.Generator) -> trimesh.Trimesh:
     wheel_x = width / 2.0 - SUITCASE_WHEEL_SIDE_M - wheel_w / 2.0
     wheel_y = depth / 2.0 - wheel_r - chamfer
     wheels = [
-        _rod(np.array([sx * wheel_x - wheel_w / 2.0, sy * wheel_y, wheel_r]),
-             np.array([sx * wheel_x + wheel_w / 2.0, sy * wheel_y, wheel_r]), wheel_r)
+        _rod(
+            np.array([sx * wheel_x - wheel_w / 2.0, sy * wheel_y, wheel_r]),
+            np.array([sx * wheel_x + wheel_w / 2.0, sy * wheel_y, wheel_r]),
+            wheel_r,
+        )
         for sx in (-1.0, 1.0)
         for sy in (-1.0, 1.0)
     ]
@@ -774,8 +796,10 @@ def build_suitcase(rng: np.random.Generator) -> trimesh.Trimesh:
     half_span, half_post = p["handle_span_m"] / 2.0, p["post_width_m"] / 2.0
     post_half_depth = grip_r + OVERLAP_M  # the posts are deeper than the grip, which ends inside
     posts = [
-        _box_between((sx * half_span - half_post, -post_half_depth, body_top - OVERLAP_M),
-                     (sx * half_span + half_post, post_half_depth, grip_z + grip_r + OVERLAP_M))
+        _box_between(
+            (sx * half_span - half_post, -post_half_depth, body_top - OVERLAP_M),
+            (sx * half_span + half_post, post_half_depth, grip_z + grip_r + OVERLAP_M),
+        )
         for sx in (-1.0, 1.0)
     ]
     grip = _rod(np.array([-half_span, 0.0, grip_z]), np.array([half_span, 0.0, grip_z]), grip_r)
@@ -799,10 +823,14 @@ def build_step_stool(rng: np.random.Generator) -> trimesh.Trimesh:
     tread1 = _box_between((-x_tread, -overhang, h1 - tread), (x_tread, y_mid + 0.4 * tread, h1))
     tread2 = _box_between((-x_tread, y_mid - overhang, h2 - tread), (x_tread, depth + overhang, h2))
     x_riser = half_w - panel / 2.0  # the riser ends halfway into the panels
-    riser = _box_between((-x_riser, y_mid - 0.25 * tread, h1 - OVERLAP_M),
-                         (x_riser, y_mid + 0.75 * tread, h2 - tread + OVERLAP_M))
-    arch = _box_between((-x_tread - 1.0, p["foot_m"], -1.0),
-                        (x_tread + 1.0, depth - p["foot_m"], p["arch_height_m"]))
+    riser = _box_between(
+        (-x_riser, y_mid - 0.25 * tread, h1 - OVERLAP_M),
+        (x_riser, y_mid + 0.75 * tread, h2 - tread + OVERLAP_M),
+    )
+    arch = _box_between(
+        (-x_tread - 1.0, p["foot_m"], -1.0),
+        (x_tread + 1.0, depth - p["foot_m"], p["arch_height_m"]),
+    )
     return _difference(_union([*panels, tread1, tread2, riser]), [arch])
 
 

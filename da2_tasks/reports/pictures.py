@@ -79,8 +79,13 @@ def score_colours(scores: np.ndarray, colormap: str) -> tuple[np.ndarray, float,
     return matplotlib.colormaps[colormap]((scores - lo) / span), lo, hi
 
 
-def sphere_centres(poses: np.ndarray, sphere_index: np.ndarray, palm_back_z: float,
-                   radius_m: float, spacing_m: float) -> np.ndarray:
+def sphere_centres(
+    poses: np.ndarray,
+    sphere_index: np.ndarray,
+    palm_back_z: float,
+    radius_m: float,
+    spacing_m: float,
+) -> np.ndarray:
     """Object-frame centres of marker spheres behind the palm.
 
     poses : (n, 4, 4) T_object_tcp; sphere_index : (n,) int ≥ 0 — slot along −z of the TCP
@@ -109,10 +114,18 @@ def stick_gripper(gripper, radius_m: float):
     parts = []
     for index in fingers:
         x = centres[index, 0]
-        parts.append(trimesh.creation.cylinder(radius=radius_m, segment=[[x, 0.0, base_z], [x, 0.0, top]]))
+        parts.append(
+            trimesh.creation.cylinder(radius=radius_m, segment=[[x, 0.0, base_z], [x, 0.0, top]])
+        )
     xs = centres[fingers, 0]
-    parts.append(trimesh.creation.cylinder(radius=radius_m, segment=[[xs.min(), 0.0, base_z], [xs.max(), 0.0, base_z]]))
-    parts.append(trimesh.creation.cylinder(radius=radius_m, segment=[[0.0, 0.0, back_z], [0.0, 0.0, base_z]]))
+    parts.append(
+        trimesh.creation.cylinder(
+            radius=radius_m, segment=[[xs.min(), 0.0, base_z], [xs.max(), 0.0, base_z]]
+        )
+    )
+    parts.append(
+        trimesh.creation.cylinder(radius=radius_m, segment=[[0.0, 0.0, back_z], [0.0, 0.0, base_z]])
+    )
     return trimesh.util.concatenate(parts)
 
 
@@ -130,7 +143,9 @@ def look_at_pose(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.
     return pose
 
 
-def render_pairs(mesh, pairs: list[PairDrawing], gripper, config: PictureConfig = PictureConfig()) -> np.ndarray:
+def render_pairs(
+    mesh, pairs: list[PairDrawing], gripper, config: PictureConfig = PictureConfig()
+) -> np.ndarray:
     """Render the object and the pairs' grippers offscreen.
 
     mesh : trimesh.Trimesh in the object frame; gripper : ``da2_tasks.gripper.Gripper``
@@ -145,31 +160,45 @@ def render_pairs(mesh, pairs: list[PairDrawing], gripper, config: PictureConfig 
     try:
         import pyrender
     except Exception as error:  # ImportError, or PyOpenGL failing to find the platform's library
-        raise PictureError(f"pyrender cannot load (PYOPENGL_PLATFORM={platform}): {error}. {GL_HELP}") from error
+        raise PictureError(
+            f"pyrender cannot load (PYOPENGL_PLATFORM={platform}): {error}. {GL_HELP}"
+        ) from error
 
     if config.gripper_style not in ("sticks", "boxes"):
-        raise ValueError(f"unknown gripper_style {config.gripper_style!r}; choose 'sticks' or 'boxes'")
+        raise ValueError(
+            f"unknown gripper_style {config.gripper_style!r}; choose 'sticks' or 'boxes'"
+        )
     scene = pyrender.Scene(bg_color=(1.0, 1.0, 1.0, 1.0), ambient_light=(config.ambient,) * 3)
-    object_material = pyrender.MetallicRoughnessMaterial(baseColorFactor=config.object_rgba,
-                                                         metallicFactor=0.0, roughnessFactor=0.8)
+    object_material = pyrender.MetallicRoughnessMaterial(
+        baseColorFactor=config.object_rgba, metallicFactor=0.0, roughnessFactor=0.8
+    )
     scene.add(pyrender.Mesh.from_trimesh(mesh, material=object_material, smooth=False))
     colours, _, _ = score_colours(np.array([p.score for p in pairs]), config.colormap)
-    hand = (stick_gripper(gripper, config.stick_radius_m) if config.gripper_style == "sticks"
-            else gripper.visual_mesh())
+    hand = (
+        stick_gripper(gripper, config.stick_radius_m)
+        if config.gripper_style == "sticks"
+        else gripper.visual_mesh()
+    )
     sphere = trimesh.creation.icosphere(subdivisions=2, radius=config.sphere_radius_m)
     palm_back_z = float(gripper.box_min[:, 2].min())
     points = [np.asarray(mesh.vertices)]
     for pair, colour in zip(pairs, colours):
-        material = pyrender.MetallicRoughnessMaterial(baseColorFactor=tuple(colour), metallicFactor=0.0,
-                                                      roughnessFactor=0.6)
+        material = pyrender.MetallicRoughnessMaterial(
+            baseColorFactor=tuple(colour), metallicFactor=0.0, roughnessFactor=0.6
+        )
         primitive = pyrender.Mesh.from_trimesh(hand, material=material, smooth=False)
         for pose in pair.poses:
             scene.add(primitive, pose=pose)
             points.append(trimesh.transform_points(hand.vertices, pose))
         marked = pair.sphere_index >= 0
         if np.any(marked):
-            centres = sphere_centres(pair.poses[marked], pair.sphere_index[marked], palm_back_z,
-                                     config.sphere_radius_m, config.sphere_spacing_m)
+            centres = sphere_centres(
+                pair.poses[marked],
+                pair.sphere_index[marked],
+                palm_back_z,
+                config.sphere_radius_m,
+                config.sphere_spacing_m,
+            )
             ball = pyrender.Mesh.from_trimesh(sphere, material=material, smooth=True)
             for centre in centres:
                 pose = np.eye(4)
@@ -183,20 +212,36 @@ def render_pairs(mesh, pairs: list[PairDrawing], gripper, config: PictureConfig 
     fov = min(config.yfov_rad, 2 * np.arctan(np.tan(config.yfov_rad / 2) * width / height))
     distance = radius * config.margin / np.sin(fov / 2)
     elevation, azimuth = np.radians(config.elevation_deg), np.radians(config.azimuth_deg)
-    direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
-                          np.sin(elevation)])
+    direction = np.array(
+        [
+            np.cos(elevation) * np.cos(azimuth),
+            np.cos(elevation) * np.sin(azimuth),
+            np.sin(elevation),
+        ]
+    )
     camera_pose = look_at_pose(centre + distance * direction, centre)
-    camera = pyrender.PerspectiveCamera(yfov=config.yfov_rad, aspectRatio=width / height,
-                                        znear=max(distance - 2 * radius, 1e-3), zfar=distance + 2 * radius)
+    camera = pyrender.PerspectiveCamera(
+        yfov=config.yfov_rad,
+        aspectRatio=width / height,
+        znear=max(distance - 2 * radius, 1e-3),
+        zfar=distance + 2 * radius,
+    )
     scene.add(camera, pose=camera_pose)
-    scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=config.light_intensity), pose=camera_pose)
-    scene.add(pyrender.DirectionalLight(color=np.ones(3), intensity=0.5 * config.light_intensity),
-              pose=look_at_pose(centre + np.array([0.0, 0.0, 1.0]), centre, up=(0.0, 1.0, 0.0)))
+    scene.add(
+        pyrender.DirectionalLight(color=np.ones(3), intensity=config.light_intensity),
+        pose=camera_pose,
+    )
+    scene.add(
+        pyrender.DirectionalLight(color=np.ones(3), intensity=0.5 * config.light_intensity),
+        pose=look_at_pose(centre + np.array([0.0, 0.0, 1.0]), centre, up=(0.0, 1.0, 0.0)),
+    )
     try:
         renderer = pyrender.OffscreenRenderer(width, height)
     except Exception as error:  # EGL/OSMesa errors, missing libGL
-        raise PictureError(f"offscreen OpenGL does not work here (PYOPENGL_PLATFORM={platform}): "
-                           f"{type(error).__name__}: {error}. {GL_HELP}") from error
+        raise PictureError(
+            f"offscreen OpenGL does not work here (PYOPENGL_PLATFORM={platform}): "
+            f"{type(error).__name__}: {error}. {GL_HELP}"
+        ) from error
     try:
         colour, _depth = renderer.render(scene)
     finally:
@@ -204,8 +249,13 @@ def render_pairs(mesh, pairs: list[PairDrawing], gripper, config: PictureConfig 
     return np.ascontiguousarray(colour[..., :3])
 
 
-def frame_picture(image: np.ndarray, scores: np.ndarray, title: str, out: Path,
-                  config: PictureConfig = PictureConfig()) -> Path:
+def frame_picture(
+    image: np.ndarray,
+    scores: np.ndarray,
+    title: str,
+    out: Path,
+    config: PictureConfig = PictureConfig(),
+) -> Path:
     """Write ``image`` with a title and a score colour bar as a PNG of ``figure_size_px``."""
     import matplotlib
 
@@ -216,13 +266,16 @@ def frame_picture(image: np.ndarray, scores: np.ndarray, title: str, out: Path,
 
     _, lo, hi = score_colours(np.asarray(scores), config.colormap)
     width, height = config.figure_size_px
-    figure = plt.figure(figsize=(width / config.figure_dpi, height / config.figure_dpi), dpi=config.figure_dpi)
+    figure = plt.figure(
+        figsize=(width / config.figure_dpi, height / config.figure_dpi), dpi=config.figure_dpi
+    )
     image_axes = figure.add_axes((0.01, 0.02, 0.86, 0.9))
     image_axes.imshow(image)
     image_axes.set_axis_off()
     bar_axes = figure.add_axes((0.89, 0.15, 0.025, 0.65))
-    mappable = ScalarMappable(norm=Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1e-9),
-                              cmap=config.colormap)
+    mappable = ScalarMappable(
+        norm=Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1e-9), cmap=config.colormap
+    )
     figure.colorbar(mappable, cax=bar_axes, label="combined score Q")
     figure.suptitle(title, fontsize=9)
     out = Path(out)
@@ -239,13 +292,23 @@ def pair_drawings(top_pairs: list[dict], min_uses: int) -> list[PairDrawing]:
         poses = np.array([row["pose_a"], row["pose_b"]], dtype=np.float64).reshape(2, 4, 4)
         uses = np.array([row["uses_a"], row["uses_b"]])
         slots = np.array([row["use_index_a"], row["use_index_b"]])
-        drawings.append(PairDrawing(poses=poses, score=float(row["score"]),
-                                    sphere_index=np.where(uses >= min_uses, slots, -1)))
+        drawings.append(
+            PairDrawing(
+                poses=poses,
+                score=float(row["score"]),
+                sphere_index=np.where(uses >= min_uses, slots, -1),
+            )
+        )
     return drawings
 
 
-def write_object_picture(root: Path, object_id: str, out: Path, config: PictureConfig = PictureConfig(),
-                         gripper_name: str | None = None) -> Path:
+def write_object_picture(
+    root: Path,
+    object_id: str,
+    out: Path,
+    config: PictureConfig = PictureConfig(),
+    gripper_name: str | None = None,
+) -> Path:
     """Draw object ``object_id`` of the warehouse at ``root`` with its ``top_k`` best pairs.
 
     Raises PictureError for an unknown object, one without a mesh or pairs, or no offscreen GL.
@@ -257,12 +320,15 @@ def write_object_picture(root: Path, object_id: str, out: Path, config: PictureC
     root = Path(root)
     con = connect(root)
     found = con.execute(
-        "select source_name, category, mesh_path from objects where object_id = ?", [object_id]).fetchall()
+        "select source_name, category, mesh_path from objects where object_id = ?", [object_id]
+    ).fetchall()
     if not found:
         raise PictureError(f"no object {object_id!r} in {root}")
     name, category, mesh_path = found[0]
     if mesh_path is None or not (root / mesh_path).is_file():
-        raise PictureError(f"object {object_id} has no normalised mesh in the warehouse ({mesh_path})")
+        raise PictureError(
+            f"object {object_id} has no normalised mesh in the warehouse ({mesh_path})"
+        )
     top = rows(con, "object_top_pairs", object_id=object_id, k=config.top_k)
     if not top:
         raise PictureError(f"object {object_id} ({name}) has no kept pairs to draw")
@@ -271,9 +337,16 @@ def write_object_picture(root: Path, object_id: str, out: Path, config: PictureC
     mesh = load_normalised(root / mesh_path)
     drawings = pair_drawings(top, config.min_uses_for_spheres)
     image = render_pairs(mesh, drawings, load_gripper(gripper_name), config)
-    reused = sum(1 for row in top for uses in (row["uses_a"], row["uses_b"]) if uses >= config.min_uses_for_spheres)
-    title = (f"{name} ({category}, {object_id}): its {len(top)} best pairs by score; "
-             f"{reused} arms on grasps reused by ≥ {config.min_uses_for_spheres} pairs carry one sphere per pair")
+    reused = sum(
+        1
+        for row in top
+        for uses in (row["uses_a"], row["uses_b"])
+        if uses >= config.min_uses_for_spheres
+    )
+    title = (
+        f"{name} ({category}, {object_id}): its {len(top)} best pairs by score; "
+        f"{reused} arms on grasps reused by ≥ {config.min_uses_for_spheres} pairs carry one sphere per pair"
+    )
     return frame_picture(image, np.array([p.score for p in drawings]), title, out, config)
 
 

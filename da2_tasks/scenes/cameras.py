@@ -100,7 +100,11 @@ def spherical_to_position(
 ) -> np.ndarray:
     """(k, 3) camera positions on the sphere around ``target`` [m]; angles [rad]."""
     direction = np.stack(
-        [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)],
+        [
+            np.cos(elevation) * np.cos(azimuth),
+            np.cos(elevation) * np.sin(azimuth),
+            np.sin(elevation),
+        ],
         axis=-1,
     )
     return np.asarray(target)[None, :] + np.asarray(radius)[:, None] * direction
@@ -136,7 +140,9 @@ def sample_cameras(target: np.ndarray, config: SceneConfig, rng: np.random.Gener
     azimuth_jitter = np.radians(config.second_azimuth_jitter_deg)
     elevation_jitter = np.radians(config.second_elevation_jitter_deg)
     azimuth2 = azimuth1 + np.pi + rng.uniform(-azimuth_jitter, azimuth_jitter)
-    elevation2 = np.clip(elevation1 + rng.uniform(-elevation_jitter, elevation_jitter), el_min, el_max)
+    elevation2 = np.clip(
+        elevation1 + rng.uniform(-elevation_jitter, elevation_jitter), el_min, el_max
+    )
     radius2 = radius1 + rng.uniform(-config.second_radius_jitter_m, config.second_radius_jitter_m)
     radius = np.array([radius1, radius2])
     elevation = np.array([elevation1, elevation2])
@@ -144,4 +150,6 @@ def sample_cameras(target: np.ndarray, config: SceneConfig, rng: np.random.Gener
     target = np.asarray(target, dtype=np.float64)
     positions = spherical_to_position(target, radius, elevation, azimuth)
     poses = np.stack([look_at_cv(p, target) for p in positions])  # two cameras: not a hot loop
-    return CameraRig(poses=poses, radius=radius, elevation=elevation, azimuth=azimuth, target=target)
+    return CameraRig(
+        poses=poses, radius=radius, elevation=elevation, azimuth=azimuth, target=target
+    )

@@ -76,11 +76,15 @@ def invert_rigid(pose: np.ndarray) -> np.ndarray:
     return inverse
 
 
-def ground_truth_canonical(pose_world_camera: np.ndarray, object_points_camera: np.ndarray) -> np.ndarray:
+def ground_truth_canonical(
+    pose_world_camera: np.ndarray, object_points_camera: np.ndarray
+) -> np.ndarray:
     """The same definition from known poses: n_z = world +z in the camera frame, t = the mean of
     the (segmented) object points. pose_world_camera : (4, 4) OpenCV; points : (n, 3) camera frame."""
     normal = pose_world_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-    return canonical_from_plane(normal, np.asarray(object_points_camera, dtype=np.float64).mean(axis=0))
+    return canonical_from_plane(
+        normal, np.asarray(object_points_camera, dtype=np.float64).mean(axis=0)
+    )
 
 
 def fit_support_plane(
@@ -110,8 +114,10 @@ def fit_support_plane(
         remaining = remaining[~inliers]
     if best is None or best[0] < config.canonical_min_area_m2:
         area = 0.0 if best is None else best[0]
-        raise NoSupportPlane(f"no support plane: the largest plane covers {area:.3f} m² "
-                             f"(< {config.canonical_min_area_m2} m²)")
+        raise NoSupportPlane(
+            f"no support plane: the largest plane covers {area:.3f} m² "
+            f"(< {config.canonical_min_area_m2} m²)"
+        )
     _, normal, offset = best
     return normal, offset, np.abs(points @ normal + offset) <= config.canonical_inlier_m
 
@@ -121,7 +127,9 @@ def _ransac_plane(points: np.ndarray, config: SceneConfig, rng: np.random.Genera
     squares; (normal towards the origin, offset), or None when every hypothesis is degenerate."""
     n_sample = min(config.canonical_sample_points, len(points))
     sample = points[rng.choice(len(points), size=n_sample, replace=False)]  # (s, 3)
-    triples = sample[rng.integers(0, n_sample, size=(config.canonical_ransac_iterations, 3))]  # (h, 3, 3)
+    triples = sample[
+        rng.integers(0, n_sample, size=(config.canonical_ransac_iterations, 3))
+    ]  # (h, 3, 3)
     normals = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])  # (h, 3)
     norms = np.linalg.norm(normals, axis=1)
     keep = norms > DEGENERATE_NORMAL
@@ -129,7 +137,9 @@ def _ransac_plane(points: np.ndarray, config: SceneConfig, rng: np.random.Genera
         return None
     normals, triples = normals[keep] / norms[keep, None], triples[keep]
     offsets = -np.einsum("hi,hi->h", normals, triples[:, 0])
-    inliers = (np.abs(sample @ normals.T + offsets) <= config.canonical_inlier_m).sum(axis=0)  # (h,)
+    inliers = (np.abs(sample @ normals.T + offsets) <= config.canonical_inlier_m).sum(
+        axis=0
+    )  # (h,)
     best = int(np.argmax(inliers))
     normal, offset = normals[best], float(offsets[best])
     for _ in range(3):  # least-squares refit on the inliers, re-selected

@@ -17,8 +17,6 @@ from da2_tasks.scenes import crops, render
 from da2_tasks.scenes.placement import ScenePlan, plan_scene, poses_in_world, table_collisions
 
 
-
-
 @dataclass(frozen=True)
 class SceneResult:
     """A rendered scene and its pairs.
@@ -65,15 +63,23 @@ def build_scene(
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     plan = plan_scene(vertices, rotation, config, rng)
     points, view, n_points_view = render.render_cloud(
-        renderer, mesh, mesh_key, plan.pose_world_object, plan.cameras.poses, plan.intrinsics,
-        config, rng,
+        renderer,
+        mesh,
+        mesh_key,
+        plan.pose_world_object,
+        plan.cameras.poses,
+        plan.intrinsics,
+        config,
+        rng,
     )
     poses_world = poses_in_world(plan.pose_world_object, np.asarray(grasp_poses, dtype=np.float64))
     used = np.unique(np.concatenate([grasp_a, grasp_b]))  # grasps that appear in a pair
     counts = np.zeros(len(poses_world), dtype=np.int64)
     counts[used] = crops.closing_volume_counts(points, poses_world[used], gripper)
     hits_table = np.zeros(len(poses_world), dtype=bool)
-    hits_table[used] = table_collisions(gripper, poses_world[used], approach_distance_m, config.table_size_m)
+    hits_table[used] = table_collisions(
+        gripper, poses_world[used], approach_distance_m, config.table_size_m
+    )
     n_points_a, n_points_b = counts[grasp_a], counts[grasp_b]
     return SceneResult(
         plan=plan,

@@ -65,8 +65,12 @@ class CloudIndex:
         x, y, z = (self.columns[axis][point] for axis in range(3))
         inside = np.ones(len(box), dtype=bool)
         for axis in range(3):  # the box's three axes
-            local = (transposed[:, axis, 0][box] * x + transposed[:, axis, 1][box] * y
-                     + transposed[:, axis, 2][box] * z + offset[:, axis][box])
+            local = (
+                transposed[:, axis, 0][box] * x
+                + transposed[:, axis, 1][box] * y
+                + transposed[:, axis, 2][box] * z
+                + offset[:, axis][box]
+            )
             inside &= np.abs(local) <= half[axis]
         box, point = box[inside], point[inside]
         if sort:
@@ -148,14 +152,17 @@ def crop_pairs(
     index = CloudIndex(points) if index is None else index
     poses_a, poses_b = np.asarray(poses_a), np.asarray(poses_b)
     m = len(poses_a)
-    box, point = index.members(np.concatenate([poses_a, poses_b]), gripper.closing_min,
-                               gripper.closing_max)
-    bounds = np.searchsorted(box, np.arange(2 * m + 1))  # members of box k: point[bounds[k]:bounds[k+1]]
+    box, point = index.members(
+        np.concatenate([poses_a, poses_b]), gripper.closing_min, gripper.closing_max
+    )
+    bounds = np.searchsorted(
+        box, np.arange(2 * m + 1)
+    )  # members of box k: point[bounds[k]:bounds[k+1]]
     half = n_points // 2
     chosen = np.empty((m, n_points), dtype=np.int64)
     for k in range(m):  # the loader's batch (tens of pairs); the cloud is searched once above
-        chosen[k, :half] = _resample(point[bounds[k]:bounds[k + 1]], half, rng)
-        chosen[k, half:] = _resample(point[bounds[m + k]:bounds[m + k + 1]], half, rng)
+        chosen[k, :half] = _resample(point[bounds[k] : bounds[k + 1]], half, rng)
+        chosen[k, half:] = _resample(point[bounds[m + k] : bounds[m + k + 1]], half, rng)
     return index.points[chosen].astype(np.float32)
 
 

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from da2_tasks.config import SceneConfig
-from da2_tasks.rng import RngStream, object_rng
 from da2_tasks.grasps.collision import obb_overlap
 from da2_tasks.grasps.gripper import Gripper
+from da2_tasks.rng import RngStream, object_rng
 from da2_tasks.scenes.cameras import CameraRig, Intrinsics, intrinsics_preset, sample_cameras
 
 KERNEL_VERSION = "scenes-1"  # bump when placement, cameras or the per-scene composition change
@@ -81,8 +81,10 @@ def standing_rotation(mesh) -> np.ndarray:
         # trimesh loops forever unless the centre of mass is strictly inside every hull face.
         inside = np.einsum("ij,ij->i", -hull.triangles_center, hull.face_normals) < 0.0
         if not (volume > 0.0 and inside.all()):
-            raise NoStablePose("no stable pose: the convex hull is flat or does not contain the "
-                               "centre of mass (degenerate mesh)")
+            raise NoStablePose(
+                "no stable pose: the convex hull is flat or does not contain the "
+                "centre of mass (degenerate mesh)"
+            )
         transforms, probabilities = mesh.compute_stable_poses(center_mass=np.zeros(3))
     except NoStablePose:
         raise

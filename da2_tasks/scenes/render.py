@@ -108,8 +108,13 @@ class DepthRenderer:
     def _set_mesh(self, mesh_key: str, mesh) -> None:
         vertices = np.asarray(mesh.vertices)
         # The key names the mesh; the fingerprint guards against a reused key (a wrong picture).
-        mesh_key = (mesh_key, vertices.shape, len(mesh.faces), float(vertices.sum()),
-                    float(np.abs(vertices).sum()))
+        mesh_key = (
+            mesh_key,
+            vertices.shape,
+            len(mesh.faces),
+            float(vertices.sum()),
+            float(np.abs(vertices).sum()),
+        )
         if mesh_key == self._mesh_key:
             return
         if self._mesh_node is not None:
@@ -154,12 +159,20 @@ class DepthRenderer:
             the table could hide the object)
         """
         return self._gl.submit(
-            self._render, mesh_key, mesh, pose_world_object, cameras, intrinsics, znear_m, zfar_m,
+            self._render,
+            mesh_key,
+            mesh,
+            pose_world_object,
+            cameras,
+            intrinsics,
+            znear_m,
+            zfar_m,
             table_size_m,
         ).result()
 
-    def _render(self, mesh_key, mesh, pose_world_object, cameras, intrinsics, znear_m, zfar_m,
-                table_size_m) -> RenderedViews:
+    def _render(
+        self, mesh_key, mesh, pose_world_object, cameras, intrinsics, znear_m, zfar_m, table_size_m
+    ) -> RenderedViews:
         flags = self._pyrender.RenderFlags.SEG
         cameras = np.asarray(cameras, dtype=np.float64)
         with_table = table_size_m is not None
@@ -188,16 +201,20 @@ class DepthRenderer:
 
     def gl_info(self) -> str:
         """'renderer — version' of the GL context (e.g. Mesa's llvmpipe), for logs and benches."""
+
         def query() -> str:
             from OpenGL.GL import GL_RENDERER, GL_VERSION, glGetString
 
             self._renderer._platform.make_current()
-            return f"{glGetString(GL_RENDERER).decode()} — OpenGL {glGetString(GL_VERSION).decode()}"
+            return (
+                f"{glGetString(GL_RENDERER).decode()} — OpenGL {glGetString(GL_VERSION).decode()}"
+            )
 
         return self._gl.submit(query).result()
 
     def close(self) -> None:
         """Free the GL context and stop the renderer's thread (a closed renderer cannot render)."""
+
         def delete():
             if self._renderer is not None:
                 self._renderer.delete()

@@ -22,8 +22,6 @@ class QueryError(ValueError):
     """A committed query that does not exist or was given the wrong parameters."""
 
 
-
-
 def query_names() -> list[str]:
     """Names of the committed queries (file stems under da2_tasks/store/sql/queries/)."""
     return sorted(p.stem for p in QUERY_DIR.glob("*.sql"))

@@ -62,7 +62,7 @@ class Warehouse:
     def mesh_path(self, object_id: str) -> Path:
         return self.meshes_dir / f"{object_id}.ply"
 
-    def init(self) -> "Warehouse":
+    def init(self) -> Warehouse:
         """Create the folders and a zero-row shard per table, so every view always exists."""
         for table, schema in SCHEMAS.items():
             path = self.shard_path(table, EMPTY_SHARD)
@@ -72,7 +72,9 @@ class Warehouse:
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         return self
 
-    def write(self, table: str, key: str, rows: pa.Table | dict, fingerprint: str | None = None) -> Path:
+    def write(
+        self, table: str, key: str, rows: pa.Table | dict, fingerprint: str | None = None
+    ) -> Path:
         """Validate ``rows`` against the table's schema and write its shard atomically.
 
         fingerprint : the cache key of the task writing it, kept in the file's metadata, so a
@@ -178,7 +180,9 @@ def to_table(table: str, rows: pa.Table | dict) -> pa.Table:
         missing = set(schema.names) - set(rows)
         extra = set(rows) - set(schema.names)
         if missing or extra:
-            raise SchemaError(f"{table}: missing columns {sorted(missing)}, unknown {sorted(extra)}")
+            raise SchemaError(
+                f"{table}: missing columns {sorted(missing)}, unknown {sorted(extra)}"
+            )
         return pa.Table.from_pydict({name: rows[name] for name in schema.names}, schema=schema)
     except (pa.ArrowInvalid, pa.ArrowTypeError, KeyError) as error:
         raise SchemaError(f"{table}: {error}") from error

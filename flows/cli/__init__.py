@@ -17,10 +17,14 @@ COMMAND_MODULES: tuple[str, ...] = ("flows.cli.core", "flows.cli.scenes", "flows
 def build_parser() -> argparse.ArgumentParser:
     fmt = argparse.ArgumentDefaultsHelpFormatter
     parser = argparse.ArgumentParser(
-        prog="da2", formatter_class=fmt,
-        description="Dual-arm grasp datasets for large objects (DA², Zhai et al. 2022)")
+        prog="da2",
+        formatter_class=fmt,
+        description="Dual-arm grasp datasets for large objects (DA², Zhai et al. 2022)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
-    show_parser = sub.add_parser("show", help="draw warehouse contents as pictures", formatter_class=fmt)
+    show_parser = sub.add_parser(
+        "show", help="draw warehouse contents as pictures", formatter_class=fmt
+    )
     show = show_parser.add_subparsers(dest="what", required=True)
     for module in COMMAND_MODULES:
         importlib.import_module(module).register(sub, show, fmt)

@@ -11,18 +11,33 @@ PRESET_NAMES = ("tiny", "default", "paper")
 
 
 def add_config_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--preset", default="default", choices=PRESET_NAMES,
-                        help="named configuration preset")
-    parser.add_argument("--config", type=Path, default=None,
-                        help="TOML/JSON file overriding config fields, e.g. [sampling] target_grasps = 500")
-    parser.add_argument("--limit", type=int, default=None,
-                        help="ingest at most N source meshes (None: the preset's limit; all)")
-    parser.add_argument("--seed", type=int, default=None, help="global seed (None: the preset's, 0)")
+    parser.add_argument(
+        "--preset", default="default", choices=PRESET_NAMES, help="named configuration preset"
+    )
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML/JSON file overriding config fields, e.g. [sampling] target_grasps = 500",
+    )
+    parser.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        help="ingest at most N source meshes (None: the preset's limit; all)",
+    )
+    parser.add_argument(
+        "--seed", type=int, default=None, help="global seed (None: the preset's, 0)"
+    )
 
 
 def warehouse_arg(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--warehouse", type=Path, default=DEFAULT_WAREHOUSE,
-                        help="warehouse folder (Parquet shards, meshes, cache, da2.duckdb)")
+    parser.add_argument(
+        "--warehouse",
+        type=Path,
+        default=DEFAULT_WAREHOUSE,
+        help="warehouse folder (Parquet shards, meshes, cache, da2.duckdb)",
+    )
 
 
 def load_config(args: argparse.Namespace) -> Any:
@@ -62,8 +77,10 @@ def format_table(table, max_rows: int = 100) -> str:
 
     cells = [[show(row[c]) for c in columns] for row in rows]
     widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(columns)]
-    lines = [" | ".join(c.ljust(w) for c, w in zip(columns, widths)),
-             "-+-".join("-" * w for w in widths)]
+    lines = [
+        " | ".join(c.ljust(w) for c, w in zip(columns, widths)),
+        "-+-".join("-" * w for w in widths),
+    ]
     lines += [" | ".join(v.ljust(w) for v, w in zip(r, widths)) for r in cells]
     if table.num_rows > max_rows:
         lines.append(f"… {table.num_rows - max_rows} more rows")

@@ -1,11 +1,11 @@
 """``da2 dataset``, ``serve``, ``sql``, ``info`` and ``config``.
 
-    da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper]
-                [--config FILE] [--limit N] [--seed S] [--runner thread|process|dask]
-    da2 serve --cron "0 3 * * *" [--meshes DIR] ...
-    da2 sql "QUERY"        run SQL over the warehouse's views, print the result as a table
-    da2 info               what the warehouse holds
-    da2 config             the resolved configuration (preset + file + flags) as JSON
+da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper]
+            [--config FILE] [--limit N] [--seed S] [--runner thread|process|dask]
+da2 serve --cron "0 3 * * *" [--meshes DIR] ...
+da2 sql "QUERY"        run SQL over the warehouse's views, print the result as a table
+da2 info               what the warehouse holds
+da2 config             the resolved configuration (preset + file + flags) as JSON
 """
 
 from __future__ import annotations
@@ -19,36 +19,65 @@ from flows.cli import common
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser("dataset", help="ingest, sample grasps, label pairs (cached per object)",
-                       formatter_class=formatter_class)
-    p.add_argument("--meshes", type=Path, default=None,
-                   help="folder of OBJ/STL/PLY/OFF/GLB meshes (ShapeNetSem metadata.csv honoured); "
-                        "default: the embedded procedural set")
+    p = subparsers.add_parser(
+        "dataset",
+        help="ingest, sample grasps, label pairs (cached per object)",
+        formatter_class=formatter_class,
+    )
+    p.add_argument(
+        "--meshes",
+        type=Path,
+        default=None,
+        help="folder of OBJ/STL/PLY/OFF/GLB meshes (ShapeNetSem metadata.csv honoured); "
+        "default: the embedded procedural set",
+    )
     common.warehouse_arg(p)
     common.add_config_args(p)
-    p.add_argument("--runner", default="thread", choices=["thread", "process", "dask"],
-                   help="Prefect task runner: threads, local processes, or a Dask cluster")
-    p.add_argument("--workers", type=int, default=2, help="concurrent tasks (thread/process/local dask)")
-    p.add_argument("--dask-address", default=None,
-                   help="scheduler address of an existing Dask cluster (with --runner dask)")
+    p.add_argument(
+        "--runner",
+        default="thread",
+        choices=["thread", "process", "dask"],
+        help="Prefect task runner: threads, local processes, or a Dask cluster",
+    )
+    p.add_argument(
+        "--workers", type=int, default=2, help="concurrent tasks (thread/process/local dask)"
+    )
+    p.add_argument(
+        "--dask-address",
+        default=None,
+        help="scheduler address of an existing Dask cluster (with --runner dask)",
+    )
 
-    p = subparsers.add_parser("serve", help="re-generate the dataset on a cron schedule (Prefect deployment)",
-                       formatter_class=formatter_class)
+    p = subparsers.add_parser(
+        "serve",
+        help="re-generate the dataset on a cron schedule (Prefect deployment)",
+        formatter_class=formatter_class,
+    )
     p.add_argument("--cron", required=True, help='schedule, e.g. "0 3 * * *" (03:00 daily)')
-    p.add_argument("--meshes", type=Path, default=None, help="meshes folder (default: the embedded set)")
+    p.add_argument(
+        "--meshes", type=Path, default=None, help="meshes folder (default: the embedded set)"
+    )
     common.warehouse_arg(p)
     common.add_config_args(p)
 
-    p = subparsers.add_parser("sql", help="run a SQL query over the warehouse views", formatter_class=formatter_class)
-    p.add_argument("query", help="SQL text, e.g. \"select category, count(*) from objects group by 1\"")
+    p = subparsers.add_parser(
+        "sql", help="run a SQL query over the warehouse views", formatter_class=formatter_class
+    )
+    p.add_argument(
+        "query", help='SQL text, e.g. "select category, count(*) from objects group by 1"'
+    )
     common.warehouse_arg(p)
     p.add_argument("--max-rows", type=int, default=100, help="rows printed at most")
     p.add_argument("--csv", action="store_true", help="print CSV instead of a table")
 
-    p = subparsers.add_parser("info", help="what the warehouse holds", formatter_class=formatter_class)
+    p = subparsers.add_parser(
+        "info", help="what the warehouse holds", formatter_class=formatter_class
+    )
     common.warehouse_arg(p)
 
-    p = subparsers.add_parser("config", help="print the resolved configuration", formatter_class=formatter_class)
+    p = subparsers.add_parser(
+        "config", help="print the resolved configuration", formatter_class=formatter_class
+    )
     common.add_config_args(p)
 
     for name, func in COMMANDS.items():
@@ -68,8 +97,9 @@ def _task_runner(args):
 
     if args.dask_address:
         return DaskTaskRunner(address=args.dask_address)
-    return DaskTaskRunner(cluster_kwargs={"n_workers": args.workers, "threads_per_worker": 1,
-                                          "processes": True})
+    return DaskTaskRunner(
+        cluster_kwargs={"n_workers": args.workers, "threads_per_worker": 1, "processes": True}
+    )
 
 
 def cmd_dataset(args) -> int:
@@ -97,14 +127,17 @@ def cmd_serve(args) -> int:
     import os
 
     if not os.environ.get("PREFECT_API_URL"):
-        print("da2 serve: error: schedules need a running Prefect server (the temporary one runs "
-              "none): start `make ui`, then PREFECT_API_URL=http://127.0.0.1:4200/api da2 serve ...",
-              file=sys.stderr)
+        print(
+            "da2 serve: error: schedules need a running Prefect server (the temporary one runs "
+            "none): start `make ui`, then PREFECT_API_URL=http://127.0.0.1:4200/api da2 serve ...",
+            file=sys.stderr,
+        )
         return 2
     from flows.schedule import dataset_deployment, serve
 
-    deployment = dataset_deployment(args.warehouse, common.load_config(args), args.meshes, args.preset,
-                                    args.cron)
+    deployment = dataset_deployment(
+        args.warehouse, common.load_config(args), args.meshes, args.preset, args.cron
+    )
     print(f"da2 serve: deployment {deployment.name!r} on {args.cron!r}; Ctrl-C stops it")
     serve(deployment)
     return 0
@@ -141,13 +174,18 @@ def cmd_info(args) -> int:
         print(f"  {table:<18} {n:>9} rows  {TABLE_DOCS[table]}")
     row = con.sql(
         "select count(*) filter (where status = 'ok'), count(*) filter (where status = 'rejected'),"
-        " count(distinct category) from objects").fetchall()[0]
+        " count(distinct category) from objects"
+    ).fetchall()[0]
     print(f"objects: {row[0]} ok, {row[1]} rejected, {row[2]} categories")
-    runs = con.sql("select run_id, finished_at, n_tasks, n_executed, n_failed from runs "
-                   "order by finished_at desc limit 1").fetchall()
+    runs = con.sql(
+        "select run_id, finished_at, n_tasks, n_executed, n_failed from runs "
+        "order by finished_at desc limit 1"
+    ).fetchall()
     if runs:
         last = runs[0]
-        print(f"last run {last[0]} at {last[1]}: {last[2]} tasks, {last[3]} executed, {last[4]} failed")
+        print(
+            f"last run {last[0]} at {last[1]}: {last[2]} tasks, {last[3]} executed, {last[4]} failed"
+        )
     return 0
 
 
@@ -156,5 +194,10 @@ def cmd_config(args) -> int:
     return 0
 
 
-COMMANDS = {"dataset": cmd_dataset, "sql": cmd_sql, "info": cmd_info, "config": cmd_config,
-            "serve": cmd_serve}
+COMMANDS = {
+    "dataset": cmd_dataset,
+    "sql": cmd_sql,
+    "info": cmd_info,
+    "config": cmd_config,
+    "serve": cmd_serve,
+}

@@ -20,20 +20,36 @@ from flows.cli import common
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser("render", help="render scenes (cached per scene); runs earlier stages as needed",
-                              formatter_class=formatter_class)
-    p.add_argument("--scenes-per-object", type=int, default=None,
-                   help="scenes per object (None: the preset's scenes.scenes_per_object)")
-    p.add_argument("--meshes", type=Path, default=None,
-                   help="folder of meshes, as for `da2 dataset` (default: the embedded set)")
+    p = subparsers.add_parser(
+        "render",
+        help="render scenes (cached per scene); runs earlier stages as needed",
+        formatter_class=formatter_class,
+    )
+    p.add_argument(
+        "--scenes-per-object",
+        type=int,
+        default=None,
+        help="scenes per object (None: the preset's scenes.scenes_per_object)",
+    )
+    p.add_argument(
+        "--meshes",
+        type=Path,
+        default=None,
+        help="folder of meshes, as for `da2 dataset` (default: the embedded set)",
+    )
     common.warehouse_arg(p)
     common.add_config_args(p)
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks (threads)")
     p.set_defaults(func=cmd_render)
 
-    s = show.add_parser("scene", help="a scene's cloud with its best and worst usable pair",
-                        formatter_class=formatter_class)
-    s.add_argument("scene_id", help="scenes.scene_id, e.g. from `da2 sql \"select scene_id from scenes\"`")
+    s = show.add_parser(
+        "scene",
+        help="a scene's cloud with its best and worst usable pair",
+        formatter_class=formatter_class,
+    )
+    s.add_argument(
+        "scene_id", help='scenes.scene_id, e.g. from `da2 sql "select scene_id from scenes"`'
+    )
     s.add_argument("--out", type=Path, default=Path("scene.png"), help="PNG file to write")
     s.add_argument("--max-points", type=int, default=30000, help="cloud points drawn at most")
     common.warehouse_arg(s)
@@ -41,8 +57,9 @@ def register(subparsers, show, formatter_class) -> None:
 
 
 def cmd_render(args) -> int:
-    from flows.pipeline import run_dataset
     from prefect.task_runners import ThreadPoolTaskRunner
+
+    from flows.pipeline import run_dataset
 
     config = common.load_config(args)
     if args.scenes_per_object is not None:
@@ -50,16 +67,25 @@ def cmd_render(args) -> int:
             print("da2 render: error: --scenes-per-object must be >= 0", file=sys.stderr)
             return 2
         config = dataclasses.replace(
-            config, scenes=dataclasses.replace(config.scenes, scenes_per_object=args.scenes_per_object))
+            config,
+            scenes=dataclasses.replace(config.scenes, scenes_per_object=args.scenes_per_object),
+        )
     started = time.perf_counter()
-    summary = run_dataset(args.warehouse, config, args.meshes, args.preset,
-                          ThreadPoolTaskRunner(max_workers=args.workers))
+    summary = run_dataset(
+        args.warehouse,
+        config,
+        args.meshes,
+        args.preset,
+        ThreadPoolTaskRunner(max_workers=args.workers),
+    )
     for line in summary["rejected"]:
         print(f"  skipped {line}")
     for line in summary["failures"]:
         print(f"  FAILED {line}")
-    print(f"da2 render: {common.summary_line(summary)} in {time.perf_counter() - started:.1f} s "
-          f"-> {args.warehouse}")
+    print(
+        f"da2 render: {common.summary_line(summary)} in {time.perf_counter() - started:.1f} s "
+        f"-> {args.warehouse}"
+    )
     return 1 if summary["n_failed"] else 0
 
 
@@ -74,23 +100,27 @@ def _ranked_pairs(con, scene_id: str):
         order by score desc, p.pair_id
     """
     try:
-        return con.execute(query.format(score="p.score", table="pair_scores"), [scene_id]).fetchall(), "score"
+        return con.execute(
+            query.format(score="p.score", table="pair_scores"), [scene_id]
+        ).fetchall(), "score"
     except duckdb.Error:  # no pair_scores view in this warehouse: rank by ω (Q_for = 1 − ω)
-        return con.execute(query.format(score="1 - p.omega", table="pairs"), [scene_id]).fetchall(), "1 − ω"
+        return con.execute(
+            query.format(score="1 - p.omega", table="pairs"), [scene_id]
+        ).fetchall(), "1 − ω"
 
 
 def cmd_show_scene(args) -> int:
     import numpy as np
 
-    from da2_tasks.store.warehouse import Warehouse
+    from da2_tasks.store.warehouse import Warehouse, fixed_width
     from flows.scenes import load_cloud
-    from da2_tasks.store.warehouse import fixed_width
 
     con = common.connect(args.warehouse)
     rows = con.execute(
         "select object_id, status, reason, points_path, T_world_object, n_pairs, n_visible, "
         "n_usable from scenes where scene_id = ?",
-        [args.scene_id]).fetchall()
+        [args.scene_id],
+    ).fetchall()
     if not rows:
         print(f"da2 show: error: no scene {args.scene_id!r} in {args.warehouse}", file=sys.stderr)
         return 2
@@ -112,10 +142,14 @@ def cmd_show_scene(args) -> int:
             chosen.append(("worst", ranked[-1], "tab:red"))
     drawn = []
     for label, (pair_id, grasp_a, grasp_b, score), colour in chosen:
-        poses = world_object @ grasp_poses[[by_id[grasp_a], by_id[grasp_b]]]  # (2, 4, 4) T_world_tcp
+        poses = (
+            world_object @ grasp_poses[[by_id[grasp_a], by_id[grasp_b]]]
+        )  # (2, 4, 4) T_world_tcp
         drawn.append((f"{label}: pair {pair_id}, {score_name} = {score:.3f}", poses, colour))
-    title = (f"scene {args.scene_id}: {len(points):,} points, {n_usable}/{n_pairs} usable pairs "
-             f"({n_visible} visible)")
+    title = (
+        f"scene {args.scene_id}: {len(points):,} points, {n_usable}/{n_pairs} usable pairs "
+        f"({n_visible} visible)"
+    )
     draw_scene(points, drawn, title, args.out, args.max_points)
     print(f"da2 show: wrote {args.out}" + ("" if ranked else " (no usable pair to draw)"))
     return 0
@@ -137,24 +171,42 @@ def draw_scene(points, pairs, title: str, out: Path, max_points: int) -> None:
 
     gripper = load_gripper()
     if len(points) > max_points:  # a random subset: a stride would draw the image's scanlines
-        points = points[np.sort(np.random.default_rng(0).choice(len(points), max_points, replace=False))]
+        points = points[
+            np.sort(np.random.default_rng(0).choice(len(points), max_points, replace=False))
+        ]
     shown = points
     figure = plt.figure(figsize=(13, 6.5))
     centre = (shown.min(axis=0) + shown.max(axis=0)) / 2.0 if len(shown) else np.zeros(3)
     span = max(float(np.ptp(shown, axis=0).max()) if len(shown) else 0.5, 0.3) * 0.65
-    for panel, (elevation, azimuth, name) in enumerate([(25, -60, "perspective"), (89, -90, "top")]):
+    for panel, (elevation, azimuth, name) in enumerate(
+        [(25, -60, "perspective"), (89, -90, "top")]
+    ):
         axes = figure.add_subplot(1, 2, panel + 1, projection="3d")
-        axes.scatter(shown[:, 0], shown[:, 1], shown[:, 2], c=shown[:, 2], cmap="viridis", s=0.3,
-                     alpha=0.6, linewidths=0)
+        axes.scatter(
+            shown[:, 0],
+            shown[:, 1],
+            shown[:, 2],
+            c=shown[:, 2],
+            cmap="viridis",
+            s=0.3,
+            alpha=0.6,
+            linewidths=0,
+        )
         corners = np.array([[-0.6, -0.6], [0.6, -0.6], [0.6, 0.6], [-0.6, 0.6], [-0.6, -0.6]])
         axes.plot(corners[:, 0], corners[:, 1], 0.0, color="0.6", lw=0.8)
         for label, poses, colour in pairs:
             for pose in poses:
                 for box in gripper.box_meshes():
                     box.apply_transform(pose)
-                    axes.add_collection3d(Poly3DCollection(
-                        box.vertices[box.faces], facecolor=colour, edgecolor="k", linewidths=0.2,
-                        alpha=0.45))
+                    axes.add_collection3d(
+                        Poly3DCollection(
+                            box.vertices[box.faces],
+                            facecolor=colour,
+                            edgecolor="k",
+                            linewidths=0.2,
+                            alpha=0.45,
+                        )
+                    )
         axes.set_xlim(centre[0] - span, centre[0] + span)
         axes.set_ylim(centre[1] - span, centre[1] + span)
         axes.set_zlim(max(centre[2] - span, -0.05), centre[2] + span)
@@ -167,7 +219,9 @@ def draw_scene(points, pairs, title: str, out: Path, max_points: int) -> None:
         if name == "top":
             axes.set_zticks([])
             axes.set_zlabel("")
-    handles = [plt.Line2D([], [], color=colour, lw=6, alpha=0.6, label=label) for label, _, colour in pairs]
+    handles = [
+        plt.Line2D([], [], color=colour, lw=6, alpha=0.6, label=label) for label, _, colour in pairs
+    ]
     if handles:
         figure.legend(handles=handles, loc="lower center", ncol=len(handles))
     figure.suptitle(title)

@@ -37,61 +37,140 @@ def register(subparsers, show, formatter_class) -> None:
 
     defaults = StatsConfig()
     p = subparsers.add_parser(
-        "stats", formatter_class=formatter_class,
-        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) from committed SQL")
-    p.add_argument("mode", nargs="?", default="report", choices=STATS_MODES,
-                   help="report: figures + report + card + manifest; gamma-sweep: sample the first "
-                        "objects once per γ into <warehouse>/sweeps/ and compare them (Fig. 3a)")
+        "stats",
+        formatter_class=formatter_class,
+        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) from committed SQL",
+    )
+    p.add_argument(
+        "mode",
+        nargs="?",
+        default="report",
+        choices=STATS_MODES,
+        help="report: figures + report + card + manifest; gamma-sweep: sample the first "
+        "objects once per γ into <warehouse>/sweeps/ and compare them (Fig. 3a)",
+    )
     common.warehouse_arg(p)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)")
-    p.add_argument("--no-sweep", action="store_true",
-                   help="report without running the γ-sweep (by default it runs first; cached per object, "
-                        "a re-run costs seconds)")
-    p.add_argument("--no-picture", action="store_true", help="skip the Fig. 1-style picture (needs offscreen GL)")
-    p.add_argument("--gammas", type=float, nargs="+", default=list(defaults.sweep_gammas),
-                   help="cone γ = tan(α/2) values of the sweep")
-    p.add_argument("--sweep-limit", type=int, default=defaults.sweep_limit,
-                   help="objects (the first N sources) sampled per γ")
-    p.add_argument("--meshes", type=Path, default=None,
-                   help="meshes folder for the sweep (default: the warehouse's latest run's, or the embedded set)")
-    p.add_argument("--preset", default=None, choices=["tiny", "default", "paper"],
-                   help="configuration of the sweep runs (default: the warehouse's latest run's)")
-    p.add_argument("--config", type=Path, default=None, help="TOML/JSON file overriding config fields of the sweep")
-    p.add_argument("--seed", type=int, default=None, help="global seed of the sweep (default: the configuration's)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)"
+    )
+    p.add_argument(
+        "--no-sweep",
+        action="store_true",
+        help="report without running the γ-sweep (by default it runs first; cached per object, "
+        "a re-run costs seconds)",
+    )
+    p.add_argument(
+        "--no-picture",
+        action="store_true",
+        help="skip the Fig. 1-style picture (needs offscreen GL)",
+    )
+    p.add_argument(
+        "--gammas",
+        type=float,
+        nargs="+",
+        default=list(defaults.sweep_gammas),
+        help="cone γ = tan(α/2) values of the sweep",
+    )
+    p.add_argument(
+        "--sweep-limit",
+        type=int,
+        default=defaults.sweep_limit,
+        help="objects (the first N sources) sampled per γ",
+    )
+    p.add_argument(
+        "--meshes",
+        type=Path,
+        default=None,
+        help="meshes folder for the sweep (default: the warehouse's latest run's, or the embedded set)",
+    )
+    p.add_argument(
+        "--preset",
+        default=None,
+        choices=["tiny", "default", "paper"],
+        help="configuration of the sweep runs (default: the warehouse's latest run's)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML/JSON file overriding config fields of the sweep",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="global seed of the sweep (default: the configuration's)",
+    )
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks of the sweep (threads)")
     p.set_defaults(func=cmd_stats)
 
-    s = show.add_parser("object", formatter_class=formatter_class,
-                        help="an object with its best pairs as grippers coloured by score (the paper's Fig. 1)")
-    s.add_argument("object_id", help="objects.object_id, e.g. from `da2 sql \"select object_id, source_name from objects\"`")
+    s = show.add_parser(
+        "object",
+        formatter_class=formatter_class,
+        help="an object with its best pairs as grippers coloured by score (the paper's Fig. 1)",
+    )
+    s.add_argument(
+        "object_id",
+        help='objects.object_id, e.g. from `da2 sql "select object_id, source_name from objects"`',
+    )
     s.add_argument("--out", type=Path, default=Path("object.png"), help="PNG file to write")
-    s.add_argument("--top-k", type=int, default=defaults.picture_top_k, help="best pairs (by score) drawn")
-    s.add_argument("--style", default="sticks", choices=["sticks", "boxes"],
-                   help="grippers as the authors' stick figure, or as our collision boxes")
+    s.add_argument(
+        "--top-k", type=int, default=defaults.picture_top_k, help="best pairs (by score) drawn"
+    )
+    s.add_argument(
+        "--style",
+        default="sticks",
+        choices=["sticks", "boxes"],
+        help="grippers as the authors' stick figure, or as our collision boxes",
+    )
     common.warehouse_arg(s)
     s.set_defaults(func=cmd_show_object)
 
-    p = subparsers.add_parser("export", formatter_class=formatter_class,
-                              help="write h5 files: the DA² authors' per-object layout, or ACRONYM's")
-    p.add_argument("--format", required=True, choices=FORMATS, dest="fmt",
-                   help="da2-h5: pairs in the authors' layout; acronym-h5: single grasps, ACRONYM's layout")
-    p.add_argument("dir", type=Path, help="folder to write (one .h5 per object, meshes/ beside them)")
+    p = subparsers.add_parser(
+        "export",
+        formatter_class=formatter_class,
+        help="write h5 files: the DA² authors' per-object layout, or ACRONYM's",
+    )
+    p.add_argument(
+        "--format",
+        required=True,
+        choices=FORMATS,
+        dest="fmt",
+        help="da2-h5: pairs in the authors' layout; acronym-h5: single grasps, ACRONYM's layout",
+    )
+    p.add_argument(
+        "dir", type=Path, help="folder to write (one .h5 per object, meshes/ beside them)"
+    )
     common.warehouse_arg(p)
     p.set_defaults(func=cmd_export)
 
-    p = subparsers.add_parser("import", formatter_class=formatter_class,
-                              help="load h5 files of the DA² authors' layout into the warehouse")
-    p.add_argument("--format", required=True, choices=["da2-h5"], dest="fmt", help="layout of the files")
+    p = subparsers.add_parser(
+        "import",
+        formatter_class=formatter_class,
+        help="load h5 files of the DA² authors' layout into the warehouse",
+    )
+    p.add_argument(
+        "--format", required=True, choices=["da2-h5"], dest="fmt", help="layout of the files"
+    )
     p.add_argument("dir", type=Path, help="folder of .h5 files (searched recursively)")
-    p.add_argument("--meshes", type=Path, default=None,
-                   help="root the files' object/file is relative to (default: DIR)")
+    p.add_argument(
+        "--meshes",
+        type=Path,
+        default=None,
+        help="root the files' object/file is relative to (default: DIR)",
+    )
     common.warehouse_arg(p)
     p.set_defaults(func=cmd_import)
 
-    p = subparsers.add_parser("card", formatter_class=formatter_class,
-                              help="write the dataset card and manifest (counts, config, seeds, sources, shard hashes)")
+    p = subparsers.add_parser(
+        "card",
+        formatter_class=formatter_class,
+        help="write the dataset card and manifest (counts, config, seeds, sources, shard hashes)",
+    )
     common.warehouse_arg(p)
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)"
+    )
     p.set_defaults(func=cmd_card)
 
 
@@ -105,7 +184,9 @@ def _require_warehouse(path: Path) -> bool:
 def _stats_config(args):
     from da2_tasks.reports.stats import StatsConfig
 
-    return dataclasses.replace(StatsConfig(), sweep_gammas=tuple(args.gammas), sweep_limit=args.sweep_limit)
+    return dataclasses.replace(
+        StatsConfig(), sweep_gammas=tuple(args.gammas), sweep_limit=args.sweep_limit
+    )
 
 
 def cmd_stats(args) -> int:
@@ -122,9 +203,12 @@ def cmd_stats(args) -> int:
     started = time.perf_counter()
     files = stats.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
     card, manifest = stats.write_card(args.warehouse, args.out, config)
-    print(f"da2 stats: wrote {files.report_md} and {files.report_html}, {len(files.figures)} figures"
-          + (f", {files.picture.name}" if files.picture else "") + f", {card.name}, {manifest.name} "
-          f"in {time.perf_counter() - started:.1f} s")
+    print(
+        f"da2 stats: wrote {files.report_md} and {files.report_html}, {len(files.figures)} figures"
+        + (f", {files.picture.name}" if files.picture else "")
+        + f", {card.name}, {manifest.name} "
+        f"in {time.perf_counter() - started:.1f} s"
+    )
     if files.picture_error:
         print(f"  picture skipped: {files.picture_error}")
     return sweep_code
@@ -138,12 +222,16 @@ def _sweep_base_config(args):
     from da2_tasks.store.queries import connect, rows
 
     if args.preset is not None or args.config is not None:
-        return load_config(args.preset or "default", args.config, seed=args.seed), args.preset or "default"
+        return load_config(
+            args.preset or "default", args.config, seed=args.seed
+        ), args.preset or "default"
     runs = rows(connect(args.warehouse), "runs_summary")
     if runs:
         data, dropped = known_fields(json.loads(runs[0]["config_json"]), RunConfig)
         if dropped:
-            print(f"  the latest run's configuration has fields this code lacks, ignored: {', '.join(dropped)}")
+            print(
+                f"  the latest run's configuration has fields this code lacks, ignored: {', '.join(dropped)}"
+            )
         return load_config_dict(data), runs[0]["preset"]
     return load_config("default", None, seed=args.seed), "default"
 
@@ -176,7 +264,9 @@ def _reset_if_other_config(target: Path, config_hash: str) -> None:
         return
     runs = rows(connect(target), "runs_summary")
     if runs and runs[0]["config_hash"] != config_hash:
-        print(f"  {target}: built with config {runs[0]['config_hash']}, now {config_hash}: rebuilding")
+        print(
+            f"  {target}: built with config {runs[0]['config_hash']}, now {config_hash}: rebuilding"
+        )
         shutil.rmtree(target)
 
 
@@ -202,12 +292,21 @@ def run_gamma_sweep(args) -> int:
     failed = 0
     started = time.perf_counter()
     for gamma in args.gammas:
-        config = dataclasses.replace(base, limit=args.sweep_limit,
-                                     sampling=dataclasses.replace(base.sampling, cone_tan=gamma))
+        config = dataclasses.replace(
+            base,
+            limit=args.sweep_limit,
+            sampling=dataclasses.replace(base.sampling, cone_tan=gamma),
+        )
         target = stats.sweep_warehouse(args.warehouse, gamma)
         _reset_if_other_config(target, config.config_hash)
-        summary = run_dataset(target, config, meshes, preset, ThreadPoolTaskRunner(max_workers=args.workers),
-                              stages=("ingest", "sample", "label"))
+        summary = run_dataset(
+            target,
+            config,
+            meshes,
+            preset,
+            ThreadPoolTaskRunner(max_workers=args.workers),
+            stages=("ingest", "sample", "label"),
+        )
         failed += summary["n_failed"]
         print(f"  γ = {gamma:g}: {common.summary_line(summary)} -> {target}")
         for line in summary["failures"]:
@@ -219,9 +318,13 @@ def run_gamma_sweep(args) -> int:
     print(f"{'curve':<24} {'objects':>7} {'pairs':>7} {'mean Q_for':>10} {'median Q_for':>12}")
     for curve in curves:  # q_for_by_gamma.sql of each sweep warehouse
         row = curve.summary
-        print(f"{stats._gamma_label(curve.cone_tan):<24} {row['n_objects']:>7} {row['n_pairs']:>7} "
-              f"{row['mean_q_for']:>10.4f} {row['median_q_for']:>12.4f}")
-    print(f"da2 stats gamma-sweep: {len(args.gammas)} runs in {time.perf_counter() - started:.1f} s -> {out}")
+        print(
+            f"{stats._gamma_label(curve.cone_tan):<24} {row['n_objects']:>7} {row['n_pairs']:>7} "
+            f"{row['mean_q_for']:>10.4f} {row['median_q_for']:>12.4f}"
+        )
+    print(
+        f"da2 stats gamma-sweep: {len(args.gammas)} runs in {time.perf_counter() - started:.1f} s -> {out}"
+    )
     return 1 if failed else 0
 
 
@@ -230,7 +333,9 @@ def cmd_show_object(args) -> int:
 
     if not _require_warehouse(args.warehouse):
         return 2
-    config = dataclasses.replace(pictures.PictureConfig(), top_k=args.top_k, gripper_style=args.style)
+    config = dataclasses.replace(
+        pictures.PictureConfig(), top_k=args.top_k, gripper_style=args.style
+    )
     try:
         out = pictures.write_object_picture(args.warehouse, args.object_id, args.out, config)
     except pictures.PictureError as error:
@@ -249,7 +354,9 @@ def cmd_export(args) -> int:
     for line in summary.skipped:
         print(f"  skipped {line}")
     what = "pairs" if args.fmt == interop.DA2_FORMAT else "single grasps"
-    print(f"da2 export: {summary.n_objects} objects, {summary.n_rows:,} {what} -> {args.dir} ({args.fmt})")
+    print(
+        f"da2 export: {summary.n_objects} objects, {summary.n_rows:,} {what} -> {args.dir} ({args.fmt})"
+    )
     return 0
 
 
@@ -262,9 +369,13 @@ def cmd_import(args) -> int:
         print(f"da2 import: error: {error}", file=sys.stderr)
         return 2
     for name in summary.without_mesh:
-        print(f"  {name}: mesh not found; poses kept in the file's frame, normals from the closing axis")
-    print(f"da2 import: {summary.n_files} files: {summary.n_objects} objects, {summary.n_grasps:,} grasps, "
-          f"{summary.n_pairs:,} pairs -> {args.warehouse}")
+        print(
+            f"  {name}: mesh not found; poses kept in the file's frame, normals from the closing axis"
+        )
+    print(
+        f"da2 import: {summary.n_files} files: {summary.n_objects} objects, {summary.n_grasps:,} grasps, "
+        f"{summary.n_pairs:,} pairs -> {args.warehouse}"
+    )
     return 0
 
 
