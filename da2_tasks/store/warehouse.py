@@ -9,7 +9,7 @@ Layout under a warehouse root::
     cache/                                    Prefect task results (the cache records)
     da2.duckdb                                the same views, for the DuckDB CLI
 
-Parquet is the truth; DuckDB only reads it through the views in ``da2_tasks/store/sql/views.sql``
+Parquet is the truth; DuckDB only reads it through one view per table (generated from ``schemas.SCHEMAS``) and the derived views of ``da2_tasks/store/sql/views_*.sql``
 (committed SQL). Every shard is written to a temporary file in its own folder and
 ``os.replace``d, so an interrupted run never leaves a partial shard.
 """
@@ -17,6 +17,7 @@ Parquet is the truth; DuckDB only reads it through the views in ``da2_tasks/stor
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -166,8 +167,24 @@ class Warehouse:
         return self.duckdb_path
 
 
+_TABLE_NAME = re.compile(r"[a-z][a-z0-9_]*")
+TABLE_VIEW_SQL = (
+    "CREATE OR REPLACE VIEW {table} AS SELECT * EXCLUDE (shard) FROM read_parquet("
+    "da2_root() || '/tables/{table}/*/*.parquet', hive_partitioning = true, union_by_name = true)"
+)  # one view per table of ``schemas.SCHEMAS``; the zero-row shard=_empty keeps each valid
+
+
 def _create_views(con) -> None:
-    for sql_file in sorted(SQL_DIR.glob("views*.sql")):
+    """A view per table (over its shards), then the derived views of ``sql/views_*.sql``.
+
+    View DDL takes no bound parameters: table names come from ``schemas.SCHEMAS`` (checked to
+    be plain identifiers), the root from the ``da2_root()`` macro.
+    """
+    for table in SCHEMAS:
+        if not _TABLE_NAME.fullmatch(table):
+            raise SchemaError(f"table name {table!r} is not a plain identifier")
+        con.execute(TABLE_VIEW_SQL.format(table=table))
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
         con.execute(sql_file.read_text())
 
 

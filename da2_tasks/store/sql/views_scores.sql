@@ -1,5 +1,5 @@
 -- Normalised measures, combined score and classes (SPEC §5, paper §IV-C).
--- In SQL because Q_dex needs a dataset-wide maximum. Loaded after views.sql.
+-- In SQL because Q_dex needs a dataset-wide maximum. Loaded after the per-table views (store/warehouse.py: one view per schema).
 
 -- The score settings of the latest run (its RunConfig.score), or ScoreConfig's defaults on an
 -- empty warehouse: alpha, beta, gamma_w weight Q_for, Q_dex, Q_tor; thresholds is the class
