@@ -43,3 +43,20 @@ def isolated_prefect_env(tmp_path):
     env["PREFECT_HOME"] = str(tmp_path / "prefect-home")
     env.pop("PREFECT_API_URL", None)
     return env
+
+
+@pytest.fixture(scope="session")
+def tiny_warehouse(tmp_path_factory, prefect_harness) -> Path:
+    """A warehouse built once per session by the real dataset flow (tiny preset: 6 objects,
+    150 grasps, ≤ 300 pairs and 1 scene each, RealSense intrinsics).
+
+    Shared by every test that only reads a warehouse: never change it in place — copy it
+    (``shutil.copytree``) first.
+    """
+    from da2_tasks.config import load_config
+    from flows.pipeline import run_dataset
+
+    root = tmp_path_factory.mktemp("tiny") / "warehouse"
+    summary = run_dataset(root, load_config("tiny"))
+    assert summary["n_failed"] == 0, summary["failures"]
+    return root
