@@ -42,10 +42,8 @@ def render() -> str:
         lines.append("")
         lines.append(f"## {table}")
         lines.append("")
-        lines.append(
-            f"{TABLE_DOCS.get(table, '').capitalize()}. Shard key: `{PARTITION_KEY.get(table, '')}` "
-            f"(`tables/{table}/shard=<key>/data.parquet`)."
-        )
+        purpose, key = TABLE_DOCS.get(table, "").capitalize(), PARTITION_KEY.get(table, "")
+        lines.append(f"{purpose}. Shard key: `{key}` (`tables/{table}/shard=<key>/data.parquet`).")
         lines.append("")
         lines.append("| column | type | meaning (unit, frame) |")
         lines.append("|---|---|---|")
