@@ -212,3 +212,22 @@ def load_config(preset: str = "default", path: Path | None = None, **overrides: 
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
     return _merge(RunConfig(), data)
+
+
+@dataclass(frozen=True)
+class InteropConfig:
+    """Exports and imports (``da2 export`` / ``da2 import``): frames, physical properties and
+    tolerances of the DA² authors' h5, ACRONYM's h5 and our Parquet layout (SPEC §1, §2)."""
+
+    gripper: str = "robotiq_2f85"  # our gripper model (max width for end_points, finger span)
+    da2_mesh_offset_m: float = 0.0675  # the authors' robotiq_85 T_mesh_gripper: the mesh frame's
+    #   origin lies this far behind the TCP along the approach (their marker's finger length)
+    acronym_tcp_depth_m: float = 0.1034  # ACRONYM's gripper frame (Franka-panda hand base, +z
+    #   approach, x closing) has its fingertip centre this far along +z: Franka's documented
+    #   hand → TCP offset, which ACRONYM consumers (Contact-GraspNet) use; ACRONYM's marker
+    #   fingers span z ∈ [0.066, 0.112] m, so our contacts land between them
+    density_kg_m3: float = 150.0  # object/density of ACRONYM exports: the value of every ACRONYM
+    #   file we inspected (its example mug and table); mass = density × volume
+    dedup_decimals: int = 9  # without da2py/grasp_ids, arms equal to this many decimals
+    #   (metres, rotation entries) are one single grasp
+    import_seed: int = -1  # objects.seed of imported rows: not produced by a seeded run

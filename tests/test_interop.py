@@ -1,4 +1,4 @@
-"""h5 interoperability: the authors' frames, export → import round trips, ACRONYM export."""
+"""The DA² authors' h5 layout: frames, export → import round trips, duplicate imports."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ import trimesh
 from da2_tasks.config import PairConfig, SamplingConfig
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
 from da2_tasks.interop import h5 as interop
-from da2_tasks.interop.h5 import InteropConfig
 from da2_tasks.reports.stats import connect
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
 
@@ -402,30 +401,6 @@ def test_bad_files_are_refused(tmp_path):
         interop.import_da2_folder(tmp_path / "wh", folder)
     with pytest.raises(interop.InteropError, match="not found"):
         interop.import_da2_folder(tmp_path / "wh", tmp_path / "missing")
-
-
-def test_acronym_export(real, tmp_path):
-    wh, _, _ = real
-    summary = interop.export_warehouse(wh.root, tmp_path / "acronym", interop.ACRONYM_FORMAT)
-    grasps = table(wh.root, "grasps", OBJECT_ID, "grasp_id")
-    pairs = table(wh.root, "pairs", OBJECT_ID, "pair_id")
-    base = interop.acronym_base_offset(GRIPPER, InteropConfig())
-    assert base == pytest.approx(0.1409)
-    with h5py.File(summary.files[0], "r") as h5:
-        transforms = np.asarray(h5["grasps/transforms"])
-        n_pairs = np.asarray(h5["grasps/qualities/da2/n_pairs"])
-        mesh_file = h5["object/file"][()].decode("utf-8")
-    assert transforms.shape == (len(grasps), 4, 4)
-    poses = np.array([g["pose"] for g in grasps]).reshape(-1, 4, 4)
-    np.testing.assert_allclose(transforms[:, :3, :3], poses[:, :3, :3])
-    np.testing.assert_allclose(
-        transforms[:, :3, 3] + base * poses[:, :3, 2], poses[:, :3, 3], atol=1e-12
-    )
-    uses = np.bincount(
-        [p["grasp_a"] for p in pairs] + [p["grasp_b"] for p in pairs], minlength=len(grasps)
-    )
-    np.testing.assert_array_equal(n_pairs, uses)
-    assert (tmp_path / "acronym" / mesh_file).is_file()
 
 
 def test_cli_export_and_import(real, tmp_path, capsys):

@@ -1,8 +1,9 @@
 """The ``da2`` command line: one module per group of sub-commands.
 
 ``core`` (dataset, serve, sql, info, config), ``scenes`` (render, show scene), ``stats`` (stats,
-show object, export, import, card). Each module's ``register(subparsers, show, formatter_class)``
-adds its parsers, whose defaults carry ``func``; ``show`` is the sub-command set of ``da2 show``.
+show object, card), ``interop`` (export, import). Each module's
+``register(subparsers, show, formatter_class)`` adds its parsers, whose defaults carry ``func``;
+``show`` is the sub-command set of ``da2 show``.
 """
 
 from __future__ import annotations
@@ -11,7 +12,12 @@ import argparse
 import importlib
 import sys
 
-COMMAND_MODULES: tuple[str, ...] = ("flows.cli.core", "flows.cli.scenes", "flows.cli.stats")
+COMMAND_MODULES: tuple[str, ...] = (
+    "flows.cli.core",
+    "flows.cli.scenes",
+    "flows.cli.stats",
+    "flows.cli.interop",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,10 +1,8 @@
-"""``da2 stats``, ``da2 show object``, ``da2 export``, ``da2 import`` and ``da2 card``.
+"""``da2 stats``, ``da2 show object`` and ``da2 card`` (``da2 export`` / ``import``: ``interop``).
 
     da2 stats [--warehouse DIR] [--out DIR] [--no-sweep] [--no-picture]
     da2 stats gamma-sweep [--warehouse DIR] [--gammas 0.2 0.3 0.4] [--sweep-limit N] [--preset ...]
     da2 show object OBJECT_ID [--out object.png] [--top-k K] [--style sticks|boxes]
-    da2 export --format da2-h5|acronym-h5 DIR [--warehouse DIR]
-    da2 import --format da2-h5 DIR [--meshes ROOT] [--warehouse DIR]
     da2 card [--warehouse DIR] [--out DIR]
 
 ``stats`` writes the figures (the paper's Fig. 3a/3b, measure distributions, class balance, per
@@ -32,7 +30,6 @@ STATS_MODES = ("report", "gamma-sweep")
 
 
 def register(subparsers, show, formatter_class) -> None:
-    from da2_tasks.interop.h5 import FORMATS
     from da2_tasks.reports.stats import StatsConfig
 
     defaults = StatsConfig()
@@ -125,42 +122,6 @@ def register(subparsers, show, formatter_class) -> None:
     )
     common.warehouse_arg(s)
     s.set_defaults(func=cmd_show_object)
-
-    p = subparsers.add_parser(
-        "export",
-        formatter_class=formatter_class,
-        help="write h5 files: the DA² authors' per-object layout, or ACRONYM's",
-    )
-    p.add_argument(
-        "--format",
-        required=True,
-        choices=FORMATS,
-        dest="fmt",
-        help="da2-h5: pairs in the authors' layout; acronym-h5: single grasps, ACRONYM's layout",
-    )
-    p.add_argument(
-        "dir", type=Path, help="folder to write (one .h5 per object, meshes/ beside them)"
-    )
-    common.warehouse_arg(p)
-    p.set_defaults(func=cmd_export)
-
-    p = subparsers.add_parser(
-        "import",
-        formatter_class=formatter_class,
-        help="load h5 files of the DA² authors' layout into the warehouse",
-    )
-    p.add_argument(
-        "--format", required=True, choices=["da2-h5"], dest="fmt", help="layout of the files"
-    )
-    p.add_argument("dir", type=Path, help="folder of .h5 files (searched recursively)")
-    p.add_argument(
-        "--meshes",
-        type=Path,
-        default=None,
-        help="root the files' object/file is relative to (default: DIR)",
-    )
-    common.warehouse_arg(p)
-    p.set_defaults(func=cmd_import)
 
     p = subparsers.add_parser(
         "card",
@@ -342,40 +303,6 @@ def cmd_show_object(args) -> int:
         print(f"da2 show: error: {error}", file=sys.stderr)
         return 2
     print(f"da2 show: wrote {out}")
-    return 0
-
-
-def cmd_export(args) -> int:
-    from da2_tasks.interop import h5 as interop
-
-    if not _require_warehouse(args.warehouse):
-        return 2
-    summary = interop.export_warehouse(args.warehouse, args.dir, args.fmt)
-    for line in summary.skipped:
-        print(f"  skipped {line}")
-    what = "pairs" if args.fmt == interop.DA2_FORMAT else "single grasps"
-    print(
-        f"da2 export: {summary.n_objects} objects, {summary.n_rows:,} {what} -> {args.dir} ({args.fmt})"
-    )
-    return 0
-
-
-def cmd_import(args) -> int:
-    from da2_tasks.interop import h5 as interop
-
-    try:
-        summary = interop.import_da2_folder(args.warehouse, args.dir, args.meshes)
-    except interop.InteropError as error:
-        print(f"da2 import: error: {error}", file=sys.stderr)
-        return 2
-    for name in summary.without_mesh:
-        print(
-            f"  {name}: mesh not found; poses kept in the file's frame, normals from the closing axis"
-        )
-    print(
-        f"da2 import: {summary.n_files} files: {summary.n_objects} objects, {summary.n_grasps:,} grasps, "
-        f"{summary.n_pairs:,} pairs -> {args.warehouse}"
-    )
     return 0
 
 

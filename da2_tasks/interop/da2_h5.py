@@ -1,0 +1,608 @@
+"""The DA² authors' per-object h5 layout (``da2-h5``): export, read and import.
+
+The layout (written by their ``generate_dual_dataset*.py`` with dex-net's ``ParallelJawPtGrasp3D``),
+one file per object, N pairs, arm k ∈ {0, 1}::
+
+    grasps/axis          (N, 2, 3)     dex-net grasp axis a = (p2 − p1)/‖p2 − p1‖, contact 1 → 2
+    grasps/angle         (N, 2)        dex-net approach angle θ (``frames``)
+    grasps/center        (N, 2, 3)     grasp centre c = (p1 + p2)/2
+    grasps/end_points    (N, 2, 2, 3)  jaws fully open: (c − w/2·a, c + w/2·a), w = max width
+    grasps/grasp_points  (N, 4, 3)     contacts (p1, p2) of arm 0, then (p1, p2) of arm 1
+    grasps/transforms    (N, 2, 4, 4)  T_object_mesh: the pose of the gripper's *mesh* frame
+    grasps/qualities/Force_closure        (N, 1)
+    grasps/qualities/Dexterity            (N, 1)
+    grasps/qualities/Torque_optimization  (N, 1)
+    object/file          bytes         mesh file, relative to a mesh root
+    object/scale         float         factor applied to that file's vertices
+
+How those fields map to our TCP frame: ``frames`` (module docstring).
+
+Their qualities are not ours: ``Force_closure`` = 1 − ω (the same as our Q_for), but
+``Dexterity`` = 2·σ_min((GGᵀ)⁻¹G) and ``Torque_optimization`` = ½ + ½·v_z/‖v_f‖ of an
+eigenvector of GGᵀ's largest eigenvalue (sign-dependent). Files we export store **our** measures
+under the same names: Force_closure = 1 − ω, Dexterity = σ_m [m], Torque_optimization = cos θ_G.
+Importing maps them back — ``pairs.omega`` = 1 − Force_closure, ``pairs.msv`` = Dexterity,
+``pairs.lambda_min`` = Dexterity², ``pairs.cos_theta_g`` = Torque_optimization — and keeps the
+values exactly as stored in the table ``imported_qualities``. (An import of the authors' files
+therefore puts their Dexterity where σ_m goes; import them into a warehouse of their own, since
+Q_dex divides by the warehouse's largest σ_m.)
+
+Object frames of the layout. The authors' loader (``DA2_tools.load_mesh``) loads ``object/file``,
+subtracts its area centroid (trimesh ``centroid``), then scales by ``object/scale``: that is the
+frame of their poses. Export writes our normalised mesh translated by −(its area centroid)
+(``meshes/<object_id>.ply``, scale 1), so their loader's centring is a no-op, and every pose and
+point in the file frame: p_file = p_object − centroid. Import loads the mesh the authors' way (if
+found under the mesh root) and moves the origin to our object frame's: the one our export
+recorded (``da2py/T_file_object``), else the mesh's volume centroid when watertight (SPEC §1),
+recording that offset per pair (``imported_qualities.object_origin_in_file``); without the mesh
+and the record the file's frame is kept (offset 0). Meshes are stored as float32 PLY, so an
+origin recomputed from a mesh is exact to ~1e-8 m. Imported objects keep the file's orientation
+(no z-up reorientation).
+
+What the layout cannot hold, and extensions. The layout stores pairs only: single grasps used by
+no kept pair, normals, grasp ids, ω-terciles and our pair ids are lost. Export adds them under
+``da2py/`` (``grasp_ids`` (N, 2), ``pair_ids`` (N,), ``tercile`` (N,), ``normals`` (N, 4, 3),
+``lambda_min`` (N,), ``category``, ``object_id``, ``source_sha256``, ``split``, ``T_file_object``
+(4, 4), and ``pair_lift_success`` (N,) int8 — 1/0 where the physics stage simulated the pair's
+lift, −1 where it did not — when a ``pair_lifts`` table exists), which the authors' tools ignore
+and our import uses when present. The file's root attributes record the export's split and label
+thresholds (``common``). Without the extensions, import identifies single grasps by equal
+(transforms, grasp_points) rows (``dedup_decimals``), takes normals from the mesh's closest faces
+(outward; on a non-watertight mesh oriented away from the other contact) or, without a mesh,
+from the closing axis (n1 = +x_tcp, n2 = −x_tcp), computes terciles by ω-rank, and orders pairs by
+(tercile, ω) as the pipeline does. Imported grasps have ``cone_tan`` NaN, ``block_id`` and
+``approach_index`` −1 (the layout does not record them); imported objects carry ``seed`` −1.
+
+Importing our own export does not double a dataset: a file whose ``da2py/object_id`` is already
+an object of the warehouse, or whose bytes' SHA-256 is already an object's ``source_sha256``
+(the same file imported before), is skipped with a message.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from da2_tasks.config import InteropConfig
+from da2_tasks.interop.common import (
+    ExportMetadata,
+    ExportSummary,
+    InteropError,
+    array,
+    gripper_model,
+    has_table,
+    in_split,
+    write_h5,
+    write_text,
+)
+from da2_tasks.interop.frames import da2_to_tcp, tcp_to_da2, translation
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, write_public
+
+DA2_FORMAT = "da2-h5"
+EXTENSION_GROUP = "da2py"
+QUALITY_NAMES = ("Force_closure", "Dexterity", "Torque_optimization")
+N_TERCILES = 3
+
+
+# ----------------------------------------------------------------------------------------------
+# Export
+# ----------------------------------------------------------------------------------------------
+
+
+def export_da2(
+    root: Path,
+    out_dir: Path,
+    metadata: ExportMetadata,
+    config: InteropConfig = InteropConfig(),
+) -> ExportSummary:
+    """Write one authors'-layout file per 'ok' object with pairs (of the split), with the meshes
+    they name under ``out_dir/meshes/``."""
+    from da2_tasks.store.queries import connect, rows
+
+    root, out_dir = Path(root), Path(out_dir)
+    con = connect(root)
+    summary = ExportSummary(format=DA2_FORMAT, out_dir=out_dir, split=metadata.split)
+    gripper = gripper_model(config)
+    lifts = has_table("pair_lifts")
+    for obj in rows(con, "export_objects"):
+        object_id = obj["object_id"]
+        if not in_split(metadata, object_id):
+            continue
+        if obj["mesh_path"] is None or not (root / obj["mesh_path"]).is_file():
+            summary.skipped.append(f"{object_id}: no normalised mesh in the warehouse")
+            continue
+        arms = rows(con, "export_pair_arms", object_id=object_id)
+        lift = rows(con, "pair_lift_results", object_id=object_id) if lifts else None
+        path = _export_da2_object(root, out_dir, obj, arms, lift, gripper, metadata, config)
+        summary.files.append(path)
+        summary.n_rows += len(arms)
+        summary.n_objects += 1
+    return summary
+
+
+def _export_da2_object(
+    root: Path,
+    out_dir: Path,
+    obj: dict,
+    arms: list[dict],
+    lifts: list[dict] | None,
+    gripper,
+    metadata: ExportMetadata,
+    config: InteropConfig,
+) -> Path:
+    from da2_tasks.objects.ingest import load_normalised
+
+    object_id = obj["object_id"]
+    mesh = load_normalised(root / obj["mesh_path"])
+    centroid = np.asarray(mesh.centroid, dtype=np.float64)  # the authors' loader subtracts this
+    file_from_object = translation(-centroid)  # T_file_object
+    shifted = mesh.copy()
+    shifted.apply_translation(-centroid)
+    mesh_rel = f"meshes/{object_id}.ply"
+    write_public(shifted.export(file_type="ply"), out_dir / mesh_rel)
+
+    n = len(arms)
+    poses = np.stack([array(arms, "pose_a", 16), array(arms, "pose_b", 16)], axis=1).reshape(
+        n, 2, 4, 4
+    )
+    poses = file_from_object @ poses  # (n, 2, 4, 4) T_file_tcp
+    fields = tcp_to_da2(poses.reshape(-1, 4, 4), gripper.max_width_m, config.da2_mesh_offset_m)
+    contacts = (
+        np.stack(
+            [
+                array(arms, key, 3)
+                for key in ("contact1_a", "contact2_a", "contact1_b", "contact2_b")
+            ],
+            axis=1,
+        )
+        - centroid
+    )  # (n, 4, 3)
+    normals = np.stack(
+        [array(arms, key, 3) for key in ("normal1_a", "normal2_a", "normal1_b", "normal2_b")],
+        axis=1,
+    )
+    omega = np.array([r["omega"] for r in arms], dtype=np.float64)
+    msv = np.array([r["msv"] for r in arms], dtype=np.float64)
+    cos_theta_g = np.array([r["cos_theta_g"] for r in arms], dtype=np.float64)
+    pair_ids = np.array([r["pair_id"] for r in arms], dtype=np.int32)
+
+    def fill(h5):
+        group = h5.create_group("grasps")
+        group["axis"] = fields.axis.reshape(n, 2, 3)
+        group["angle"] = fields.angle.reshape(n, 2)
+        group["center"] = fields.center.reshape(n, 2, 3)
+        group["end_points"] = fields.end_points.reshape(n, 2, 2, 3)
+        group["grasp_points"] = contacts
+        group["transforms"] = fields.transforms.reshape(n, 2, 4, 4)
+        group["qualities/Force_closure"] = (1.0 - omega).reshape(n, 1)
+        group["qualities/Dexterity"] = msv.reshape(n, 1)
+        group["qualities/Torque_optimization"] = cos_theta_g.reshape(n, 1)
+        obj_group = h5.create_group("object")
+        write_text(obj_group, "file", mesh_rel)
+        obj_group["scale"] = 1.0
+        for key, value in metadata.attrs().items():
+            h5.attrs[key] = value
+        ext = h5.create_group(EXTENSION_GROUP)
+        ext.attrs["doc"] = (
+            "da2 (Python reimplementation) extensions, ignored by the authors' tools; "
+            "frames: da2_tasks/interop/frames.py. Qualities hold our measures: Force_closure = "
+            "1 - omega, Dexterity = sigma_m [m], Torque_optimization = cos theta_G."
+        )
+        write_text(ext, "object_id", object_id)
+        write_text(ext, "category", obj["category"])
+        write_text(ext, "source_name", obj["source_name"])
+        write_text(ext, "source_sha256", obj["source_sha256"])
+        write_text(ext, "split", metadata.object_splits.get(object_id, ""))
+        ext["T_file_object"] = file_from_object
+        ext["grasp_ids"] = np.array(
+            [[r["grasp_a"], r["grasp_b"]] for r in arms], dtype=np.int32
+        ).reshape(n, 2)
+        ext["pair_ids"] = pair_ids
+        ext["tercile"] = np.array([r["tercile"] for r in arms], dtype=np.int8)
+        ext["normals"] = normals
+        ext["lambda_min"] = np.array([r["lambda_min"] for r in arms], dtype=np.float64)
+        ext["mesh_offset_m"] = config.da2_mesh_offset_m
+        if lifts is not None:
+            success = np.full(n, -1, dtype=np.int8)
+            if lifts:
+                index = np.searchsorted(pair_ids, [r["pair_id"] for r in lifts])
+                success[index] = [r["success"] for r in lifts]
+            ext["pair_lift_success"] = success
+            ext["pair_lift_success"].attrs["doc"] = (
+                "simulated dual-arm lift of the pair by the physics stage (pair_lifts): "
+                "1 lifted, 0 failed, -1 not simulated"
+            )
+
+    return write_h5(out_dir / f"{object_id}.h5", fill)
+
+
+# ----------------------------------------------------------------------------------------------
+# Read
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Da2File:
+    """The arrays of one authors'-layout file (file frame), N pairs."""
+
+    transforms: np.ndarray  # (N, 2, 4, 4)
+    grasp_points: np.ndarray | None  # (N, 4, 3)
+    end_points: np.ndarray | None  # (N, 2, 2, 3)
+    qualities: dict[str, np.ndarray | None]  # name → (N,) as stored (None when absent)
+    mesh_file: str | None
+    scale: float
+    extensions: dict[str, np.ndarray | str]  # da2py/* datasets, when present
+
+
+def _value(raw):
+    return raw.decode("utf-8") if isinstance(raw, bytes) else raw
+
+
+def read_da2_file(path: Path) -> Da2File:
+    """Read one file of the authors' layout. Raises InteropError naming what is missing."""
+    import h5py
+
+    try:
+        handle = h5py.File(path, "r")
+    except OSError as error:
+        raise InteropError(f"{path}: not an h5 file ({error})") from error
+    with handle as h5:
+        if "grasps/transforms" not in h5:
+            raise InteropError(f"{path}: no grasps/transforms (not the DA² authors' layout)")
+        transforms = np.asarray(h5["grasps/transforms"], dtype=np.float64)
+        if transforms.size == 0:
+            transforms = transforms.reshape(0, 2, 4, 4)
+        if transforms.ndim != 4 or transforms.shape[1:] != (2, 4, 4):
+            raise InteropError(
+                f"{path}: grasps/transforms has shape {transforms.shape}, expected (N, 2, 4, 4)"
+            )
+        n = len(transforms)
+
+        def optional(name: str, shape: tuple[int, ...]):
+            if name not in h5:
+                return None
+            data = np.asarray(h5[name], dtype=np.float64)
+            if data.size == 0 and n == 0:
+                return data.reshape((0, *shape))
+            if data.size != n * int(np.prod(shape)):
+                raise InteropError(
+                    f"{path}: {name} has shape {data.shape}, expected ({n}, {shape})"
+                )
+            return data.reshape((n, *shape))
+
+        qualities = {}
+        for name in QUALITY_NAMES:
+            values = optional(f"grasps/qualities/{name}", (1,))
+            qualities[name] = None if values is None else values[:, 0]
+        mesh_file = _value(h5["object/file"][()]) if "object/file" in h5 else None
+        scale = float(h5["object/scale"][()]) if "object/scale" in h5 else 1.0
+        extensions = {}
+        if EXTENSION_GROUP in h5:
+            for key, dataset in h5[EXTENSION_GROUP].items():
+                value = _value(dataset[()])
+                extensions[key] = value if isinstance(value, str) else np.asarray(value)
+        return Da2File(
+            transforms=transforms,
+            grasp_points=optional("grasps/grasp_points", (4, 3)),
+            end_points=optional("grasps/end_points", (2, 2, 3)),
+            qualities=qualities,
+            mesh_file=str(mesh_file) if mesh_file is not None else None,
+            scale=scale,
+            extensions=extensions,
+        )
+
+
+def unique_arms(
+    transforms: np.ndarray, contacts: np.ndarray, decimals: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Single grasps of the pairs' arms: rows equal to ``decimals`` are one grasp.
+
+    transforms : (N, 2, 4, 4); contacts : (N, 2, 2, 3)
+    Returns grasp ids (N, 2) int64 numbered in order of first appearance (arm 0 before arm 1 of
+    a pair), and the first (pair, arm) index of each grasp (g,) into the flattened 2N arms.
+    """
+    n = len(transforms)
+    keys = np.concatenate([transforms.reshape(2 * n, 16), contacts.reshape(2 * n, 6)], axis=1)
+    keys = np.round(keys, decimals) + 0.0  # + 0.0 folds −0.0 into 0.0
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # unique rows by first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return rank[inverse.reshape(-1)].reshape(n, 2), first[order]
+
+
+def omega_terciles(omega: np.ndarray) -> np.ndarray:
+    """(N,) int8 ω-tercile by rank: sorted by ω (stable), split into three equal parts."""
+    tercile = np.zeros(len(omega), dtype=np.int8)
+    for index, part in enumerate(np.array_split(np.argsort(omega, kind="stable"), N_TERCILES)):
+        tercile[part] = index
+    return tercile
+
+
+# ----------------------------------------------------------------------------------------------
+# Import: a kernel that returns the rows, a thin writer, a folder loop
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Da2Import:
+    """One imported file as warehouse rows (object frame), before anything is written.
+
+    tables : table name → column dict (``Warehouse.write`` rows); ``objects.mesh_path`` is
+        filled in by ``write_da2_import`` when ``mesh_ply`` is not None.
+    """
+
+    object_id: str
+    source_sha256: str  # of the file's bytes
+    exported_object_id: str | None  # da2py/object_id: the object our export came from
+    mesh_ply: bytes | None  # the mesh in our object frame, PLY
+    tables: dict[str, dict]
+    n_grasps: int
+    n_pairs: int
+
+
+def _mesh_for_import(mesh_path: Path, scale: float):
+    """The mesh in the authors' frame: loaded, minus its area centroid, times ``scale``."""
+    import trimesh
+
+    mesh = trimesh.load(str(mesh_path), force="mesh", process=False)
+    mesh.apply_translation(-np.asarray(mesh.centroid))
+    mesh.apply_scale(scale)
+    return mesh
+
+
+def _closest_normals(mesh, points: np.ndarray) -> np.ndarray:
+    """Face normals (n, 3) of the closest faces of ``mesh`` to ``points`` (n, 3)."""
+    import trimesh
+
+    _, _, faces = trimesh.proximity.closest_point(mesh, points)
+    return np.asarray(mesh.face_normals[faces], dtype=np.float64)
+
+
+def _nullable(values: np.ndarray | None, order: np.ndarray, n: int) -> list:
+    return [None] * n if values is None else [float(v) for v in values[order]]
+
+
+def import_da2_file(
+    path: Path,
+    in_dir: Path,
+    meshes_dir: Path,
+    config: InteropConfig = InteropConfig(),
+) -> Da2Import:
+    """One file of the authors' layout as warehouse rows (module docstring: frames, qualities).
+
+    The object id is derived from the SHA-256 of the file's bytes.
+    """
+    data = read_da2_file(path)
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    object_id = hashlib.sha256(f"{DA2_FORMAT}|{sha}".encode()).hexdigest()[:16]
+    n = len(data.transforms)
+    ext = data.extensions
+
+    # Object frame: the authors' (mesh − centroid) × scale, origin moved to the volume centroid
+    # (or where our own export says our object frame was).
+    mesh = None
+    if data.mesh_file is not None and (meshes_dir / data.mesh_file).is_file():
+        mesh = _mesh_for_import(meshes_dir / data.mesh_file, data.scale)
+    watertight = bool(mesh is not None and mesh.is_watertight and mesh.volume > 0)
+    if "T_file_object" in ext:
+        origin = np.asarray(ext["T_file_object"], dtype=np.float64).reshape(4, 4)[:3, 3]
+    elif watertight:
+        origin = np.asarray(mesh.center_mass, dtype=np.float64)
+    else:
+        origin = np.zeros(3)
+    if mesh is not None:
+        mesh.apply_translation(-origin)
+    object_from_file = translation(-origin)
+
+    poses = object_from_file @ da2_to_tcp(data.transforms, config.da2_mesh_offset_m)  # (n, 2, 4, 4)
+    if data.grasp_points is not None:
+        contacts = data.grasp_points.reshape(n, 2, 2, 3) - origin
+    elif data.end_points is not None:
+        contacts = data.end_points - origin  # jaw positions, not surface contacts
+    else:
+        half = gripper_model(config).max_width_m / 2.0
+        contacts = np.stack(
+            [
+                poses[..., :3, 3] + half * poses[..., :3, 0],
+                poses[..., :3, 3] - half * poses[..., :3, 0],
+            ],
+            axis=2,
+        )
+
+    if "grasp_ids" in ext:
+        grasp_ids = np.asarray(ext["grasp_ids"], dtype=np.int64).reshape(n, 2)
+        unique_ids, first = np.unique(grasp_ids.reshape(-1), return_index=True)
+    else:
+        grasp_ids, first = unique_arms(poses, contacts, config.dedup_decimals)
+        unique_ids = np.arange(len(first))
+    flat_poses = poses.reshape(2 * n, 4, 4)[first]
+    flat_contacts = contacts.reshape(2 * n, 2, 3)[first]
+    if "normals" in ext:
+        flat_normals = np.asarray(ext["normals"], dtype=np.float64).reshape(2 * n, 2, 3)[first]
+    elif mesh is not None and len(first):
+        flat_normals = _closest_normals(mesh, flat_contacts.reshape(-1, 3)).reshape(-1, 2, 3)
+        if not watertight:  # outward = away from the other contact
+            away = flat_contacts[:, 0] - flat_contacts[:, 1]
+            sign = np.where(np.sum(flat_normals[:, 0] * away, axis=1) < 0, -1.0, 1.0)
+            flat_normals[:, 0] *= sign[:, None]
+            sign = np.where(np.sum(flat_normals[:, 1] * -away, axis=1) < 0, -1.0, 1.0)
+            flat_normals[:, 1] *= sign[:, None]
+    else:
+        x_axis = flat_poses[:, :3, 0]
+        flat_normals = np.stack([x_axis, -x_axis], axis=1)
+    g = len(first)
+
+    quality = {
+        name: (values if values is not None else np.full(n, np.nan))
+        for name, values in data.qualities.items()
+    }
+    omega = 1.0 - quality["Force_closure"]
+    msv = quality["Dexterity"]
+    lambda_min = np.asarray(ext["lambda_min"], dtype=np.float64) if "lambda_min" in ext else msv**2
+    tercile = (
+        np.asarray(ext["tercile"], dtype=np.int8)
+        if "tercile" in ext
+        else omega_terciles(np.nan_to_num(omega, nan=np.inf))
+    )
+    if "pair_ids" in ext:
+        pair_ids = np.asarray(ext["pair_ids"], dtype=np.int32)
+    else:
+        order = np.lexsort((np.arange(n), np.nan_to_num(omega, nan=np.inf), tercile))
+        pair_ids = np.empty(n, dtype=np.int32)
+        pair_ids[order] = np.arange(n, dtype=np.int32)
+    swapped = grasp_ids[:, 0] > grasp_ids[:, 1]
+    grasp_a = np.where(swapped, grasp_ids[:, 1], grasp_ids[:, 0]).astype(np.int32)
+    grasp_b = np.where(swapped, grasp_ids[:, 0], grasp_ids[:, 1]).astype(np.int32)
+    by_pair = np.argsort(pair_ids, kind="stable")
+
+    category = ext.get("category", "unknown")
+    source_file = str(path.relative_to(in_dir))
+    tables = {
+        "objects": {
+            "object_id": [object_id],
+            "source_path": [source_file],
+            "source_sha256": [sha],
+            "source_name": [ext.get("source_name") or Path(data.mesh_file or path.name).stem],
+            "source_set": [DA2_FORMAT],
+            "category": [category if isinstance(category, str) else "unknown"],
+            "status": ["ok"],
+            "reason": [None],
+            "scale": [data.scale],
+            "extents_m": [[float(v) for v in mesh.extents] if mesh is not None else None],
+            "n_vertices": [len(mesh.vertices) if mesh is not None else 0],
+            "n_faces": [len(mesh.faces) if mesh is not None else 0],
+            "watertight": [watertight],
+            "area_m2": [float(mesh.area) if mesh is not None else None],
+            "volume_m3": [float(mesh.volume) if watertight else None],
+            "mesh_path": [None],
+            "seed": [config.import_seed],
+        },
+        "grasps": {
+            "object_id": [object_id] * g,
+            "grasp_id": unique_ids.astype(np.int32),
+            "pose": list(flat_poses.reshape(g, 16)),
+            "contact1": list(flat_contacts[:, 0]),
+            "contact2": list(flat_contacts[:, 1]),
+            "normal1": list(flat_normals[:, 0]),
+            "normal2": list(flat_normals[:, 1]),
+            "width_m": np.linalg.norm(flat_contacts[:, 0] - flat_contacts[:, 1], axis=1),
+            "block_id": np.full(g, -1, dtype=np.int16),
+            "approach_index": np.full(g, -1, dtype=np.int8),
+            "cone_tan": np.full(g, np.nan),
+        },
+        "pairs": {
+            "object_id": [object_id] * n,
+            "pair_id": pair_ids[by_pair],
+            "grasp_a": grasp_a[by_pair],
+            "grasp_b": grasp_b[by_pair],
+            "omega": omega[by_pair],
+            "msv": msv[by_pair],
+            "lambda_min": lambda_min[by_pair],
+            "cos_theta_g": quality["Torque_optimization"][by_pair],
+            "tercile": tercile[by_pair],
+        },
+        "imported_qualities": {
+            "object_id": [object_id] * n,
+            "pair_id": pair_ids[by_pair],
+            "source_format": [DA2_FORMAT] * n,
+            "source_file": [source_file] * n,
+            "source_index": by_pair.astype(np.int64),
+            "arms_swapped": swapped[by_pair],
+            "force_closure": _nullable(data.qualities["Force_closure"], by_pair, n),
+            "dexterity": _nullable(data.qualities["Dexterity"], by_pair, n),
+            "torque_optimization": _nullable(data.qualities["Torque_optimization"], by_pair, n),
+            "object_origin_in_file": [list(origin)] * n,
+        },
+    }
+    exported = ext.get("object_id")
+    return Da2Import(
+        object_id=object_id,
+        source_sha256=sha,
+        exported_object_id=exported if isinstance(exported, str) else None,
+        mesh_ply=mesh.export(file_type="ply") if mesh is not None else None,
+        tables=tables,
+        n_grasps=g,
+        n_pairs=n,
+    )
+
+
+def write_da2_import(wh: Warehouse, imported: Da2Import) -> None:
+    """Write one imported file's mesh and rows into the warehouse (one shard per table)."""
+    tables = imported.tables
+    if imported.mesh_ply is not None:
+        mesh_path = wh.mesh_path(imported.object_id)
+        atomic_write_bytes(imported.mesh_ply, mesh_path)
+        tables = {
+            **tables,
+            "objects": {**tables["objects"], "mesh_path": [str(mesh_path.relative_to(wh.root))]},
+        }
+    for table, rows in tables.items():
+        wh.write(table, imported.object_id, rows)
+
+
+@dataclass
+class ImportSummary:
+    in_dir: Path
+    n_files: int = 0
+    n_objects: int = 0
+    n_pairs: int = 0
+    n_grasps: int = 0
+    without_mesh: list[str] = field(default_factory=list)
+    object_ids: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # one line per file or object not imported
+    n_rows: dict[str, int] = field(default_factory=dict)  # table → rows written (parquet)
+
+
+def present_objects(wh: Warehouse) -> tuple[set[str], set[str]]:
+    """(object ids, source SHA-256s) of the warehouse's objects."""
+    con = wh.connect()
+    found = con.sql("SELECT object_id, source_sha256 FROM objects").fetchall()
+    return {row[0] for row in found}, {row[1] for row in found}
+
+
+def import_da2_folder(
+    root: Path,
+    in_dir: Path,
+    meshes_dir: Path | None = None,
+    config: InteropConfig = InteropConfig(),
+) -> ImportSummary:
+    """Load every ``*.h5`` file of the authors' layout under ``in_dir`` into the warehouse.
+
+    meshes_dir : root the files' ``object/file`` is relative to (default: ``in_dir``)
+    Each file becomes one object (id: from the SHA-256 of the file's bytes) with its grasps,
+    pairs and ``imported_qualities`` rows; files already present are skipped (module docstring).
+    """
+    in_dir = Path(in_dir)
+    if not in_dir.is_dir():
+        raise InteropError(f"import folder not found: {in_dir}")
+    meshes_dir = Path(meshes_dir) if meshes_dir is not None else in_dir
+    wh = Warehouse(Path(root)).init()
+    ids, shas = present_objects(wh)
+    summary = ImportSummary(in_dir=in_dir)
+    for path in sorted(in_dir.rglob("*.h5")):
+        summary.n_files += 1
+        name = str(path.relative_to(in_dir))
+        imported = import_da2_file(path, in_dir, meshes_dir, config)
+        if imported.exported_object_id in ids:
+            summary.skipped.append(
+                f"{name}: exported from object {imported.exported_object_id}, already here"
+            )
+            continue
+        if imported.source_sha256 in shas or imported.object_id in ids:
+            summary.skipped.append(f"{name}: imported before (same file SHA-256)")
+            continue
+        write_da2_import(wh, imported)
+        ids.add(imported.object_id)
+        shas.add(imported.source_sha256)
+        summary.object_ids.append(imported.object_id)
+        summary.n_objects += 1
+        summary.n_grasps += imported.n_grasps
+        summary.n_pairs += imported.n_pairs
+        if imported.mesh_ply is None:
+            summary.without_mesh.append(name)
+    wh.write_duckdb_file()
+    return summary

@@ -1,0 +1,53 @@
+"""One entry point per direction: ``export_warehouse`` (da2-h5, acronym-h5, parquet) and
+``import_folder`` (da2-h5, parquet), as ``da2 export`` / ``da2 import`` call them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from da2_tasks.config import InteropConfig
+from da2_tasks.interop.acronym_h5 import ACRONYM_FORMAT, export_acronym
+from da2_tasks.interop.common import ExportSummary, InteropError, export_metadata
+from da2_tasks.interop.da2_h5 import DA2_FORMAT, ImportSummary, export_da2, import_da2_folder
+from da2_tasks.interop.parquet import PARQUET_FORMAT, export_parquet, import_parquet
+
+EXPORT_FORMATS = (DA2_FORMAT, ACRONYM_FORMAT, PARQUET_FORMAT)
+IMPORT_FORMATS = (DA2_FORMAT, PARQUET_FORMAT)
+
+
+def export_warehouse(
+    root: Path,
+    out_dir: Path,
+    fmt: str,
+    config: InteropConfig = InteropConfig(),
+    split: str | None = None,
+) -> ExportSummary:
+    """Export warehouse ``root`` into ``out_dir`` as ``fmt``, limited to ``split`` if given."""
+    from da2_tasks.store.queries import connect
+
+    if fmt not in EXPORT_FORMATS:
+        raise InteropError(f"unknown format {fmt!r}; choose one of {EXPORT_FORMATS}")
+    metadata = export_metadata(connect(Path(root)), split)
+    writer = {
+        DA2_FORMAT: export_da2,
+        ACRONYM_FORMAT: export_acronym,
+        PARQUET_FORMAT: export_parquet,
+    }
+    return writer[fmt](Path(root), Path(out_dir), metadata, config)
+
+
+def import_folder(
+    root: Path,
+    in_dir: Path,
+    fmt: str,
+    meshes_dir: Path | None = None,
+    config: InteropConfig = InteropConfig(),
+) -> ImportSummary:
+    """Import folder ``in_dir`` of format ``fmt`` into warehouse ``root``."""
+    if fmt == DA2_FORMAT:
+        return import_da2_folder(root, in_dir, meshes_dir, config)
+    if fmt == PARQUET_FORMAT:
+        if meshes_dir is not None:
+            raise InteropError("--meshes is for da2-h5 imports; a Parquet export holds its meshes")
+        return import_parquet(root, in_dir, config)
+    raise InteropError(f"unknown format {fmt!r}; choose one of {IMPORT_FORMATS}")

@@ -1,0 +1,110 @@
+"""``da2 export`` and ``da2 import``: other tools' layouts and the Parquet dataset.
+
+    da2 export --format da2-h5|acronym-h5|parquet DIR [--split train|val|test] [--warehouse DIR]
+    da2 import --format da2-h5|parquet DIR [--meshes ROOT] [--warehouse DIR]
+
+Formats and frames: ``da2_tasks/interop/`` (``da2_h5``, ``acronym_h5``, ``parquet``, ``frames``).
+Every export records its split and the label thresholds; importing an export into the warehouse
+it came from skips the objects already there.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from flows.cli import common
+
+SPLIT_CHOICES = ("train", "val", "test")
+
+
+def register(subparsers, show, formatter_class) -> None:
+    from da2_tasks.interop.exports import EXPORT_FORMATS, IMPORT_FORMATS
+
+    p = subparsers.add_parser(
+        "export",
+        formatter_class=formatter_class,
+        help="write the DA² authors' h5 layout, ACRONYM's h5 layout, or a Parquet dataset",
+    )
+    p.add_argument(
+        "--format",
+        required=True,
+        choices=EXPORT_FORMATS,
+        dest="fmt",
+        help="da2-h5: pairs in the authors' layout; acronym-h5: single grasps for ACRONYM's "
+        "loader; parquet: every table, meshes, card and manifest in one folder",
+    )
+    p.add_argument(
+        "dir", type=Path, help="folder to write (h5: one file per object, meshes/ beside them)"
+    )
+    p.add_argument(
+        "--split",
+        default=None,
+        choices=SPLIT_CHOICES,
+        help="export only the objects of this split of the splits table (default: all)",
+    )
+    common.warehouse_arg(p)
+    p.set_defaults(func=cmd_export)
+
+    p = subparsers.add_parser(
+        "import",
+        formatter_class=formatter_class,
+        help="load the DA² authors' h5 files or a da2 Parquet export into the warehouse",
+    )
+    p.add_argument(
+        "--format", required=True, choices=IMPORT_FORMATS, dest="fmt", help="layout of DIR"
+    )
+    p.add_argument("dir", type=Path, help="folder: .h5 files (searched recursively) or an export")
+    p.add_argument(
+        "--meshes",
+        type=Path,
+        default=None,
+        help="da2-h5: root the files' object/file is relative to (default: DIR)",
+    )
+    common.warehouse_arg(p)
+    p.set_defaults(func=cmd_import)
+
+
+def cmd_export(args) -> int:
+    from da2_tasks.interop.common import InteropError
+    from da2_tasks.interop.exports import export_warehouse
+
+    if not (args.warehouse / "tables").is_dir():
+        print(f"da2 export: error: no warehouse at {args.warehouse}", file=sys.stderr)
+        return 2
+    try:
+        summary = export_warehouse(args.warehouse, args.dir, args.fmt, split=args.split)
+    except InteropError as error:
+        print(f"da2 export: error: {error}", file=sys.stderr)
+        return 2
+    for line in summary.skipped:
+        print(f"  skipped {line}")
+    what = {"da2-h5": "pairs", "acronym-h5": "single grasps"}.get(args.fmt, "table rows")
+    print(
+        f"da2 export: {summary.n_objects} objects, {summary.n_rows:,} {what}, split "
+        f"{summary.split} -> {args.dir} ({args.fmt})"
+    )
+    return 0
+
+
+def cmd_import(args) -> int:
+    from da2_tasks.interop.common import InteropError
+    from da2_tasks.interop.exports import import_folder
+
+    try:
+        summary = import_folder(args.warehouse, args.dir, args.fmt, args.meshes)
+    except InteropError as error:
+        print(f"da2 import: error: {error}", file=sys.stderr)
+        return 2
+    for line in summary.skipped:
+        print(f"  skipped {line}")
+    for name in summary.without_mesh:
+        print(
+            f"  {name}: mesh not found; poses kept in the file's frame, "
+            "normals from the closing axis"
+        )
+    print(
+        f"da2 import: {summary.n_files} files: {summary.n_objects} objects, "
+        f"{summary.n_grasps:,} grasps, {summary.n_pairs:,} pairs -> {args.warehouse}"
+    )
+    return 0
