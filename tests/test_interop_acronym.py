@@ -1,0 +1,272 @@
+"""ACRONYM's h5 layout: our export read the way ACRONYM's own loader reads its files.
+
+The reference is ACRONYM's published reader (``acronym_tools.load_grasps`` / ``load_mesh``: the
+datasets ``grasps/transforms``, ``grasps/qualities/flex/object_in_gripper``, ``object/file``,
+``object/scale``) and its example files (``data/examples/grasps/*.h5``: also ``object/com``,
+``mass``, ``inertia``, ``volume``, ``density``, ``friction``, ``gripper/type``,
+``gripper/configuration``). ``acronym_reader`` below does what that loader does, in our words. When
+a snapshot of the ACRONYM repository is on this machine (``ACRONYM_REPO``, a git directory;
+default: the session mirror), the real ``acronym_tools`` also runs against our export, and our
+physical-property convention is checked against its example mug; otherwise those tests skip.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pyarrow as pa
+import pytest
+import trimesh
+
+from da2_tasks.config import InteropConfig
+from da2_tasks.interop import acronym_h5
+from da2_tasks.interop.exports import export_warehouse
+from da2_tasks.store.queries import connect
+from da2_tasks.store.warehouse import Warehouse
+
+ACRONYM_REPO = Path(os.environ.get("ACRONYM_REPO", "/work/.mirror/NVlabs+acronym/repo"))
+MUG = "data/examples/grasps/Mug_10f6e09036350e92b3f21f1137c3c347_0.0002682457830986903.h5"
+
+# What ACRONYM's published example files hold for the datasets its loader and scripts use:
+# name → (shape with M = the number of grasps, numpy dtype kind), from its example mug and table.
+REFERENCE = {
+    "grasps/transforms": (("M", 4, 4), "f"),
+    "grasps/qualities/flex/object_in_gripper": (("M",), "i"),
+    "object/file": ((), "O"),
+    "object/scale": ((), "f"),
+    "object/com": ((3,), "f"),
+    "object/mass": ((), "f"),
+    "object/inertia": ((3, 3), "f"),
+    "object/volume": ((), "f"),
+    "object/density": ((), "f"),
+    "object/friction": ((), "f"),
+    "gripper/type": ((), "O"),
+    "gripper/configuration": ((1,), "f"),
+}
+# ACRONYM's stick marker (create_gripper_marker): fingers from z = 0.066 to 0.11217 m.
+MARKER_FINGER_Z = (0.066, 0.11217)
+
+
+def acronym_reader(h5_file: Path, mesh_root: Path):
+    """ACRONYM's loader in our words: the transforms and success flags; the mesh file joined to
+    the mesh root and scaled by object/scale, with no re-centring."""
+    with h5py.File(h5_file, "r") as h5:
+        transforms = np.array(h5["grasps/transforms"])
+        success = np.array(h5["grasps/qualities/flex/object_in_gripper"])
+        mesh_file = h5["object/file"][()].decode("utf-8")
+        scale = h5["object/scale"][()]
+    mesh = trimesh.load(os.path.join(mesh_root, mesh_file))
+    return transforms, success, mesh.apply_scale(scale)
+
+
+@pytest.fixture(scope="module")
+def exported(tiny_warehouse, tmp_path_factory):
+    out = tmp_path_factory.mktemp("acronym") / "export"
+    summary = export_warehouse(tiny_warehouse, out, acronym_h5.ACRONYM_FORMAT)
+    assert summary.n_objects >= 5 and len(summary.files) == summary.n_objects
+    return tiny_warehouse, out, summary
+
+
+def grasps_of(root: Path, object_id: str) -> list[dict]:
+    sql = "select * from grasps where object_id = $id order by grasp_id"
+    return connect(root).sql(sql, params={"id": object_id}).to_arrow_table().to_pylist()
+
+
+def test_every_key_of_the_reference_with_its_shape_and_dtype(exported):
+    _, _, summary = exported
+    for path in summary.files:
+        with h5py.File(path, "r") as h5:
+            m = len(h5["grasps/transforms"])
+            assert m > 0
+            for name, (shape, kind) in REFERENCE.items():
+                assert name in h5, name
+                expected = tuple(m if s == "M" else s for s in shape)
+                assert h5[name].shape == expected, name
+                assert h5[name].dtype.kind == kind, name
+            for name in ("object/file", "gripper/type"):  # variable-length UTF-8, as theirs
+                info = h5py.check_string_dtype(h5[name].dtype)
+                assert info.encoding == "utf-8" and info.length is None, name
+            assert h5["grasps/transforms"].dtype == np.float64
+            assert h5["grasps/qualities/flex/object_in_gripper"].dtype == np.int64
+
+
+def test_the_success_flag_says_it_is_analytic(exported):
+    _, _, summary = exported
+    with h5py.File(summary.files[0], "r") as h5:
+        flag = h5["grasps/qualities/flex/object_in_gripper"]
+        assert np.all(flag[()] == 1)
+        assert "ANALYTIC" in flag.attrs["meaning"] and "Not a FleX" in flag.attrs["meaning"]
+        assert flag.attrs["simulated"] == 0
+        assert not any(k.startswith("object_motion") for k in h5["grasps/qualities/flex"])
+        assert "da2_physics" not in h5["grasps/qualities"]  # nothing was simulated
+
+
+def test_fingers_straddle_the_contacts_in_acronyms_frame(exported):
+    """Our contacts, moved into ACRONYM's gripper frame by the exported transforms, lie on its
+    closing axis between the fingers: contact 1 at +x, contact 2 at −x, within the opening,
+    at the fingertip depth, inside the z-span of ACRONYM's marker fingers."""
+    root, out, summary = exported
+    depth = InteropConfig().acronym_tcp_depth_m
+    for path in summary.files:
+        transforms, _, _ = acronym_reader(path, out)
+        with h5py.File(path, "r") as h5:
+            opening = h5["gripper/configuration"][0]
+            object_id = h5["da2py/object_id"][()].decode()
+            assert h5.attrs["da2_tcp_depth_m"] == depth
+        grasps = grasps_of(root, object_id)
+        assert len(grasps) == len(transforms)
+        inverse = np.linalg.inv(transforms)  # T_gripper_object
+        for key, sign in (("contact1", 1.0), ("contact2", -1.0)):
+            points = np.array([g[key] for g in grasps])
+            local = np.einsum("nij,nj->ni", inverse[:, :3, :3], points) + inverse[:, :3, 3]
+            width = np.array([g["width_m"] for g in grasps])
+            np.testing.assert_allclose(local[:, 0], sign * width / 2, atol=1e-9)
+            assert np.all(np.abs(local[:, 0]) <= opening + 1e-9)
+            np.testing.assert_allclose(local[:, 1], 0.0, atol=1e-9)
+            np.testing.assert_allclose(local[:, 2], depth, atol=1e-9)
+            assert np.all((local[:, 2] > MARKER_FINGER_Z[0]) & (local[:, 2] < MARKER_FINGER_Z[1]))
+        rotation = transforms[:, :3, :3]
+        np.testing.assert_allclose(np.linalg.det(rotation), 1.0, atol=1e-9)
+
+
+def test_the_mesh_is_found_and_holds_the_contacts(exported):
+    root, out, summary = exported
+    for path in summary.files[:2]:
+        _, _, mesh = acronym_reader(path, out)
+        with h5py.File(path, "r") as h5:
+            object_id = h5["da2py/object_id"][()].decode()
+            com, volume = h5["object/com"][()], h5["object/volume"][()]
+            mass, density = h5["object/mass"][()], h5["object/density"][()]
+            inertia, friction = h5["object/inertia"][()], h5["object/friction"][()]
+        original = trimesh.load(str(root / f"meshes/{object_id}.ply"))
+        np.testing.assert_allclose(mesh.vertices, original.vertices)
+        contacts = np.array([g["contact1"] for g in grasps_of(root, object_id)])
+        _, distance, _ = trimesh.proximity.closest_point(mesh, contacts)
+        assert distance.max() < 1e-6  # the poses' frame is the loaded mesh's
+        assert mesh.is_watertight
+        assert volume == pytest.approx(mesh.volume) and mass == pytest.approx(density * volume)
+        np.testing.assert_allclose(com, mesh.center_mass, atol=1e-12)
+        solid = mesh.copy()
+        solid.density = density
+        np.testing.assert_allclose(np.diag(inertia), np.diag(solid.moment_inertia))
+        off = ~np.eye(3, dtype=bool)
+        np.testing.assert_allclose(inertia[off], -solid.moment_inertia[off], atol=1e-15)
+        assert density == InteropConfig().density_kg_m3 and friction == pytest.approx(0.4)
+
+
+def test_simulated_pair_lifts_go_beside_the_flags(tiny_warehouse, tmp_path, monkeypatch):
+    """Where a pair_lifts table exists (the physics stage's), its results are exported under
+    clearly named keys, and flex/object_in_gripper stays the analytic flag."""
+    import schemas
+
+    schema = pa.schema(
+        [
+            pa.field("object_id", pa.string(), nullable=False),
+            pa.field("pair_id", pa.int32(), nullable=False),
+            pa.field("success", pa.bool_(), nullable=False),
+        ]
+    )
+    monkeypatch.setitem(schemas.SCHEMAS, "pair_lifts", schema)
+    monkeypatch.setitem(schemas.PARTITION_KEY, "pair_lifts", "object_id")
+    root = tmp_path / "wh"
+    shutil.copytree(tiny_warehouse, root)
+    con = connect(root)
+    object_id = con.sql("select min(object_id) from pairs").fetchall()[0][0]
+    pairs = con.sql(
+        "select pair_id, grasp_a, grasp_b from pairs where object_id = $id order by pair_id "
+        "limit 4",
+        params={"id": object_id},
+    ).fetchall()
+    Warehouse(root).write(
+        "pair_lifts",
+        object_id,
+        {
+            "object_id": [object_id] * 4,
+            "pair_id": [p[0] for p in pairs],
+            "success": [True, False, True, True],
+        },
+    )
+    summary = export_warehouse(root, tmp_path / "out", acronym_h5.ACRONYM_FORMAT)
+    path = next(p for p in summary.files if p.stem == object_id)
+    with h5py.File(path, "r") as h5:
+        ids = h5["da2py/grasp_ids"][()]
+        simulated = h5["grasps/qualities/da2_physics/pair_lifts_simulated"][()]
+        succeeded = h5["grasps/qualities/da2_physics/pair_lifts_succeeded"][()]
+        index = h5["da2py/simulated_pairs/grasp_index"][()]
+        assert h5["da2py/simulated_pairs/success"][()].tolist() == [1, 0, 1, 1]
+        assert np.all(h5["grasps/qualities/flex/object_in_gripper"][()] == 1)
+    np.testing.assert_array_equal(ids[index], [[p[1], p[2]] for p in pairs])
+    assert simulated.sum() == 8 and succeeded.sum() == 6
+
+
+def acronym_checkout(tmp_path: Path) -> Path:
+    """acronym_tools from the snapshot (git archive into tmp_path), or skip."""
+    if not (ACRONYM_REPO / "HEAD").is_file():
+        pytest.skip(f"no ACRONYM snapshot at {ACRONYM_REPO} (set ACRONYM_REPO to a git dir)")
+    archive = subprocess.run(
+        ["git", "--git-dir", str(ACRONYM_REPO), "archive", "HEAD", "acronym_tools", MUG],
+        capture_output=True,
+        check=True,
+    ).stdout
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    subprocess.run(["tar", "x", "-C", str(tmp_path)], input=archive, check=True)
+    return tmp_path
+
+
+def test_acronyms_own_reader_loads_our_export(exported, tmp_path):
+    _, out, summary = exported
+    checkout = acronym_checkout(tmp_path / "acronym")
+    script = (
+        "import glob, json, sys\n"
+        "from acronym_tools import load_grasps, load_mesh, create_gripper_marker\n"
+        "report = []\n"
+        "for f in sorted(glob.glob('*.h5')):\n"
+        "    T, success = load_grasps(f)\n"
+        "    mesh = load_mesh(f, mesh_root_dir='.')\n"
+        "    marker = create_gripper_marker().apply_transform(T[0])\n"
+        "    report.append([f, list(T.shape), str(success.dtype), int(success.sum()),\n"
+        "                   len(mesh.faces), bool(mesh.is_watertight), len(marker.vertices)])\n"
+        "json.dump(report, sys.stdout)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    run = subprocess.run(
+        [sys.executable, "-c", script], cwd=out, env=env, capture_output=True, text=True
+    )
+    if run.returncode != 0 and "ModuleNotFoundError" in run.stderr:
+        pytest.skip(f"acronym_tools needs a package this venv lacks: {run.stderr.splitlines()[-1]}")
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)
+    assert [r[0] for r in report] == [p.name for p in summary.files]
+    for name, shape, dtype, n_success, n_faces, watertight, marker in report:
+        assert shape[1:] == [4, 4] and shape[0] == n_success and dtype == "int64", name
+        assert n_faces > 0 and watertight and marker > 0, name
+
+
+def test_our_property_convention_reproduces_acronyms_example(tmp_path):
+    """physical_properties on ACRONYM's example mug (its mesh, scale and density) gives the
+    com, mass, volume and inertia (in their sign convention) stored in their file."""
+    checkout = acronym_checkout(tmp_path / "acronym")
+    mesh_rel = "data/examples/meshes/Mug/10f6e09036350e92b3f21f1137c3c347.obj"
+    archive = subprocess.run(
+        ["git", "--git-dir", str(ACRONYM_REPO), "archive", "HEAD", mesh_rel],
+        capture_output=True,
+        check=True,
+    ).stdout
+    subprocess.run(["tar", "x", "-C", str(checkout)], input=archive, check=True)
+    with h5py.File(checkout / MUG, "r") as h5:
+        stored = {k: h5[f"object/{k}"][()] for k in ("com", "mass", "inertia", "volume")}
+        density, scale = h5["object/density"][()], h5["object/scale"][()]
+        assert h5["object/file"][()].decode() == "meshes/Mug/10f6e09036350e92b3f21f1137c3c347.obj"
+    mesh = trimesh.load(str(checkout / mesh_rel)).apply_scale(scale)
+    ours = acronym_h5.physical_properties(mesh, density)
+    assert ours["properties_from"] == "mesh"
+    for key in ("com", "mass", "volume"):
+        np.testing.assert_allclose(ours[key], stored[key], rtol=1e-5, atol=1e-9, err_msg=key)
+    np.testing.assert_allclose(ours["inertia"], stored["inertia"], rtol=1e-3, atol=2e-10)
