@@ -57,6 +57,7 @@ LAYOUT = "da2-parquet"
 LAYOUT_VERSION = 1
 MANIFEST = "manifest.json"
 EXPORTED_VIEWS = ("pair_scores",)
+IMPORTED_SHARD = "imported"  # shard of a table whose partition key is not one of its columns
 
 
 def _scalar_columns(schema: pa.Schema) -> list[str]:
@@ -198,7 +199,7 @@ def _write_manifest(out_dir: Path, manifest: dict) -> Path:
             "sha256": sha256_file(p),
         }
         for p in sorted(out_dir.rglob("*"))
-        if p.is_file() and p.name != MANIFEST
+        if p.is_file() and p != out_dir / MANIFEST
     ]
     text = json.dumps({**manifest, "files": files}, indent=1, sort_keys=True, default=str)
     return write_public(text.encode(), out_dir / MANIFEST)
@@ -304,6 +305,11 @@ def import_parquet(
         skip = {"object_id": skip_objects, "scene_id": skip_scenes, "run_id": present_runs}.get(
             key, set()
         )
+        if key not in data.column_names:  # a table kept in one shard: one shard again
+            if data.num_rows:
+                wh.write(name, IMPORTED_SHARD, data)
+            summary.n_rows[name] = data.num_rows
+            continue
         values = data[key].to_pylist() if data.num_rows else []
         groups: dict[str, list[int]] = {}
         for index, value in enumerate(values):
