@@ -231,3 +231,5 @@ class InteropConfig:
     dedup_decimals: int = 9  # without da2py/grasp_ids, arms equal to this many decimals
     #   (metres, rotation entries) are one single grasp
     import_seed: int = -1  # objects.seed of imported rows: not produced by a seeded run
+    match_tol: float = 1e-9  # an imported file whose sorted ω and σ_m equal an object's to this
+    #   (dimensionless / m; stored as float64, exact to ~1e-15) holds that object's pairs

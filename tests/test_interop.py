@@ -298,7 +298,7 @@ def test_export_import_round_trip(real, tmp_path):
     before = table(wh.root, "pairs", OBJECT_ID, "pair_id")
     after = table(tmp_path / "imported", "pairs", new_id, "pair_id")
     assert len(after) == len(before)
-    for old, new in zip(before, after):
+    for old, new in zip(before, after, strict=True):
         for key in ("pair_id", "grasp_a", "grasp_b", "tercile"):
             assert old[key] == new[key], key
         for key in ("omega", "msv", "lambda_min", "cos_theta_g"):
@@ -322,6 +322,22 @@ def test_export_import_round_trip(real, tmp_path):
         [1 - p["omega"] for p in before], abs=1e-15
     )
     assert all(q["source_format"] == "da2-h5" for q in kept)
+
+
+def test_the_import_kernel_returns_rows_and_writes_nothing(real, tmp_path):
+    from da2_tasks.interop.da2_h5 import import_da2_file, write_da2_import
+
+    _, out, summary = real
+    before = sorted(p for p in out.rglob("*"))
+    imported = import_da2_file(summary.files[0], out, out)
+    assert sorted(p for p in out.rglob("*")) == before
+    assert set(imported.tables) == {"objects", "grasps", "pairs", "imported_qualities"}
+    assert imported.exported_object_id == OBJECT_ID and imported.mesh_ply is not None
+    assert len(imported.tables["pairs"]["pair_id"]) == imported.n_pairs > 0
+    wh = Warehouse(tmp_path / "wh").init()
+    write_da2_import(wh, imported)
+    assert wh.mesh_path(imported.object_id).is_file()
+    assert len(wh.read("pairs", imported.object_id)) == imported.n_pairs
 
 
 def strip_extensions(source: Path, target: Path) -> Path:
@@ -359,7 +375,9 @@ def test_import_of_the_authors_plain_layout(real, tmp_path):
         arms_new = [new_grasps[pair["grasp_a"]], new_grasps[pair["grasp_b"]]]
         if quality[pair["pair_id"]]["arms_swapped"]:
             arms_new = arms_new[::-1]
-        for a, b in zip(arms_old, arms_new):  # the origin comes from the PLY's float32 vertices
+        for a, b in zip(
+            arms_old, arms_new, strict=True
+        ):  # the origin comes from the PLY's float32 vertices
             np.testing.assert_allclose(b["pose"], a["pose"], atol=1e-7)  # object frame restored
             np.testing.assert_allclose(b["contact1"], a["contact1"], atol=1e-7)
             assert np.dot(b["normal1"], a["normal1"]) > 0.99  # closest face of a box-like mesh

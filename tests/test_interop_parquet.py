@@ -116,6 +116,16 @@ def test_importing_our_own_exports_into_the_source_changes_nothing(exported, tmp
     assert summary.n_objects == 0 and len(summary.skipped) == summary.n_files > 0
     assert "already here" in summary.skipped[0]
     assert counts(target) == before
+    stripped = tmp_path / "stripped"  # the authors' datasets only: no ids, no extensions
+    stripped.mkdir()
+    for path in sorted(h5_dir.glob("*.h5")):
+        with h5py.File(path, "r") as old, h5py.File(stripped / path.name, "w") as new:
+            old.copy("grasps", new)
+            old.copy("object", new)
+    summary = import_folder(target, stripped, "da2-h5", meshes_dir=h5_dir)
+    assert summary.n_objects == 0 and len(summary.skipped) == summary.n_files
+    assert all("the same pairs" in line for line in summary.skipped)
+    assert counts(target) == before
 
 
 def test_a_damaged_export_is_refused(exported, tmp_path):

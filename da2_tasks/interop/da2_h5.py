@@ -53,9 +53,12 @@ from the closing axis (n1 = +x_tcp, n2 = −x_tcp), computes terciles by ω-rank
 (tercile, ω) as the pipeline does. Imported grasps have ``cone_tan`` NaN, ``block_id`` and
 ``approach_index`` −1 (the layout does not record them); imported objects carry ``seed`` −1.
 
-Importing our own export does not double a dataset: a file whose ``da2py/object_id`` is already
-an object of the warehouse, or whose bytes' SHA-256 is already an object's ``source_sha256``
-(the same file imported before), is skipped with a message.
+Importing our own export does not double a dataset. A file is skipped, with a message, when its
+``da2py/object_id`` is already an object of the warehouse or its ``da2py/source_sha256`` an
+object's ``source_sha256`` (exported from a mesh that is here), when its bytes' SHA-256 is an
+object's ``source_sha256`` (the same file imported before), or when it holds the same exported
+grasps as an object here: as many pairs, with equal sorted ω and σ_m (frame-free measures, to
+``match_tol``) — our export with its extensions stripped, say.
 """
 
 from __future__ import annotations
@@ -338,6 +341,7 @@ class Da2Import:
     object_id: str
     source_sha256: str  # of the file's bytes
     exported_object_id: str | None  # da2py/object_id: the object our export came from
+    exported_source_sha256: str | None  # da2py/source_sha256: that object's source mesh
     mesh_ply: bytes | None  # the mesh in our object frame, PLY
     tables: dict[str, dict]
     n_grasps: int
@@ -519,10 +523,12 @@ def import_da2_file(
         },
     }
     exported = ext.get("object_id")
+    exported_sha = ext.get("source_sha256")
     return Da2Import(
         object_id=object_id,
         source_sha256=sha,
         exported_object_id=exported if isinstance(exported, str) else None,
+        exported_source_sha256=exported_sha if isinstance(exported_sha, str) else None,
         mesh_ply=mesh.export(file_type="ply") if mesh is not None else None,
         tables=tables,
         n_grasps=g,
@@ -564,6 +570,38 @@ def present_objects(wh: Warehouse) -> tuple[set[str], set[str]]:
     return {row[0] for row in found}, {row[1] for row in found}
 
 
+def same_pairs_object(con, imported: Da2Import, tol: float) -> str | None:
+    """An object of the warehouse with the same pairs as ``imported`` (same count, equal sorted
+    ω and σ_m within ``tol``), or None."""
+    from da2_tasks.store.queries import rows
+
+    n = imported.n_pairs
+    if n == 0:
+        return None
+    omega = np.sort(np.asarray(imported.tables["pairs"]["omega"], dtype=np.float64))
+    msv = np.sort(np.asarray(imported.tables["pairs"]["msv"], dtype=np.float64))
+    for row in rows(con, "objects_with_pair_count", n=n):
+        if np.allclose(row["omega"], omega, rtol=0.0, atol=tol, equal_nan=True) and np.allclose(
+            row["msv"], msv, rtol=0.0, atol=tol, equal_nan=True
+        ):
+            return row["object_id"]
+    return None
+
+
+def already_present(con, imported: Da2Import, ids: set[str], shas: set[str], tol: float):
+    """Why ``imported`` is already in the warehouse (one line), or None (module docstring)."""
+    if imported.exported_object_id in ids:
+        return f"exported from object {imported.exported_object_id}, already here"
+    if imported.exported_source_sha256 in shas:
+        return f"exported from source mesh {imported.exported_source_sha256[:16]}…, already here"
+    if imported.source_sha256 in shas or imported.object_id in ids:
+        return "imported before (same file SHA-256)"
+    same = same_pairs_object(con, imported, tol)
+    if same is not None:
+        return f"the same pairs (ω, σ_m) as object {same}, already here"
+    return None
+
+
 def import_da2_folder(
     root: Path,
     in_dir: Path,
@@ -582,22 +620,22 @@ def import_da2_folder(
     meshes_dir = Path(meshes_dir) if meshes_dir is not None else in_dir
     wh = Warehouse(Path(root)).init()
     ids, shas = present_objects(wh)
+    con = wh.connect()
     summary = ImportSummary(in_dir=in_dir)
     for path in sorted(in_dir.rglob("*.h5")):
         summary.n_files += 1
         name = str(path.relative_to(in_dir))
         imported = import_da2_file(path, in_dir, meshes_dir, config)
-        if imported.exported_object_id in ids:
-            summary.skipped.append(
-                f"{name}: exported from object {imported.exported_object_id}, already here"
-            )
-            continue
-        if imported.source_sha256 in shas or imported.object_id in ids:
-            summary.skipped.append(f"{name}: imported before (same file SHA-256)")
+        reason = already_present(con, imported, ids, shas, config.match_tol)
+        if reason is not None:
+            summary.skipped.append(f"{name}: {reason}")
             continue
         write_da2_import(wh, imported)
+        con = wh.connect()  # the views see the new shards
         ids.add(imported.object_id)
         shas.add(imported.source_sha256)
+        if imported.exported_source_sha256:
+            shas.add(imported.exported_source_sha256)
         summary.object_ids.append(imported.object_id)
         summary.n_objects += 1
         summary.n_grasps += imported.n_grasps
