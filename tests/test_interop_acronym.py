@@ -270,3 +270,33 @@ def test_our_property_convention_reproduces_acronyms_example(tmp_path):
     for key in ("com", "mass", "volume"):
         np.testing.assert_allclose(ours[key], stored[key], rtol=1e-5, atol=1e-9, err_msg=key)
     np.testing.assert_allclose(ours["inertia"], stored["inertia"], rtol=1e-3, atol=2e-10)
+
+
+def test_cli_config_sets_the_density(tiny_warehouse, tmp_path, capsys):
+    from flows import cli
+
+    config = tmp_path / "interop.toml"
+    config.write_text("[interop]\ndensity_kg_m3 = 500.0\n")
+    out, wh = str(tmp_path / "out"), str(tiny_warehouse)
+    argv = ["export", "--format", "acronym-h5", out, "--warehouse", wh, "--config", str(config)]
+    assert cli.main(argv) == 0
+    path = sorted((tmp_path / "out").glob("*.h5"))[0]
+    with h5py.File(path, "r") as h5:
+        assert h5["object/density"][()] == 500.0
+        assert h5["object/mass"][()] == pytest.approx(500.0 * h5["object/volume"][()])
+    config.write_text("[interop]\ndensity = 500.0\n")
+    assert cli.main(argv) == 2
+    assert "unknown [interop] fields ['density']" in capsys.readouterr().err
+
+
+def test_an_open_mesh_takes_its_properties_from_the_convex_hull():
+    box = trimesh.creation.box(extents=(0.4, 0.2, 0.1))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2], process=False)
+    assert not open_box.is_watertight
+    props = acronym_h5.physical_properties(open_box, 150.0)
+    assert props["properties_from"] == "convex_hull"
+    assert props["volume"] == pytest.approx(0.4 * 0.2 * 0.1)
+    assert props["mass"] == pytest.approx(150.0 * 0.008)
+    # A box's inertia about its centre: m/12 (b² + c²), ...; no products of inertia.
+    expected = 150.0 * 0.008 / 12 * np.array([0.2**2 + 0.1**2, 0.4**2 + 0.1**2, 0.4**2 + 0.2**2])
+    np.testing.assert_allclose(props["inertia"], np.diag(expected), atol=1e-12)

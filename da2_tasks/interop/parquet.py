@@ -166,9 +166,15 @@ def export_parquet(
             summary.skipped.append(f"{path}: cloud file missing in the warehouse")
     write_public(readme(metadata).encode(), out_dir / "README.md")
 
+    from da2_tasks.versions import kernel_versions
+
     manifest = {
         "format": LAYOUT,
         "layout_version": LAYOUT_VERSION,
+        "kernel_versions": kernel_versions(),
+        "card": "card/DATASET_CARD.md describes the exported rows alone; with a split, its "
+        "classes are recomputed over that split, while views/pair_scores.parquet keeps the "
+        "source warehouse's labels and the thresholds recorded here",
         **metadata.as_dict(),
         "objects_by_split": _split_counts(metadata),
         "tables": tables,
@@ -218,6 +224,8 @@ in its field metadata (`doc`).
 - `views/pair_scores.parquet` — pairs with q_for, q_dex, q_tor, score and label (0 bad, 1
   medium, 2 good)
 - `meshes/<object_id>.ply` (object frame: z-up, metres; `objects.mesh_path`), `clouds/`
+- `card/DATASET_CARD.md` — the dataset card of these rows (with a split, its classes are
+  recomputed over the split; `views/pair_scores.parquet` keeps the source's labels)
 
 Poses are row-major 4×4 `T_object_tcp` (16 floats): +z approach, +x closing axis (contact 2 →
 contact 1), origin at the contacts' midpoint.

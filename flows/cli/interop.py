@@ -1,7 +1,7 @@
 """``da2 export`` and ``da2 import``: other tools' layouts and the Parquet dataset.
 
-    da2 export --format da2-h5|acronym-h5|parquet DIR [--split train|val|test] [--warehouse DIR]
-    da2 import --format da2-h5|parquet DIR [--meshes ROOT] [--warehouse DIR]
+    da2 export --format da2-h5|acronym-h5|parquet DIR [--split train|val|test] [--config F]
+    da2 import --format da2-h5|parquet DIR [--meshes ROOT] [--config F] [--warehouse DIR]
 
 Formats and frames: ``da2_tasks/interop/`` (``da2_h5``, ``acronym_h5``, ``parquet``, ``frames``).
 Every export records its split and the label thresholds; importing an export into the warehouse
@@ -41,8 +41,9 @@ def register(subparsers, show, formatter_class) -> None:
         "--split",
         default=None,
         choices=SPLIT_CHOICES,
-        help="export only the objects of this split of the splits table (default: all)",
+        help="export only the objects of this split of the splits table (None: every object)",
     )
+    config_arg(p)
     common.warehouse_arg(p)
     p.set_defaults(func=cmd_export)
 
@@ -59,10 +60,45 @@ def register(subparsers, show, formatter_class) -> None:
         "--meshes",
         type=Path,
         default=None,
-        help="da2-h5: root the files' object/file is relative to (default: DIR)",
+        help="da2-h5: root the files' object/file is relative to (None: DIR)",
     )
+    config_arg(p)
     common.warehouse_arg(p)
     p.set_defaults(func=cmd_import)
+
+
+def config_arg(parser) -> None:
+    parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="TOML/JSON file overriding InteropConfig fields under [interop], "
+        "e.g. density_kg_m3 = 500",
+    )
+
+
+def load_interop_config(path: Path | None):
+    """InteropConfig with the ``[interop]`` fields of a TOML/JSON file; InteropError if bad."""
+    import dataclasses
+    import json
+    import tomllib
+
+    from da2_tasks.config import InteropConfig
+    from da2_tasks.interop.common import InteropError
+
+    if path is None:
+        return InteropConfig()
+    try:
+        text = Path(path).read_text()
+        data = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
+    except (OSError, ValueError) as error:
+        raise InteropError(f"{path}: cannot read the configuration ({error})") from error
+    section = data.get("interop", {})
+    known = {f.name for f in dataclasses.fields(InteropConfig)}
+    unknown = sorted(set(section) - known)
+    if unknown:
+        raise InteropError(f"{path}: unknown [interop] fields {unknown}; known: {sorted(known)}")
+    return dataclasses.replace(InteropConfig(), **section)
 
 
 def cmd_export(args) -> int:
@@ -73,7 +109,8 @@ def cmd_export(args) -> int:
         print(f"da2 export: error: no warehouse at {args.warehouse}", file=sys.stderr)
         return 2
     try:
-        summary = export_warehouse(args.warehouse, args.dir, args.fmt, split=args.split)
+        config = load_interop_config(args.config)
+        summary = export_warehouse(args.warehouse, args.dir, args.fmt, config, split=args.split)
     except InteropError as error:
         print(f"da2 export: error: {error}", file=sys.stderr)
         return 2
@@ -92,7 +129,8 @@ def cmd_import(args) -> int:
     from da2_tasks.interop.exports import import_folder
 
     try:
-        summary = import_folder(args.warehouse, args.dir, args.fmt, args.meshes)
+        config = load_interop_config(args.config)
+        summary = import_folder(args.warehouse, args.dir, args.fmt, args.meshes, config)
     except InteropError as error:
         print(f"da2 import: error: {error}", file=sys.stderr)
         return 2
