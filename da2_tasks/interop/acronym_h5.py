@@ -20,7 +20,10 @@ example files (``data/examples/grasps/*.h5``) hold, these datasets — all of wh
 Frames. ACRONYM's gripper frame (``frames``) is the base of a panda-style hand with +z the
 approach and x the closing axis, its fingertip centre ``acronym_tcp_depth_m`` (0.1034 m) along
 +z; our grasps become ``T_object_gripper = T_object_tcp · Translation(0, 0, −0.1034)``, recorded
-in the root attributes ``da2_frames``, ``da2_tcp_depth_m`` and ``da2_T_tcp_gripper``. The mesh is
+in the root attributes ``da2_frames``, ``da2_tcp_depth_m`` and ``da2_T_tcp_gripper``. That origin
+is where a panda's base would be for the same fingertip centre, not our Robotiq's own base (its
+palm back face, 0.1409 m behind the TCP, lies at z = −0.0375 m in this frame; our finger pads
+span z ∈ [0.056, 0.109] m, the panda marker's fingers [0.066, 0.112] m). The mesh is
 our normalised mesh as is (object frame, scale 1): ``load_mesh`` does not re-centre, so
 ``load_mesh(h5_file, mesh_root_dir=<export folder>)`` returns it in the frame of the poses.
 
