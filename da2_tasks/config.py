@@ -129,6 +129,7 @@ class RunConfig:
     pairs: PairConfig = field(default_factory=PairConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
     scenes: SceneConfig = field(default_factory=SceneConfig)
+    physics: PhysicsConfig = field(default_factory=lambda: PhysicsConfig())
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -212,3 +213,24 @@ def load_config(preset: str = "default", path: Path | None = None, **overrides: 
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
     return _merge(RunConfig(), data)
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Force-optimised payload labels (minimum-peak-force problem, Boyd & Wegbreit 2007)."""
+
+    mu: float = 0.4  # Coulomb friction coefficient [1]: DG16M's μ, and the sampler's cone_tan
+    f_max_n: float = 60.0  # largest force one contact may apply [N] (DG16M: 60 N per contact)
+    payload_kg: float = 6.0  # mass a pair must hold for payload_ok [kg] (DG16M: 6 kg)
+    gravity: float = 9.81  # gravitational acceleration [m/s²]; the weight acts at the centre of
+    #   mass, the object frame's origin (SPEC §1)
+    torsion_m: float = 0.0  # soft-finger torsion [m]: > 0 lets a contact apply a moment τ about
+    #   its normal with ‖(f_t, τ/e)‖ ≤ μ f_n (e = this, ~ the pad's contact radius); 0 = point
+    #   contacts with friction, as DG16M
+    tilt_deg: float = 0.0  # tilted-gravity margin [deg]: > 0 also requires holding the weight
+    #   with gravity tilted this far (arm accelerations, a tilted lift); 0 = gravity along −z
+    tilt_directions: int = 4  # azimuths of the tilted gravity directions [1] (a polygonal
+    #   approximation of the cone of directions; used only when tilt_deg > 0)
+    solver_tol: float = 1e-8  # Clarabel's gap and feasibility tolerances [1]: s* to ~1e-7 N/kg
+    screen_margin: float = 1e-6  # relative band around f_max / payload_kg [1] where the screen's
+    #   bounds never decide (rounding); those pairs go to the exact solver

@@ -20,6 +20,7 @@ KERNEL_MODULES: dict[str, str] = {
     "render": "da2_tasks.scenes.render",
     "crops": "da2_tasks.scenes.crops",
     "canonical": "da2_tasks.scenes.canonical",
+    "physics": "da2_tasks.physics.payload",
 }
 
 # stage → the kernels its output depends on, in cache-key order
@@ -28,6 +29,7 @@ STAGE_KERNELS: dict[str, tuple[str, ...]] = {
     "sample": ("sampling",),
     "label": ("sampling", "pairing", "geometry"),
     "render": ("scenes", "render", "crops", "sampling", "pairing", "geometry"),
+    "physics": ("sampling", "pairing", "geometry", "physics"),
 }
 
 

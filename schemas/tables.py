@@ -346,6 +346,49 @@ IMPORTED_QUALITIES = pa.schema(
     ]
 )
 
+FORCES12 = pa.list_(pa.float64(), 12)  # four contact forces (a.p1, a.p2, b.p1, b.p2) × xyz
+
+PAIR_PHYSICS = pa.schema(
+    [
+        _f("object_id", pa.string(), "object; (object_id, pair_id) joins pairs"),
+        _f("pair_id", pa.int32(), "pairs.pair_id of the object"),
+        _f(
+            "feasible",
+            pa.bool_(),
+            "some contact forces inside the friction cones hold the object's weight",
+        ),
+        _f(
+            "peak_force_per_kg",
+            pa.float64(),
+            "s*: the minimum over force sets of the largest contact force, per kg of payload [N/kg]; null when infeasible",
+            nullable=True,
+        ),
+        _f(
+            "max_payload_kg",
+            pa.float64(),
+            "f_max / s*: the heaviest payload the pair holds with every contact force ≤ f_max [kg]; 0 when infeasible",
+        ),
+        _f("payload_ok", pa.bool_(), "max_payload_kg ≥ payload_kg (the configured payload)"),
+        _f(
+            "forces",
+            FORCES12,
+            "optimal contact forces at 1 kg, object frame [N]: a.p1, a.p2, b.p1, b.p2 × (x, y, z); zeros when infeasible",
+        ),
+        _f("status", pa.string(), "conic solver status (Clarabel: Solved, PrimalInfeasible, …)"),
+        _f("iterations", pa.int32(), "interior-point iterations the solver took for this pair"),
+        _f(
+            "com_source",
+            pa.string(),
+            "where the weight acts: 'volume' (volume centroid, watertight mesh) or 'area' (area-weighted surface centroid); the object frame's origin either way",
+        ),
+        _f("mu", pa.float64(), "friction coefficient used [1]"),
+        _f("f_max", pa.float64(), "largest force per contact used [N]"),
+        _f("payload_kg", pa.float64(), "payload payload_ok was decided at [kg]"),
+        _f("torsion_m", pa.float64(), "soft-finger torsion length used [m]; 0 = point contacts"),
+        _f("tilt_deg", pa.float64(), "tilted-gravity margin used [deg]; 0 = gravity along −z"),
+    ]
+)
+
 SCHEMAS: dict[str, pa.Schema] = {
     "objects": OBJECTS,
     "grasps": GRASPS,
@@ -356,6 +399,7 @@ SCHEMAS: dict[str, pa.Schema] = {
     "scene_pairs": SCENE_PAIRS,
     "runs": RUNS,
     "imported_qualities": IMPORTED_QUALITIES,
+    "pair_physics": PAIR_PHYSICS,
 }
 
 # The column that names each table's shard (one file per value).
@@ -369,6 +413,7 @@ PARTITION_KEY: dict[str, str] = {
     "scene_pairs": "scene_id",
     "runs": "run_id",
     "imported_qualities": "object_id",
+    "pair_physics": "object_id",
 }
 
 TABLE_DOCS: dict[str, str] = {
@@ -381,6 +426,7 @@ TABLE_DOCS: dict[str, str] = {
     "scene_pairs": "one row per (scene, pair): closing-volume point counts, visibility",
     "runs": "one row per pipeline run",
     "imported_qualities": "one row per imported pair: the qualities as the h5 file stored them",
+    "pair_physics": "one row per kept pair: its force-optimised payload (minimum peak force)",
 }
 
 

@@ -1,0 +1,69 @@
+"""``da2 physics``: the force-optimised payload of every pair (table ``pair_physics``).
+
+da2 physics [--warehouse DIR] [--preset …] [--config FILE]   (μ, f_max, payload: [physics])
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from flows.cli import common
+
+
+def register(subparsers, show, formatter_class) -> None:
+    p = subparsers.add_parser(
+        "physics",
+        help="force-optimised payload of every pair (cached per object; table pair_physics)",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    common.add_config_args(p)
+    p.add_argument(
+        "--payload-kg",
+        type=float,
+        default=None,
+        help="payload payload_ok is decided at [kg] (None: the config's, 6)",
+    )
+    p.add_argument("--mu", type=float, default=None, help="friction coefficient (None: 0.4)")
+    p.set_defaults(func=cmd_physics)
+
+
+def cmd_physics(args) -> int:
+    import dataclasses
+
+    if not (args.warehouse / "tables").is_dir():
+        print(
+            f"da2: error: no warehouse at {args.warehouse} (run `da2 dataset` first)",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        config = common.load_config(args)
+    except (ValueError, OSError) as error:
+        print(f"da2: error: {error}", file=sys.stderr)
+        return 2
+    overrides = {"payload_kg": args.payload_kg, "mu": args.mu}
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    if any(v <= 0 for v in overrides.values()):
+        print("da2: error: --payload-kg and --mu must be positive", file=sys.stderr)
+        return 2
+    if overrides:
+        config = dataclasses.replace(
+            config, physics=dataclasses.replace(config.physics, **overrides)
+        )
+    from flows.physics import run_physics
+
+    started = time.perf_counter()
+    summary = run_physics(args.warehouse, config)
+    for line in summary["failures"]:
+        print(f"  FAILED {line}")
+    elapsed = time.perf_counter() - started
+    share = summary["n_payload_ok"] / summary["n_pairs"] if summary["n_pairs"] else 0.0
+    print(
+        f"da2 physics: {summary['n_objects']} objects, {summary['n_pairs']} pairs: "
+        f"{summary['n_feasible']} feasible, {summary['n_payload_ok']} hold "
+        f"{config.physics.payload_kg:g} kg ({share:.1%}); {summary['n_executed']} executed, "
+        f"{summary['n_cached']} cached in {elapsed:.1f} s -> {args.warehouse}"
+    )
+    return 1 if summary["failures"] else 0

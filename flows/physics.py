@@ -1,0 +1,208 @@
+"""The payload stage: one cached task per object → its ``pair_physics`` shard.
+
+The task reads the object's ``grasps`` and ``pairs`` shards and its ``objects`` row (whether
+the mesh is watertight says where the centre of mass is), solves the minimum-peak-force problem
+of every pair (``da2_tasks.physics.payload``) and writes one shard. Its cache key holds the
+pairs shard's fingerprint (the label task's key: it changes whenever the pairs do), the
+sampling, pairs and physics config sections and the kernels' versions, so changing μ or the
+payload re-runs this stage only.
+
+``submit_payload`` is the hook the dataset flow calls per labelled object; ``physics_flow`` /
+``run_physics`` run the stage alone over a built warehouse (``da2 physics``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from prefect import flow, get_run_logger, task
+from prefect.futures import as_completed
+from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
+
+from da2_tasks.config import RunConfig
+from da2_tasks.physics import payload
+from da2_tasks.store.warehouse import Warehouse, fixed_width
+from da2_tasks.versions import stage_versions
+from flows.keys import guarded_key, hash_key, warehouse_part
+
+OBJECT_FIELDS = ("object_id", "source_sha256", "name")
+
+
+def object_ref(obj: Any) -> dict:
+    """``{object_id, source_sha256, name}`` of a label result: a mapping or an object with
+    those attributes (a typed ``ObjectRef``)."""
+    if isinstance(obj, Mapping):
+        get = obj.get
+    else:
+
+        def get(key, default=None):
+            return getattr(obj, key, default)
+
+    object_id = get("object_id")
+    if object_id is None:
+        raise ValueError(f"payload stage: {obj!r} names no object_id")
+    return {
+        "object_id": str(object_id),
+        "source_sha256": str(get("source_sha256", "") or ""),
+        "name": str(get("name", None) or object_id),
+    }
+
+
+def payload_base_key(parameters) -> str:
+    obj, config = parameters["obj"], parameters["config"]
+    wh = Warehouse(Path(parameters["warehouse"]))
+    pairs_fingerprint = wh.shard_fingerprint("pairs", obj["object_id"]) or "no-fingerprint"
+    return hash_key(
+        "physics",
+        *stage_versions("physics"),
+        obj["object_id"],
+        pairs_fingerprint,
+        config.stage_hash("sampling", "pairs", "physics"),
+        warehouse_part(parameters),
+    )
+
+
+def payload_cache_key(context, parameters) -> str:
+    return guarded_key(
+        payload_base_key(parameters),
+        parameters["warehouse"],
+        [("pair_physics", parameters["obj"]["object_id"])],
+    )
+
+
+def payload_rows(wh: Warehouse, object_id: str, config: RunConfig) -> dict:
+    """The ``pair_physics`` rows of one object (pure function of its shards and the config)."""
+    grasps = wh.read("grasps", object_id)
+    pairs = wh.read("pairs", object_id)
+    objects = wh.read("objects", object_id)
+    watertight = bool(objects.column("watertight")[0].as_py()) if len(objects) else False
+    points, normals = payload.pair_contacts(
+        fixed_width(grasps, "contact1", 3),
+        fixed_width(grasps, "contact2", 3),
+        fixed_width(grasps, "normal1", 3),
+        fixed_width(grasps, "normal2", 3),
+        pairs.column("grasp_a").to_numpy().astype(np.int64),
+        pairs.column("grasp_b").to_numpy().astype(np.int64),
+    )
+    physics = config.physics
+    result = payload.solve_payload(points, normals, physics)
+    m = len(result.feasible)
+    peak = [
+        None if not ok else float(v)
+        for ok, v in zip(result.feasible, result.peak_force_per_kg, strict=True)
+    ]
+    return {
+        "object_id": [object_id] * m,
+        "pair_id": pairs.column("pair_id").to_numpy(),
+        "feasible": result.feasible,
+        "peak_force_per_kg": peak,
+        "max_payload_kg": result.max_payload_kg,
+        "payload_ok": result.payload_ok(physics.payload_kg),
+        "forces": list(result.forces.reshape(m, 12)),
+        "status": [str(s) for s in result.status],
+        "iterations": result.iterations,
+        "com_source": ["volume" if watertight else "area"] * m,
+        "mu": np.full(m, physics.mu),
+        "f_max": np.full(m, physics.f_max_n),
+        "payload_kg": np.full(m, physics.payload_kg),
+        "torsion_m": np.full(m, physics.torsion_m),
+        "tilt_deg": np.full(m, physics.tilt_deg),
+    }
+
+
+@task(
+    name="payload",
+    cache_key_fn=payload_cache_key,
+    persist_result=True,
+    task_run_name="payload-{obj[name]}",
+)
+def payload_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
+    """Force-optimised payload of every pair of one object; writes ``pair_physics``."""
+    wh = Warehouse(Path(warehouse))
+    object_id = obj["object_id"]
+    rows = payload_rows(wh, object_id, config)
+    fingerprint = payload_base_key({"obj": obj, "warehouse": warehouse, "config": config})
+    shard = wh.write("pair_physics", object_id, rows, fingerprint)
+    n = len(rows["pair_id"])
+    return {
+        **obj,
+        "n_pairs": n,
+        "n_feasible": int(np.sum(rows["feasible"])),
+        "n_payload_ok": int(np.sum(rows["payload_ok"])),
+        "shards": [str(shard)],
+    }
+
+
+def submit_payload(label_result: Any, warehouse: str, run_config: RunConfig):
+    """Submit the payload task of one labelled object (the dataset flow's hook).
+
+    label_result : the label task's result (a mapping with object_id, source_sha256, name, …,
+        or an object with those attributes); warehouse : its folder. Returns the future.
+    """
+    return payload_object.submit(object_ref(label_result), str(warehouse), run_config)
+
+
+def warehouse_objects(wh: Warehouse) -> list[dict]:
+    """The 'ok' objects that have a pairs shard, as ``object_ref`` mappings."""
+    con = wh.connect()
+    try:
+        rows = con.sql(
+            "select object_id, source_sha256, source_name from objects "
+            "where status = 'ok' and object_id in (select distinct object_id from pairs) "
+            "order by object_id"
+        ).fetchall()
+    finally:
+        con.close()
+    present = [r for r in rows if wh.shard_path("pairs", r[0]).exists()]
+    return [{"object_id": r[0], "source_sha256": r[1], "name": r[2] or r[0]} for r in present]
+
+
+@flow(name="physics")
+def physics_flow(warehouse: str, config: dict) -> dict:
+    """The payload stage over every object of a built warehouse."""
+    from da2_tasks.config import load_config_dict
+
+    logger = get_run_logger()
+    run_config = load_config_dict(config)
+    wh = Warehouse(Path(warehouse))
+    objects = warehouse_objects(wh)
+    futures = {submit_payload(o, warehouse, run_config): o for o in objects}
+    summary = {"n_objects": len(objects), "n_pairs": 0, "n_payload_ok": 0, "n_feasible": 0}
+    summary.update({"n_executed": 0, "n_cached": 0, "failures": []})
+    for future in as_completed(list(futures)):
+        obj = futures[future]
+        future.wait()
+        state = future.state
+        if state.is_failed() or state.is_crashed():
+            message = f"payload {obj['name']} ({obj['object_id']}): {state.message or state.name}"
+            summary["failures"].append(message)
+            logger.error("%s", message)
+            continue
+        summary["n_cached" if state.name == "Cached" else "n_executed"] += 1
+        result = future.result()
+        for key in ("n_pairs", "n_payload_ok", "n_feasible"):
+            summary[key] += result[key]
+        line = (
+            f"  {obj['name']:<24} {result['n_pairs']:>5} pairs  "
+            f"{result['n_payload_ok']:>5} hold {run_config.physics.payload_kg:g} kg"
+        )
+        print(line, flush=True)
+        logger.info("%s", line.strip())
+    wh.write_duckdb_file()
+    return summary
+
+
+def run_physics(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
+    """Run ``physics_flow`` with Prefect's result storage in the warehouse's cache."""
+    import os
+
+    wh = Warehouse(Path(warehouse).resolve()).init()
+    os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)
+    flow_fn = (
+        physics_flow if task_runner is None else physics_flow.with_options(task_runner=task_runner)
+    )
+    with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
+        return flow_fn(warehouse=str(wh.root), config=config.to_dict())
