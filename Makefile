@@ -44,3 +44,9 @@ ui: setup
 
 clean-warehouse:
 	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/da2.duckdb
+
+# Force-optimised payload of every pair of warehouse/ (table pair_physics; cached per object).
+# `make dataset` runs it too once the dataset flow calls flows.physics.submit_payload.
+.PHONY: physics
+physics: setup
+	$(BIN)/da2 physics

@@ -20,6 +20,7 @@ TARGETS = {
     "bench_measures": "≥ 1,000,000 candidate pairs/s for ω; ≥ 200,000 pairs/s for the eigen-measures",
     "bench_object": "one object end to end (1,000 singles → ≤ 2,001 labelled pairs) in ≤ 5 s",
     "bench_scenes": "≤ 0.25 s per scene (2 views at 1280×720, clouds, crops for all pairs)",
+    "bench_payload": "≥ 3,000 pairs/s/process exact; ≥ 20,000 pairs/s with the screen (payload_ok)",
 }
 
 
