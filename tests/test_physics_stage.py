@@ -49,6 +49,16 @@ def test_payload_stage_covers_every_pair_and_caches_by_physics_config(physics_wa
         "or (feasible and abs(max_payload_kg * peak_force_per_kg - f_max) > 1e-9 * f_max)"
     ).fetchall()[0][0]
     assert inconsistent == 0
+    # the committed AUC query and the bootstrap's point estimate are the same statistic
+    from da2_tasks.reports.physics import payload_auc
+    from da2_tasks.store.queries import rows
+
+    sql_auc = {r["measure"]: r["auc"] for r in rows(con, "measure_auc_payload")}
+    for row in payload_auc(physics_warehouse, n_boot=50, seed=0):
+        assert row.auc == pytest.approx(sql_auc[row.measure], abs=1e-12)
+        assert row.lo <= row.auc <= row.hi
+    for name in ("payload_by_tercile", "payload_by_label"):
+        assert sum(r["n_pairs"] for r in rows(con, name)) == first["n_pairs"]
     counts = first["n_payload_ok"], first["n_pairs"]
     con.close()
 

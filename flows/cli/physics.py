@@ -1,6 +1,7 @@
 """``da2 physics``: the force-optimised payload of every pair (table ``pair_physics``).
 
 da2 physics [--warehouse DIR] [--preset …] [--config FILE]   (μ, f_max, payload: [physics])
+            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]]
 """
 
 from __future__ import annotations
@@ -26,6 +27,15 @@ def register(subparsers, show, formatter_class) -> None:
         help="payload payload_ok is decided at [kg] (None: the config's, 6)",
     )
     p.add_argument("--mu", type=float, default=None, help="friction coefficient (None: 0.4)")
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="then print each measure's ROC AUC for payload_ok (bootstrap over objects) and "
+        "write <warehouse>/reports/payload_auc.png",
+    )
+    p.add_argument(
+        "--bootstrap", type=int, default=1000, help="bootstrap replicates (seeded by --seed)"
+    )
     p.set_defaults(func=cmd_physics)
 
 
@@ -66,4 +76,24 @@ def cmd_physics(args) -> int:
         f"{config.physics.payload_kg:g} kg ({share:.1%}); {summary['n_executed']} executed, "
         f"{summary['n_cached']} cached in {elapsed:.1f} s -> {args.warehouse}"
     )
+    if args.report and summary["n_pairs"]:
+        print_report(args.warehouse, config, args.bootstrap)
     return 1 if summary["failures"] else 0
+
+
+def print_report(warehouse, config, n_boot: int) -> None:
+    from da2_tasks.reports import physics
+
+    auc = physics.payload_auc(warehouse, n_boot=n_boot, seed=config.seed)
+    print(
+        f"ROC AUC for payload_ok at {config.physics.payload_kg:g} kg (95 % bootstrap over objects):"
+    )
+    for row in auc:
+        print(
+            f"  {physics.MEASURE_LABELS[row.measure]:<14} {row.auc:.3f}  "
+            f"[{row.lo:.3f}, {row.hi:.3f}]"
+        )
+    path = physics.figure_payload_auc(
+        auc, warehouse / "reports" / "payload_auc.png", config.physics.payload_kg
+    )
+    print(f"  figure: {path}")

@@ -1,0 +1,146 @@
+"""What predicts a payload: ROC AUC of the paper's measures for ``payload_ok``, with bootstrap
+intervals over objects, and its figure.
+
+The point estimates are the committed query ``measure_auc_payload`` (Mann–Whitney, ties half);
+the intervals resample whole objects with replacement (pairs of one object are not independent:
+they share its shape), seeded, and recompute the same statistic with each pair weighted by how
+often its object was drawn. Percentile intervals.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from da2_tasks.store.queries import connect, rows
+from da2_tasks.store.warehouse import write_public
+
+MEASURES = ("q_for", "msv", "q_tor", "score")
+MEASURE_LABELS = {
+    "q_for": "Q_for = 1 − ω",
+    "msv": "σ_m",
+    "q_tor": "cos θ_G",
+    "score": "combined Q",
+}
+_CHUNK = 64  # bootstrap replicates per vectorised batch
+
+
+@dataclass(frozen=True)
+class AucRow:
+    measure: str
+    auc: float  # on all pairs; NaN when only one class is present
+    lo: float  # bootstrap percentile interval over objects
+    hi: float
+    n_pos: int
+    n_neg: int
+    n_objects: int
+
+
+def weighted_auc(values: np.ndarray, positive: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Mann–Whitney AUC with pair weights, ties counted half.
+
+    values : (n,) float; positive : (n,) bool; weights : (b, n) float — one row per replicate
+    Returns (b,) float64 (NaN where a replicate has no positive or no negative weight).
+    """
+    order = np.argsort(values, kind="stable")
+    v = values[order]
+    y = positive[order].astype(np.float64)
+    w = weights[:, order]
+    group = np.concatenate([[0], np.cumsum(v[1:] != v[:-1])])
+    n_groups = int(group[-1]) + 1 if len(group) else 0
+    out = np.empty(len(w))
+    for k, row in enumerate(w):
+        pos = np.bincount(group, weights=row * y, minlength=n_groups)
+        neg = np.bincount(group, weights=row * (1.0 - y), minlength=n_groups)
+        below = np.cumsum(neg) - neg
+        total = pos.sum() * neg.sum()
+        out[k] = np.sum(pos * (below + 0.5 * neg)) / total if total > 0 else np.nan
+    return out
+
+
+def bootstrap_auc(
+    table: list[dict], n_boot: int = 1000, seed: int = 0, level: float = 0.95
+) -> list[AucRow]:
+    """AUC of each measure for payload_ok with a bootstrap interval over objects.
+
+    table : rows of the ``payload_measures`` query (object_id, the measures, payload_ok)
+    """
+    if not table:
+        return []
+    objects = np.array([r["object_id"] for r in table])
+    names, index = np.unique(objects, return_inverse=True)
+    positive = np.array([bool(r["payload_ok"]) for r in table])
+    rng = np.random.default_rng(seed)
+    counts = rng.multinomial(len(names), np.full(len(names), 1.0 / len(names)), size=n_boot)
+    result = []
+    tail = (1.0 - level) / 2.0
+    for measure in MEASURES:
+        values = np.array([np.nan if r[measure] is None else r[measure] for r in table], float)
+        values = np.nan_to_num(values, nan=-np.inf)  # a missing measure ranks lowest
+        point = weighted_auc(values, positive, np.ones((1, len(values))))[0]
+        boot = np.concatenate(
+            [
+                weighted_auc(values, positive, counts[i : i + _CHUNK][:, index].astype(float))
+                for i in range(0, n_boot, _CHUNK)
+            ]
+        )
+        boot = boot[np.isfinite(boot)]
+        lo, hi = np.quantile(boot, [tail, 1.0 - tail]) if len(boot) else (np.nan, np.nan)
+        result.append(
+            AucRow(
+                measure=measure,
+                auc=float(point),
+                lo=float(lo),
+                hi=float(hi),
+                n_pos=int(positive.sum()),
+                n_neg=int((~positive).sum()),
+                n_objects=len(names),
+            )
+        )
+    return result
+
+
+def payload_auc(root: Path, n_boot: int = 1000, seed: int = 0) -> list[AucRow]:
+    """``bootstrap_auc`` over a warehouse's ``pair_physics`` ⋈ ``pair_scores``."""
+    con = connect(Path(root))
+    try:
+        return bootstrap_auc(rows(con, "payload_measures"), n_boot, seed)
+    finally:
+        con.close()
+
+
+def figure_payload_auc(
+    auc: list[AucRow], path: Path, payload_kg: float, size_px: tuple[int, int] = (720, 420)
+) -> Path:
+    """Bar chart of each measure's AUC for payload_ok with its interval; 0.5 = chance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dpi = 120
+    figure, axes = plt.subplots(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
+    x = np.arange(len(auc))
+    values = np.array([r.auc for r in auc])
+    error = np.array([[r.auc - r.lo for r in auc], [r.hi - r.auc for r in auc]])
+    axes.bar(x, values, color="#4c72b0", yerr=error, capsize=4)
+    axes.axhline(0.5, color="grey", linestyle="--", linewidth=1, label="chance")
+    axes.set_xticks(x, [MEASURE_LABELS[r.measure] for r in auc])
+    axes.set_ylim(0.0, 1.0)
+    axes.set_ylabel("ROC AUC")
+    n = auc[0] if auc else None
+    title = f"Which measure predicts holding {payload_kg:g} kg"
+    if n:
+        title += f" ({n.n_pos} of {n.n_pos + n.n_neg} pairs, {n.n_objects} objects)"
+    axes.set_title(title, fontsize=9)
+    axes.legend(loc="upper right")
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    import io
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi)
+    plt.close(figure)
+    return write_public(buffer.getvalue(), path)
