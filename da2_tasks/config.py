@@ -234,3 +234,25 @@ class PhysicsConfig:
     solver_tol: float = 1e-8  # Clarabel's gap and feasibility tolerances [1]: s* to ~1e-7 N/kg
     screen_margin: float = 1e-6  # relative band around f_max / payload_kg [1] where the screen's
     #   bounds never decide (rounding); those pairs go to the exact solver
+    # simulated lifts (da2 lift, MuJoCo; opt-in)
+    lift_pairs_per_object: int = 20  # pairs simulated per object, stratified by tercile and
+    #   max_payload_kg (the issue asks for ≥ 20)
+    grip_force_n: float = 60.0  # force limit of each jaw's actuator [N]: each pad presses with
+    #   this once closed (f_max of the payload stage)
+    lift_height_m: float = 0.20  # the grippers' mocap targets rise this far [m]
+    success_rise_m: float = 0.15  # the object must rise at least this [m]
+    max_slip_m: float = 0.02  # ... and move at most this relative to each gripper base [m]
+    max_slip_deg: float = 10.0  # ... and turn at most this relative to each gripper base [deg]
+    lift_timestep_s: float = 0.002  # MuJoCo time step [s]
+    lift_close_s: float = 0.5  # closing phase, gravity off (the object at rest) [s]
+    lift_settle_s: float = 0.3  # gravity on, grippers still [s]
+    lift_raise_s: float = 1.0  # the lift (smooth-step profile) [s]
+    lift_hold_s: float = 0.5  # hold at the top [s]
+    lift_jaw_kp: float = 10000.0  # jaw position-servo gain [N/m]: with its target 2 cm past
+    #   closed, the force limit, not the gain, sets the grip force
+    lift_jaw_damping: float = 50.0  # jaw joint damping [N s/m]: the jaws close without bouncing
+    lift_gripper_mass_kg: float = 0.9  # each floating gripper's mass [kg] (a 2F-85: ~0.9 kg)
+    lift_weld_solref: tuple[float, float] = (0.02, 1.0)  # mocap weld (time constant [s],
+    #   damping ratio): the wrist compliance
+    patch_margin_m: float = 0.02  # the object's collision part per grasp: mesh vertices within
+    #   this of the contact segment [m] (the pads are 2.2 × 5.3 cm)

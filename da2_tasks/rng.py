@@ -20,6 +20,7 @@ class RngStream(IntEnum):
     SAMPLING = 1  # block antipodal sampling of single grasps
     PAIRS = 2  # pruning to at most 2001 pairs
     SCENES = 3  # scenes: scene k uses child k of this stream (placement, cameras, noise)
+    LIFTS = 4  # the stratified sample of pairs simulated by da2 lift
 
 
 def object_rng(seed: int, sha256: str, stream: RngStream) -> np.random.Generator:

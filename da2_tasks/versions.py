@@ -21,6 +21,7 @@ KERNEL_MODULES: dict[str, str] = {
     "crops": "da2_tasks.scenes.crops",
     "canonical": "da2_tasks.scenes.canonical",
     "physics": "da2_tasks.physics.payload",
+    "lift": "da2_tasks.physics.lift",
 }
 
 # stage → the kernels its output depends on, in cache-key order
@@ -30,6 +31,7 @@ STAGE_KERNELS: dict[str, tuple[str, ...]] = {
     "label": ("sampling", "pairing", "geometry"),
     "render": ("scenes", "render", "crops", "sampling", "pairing", "geometry"),
     "physics": ("sampling", "pairing", "geometry", "physics"),
+    "lift": ("sampling", "pairing", "geometry", "physics", "lift"),
 }
 
 

@@ -206,3 +206,163 @@ def run_physics(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
     )
     with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
         return flow_fn(warehouse=str(wh.root), config=config.to_dict())
+
+
+# ---------------------------------------------------------------------------------------------
+# Simulated lifts (opt-in: da2 lift)
+# ---------------------------------------------------------------------------------------------
+
+
+def lift_base_key(parameters) -> str:
+    obj, config = parameters["obj"], parameters["config"]
+    wh = Warehouse(Path(parameters["warehouse"]))
+    physics_fingerprint = wh.shard_fingerprint("pair_physics", obj["object_id"]) or "no-fingerprint"
+    return hash_key(
+        "lift",
+        *stage_versions("lift"),
+        obj["object_id"],
+        obj["source_sha256"],
+        physics_fingerprint,
+        config.stage_hash("sampling", "pairs", "physics"),
+        warehouse_part(parameters),
+    )
+
+
+def lift_cache_key(context, parameters) -> str:
+    return guarded_key(
+        lift_base_key(parameters),
+        parameters["warehouse"],
+        [("pair_lifts", parameters["obj"]["object_id"])],
+    )
+
+
+def lift_rows(wh: Warehouse, obj: dict, config: RunConfig) -> dict:
+    """The ``pair_lifts`` rows of one object: a stratified, seeded sample of its pairs."""
+    from da2_tasks.objects import ingest
+    from da2_tasks.physics import lift
+    from da2_tasks.rng import RngStream, object_rng
+
+    object_id = obj["object_id"]
+    grasps = wh.read("grasps", object_id)
+    pairs = wh.read("pairs", object_id)
+    physics = wh.read("pair_physics", object_id)
+    payload_by_pair = dict(
+        zip(
+            physics.column("pair_id").to_pylist(),
+            physics.column("max_payload_kg").to_pylist(),
+            strict=True,
+        )
+    )
+    pair_id = pairs.column("pair_id").to_numpy()
+    max_payload = np.array([payload_by_pair.get(int(p), 0.0) for p in pair_id])
+    rng = object_rng(config.seed, obj["source_sha256"] or object_id, RngStream.LIFTS)
+    chosen = lift.sample_pairs(
+        pairs.column("tercile").to_numpy(), max_payload, config.physics.lift_pairs_per_object, rng
+    )
+    grasp_a = pairs.column("grasp_a").to_numpy().astype(np.int64)[chosen]
+    grasp_b = pairs.column("grasp_b").to_numpy().astype(np.int64)[chosen]
+    contacts, _ = payload.pair_contacts(
+        fixed_width(grasps, "contact1", 3),
+        fixed_width(grasps, "contact2", 3),
+        fixed_width(grasps, "normal1", 3),
+        fixed_width(grasps, "normal2", 3),
+        grasp_a,
+        grasp_b,
+    )
+    poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
+    pair_poses = np.stack([poses[grasp_a], poses[grasp_b]], axis=1)
+    mesh = ingest.load_normalised(wh.mesh_path(object_id))
+    result = lift.simulate_pairs(mesh, contacts, pair_poses, config.physics)
+    n = len(chosen)
+    p = config.physics
+    return {
+        "object_id": [object_id] * n,
+        "pair_id": pair_id[chosen].astype(np.int32),
+        "success": result.success,
+        "rise_m": result.rise_m,
+        "slip_a_m": result.slip_m[:, 0],
+        "slip_b_m": result.slip_m[:, 1],
+        "slip_a_deg": result.slip_deg[:, 0],
+        "slip_b_deg": result.slip_deg[:, 1],
+        "pads_touching": result.pads_touching.astype(np.int8),
+        "payload_kg": np.full(n, p.payload_kg),
+        "grip_force_n": np.full(n, p.grip_force_n),
+        "mu": np.full(n, p.mu),
+        "collision": ["patches"] * n,
+    }
+
+
+@task(
+    name="lift",
+    cache_key_fn=lift_cache_key,
+    persist_result=True,
+    task_run_name="lift-{obj[name]}",
+)
+def lift_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
+    """Simulated lifts of a stratified sample of one object's pairs; writes ``pair_lifts``."""
+    wh = Warehouse(Path(warehouse))
+    rows = lift_rows(wh, obj, config)
+    fingerprint = lift_base_key({"obj": obj, "warehouse": warehouse, "config": config})
+    shard = wh.write("pair_lifts", obj["object_id"], rows, fingerprint)
+    return {
+        **obj,
+        "n_lifts": len(rows["pair_id"]),
+        "n_success": int(np.sum(rows["success"])),
+        "shards": [str(shard)],
+    }
+
+
+@flow(name="lift")
+def lift_flow(warehouse: str, config: dict) -> dict:
+    """The payload stage (cached) then the simulated lifts, per object."""
+    from da2_tasks.config import load_config_dict
+
+    logger = get_run_logger()
+    run_config = load_config_dict(config)
+    wh = Warehouse(Path(warehouse))
+    objects = warehouse_objects(wh)
+    summary = {"n_objects": len(objects), "n_lifts": 0, "n_success": 0}
+    summary.update({"n_executed": 0, "n_cached": 0, "failures": []})
+    payload_futures = {submit_payload(o, warehouse, run_config): o for o in objects}
+    lift_futures = {}
+    for future in as_completed(list(payload_futures)):
+        obj = payload_futures[future]
+        future.wait()
+        if future.state.is_failed() or future.state.is_crashed():
+            summary["failures"].append(f"payload {obj['name']}: {future.state.message}")
+            continue
+        lift_futures[lift_object.submit(obj, warehouse, run_config)] = obj
+    done = 0
+    for future in as_completed(list(lift_futures)):
+        obj = lift_futures[future]
+        future.wait()
+        done += 1
+        state = future.state
+        if state.is_failed() or state.is_crashed():
+            message = f"lift {obj['name']} ({obj['object_id']}): {state.message or state.name}"
+            summary["failures"].append(message)
+            logger.error("%s", message)
+            continue
+        summary["n_cached" if state.name == "Cached" else "n_executed"] += 1
+        result = future.result()
+        summary["n_lifts"] += result["n_lifts"]
+        summary["n_success"] += result["n_success"]
+        line = (
+            f"  [{done}/{len(lift_futures)}] {obj['name']:<24} {result['n_lifts']:>3} lifts  "
+            f"{result['n_success']:>3} held {run_config.physics.payload_kg:g} kg"
+        )
+        print(line, flush=True)
+        logger.info("%s", line.strip())
+    wh.write_duckdb_file()
+    return summary
+
+
+def run_lifts(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
+    """Run ``lift_flow`` with Prefect's result storage in the warehouse's cache."""
+    import os
+
+    wh = Warehouse(Path(warehouse).resolve()).init()
+    os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)
+    flow_fn = lift_flow if task_runner is None else lift_flow.with_options(task_runner=task_runner)
+    with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
+        return flow_fn(warehouse=str(wh.root), config=config.to_dict())

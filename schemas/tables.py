@@ -389,6 +389,32 @@ PAIR_PHYSICS = pa.schema(
     ]
 )
 
+PAIR_LIFTS = pa.schema(
+    [
+        _f("object_id", pa.string(), "object; (object_id, pair_id) joins pairs and pair_physics"),
+        _f("pair_id", pa.int32(), "pairs.pair_id of the simulated pair"),
+        _f(
+            "success",
+            pa.bool_(),
+            "rose ≥ success_rise_m, slipped ≤ max_slip_m and ≤ max_slip_deg relative to each gripper, all four pads touching",
+        ),
+        _f("rise_m", pa.float64(), "centre-of-mass rise from the closed grip to the end [m]"),
+        _f("slip_a_m", pa.float64(), "object displacement relative to gripper a's base [m]"),
+        _f("slip_b_m", pa.float64(), "object displacement relative to gripper b's base [m]"),
+        _f("slip_a_deg", pa.float64(), "object rotation relative to gripper a's base [deg]"),
+        _f("slip_b_deg", pa.float64(), "object rotation relative to gripper b's base [deg]"),
+        _f("pads_touching", pa.int8(), "finger pads (of 4) touching the object at the end"),
+        _f("payload_kg", pa.float64(), "the simulated object's mass [kg]"),
+        _f("grip_force_n", pa.float64(), "force limit of each jaw actuator [N]"),
+        _f("mu", pa.float64(), "friction coefficient [1]"),
+        _f(
+            "collision",
+            pa.string(),
+            "object collision model: 'patches' (convex hull of the mesh near each grasp)",
+        ),
+    ]
+)
+
 SCHEMAS: dict[str, pa.Schema] = {
     "objects": OBJECTS,
     "grasps": GRASPS,
@@ -400,6 +426,7 @@ SCHEMAS: dict[str, pa.Schema] = {
     "runs": RUNS,
     "imported_qualities": IMPORTED_QUALITIES,
     "pair_physics": PAIR_PHYSICS,
+    "pair_lifts": PAIR_LIFTS,
 }
 
 # The column that names each table's shard (one file per value).
@@ -414,6 +441,7 @@ PARTITION_KEY: dict[str, str] = {
     "runs": "run_id",
     "imported_qualities": "object_id",
     "pair_physics": "object_id",
+    "pair_lifts": "object_id",
 }
 
 TABLE_DOCS: dict[str, str] = {
@@ -427,6 +455,7 @@ TABLE_DOCS: dict[str, str] = {
     "runs": "one row per pipeline run",
     "imported_qualities": "one row per imported pair: the qualities as the h5 file stored them",
     "pair_physics": "one row per kept pair: its force-optimised payload (minimum peak force)",
+    "pair_lifts": "one row per simulated pair (da2 lift): the MuJoCo lift's outcome",
 }
 
 

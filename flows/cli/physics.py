@@ -2,6 +2,7 @@
 
 da2 physics [--warehouse DIR] [--preset …] [--config FILE]   (μ, f_max, payload: [physics])
             [--payload-kg KG] [--mu MU] [--report [--bootstrap N]]
+da2 lift [--pairs-per-object N] [--payload-kg KG]   simulated lifts (MuJoCo), table pair_lifts
 """
 
 from __future__ import annotations
@@ -38,8 +39,25 @@ def register(subparsers, show, formatter_class) -> None:
     )
     p.set_defaults(func=cmd_physics)
 
+    p = subparsers.add_parser(
+        "lift",
+        help="simulate dual-gripper lifts of a stratified sample of pairs (MuJoCo; pair_lifts)",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    common.add_config_args(p)
+    p.add_argument(
+        "--pairs-per-object",
+        type=int,
+        default=None,
+        help="pairs simulated per object (None: the config's lift_pairs_per_object, 20)",
+    )
+    p.add_argument("--payload-kg", type=float, default=None, help="simulated mass [kg] (None: 6)")
+    p.set_defaults(func=cmd_lift)
 
-def cmd_physics(args) -> int:
+
+def _config(args, **overrides):
+    """The command's RunConfig with [physics] overrides, or None after a one-line error."""
     import dataclasses
 
     if not (args.warehouse / "tables").is_dir():
@@ -47,21 +65,49 @@ def cmd_physics(args) -> int:
             f"da2: error: no warehouse at {args.warehouse} (run `da2 dataset` first)",
             file=sys.stderr,
         )
-        return 2
+        return None
     try:
         config = common.load_config(args)
     except (ValueError, OSError) as error:
         print(f"da2: error: {error}", file=sys.stderr)
-        return 2
-    overrides = {"payload_kg": args.payload_kg, "mu": args.mu}
+        return None
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    if any(v <= 0 for v in overrides.values()):
-        print("da2: error: --payload-kg and --mu must be positive", file=sys.stderr)
-        return 2
+    bad = [k for k, v in overrides.items() if v <= 0]
+    if bad:
+        print(f"da2: error: {', '.join(bad)} must be positive", file=sys.stderr)
+        return None
     if overrides:
         config = dataclasses.replace(
             config, physics=dataclasses.replace(config.physics, **overrides)
         )
+    return config
+
+
+def cmd_lift(args) -> int:
+    config = _config(args, lift_pairs_per_object=args.pairs_per_object, payload_kg=args.payload_kg)
+    if config is None:
+        return 2
+    from flows.physics import run_lifts
+
+    started = time.perf_counter()
+    summary = run_lifts(args.warehouse, config)
+    for line in summary["failures"]:
+        print(f"  FAILED {line}")
+    elapsed = time.perf_counter() - started
+    share = summary["n_success"] / summary["n_lifts"] if summary["n_lifts"] else 0.0
+    print(
+        f"da2 lift: {summary['n_objects']} objects, {summary['n_lifts']} lifts, "
+        f"{summary['n_success']} held {config.physics.payload_kg:g} kg ({share:.1%}); "
+        f"{summary['n_executed']} executed, {summary['n_cached']} cached in {elapsed:.1f} s "
+        f"-> {args.warehouse}"
+    )
+    return 1 if summary["failures"] else 0
+
+
+def cmd_physics(args) -> int:
+    config = _config(args, payload_kg=args.payload_kg, mu=args.mu)
+    if config is None:
+        return 2
     from flows.physics import run_physics
 
     started = time.perf_counter()

@@ -1,0 +1,290 @@
+"""Simulated dual-gripper lifts in MuJoCo (one scene per pair, built from arrays).
+
+The scene, in the object frame (z up, origin at the centre of mass):
+
+- the object: a free body of mass ``payload_kg`` with the mesh's inertia about its centre of
+  mass (scaled to that mass; a box of the mesh's extents when the mesh is not watertight).
+  Collision: for each grasp, the convex hull of the mesh's vertices within ``patch_margin_m``
+  of the grasp's contact segment — a local convex decomposition of exactly the part the pads
+  touch (MuJoCo collides convex hulls of mesh geoms). It is no full decomposition: the rest of
+  the object is not there to collide with; the pairs were checked against it when sampled.
+- two floating 2F-85-sized grippers, each a free base welded (a soft weld: the wrist
+  compliance) to a mocap target at the grasp's TCP pose, with two prismatic jaws along the
+  closing axis carrying the finger pads (SPEC §2 boxes). Each jaw is driven by its own
+  position actuator whose force is limited to ``grip_force_n``: once the pads touch, each
+  presses with that force. Elliptic friction cones, μ as the payload stage.
+
+Protocol: close with gravity off (the object floats, as if held at rest by the table we do not
+model), gravity on and settle, lift the mocap targets by ``lift_height_m``, hold. Success: the
+object rose ≥ ``success_rise_m``, moved ≤ ``max_slip_m`` and turned ≤ ``max_slip_deg``
+relative to each gripper base between the closed grip and the end, and all four pads still
+touch it (the rise alone passes an object resting on open jaws).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from da2_tasks.config import PhysicsConfig
+
+KERNEL_VERSION = "lift-2"  # bump when the scene or the protocol changes its output
+
+# SPEC §2 finger pad box in the TCP frame (the +x pad; the other mirrored), and the opening
+PAD_X = (0.0425, 0.0555)
+PAD_Y = 0.011
+PAD_Z = (-0.047, 0.0059)
+HALF_OPENING = 0.0425
+PATCH_MIN_THICKNESS = 5e-4  # a flat patch is thickened to ±this [m] (convex hulls need volume)
+JAW_OVERTRAVEL = 0.02  # the jaw servos aim this far past closed [m]: they push, never settle
+
+
+@dataclass(frozen=True)
+class LiftResult:
+    """One simulated lift per pair (arrays of shape (m,))."""
+
+    success: np.ndarray  # bool
+    rise_m: np.ndarray  # the object's centre of mass rise from closed grip to the end [m]
+    slip_m: np.ndarray  # (m, 2): object displacement relative to each gripper base [m]
+    slip_deg: np.ndarray  # (m, 2): object rotation relative to each gripper base [deg]
+    pads_touching: np.ndarray  # int: pads (of 4) touching the object at the end
+
+
+def inertia_at_mass(mesh, mass: float) -> np.ndarray:
+    """3×3 inertia [kg m²] about the centre of mass (the origin) of the mesh scaled to ``mass``."""
+    if mesh.is_watertight and mesh.volume > 0:
+        return np.asarray(mesh.moment_inertia) * (mass / mesh.mass)
+    extents = mesh.extents
+    diag = mass / 12.0 * (np.sum(extents**2) - extents**2)
+    return np.diag(diag)
+
+
+def grasp_patch(vertices: np.ndarray, p1: np.ndarray, p2: np.ndarray, margin: float) -> np.ndarray:
+    """The mesh vertices within ``margin`` of the segment p1–p2 (a grasp's local convex part)."""
+    axis = p2 - p1
+    length2 = max(float(axis @ axis), 1e-18)
+    t = np.clip((vertices - p1) @ axis / length2, 0.0, 1.0)
+    closest = p1 + t[:, None] * axis
+    near = np.linalg.norm(vertices - closest, axis=1) <= margin
+    patch = np.concatenate([vertices[near], p1[None], p2[None]])
+    centred = patch - patch.mean(axis=0)
+    _, sigma, vt = np.linalg.svd(centred, full_matrices=False)
+    if len(patch) < 4 or sigma[-1] < PATCH_MIN_THICKNESS * np.sqrt(len(patch)):
+        # (nearly) flat: thicken it by ±PATCH_MIN_THICKNESS so the hull has a volume
+        offset = PATCH_MIN_THICKNESS * vt[-1]
+        patch = np.concatenate([patch + offset, patch - offset])
+    return patch
+
+
+def fine_vertices(mesh, margin: float) -> np.ndarray:
+    """The mesh's vertices after subdividing every edge longer than margin / 2, so that every
+    patch of radius ``margin`` holds vertices (a coarse mesh has few, far apart)."""
+    import trimesh
+
+    vertices, _ = trimesh.remesh.subdivide_to_size(
+        mesh.vertices, mesh.faces, max_edge=margin / 2.0, max_iter=12
+    )
+    return np.asarray(vertices)
+
+
+def _fmt(values) -> str:
+    return " ".join(f"{v:.9g}" for v in np.ravel(values))
+
+
+def _quat(rotation: np.ndarray) -> np.ndarray:
+    """(w, x, y, z) of a rotation matrix."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(rotation).as_quat()
+    return np.array([w, x, y, z])
+
+
+def scene_xml(
+    patches: list[np.ndarray],
+    inertia: np.ndarray,
+    poses: np.ndarray,
+    config: PhysicsConfig,
+) -> str:
+    """MJCF of one lift: the object (convex patches), two grippers at ``poses`` (2, 4, 4)."""
+    mass = config.payload_kg
+    meshes = "\n".join(f'<mesh name="patch{k}" vertex="{_fmt(p)}"/>' for k, p in enumerate(patches))
+    object_geoms = "\n".join(
+        f'<geom name="object{k}" type="mesh" mesh="patch{k}" group="1"/>'
+        for k in range(len(patches))
+    )
+    i = inertia
+    full_inertia = _fmt([i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
+    grippers = []
+    for arm, pose in enumerate(poses):
+        pos, quat = _fmt(pose[:3, 3]), _fmt(_quat(pose[:3, :3]))
+        pad_half = [(PAD_X[1] - PAD_X[0]) / 2, PAD_Y, (PAD_Z[1] - PAD_Z[0]) / 2]
+        pad_z = (PAD_Z[1] + PAD_Z[0]) / 2
+        pad_x = (PAD_X[1] + PAD_X[0]) / 2
+        fingers = []
+        for side, sign in (("p", 1.0), ("n", -1.0)):
+            fingers.append(
+                f'<body name="jaw{arm}{side}" pos="0 0 0">'
+                f'<joint name="slide{arm}{side}" type="slide" axis="{-sign} 0 0" '
+                f'range="0 {HALF_OPENING}" damping="{config.lift_jaw_damping}"/>'
+                f'<geom name="pad{arm}{side}" type="box" size="{_fmt(pad_half)}" '
+                f'pos="{sign * pad_x} 0 {pad_z}" mass="0.05" group="2"/></body>'
+            )
+        grippers.append(
+            f'<body name="mocap{arm}" mocap="true" pos="{pos}" quat="{quat}"/>'
+            f'<body name="base{arm}" pos="{pos}" quat="{quat}"><freejoint/>'
+            f'<inertial pos="0 0 -0.09" mass="{config.lift_gripper_mass_kg}" '
+            f'diaginertia="0.002 0.002 0.002"/>' + "".join(fingers) + "</body>"
+        )
+    welds = "".join(
+        f'<weld body1="mocap{arm}" body2="base{arm}" solref="{_fmt(config.lift_weld_solref)}"/>'
+        for arm in range(2)
+    )
+    actuators = "".join(
+        f'<position joint="slide{arm}{side}" kp="{config.lift_jaw_kp}" '
+        f'forcerange="{-config.grip_force_n} {config.grip_force_n}" forcelimited="true" '
+        f'ctrlrange="0 {HALF_OPENING + JAW_OVERTRAVEL}"/>'
+        for arm in range(2)
+        for side in ("p", "n")
+    )
+    excludes = "".join(
+        f'<exclude body1="base{arm}" body2="jaw{arm}{side}"/>'
+        for arm in range(2)
+        for side in ("p", "n")
+    )
+    jaw_excludes = "".join(f'<exclude body1="jaw{arm}p" body2="jaw{arm}n"/>' for arm in range(2))
+    return f"""<mujoco model="lift">
+<option timestep="{config.lift_timestep_s}" cone="elliptic" impratio="10" gravity="0 0 0"/>
+<default><geom condim="3" friction="{config.mu} 0.005 0.0001" solref="0.004 1"/></default>
+<asset>{meshes}</asset>
+<worldbody>
+<body name="object" pos="0 0 0"><freejoint/>
+<inertial pos="0 0 0" mass="{mass}" fullinertia="{full_inertia}"/>
+{object_geoms}
+</body>
+{"".join(grippers)}
+</worldbody>
+<equality>{welds}</equality>
+<contact>{excludes}{jaw_excludes}</contact>
+<actuator>{actuators}</actuator>
+</mujoco>"""
+
+
+def _relative(model_data, object_id: int, base_id: int) -> np.ndarray:
+    data = model_data
+    rel = np.eye(4)
+    r_base = data.xmat[base_id].reshape(3, 3)
+    r_obj = data.xmat[object_id].reshape(3, 3)
+    rel[:3, :3] = r_base.T @ r_obj
+    rel[:3, 3] = r_base.T @ (data.xpos[object_id] - data.xpos[base_id])
+    return rel
+
+
+def simulate_lift(
+    patches: list[np.ndarray], inertia: np.ndarray, poses: np.ndarray, config: PhysicsConfig
+) -> tuple[bool, float, np.ndarray, np.ndarray, int]:
+    """Run the protocol for one pair; (success, rise, slip_m (2,), slip_deg (2,), pads)."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(scene_xml(patches, inertia, poses, config))
+    data = mujoco.MjData(model)
+    dt = model.opt.timestep
+    object_id = model.body("object").id
+    base_ids = [model.body(f"base{arm}").id for arm in range(2)]
+    pad_geoms = {model.geom(f"pad{arm}{side}").id for arm in range(2) for side in ("p", "n")}
+    object_geoms = {model.geom(f"object{k}").id for k in range(len(patches))}
+    mocap_start = data.mocap_pos.copy()
+
+    def run(seconds: float, lift_from: float = 0.0, lift_to: float = 0.0) -> None:
+        steps = max(1, round(seconds / dt))
+        for step in range(steps):
+            frac = (step + 1) / steps
+            height = lift_from + (lift_to - lift_from) * (3 * frac**2 - 2 * frac**3)
+            data.mocap_pos[:] = mocap_start + np.array([0.0, 0.0, height])
+            mujoco.mj_step(model, data)
+
+    data.ctrl[:] = (
+        HALF_OPENING + JAW_OVERTRAVEL
+    )  # close every jaw (force-limited: they stop on the object)
+    run(config.lift_close_s)
+    model.opt.gravity[:] = (0.0, 0.0, -config.gravity)
+    run(config.lift_settle_s)
+    start_z = float(data.xpos[object_id][2])
+    start_rel = [_relative(data, object_id, b) for b in base_ids]
+    run(config.lift_raise_s, 0.0, config.lift_height_m)
+    run(config.lift_hold_s, config.lift_height_m, config.lift_height_m)
+    rise = float(data.xpos[object_id][2]) - start_z
+    slip_m, slip_deg = np.zeros(2), np.zeros(2)
+    for arm, base in enumerate(base_ids):
+        end_rel = _relative(data, object_id, base)
+        slip_m[arm] = np.linalg.norm(end_rel[:3, 3] - start_rel[arm][:3, 3])
+        turn = start_rel[arm][:3, :3].T @ end_rel[:3, :3]
+        slip_deg[arm] = np.degrees(np.arccos(np.clip((np.trace(turn) - 1) / 2, -1.0, 1.0)))
+    touching = set()
+    for contact in data.contact[: data.ncon]:
+        pair = {int(contact.geom1), int(contact.geom2)}
+        if pair & object_geoms:
+            touching |= pair & pad_geoms
+    pads = len(touching)
+    ok = bool(
+        np.isfinite(rise)
+        and rise >= config.success_rise_m
+        and np.all(slip_m <= config.max_slip_m)
+        and np.all(slip_deg <= config.max_slip_deg)
+        and pads == 4
+    )
+    return ok, rise, slip_m, slip_deg, pads
+
+
+def simulate_pairs(
+    mesh, contacts: np.ndarray, poses: np.ndarray, config: PhysicsConfig
+) -> LiftResult:
+    """Lifts of m pairs of one object.
+
+    mesh : trimesh.Trimesh in the object frame; contacts : (m, 4, 3) [a.p1, a.p2, b.p1, b.p2];
+    poses : (m, 2, 4, 4) T_object_tcp of grasps a and b.
+    """
+    inertia = inertia_at_mass(mesh, config.payload_kg)
+    vertices = fine_vertices(mesh, config.patch_margin_m)
+    m = len(contacts)
+    success = np.zeros(m, dtype=bool)
+    rise = np.zeros(m)
+    slip_m, slip_deg = np.zeros((m, 2)), np.zeros((m, 2))
+    pads = np.zeros(m, dtype=np.int8)
+    for k in range(m):  # one simulation per pair
+        patches = [
+            grasp_patch(vertices, contacts[k, 2 * g], contacts[k, 2 * g + 1], config.patch_margin_m)
+            for g in range(2)
+        ]
+        try:
+            success[k], rise[k], slip_m[k], slip_deg[k], pads[k] = simulate_lift(
+                patches, inertia, poses[k], config
+            )
+        except ValueError:  # MuJoCo rejected the scene (a degenerate patch): not a success
+            rise[k], slip_m[k], slip_deg[k] = np.nan, np.nan, np.nan
+    return LiftResult(success, rise, slip_m, slip_deg, pads)
+
+
+def sample_pairs(
+    tercile: np.ndarray, max_payload_kg: np.ndarray, n: int, rng: np.random.Generator
+) -> np.ndarray:
+    """A stratified sample of pair indices: n split over the ω-terciles, and within each
+    tercile over the halves below / above its median max_payload_kg (drawn without replacement)."""
+    chosen = []
+    strata = []
+    for t in np.unique(tercile):
+        members = np.flatnonzero(tercile == t)
+        median = np.median(max_payload_kg[members])
+        strata += [
+            members[max_payload_kg[members] <= median],
+            members[max_payload_kg[members] > median],
+        ]
+    strata = [s for s in strata if len(s)]
+    if not strata:
+        return np.zeros(0, dtype=np.int64)
+    quota = np.full(len(strata), n // len(strata))
+    quota[: n % len(strata)] += 1
+    for members, q in zip(strata, quota, strict=True):
+        take = min(int(q), len(members))
+        chosen.append(rng.choice(members, size=take, replace=False))
+    return np.sort(np.concatenate(chosen))

@@ -1,0 +1,103 @@
+"""Simulated lifts: the two-face squeeze calibration in MuJoCo, the success criterion, the
+stratified sample, and the lift stage on the tiny warehouse."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import numpy as np
+import pytest
+
+from da2_tasks.config import PhysicsConfig, load_config
+from da2_tasks.physics import lift
+
+pytest.importorskip("mujoco")
+
+GRIP = 20.0  # N per pad
+CONFIG = PhysicsConfig(grip_force_n=GRIP)
+
+
+def board_squeeze():
+    """A 6 cm board (0.06 × 0.4 × 0.3 m) squeezed on its faces x = ±0.03 by two grippers
+    approaching from above at y = ±0.1 (TCP: +z approach = world −z, +x closing)."""
+    import trimesh
+
+    board = trimesh.creation.box(extents=(0.06, 0.4, 0.3))
+    poses = []
+    for y in (0.1, -0.1):
+        pose = np.eye(4)
+        z, x = np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0])
+        pose[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+        pose[:3, 3] = (0.0, y, 0.13)
+        poses.append(pose)
+    contacts = np.array(
+        [[0.03, 0.1, 0.13], [-0.03, 0.1, 0.13], [0.03, -0.1, 0.13], [-0.03, -0.1, 0.13]]
+    )
+    return board, contacts[None], np.stack(poses)[None]
+
+
+def test_squeezed_board_holds_below_the_friction_limit_and_drops_above():
+    # four pads, each pressing with F_grip: friction carries at most 4 μ F_grip, i.e. each
+    # gripper holds 2 μ F_grip / g
+    board, contacts, poses = board_squeeze()
+    limit = 2 * (2 * CONFIG.mu * GRIP / CONFIG.gravity)
+    below = lift.simulate_pairs(
+        board, contacts, poses, dataclasses.replace(CONFIG, payload_kg=0.8 * limit)
+    )
+    above = lift.simulate_pairs(
+        board, contacts, poses, dataclasses.replace(CONFIG, payload_kg=1.2 * limit)
+    )
+    assert below.success[0] and below.pads_touching[0] == 4
+    assert below.rise_m[0] > 0.18 and below.slip_m[0].max() < 0.005
+    assert not above.success[0]
+    assert above.rise_m[0] < 0.0  # it fell
+
+
+def test_open_jaws_do_not_count_as_a_lift():
+    # jaws that cannot push leave the object resting on nothing: no rise, no pads
+    board, contacts, poses = board_squeeze()
+    weak = dataclasses.replace(CONFIG, payload_kg=1.0, grip_force_n=1e-3)
+    result = lift.simulate_pairs(board, contacts, poses, weak)
+    assert not result.success[0]
+
+
+def test_stratified_sample_is_seeded_and_covers_every_stratum(rng):
+    tercile = np.repeat([0, 1, 2], 50)
+    payload = rng.random(150)
+    first = lift.sample_pairs(tercile, payload, 12, np.random.default_rng(1))
+    again = lift.sample_pairs(tercile, payload, 12, np.random.default_rng(1))
+    np.testing.assert_array_equal(first, again)
+    assert len(first) == len(set(first)) == 12
+    for t in range(3):
+        members = np.flatnonzero(tercile == t)
+        median = np.median(payload[members])
+        chosen = first[tercile[first] == t]
+        assert np.sum(payload[chosen] <= median) == 2 and np.sum(payload[chosen] > median) == 2
+    assert len(lift.sample_pairs(tercile[:5], payload[:5], 12, rng)) == 5  # fewer than asked
+
+
+def test_lift_stage_on_the_tiny_warehouse(tiny_warehouse, tmp_path):
+    from da2_tasks.store.warehouse import Warehouse
+    from flows.physics import run_lifts
+
+    root = tmp_path / "wh"
+    shutil.copytree(tiny_warehouse, root)
+    config = load_config("tiny")
+    config = dataclasses.replace(
+        config, physics=dataclasses.replace(config.physics, lift_pairs_per_object=2)
+    )
+    summary = run_lifts(root, config)
+    assert not summary["failures"]
+    assert summary["n_lifts"] == 2 * summary["n_objects"] > 0
+    con = Warehouse(root).connect()
+    orphans = con.sql(
+        "select count(*) from pair_lifts l anti join pair_physics x using (object_id, pair_id)"
+    ).fetchall()[0][0]
+    assert orphans == 0
+    bad = con.sql(
+        "select count(*) from pair_lifts where success and (rise_m < 0.15 or pads_touching < 4 "
+        "or greatest(slip_a_m, slip_b_m) > 0.02)"
+    ).fetchall()[0][0]
+    assert bad == 0
+    assert run_lifts(root, config)["n_cached"] == summary["n_objects"]
