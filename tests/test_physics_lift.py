@@ -100,4 +100,11 @@ def test_lift_stage_on_the_tiny_warehouse(tiny_warehouse, tmp_path):
         "or greatest(slip_a_m, slip_b_m) > 0.02)"
     ).fetchall()[0][0]
     assert bad == 0
+    from da2_tasks.reports.physics import LIFT_MEASURES, lift_auc
+    from da2_tasks.store.queries import rows
+
+    groups = rows(con, "lift_by_group")
+    for grouping in ("tercile", "label", "payload_ok"):
+        assert sum(r["n_lifts"] for r in groups if r["grouping"] == grouping) == summary["n_lifts"]
+    assert [r.measure for r in lift_auc(root, n_boot=20)] == list(LIFT_MEASURES)
     assert run_lifts(root, config)["n_cached"] == summary["n_objects"]

@@ -18,11 +18,13 @@ from da2_tasks.store.queries import connect, rows
 from da2_tasks.store.warehouse import write_public
 
 MEASURES = ("q_for", "msv", "q_tor", "score")
+LIFT_MEASURES = (*MEASURES, "max_payload_kg")
 MEASURE_LABELS = {
     "q_for": "Q_for = 1 − ω",
     "msv": "σ_m",
     "q_tor": "cos θ_G",
     "score": "combined Q",
+    "max_payload_kg": "max payload",
 }
 _CHUNK = 64  # bootstrap replicates per vectorised batch
 
@@ -61,22 +63,28 @@ def weighted_auc(values: np.ndarray, positive: np.ndarray, weights: np.ndarray) 
 
 
 def bootstrap_auc(
-    table: list[dict], n_boot: int = 1000, seed: int = 0, level: float = 0.95
+    table: list[dict],
+    n_boot: int = 1000,
+    seed: int = 0,
+    level: float = 0.95,
+    outcome: str = "payload_ok",
+    measures: tuple[str, ...] = MEASURES,
 ) -> list[AucRow]:
-    """AUC of each measure for payload_ok with a bootstrap interval over objects.
+    """AUC of each measure for a boolean outcome with a bootstrap interval over objects.
 
-    table : rows of the ``payload_measures`` query (object_id, the measures, payload_ok)
+    table : rows of the ``payload_measures`` (outcome payload_ok) or ``lift_measures``
+        (outcome success) query: object_id, the measures, the outcome
     """
     if not table:
         return []
     objects = np.array([r["object_id"] for r in table])
     names, index = np.unique(objects, return_inverse=True)
-    positive = np.array([bool(r["payload_ok"]) for r in table])
+    positive = np.array([bool(r[outcome]) for r in table])
     rng = np.random.default_rng(seed)
     counts = rng.multinomial(len(names), np.full(len(names), 1.0 / len(names)), size=n_boot)
     result = []
     tail = (1.0 - level) / 2.0
-    for measure in MEASURES:
+    for measure in measures:
         values = np.array([np.nan if r[measure] is None else r[measure] for r in table], float)
         values = np.nan_to_num(values, nan=-np.inf)  # a missing measure ranks lowest
         point = weighted_auc(values, positive, np.ones((1, len(values))))[0]
@@ -111,10 +119,25 @@ def payload_auc(root: Path, n_boot: int = 1000, seed: int = 0) -> list[AucRow]:
         con.close()
 
 
+def lift_auc(root: Path, n_boot: int = 1000, seed: int = 0) -> list[AucRow]:
+    """``bootstrap_auc`` of the measures and max_payload_kg for simulated lift success."""
+    con = connect(Path(root))
+    try:
+        table = rows(con, "lift_measures")
+    finally:
+        con.close()
+    return bootstrap_auc(table, n_boot, seed, outcome="success", measures=LIFT_MEASURES)
+
+
 def figure_payload_auc(
-    auc: list[AucRow], path: Path, payload_kg: float, size_px: tuple[int, int] = (720, 420)
+    auc: list[AucRow],
+    path: Path,
+    payload_kg: float,
+    size_px: tuple[int, int] = (720, 420),
+    what: str = "holding",
 ) -> Path:
-    """Bar chart of each measure's AUC for payload_ok with its interval; 0.5 = chance."""
+    """Bar chart of each measure's AUC (for payload_ok, or lift success with ``what="lifting"``)
+    with its interval; 0.5 = chance."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -131,9 +154,10 @@ def figure_payload_auc(
     axes.set_ylim(0.0, 1.0)
     axes.set_ylabel("ROC AUC")
     n = auc[0] if auc else None
-    title = f"Which measure predicts holding {payload_kg:g} kg"
+    unit = "lifts" if what == "lifting" else "pairs"
+    title = f"Which measure predicts {what} {payload_kg:g} kg"
     if n:
-        title += f" ({n.n_pos} of {n.n_pos + n.n_neg} pairs, {n.n_objects} objects)"
+        title += f" ({n.n_pos} of {n.n_pos + n.n_neg} {unit}, {n.n_objects} objects)"
     axes.set_title(title, fontsize=9)
     axes.legend(loc="upper right")
     figure.tight_layout()

@@ -128,6 +128,8 @@ def cmd_physics(args) -> int:
 
 
 def print_report(warehouse, config, n_boot: int) -> None:
+    import numpy as np
+
     from da2_tasks.reports import physics
 
     auc = physics.payload_auc(warehouse, n_boot=n_boot, seed=config.seed)
@@ -143,3 +145,21 @@ def print_report(warehouse, config, n_boot: int) -> None:
         auc, warehouse / "reports" / "payload_auc.png", config.physics.payload_kg
     )
     print(f"  figure: {path}")
+    lifts = physics.lift_auc(warehouse, n_boot=n_boot, seed=config.seed)
+    if lifts and np.isfinite(lifts[0].auc):
+        print(
+            f"ROC AUC for simulated lift success ({lifts[0].n_pos} of "
+            f"{lifts[0].n_pos + lifts[0].n_neg} lifts held; 95 % bootstrap over objects):"
+        )
+        for row in lifts:
+            print(
+                f"  {physics.MEASURE_LABELS[row.measure]:<14} {row.auc:.3f}  "
+                f"[{row.lo:.3f}, {row.hi:.3f}]"
+            )
+        path = physics.figure_payload_auc(
+            lifts,
+            warehouse / "reports" / "lift_auc.png",
+            config.physics.payload_kg,
+            what="lifting",
+        )
+        print(f"  figure: {path}")
