@@ -50,3 +50,8 @@ clean-warehouse:
 .PHONY: physics
 physics: setup
 	$(BIN)/da2 physics
+
+# Simulated dual-gripper lifts (MuJoCo) of a stratified sample of pairs per object (opt-in).
+.PHONY: lifts
+lifts: setup
+	$(BIN)/da2 lift
