@@ -59,6 +59,15 @@ def test_payload_stage_covers_every_pair_and_caches_by_physics_config(physics_wa
         assert row.lo <= row.auc <= row.hi
     for name in ("payload_by_tercile", "payload_by_label"):
         assert sum(r["n_pairs"] for r in rows(con, name)) == first["n_pairs"]
+    worst = rows(con, "payload_label_disagreement", n=3)
+    good = [r["max_payload_kg"] for r in worst if r["label"] == 2]
+    bad = [r["max_payload_kg"] for r in worst if r["label"] == 0]
+    assert len(good) == len(bad) == 3
+    all_good = con.sql(
+        "select min(max_payload_kg) from pair_scores join pair_physics using (object_id, pair_id) "
+        "where label = 2"
+    ).fetchall()[0][0]
+    assert min(good) == pytest.approx(all_good)
     counts = first["n_payload_ok"], first["n_pairs"]
     con.close()
 

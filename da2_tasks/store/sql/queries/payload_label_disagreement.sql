@@ -1,0 +1,21 @@
+-- The pairs where the paper's label and the force-optimised payload disagree most: 'good'
+-- pairs (label 2) holding the least, and 'bad' pairs (label 0) holding the most, $n of each,
+-- with what `da2 show pair` needs to draw them (object_id, pair_id).
+WITH d AS (
+    SELECT s.object_id, s.pair_id, s.label, s.score, s.omega, s.msv, s.cos_theta_g,
+           x.max_payload_kg, x.payload_ok
+    FROM pair_scores s
+    JOIN pair_physics x USING (object_id, pair_id)
+),
+good_but_weak AS (
+    SELECT 'good label, low payload' AS disagreement, *
+    FROM d WHERE label = 2 ORDER BY max_payload_kg ASC, score DESC LIMIT $n
+),
+bad_but_strong AS (
+    SELECT 'bad label, high payload' AS disagreement, *
+    FROM d WHERE label = 0 ORDER BY max_payload_kg DESC, score ASC LIMIT $n
+)
+SELECT * FROM good_but_weak
+UNION ALL
+SELECT * FROM bad_but_strong
+ORDER BY disagreement, max_payload_kg DESC;
