@@ -31,7 +31,8 @@ Options (``PhysicsConfig``):
 
 ``screen_payload_ok`` decides ``payload_ok`` for most pairs of a batch without the conic solver,
 from certified bounds ``L ≤ s* ≤ U``: U from an explicitly feasible force set (the minimum-norm
-solution plus internal squeezing forces), L from weak duality. It never replaces the exact
+solution plus internal squeezing forces), L from weak duality (a few candidate duals, then
+subgradient descent on the dual for the pairs still open). It never replaces the exact
 optimum that the table stores.
 """
 
@@ -359,6 +360,16 @@ def _target(config: PhysicsConfig) -> np.ndarray:
     return target
 
 
+def _dual_bound(G, y, axis, target, mu: float) -> np.ndarray:
+    """``−w·y / Σ_i h_i(G_iᵀy)`` (inf when Σ h = 0 < −w·y: infeasible; 0 when −w·y ≤ 0)."""
+    m = G.shape[0]
+    v = np.einsum("mji,mj->mi", G, y).reshape(m, 4, 3)
+    support = _cone_support(v, axis, mu).sum(axis=1)
+    gain = y @ target
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(gain > 0, np.where(support > 1e-12 * gain, gain / support, np.inf), 0.0)
+
+
 def _lower_from(G, y0, axis, target, config: PhysicsConfig) -> np.ndarray:
     m = G.shape[0]
     lift = np.zeros((m, 6))
@@ -367,15 +378,62 @@ def _lower_from(G, y0, axis, target, config: PhysicsConfig) -> np.ndarray:
     candidates = [lift, y0_unit] + [lift + t * y0_unit for t in (0.25, 1.0, 4.0)]
     lower = np.full(m, config.gravity / 4.0)
     for y in candidates:
-        v = np.einsum("mji,mj->mi", G, y).reshape(m, 4, 3)
-        support = _cone_support(v, axis, config.mu).sum(axis=1)
-        gain = y @ target
-        with np.errstate(divide="ignore", invalid="ignore"):
-            bound = np.where(
-                gain > 0, np.where(support > 1e-12 * gain, gain / support, np.inf), 0.0
-            )
-        lower = np.maximum(lower, bound)
+        lower = np.maximum(lower, _dual_bound(G, y, axis, target, config.mu))
     return lower
+
+
+def _support_gradient(v: np.ndarray, axis: np.ndarray, mu: float) -> np.ndarray:
+    """A (sub)gradient of h(v) = max {f·v : f ∈ K, ‖f‖ ≤ 1}: its maximiser f*. (..., 3)."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    along = np.einsum("...k,...k->...", v, axis)[..., None]
+    perp = v - along * axis
+    across = np.linalg.norm(perp, axis=-1, keepdims=True)
+    half = np.arctan(mu)
+    inside = across <= mu * along
+    polar = along * np.cos(half) + across * np.sin(half) <= 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        edge = np.cos(half) * axis + np.sin(half) * np.nan_to_num(perp / across)
+        return np.where(inside, np.nan_to_num(v / norm), np.where(polar, 0.0, edge))
+
+
+def refine_lower(
+    points: np.ndarray,
+    normals: np.ndarray,
+    config: PhysicsConfig,
+    lower: np.ndarray,
+    iterations: int = 40,
+) -> np.ndarray:
+    """Tighten weak-duality lower bounds by subgradient descent on the dual.
+
+    With ``−w·y`` fixed to 1 (y_fz = 1 / g), ``s* = 1 / min_y Σ_i h_i(G_iᵀy)`` (strong duality);
+    every iterate's ``1 / Σ h`` is a valid bound, the best is kept. Starts from the lifting
+    direction and the least-squares dual, whichever bounds better.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    axis = _unit_axes(normals)
+    target = _target(config)
+    G, _, y0 = _least_squares(points, target)
+    m = points.shape[0]
+    lift = np.zeros((m, 6))
+    lift[:, 2] = 1.0
+    starts = [lift, y0]
+    bounds = [_dual_bound(G, y, axis, target, config.mu) for y in starts]
+    y = np.where((bounds[1] > bounds[0])[:, None], starts[1], starts[0])
+    y = y / (y @ target)[:, None]  # −w·y = 1
+    best = np.maximum(lower, np.maximum(*bounds))
+    scale = np.linalg.norm(y, axis=1, keepdims=True)
+    for k in range(iterations):
+        v = np.einsum("mji,mj->mi", G, y).reshape(m, 4, 3)
+        grad = np.einsum(
+            "mji,mj->mi", G.transpose(0, 2, 1), _support_gradient(v, axis, config.mu).reshape(m, 12)
+        )
+        grad[:, 2] = 0.0  # stay on −w·y = 1
+        size = np.linalg.norm(grad, axis=1, keepdims=True)
+        step = 0.2 * scale / np.sqrt(k + 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            y = y - np.nan_to_num(step * grad / size)
+        best = np.maximum(best, _dual_bound(G, y, axis, target, config.mu))
+    return best
 
 
 def screen_upper(
@@ -439,13 +497,18 @@ def screen_payload_ok(
     points = np.asarray(points, dtype=np.float64)
     limit = config.f_max_n / payload_kg
     margin = config.screen_margin * limit  # near the limit the exact solver decides
+    normals = np.asarray(normals, dtype=np.float64)
     lower = screen_lower(points, normals, config)
     no = lower > limit + margin
     upper = np.full(len(points), np.inf)
     maybe = np.flatnonzero(~no)  # U is needed only where L does not already say no
     if len(maybe):
-        upper[maybe] = screen_upper(points[maybe], np.asarray(normals)[maybe], config)
+        upper[maybe] = screen_upper(points[maybe], normals[maybe], config)
     yes = upper <= limit - margin
+    open_ = np.flatnonzero(~(yes | no))  # still open: tighten L on the dual
+    if len(open_):
+        lower[open_] = refine_lower(points[open_], normals[open_], config, lower[open_])
+        no = lower > limit + margin
     return ScreenResult(lower=lower, upper=upper, decided=yes | no, payload_ok=yes)
 
 
