@@ -159,7 +159,7 @@ def figure_payload_auc(
     if n:
         title += f" ({n.n_pos} of {n.n_pos + n.n_neg} {unit}, {n.n_objects} objects)"
     axes.set_title(title, fontsize=9)
-    axes.legend(loc="upper right")
+    axes.legend(loc="lower right")
     figure.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     import io
