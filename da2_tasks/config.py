@@ -129,6 +129,7 @@ class RunConfig:
     pairs: PairConfig = field(default_factory=PairConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
     scenes: SceneConfig = field(default_factory=SceneConfig)
+    physics: PhysicsConfig = field(default_factory=lambda: PhysicsConfig())
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -233,3 +234,46 @@ class InteropConfig:
     import_seed: int = -1  # objects.seed of imported rows: not produced by a seeded run
     match_tol: float = 1e-9  # an imported file whose sorted ω and σ_m equal an object's to this
     #   (dimensionless / m; stored as float64, exact to ~1e-15) holds that object's pairs
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Force-optimised payload labels (minimum-peak-force problem, Boyd & Wegbreit 2007)."""
+
+    mu: float = 0.4  # Coulomb friction coefficient [1]: DG16M's μ, and the sampler's cone_tan
+    f_max_n: float = 60.0  # largest force one contact may apply [N] (DG16M: 60 N per contact)
+    payload_kg: float = 6.0  # mass a pair must hold for payload_ok [kg] (DG16M: 6 kg)
+    gravity: float = 9.81  # gravitational acceleration [m/s²]; the weight acts at the centre of
+    #   mass, the object frame's origin (SPEC §1)
+    torsion_m: float = 0.0  # soft-finger torsion [m]: > 0 lets a contact apply a moment τ about
+    #   its normal with ‖(f_t, τ/e)‖ ≤ μ f_n (e = this, ~ the pad's contact radius); 0 = point
+    #   contacts with friction, as DG16M
+    tilt_deg: float = 0.0  # tilted-gravity margin [deg]: > 0 also requires holding the weight
+    #   with gravity tilted this far (arm accelerations, a tilted lift); 0 = gravity along −z
+    tilt_directions: int = 4  # azimuths of the tilted gravity directions [1] (a polygonal
+    #   approximation of the cone of directions; used only when tilt_deg > 0)
+    solver_tol: float = 1e-8  # Clarabel's gap and feasibility tolerances [1]: s* to ~1e-7 N/kg
+    screen_margin: float = 1e-6  # relative band around f_max / payload_kg [1] where the screen's
+    #   bounds never decide (rounding); those pairs go to the exact solver
+    # simulated lifts (da2 lift, MuJoCo; opt-in)
+    lift_pairs_per_object: int = 20  # pairs simulated per object, stratified by tercile and
+    #   max_payload_kg (the issue asks for ≥ 20)
+    grip_force_n: float = 60.0  # force limit of each jaw's actuator [N]: each pad presses with
+    #   this once closed (f_max of the payload stage)
+    lift_height_m: float = 0.20  # the grippers' mocap targets rise this far [m]
+    success_rise_m: float = 0.15  # the object must rise at least this [m]
+    max_slip_m: float = 0.02  # ... and move at most this relative to each gripper base [m]
+    max_slip_deg: float = 10.0  # ... and turn at most this relative to each gripper base [deg]
+    lift_timestep_s: float = 0.002  # MuJoCo time step [s]
+    lift_close_s: float = 0.5  # closing phase, gravity off (the object at rest) [s]
+    lift_settle_s: float = 0.3  # gravity on, grippers still [s]
+    lift_raise_s: float = 1.0  # the lift (smooth-step profile) [s]
+    lift_hold_s: float = 0.5  # hold at the top [s]
+    lift_jaw_kp: float = 10000.0  # jaw position-servo gain [N/m]: with its target 2 cm past
+    #   closed, the force limit, not the gain, sets the grip force
+    lift_jaw_damping: float = 50.0  # jaw joint damping [N s/m]: the jaws close without bouncing
+    lift_gripper_mass_kg: float = 0.9  # each floating gripper's mass [kg] (a 2F-85: ~0.9 kg)
+    lift_weld_solref: tuple[float, float] = (0.02, 1.0)  # mocap weld (time constant [s],
+    #   damping ratio): the wrist compliance
+    patch_margin_m: float = 0.02  # the object's collision part per grasp: mesh vertices within
+    #   this of the contact segment [m] (the pads are 2.2 × 5.3 cm)

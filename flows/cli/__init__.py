@@ -17,6 +17,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "flows.cli.scenes",
     "flows.cli.stats",
     "flows.cli.interop",
+    "flows.cli.physics",
 )
 
 

@@ -1,0 +1,165 @@
+"""``da2 physics``: the force-optimised payload of every pair (table ``pair_physics``).
+
+da2 physics [--warehouse DIR] [--preset …] [--config FILE]   (μ, f_max, payload: [physics])
+            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]]
+da2 lift [--pairs-per-object N] [--payload-kg KG]   simulated lifts (MuJoCo), table pair_lifts
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from flows.cli import common
+
+
+def register(subparsers, show, formatter_class) -> None:
+    p = subparsers.add_parser(
+        "physics",
+        help="force-optimised payload of every pair (cached per object; table pair_physics)",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    common.add_config_args(p)
+    p.add_argument(
+        "--payload-kg",
+        type=float,
+        default=None,
+        help="payload payload_ok is decided at [kg] (None: the config's, 6)",
+    )
+    p.add_argument("--mu", type=float, default=None, help="friction coefficient (None: 0.4)")
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="then print each measure's ROC AUC for payload_ok (bootstrap over objects) and "
+        "write <warehouse>/reports/payload_auc.png",
+    )
+    p.add_argument(
+        "--bootstrap", type=int, default=1000, help="bootstrap replicates (seeded by --seed)"
+    )
+    p.set_defaults(func=cmd_physics)
+
+    p = subparsers.add_parser(
+        "lift",
+        help="simulate dual-gripper lifts of a stratified sample of pairs (MuJoCo; pair_lifts)",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    common.add_config_args(p)
+    p.add_argument(
+        "--pairs-per-object",
+        type=int,
+        default=None,
+        help="pairs simulated per object (None: the config's lift_pairs_per_object, 20)",
+    )
+    p.add_argument("--payload-kg", type=float, default=None, help="simulated mass [kg] (None: 6)")
+    p.set_defaults(func=cmd_lift)
+
+
+def _config(args, **overrides):
+    """The command's RunConfig with [physics] overrides, or None after a one-line error."""
+    import dataclasses
+
+    if not (args.warehouse / "tables").is_dir():
+        print(
+            f"da2: error: no warehouse at {args.warehouse} (run `da2 dataset` first)",
+            file=sys.stderr,
+        )
+        return None
+    try:
+        config = common.load_config(args)
+    except (ValueError, OSError) as error:
+        print(f"da2: error: {error}", file=sys.stderr)
+        return None
+    overrides = {k: v for k, v in overrides.items() if v is not None}
+    bad = [k for k, v in overrides.items() if v <= 0]
+    if bad:
+        print(f"da2: error: {', '.join(bad)} must be positive", file=sys.stderr)
+        return None
+    if overrides:
+        config = dataclasses.replace(
+            config, physics=dataclasses.replace(config.physics, **overrides)
+        )
+    return config
+
+
+def cmd_lift(args) -> int:
+    config = _config(args, lift_pairs_per_object=args.pairs_per_object, payload_kg=args.payload_kg)
+    if config is None:
+        return 2
+    from flows.physics import run_lifts
+
+    started = time.perf_counter()
+    summary = run_lifts(args.warehouse, config)
+    for line in summary["failures"]:
+        print(f"  FAILED {line}")
+    elapsed = time.perf_counter() - started
+    share = summary["n_success"] / summary["n_lifts"] if summary["n_lifts"] else 0.0
+    print(
+        f"da2 lift: {summary['n_objects']} objects, {summary['n_lifts']} lifts, "
+        f"{summary['n_success']} held {config.physics.payload_kg:g} kg ({share:.1%}); "
+        f"{summary['n_executed']} executed, {summary['n_cached']} cached in {elapsed:.1f} s "
+        f"-> {args.warehouse}"
+    )
+    return 1 if summary["failures"] else 0
+
+
+def cmd_physics(args) -> int:
+    config = _config(args, payload_kg=args.payload_kg, mu=args.mu)
+    if config is None:
+        return 2
+    from flows.physics import run_physics
+
+    started = time.perf_counter()
+    summary = run_physics(args.warehouse, config)
+    for line in summary["failures"]:
+        print(f"  FAILED {line}")
+    elapsed = time.perf_counter() - started
+    share = summary["n_payload_ok"] / summary["n_pairs"] if summary["n_pairs"] else 0.0
+    print(
+        f"da2 physics: {summary['n_objects']} objects, {summary['n_pairs']} pairs: "
+        f"{summary['n_feasible']} feasible, {summary['n_payload_ok']} hold "
+        f"{config.physics.payload_kg:g} kg ({share:.1%}); {summary['n_executed']} executed, "
+        f"{summary['n_cached']} cached in {elapsed:.1f} s -> {args.warehouse}"
+    )
+    if args.report and summary["n_pairs"]:
+        print_report(args.warehouse, config, args.bootstrap)
+    return 1 if summary["failures"] else 0
+
+
+def print_report(warehouse, config, n_boot: int) -> None:
+    import numpy as np
+
+    from da2_tasks.reports import physics
+
+    auc = physics.payload_auc(warehouse, n_boot=n_boot, seed=config.seed)
+    print(
+        f"ROC AUC for payload_ok at {config.physics.payload_kg:g} kg (95 % bootstrap over objects):"
+    )
+    for row in auc:
+        print(
+            f"  {physics.MEASURE_LABELS[row.measure]:<14} {row.auc:.3f}  "
+            f"[{row.lo:.3f}, {row.hi:.3f}]"
+        )
+    path = physics.figure_payload_auc(
+        auc, warehouse / "reports" / "payload_auc.png", config.physics.payload_kg
+    )
+    print(f"  figure: {path}")
+    lifts = physics.lift_auc(warehouse, n_boot=n_boot, seed=config.seed)
+    if lifts and np.isfinite(lifts[0].auc):
+        print(
+            f"ROC AUC for simulated lift success ({lifts[0].n_pos} of "
+            f"{lifts[0].n_pos + lifts[0].n_neg} lifts held; 95 % bootstrap over objects):"
+        )
+        for row in lifts:
+            print(
+                f"  {physics.MEASURE_LABELS[row.measure]:<14} {row.auc:.3f}  "
+                f"[{row.lo:.3f}, {row.hi:.3f}]"
+            )
+        path = physics.figure_payload_auc(
+            lifts,
+            warehouse / "reports" / "lift_auc.png",
+            config.physics.payload_kg,
+            what="lifting",
+        )
+        print(f"  figure: {path}")
