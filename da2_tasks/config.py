@@ -129,6 +129,7 @@ class RunConfig:
     pairs: PairConfig = field(default_factory=PairConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
     scenes: SceneConfig = field(default_factory=SceneConfig)
+    reach: ReachConfig = field(default_factory=lambda: ReachConfig())
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -149,7 +150,10 @@ class RunConfig:
 
 # Fields that change how a stage runs but never what it produces: left out of cache keys, so
 # running with other settings reuses the cache.
-EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {"pairs": frozenset({"threads"})}
+EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {
+    "pairs": frozenset({"threads"}),
+    "reach": frozenset({"batch_checks"}),
+}
 
 
 def _result_fields(stage: str, section: Any) -> dict[str, Any]:
@@ -212,3 +216,32 @@ def load_config(preset: str = "default", path: Path | None = None, **overrides: 
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
     return _merge(RunConfig(), data)
+
+
+@dataclass(frozen=True)
+class ReachConfig:
+    """Dual-arm reachability of each scene's pairs (README "Dual-arm reachability")."""
+
+    setup: str = (
+        "ur5e_pair"  # arm setup file under da2_tasks/reach/arms/ (two arms, bases, capsules)
+    )
+    arm_margin_m: float = 0.02  # arm–arm capsule clearance must exceed this [m]: capsules are
+    # already ~1 cm fatter than the links; 2 cm more absorbs controller tracking error
+    pregrasp_distance_m: float = 0.05  # pre-grasp: the TCP backed off this far along its −z [m]
+    # (the grasp stages' approach_distance_m), reached on the same IK branch
+    pregrasp_max_joint_step_rad: float = 0.6  # grasp and pre-grasp solutions are one branch when no
+    # joint differs by more than this [rad]: a 5 cm move needs ~0.1 rad away from singularities,
+    # while another branch differs by > 1 rad in some joint
+    table_clearance_m: float = 0.01  # link capsules must stay this far above the table and off
+    # the pedestals [m], at the grasp and at the pre-grasp
+    object_clearance_m: float = 0.005  # link capsules (not the gripper, whose boxes the grasp
+    # stages check) must stay this far from the object's cloud [m]: ~5σ of the 1 mm depth noise
+    sample_spacing_m: float = 0.02  # capsule axes are sampled this densely for the table and
+    # cloud distances [m]; the result is a lower bound, at most half of this too small
+    object_horizon_m: float = 0.05  # object clearances are searched up to this [m] and stored
+    # capped at it: the check needs 5 mm, and a short search keeps the cloud queries fast
+    cloud_voxel_m: float = 0.01  # the cloud is thinned to one point per voxel of this size [m]
+    # for the object check (≤ 1 cm of surface detail is below the capsules' slack)
+    batch_checks: int = 20_000  # configuration pairs per vectorised arm–arm batch (memory:
+    # ~100 capsule pairs × ~25 float64 temporaries ≈ 400 MB at this size); results do not
+    # depend on it

@@ -44,3 +44,9 @@ def stage_versions(stage: str) -> tuple[str, ...]:
 def kernel_versions() -> dict[str, str]:
     """Every kernel's version (for ``runs.code_version`` and the manifest)."""
     return {kernel: kernel_version(kernel) for kernel in KERNEL_MODULES}
+
+
+# the dual-arm reachability stage (da2_tasks/reach): one kernel module; the arm setup file's
+# hash enters its cache key separately (flows/reach.py)
+KERNEL_MODULES["reach"] = "da2_tasks.reach.kernel"
+STAGE_KERNELS["reach"] = ("reach",)

@@ -346,6 +346,85 @@ IMPORTED_QUALITIES = pa.schema(
     ]
 )
 
+JOINTS6 = pa.list_(pa.float64(), 6)  # one arm's six joint angles [rad]
+
+SCENE_REACH = pa.schema(
+    [
+        _f("scene_id", pa.string(), "scene (see scenes.scene_id)"),
+        _f("object_id", pa.string(), "object; (object_id, pair_id) joins pairs"),
+        _f("pair_id", pa.int32(), "pairs.pair_id of the object"),
+        _f("setup", pa.string(), "arm setup (da2_tasks/reach/arms/<setup>.json), e.g. 'ur5e_pair'"),
+        _f(
+            "reachable",
+            pa.bool_(),
+            "some arm assignment has IK solutions (grasp and 5 cm pre-grasp on one branch, within "
+            "joint limits, clear of table, pedestals and object cloud) whose arm–arm capsule "
+            "clearance exceeds reach.arm_margin_m",
+        ),
+        _f(
+            "assignment",
+            pa.string(),
+            "'ab': grasp_a by the left arm, grasp_b by the right; 'ba': the swap; "
+            "null: unreachable",
+            nullable=True,
+        ),
+        _f(
+            "reason",
+            pa.string(),
+            "null when reachable; 'no_ik': no assignment has valid single-arm solutions for both "
+            "grasps; 'arm_collision': every such combination brings the arms closer than the "
+            "margin",
+            nullable=True,
+        ),
+        _f(
+            "min_clearance_m",
+            pa.float64(),
+            "exact arm–arm clearance of the reported configurations [m]: the smallest distance "
+            "between the two arms' capsules (grippers included) minus their radii; for an "
+            "unreachable pair with combinations, its closest miss",
+            nullable=True,
+        ),
+        _f(
+            "environment_clearance_m",
+            pa.float64(),
+            "smallest clearance of either arm's link capsules to the table, the pedestals and the "
+            "object cloud at grasp and pre-grasp [m] (sampled lower bounds; capped at "
+            "reach.object_horizon_m)",
+            nullable=True,
+        ),
+        _f(
+            "joint_limit_margin_rad",
+            pa.float64(),
+            "smallest distance of any joint of either arm to its limit, at grasp and pre-grasp "
+            "[rad]",
+            nullable=True,
+        ),
+        _f(
+            "manipulability_a",
+            pa.float64(),
+            "Yoshikawa manipulability √det(JJᵀ) of the arm holding grasp_a, at the grasp [m³]",
+            nullable=True,
+        ),
+        _f("manipulability_b", pa.float64(), "... of the arm holding grasp_b [m³]", nullable=True),
+        _f(
+            "n_solutions",
+            pa.int32(),
+            "passing (assignment, left solution, right solution) combinations",
+        ),
+        _f(
+            "n_checks",
+            pa.int32(),
+            "arm–arm checks made: combinations whose single-arm solutions are both valid",
+        ),
+        _f(
+            "q_left",
+            JOINTS6,
+            "the reported left-arm configuration at the grasp [rad] (NaN when none)",
+        ),
+        _f("q_right", JOINTS6, "... the right arm's [rad] (NaN when none)"),
+    ]
+)
+
 SCHEMAS: dict[str, pa.Schema] = {
     "objects": OBJECTS,
     "grasps": GRASPS,
@@ -356,6 +435,7 @@ SCHEMAS: dict[str, pa.Schema] = {
     "scene_pairs": SCENE_PAIRS,
     "runs": RUNS,
     "imported_qualities": IMPORTED_QUALITIES,
+    "scene_reach": SCENE_REACH,
 }
 
 # The column that names each table's shard (one file per value).
@@ -369,6 +449,7 @@ PARTITION_KEY: dict[str, str] = {
     "scene_pairs": "scene_id",
     "runs": "run_id",
     "imported_qualities": "object_id",
+    "scene_reach": "scene_id",
 }
 
 TABLE_DOCS: dict[str, str] = {
@@ -381,6 +462,7 @@ TABLE_DOCS: dict[str, str] = {
     "scene_pairs": "one row per (scene, pair): closing-volume point counts, visibility",
     "runs": "one row per pipeline run",
     "imported_qualities": "one row per imported pair: the qualities as the h5 file stored them",
+    "scene_reach": "one row per (scene, pair): can the setup's two arms execute the pair together",
 }
 
 

@@ -1,0 +1,211 @@
+"""Dual-arm setups as data: two arm models at poses on the table, with capsule link models.
+
+A setup file (``arms/<name>.json``) gives one arm model (standard DH table, joint limits, the
+flange → TCP transform of the gripper with its coupling, capsules of the links) and two arm
+placements (``left``, ``right``) as base poses in the world / table frame (SPEC §1: the table top
+is z = 0, +z up, the table centred on the origin), plus fixed obstacles (pedestals) as boxes.
+
+Frames: frame 0 is the arm's DH base (z up, on the mounting face); frame k (k = 1..6) is the
+frame after joint k, ``T_{k-1,k} = Rz(q_k) Tz(d_k) Tx(a_k) Rx(α_k)``; frame 6 is the tool
+flange (+z out of the flange); the TCP frame (SPEC §1: +z approach, +x closing axis, origin at
+the contact midpoint) is ``T_flange_tcp`` beyond it. A capsule is a segment ``p0``–``p1`` in one
+of these frames swept by a sphere of ``radius_m``.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ARMS_DIR = Path(__file__).parent / "arms"
+
+
+@dataclass(frozen=True)
+class ArmModel:
+    """One arm type.
+
+    dh_d, dh_a, dh_alpha : (6,) standard DH parameters [m, m, rad]
+    joint_limits : (6, 2) [rad] lower, upper
+    T_flange_tcp : (4, 4) the gripper's TCP in the flange frame
+    capsule_frame : (c,) int — frame index (0 base … 6 flange) of each capsule
+    capsule_p0, capsule_p1 : (c, 3) segment ends in that frame [m]
+    capsule_radius : (c,) [m]
+    capsule_environment : (c,) bool — checked against the table, obstacles and the object
+        (the base sits on its mount; the gripper's own boxes are checked by the grasp stages)
+    """
+
+    name: str
+    ik: str
+    dh_d: np.ndarray
+    dh_a: np.ndarray
+    dh_alpha: np.ndarray
+    joint_names: tuple[str, ...]
+    joint_limits: np.ndarray
+    T_flange_tcp: np.ndarray
+    capsule_names: tuple[str, ...]
+    capsule_frame: np.ndarray
+    capsule_p0: np.ndarray
+    capsule_p1: np.ndarray
+    capsule_radius: np.ndarray
+    capsule_environment: np.ndarray
+
+    @property
+    def n_capsules(self) -> int:
+        return len(self.capsule_names)
+
+    def frames(self, q: np.ndarray) -> np.ndarray:
+        """Frames 0..6 of a batch of configurations in the arm's base frame.
+
+        q : (..., 6) [rad]. Returns (..., 7, 4, 4) — frame 0 is the identity.
+        """
+        q = np.asarray(q, dtype=np.float64)
+        shape = q.shape[:-1]
+        ct, st = np.cos(q), np.sin(q)
+        ca, sa = np.cos(self.dh_alpha), np.sin(self.dh_alpha)
+        link = np.zeros((*shape, 6, 4, 4))
+        link[..., 0, 0], link[..., 0, 1], link[..., 0, 2] = ct, -st * ca, st * sa
+        link[..., 1, 0], link[..., 1, 1], link[..., 1, 2] = st, ct * ca, -ct * sa
+        link[..., 2, 1], link[..., 2, 2] = sa, ca
+        link[..., 0, 3], link[..., 1, 3], link[..., 2, 3] = (
+            self.dh_a * ct,
+            self.dh_a * st,
+            self.dh_d,
+        )
+        link[..., 3, 3] = 1.0
+        frames = np.zeros((*shape, 7, 4, 4))
+        frames[..., 0, :, :] = np.eye(4)
+        for k in range(6):  # six joints: a chain product, vectorised over the batch
+            frames[..., k + 1, :, :] = frames[..., k, :, :] @ link[..., k, :, :]
+        return frames
+
+    def flange(self, q: np.ndarray) -> np.ndarray:
+        """T_base_flange (..., 4, 4)."""
+        return self.frames(q)[..., 6, :, :]
+
+    def tcp(self, q: np.ndarray) -> np.ndarray:
+        """T_base_tcp (..., 4, 4)."""
+        return self.flange(q) @ self.T_flange_tcp
+
+    def capsules(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Capsule segment ends from frames (..., 7, 4, 4) (any common parent frame).
+
+        Returns p0, p1 : (..., c, 3) [m].
+        """
+        chosen = frames[..., self.capsule_frame, :, :]  # (..., c, 4, 4)
+        rot, trans = chosen[..., :3, :3], chosen[..., :3, 3]
+        p0 = np.einsum("...cij,cj->...ci", rot, self.capsule_p0) + trans
+        p1 = np.einsum("...cij,cj->...ci", rot, self.capsule_p1) + trans
+        return p0, p1
+
+    def manipulability(self, frames: np.ndarray) -> np.ndarray:
+        """Yoshikawa's manipulability √det(J Jᵀ) = |det J| of the 6×6 geometric Jacobian.
+
+        frames : (..., 7, 4, 4) in the base frame. Returns (...,) [m³]. The value does not
+        depend on the Jacobian's reference point (the shift has determinant 1).
+        """
+        z = frames[..., :6, :3, 2]  # joint axes z_0..z_5
+        origin = frames[..., :6, :3, 3]
+        end = frames[..., 6, :3, 3]
+        linear = np.cross(z, end[..., None, :] - origin)  # (..., 6, 3)
+        jacobian = np.concatenate([linear, z], axis=-1)  # (..., 6 joints, 6) = Jᵀ
+        return np.abs(np.linalg.det(jacobian))
+
+    def joint_margin(self, q: np.ndarray) -> np.ndarray:
+        """Smallest distance of any joint to its limit (..., ) [rad]; negative outside."""
+        lower, upper = self.joint_limits[:, 0], self.joint_limits[:, 1]
+        return np.minimum(q - lower, upper - q).min(axis=-1)
+
+
+@dataclass(frozen=True)
+class ArmSetup:
+    """A named dual-arm setup.
+
+    arm_names : ('left', 'right')
+    T_world_base : (2, 4, 4) each arm's base in the world / table frame
+    obstacle_min, obstacle_max : (k, 3) fixed boxes (pedestals) in the world frame [m]
+    """
+
+    name: str
+    model: ArmModel
+    arm_names: tuple[str, ...]
+    T_world_base: np.ndarray
+    obstacle_names: tuple[str, ...]
+    obstacle_min: np.ndarray
+    obstacle_max: np.ndarray
+    sha256: str
+
+
+def _pose(xyz, yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    pose = np.eye(4)
+    pose[:2, :2] = [[c, -s], [s, c]]
+    pose[:3, 3] = xyz
+    return pose
+
+
+def setup_path(name: str) -> Path:
+    """``arms/<name>.json``. Raises FileNotFoundError naming the known setups."""
+    path = ARMS_DIR / f"{name}.json"
+    if not path.is_file():
+        known = sorted(p.stem for p in ARMS_DIR.glob("*.json"))
+        raise FileNotFoundError(f"unknown arm setup {name!r}; known setups: {known}")
+    return path
+
+
+@functools.cache
+def setup_hash(name: str) -> str:
+    """Content hash of a setup file: editing a base pose or a capsule changes every label."""
+    return hashlib.sha256(setup_path(name).read_bytes()).hexdigest()[:16]
+
+
+def parse_setup(data: dict, sha256: str = "") -> ArmSetup:
+    """An ArmSetup from a setup file's parsed JSON (tests build variants this way)."""
+    m = data["model"]
+    caps = m["capsules"]
+    tcp = m["flange_to_tcp"]
+    model = ArmModel(
+        name=m["name"],
+        ik=m["ik"],
+        dh_d=np.array(m["dh_d_m"], dtype=np.float64),
+        dh_a=np.array(m["dh_a_m"], dtype=np.float64),
+        dh_alpha=np.array(m["dh_alpha_rad"], dtype=np.float64),
+        joint_names=tuple(m["joint_names"]),
+        joint_limits=np.array(m["joint_limits_rad"], dtype=np.float64),
+        T_flange_tcp=_pose(tcp["xyz_m"], float(tcp["rot_z_rad"])),
+        capsule_names=tuple(c["name"] for c in caps),
+        capsule_frame=np.array([c["frame"] for c in caps], dtype=np.int64),
+        capsule_p0=np.array([c["p0"] for c in caps], dtype=np.float64),
+        capsule_p1=np.array([c["p1"] for c in caps], dtype=np.float64),
+        capsule_radius=np.array([c["radius_m"] for c in caps], dtype=np.float64),
+        capsule_environment=np.array([c["environment"] for c in caps], dtype=bool),
+    )
+    arms = data["arms"]
+    if [a["name"] for a in arms] != ["left", "right"]:
+        raise ValueError(f"setup {data.get('name')!r}: arms must be exactly ['left', 'right']")
+    obstacles = data.get("obstacles", [])
+    setup = ArmSetup(
+        name=data["name"],
+        model=model,
+        arm_names=("left", "right"),
+        T_world_base=np.stack([_pose(a["base_xyz_m"], float(a["base_yaw_rad"])) for a in arms]),
+        obstacle_names=tuple(o["name"] for o in obstacles),
+        obstacle_min=np.array([o["min"] for o in obstacles], dtype=np.float64).reshape(-1, 3),
+        obstacle_max=np.array([o["max"] for o in obstacles], dtype=np.float64).reshape(-1, 3),
+        sha256=sha256,
+    )
+    for value in (*vars(model).values(), *vars(setup).values()):
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    return setup
+
+
+@functools.cache
+def load_setup(name: str = "ur5e_pair") -> ArmSetup:
+    """Load ``arms/<name>.json``."""
+    path = setup_path(name)
+    return parse_setup(json.loads(path.read_text()), setup_hash(name))

@@ -1,0 +1,507 @@
+"""Dual-arm reachability of a scene's pairs: IK per grasp and arm, then an arm–arm check per pair.
+
+Per arm and grasp (``solve_arm``): every analytic IK solution of the TCP pose (``ur-analytic-ik``,
+one C++ call per pose, up to 8 solutions), each joint moved by ±2π to the representative with
+the largest margin inside the limits; the 5 cm pre-grasp (TCP backed off along its −z) solved
+too and matched to the grasp's solution on the same branch (equal elbow and wrist signs, no
+joint more than ``pregrasp_max_joint_step_rad`` away); the link capsules at both
+configurations kept ``table_clearance_m`` off the table box and the pedestals, and
+``object_clearance_m`` off the object's cloud. Everything after the IK calls is numpy over all
+(grasp, solution) rows at once.
+
+Per pair (``evaluate_pairs``): both assignments (``ab``: grasp a → left arm, grasp b → right;
+``ba``: the swap) × every valid left solution × every valid right solution is one arm–arm
+configuration check. A check whose two axis-aligned bounding boxes (capsules included) are more
+than ``arm_margin_m`` apart passes at once; the others get the exact minimum over all capsule
+pairs of segment distance − radii. A pair is reachable when some check passes; of its passing
+checks the one with the largest min(manipulability) is reported (away from singularities).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from da2_tasks.config import ReachConfig
+from da2_tasks.reach.arms import ArmModel, ArmSetup
+from da2_tasks.reach.capsules import point_box_distance, segment_distance, segment_samples
+
+KERNEL_VERSION = "1"
+MAX_SOLUTIONS = 8  # a 6R arm with a spherical-free UR wrist has at most 8 IK solutions
+ASSIGNMENTS = ("ab", "ba")
+
+
+class IkUnavailable(RuntimeError):
+    """The arm model names an IK solver this installation does not have."""
+
+
+def _ik_function(name: str):
+    try:
+        import ur_analytic_ik
+    except ImportError as error:  # pinned in requirements.lock; named for a clear message
+        raise IkUnavailable(
+            "ur-analytic-ik is not installed (pip install ur-analytic-ik)"
+        ) from error
+    module = getattr(ur_analytic_ik, name, None)
+    if module is None:
+        raise IkUnavailable(f"ur-analytic-ik has no arm {name!r}")
+    return module.inverse_kinematics
+
+
+def analytic_ik(model: ArmModel, T_base_flange: np.ndarray) -> np.ndarray:
+    """All IK solutions of flange poses: (n, 8, 6) [rad] in (−π, π], NaN rows where fewer.
+
+    One call of the C++ solver per pose (the package has no batch call): ~16–50 µs each.
+    """
+    solve = _ik_function(model.ik)
+    out = np.full((len(T_base_flange), MAX_SOLUTIONS, 6), np.nan)
+    poses = np.ascontiguousarray(T_base_flange, dtype=np.float64)
+    for i, pose in enumerate(poses):  # one C++ call per pose: the package offers no batch API
+        solutions = solve(pose)
+        if solutions:
+            out[i, : len(solutions)] = solutions
+    return out
+
+
+def _best_representative(model: ArmModel, q: np.ndarray) -> np.ndarray:
+    """Each joint moved by −2π, 0 or +2π to its in-limit value of largest margin (NaN: none)."""
+    shifts = np.array([0.0, -2 * np.pi, 2 * np.pi])
+    candidates = q[..., None] + shifts  # (..., 6, 3)
+    lower = model.joint_limits[:, 0, None]
+    upper = model.joint_limits[:, 1, None]
+    margin = np.minimum(candidates - lower, upper - candidates)
+    margin = np.where(np.isnan(margin), -np.inf, margin)
+    pick = np.argmax(margin, axis=-1)  # ties keep the unshifted value
+    chosen = np.take_along_axis(candidates, pick[..., None], axis=-1)[..., 0]
+    ok = np.take_along_axis(margin, pick[..., None], axis=-1)[..., 0] >= 0
+    return np.where(ok, chosen, np.nan)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class ArmSolutions:
+    """Solutions of one arm for n grasps (s = 8 slots each).
+
+    q : (n, s, 6) grasp configuration [rad] (NaN: no solution in the slot)
+    q_pre : (n, s, 6) pre-grasp configuration on the same branch [rad]
+    valid : (n, s) bool — within limits, pre-grasp on the branch, clear of table and object
+    manipulability : (n, s) √det(JJᵀ) at the grasp [m³]
+    joint_margin : (n, s) smallest distance to a joint limit at grasp and pre-grasp [rad]
+    environment_clearance, object_clearance : (n, s) [m] (lower bounds; NaN where not computed)
+    p0, p1 : (n, s, c, 3) capsule segments at the grasp, world frame [m]
+    box_min, box_max : (n, s, 3) bounding box of all capsules at the grasp, world frame [m]
+    """
+
+    q: np.ndarray
+    q_pre: np.ndarray
+    valid: np.ndarray
+    manipulability: np.ndarray
+    joint_margin: np.ndarray
+    environment_clearance: np.ndarray
+    object_clearance: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    box_min: np.ndarray
+    box_max: np.ndarray
+
+    @property
+    def n_ik(self) -> np.ndarray:
+        """(n,) IK solutions found per grasp before any check."""
+        return np.isfinite(self.q[..., 0]).sum(axis=1)
+
+
+def _capsule_clearance_boxes(
+    model: ArmModel,
+    p0: np.ndarray,
+    p1: np.ndarray,
+    box_min: np.ndarray,
+    box_max: np.ndarray,
+    spacing: float,
+) -> np.ndarray:
+    """Smallest (distance − radius) of the environment capsules to the boxes: (...,) [m]."""
+    env = model.capsule_environment
+    samples = segment_samples(p0[..., env, :], p1[..., env, :], spacing)  # (..., e, k, 3)
+    distance = point_box_distance(samples, box_min, box_max).min(axis=(-1, -2))  # (..., e)
+    step = np.linalg.norm(p1 - p0, axis=-1)[..., env] / (samples.shape[-2] - 1)
+    return (distance - model.capsule_radius[env] - step / 2).min(axis=-1)
+
+
+def _capsule_clearance_cloud(
+    model: ArmModel, p0: np.ndarray, p1: np.ndarray, tree, spacing: float, horizon: float
+) -> np.ndarray:
+    """Smallest (distance − radius − half a sample step) of the environment capsules to the
+    cloud (a lower bound): (m,) [m]; ``horizon`` where nothing is within it."""
+    env = model.capsule_environment
+    samples = segment_samples(p0[:, env, :], p1[:, env, :], spacing)  # (m, e, k, 3)
+    radius = model.capsule_radius[env]
+    step = np.linalg.norm(p1 - p0, axis=-1)[:, env] / (samples.shape[-2] - 1)  # (m, e)
+    bound = horizon + radius.max() + spacing
+    flat = samples.reshape(-1, 3)
+    near = np.all((flat >= tree.mins - bound) & (flat <= tree.maxes + bound), axis=1)
+    distance = np.full(len(flat), bound)
+    if near.any():  # samples outside the cloud's box grown by the bound cannot be closer
+        found, _ = tree.query(flat[near], distance_upper_bound=bound)
+        distance[near] = np.minimum(found, bound)
+    distance = distance.reshape(samples.shape[:-1]).min(axis=-1)  # (m, e)
+    return np.minimum((distance - radius - step / 2).min(axis=-1), horizon)
+
+
+def solve_arm(
+    model: ArmModel,
+    T_world_base: np.ndarray,
+    T_world_tcp: np.ndarray,
+    obstacles: tuple[np.ndarray, np.ndarray],
+    cloud_tree,
+    config: ReachConfig,
+) -> ArmSolutions:
+    """IK and single-arm checks for n TCP poses (world frame) of one arm.
+
+    obstacles : (box_min (k, 3), box_max (k, 3)) in the world frame — the table and pedestals
+    cloud_tree : scipy cKDTree of the object's cloud (world frame), or None to skip the check
+    """
+    n = len(T_world_tcp)
+    T_base_world = np.linalg.inv(T_world_base)
+    T_tcp_flange = np.linalg.inv(model.T_flange_tcp)
+    back_off = np.eye(4)
+    back_off[2, 3] = -config.pregrasp_distance_m
+    T_base_tcp = T_base_world @ T_world_tcp
+    q_raw = analytic_ik(model, T_base_tcp @ T_tcp_flange)
+    q_pre_raw = analytic_ik(model, T_base_tcp @ back_off @ T_tcp_flange)
+
+    q = _best_representative(model, q_raw)  # (n, s, 6)
+    # the pre-grasp on the same branch: same elbow and wrist signs, every joint close
+    delta = _wrap(q_pre_raw[:, None, :, :] - q_raw[:, :, None, :])  # (n, s, s', 6)
+    step = np.abs(delta).max(axis=-1)
+    same_flags = (np.sign(q_pre_raw[:, None, :, 2]) == np.sign(q_raw[:, :, None, 2])) & (
+        np.sign(q_pre_raw[:, None, :, 4]) == np.sign(q_raw[:, :, None, 4])
+    )
+    step = np.where(same_flags & np.isfinite(step), step, np.inf)
+    match = np.argmin(step, axis=-1)  # (n, s)
+    matched_step = np.take_along_axis(step, match[..., None], axis=-1)[..., 0]
+    matched_delta = np.take_along_axis(delta, match[..., None, None], axis=2)[:, :, 0]
+    q_pre = q + matched_delta
+    pre_ok = matched_step <= config.pregrasp_max_joint_step_rad
+    q_pre = np.where(pre_ok[..., None], q_pre, np.nan)
+
+    margin = np.minimum(model.joint_margin(q), model.joint_margin(q_pre))
+    valid = np.isfinite(q).all(axis=-1) & pre_ok & (margin >= 0)
+
+    q_safe = np.where(valid[..., None], q, 0.0)
+    frames_base = model.frames(q_safe)  # (n, s, 7, 4, 4) base frame
+    frames = T_world_base @ frames_base
+    p0, p1 = model.capsules(frames)
+    manipulability = model.manipulability(frames_base)
+
+    # table, pedestals and object: only the rows still valid, at the grasp and the pre-grasp
+    environment = np.full((n, MAX_SOLUTIONS), np.nan)
+    object_clearance = np.full((n, MAX_SOLUTIONS), np.nan)
+    rows = np.nonzero(valid)
+    if len(rows[0]):
+        p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(q_pre[rows]))
+        spacing = config.sample_spacing_m
+        environment[rows] = np.minimum(
+            _capsule_clearance_boxes(model, p0[rows], p1[rows], *obstacles, spacing),
+            _capsule_clearance_boxes(model, p0_pre, p1_pre, *obstacles, spacing),
+        )
+        valid[rows] &= environment[rows] > config.table_clearance_m
+        if cloud_tree is not None:
+            keep = valid[rows]
+            rows = (rows[0][keep], rows[1][keep])
+            p0_pre, p1_pre = p0_pre[keep], p1_pre[keep]
+            horizon = config.object_horizon_m
+            object_clearance[rows] = np.minimum(
+                _capsule_clearance_cloud(model, p0[rows], p1[rows], cloud_tree, spacing, horizon),
+                _capsule_clearance_cloud(model, p0_pre, p1_pre, cloud_tree, spacing, horizon),
+            )
+            valid[rows] &= object_clearance[rows] > config.object_clearance_m
+
+    radius = model.capsule_radius[:, None]
+    box_min = np.minimum(p0, p1) - radius
+    box_max = np.maximum(p0, p1) + radius
+    return ArmSolutions(
+        q=np.where(np.isfinite(q), q, np.nan),
+        q_pre=q_pre,
+        valid=valid,
+        manipulability=np.where(valid, manipulability, np.nan),
+        joint_margin=margin,
+        environment_clearance=environment,
+        object_clearance=object_clearance,
+        p0=p0,
+        p1=p1,
+        box_min=box_min.min(axis=-2),
+        box_max=box_max.max(axis=-2),
+    )
+
+
+def arm_arm_clearance(
+    p0_left: np.ndarray,
+    p1_left: np.ndarray,
+    p0_right: np.ndarray,
+    p1_right: np.ndarray,
+    radius: np.ndarray,
+) -> np.ndarray:
+    """Exact clearance of two arms' capsules: min over capsule pairs of distance − radii.
+
+    p0_left, p1_left, p0_right, p1_right : (m, c, 3) [m]; radius : (c,) (one arm model).
+    Returns (m,) [m].
+    """
+    distance = segment_distance(
+        p0_left[:, :, None, :], p1_left[:, :, None, :], p0_right[:, None], p1_right[:, None]
+    )  # (m, c, c)
+    return (distance - radius[:, None] - radius[None, :]).min(axis=(1, 2))
+
+
+@dataclass(frozen=True)
+class PairReach:
+    """Per pair (m pairs) results of ``evaluate_pairs``.
+
+    reachable : (m,) bool; assignment : (m,) int8 — 0 'ab', 1 'ba', −1 none
+    arm_arm_clearance : (m,) exact arm–arm clearance of the reported check [m] (NaN: none)
+    environment_clearance : (m,) both arms' table/pedestal/object clearance, capped [m]
+    joint_limit_margin : (m,) [rad]; manipulability_a, manipulability_b : (m,) [m³]
+    n_solutions : (m,) passing checks over both assignments
+    n_checks : (m,) checks (both arms valid) over both assignments
+    q_left, q_right : (m, 6) the reported configurations [rad] (NaN: none)
+    n_exact : checks that needed the exact capsule distances (the others passed on boxes)
+    """
+
+    reachable: np.ndarray
+    assignment: np.ndarray
+    arm_arm_clearance: np.ndarray
+    environment_clearance: np.ndarray
+    joint_limit_margin: np.ndarray
+    manipulability_a: np.ndarray
+    manipulability_b: np.ndarray
+    n_solutions: np.ndarray
+    n_checks: np.ndarray
+    q_left: np.ndarray
+    q_right: np.ndarray
+    n_exact: int
+
+    @property
+    def reason(self) -> list[str | None]:
+        """None when reachable; 'no_ik' when no assignment has valid solutions on both arms;
+        'arm_collision' when every check came closer than the margin."""
+        return [
+            None if r else ("no_ik" if c == 0 else "arm_collision")
+            for r, c in zip(self.reachable.tolist(), self.n_checks.tolist(), strict=True)
+        ]
+
+
+def evaluate_pairs(
+    left: ArmSolutions,
+    right: ArmSolutions,
+    grasp_a: np.ndarray,
+    grasp_b: np.ndarray,
+    radius: np.ndarray,
+    config: ReachConfig,
+) -> PairReach:
+    """Reachability of m pairs given per-grasp solutions of both arms.
+
+    grasp_a, grasp_b : (m,) row indices into ``left`` / ``right`` (both solved for the same grasps)
+    radius : (c,) capsule radii of the arm model
+    """
+    m = len(grasp_a)
+    # checks: (pair, assignment, left slot, right slot) with valid solutions on both arms
+    left_grasp = np.stack([grasp_a, grasp_b], axis=1)  # (m, 2): the grasp the left arm takes
+    right_grasp = np.stack([grasp_b, grasp_a], axis=1)
+    mask = left.valid[left_grasp][:, :, :, None] & right.valid[right_grasp][:, :, None, :]
+    pair, assignment, slot_left, slot_right = np.nonzero(mask)  # row-major: deterministic order
+    gl = left_grasp[pair, assignment]
+    gr = right_grasp[pair, assignment]
+
+    gap = np.maximum(
+        left.box_min[gl, slot_left] - right.box_max[gr, slot_right],
+        right.box_min[gr, slot_right] - left.box_max[gl, slot_left],
+    ).max(axis=-1)
+    clearance = np.full(len(pair), np.nan)
+    near = np.nonzero(gap <= config.arm_margin_m)[0]
+    for start in range(0, len(near), config.batch_checks):  # batches bound memory only
+        rows = near[start : start + config.batch_checks]
+        clearance[rows] = arm_arm_clearance(
+            left.p0[gl[rows], slot_left[rows]],
+            left.p1[gl[rows], slot_left[rows]],
+            right.p0[gr[rows], slot_right[rows]],
+            right.p1[gr[rows], slot_right[rows]],
+            radius,
+        )
+    passing = (gap > config.arm_margin_m) | (clearance > config.arm_margin_m)
+
+    manip_left = left.manipulability[gl, slot_left]
+    manip_right = right.manipulability[gr, slot_right]
+    # report per pair: a passing check with the largest min(manipulability); else the closest miss
+    preference = np.where(passing, np.minimum(manip_left, manip_right), clearance)
+    order = np.lexsort((np.arange(len(pair)), -preference, ~passing, pair))
+    first = order[np.unique(pair[order], return_index=True)[1]]  # one check per pair with checks
+    chosen_pair = pair[first]
+
+    # exact clearance of the reported checks that passed on boxes alone
+    unknown = first[np.isnan(clearance[first])]
+    if len(unknown):
+        clearance[unknown] = arm_arm_clearance(
+            left.p0[gl[unknown], slot_left[unknown]],
+            left.p1[gl[unknown], slot_left[unknown]],
+            right.p0[gr[unknown], slot_right[unknown]],
+            right.p1[gr[unknown], slot_right[unknown]],
+            radius,
+        )
+
+    def per_pair(values: np.ndarray, fill: float = np.nan) -> np.ndarray:
+        out = np.full((m, *values.shape[1:]), fill)
+        out[chosen_pair] = values[first]
+        return out
+
+    ab = assignment == 0
+    manip_a = np.where(ab, manip_left, manip_right)
+    manip_b = np.where(ab, manip_right, manip_left)
+    margin = np.minimum(left.joint_margin[gl, slot_left], right.joint_margin[gr, slot_right])
+    single = np.minimum.reduce(
+        [
+            left.environment_clearance[gl, slot_left],
+            right.environment_clearance[gr, slot_right],
+            np.fmin(left.object_clearance[gl, slot_left], np.inf),
+            np.fmin(right.object_clearance[gr, slot_right], np.inf),
+        ]
+    )
+    reachable = np.zeros(m, dtype=bool)
+    reachable[chosen_pair] = passing[first]
+    chosen_assignment = np.full(m, -1, dtype=np.int8)
+    chosen_assignment[chosen_pair[passing[first]]] = assignment[first][passing[first]]
+    return PairReach(
+        reachable=reachable,
+        assignment=chosen_assignment,
+        arm_arm_clearance=per_pair(clearance),
+        environment_clearance=per_pair(single),
+        joint_limit_margin=per_pair(margin),
+        manipulability_a=per_pair(manip_a),
+        manipulability_b=per_pair(manip_b),
+        n_solutions=np.bincount(pair[passing], minlength=m).astype(np.int32),
+        n_checks=np.bincount(pair, minlength=m).astype(np.int32),
+        q_left=per_pair(left.q[gl, slot_left]),
+        q_right=per_pair(right.q[gr, slot_right]),
+        n_exact=len(near),
+    )
+
+
+def table_box(table_size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The table (SPEC §6) as a box whose top is z = 0, centred on the origin: (min, max) [m]."""
+    sx, sy, sz = table_size_m
+    return np.array([-sx / 2, -sy / 2, -sz]), np.array([sx / 2, sy / 2, 0.0])
+
+
+def voxel_thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """One point per occupied voxel (the first in input order): (k, 3)."""
+    if voxel_m <= 0 or len(points) == 0:
+        return points
+    cells = np.floor(points / voxel_m).astype(np.int64)
+    _, keep = np.unique(cells, axis=0, return_index=True)
+    return points[np.sort(keep)]
+
+
+@dataclass(frozen=True)
+class SceneReach:
+    """Everything ``scene_reach`` stores for one scene, plus per-arm solutions for pictures."""
+
+    pairs: PairReach
+    left: ArmSolutions
+    right: ArmSolutions
+    grasp_ids: np.ndarray  # (n,) grasp id of each solved row
+
+
+def scene_reach(
+    setup: ArmSetup,
+    T_world_object: np.ndarray,
+    grasp_poses: dict[int, np.ndarray] | np.ndarray,
+    grasp_a: np.ndarray,
+    grasp_b: np.ndarray,
+    cloud: np.ndarray | None,
+    table_size_m: tuple[float, float, float],
+    config: ReachConfig,
+) -> SceneReach:
+    """Reachability of a scene's pairs.
+
+    T_world_object : (4, 4) the object's placement (``scenes.T_world_object``)
+    grasp_poses : (g, 4, 4) ``T_object_tcp`` indexed by grasp id
+    grasp_a, grasp_b : (m,) grasp ids of each pair
+    cloud : (p, 3) the object's points in the world frame [m], or None to skip the object check
+    """
+    from scipy.spatial import cKDTree
+
+    grasp_ids, inverse = np.unique(np.concatenate([grasp_a, grasp_b]), return_inverse=True)
+    rows_a, rows_b = inverse[: len(grasp_a)], inverse[len(grasp_a) :]
+    T_world_tcp = T_world_object @ np.asarray(grasp_poses)[grasp_ids]
+    table_min, table_max = table_box(table_size_m)
+    obstacles = (
+        np.vstack([table_min, setup.obstacle_min]),
+        np.vstack([table_max, setup.obstacle_max]),
+    )
+    tree = None
+    if cloud is not None and len(cloud):
+        tree = cKDTree(voxel_thin(np.asarray(cloud, dtype=np.float64), config.cloud_voxel_m))
+    left, right = (
+        solve_arm(setup.model, setup.T_world_base[k], T_world_tcp, obstacles, tree, config)
+        for k in range(2)
+    )
+    pairs = evaluate_pairs(left, right, rows_a, rows_b, setup.model.capsule_radius, config)
+    return SceneReach(pairs=pairs, left=left, right=right, grasp_ids=grasp_ids)
+
+
+def table_rows(
+    scene_id: str, object_id: str, pair_id: np.ndarray, setup_name: str, pairs: PairReach | None
+) -> dict:
+    """``scene_reach`` columns (schemas.tables.SCENE_REACH) of one scene; NaN floats → null.
+
+    pairs None: a scene without a placement (status 'skipped'): zero rows.
+    """
+    import pyarrow as pa
+
+    m = len(pair_id) if pairs is not None else 0
+    if pairs is None:
+        pair_id = np.zeros(0, dtype=np.int32)
+        nan = np.zeros(0)
+        pairs = PairReach(
+            reachable=np.zeros(0, dtype=bool),
+            assignment=np.zeros(0, dtype=np.int8),
+            arm_arm_clearance=nan,
+            environment_clearance=nan,
+            joint_limit_margin=nan,
+            manipulability_a=nan,
+            manipulability_b=nan,
+            n_solutions=np.zeros(0, dtype=np.int32),
+            n_checks=np.zeros(0, dtype=np.int32),
+            q_left=np.zeros((0, 6)),
+            q_right=np.zeros((0, 6)),
+            n_exact=0,
+        )
+
+    def nullable(values: np.ndarray) -> pa.Array:
+        values = np.asarray(values, dtype=np.float64)
+        return pa.array(values, mask=np.isnan(values), type=pa.float64())
+
+    def joints(values: np.ndarray) -> pa.Array:
+        flat = pa.array(np.asarray(values, dtype=np.float64).reshape(-1))
+        return pa.FixedSizeListArray.from_arrays(flat, 6)
+
+    names = np.array([*ASSIGNMENTS, None], dtype=object)
+    return {
+        "scene_id": [scene_id] * m,
+        "object_id": [object_id] * m,
+        "pair_id": np.asarray(pair_id, dtype=np.int32),
+        "setup": [setup_name] * m,
+        "reachable": pairs.reachable,
+        "assignment": names[pairs.assignment].tolist(),  # −1 → the last entry, None
+        "reason": pairs.reason,
+        "min_clearance_m": nullable(pairs.arm_arm_clearance),
+        "environment_clearance_m": nullable(pairs.environment_clearance),
+        "joint_limit_margin_rad": nullable(pairs.joint_limit_margin),
+        "manipulability_a": nullable(pairs.manipulability_a),
+        "manipulability_b": nullable(pairs.manipulability_b),
+        "n_solutions": pairs.n_solutions,
+        "n_checks": pairs.n_checks,
+        "q_left": joints(pairs.q_left),
+        "q_right": joints(pairs.q_right),
+    }

@@ -1,0 +1,166 @@
+"""Pictures of the reach stage (matplotlib, Agg backend, PNG): arms as capsules, the layout,
+and the per-category reachable shares for the report."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from da2_tasks.reach.arms import ArmSetup
+from da2_tasks.reach.kernel import table_box
+
+ARM_COLOURS = ("tab:blue", "tab:orange")
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _capsule_surface(p0: np.ndarray, p1: np.ndarray, radius: float, n: int = 12):
+    """A cylinder with hemispherical caps as (x, y, z) grids for plot_surface."""
+    axis = p1 - p0
+    length = float(np.linalg.norm(axis))
+    z = axis / length if length > 1e-9 else np.array([0.0, 0.0, 1.0])
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(z, helper)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    theta = np.linspace(0, 2 * np.pi, n)
+    # profile: hemisphere at p0, straight part, hemisphere at p1
+    phi = np.linspace(-np.pi / 2, 0, n // 2)
+    along = np.concatenate([radius * np.sin(phi), length + radius * np.sin(-phi[::-1])])
+    ring = np.concatenate([radius * np.cos(phi), radius * np.cos(-phi[::-1])])
+    points = (
+        p0
+        + along[:, None, None] * z
+        + ring[:, None, None]
+        * (np.cos(theta)[None, :, None] * x + np.sin(theta)[None, :, None] * y)
+    )
+    return points[..., 0], points[..., 1], points[..., 2]
+
+
+def _draw_box(axes, box_min, box_max, colour, alpha=0.15) -> None:
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    lo, hi = np.asarray(box_min), np.asarray(box_max)
+    corners = np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+    faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
+    axes.add_collection3d(
+        Poly3DCollection(
+            corners[faces], facecolor=colour, edgecolor="0.5", linewidths=0.3, alpha=alpha
+        )
+    )
+
+
+def draw_arms(
+    setup: ArmSetup,
+    configurations: list[np.ndarray | None],
+    table_size_m: tuple[float, float, float],
+    out: Path,
+    title: str = "",
+    points: np.ndarray | None = None,
+    tcp_poses: list[np.ndarray] | None = None,
+    max_points: int = 20000,
+    views: tuple[tuple[float, float, str], ...] = ((25, -60, "perspective"), (89, -90, "top")),
+) -> Path:
+    """Both arms' capsules (None: the arm's zero configuration), the table, the pedestals, an
+    optional cloud and TCP frames (red x closing axis, blue z approach); writes a PNG.
+
+    configurations : [q_left (6,), q_right (6,)] [rad]
+    """
+    plt = _plt()
+    model = setup.model
+    figure = plt.figure(figsize=(6.5 * len(views), 6.5))
+    table_min, table_max = table_box(table_size_m)
+    if points is not None and len(points) > max_points:
+        keep = np.random.default_rng(0).choice(len(points), max_points, replace=False)
+        points = points[np.sort(keep)]
+    for panel, (elevation, azimuth, name) in enumerate(views):
+        axes = figure.add_subplot(1, len(views), panel + 1, projection="3d")
+        _draw_box(axes, table_min, table_max, "0.7")
+        for lo, hi in zip(setup.obstacle_min, setup.obstacle_max, strict=True):
+            _draw_box(axes, lo, hi, "0.4", alpha=0.25)
+        if points is not None and len(points):
+            axes.scatter(*points.T, c=points[:, 2], cmap="viridis", s=0.3, alpha=0.5, linewidths=0)
+        for arm, q in enumerate(configurations):
+            q = np.zeros(6) if q is None or not np.all(np.isfinite(q)) else np.asarray(q)
+            frames = setup.T_world_base[arm] @ model.frames(q)
+            p0, p1 = model.capsules(frames)
+            for c in range(model.n_capsules):
+                surface = _capsule_surface(p0[c], p1[c], float(model.capsule_radius[c]))
+                axes.plot_surface(*surface, color=ARM_COLOURS[arm], alpha=0.35, linewidth=0)
+            axes.text(*setup.T_world_base[arm][:3, 3] + [0, 0, -0.12], setup.arm_names[arm])
+        for pose in tcp_poses or []:
+            origin = pose[:3, 3]
+            for column, colour in ((0, "r"), (2, "b")):
+                tip = origin + 0.08 * pose[:3, column]
+                axes.plot(*np.stack([origin, tip]).T, color=colour, lw=1.5)
+        axes.set_xlim(-1.0, 1.0)
+        axes.set_ylim(-1.0, 1.0)
+        axes.set_zlim(-0.4, 1.1)
+        axes.set_box_aspect((2.0, 2.0, 1.5))
+        axes.view_init(elev=elevation, azim=azimuth)
+        axes.set_xlabel("x [m]")
+        axes.set_ylabel("y [m]")
+        axes.set_zlabel("z [m]")
+        axes.set_title(name)
+    if title:
+        figure.suptitle(title)
+    figure.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=110)
+    plt.close(figure)
+    return out
+
+
+def layout_figure(setup: ArmSetup, table_size_m: tuple[float, float, float], out: Path) -> Path:
+    """The setup's layout: both arms in a ready pose (upper arm up, forearm level, tool down)."""
+    ready = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
+    bases = ", ".join(
+        f"{name} ({pose[0, 3]:+.2f}, {pose[1, 3]:+.2f}, {pose[2, 3]:+.2f}) m"
+        for name, pose in zip(setup.arm_names, setup.T_world_base, strict=True)
+    )
+    return draw_arms(
+        setup,
+        [ready, ready],
+        table_size_m,
+        out,
+        title=f"{setup.name}: bases {bases}; table {table_size_m[0]} × {table_size_m[1]} m",
+        tcp_poses=[b @ setup.model.tcp(ready) for b in setup.T_world_base],
+        views=((25, -60, "perspective"), (89, -90, "top"), (0, -90, "front (−y)")),
+    )
+
+
+def reachable_share_figure(rows: list[dict], out: Path) -> Path:
+    """Bars per category: share of all and of good pairs that are reachable (from the query
+    ``reachable_good_by_category``)."""
+    plt = _plt()
+    categories = [r["category"] for r in rows]
+    x = np.arange(len(categories))
+    figure, axes = plt.subplots(figsize=(max(5.0, 0.9 * len(categories) + 2), 4))
+    for offset, key, label in (
+        (-0.2, "share_reachable", "all pairs"),
+        (0.2, "share_good_reachable", "good pairs"),
+    ):
+        values = [np.nan if r[key] is None else r[key] for r in rows]
+        axes.bar(x + offset, values, width=0.4, label=label)
+    axes.set_xticks(x, categories, rotation=30, ha="right")
+    axes.set_ylim(0, 1)
+    axes.set_ylabel("share reachable by both arms")
+    axes.legend()
+    axes.set_title("Dual-arm reachability per category (scene pairs)")
+    figure.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=110)
+    plt.close(figure)
+    return out
