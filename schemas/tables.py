@@ -389,7 +389,7 @@ SCENE_REACH = pa.schema(
             pa.float64(),
             "smallest clearance of either arm's link capsules to the table, the pedestals and the "
             "object cloud at grasp and pre-grasp [m] (sampled lower bounds; capped at "
-            "reach.object_horizon_m)",
+            "reach.clearance_horizon_m)",
             nullable=True,
         ),
         _f(

@@ -54,8 +54,8 @@ def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndar
 def segment_samples(p0: np.ndarray, p1: np.ndarray, spacing_m: float) -> np.ndarray:
     """Points along each segment, at most ``spacing_m`` apart, ends included.
 
-    p0, p1 : (..., c, 3). The count per capsule is set by the longest segment of that capsule
-    index over the batch, so the result is rectangular: (..., c, k, 3).
+    p0, p1 : (..., 3). One count for the batch, set by its longest segment, so the result is
+    rectangular: (..., k, 3).
     """
     length = np.linalg.norm(p1 - p0, axis=-1)
     k = max(2, int(np.ceil(length.max(initial=0.0) / spacing_m)) + 1)
@@ -64,13 +64,16 @@ def segment_samples(p0: np.ndarray, p1: np.ndarray, spacing_m: float) -> np.ndar
 
 
 def point_box_distance(points: np.ndarray, box_min: np.ndarray, box_max: np.ndarray) -> np.ndarray:
-    """Signed distance of points (..., 3) to axis-aligned boxes (k, 3) → (..., k) [m].
+    """Signed distance of points (..., 3) to the nearest of axis-aligned boxes (k, 3) → (...,) [m].
 
     Outside: the Euclidean distance; inside: minus the depth (distance to the nearest face).
     """
-    centre = (box_min + box_max) / 2.0
-    half = (box_max - box_min) / 2.0
-    offset = np.abs(points[..., None, :] - centre) - half  # (..., k, 3)
-    outside = np.linalg.norm(np.maximum(offset, 0.0), axis=-1)
-    inside = np.minimum(offset.max(axis=-1), 0.0)
-    return outside + inside
+    best = np.full(points.shape[:-1], np.inf)
+    for lo, hi in zip(box_min, box_max, strict=True):  # a handful of boxes (table, pedestals)
+        offset = np.abs(points - (lo + hi) / 2.0) - (hi - lo) / 2.0  # (..., 3)
+        ox, oy, oz = offset[..., 0], offset[..., 1], offset[..., 2]
+        mx, my, mz = np.maximum(ox, 0.0), np.maximum(oy, 0.0), np.maximum(oz, 0.0)
+        outside = np.sqrt(mx * mx + my * my + mz * mz)
+        inside = np.minimum(np.maximum(np.maximum(ox, oy), oz), 0.0)
+        np.minimum(best, outside + inside, out=best)
+    return best

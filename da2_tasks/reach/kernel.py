@@ -79,7 +79,7 @@ def _best_representative(model: ArmModel, q: np.ndarray) -> np.ndarray:
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+    return angle - 2 * np.pi * np.round(angle / (2 * np.pi))
 
 
 @dataclass(frozen=True)
@@ -114,40 +114,90 @@ class ArmSolutions:
         return np.isfinite(self.q[..., 0]).sum(axis=1)
 
 
-def _capsule_clearance_boxes(
-    model: ArmModel,
+def _sampled_clearance(
     p0: np.ndarray,
     p1: np.ndarray,
-    box_min: np.ndarray,
-    box_max: np.ndarray,
+    radius: np.ndarray,
+    distance_to,
     spacing: float,
+    horizon: float,
+    lower_bound=None,
 ) -> np.ndarray:
-    """Smallest (distance − radius) of the environment capsules to the boxes: (...,) [m]."""
-    env = model.capsule_environment
-    samples = segment_samples(p0[..., env, :], p1[..., env, :], spacing)  # (..., e, k, 3)
-    distance = point_box_distance(samples, box_min, box_max).min(axis=(-1, -2))  # (..., e)
-    step = np.linalg.norm(p1 - p0, axis=-1)[..., env] / (samples.shape[-2] - 1)
-    return (distance - model.capsule_radius[env] - step / 2).min(axis=-1)
+    """Smallest capsule clearance to an obstacle set, a lower bound capped at ``horizon``.
+
+    p0, p1 : (m, e, 3) capsule segments; radius : (e,) [m]
+    distance_to : points (N, 3) → (N,) distance to the obstacles (signed inside boxes) [m]
+    lower_bound : points → a cheap lower bound of that distance for the midpoint cull
+        (default: ``distance_to`` itself)
+    A capsule whose midpoint is farther than half its length + radius + horizon is skipped
+    (every point of it is beyond the horizon: triangle inequality); the others are sampled every
+    ``spacing`` along the axis, and half a sample step is subtracted, so the result never
+    exceeds the true clearance. Returns (m,) [m].
+    """
+    m, e = p0.shape[:2]
+    half = np.sqrt(((p1 - p0) ** 2).sum(axis=-1)) / 2.0  # (m, e)
+    d_mid = (lower_bound or distance_to)(((p0 + p1) / 2.0).reshape(-1, 3)).reshape(m, e)
+    clearance = np.full((m, e), horizon)
+    near = d_mid - half - radius <= horizon
+    for c in range(e):  # per capsule (a handful), so each is sampled by its own length
+        rows = np.nonzero(near[:, c])[0]
+        if not len(rows):
+            continue
+        samples = segment_samples(p0[rows, c], p1[rows, c], spacing)  # (r, k, 3)
+        k = samples.shape[1]
+        distance = distance_to(samples.reshape(-1, 3)).reshape(-1, k).min(axis=1)
+        step = 2.0 * half[rows, c] / (k - 1)
+        clearance[rows, c] = np.minimum(distance - radius[c] - step / 2.0, horizon)
+    return clearance.min(axis=1)
 
 
-def _capsule_clearance_cloud(
-    model: ArmModel, p0: np.ndarray, p1: np.ndarray, tree, spacing: float, horizon: float
-) -> np.ndarray:
-    """Smallest (distance − radius − half a sample step) of the environment capsules to the
-    cloud (a lower bound): (m,) [m]; ``horizon`` where nothing is within it."""
-    env = model.capsule_environment
-    samples = segment_samples(p0[:, env, :], p1[:, env, :], spacing)  # (m, e, k, 3)
-    radius = model.capsule_radius[env]
-    step = np.linalg.norm(p1 - p0, axis=-1)[:, env] / (samples.shape[-2] - 1)  # (m, e)
-    bound = horizon + radius.max() + spacing
-    flat = samples.reshape(-1, 3)
-    near = np.all((flat >= tree.mins - bound) & (flat <= tree.maxes + bound), axis=1)
-    distance = np.full(len(flat), bound)
-    if near.any():  # samples outside the cloud's box grown by the bound cannot be closer
-        found, _ = tree.query(flat[near], distance_upper_bound=bound)
-        distance[near] = np.minimum(found, bound)
-    distance = distance.reshape(samples.shape[:-1]).min(axis=-1)  # (m, e)
-    return np.minimum((distance - radius - step / 2).min(axis=-1), horizon)
+def _box_distance(box_min: np.ndarray, box_max: np.ndarray):
+    def distance_to(points: np.ndarray) -> np.ndarray:
+        return point_box_distance(points, box_min, box_max)
+
+    return distance_to
+
+
+class CloudDistance:
+    """Distances of query points to a cloud, for capsule clearances.
+
+    ``lower(points)``: a cheap lower bound from a coarse distance grid (Euclidean distance
+    transform of the occupied voxels of ``voxel_m``, minus √3·voxel), valid up to
+    ``cull_bound`` (beyond the grid: ``cull_bound``). ``__call__(points)``: exact k-d tree
+    distances below ``bound``, ``bound`` beyond; points the grid proves farther are not
+    queried, so the tree sees few queries, each with a short search radius.
+    """
+
+    def __init__(self, points: np.ndarray, bound: float, cull_bound: float, voxel_m: float):
+        from scipy import ndimage
+        from scipy.spatial import cKDTree
+
+        self.bound = bound
+        self.cull_bound = max(cull_bound, bound)
+        self.tree = cKDTree(points)
+        self.voxel = voxel_m
+        self.slack = np.sqrt(3.0) * voxel_m
+        pad = self.cull_bound + 2 * self.slack
+        self.origin = points.min(axis=0) - pad
+        shape = np.ceil((points.max(axis=0) + pad - self.origin) / voxel_m).astype(np.int64) + 1
+        free = np.ones(shape, dtype=bool)
+        free[tuple(np.floor((points - self.origin) / voxel_m).astype(np.int64).T)] = False
+        self.grid = ndimage.distance_transform_edt(free, sampling=voxel_m) - self.slack
+
+    def lower(self, points: np.ndarray) -> np.ndarray:
+        cell = np.floor((points - self.origin) / self.voxel).astype(np.int64)
+        inside = np.all((cell >= 0) & (cell < self.grid.shape), axis=1)
+        out = np.full(len(points), self.cull_bound)
+        out[inside] = np.minimum(self.grid[tuple(cell[inside].T)], self.cull_bound)
+        return out
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        distance = np.full(len(points), self.bound)
+        candidate = np.nonzero(self.lower(points) < self.bound)[0]  # the rest: ≥ bound for sure
+        if len(candidate):
+            found, _ = self.tree.query(points[candidate], distance_upper_bound=self.bound)
+            distance[candidate] = np.minimum(found, self.bound)
+        return distance
 
 
 def solve_arm(
@@ -161,7 +211,8 @@ def solve_arm(
     """IK and single-arm checks for n TCP poses (world frame) of one arm.
 
     obstacles : (box_min (k, 3), box_max (k, 3)) in the world frame — the table and pedestals
-    cloud_tree : scipy cKDTree of the object's cloud (world frame), or None to skip the check
+    cloud_tree : a ``CloudDistance`` of the object's cloud (world frame, bounds from
+        ``cloud_bounds``), or None to skip the check
     """
     n = len(T_world_tcp)
     T_base_world = np.linalg.inv(T_world_base)
@@ -190,32 +241,58 @@ def solve_arm(
     margin = np.minimum(model.joint_margin(q), model.joint_margin(q_pre))
     valid = np.isfinite(q).all(axis=-1) & pre_ok & (margin >= 0)
 
-    q_safe = np.where(valid[..., None], q, 0.0)
-    frames_base = model.frames(q_safe)  # (n, s, 7, 4, 4) base frame
-    frames = T_world_base @ frames_base
-    p0, p1 = model.capsules(frames)
-    manipulability = model.manipulability(frames_base)
+    # frames, capsules and manipulability of the valid rows only (zeros elsewhere)
+    c = model.n_capsules
+    p0 = np.zeros((n, MAX_SOLUTIONS, c, 3))
+    p1 = np.zeros((n, MAX_SOLUTIONS, c, 3))
+    manipulability = np.full((n, MAX_SOLUTIONS), np.nan)
+    first = np.nonzero(valid)
+    if len(first[0]):
+        frames_base = model.frames(q[first])  # (r, 7, 4, 4) base frame
+        p0[first], p1[first] = model.capsules(T_world_base @ frames_base)
+        manipulability[first] = model.manipulability(frames_base)
 
     # table, pedestals and object: only the rows still valid, at the grasp and the pre-grasp
     environment = np.full((n, MAX_SOLUTIONS), np.nan)
     object_clearance = np.full((n, MAX_SOLUTIONS), np.nan)
     rows = np.nonzero(valid)
+    env = model.capsule_environment
+    radius = model.capsule_radius[env]
+    spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
     if len(rows[0]):
         p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(q_pre[rows]))
-        spacing = config.sample_spacing_m
+        to_boxes = _box_distance(*obstacles)
         environment[rows] = np.minimum(
-            _capsule_clearance_boxes(model, p0[rows], p1[rows], *obstacles, spacing),
-            _capsule_clearance_boxes(model, p0_pre, p1_pre, *obstacles, spacing),
+            _sampled_clearance(
+                p0[rows][:, env], p1[rows][:, env], radius, to_boxes, spacing, horizon
+            ),
+            _sampled_clearance(p0_pre[:, env], p1_pre[:, env], radius, to_boxes, spacing, horizon),
         )
         valid[rows] &= environment[rows] > config.table_clearance_m
         if cloud_tree is not None:
             keep = valid[rows]
             rows = (rows[0][keep], rows[1][keep])
             p0_pre, p1_pre = p0_pre[keep], p1_pre[keep]
-            horizon = config.object_horizon_m
+            to_cloud = cloud_tree
             object_clearance[rows] = np.minimum(
-                _capsule_clearance_cloud(model, p0[rows], p1[rows], cloud_tree, spacing, horizon),
-                _capsule_clearance_cloud(model, p0_pre, p1_pre, cloud_tree, spacing, horizon),
+                _sampled_clearance(
+                    p0[rows][:, env],
+                    p1[rows][:, env],
+                    radius,
+                    to_cloud,
+                    spacing,
+                    horizon,
+                    to_cloud.lower,
+                ),
+                _sampled_clearance(
+                    p0_pre[:, env],
+                    p1_pre[:, env],
+                    radius,
+                    to_cloud,
+                    spacing,
+                    horizon,
+                    to_cloud.lower,
+                ),
             )
             valid[rows] &= object_clearance[rows] > config.object_clearance_m
 
@@ -387,6 +464,14 @@ def evaluate_pairs(
     )
 
 
+def cloud_bounds(model: ArmModel, config: ReachConfig) -> tuple[float, float]:
+    """Distances the cloud check needs [m]: exact up to radius + horizon + a sample step (a
+    capsule sample), lower bounds up to half the longest capsule beyond that (its midpoint)."""
+    longest = float(np.linalg.norm(model.capsule_p1 - model.capsule_p0, axis=1).max())
+    exact = config.clearance_horizon_m + float(model.capsule_radius.max()) + config.sample_spacing_m
+    return exact, exact + longest / 2.0
+
+
 def table_box(table_size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
     """The table (SPEC §6) as a box whose top is z = 0, centred on the origin: (min, max) [m]."""
     sx, sy, sz = table_size_m
@@ -398,7 +483,10 @@ def voxel_thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
     if voxel_m <= 0 or len(points) == 0:
         return points
     cells = np.floor(points / voxel_m).astype(np.int64)
-    _, keep = np.unique(cells, axis=0, return_index=True)
+    cells -= cells.min(axis=0)
+    extent = cells.max(axis=0) + 1
+    key = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]  # one int per voxel
+    _, keep = np.unique(key, return_index=True)
     return points[np.sort(keep)]
 
 
@@ -429,8 +517,6 @@ def scene_reach(
     grasp_a, grasp_b : (m,) grasp ids of each pair
     cloud : (p, 3) the object's points in the world frame [m], or None to skip the object check
     """
-    from scipy.spatial import cKDTree
-
     grasp_ids, inverse = np.unique(np.concatenate([grasp_a, grasp_b]), return_inverse=True)
     rows_a, rows_b = inverse[: len(grasp_a)], inverse[len(grasp_a) :]
     T_world_tcp = T_world_object @ np.asarray(grasp_poses)[grasp_ids]
@@ -441,7 +527,11 @@ def scene_reach(
     )
     tree = None
     if cloud is not None and len(cloud):
-        tree = cKDTree(voxel_thin(np.asarray(cloud, dtype=np.float64), config.cloud_voxel_m))
+        tree = CloudDistance(
+            voxel_thin(np.asarray(cloud, dtype=np.float64), config.cloud_voxel_m),
+            *cloud_bounds(setup.model, config),
+            config.cull_voxel_m,
+        )
     left, right = (
         solve_arm(setup.model, setup.T_world_base[k], T_world_tcp, obstacles, tree, config)
         for k in range(2)
