@@ -44,3 +44,7 @@ ui: setup
 
 clean-warehouse:
 	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/da2.duckdb
+
+# The dual-arm layout figure of the README (docs/figures/reach_layout.png) from the setup file.
+reach-figure: setup
+	$(BIN)/python docs/figures/reach_layout.py

@@ -20,6 +20,7 @@ TARGETS = {
     "bench_measures": "≥ 1,000,000 candidate pairs/s for ω; ≥ 200,000 pairs/s for the eigen-measures",
     "bench_object": "one object end to end (1,000 singles → ≤ 2,001 labelled pairs) in ≤ 5 s",
     "bench_scenes": "≤ 0.25 s per scene (2 views at 1280×720, clouds, crops for all pairs)",
+    "bench_reach": "≥ 20,000 arm–arm configuration checks/s; one scene (≤ 1,000 grasps, 2,001 pairs) in ≤ 2 s",
 }
 
 

@@ -240,10 +240,10 @@ class ReachConfig:
     # cloud distances [m]; the result is a lower bound, at most half of this too small
     clearance_horizon_m: float = 0.05  # table and object clearances are searched up to this [m]
     # and stored capped at it: the checks need ≤ 1 cm, and a short search keeps them fast
-    cloud_voxel_m: float = 0.01  # the cloud is thinned to one point per voxel of this size [m]
-    # for the object check (≤ 1 cm of surface detail is below the capsules' slack)
-    cull_voxel_m: float = 0.02  # voxel of the coarse distance grid that skips capsule points
-    # certainly far from the cloud [m] (exact k-d tree distances for the rest; speed only)
+    cloud_voxel_m: float = 0.01  # voxel of the fine distance grid of the cloud [m]: points it
+    # proves farther than the decision distance skip the exact k-d tree (speed only)
+    cull_voxel_m: float = 0.02  # voxel of the coarse distance grid that skips whole capsules
+    # certainly far from the cloud [m] (speed only)
     batch_checks: int = 20_000  # configuration pairs per vectorised arm–arm batch (memory:
     # ~100 capsule pairs × ~25 float64 temporaries ≈ 400 MB at this size); results do not
     # depend on it

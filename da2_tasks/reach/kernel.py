@@ -89,7 +89,7 @@ class ArmSolutions:
     q : (n, s, 6) grasp configuration [rad] (NaN: no solution in the slot)
     q_pre : (n, s, 6) pre-grasp configuration on the same branch [rad]
     valid : (n, s) bool — within limits, pre-grasp on the branch, clear of table and object
-    manipulability : (n, s) √det(JJᵀ) at the grasp [m³]
+    manipulability : (n, s) √det(JJᵀ) at the grasp [m³] (NaN where not valid)
     joint_margin : (n, s) smallest distance to a joint limit at grasp and pre-grasp [rad]
     environment_clearance, object_clearance : (n, s) [m] (lower bounds; NaN where not computed)
     p0, p1 : (n, s, c, 3) capsule segments at the grasp, world frame [m]
@@ -126,7 +126,9 @@ def _sampled_clearance(
     """Smallest capsule clearance to an obstacle set, a lower bound capped at ``horizon``.
 
     p0, p1 : (m, e, 3) capsule segments; radius : (e,) [m]
-    distance_to : points (N, 3) → (N,) distance to the obstacles (signed inside boxes) [m]
+    distance_to : (points (N, 3), margin) → (N,) distance to the obstacles (signed inside
+        boxes) [m]; it may return lower bounds for points farther than a decision distance
+        that includes ``margin`` (the capsule's radius + half a sample step)
     lower_bound : points → a cheap lower bound of that distance for the midpoint cull
         (default: ``distance_to`` itself)
     A capsule whose midpoint is farther than half its length + radius + horizon is skipped
@@ -136,7 +138,8 @@ def _sampled_clearance(
     """
     m, e = p0.shape[:2]
     half = np.sqrt(((p1 - p0) ** 2).sum(axis=-1)) / 2.0  # (m, e)
-    d_mid = (lower_bound or distance_to)(((p0 + p1) / 2.0).reshape(-1, 3)).reshape(m, e)
+    midpoints = ((p0 + p1) / 2.0).reshape(-1, 3)
+    d_mid = (lower_bound(midpoints) if lower_bound else distance_to(midpoints, 0.0)).reshape(m, e)
     clearance = np.full((m, e), horizon)
     near = d_mid - half - radius <= horizon
     for c in range(e):  # per capsule (a handful), so each is sampled by its own length
@@ -145,58 +148,85 @@ def _sampled_clearance(
             continue
         samples = segment_samples(p0[rows, c], p1[rows, c], spacing)  # (r, k, 3)
         k = samples.shape[1]
-        distance = distance_to(samples.reshape(-1, 3)).reshape(-1, k).min(axis=1)
         step = 2.0 * half[rows, c] / (k - 1)
+        distance = distance_to(samples.reshape(-1, 3), radius[c] + float(step.max()) / 2.0)
+        distance = distance.reshape(-1, k).min(axis=1)
         clearance[rows, c] = np.minimum(distance - radius[c] - step / 2.0, horizon)
     return clearance.min(axis=1)
 
 
 def _box_distance(box_min: np.ndarray, box_max: np.ndarray):
-    def distance_to(points: np.ndarray) -> np.ndarray:
+    def distance_to(points: np.ndarray, margin: float = 0.0) -> np.ndarray:
         return point_box_distance(points, box_min, box_max)
 
     return distance_to
 
 
-class CloudDistance:
-    """Distances of query points to a cloud, for capsule clearances.
+class _DistanceGrid:
+    """Lower bounds of the distance to a cloud from a voxel grid, capped at ``bound``.
 
-    ``lower(points)``: a cheap lower bound from a coarse distance grid (Euclidean distance
-    transform of the occupied voxels of ``voxel_m``, minus √3·voxel), valid up to
-    ``cull_bound`` (beyond the grid: ``cull_bound``). ``__call__(points)``: exact k-d tree
-    distances below ``bound``, ``bound`` beyond; points the grid proves farther are not
-    queried, so the tree sees few queries, each with a short search radius.
+    The Euclidean distance transform of the occupied voxels (edge ``voxel_m``) minus √3·voxel
+    (a point and its cloud neighbour each lie within half a voxel diagonal of their centres)
+    never exceeds the true distance. Points off the grid are farther than ``bound``.
     """
 
-    def __init__(self, points: np.ndarray, bound: float, cull_bound: float, voxel_m: float):
+    def __init__(self, points: np.ndarray, bound: float, voxel_m: float):
         from scipy import ndimage
-        from scipy.spatial import cKDTree
 
         self.bound = bound
-        self.cull_bound = max(cull_bound, bound)
-        self.tree = cKDTree(points)
         self.voxel = voxel_m
-        self.slack = np.sqrt(3.0) * voxel_m
-        pad = self.cull_bound + 2 * self.slack
+        slack = np.sqrt(3.0) * voxel_m
+        pad = bound + 2 * slack
         self.origin = points.min(axis=0) - pad
         shape = np.ceil((points.max(axis=0) + pad - self.origin) / voxel_m).astype(np.int64) + 1
         free = np.ones(shape, dtype=bool)
         free[tuple(np.floor((points - self.origin) / voxel_m).astype(np.int64).T)] = False
-        self.grid = ndimage.distance_transform_edt(free, sampling=voxel_m) - self.slack
-
-    def lower(self, points: np.ndarray) -> np.ndarray:
-        cell = np.floor((points - self.origin) / self.voxel).astype(np.int64)
-        inside = np.all((cell >= 0) & (cell < self.grid.shape), axis=1)
-        out = np.full(len(points), self.cull_bound)
-        out[inside] = np.minimum(self.grid[tuple(cell[inside].T)], self.cull_bound)
-        return out
+        self.grid = ndimage.distance_transform_edt(free, sampling=voxel_m) - slack
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        distance = np.full(len(points), self.bound)
-        candidate = np.nonzero(self.lower(points) < self.bound)[0]  # the rest: ≥ bound for sure
-        if len(candidate):
-            found, _ = self.tree.query(points[candidate], distance_upper_bound=self.bound)
-            distance[candidate] = np.minimum(found, self.bound)
+        cell = np.floor((points - self.origin) / self.voxel).astype(np.int64)
+        inside = np.all((cell >= 0) & (cell < self.grid.shape), axis=1)
+        out = np.full(len(points), self.bound)
+        out[inside] = np.minimum(self.grid[tuple(cell[inside].T)], self.bound)
+        return out
+
+
+class CloudDistance:
+    """Distances of query points to a cloud, for capsule clearances.
+
+    ``lower(points)``: a lower bound from a coarse grid (``cull_voxel_m``), up to
+    ``cull_bound`` — culls whole capsules by their midpoints. ``__call__(points)``: a lower
+    bound from a fine grid (``voxel_m``), up to ``bound``, replaced by the exact k-d tree
+    distance wherever it falls below ``clearance_m`` + ``margin`` (where the clearance decision
+    is made), so decisions are exact and only the points near the cloud reach the tree.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        bound: float,
+        cull_bound: float,
+        clearance_m: float,
+        voxel_m: float,
+        cull_voxel_m: float,
+    ):
+        from scipy.spatial import cKDTree
+
+        self.bound = bound
+        self.clearance = clearance_m
+        self.tree = cKDTree(points)
+        self.fine = _DistanceGrid(points, bound, voxel_m)
+        self.coarse = _DistanceGrid(points, max(cull_bound, bound), cull_voxel_m)
+
+    def lower(self, points: np.ndarray) -> np.ndarray:
+        return self.coarse(points)
+
+    def __call__(self, points: np.ndarray, margin: float) -> np.ndarray:
+        distance = self.fine(points)
+        close = np.nonzero(distance < self.clearance + margin)[0]
+        if len(close):
+            found, _ = self.tree.query(points[close], distance_upper_bound=self.bound)
+            distance[close] = np.minimum(found, self.bound)
         return distance
 
 
@@ -269,37 +299,11 @@ def solve_arm(
             _sampled_clearance(p0_pre[:, env], p1_pre[:, env], radius, to_boxes, spacing, horizon),
         )
         valid[rows] &= environment[rows] > config.table_clearance_m
-        if cloud_tree is not None:
-            keep = valid[rows]
-            rows = (rows[0][keep], rows[1][keep])
-            p0_pre, p1_pre = p0_pre[keep], p1_pre[keep]
-            to_cloud = cloud_tree
-            object_clearance[rows] = np.minimum(
-                _sampled_clearance(
-                    p0[rows][:, env],
-                    p1[rows][:, env],
-                    radius,
-                    to_cloud,
-                    spacing,
-                    horizon,
-                    to_cloud.lower,
-                ),
-                _sampled_clearance(
-                    p0_pre[:, env],
-                    p1_pre[:, env],
-                    radius,
-                    to_cloud,
-                    spacing,
-                    horizon,
-                    to_cloud.lower,
-                ),
-            )
-            valid[rows] &= object_clearance[rows] > config.object_clearance_m
 
     radius = model.capsule_radius[:, None]
     box_min = np.minimum(p0, p1) - radius
     box_max = np.maximum(p0, p1) + radius
-    return ArmSolutions(
+    solutions = ArmSolutions(
         q=np.where(np.isfinite(q), q, np.nan),
         q_pre=q_pre,
         valid=valid,
@@ -311,6 +315,52 @@ def solve_arm(
         p1=p1,
         box_min=box_min.min(axis=-2),
         box_max=box_max.max(axis=-2),
+    )
+    if cloud_tree is None:
+        return solutions
+    return check_object(model, T_world_base, solutions, np.ones(n, dtype=bool), cloud_tree, config)
+
+
+def check_object(
+    model: ArmModel,
+    T_world_base: np.ndarray,
+    solutions: ArmSolutions,
+    needed: np.ndarray,
+    cloud_tree,
+    config: ReachConfig,
+) -> ArmSolutions:
+    """The arm–object check of the valid solutions of the ``needed`` grasps (n,) bool, at grasp
+    and pre-grasp; the other rows keep NaN object clearances and their validity."""
+    import dataclasses
+
+    valid = solutions.valid.copy()
+    object_clearance = solutions.object_clearance.copy()
+    rows = np.nonzero(valid & needed[:, None])
+    if not len(rows[0]):
+        return solutions
+    env = model.capsule_environment
+    radius = model.capsule_radius[env]
+    spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
+    p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(solutions.q_pre[rows]))
+    at_grasp = _sampled_clearance(
+        solutions.p0[rows][:, env],
+        solutions.p1[rows][:, env],
+        radius,
+        cloud_tree,
+        spacing,
+        horizon,
+        cloud_tree.lower,
+    )
+    at_pre = _sampled_clearance(
+        p0_pre[:, env], p1_pre[:, env], radius, cloud_tree, spacing, horizon, cloud_tree.lower
+    )
+    object_clearance[rows] = np.minimum(at_grasp, at_pre)
+    valid[rows] &= object_clearance[rows] > config.object_clearance_m
+    return dataclasses.replace(
+        solutions,
+        valid=valid,
+        object_clearance=object_clearance,
+        manipulability=np.where(valid, solutions.manipulability, np.nan),
     )
 
 
@@ -478,18 +528,6 @@ def table_box(table_size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.
     return np.array([-sx / 2, -sy / 2, -sz]), np.array([sx / 2, sy / 2, 0.0])
 
 
-def voxel_thin(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """One point per occupied voxel (the first in input order): (k, 3)."""
-    if voxel_m <= 0 or len(points) == 0:
-        return points
-    cells = np.floor(points / voxel_m).astype(np.int64)
-    cells -= cells.min(axis=0)
-    extent = cells.max(axis=0) + 1
-    key = (cells[:, 0] * extent[1] + cells[:, 1]) * extent[2] + cells[:, 2]  # one int per voxel
-    _, keep = np.unique(key, return_index=True)
-    return points[np.sort(keep)]
-
-
 @dataclass(frozen=True)
 class SceneReach:
     """Everything ``scene_reach`` stores for one scene, plus per-arm solutions for pictures."""
@@ -527,15 +565,31 @@ def scene_reach(
     )
     tree = None
     if cloud is not None and len(cloud):
+        exact, cull = cloud_bounds(setup.model, config)
         tree = CloudDistance(
-            voxel_thin(np.asarray(cloud, dtype=np.float64), config.cloud_voxel_m),
-            *cloud_bounds(setup.model, config),
+            np.asarray(cloud, dtype=np.float64),
+            exact,
+            cull,
+            config.object_clearance_m,
+            config.cloud_voxel_m,
             config.cull_voxel_m,
         )
     left, right = (
-        solve_arm(setup.model, setup.T_world_base[k], T_world_tcp, obstacles, tree, config)
+        solve_arm(setup.model, setup.T_world_base[k], T_world_tcp, obstacles, None, config)
         for k in range(2)
     )
+    if tree is not None:
+        # the object check (the costliest) only for grasps whose pair partner the other arm
+        # reaches in some assignment: the other grasps' pairs are decided without it
+        has_left, has_right = left.valid.any(axis=1), right.valid.any(axis=1)
+        need_left = np.zeros(len(grasp_ids), dtype=bool)
+        need_right = np.zeros(len(grasp_ids), dtype=bool)
+        for on_left, on_right in ((rows_a, rows_b), (rows_b, rows_a)):
+            both = has_left[on_left] & has_right[on_right]
+            need_left[on_left[both]] = True
+            need_right[on_right[both]] = True
+        left = check_object(setup.model, setup.T_world_base[0], left, need_left, tree, config)
+        right = check_object(setup.model, setup.T_world_base[1], right, need_right, tree, config)
     pairs = evaluate_pairs(left, right, rows_a, rows_b, setup.model.capsule_radius, config)
     return SceneReach(pairs=pairs, left=left, right=right, grasp_ids=grasp_ids)
 
