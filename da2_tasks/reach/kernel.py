@@ -530,7 +530,11 @@ def table_box(table_size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.
 
 @dataclass(frozen=True)
 class SceneReach:
-    """Everything ``scene_reach`` stores for one scene, plus per-arm solutions for pictures."""
+    """Everything ``scene_reach`` stores for one scene, plus each arm's solutions.
+
+    The object check runs only for grasps whose partner the other arm reaches: ``valid`` rows
+    of the other grasps (NaN ``object_clearance``) passed the limits and the table only.
+    """
 
     pairs: PairReach
     left: ArmSolutions
@@ -581,7 +585,8 @@ def scene_reach(
     if tree is not None:
         # the object check (the costliest) only for grasps whose pair partner the other arm
         # reaches in some assignment: the other grasps' pairs are decided without it
-        has_left, has_right = left.valid.any(axis=1), right.valid.any(axis=1)
+        has_left = np.asarray(left.valid.any(axis=1))
+        has_right = np.asarray(right.valid.any(axis=1))
         need_left = np.zeros(len(grasp_ids), dtype=bool)
         need_right = np.zeros(len(grasp_ids), dtype=bool)
         for on_left, on_right in ((rows_a, rows_b), (rows_b, rows_a)):
