@@ -12,7 +12,8 @@ of every pair.
 
 Baseline, measured in the same run on the same solutions: a per-pair Python loop that, for
 each pair, gathers its combinations and calls the same exact capsule distance on them (no box
-pre-test, no batching across pairs). Both give the same labels (checked). Prints Markdown.
+or sphere pre-tests, no batching across pairs). Both give the same labels (checked). Prints
+Markdown.
 """
 
 from __future__ import annotations
@@ -179,6 +180,16 @@ def main() -> None:
         setup.model.capsule_radius,
     )
     exact_rate = n / (time.perf_counter() - start)
+    start = time.perf_counter()
+    kernel.arm_arm_clearance(
+        left.p0[li[pick_l], ls[pick_l]],
+        left.p1[li[pick_l], ls[pick_l]],
+        right.p0[ri[pick_r], rs[pick_r]],
+        right.p1[ri[pick_r], rs[pick_r]],
+        setup.model.capsule_radius,
+        exact_below=config.arm_margin_m,
+    )
+    pruned_rate = n / (time.perf_counter() - start)
 
     cpu = platform.processor() or platform.machine()
     try:
@@ -207,8 +218,9 @@ def main() -> None:
     print(
         f"\nscene: median {np.median(totals):.2f} s, max {totals.max():.2f} s (target ≤ 2 s); "
         f"arm–arm checks: {checks / vec:,.0f}/s vectorised vs {checks / loop:,.0f}/s per-pair "
-        f"loop ({loop / vec:.1f}×; target ≥ 20,000/s); exact capsule checks (no box pre-test, "
-        f"{setup.model.n_capsules}² capsule pairs each): {exact_rate:,.0f}/s"
+        f"loop ({loop / vec:.1f}×; target ≥ 20,000/s); random valid configuration pairs without "
+        f"the box pre-test: {exact_rate:,.0f}/s all {setup.model.n_capsules}² capsule pairs "
+        f"exact, {pruned_rate:,.0f}/s with the sphere pre-test"
     )
 
 

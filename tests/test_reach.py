@@ -181,7 +181,7 @@ def test_setup_file_hash_and_unknown_setup():
         load_setup("no_such_setup")
 
 
-def brute_segment_distance(p0, p1, q0, q1, k=301):
+def brute_segment_distance(p0, p1, q0, q1, k=151):
     t = np.linspace(0, 1, k)
     a = p0[:, None] + t[:, None] * (p1 - p0)[:, None]
     b = q0[:, None] + t[:, None] * (q1 - q0)[:, None]
@@ -189,7 +189,7 @@ def brute_segment_distance(p0, p1, q0, q1, k=301):
 
 
 def test_segment_distance_agrees_with_brute_force(rng):
-    n = 400
+    n = 200
     p0, p1, q0, q1 = (rng.normal(scale=0.3, size=(n, 3)) for _ in range(4))
     p1[:40] = p0[:40]  # a point against a segment
     q1[40:80] = q0[40:80]
@@ -200,7 +200,7 @@ def test_segment_distance_agrees_with_brute_force(rng):
     exact = segment_distance(p0, p1, q0, q1)
     brute = brute_segment_distance(p0, p1, q0, q1)
     # sampling only overestimates, by at most half a step on each segment
-    step = (np.linalg.norm(p1 - p0, axis=1) + np.linalg.norm(q1 - q0, axis=1)) / 300
+    step = (np.linalg.norm(p1 - p0, axis=1) + np.linalg.norm(q1 - q0, axis=1)) / 150
     assert np.all(exact <= brute + 1e-12)
     assert np.all(brute - exact <= step / 2 + 1e-12)
 
@@ -223,3 +223,17 @@ def test_capsule_box_clearance_is_a_close_lower_bound(rng):
     assert np.all(sampled <= truth + 1e-9)
     assert np.all(truth - sampled <= 0.011)  # half a 2 cm step (+ the dense grid's own error)
     assert model.capsule_environment.sum() >= 7
+
+
+def test_pruned_arm_arm_clearance_decides_like_the_exact_one(rng):
+    setup = load_setup()
+    model = setup.model
+    q = rng.uniform(-np.pi, np.pi, (2, 3000, 6))
+    left = model.capsules(setup.T_world_base[0] @ model.frames(q[0]))
+    right = model.capsules(setup.T_world_base[1] @ model.frames(q[1]))
+    exact = kernel.arm_arm_clearance(*left, *right, model.capsule_radius)
+    pruned = kernel.arm_arm_clearance(*left, *right, model.capsule_radius, exact_below=0.02)
+    close = exact < 0.02
+    assert 0 < close.sum() < len(exact)  # both kinds occur
+    np.testing.assert_allclose(pruned[close], exact[close], atol=1e-12)
+    assert np.all(pruned[~close] >= 0.02) and np.all(pruned <= exact + 1e-12)

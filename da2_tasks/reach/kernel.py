@@ -370,16 +370,34 @@ def arm_arm_clearance(
     p0_right: np.ndarray,
     p1_right: np.ndarray,
     radius: np.ndarray,
+    exact_below: float | None = None,
 ) -> np.ndarray:
-    """Exact clearance of two arms' capsules: min over capsule pairs of distance − radii.
+    """Clearance of two arms' capsules: min over capsule pairs of distance − radii.
 
     p0_left, p1_left, p0_right, p1_right : (m, c, 3) [m]; radius : (c,) (one arm model).
-    Returns (m,) [m].
+    exact_below : None — exact for every check. A value — capsule pairs whose bounding spheres
+        (midpoint, half length + radius) are at least this far apart are not computed: the
+        result is exact where it is below ``exact_below`` and a lower bound ≥ it elsewhere,
+        so a comparison with ``exact_below`` is exact. Returns (m,) [m].
     """
-    distance = segment_distance(
-        p0_left[:, :, None, :], p1_left[:, :, None, :], p0_right[:, None], p1_right[:, None]
-    )  # (m, c, c)
-    return (distance - radius[:, None] - radius[None, :]).min(axis=(1, 2))
+    if exact_below is None:
+        distance = segment_distance(
+            p0_left[:, :, None, :], p1_left[:, :, None, :], p0_right[:, None], p1_right[:, None]
+        )  # (m, c, c)
+        return (distance - radius[:, None] - radius[None, :]).min(axis=(1, 2))
+    mid_left, mid_right = (p0_left + p1_left) / 2.0, (p0_right + p1_right) / 2.0
+    reach_left = np.sqrt(((p1_left - p0_left) ** 2).sum(axis=-1)) / 2.0 + radius  # (m, c)
+    reach_right = np.sqrt(((p1_right - p0_right) ** 2).sum(axis=-1)) / 2.0 + radius
+    gap = mid_left[:, :, None, :] - mid_right[:, None, :, :]
+    bound = (
+        np.sqrt((gap**2).sum(axis=-1)) - reach_left[:, :, None] - reach_right[:, None, :]
+    )  # (m, c, c): a lower bound of each capsule pair's clearance
+    check, i, j = np.nonzero(bound < exact_below)
+    exact = segment_distance(
+        p0_left[check, i], p1_left[check, i], p0_right[check, j], p1_right[check, j]
+    ) - (radius[i] + radius[j])
+    bound[check, i, j] = exact
+    return bound.min(axis=(1, 2))
 
 
 @dataclass(frozen=True)
@@ -455,6 +473,7 @@ def evaluate_pairs(
             right.p0[gr[rows], slot_right[rows]],
             right.p1[gr[rows], slot_right[rows]],
             radius,
+            exact_below=config.arm_margin_m,
         )
     passing = (gap > config.arm_margin_m) | (clearance > config.arm_margin_m)
 
@@ -467,7 +486,7 @@ def evaluate_pairs(
     chosen_pair = pair[first]
 
     # exact clearance of the reported checks that passed on boxes alone
-    unknown = first[np.isnan(clearance[first])]
+    unknown = first[~(clearance[first] < config.arm_margin_m)]  # NaN or a bound: recompute
     if len(unknown):
         clearance[unknown] = arm_arm_clearance(
             left.p0[gl[unknown], slot_left[unknown]],
