@@ -133,9 +133,9 @@ def main() -> None:
     run(scenes[0])  # warm-up (imports, first IK calls)
     rows = []
     for scene in scenes:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         result = run(scene)
-        total = time.perf_counter() - start
+        total, cpu = time.perf_counter() - start, time.process_time() - cpu_start
         _, inverse = np.unique(np.concatenate([scene[3], scene[4]]), return_inverse=True)
         rows_a, rows_b = inverse[: len(scene[3])], inverse[len(scene[3]) :]
         start = time.perf_counter()
@@ -156,6 +156,7 @@ def main() -> None:
                 len(result.grasp_ids),
                 len(rows_a),
                 total,
+                cpu,
                 int(pairs.n_checks.sum()),
                 pairs.n_exact,
                 vectorised,
@@ -201,22 +202,24 @@ def main() -> None:
         pass
     print(f"## Reach ({dt.date.today()}, {cpu}; {source}; setup {setup.name})\n")
     print(
-        "| scene | grasps | pairs | scene s | checks | exact | checks/s (vectorised) "
+        "| scene | grasps | pairs | scene s | scene CPU s | checks | exact | checks/s (vectorised) "
         "| checks/s (per-pair loop) | speed-up | reachable |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for name, g, m, total, checks, exact, vec, loop, share in rows:
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for name, g, m, total, cpu, checks, exact, vec, loop, share in rows:
         print(
-            f"| {name} | {g} | {m} | {total:.2f} | {checks:,} | {exact:,} | "
+            f"| {name} | {g} | {m} | {total:.2f} | {cpu:.2f} | {checks:,} | {exact:,} | "
             f"{checks / max(vec, 1e-9):,.0f} | {checks / max(loop, 1e-9):,.0f} | "
             f"{loop / max(vec, 1e-9):.1f}× | {share:.1%} |"
         )
     totals = np.array([r[3] for r in rows])
-    checks = sum(r[4] for r in rows)
-    vec = sum(r[6] for r in rows)
-    loop = sum(r[7] for r in rows)
+    cpus = np.array([r[4] for r in rows])
+    checks = sum(r[5] for r in rows)
+    vec = sum(r[7] for r in rows)
+    loop = sum(r[8] for r in rows)
     print(
-        f"\nscene: median {np.median(totals):.2f} s, max {totals.max():.2f} s (target ≤ 2 s); "
+        f"\nscene: median {np.median(totals):.2f} s, max {totals.max():.2f} s wall, median "
+        f"{np.median(cpus):.2f} s, max {cpus.max():.2f} s CPU (target ≤ 2 s); "
         f"arm–arm checks: {checks / vec:,.0f}/s vectorised vs {checks / loop:,.0f}/s per-pair "
         f"loop ({loop / vec:.1f}×; target ≥ 20,000/s); random valid configuration pairs without "
         f"the box pre-test: {exact_rate:,.0f}/s all {setup.model.n_capsules}² capsule pairs "
