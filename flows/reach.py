@@ -6,7 +6,8 @@ the ``scene_reach`` shard (key ``scene_id``) atomically.
 
 Cache key (SPEC §9): the scene id + the fingerprint of its ``scenes`` shard (the render task's
 key, which holds every upstream input and config section) + the hash of the ``reach`` config
-section + the arm setup file's hash + the reach kernels' KERNEL_VERSIONs + the warehouse.
+section + the table size + the arm setup file's hash + the reach kernel's KERNEL_VERSION + the
+warehouse.
 Re-rendering a scene, editing the setup file or the reach config re-runs it; nothing else does.
 
 The dataset flow calls ``submit_reach(render_result, warehouse, run_config)`` after each
@@ -15,6 +16,7 @@ render; ``da2 reach`` runs ``reach_flow`` over the scenes already in a warehouse
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +40,7 @@ def reach_base_key(parameters) -> str:
         scene_id,
         wh.shard_fingerprint("scenes", scene_id) or "absent",
         config.stage_hash("reach"),
+        json.dumps(list(config.scenes.table_size_m)),  # the table box the arms must clear
         setup_hash(config.reach.setup),
         warehouse_part(parameters),
     )
