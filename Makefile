@@ -55,3 +55,6 @@ physics: setup
 .PHONY: lifts
 lifts: setup
 	$(BIN)/da2 lift
+# The dual-arm layout figure of the README (docs/figures/reach_layout.png) from the setup file.
+reach-figure: setup
+	$(BIN)/python docs/figures/reach_layout.py

@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "flows.cli.stats",
     "flows.cli.interop",
     "flows.cli.physics",
+    "flows.cli.reach",
 )
 
 

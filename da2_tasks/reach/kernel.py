@@ -1,0 +1,675 @@
+"""Dual-arm reachability of a scene's pairs: IK per grasp and arm, then an arm–arm check per pair.
+
+Per arm and grasp (``solve_arm``): every analytic IK solution of the TCP pose (``ur-analytic-ik``,
+one C++ call per pose, up to 8 solutions), each joint moved by ±2π to the representative with
+the largest margin inside the limits; the 5 cm pre-grasp (TCP backed off along its −z) solved
+too and matched to the grasp's solution on the same branch (equal elbow and wrist signs, no
+joint more than ``pregrasp_max_joint_step_rad`` away); the link capsules at both
+configurations kept ``table_clearance_m`` off the table box and the pedestals, and
+``object_clearance_m`` off the object's cloud. Everything after the IK calls is numpy over all
+(grasp, solution) rows at once.
+
+Per pair (``evaluate_pairs``): both assignments (``ab``: grasp a → left arm, grasp b → right;
+``ba``: the swap) × every valid left solution × every valid right solution is one arm–arm
+configuration check. A check whose two axis-aligned bounding boxes (capsules included) are more
+than ``arm_margin_m`` apart passes at once; the others get the exact minimum over all capsule
+pairs of segment distance − radii. A pair is reachable when some check passes; of its passing
+checks the one with the largest min(manipulability) is reported (away from singularities).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from da2_tasks.config import ReachConfig
+from da2_tasks.reach.arms import ArmModel, ArmSetup
+from da2_tasks.reach.capsules import point_box_distance, segment_distance, segment_samples
+
+KERNEL_VERSION = "1"
+MAX_SOLUTIONS = 8  # a 6R arm with a spherical-free UR wrist has at most 8 IK solutions
+ASSIGNMENTS = ("ab", "ba")
+
+
+class IkUnavailable(RuntimeError):
+    """The arm model names an IK solver this installation does not have."""
+
+
+def _ik_function(name: str):
+    try:
+        import ur_analytic_ik
+    except ImportError as error:  # pinned in requirements.lock; named for a clear message
+        raise IkUnavailable(
+            "ur-analytic-ik is not installed (pip install ur-analytic-ik)"
+        ) from error
+    module = getattr(ur_analytic_ik, name, None)
+    if module is None:
+        raise IkUnavailable(f"ur-analytic-ik has no arm {name!r}")
+    return module.inverse_kinematics
+
+
+def analytic_ik(model: ArmModel, T_base_flange: np.ndarray) -> np.ndarray:
+    """All IK solutions of flange poses: (n, 8, 6) [rad] in (−π, π], NaN rows where fewer.
+
+    One call of the C++ solver per pose (the package has no batch call): ~16–50 µs each.
+    """
+    solve = _ik_function(model.ik)
+    out = np.full((len(T_base_flange), MAX_SOLUTIONS, 6), np.nan)
+    poses = np.ascontiguousarray(T_base_flange, dtype=np.float64)
+    for i, pose in enumerate(poses):  # one C++ call per pose: the package offers no batch API
+        solutions = solve(pose)
+        if solutions:
+            out[i, : len(solutions)] = solutions
+    return out
+
+
+def _best_representative(model: ArmModel, q: np.ndarray) -> np.ndarray:
+    """Each joint moved by −2π, 0 or +2π to its in-limit value of largest margin (NaN: none)."""
+    shifts = np.array([0.0, -2 * np.pi, 2 * np.pi])
+    candidates = q[..., None] + shifts  # (..., 6, 3)
+    lower = model.joint_limits[:, 0, None]
+    upper = model.joint_limits[:, 1, None]
+    margin = np.minimum(candidates - lower, upper - candidates)
+    margin = np.where(np.isnan(margin), -np.inf, margin)
+    pick = np.argmax(margin, axis=-1)  # ties keep the unshifted value
+    chosen = np.take_along_axis(candidates, pick[..., None], axis=-1)[..., 0]
+    ok = np.take_along_axis(margin, pick[..., None], axis=-1)[..., 0] >= 0
+    return np.where(ok, chosen, np.nan)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return angle - 2 * np.pi * np.round(angle / (2 * np.pi))
+
+
+@dataclass(frozen=True)
+class ArmSolutions:
+    """Solutions of one arm for n grasps (s = 8 slots each).
+
+    q : (n, s, 6) grasp configuration [rad] (NaN: no solution in the slot)
+    q_pre : (n, s, 6) pre-grasp configuration on the same branch [rad]
+    valid : (n, s) bool — within limits, pre-grasp on the branch, clear of table and object
+    manipulability : (n, s) √det(JJᵀ) at the grasp [m³] (NaN where not valid)
+    joint_margin : (n, s) smallest distance to a joint limit at grasp and pre-grasp [rad]
+    environment_clearance, object_clearance : (n, s) [m] (lower bounds; NaN where not computed)
+    p0, p1 : (n, s, c, 3) capsule segments at the grasp, world frame [m]
+    box_min, box_max : (n, s, 3) bounding box of all capsules at the grasp, world frame [m]
+    """
+
+    q: np.ndarray
+    q_pre: np.ndarray
+    valid: np.ndarray
+    manipulability: np.ndarray
+    joint_margin: np.ndarray
+    environment_clearance: np.ndarray
+    object_clearance: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    box_min: np.ndarray
+    box_max: np.ndarray
+
+    @property
+    def n_ik(self) -> np.ndarray:
+        """(n,) IK solutions found per grasp before any check."""
+        return np.isfinite(self.q[..., 0]).sum(axis=1)
+
+
+def _sampled_clearance(
+    p0: np.ndarray,
+    p1: np.ndarray,
+    radius: np.ndarray,
+    distance_to,
+    spacing: float,
+    horizon: float,
+    lower_bound=None,
+) -> np.ndarray:
+    """Smallest capsule clearance to an obstacle set, a lower bound capped at ``horizon``.
+
+    p0, p1 : (m, e, 3) capsule segments; radius : (e,) [m]
+    distance_to : (points (N, 3), margin) → (N,) distance to the obstacles (signed inside
+        boxes) [m]; it may return lower bounds for points farther than a decision distance
+        that includes ``margin`` (the capsule's radius + half a sample step)
+    lower_bound : points → a cheap lower bound of that distance for the midpoint cull
+        (default: ``distance_to`` itself)
+    A capsule whose midpoint is farther than half its length + radius + horizon is skipped
+    (every point of it is beyond the horizon: triangle inequality); the others are sampled every
+    ``spacing`` along the axis, and half a sample step is subtracted, so the result never
+    exceeds the true clearance. Returns (m,) [m].
+    """
+    m, e = p0.shape[:2]
+    half = np.sqrt(((p1 - p0) ** 2).sum(axis=-1)) / 2.0  # (m, e)
+    midpoints = ((p0 + p1) / 2.0).reshape(-1, 3)
+    d_mid = (lower_bound(midpoints) if lower_bound else distance_to(midpoints, 0.0)).reshape(m, e)
+    clearance = np.full((m, e), horizon)
+    near = d_mid - half - radius <= horizon
+    for c in range(e):  # per capsule (a handful), so each is sampled by its own length
+        rows = np.nonzero(near[:, c])[0]
+        if not len(rows):
+            continue
+        samples = segment_samples(p0[rows, c], p1[rows, c], spacing)  # (r, k, 3)
+        k = samples.shape[1]
+        step = 2.0 * half[rows, c] / (k - 1)
+        distance = distance_to(samples.reshape(-1, 3), radius[c] + float(step.max()) / 2.0)
+        distance = distance.reshape(-1, k).min(axis=1)
+        clearance[rows, c] = np.minimum(distance - radius[c] - step / 2.0, horizon)
+    return clearance.min(axis=1)
+
+
+def _box_distance(box_min: np.ndarray, box_max: np.ndarray):
+    def distance_to(points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        return point_box_distance(points, box_min, box_max)
+
+    return distance_to
+
+
+class _DistanceGrid:
+    """Lower bounds of the distance to a cloud from a voxel grid, capped at ``bound``.
+
+    The Euclidean distance transform of the occupied voxels (edge ``voxel_m``) minus √3·voxel
+    (a point and its cloud neighbour each lie within half a voxel diagonal of their centres)
+    never exceeds the true distance. Points off the grid are farther than ``bound``.
+    """
+
+    def __init__(self, points: np.ndarray, bound: float, voxel_m: float):
+        from scipy import ndimage
+
+        self.bound = bound
+        self.voxel = voxel_m
+        slack = np.sqrt(3.0) * voxel_m
+        pad = bound + 2 * slack
+        self.origin = points.min(axis=0) - pad
+        shape = np.ceil((points.max(axis=0) + pad - self.origin) / voxel_m).astype(np.int64) + 1
+        free = np.ones(shape, dtype=bool)
+        free[tuple(np.floor((points - self.origin) / voxel_m).astype(np.int64).T)] = False
+        self.grid = ndimage.distance_transform_edt(free, sampling=voxel_m) - slack
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        cell = np.floor((points - self.origin) / self.voxel).astype(np.int64)
+        inside = np.all((cell >= 0) & (cell < self.grid.shape), axis=1)
+        out = np.full(len(points), self.bound)
+        out[inside] = np.minimum(self.grid[tuple(cell[inside].T)], self.bound)
+        return out
+
+
+class CloudDistance:
+    """Distances of query points to a cloud, for capsule clearances.
+
+    ``lower(points)``: a lower bound from a coarse grid (``cull_voxel_m``), up to
+    ``cull_bound`` — culls whole capsules by their midpoints. ``__call__(points)``: a lower
+    bound from a fine grid (``voxel_m``), up to ``bound``, replaced by the exact k-d tree
+    distance wherever it falls below ``clearance_m`` + ``margin`` (where the clearance decision
+    is made), so decisions are exact and only the points near the cloud reach the tree.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        bound: float,
+        cull_bound: float,
+        clearance_m: float,
+        voxel_m: float,
+        cull_voxel_m: float,
+    ):
+        from scipy.spatial import cKDTree
+
+        self.bound = bound
+        self.clearance = clearance_m
+        self.tree = cKDTree(points)
+        self.fine = _DistanceGrid(points, bound, voxel_m)
+        self.coarse = _DistanceGrid(points, max(cull_bound, bound), cull_voxel_m)
+
+    def lower(self, points: np.ndarray) -> np.ndarray:
+        return self.coarse(points)
+
+    def __call__(self, points: np.ndarray, margin: float) -> np.ndarray:
+        distance = self.fine(points)
+        close = np.nonzero(distance < self.clearance + margin)[0]
+        if len(close):
+            found, _ = self.tree.query(points[close], distance_upper_bound=self.bound)
+            distance[close] = np.minimum(found, self.bound)
+        return distance
+
+
+def solve_arm(
+    model: ArmModel,
+    T_world_base: np.ndarray,
+    T_world_tcp: np.ndarray,
+    obstacles: tuple[np.ndarray, np.ndarray],
+    cloud_tree,
+    config: ReachConfig,
+) -> ArmSolutions:
+    """IK and single-arm checks for n TCP poses (world frame) of one arm.
+
+    obstacles : (box_min (k, 3), box_max (k, 3)) in the world frame — the table and pedestals
+    cloud_tree : a ``CloudDistance`` of the object's cloud (world frame, bounds from
+        ``cloud_bounds``), or None to skip the check
+    """
+    n = len(T_world_tcp)
+    T_base_world = np.linalg.inv(T_world_base)
+    T_tcp_flange = np.linalg.inv(model.T_flange_tcp)
+    back_off = np.eye(4)
+    back_off[2, 3] = -config.pregrasp_distance_m
+    T_base_tcp = T_base_world @ T_world_tcp
+    q_raw = analytic_ik(model, T_base_tcp @ T_tcp_flange)
+    q_pre_raw = analytic_ik(model, T_base_tcp @ back_off @ T_tcp_flange)
+
+    q = _best_representative(model, q_raw)  # (n, s, 6)
+    # the pre-grasp on the same branch: same elbow and wrist signs, every joint close
+    delta = _wrap(q_pre_raw[:, None, :, :] - q_raw[:, :, None, :])  # (n, s, s', 6)
+    step = np.abs(delta).max(axis=-1)
+    same_flags = (np.sign(q_pre_raw[:, None, :, 2]) == np.sign(q_raw[:, :, None, 2])) & (
+        np.sign(q_pre_raw[:, None, :, 4]) == np.sign(q_raw[:, :, None, 4])
+    )
+    step = np.where(same_flags & np.isfinite(step), step, np.inf)
+    match = np.argmin(step, axis=-1)  # (n, s)
+    matched_step = np.take_along_axis(step, match[..., None], axis=-1)[..., 0]
+    matched_delta = np.take_along_axis(delta, match[..., None, None], axis=2)[:, :, 0]
+    q_pre = q + matched_delta
+    pre_ok = matched_step <= config.pregrasp_max_joint_step_rad
+    q_pre = np.where(pre_ok[..., None], q_pre, np.nan)
+
+    margin = np.minimum(model.joint_margin(q), model.joint_margin(q_pre))
+    valid = np.isfinite(q).all(axis=-1) & pre_ok & (margin >= 0)
+
+    # frames, capsules and manipulability of the valid rows only (zeros elsewhere)
+    c = model.n_capsules
+    p0 = np.zeros((n, MAX_SOLUTIONS, c, 3))
+    p1 = np.zeros((n, MAX_SOLUTIONS, c, 3))
+    manipulability = np.full((n, MAX_SOLUTIONS), np.nan)
+    first = np.nonzero(valid)
+    if len(first[0]):
+        frames_base = model.frames(q[first])  # (r, 7, 4, 4) base frame
+        p0[first], p1[first] = model.capsules(T_world_base @ frames_base)
+        manipulability[first] = model.manipulability(frames_base)
+
+    # table, pedestals and object: only the rows still valid, at the grasp and the pre-grasp
+    environment = np.full((n, MAX_SOLUTIONS), np.nan)
+    object_clearance = np.full((n, MAX_SOLUTIONS), np.nan)
+    rows = np.nonzero(valid)
+    env = model.capsule_environment
+    radius = model.capsule_radius[env]
+    spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
+    if len(rows[0]):
+        p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(q_pre[rows]))
+        to_boxes = _box_distance(*obstacles)
+        environment[rows] = np.minimum(
+            _sampled_clearance(
+                p0[rows][:, env], p1[rows][:, env], radius, to_boxes, spacing, horizon
+            ),
+            _sampled_clearance(p0_pre[:, env], p1_pre[:, env], radius, to_boxes, spacing, horizon),
+        )
+        valid[rows] &= environment[rows] > config.table_clearance_m
+
+    radius = model.capsule_radius[:, None]
+    box_min = np.minimum(p0, p1) - radius
+    box_max = np.maximum(p0, p1) + radius
+    solutions = ArmSolutions(
+        q=np.where(np.isfinite(q), q, np.nan),
+        q_pre=q_pre,
+        valid=valid,
+        manipulability=np.where(valid, manipulability, np.nan),
+        joint_margin=margin,
+        environment_clearance=environment,
+        object_clearance=object_clearance,
+        p0=p0,
+        p1=p1,
+        box_min=box_min.min(axis=-2),
+        box_max=box_max.max(axis=-2),
+    )
+    if cloud_tree is None:
+        return solutions
+    return check_object(model, T_world_base, solutions, np.ones(n, dtype=bool), cloud_tree, config)
+
+
+def check_object(
+    model: ArmModel,
+    T_world_base: np.ndarray,
+    solutions: ArmSolutions,
+    needed: np.ndarray,
+    cloud_tree,
+    config: ReachConfig,
+) -> ArmSolutions:
+    """The arm–object check of the valid solutions of the ``needed`` grasps (n,) bool, at grasp
+    and pre-grasp; the other rows keep NaN object clearances and their validity."""
+    import dataclasses
+
+    valid = solutions.valid.copy()
+    object_clearance = solutions.object_clearance.copy()
+    rows = np.nonzero(valid & needed[:, None])
+    if not len(rows[0]):
+        return solutions
+    env = model.capsule_environment
+    radius = model.capsule_radius[env]
+    spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
+    p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(solutions.q_pre[rows]))
+    at_grasp = _sampled_clearance(
+        solutions.p0[rows][:, env],
+        solutions.p1[rows][:, env],
+        radius,
+        cloud_tree,
+        spacing,
+        horizon,
+        cloud_tree.lower,
+    )
+    at_pre = _sampled_clearance(
+        p0_pre[:, env], p1_pre[:, env], radius, cloud_tree, spacing, horizon, cloud_tree.lower
+    )
+    object_clearance[rows] = np.minimum(at_grasp, at_pre)
+    valid[rows] &= object_clearance[rows] > config.object_clearance_m
+    return dataclasses.replace(
+        solutions,
+        valid=valid,
+        object_clearance=object_clearance,
+        manipulability=np.where(valid, solutions.manipulability, np.nan),
+    )
+
+
+def arm_arm_clearance(
+    p0_left: np.ndarray,
+    p1_left: np.ndarray,
+    p0_right: np.ndarray,
+    p1_right: np.ndarray,
+    radius: np.ndarray,
+    exact_below: float | None = None,
+) -> np.ndarray:
+    """Clearance of two arms' capsules: min over capsule pairs of distance − radii.
+
+    p0_left, p1_left, p0_right, p1_right : (m, c, 3) [m]; radius : (c,) (one arm model).
+    exact_below : None — exact for every check. A value — capsule pairs whose bounding spheres
+        (midpoint, half length + radius) are at least this far apart are not computed: the
+        result is exact where it is below ``exact_below`` and a lower bound ≥ it elsewhere,
+        so a comparison with ``exact_below`` is exact. Returns (m,) [m].
+    """
+    if exact_below is None:
+        distance = segment_distance(
+            p0_left[:, :, None, :], p1_left[:, :, None, :], p0_right[:, None], p1_right[:, None]
+        )  # (m, c, c)
+        return (distance - radius[:, None] - radius[None, :]).min(axis=(1, 2))
+    mid_left, mid_right = (p0_left + p1_left) / 2.0, (p0_right + p1_right) / 2.0
+    reach_left = np.sqrt(((p1_left - p0_left) ** 2).sum(axis=-1)) / 2.0 + radius  # (m, c)
+    reach_right = np.sqrt(((p1_right - p0_right) ** 2).sum(axis=-1)) / 2.0 + radius
+    gap = mid_left[:, :, None, :] - mid_right[:, None, :, :]
+    bound = (
+        np.sqrt((gap**2).sum(axis=-1)) - reach_left[:, :, None] - reach_right[:, None, :]
+    )  # (m, c, c): a lower bound of each capsule pair's clearance
+    check, i, j = np.nonzero(bound < exact_below)
+    exact = segment_distance(
+        p0_left[check, i], p1_left[check, i], p0_right[check, j], p1_right[check, j]
+    ) - (radius[i] + radius[j])
+    bound[check, i, j] = exact
+    return bound.min(axis=(1, 2))
+
+
+@dataclass(frozen=True)
+class PairReach:
+    """Per pair (m pairs) results of ``evaluate_pairs``.
+
+    reachable : (m,) bool; assignment : (m,) int8 — 0 'ab', 1 'ba', −1 none
+    arm_arm_clearance : (m,) exact arm–arm clearance of the reported check [m] (NaN: none)
+    environment_clearance : (m,) both arms' table/pedestal/object clearance, capped [m]
+    joint_limit_margin : (m,) [rad]; manipulability_a, manipulability_b : (m,) [m³]
+    n_solutions : (m,) passing checks over both assignments
+    n_checks : (m,) checks (both arms valid) over both assignments
+    q_left, q_right : (m, 6) the reported configurations [rad] (NaN: none)
+    n_exact : checks that needed the exact capsule distances (the others passed on boxes)
+    """
+
+    reachable: np.ndarray
+    assignment: np.ndarray
+    arm_arm_clearance: np.ndarray
+    environment_clearance: np.ndarray
+    joint_limit_margin: np.ndarray
+    manipulability_a: np.ndarray
+    manipulability_b: np.ndarray
+    n_solutions: np.ndarray
+    n_checks: np.ndarray
+    q_left: np.ndarray
+    q_right: np.ndarray
+    n_exact: int
+
+    @property
+    def reason(self) -> list[str | None]:
+        """None when reachable; 'no_ik' when no assignment has valid solutions on both arms;
+        'arm_collision' when every check came closer than the margin."""
+        return [
+            None if r else ("no_ik" if c == 0 else "arm_collision")
+            for r, c in zip(self.reachable.tolist(), self.n_checks.tolist(), strict=True)
+        ]
+
+
+def evaluate_pairs(
+    left: ArmSolutions,
+    right: ArmSolutions,
+    grasp_a: np.ndarray,
+    grasp_b: np.ndarray,
+    radius: np.ndarray,
+    config: ReachConfig,
+) -> PairReach:
+    """Reachability of m pairs given per-grasp solutions of both arms.
+
+    grasp_a, grasp_b : (m,) row indices into ``left`` / ``right`` (both solved for the same grasps)
+    radius : (c,) capsule radii of the arm model
+    """
+    m = len(grasp_a)
+    # checks: (pair, assignment, left slot, right slot) with valid solutions on both arms
+    left_grasp = np.stack([grasp_a, grasp_b], axis=1)  # (m, 2): the grasp the left arm takes
+    right_grasp = np.stack([grasp_b, grasp_a], axis=1)
+    mask = left.valid[left_grasp][:, :, :, None] & right.valid[right_grasp][:, :, None, :]
+    pair, assignment, slot_left, slot_right = np.nonzero(mask)  # row-major: deterministic order
+    gl = left_grasp[pair, assignment]
+    gr = right_grasp[pair, assignment]
+
+    gap = np.maximum(
+        left.box_min[gl, slot_left] - right.box_max[gr, slot_right],
+        right.box_min[gr, slot_right] - left.box_max[gl, slot_left],
+    ).max(axis=-1)
+    clearance = np.full(len(pair), np.nan)
+    near = np.nonzero(gap <= config.arm_margin_m)[0]
+    for start in range(0, len(near), config.batch_checks):  # batches bound memory only
+        rows = near[start : start + config.batch_checks]
+        clearance[rows] = arm_arm_clearance(
+            left.p0[gl[rows], slot_left[rows]],
+            left.p1[gl[rows], slot_left[rows]],
+            right.p0[gr[rows], slot_right[rows]],
+            right.p1[gr[rows], slot_right[rows]],
+            radius,
+            exact_below=config.arm_margin_m,
+        )
+    passing = (gap > config.arm_margin_m) | (clearance > config.arm_margin_m)
+
+    manip_left = left.manipulability[gl, slot_left]
+    manip_right = right.manipulability[gr, slot_right]
+    # report per pair: a passing check with the largest min(manipulability); else the closest miss
+    preference = np.where(passing, np.minimum(manip_left, manip_right), clearance)
+    order = np.lexsort((np.arange(len(pair)), -preference, ~passing, pair))
+    first = order[np.unique(pair[order], return_index=True)[1]]  # one check per pair with checks
+    chosen_pair = pair[first]
+
+    # exact clearance of the reported checks that passed on boxes alone
+    unknown = first[~(clearance[first] < config.arm_margin_m)]  # NaN or a bound: recompute
+    if len(unknown):
+        clearance[unknown] = arm_arm_clearance(
+            left.p0[gl[unknown], slot_left[unknown]],
+            left.p1[gl[unknown], slot_left[unknown]],
+            right.p0[gr[unknown], slot_right[unknown]],
+            right.p1[gr[unknown], slot_right[unknown]],
+            radius,
+        )
+
+    def per_pair(values: np.ndarray, fill: float = np.nan) -> np.ndarray:
+        out = np.full((m, *values.shape[1:]), fill)
+        out[chosen_pair] = values[first]
+        return out
+
+    ab = assignment == 0
+    manip_a = np.where(ab, manip_left, manip_right)
+    manip_b = np.where(ab, manip_right, manip_left)
+    margin = np.minimum(left.joint_margin[gl, slot_left], right.joint_margin[gr, slot_right])
+    single = np.minimum.reduce(
+        [
+            left.environment_clearance[gl, slot_left],
+            right.environment_clearance[gr, slot_right],
+            np.fmin(left.object_clearance[gl, slot_left], np.inf),
+            np.fmin(right.object_clearance[gr, slot_right], np.inf),
+        ]
+    )
+    reachable = np.zeros(m, dtype=bool)
+    reachable[chosen_pair] = passing[first]
+    chosen_assignment = np.full(m, -1, dtype=np.int8)
+    chosen_assignment[chosen_pair[passing[first]]] = assignment[first][passing[first]]
+    return PairReach(
+        reachable=reachable,
+        assignment=chosen_assignment,
+        arm_arm_clearance=per_pair(clearance),
+        environment_clearance=per_pair(single),
+        joint_limit_margin=per_pair(margin),
+        manipulability_a=per_pair(manip_a),
+        manipulability_b=per_pair(manip_b),
+        n_solutions=np.bincount(pair[passing], minlength=m).astype(np.int32),
+        n_checks=np.bincount(pair, minlength=m).astype(np.int32),
+        q_left=per_pair(left.q[gl, slot_left]),
+        q_right=per_pair(right.q[gr, slot_right]),
+        n_exact=len(near),
+    )
+
+
+def cloud_bounds(model: ArmModel, config: ReachConfig) -> tuple[float, float]:
+    """Distances the cloud check needs [m]: exact up to radius + horizon + a sample step (a
+    capsule sample), lower bounds up to half the longest capsule beyond that (its midpoint)."""
+    longest = float(np.linalg.norm(model.capsule_p1 - model.capsule_p0, axis=1).max())
+    exact = config.clearance_horizon_m + float(model.capsule_radius.max()) + config.sample_spacing_m
+    return exact, exact + longest / 2.0
+
+
+def table_box(table_size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """The table (SPEC §6) as a box whose top is z = 0, centred on the origin: (min, max) [m]."""
+    sx, sy, sz = table_size_m
+    return np.array([-sx / 2, -sy / 2, -sz]), np.array([sx / 2, sy / 2, 0.0])
+
+
+@dataclass(frozen=True)
+class SceneReach:
+    """Everything ``scene_reach`` stores for one scene, plus each arm's solutions.
+
+    The object check runs only for grasps whose partner the other arm reaches: ``valid`` rows
+    of the other grasps (NaN ``object_clearance``) passed the limits and the table only.
+    """
+
+    pairs: PairReach
+    left: ArmSolutions
+    right: ArmSolutions
+    grasp_ids: np.ndarray  # (n,) grasp id of each solved row
+
+
+def scene_reach(
+    setup: ArmSetup,
+    T_world_object: np.ndarray,
+    grasp_poses: dict[int, np.ndarray] | np.ndarray,
+    grasp_a: np.ndarray,
+    grasp_b: np.ndarray,
+    cloud: np.ndarray | None,
+    table_size_m: tuple[float, float, float],
+    config: ReachConfig,
+) -> SceneReach:
+    """Reachability of a scene's pairs.
+
+    T_world_object : (4, 4) the object's placement (``scenes.T_world_object``)
+    grasp_poses : (g, 4, 4) ``T_object_tcp`` indexed by grasp id
+    grasp_a, grasp_b : (m,) grasp ids of each pair
+    cloud : (p, 3) the object's points in the world frame [m], or None to skip the object check
+    """
+    grasp_ids, inverse = np.unique(np.concatenate([grasp_a, grasp_b]), return_inverse=True)
+    rows_a, rows_b = inverse[: len(grasp_a)], inverse[len(grasp_a) :]
+    T_world_tcp = T_world_object @ np.asarray(grasp_poses)[grasp_ids]
+    table_min, table_max = table_box(table_size_m)
+    obstacles = (
+        np.vstack([table_min, setup.obstacle_min]),
+        np.vstack([table_max, setup.obstacle_max]),
+    )
+    tree = None
+    if cloud is not None and len(cloud):
+        exact, cull = cloud_bounds(setup.model, config)
+        tree = CloudDistance(
+            np.asarray(cloud, dtype=np.float64),
+            exact,
+            cull,
+            config.object_clearance_m,
+            config.cloud_voxel_m,
+            config.cull_voxel_m,
+        )
+    left, right = (
+        solve_arm(setup.model, setup.T_world_base[k], T_world_tcp, obstacles, None, config)
+        for k in range(2)
+    )
+    if tree is not None:
+        # the object check (the costliest) only for grasps whose pair partner the other arm
+        # reaches in some assignment: the other grasps' pairs are decided without it
+        has_left = np.asarray(left.valid.any(axis=1))
+        has_right = np.asarray(right.valid.any(axis=1))
+        need_left = np.zeros(len(grasp_ids), dtype=bool)
+        need_right = np.zeros(len(grasp_ids), dtype=bool)
+        for on_left, on_right in ((rows_a, rows_b), (rows_b, rows_a)):
+            both = has_left[on_left] & has_right[on_right]
+            need_left[on_left[both]] = True
+            need_right[on_right[both]] = True
+        left = check_object(setup.model, setup.T_world_base[0], left, need_left, tree, config)
+        right = check_object(setup.model, setup.T_world_base[1], right, need_right, tree, config)
+    pairs = evaluate_pairs(left, right, rows_a, rows_b, setup.model.capsule_radius, config)
+    return SceneReach(pairs=pairs, left=left, right=right, grasp_ids=grasp_ids)
+
+
+def table_rows(
+    scene_id: str, object_id: str, pair_id: np.ndarray, setup_name: str, pairs: PairReach | None
+) -> dict:
+    """``scene_reach`` columns (schemas.tables.SCENE_REACH) of one scene; NaN floats → null.
+
+    pairs None: a scene without a placement (status 'skipped'): zero rows.
+    """
+    import pyarrow as pa
+
+    m = len(pair_id) if pairs is not None else 0
+    if pairs is None:
+        pair_id = np.zeros(0, dtype=np.int32)
+        nan = np.zeros(0)
+        pairs = PairReach(
+            reachable=np.zeros(0, dtype=bool),
+            assignment=np.zeros(0, dtype=np.int8),
+            arm_arm_clearance=nan,
+            environment_clearance=nan,
+            joint_limit_margin=nan,
+            manipulability_a=nan,
+            manipulability_b=nan,
+            n_solutions=np.zeros(0, dtype=np.int32),
+            n_checks=np.zeros(0, dtype=np.int32),
+            q_left=np.zeros((0, 6)),
+            q_right=np.zeros((0, 6)),
+            n_exact=0,
+        )
+
+    def nullable(values: np.ndarray) -> pa.Array:
+        values = np.asarray(values, dtype=np.float64)
+        return pa.array(values, mask=np.isnan(values), type=pa.float64())
+
+    def joints(values: np.ndarray) -> pa.Array:
+        flat = pa.array(np.asarray(values, dtype=np.float64).reshape(-1))
+        return pa.FixedSizeListArray.from_arrays(flat, 6)
+
+    names = np.array([*ASSIGNMENTS, None], dtype=object)
+    return {
+        "scene_id": [scene_id] * m,
+        "object_id": [object_id] * m,
+        "pair_id": np.asarray(pair_id, dtype=np.int32),
+        "setup": [setup_name] * m,
+        "reachable": pairs.reachable,
+        "assignment": names[pairs.assignment].tolist(),  # −1 → the last entry, None
+        "reason": pairs.reason,
+        "min_clearance_m": nullable(pairs.arm_arm_clearance),
+        "environment_clearance_m": nullable(pairs.environment_clearance),
+        "joint_limit_margin_rad": nullable(pairs.joint_limit_margin),
+        "manipulability_a": nullable(pairs.manipulability_a),
+        "manipulability_b": nullable(pairs.manipulability_b),
+        "n_solutions": pairs.n_solutions,
+        "n_checks": pairs.n_checks,
+        "q_left": joints(pairs.q_left),
+        "q_right": joints(pairs.q_right),
+    }
