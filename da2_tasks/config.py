@@ -129,6 +129,7 @@ class RunConfig:
     pairs: PairConfig = field(default_factory=PairConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
     scenes: SceneConfig = field(default_factory=SceneConfig)
+    select: SelectConfig = field(default_factory=lambda: SelectConfig())
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -212,3 +213,66 @@ def load_config(preset: str = "default", path: Path | None = None, **overrides: 
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
     return _merge(RunConfig(), data)
+
+
+@dataclass(frozen=True)
+class SelectConfig:
+    """Best-pair selection on a raw camera cloud (SPEC §8) and its closed-loop check.
+
+    Geometry constants first (they change what is selected), then work bounds (they trade time
+    for coverage), then execution-only settings.
+    """
+
+    min_cloud_points: int = 500  # a cloud with fewer points is rejected: RANSAC needs the table
+    #   and a ≥ 20-point closing volume needs an object of hundreds of points
+    plane_inlier_m: float = 0.005  # RANSAC inlier band of the support plane [m] (SPEC §8: 5 mm,
+    #   the clipped depth noise)
+    plane_fit_voxel_m: float = 0.01  # the plane is fitted on one point per cell of this grid [m]:
+    #   RANSAC scores hypotheses by covered area anyway, and 300 k points cost 10× more for
+    #   the same plane (inliers are then re-selected on the full cloud)
+    min_height_m: float = 0.006  # points this far above the plane are object [m]: just above the
+    #   5 mm inlier band, as SceneConfig.canonical_min_height_m
+    component_cell_m: float = 0.01  # connectivity grid of "largest component" [m]: 26-connected
+    #   cells of 1 cm join a surface sampled every ~3 mm at 1.5–2 m across depth gaps of a few
+    #   mm, and separate the object from clutter ≥ 1 cm away
+    voxel_size_m: float = 0.003  # object points are voxelised on this grid in the canonical
+    #   frame [m] (SPEC §7: the grid of training, features.voxelise)
+    normal_neighbours: int = 30  # k of the PCA normals (SPEC §8); oriented towards the camera
+    cone_tan: float = 0.4  # γ = tan(α/2) of the antipodal test (SPEC §4, = SamplingConfig's)
+    n_seeds: int = 3000  # first contacts drawn per cloud (voxels, without replacement): bounds
+    #   the antipodal search; ~10 % of a 1 m object's visible voxels
+    ray_start_m: float = 0.006  # the closing ray's first sample, beyond the seed's own surface
+    #   [m]: 2 voxels, > the 1 mm depth noise's 3σ
+    ray_step_m: float = 0.003  # spacing of samples along the closing ray [m]: one voxel
+    hit_radius_m: float = 0.003  # a cloud point within this of a ray sample is the ray's hit
+    #   [m]: one voxel (the grid leaves at most ~2.6 mm between a surface and its nearest voxel)
+    occluded_far_contact: bool = True  # keep a seed whose closing ray meets no voxel: one
+    #   camera sees one side of a part, so the exit contact is hidden (measured on the tiny set:
+    #   < 1 % of 3000 rays meet a voxel, and none passes the cone test with signs). Its TCP is
+    #   placed max_width/2 − finger_clearance_m behind p1 along the ray; the closed loop tests
+    #   what the hidden side does. False: only fully seen antipodal pairs (SPEC §8 literally)
+    finger_clearance_m: float = 0.005  # gap between a seen contact and its finger pad [m]
+    max_contact_pairs: int = 600  # contact pairs whose approaches are collision-checked (a
+    #   random subset beyond): 8 approaches each bound the checks to ~5 k poses
+    n_approach: int = 8  # approach directions tried per contact pair (SPEC §4's n_approach)
+    approach_distance_m: float = 0.05  # pre-grasp back-off along −z whose swept boxes must hold
+    #   no cloud point (SPEC §4's approach_distance_m)
+    coarse_voxel_m: float = 0.01  # collisions are first tested against one voxel per cell of
+    #   this grid [m] (a subset of the cloud, so a hit is a real hit); only survivors see all
+    table_clearance_m: float = 0.005  # every gripper box (incl. approach) stays this far above
+    #   the estimated plane [m]: the plane is known to the 5 mm inlier band
+    min_points: int = 20  # closing volume must hold ≥ this many voxels (SPEC §7 min_points)
+    max_grasps: int = 150  # single grasps kept for pairing (random subset beyond): C(150, 2) ≈
+    #   11 k pairs keep the all-pairs gripper–gripper check and scoring well under a second
+    min_pair_distance_m: float = 0.05  # TCP centres at least this far apart (SPEC §5)
+    contact_radius_m: float = 0.003  # analytic-from-cloud: a finger's contact is the first point
+    #   within this of the closing line [m] (one voxel), projected onto the line
+    omega_max: float = 1.0  # force-closure relaxation ω < this (SPEC §5, = PairConfig's)
+    lambda_eps_m2: float = 1e-6  # ... and λ_min(GGᵀ) ≥ this [m²] (SPEC §5, = PairConfig's)
+    top_k: int = 5  # pairs returned by default
+    max_model_pairs: int = 20000  # the `paper` model scores at most this many pairs (a random
+    #   subset: it runs the whole network per pair; siamese scores every pair)
+    model_batch: int = 2048  # pairs (or grasps) per network forward pass (bounds memory)
+    export_seed: int = 0  # seed of the depth noise of `da2 export-cloud` (with the scene id)
+    seed: int = 0  # RANSAC, seeds, approach offsets and subsets draw from this seed
+    workers: int = -1  # KD-tree query threads (-1: all cores); results do not depend on it

@@ -1,0 +1,615 @@
+"""Geometry of best-pair selection on a raw camera cloud (SPEC §8), numpy/scipy only.
+
+Pipeline (``prepare_cloud`` → ``cloud_grasps`` → ``candidate_pairs`` → ``analytic_pair_scores``):
+
+1. **Support plane**: sequential RANSAC with a 5 mm inlier band (``scenes.canonical``), fitted on
+   one point per ``plane_fit_voxel_m`` cell; inliers re-selected on the full cloud.
+2. **Object points**: those more than ``min_height_m`` above the plane, then the largest
+   26-connected component of a ``component_cell_m`` grid (clutter and stray points drop out).
+3. **Canonical frame** (SPEC §7): z = the plane normal (towards the camera), origin = the mean of
+   the object points, x = ``[n_z2, −n_z1, 0]`` normalised (``canonical_from_plane``).
+4. **Voxels**: the object points in the canonical frame on the 3 mm grid of training
+   (``features.voxelise``: the mean of each voxel's points).
+5. **Normals**: PCA over the k = 30 nearest voxels (eigenvector of the smallest eigenvalue of
+   the neighbourhood covariance), oriented towards the camera: on a camera's cloud, every seen
+   surface faces the camera, so these are outward normals.
+6. **Single grasps on the cloud**: each seed voxel p1 casts a ray into the material along a
+   direction drawn in the friction cone about −n1 (half-angle atan γ); the first voxel within
+   ``hit_radius_m`` of a ray sample is p2. The pair is antipodal when both cone tests pass with
+   signs (the chord enters the material at p1 and leaves it at p2, SPEC §4) and ‖p1 − p2‖ ≤
+   max width. For each contact pair, ``n_approach`` approaches perpendicular to the closing axis
+   are tried; the first whose gripper boxes, each swept back along −z by the approach distance,
+   hold no voxel and stay above the plane (``table_clearance_m``) becomes a grasp, kept if its
+   closing volume holds ≥ ``min_points`` voxels. Collisions are tested first against a coarse
+   subset of the voxels (a hit there is a real hit), then the survivors against all.
+7. **Pairs**: every unordered pair of grasps at ≥ ``min_pair_distance_m`` whose grippers
+   (incl. approach) do not overlap (``grasps.collision.grippers_collide``).
+8. **Scores**: ``analytic_pair_scores`` (the "analytic-from-cloud" reference) or a model's
+   P(good) (``learning.select``).
+
+Single-view caveat: a camera sees one side of the object, so antipodal contacts exist only where
+both sides of a part are seen (thin walls seen over their rim, rods and edges seen at grazing
+angles). "No feasible pair" is then a legitimate answer, raised as ``NoFeasiblePair``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from da2_tasks.config import PairConfig, SceneConfig, ScoreConfig, SelectConfig
+from da2_tasks.grasps import measures
+from da2_tasks.grasps.collision import grippers_collide
+from da2_tasks.grasps.gripper import Gripper, approach_directions, tcp_poses
+from da2_tasks.scenes.canonical import (
+    NoSupportPlane,
+    canonical_from_plane,
+    fit_support_plane,
+    invert_rigid,
+)
+from da2_tasks.scenes.crops import CloudIndex
+
+KERNEL_VERSION = "select-cloud-1"  # bump when selection geometry changes what it returns
+
+
+class CloudError(ValueError):
+    """A cloud that selection cannot use; the message is the one-line reason."""
+
+
+class NoFeasiblePair(CloudError):
+    """The cloud holds no collision-free, antipodal pair of grasps."""
+
+
+# ---------------------------------------------------------------------------------------------
+# 1–5: plane, object, canonical frame, voxels, normals
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PreparedCloud:
+    """A camera cloud reduced to its object, in the canonical frame.
+
+    points : (m, 3) float64 — object voxels, canonical frame [m]
+    normals : (m, 3) float64 — outward unit normals (towards the camera), canonical frame
+    pose_camera_canonical : (4, 4) float64 — T_cam_canonical (canonical → camera)
+    table_z : height of the support plane in the canonical frame [m] (< 0: below the origin)
+    camera : (3,) float64 — the camera centre in the canonical frame [m]
+    counts : how many points each step kept (input, plane inliers, above, component, voxels)
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    pose_camera_canonical: np.ndarray
+    table_z: float
+    camera: np.ndarray
+    counts: dict[str, int]
+
+
+def validate_cloud(points, min_points: int, name: str = "cloud") -> np.ndarray:
+    """(n, 3) float64 of a finite cloud with ≥ ``min_points`` points; else CloudError."""
+    array = np.asarray(points)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise CloudError(f"{name}: expected an N×3 array of points, got shape {array.shape}")
+    if not np.issubdtype(array.dtype, np.number):
+        raise CloudError(f"{name}: points must be numbers, got dtype {array.dtype}")
+    array = array.astype(np.float64)
+    bad = ~np.isfinite(array).all(axis=1)
+    if bad.any():
+        raise CloudError(f"{name}: {int(bad.sum())} points are NaN or infinite")
+    if len(array) < min_points:
+        raise CloudError(f"{name}: {len(array)} points, fewer than the {min_points} needed")
+    return array
+
+
+def first_per_cell(points: np.ndarray, cell_m: float) -> np.ndarray:
+    """Indices (sorted) of the first point in each occupied cell of a ``cell_m`` grid."""
+    keys = np.floor(points / cell_m).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return np.sort(first)
+
+
+def largest_component(points: np.ndarray, cell_m: float) -> np.ndarray:
+    """(n,) bool — the points of the largest 26-connected component of occupied grid cells."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    cells = np.floor(points / cell_m).astype(np.int64)
+    unique, inverse = np.unique(cells, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    k = len(unique)
+    if k == 1:
+        return np.ones(len(points), dtype=bool)
+    # Neighbours: look up the 13 "forward" offsets of each cell in the sorted cell keys.
+    low = unique.min(axis=0) - 1
+    dims = unique.max(axis=0) - low + 2
+    keys = ((unique[:, 0] - low[0]) * dims[1] + (unique[:, 1] - low[1])) * dims[2] + (
+        unique[:, 2] - low[2]
+    )  # (k,) ascending (np.unique sorts rows lexicographically)
+    offsets = np.array(
+        [(i, j, h) for i in (-1, 0, 1) for j in (-1, 0, 1) for h in (-1, 0, 1)], dtype=np.int64
+    )
+    offsets = offsets[(offsets[:, 0] * 9 + offsets[:, 1] * 3 + offsets[:, 2]) > 0]  # (13, 3)
+    shifts = (offsets[:, 0] * dims[1] + offsets[:, 1]) * dims[2] + offsets[:, 2]  # (13,)
+    target = keys[:, None] + shifts[None, :]  # (k, 13)
+    position = np.searchsorted(keys, target)
+    position = np.minimum(position, k - 1)
+    found = keys[position] == target
+    rows = np.broadcast_to(np.arange(k)[:, None], target.shape)[found]
+    graph = coo_matrix((np.ones(len(rows)), (rows, position[found])), shape=(k, k))
+    _, labels = connected_components(graph, directed=False)
+    sizes = np.bincount(labels[inverse])  # points per component
+    return labels[inverse] == int(np.argmax(sizes))
+
+
+def pca_normals(points: np.ndarray, k: int, viewpoint: np.ndarray, workers: int = -1) -> np.ndarray:
+    """(m, 3) unit normals: smallest-eigenvalue eigenvector of the k-neighbourhood covariance,
+    flipped to point towards ``viewpoint`` (3,)."""
+    from scipy.spatial import cKDTree
+
+    k = min(k, len(points))
+    _, neighbours = cKDTree(points).query(points, k=k, workers=workers)  # (m, k)
+    neighbours = neighbours.reshape(len(points), k)
+    local = points[neighbours]  # (m, k, 3)
+    centred = local - local.mean(axis=1, keepdims=True)
+    covariance = np.einsum("mki,mkj->mij", centred, centred)  # (m, 3, 3)
+    _, vectors = np.linalg.eigh(covariance)
+    normals = vectors[:, :, 0]  # (m, 3): eigenvector of the smallest eigenvalue
+    flip = np.einsum("mi,mi->m", normals, viewpoint[None, :] - points) < 0.0
+    normals[flip] *= -1.0
+    return normals
+
+
+def prepare_cloud(
+    points_camera: np.ndarray, config: SelectConfig, rng: np.random.Generator
+) -> PreparedCloud:
+    """Steps 1–5 on a camera-frame cloud (OpenCV, camera at the origin) [m].
+
+    Raises CloudError (bad input) or NoSupportPlane (a CloudError too, see below).
+    """
+    try:
+        from da2_tasks.learning.features import voxelise
+    except ImportError:  # TEMPORARY until learn-train's features module is merged
+        voxelise = _voxelise_mean
+
+    points = validate_cloud(points_camera, config.min_cloud_points)
+    scene_config = dataclasses.replace(
+        SceneConfig(),
+        canonical_inlier_m=config.plane_inlier_m,
+        canonical_min_height_m=config.min_height_m,
+    )
+    sample = points[first_per_cell(points, config.plane_fit_voxel_m)]
+    if len(sample) < 3:
+        raise CloudError("cloud: all points lie within one cell; no support plane")
+    try:
+        normal, offset, _ = fit_support_plane(sample, scene_config, rng)
+    except NoSupportPlane as error:
+        raise CloudError(f"cloud: {error}") from error
+    height = points @ normal + offset  # (n,) above the plane, towards the camera
+    inliers = int((np.abs(height) <= config.plane_inlier_m).sum())
+    above = height > config.min_height_m
+    if above.sum() < config.min_points:
+        raise CloudError(
+            f"cloud: only {int(above.sum())} points stand on the support plane (need an object)"
+        )
+    candidates = points[above]
+    component = largest_component(candidates, config.component_cell_m)
+    object_points = candidates[component]
+    if len(object_points) < config.min_points:
+        raise CloudError(f"cloud: the largest object component has {len(object_points)} points")
+    centroid = object_points.mean(axis=0)
+    pose_canonical_camera = canonical_from_plane(normal, centroid)
+    pose_camera_canonical = invert_rigid(pose_canonical_camera)
+    canonical = object_points @ pose_canonical_camera[:3, :3].T + pose_canonical_camera[:3, 3]
+    voxels = voxelise(canonical, config.voxel_size_m).astype(np.float64)
+    camera = pose_canonical_camera[:3, 3].copy()  # the camera origin in the canonical frame
+    normals = pca_normals(voxels, config.normal_neighbours, camera, config.workers)
+    table_z = float(-(normal @ centroid + offset))
+    return PreparedCloud(
+        points=voxels,
+        normals=normals,
+        pose_camera_canonical=pose_camera_canonical,
+        table_z=table_z,
+        camera=camera,
+        counts={
+            "input": len(points),
+            "plane_inliers": inliers,
+            "above_plane": int(above.sum()),
+            "component": len(object_points),
+            "voxels": len(voxels),
+        },
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# 6: single grasps on the cloud
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CloudGrasps:
+    """Single grasps found on a cloud, canonical frame.
+
+    poses : (g, 4, 4) float64 — T_canonical_tcp; contact1, contact2 : (g, 3) [m] (voxels);
+    normal1, normal2 : (g, 3) outward; n_closing : (g,) int64 voxels in the closing volume;
+    counts : how many candidates each filter kept
+    """
+
+    poses: np.ndarray
+    contact1: np.ndarray
+    contact2: np.ndarray
+    normal1: np.ndarray
+    normal2: np.ndarray
+    n_closing: np.ndarray
+    occluded: np.ndarray
+    counts: dict[str, int]
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+
+def cone_directions(axis: np.ndarray, cone_tan: float, rng: np.random.Generator) -> np.ndarray:
+    """(n, 3) unit directions uniform in solid angle within the cone atan(γ) about each axis."""
+    n = len(axis)
+    cos_max = 1.0 / math.sqrt(1.0 + cone_tan**2)
+    cos_theta = 1.0 - rng.random(n) * (1.0 - cos_max)
+    sin_theta = np.sqrt(1.0 - cos_theta**2)
+    phi = rng.random(n) * 2.0 * np.pi
+    reference = np.where(np.abs(axis[:, 2:3]) < 0.9, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    u = np.cross(axis, reference)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(axis, u)
+    return (
+        cos_theta[:, None] * axis
+        + (sin_theta * np.cos(phi))[:, None] * u
+        + (sin_theta * np.sin(phi))[:, None] * v
+    )
+
+
+def antipodal_contacts(
+    cloud: PreparedCloud, tree, max_width: float, config: SelectConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Seed voxels, their partners and the closing rays.
+
+    Each seed casts one ray in the cone about −n1; the first voxel within ``hit_radius_m`` of a
+    ray sample is the exit p2, kept when the SPEC §4 cone tests pass with signs. A ray that
+    meets no voxel within the max width has an **occluded** exit (index2 = −1), kept when
+    ``config.occluded_far_contact``.
+    Returns index1 (c,), index2 (c,) (−1: occluded), direction (c, 3) unit, p1 → p2.
+    """
+    m = len(cloud.points)
+    seeds = rng.choice(m, size=min(config.n_seeds, m), replace=False)
+    p1, n1 = cloud.points[seeds], cloud.normals[seeds]
+    direction = cone_directions(-n1, config.cone_tan, rng)  # (s, 3)
+    steps = np.arange(config.ray_start_m, max_width + 1e-12, config.ray_step_m)  # (t,)
+    samples = p1[:, None, :] + steps[None, :, None] * direction[:, None, :]  # (s, t, 3)
+    distance, nearest = tree.query(
+        samples.reshape(-1, 3),
+        k=1,
+        distance_upper_bound=config.hit_radius_m,
+        workers=config.workers,
+    )
+    hit = np.isfinite(distance).reshape(len(seeds), len(steps))  # (s, t)
+    has_hit = hit.any(axis=1)
+    first = np.argmax(hit, axis=1)  # the first sample with a hit: where the ray leaves
+    partner = np.where(
+        has_hit, nearest.reshape(len(seeds), len(steps))[np.arange(len(seeds)), first], -1
+    )
+    seen = np.flatnonzero(has_hit)
+    chord = cloud.points[partner[seen]] - p1[seen]
+    width = np.linalg.norm(chord, axis=1)
+    unit = chord / np.maximum(width, 1e-12)[:, None]
+    cos_max = 1.0 / math.sqrt(1.0 + config.cone_tan**2)
+    antipodal = (
+        (width <= max_width)
+        & (width >= config.ray_start_m)
+        & (np.einsum("ij,ij->i", -n1[seen], unit) >= cos_max)  # enters at p1
+        & (np.einsum("ij,ij->i", cloud.normals[partner[seen]], unit) >= cos_max)  # leaves at p2
+    )
+    keep = np.zeros(len(seeds), dtype=bool)
+    keep[seen[antipodal]] = True
+    direction[seen[antipodal]] = unit[antipodal]
+    if config.occluded_far_contact:
+        keep |= ~has_hit
+    rows = np.flatnonzero(keep)
+    return seeds[rows], partner[rows], direction[rows]
+
+
+def boxes_hit_points(
+    index: CloudIndex, poses: np.ndarray, gripper: Gripper, approach_distance_m: float
+) -> np.ndarray:
+    """(n,) bool — does any indexed point lie inside any gripper box (swept) at each pose?"""
+    hit = np.zeros(len(poses), dtype=bool)
+    for box_min, box_max in zip(
+        gripper.box_min, gripper.box_max, strict=True
+    ):  # the gripper's few boxes
+        todo = np.flatnonzero(~hit)
+        if len(todo) == 0:
+            break
+        swept_min = box_min.copy()
+        swept_min[2] -= approach_distance_m
+        box, _ = index.members(poses[todo], swept_min, box_max, sort=False)
+        hit[todo[np.unique(box)]] = True
+    return hit
+
+
+def below_plane(
+    poses: np.ndarray, gripper: Gripper, approach_distance_m: float, floor_z: float
+) -> np.ndarray:
+    """(n,) bool — does any corner of any swept gripper box lie below z = floor_z?"""
+    box_min = gripper.box_min.copy()
+    box_min[:, 2] -= approach_distance_m
+    corners = np.stack(
+        [
+            np.where(np.array([i, j, h], dtype=bool), gripper.box_max, box_min)
+            for i in (0, 1)
+            for j in (0, 1)
+            for h in (0, 1)
+        ],
+        axis=1,
+    ).reshape(-1, 3)  # (k·8, 3) TCP frame
+    z = np.einsum("nj,cj->nc", poses[:, 2, :3], corners) + poses[:, 2, 3][:, None]  # (n, k·8)
+    return (z < floor_z).any(axis=1)
+
+
+def cloud_grasps(
+    cloud: PreparedCloud, gripper: Gripper, config: SelectConfig, rng: np.random.Generator
+) -> CloudGrasps:
+    """Step 6: collision-free antipodal single grasps on the prepared cloud."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(cloud.points)
+    index1, index2, direction = antipodal_contacts(cloud, tree, gripper.max_width_m, config, rng)
+    occluded = index2 < 0
+    counts = {
+        "seeds": min(config.n_seeds, len(cloud.points)),
+        "antipodal_seen": int((~occluded).sum()),
+        "occluded_exit": int(occluded.sum()),
+    }
+    if len(index1) > config.max_contact_pairs:  # bound the collision checks
+        subset = np.sort(rng.choice(len(index1), size=config.max_contact_pairs, replace=False))
+        index1, index2, direction, occluded = (
+            index1[subset],
+            index2[subset],
+            direction[subset],
+            occluded[subset],
+        )
+    p1 = cloud.points[index1]
+    n1 = cloud.normals[index1]
+    # An occluded exit: the TCP sits occluded_depth_m behind p1 along the ray (p2 mirrored).
+    half = gripper.max_width_m / 2.0 - config.finger_clearance_m
+    p2 = np.where(
+        occluded[:, None], p1 + 2.0 * half * direction, cloud.points[np.maximum(index2, 0)]
+    )
+    n2 = np.where(
+        occluded[:, None],
+        n1 - 2.0 * np.einsum("ij,ij->i", n1, direction)[:, None] * direction,
+        cloud.normals[np.maximum(index2, 0)],
+    )
+    c = len(p1)
+    empty = CloudGrasps(
+        np.zeros((0, 4, 4)),
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+        np.zeros(0, dtype=np.int64),
+        np.zeros(0, dtype=bool),
+        {**counts, "collision_free": 0, "grasps": 0},
+    )
+    if c == 0:
+        return empty
+    axis = (p1 - p2) / np.linalg.norm(p1 - p2, axis=1, keepdims=True)
+    approach = approach_directions(axis, config.n_approach, rng.random(c) * 2.0 * np.pi)
+    k = config.n_approach
+    poses = tcp_poses(
+        np.repeat(p1, k, axis=0), np.repeat(p2, k, axis=0), approach.reshape(-1, 3)
+    )  # (c·k, 4, 4): contact pair i's approaches at rows i·k … i·k + k − 1
+    free = ~below_plane(
+        poses, gripper, config.approach_distance_m, cloud.table_z + config.table_clearance_m
+    )
+    coarse = CloudIndex(cloud.points[first_per_cell(cloud.points, config.coarse_voxel_m)])
+    todo = np.flatnonzero(free)
+    free[todo] = ~boxes_hit_points(coarse, poses[todo], gripper, config.approach_distance_m)
+    todo = np.flatnonzero(free)
+    fine = CloudIndex(cloud.points)
+    free[todo] = ~boxes_hit_points(fine, poses[todo], gripper, config.approach_distance_m)
+    free = free.reshape(c, k)
+    has_free = free.any(axis=1)
+    counts["collision_free"] = int(has_free.sum())
+    pair_rows = np.flatnonzero(has_free)
+    chosen = pair_rows * k + np.argmax(free[pair_rows], axis=1)  # first free approach
+    poses = poses[chosen]
+    box, _ = fine.members(poses, gripper.closing_min, gripper.closing_max, sort=False)
+    n_closing = np.bincount(box, minlength=len(poses)).astype(np.int64)
+    visible = n_closing >= config.min_points
+    keep = pair_rows[visible]
+    poses, n_closing = poses[visible], n_closing[visible]
+    if len(keep) > config.max_grasps:
+        subset = np.sort(rng.choice(len(keep), size=config.max_grasps, replace=False))
+        keep, poses, n_closing = keep[subset], poses[subset], n_closing[subset]
+    counts["grasps"] = len(keep)
+    return CloudGrasps(
+        poses=poses,
+        contact1=p1[keep],
+        contact2=p2[keep],
+        normal1=n1[keep],
+        normal2=n2[keep],
+        n_closing=n_closing,
+        occluded=occluded[keep],
+        counts=counts,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# 7: pairs
+# ---------------------------------------------------------------------------------------------
+
+
+def candidate_pairs(
+    poses: np.ndarray, gripper: Gripper, config: SelectConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step 7: all unordered pairs (a < b) at ≥ min_pair_distance_m whose grippers (incl.
+    approach) do not overlap. poses : (g, 4, 4). Returns index_a, index_b (m,) int64."""
+    index_a, index_b = np.triu_indices(len(poses), k=1)
+    centres = poses[:, :3, 3]
+    far = np.linalg.norm(centres[index_a] - centres[index_b], axis=1) >= config.min_pair_distance_m
+    index_a, index_b = index_a[far], index_b[far]
+    collide = grippers_collide(gripper, poses[index_a], poses[index_b], config.approach_distance_m)
+    return index_a[~collide].astype(np.int64), index_b[~collide].astype(np.int64)
+
+
+# ---------------------------------------------------------------------------------------------
+# 8: analytic-from-cloud scores
+# ---------------------------------------------------------------------------------------------
+
+
+def cloud_contacts(
+    points: np.ndarray,
+    normals: np.ndarray,
+    tcp_poses_: np.ndarray,
+    max_width: float,
+    contact_radius_m: float,
+    index: CloudIndex | None = None,
+    mirror_unseen: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each grasp's two contacts as a closing gripper would find them on the cloud.
+
+    The finger on +x moves from x = +w/2 towards the centre; its contact is the point of the
+    cloud within ``contact_radius_m`` of the closing line (|y|, |z| ≤ r) with the largest
+    x > 0, projected onto the line (so a flat face gives the exact line–face intersection);
+    likewise the −x finger with the smallest x < 0. Normals are those of the chosen points.
+    With ``mirror_unseen``, a side with no point (one camera sees one side of a part) takes the
+    mirror image of the other side's contact and normal about the TCP's y–z plane.
+
+    points, normals : (n, 3) — canonical frame cloud and outward unit normals
+    tcp_poses_ : (g, 4, 4) — T_canonical_tcp
+    Returns contact1, contact2 (g, 3) [m], normal1, normal2 (g, 3), found (g,) bool (both
+    contacts known; NaN rows where not), mirrored (g,) bool (one contact is a mirror image).
+    """
+    g = len(tcp_poses_)
+    contact = np.full((2, g, 3), np.nan)
+    normal = np.full((2, g, 3), np.nan)
+    found = np.zeros((2, g), dtype=bool)
+    if g == 0 or len(points) == 0:
+        return contact[0], contact[1], normal[0], normal[1], found.all(axis=0), found[0]
+    index = CloudIndex(points) if index is None else index
+    half = max_width / 2.0
+    box, point = index.members(
+        tcp_poses_,
+        np.array([-half, -contact_radius_m, -contact_radius_m]),
+        np.array([half, contact_radius_m, contact_radius_m]),
+        sort=False,
+    )
+    axis = tcp_poses_[:, :3, 0]  # (g, 3) closing axes
+    origin = tcp_poses_[:, :3, 3]
+    x = np.einsum("ci,ci->c", points[point] - origin[box], axis[box])  # (c,) along the axis
+    for side, sign in ((0, 1.0), (1, -1.0)):
+        on_side = sign * x > 0.0
+        b, p, key = box[on_side], point[on_side], sign * x[on_side]
+        order = np.lexsort((key, b))  # by box, then outermost last
+        b, p, key = b[order], p[order], key[order]
+        last = np.flatnonzero(np.r_[b[1:] != b[:-1], True]) if len(b) else np.zeros(0, int)
+        rows = b[last]
+        found[side, rows] = True
+        contact[side, rows] = origin[rows] + (sign * key[last])[:, None] * axis[rows]
+        normal[side, rows] = normals[p[last]]
+    mirrored = np.zeros(g, dtype=bool)
+    if mirror_unseen:
+        for seen, unseen in ((0, 1), (1, 0)):
+            rows = np.flatnonzero(found[seen] & ~found[unseen])
+            x_seen = np.einsum("ri,ri->r", contact[seen, rows] - origin[rows], axis[rows])
+            contact[unseen, rows] = origin[rows] - x_seen[:, None] * axis[rows]
+            n = normal[seen, rows]
+            normal[unseen, rows] = (
+                n - 2.0 * np.einsum("ri,ri->r", n, axis[rows])[:, None] * axis[rows]
+            )
+            mirrored[rows] = True
+            found[unseen, rows] = True
+    return contact[0], contact[1], normal[0], normal[1], found.all(axis=0), mirrored
+
+
+def analytic_pair_scores(
+    points: np.ndarray,
+    normals: np.ndarray,
+    tcp_poses_: np.ndarray,
+    index_a: np.ndarray,
+    index_b: np.ndarray,
+    msv_max: float,
+    max_width: float = 0.085,
+    score: ScoreConfig = ScoreConfig(),
+    contact_radius_m: float = SelectConfig.contact_radius_m,
+    omega_max: float = SelectConfig.omega_max,
+    lambda_eps_m2: float = SelectConfig.lambda_eps_m2,
+    mirror_unseen: bool = True,
+) -> dict[str, np.ndarray]:
+    """The SPEC §5 measures of pairs from the cloud alone ("analytic-from-cloud", SPEC §8).
+
+    points : (n, 3) float — the object cloud in the canonical frame [m] (origin = mean of the
+        visible object points, z = table normal: ω, σ_m depend on the origin, cos θ_G on z)
+    normals : (n, 3) float — outward unit normals of those points (e.g. ``pca_normals``)
+    tcp_poses_ : (g, 4, 4) float64 — T_canonical_tcp of the grasps (any source: cloud grasps or
+        the dataset's grasps mapped into this frame)
+    index_a, index_b : (m,) int — the pairs, rows of tcp_poses_
+    msv_max : σ_m normaliser [m] (the training split's max σ_m: checkpoint or pair_scores)
+    Contacts: ``cloud_contacts`` (the outermost point within ``contact_radius_m`` of each
+    closing half-line, projected onto it); with ``mirror_unseen`` a contact on a side with no
+    point is the mirror image of the other (single views; the ``mirrored`` output flags them).
+
+    Returns a dict of (m,) arrays: omega, lambda_min [m²], msv [m], cos_theta_g, q_for, q_dex,
+    q_tor, score (α Q_for + β Q_dex + γ_w Q_tor), force_closure (ω < omega_max and λ_min ≥ ε)
+    found (both grasps have both contacts) and mirrored; measures are NaN and force_closure False
+    where not found.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tcp_poses_ = np.asarray(tcp_poses_, dtype=np.float64).reshape(-1, 4, 4)
+    index_a = np.asarray(index_a, dtype=np.int64)
+    index_b = np.asarray(index_b, dtype=np.int64)
+    c1, c2, n1, n2, found_grasp, mirrored = cloud_contacts(
+        points,
+        np.asarray(normals, dtype=np.float64),
+        tcp_poses_,
+        max_width,
+        contact_radius_m,
+        mirror_unseen=mirror_unseen,
+    )
+    found = found_grasp[index_a] & found_grasp[index_b]
+    m = len(index_a)
+    out = {
+        name: np.full(m, np.nan)
+        for name in ("omega", "lambda_min", "msv", "cos_theta_g", "q_for", "q_dex", "q_tor")
+    }
+    out["score"] = np.full(m, np.nan)
+    out["force_closure"] = np.zeros(m, dtype=bool)
+    out["found"] = found
+    out["mirrored"] = found & (mirrored[index_a] | mirrored[index_b])
+    rows = np.flatnonzero(found)
+    if len(rows):
+        ok = found_grasp
+        safe = lambda a: np.where(ok[:, None], a, 0.0)  # noqa: E731 — NaN-free per-grasp input
+        wrench = measures.grasp_wrench(safe(c1), safe(c2), safe(n1), safe(n2))  # (g, 6)
+        gram = measures.grasp_gram(safe(c1), safe(c2))  # (g, 6, 6)
+        a, b = index_a[rows], index_b[rows]
+        omega = measures.omega(wrench[a], wrench[b])
+        lam, cos = measures.pair_eigen_measures(gram, a, b, PairConfig.eigen_tol)
+        msv = measures.msv(lam)
+        out["omega"][rows], out["lambda_min"][rows] = omega, lam
+        out["msv"][rows], out["cos_theta_g"][rows] = msv, cos
+        out["q_for"][rows] = 1.0 - omega
+        out["q_dex"][rows] = msv / msv_max
+        out["q_tor"][rows] = cos
+        out["score"][rows] = (
+            score.alpha * (1.0 - omega) + score.beta * msv / msv_max + score.gamma_w * cos
+        )
+        out["force_closure"][rows] = (omega < omega_max) & (lam >= lambda_eps_m2)
+    return out
+
+
+def _voxelise_mean(points, voxel_m):
+    cells = np.floor(points / voxel_m).astype(np.int64)
+    _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.stack([np.bincount(inverse, weights=points[:, a]) for a in range(3)], axis=1)
+    return sums / counts[:, None]
