@@ -122,7 +122,7 @@ def test_crop_index_matches_box_test_and_sampling_stays_inside(rng):
         assert np.array_equal(indices[offsets[j] : offsets[j + 1]], np.flatnonzero(inside))
     rows = np.flatnonzero(np.diff(offsets) > 0)
     chosen = features.sample_crops(offsets, indices, rows, 16, rng)
-    for row, j in zip(chosen, rows):
+    for row, j in zip(chosen, rows, strict=True):
         members = set(indices[offsets[j] : offsets[j + 1]].tolist())
         assert set(row.tolist()) <= members
         assert len(set(row.tolist())) == min(16, len(members))  # distinct while there are enough

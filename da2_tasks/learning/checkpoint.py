@@ -28,7 +28,7 @@ CHECKPOINT_FORMAT = "da2-checkpoint-1"
 
 
 class CheckpointError(ValueError):
-    """A file that is not a usable checkpoint (unreadable, or weights that do not fit its config)."""
+    """Not a usable checkpoint: unreadable, or weights that do not fit its model config."""
 
 
 @dataclass(frozen=True)
