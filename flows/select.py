@@ -133,6 +133,167 @@ def test_scenes(wh: Warehouse, split: str) -> tuple[list[str], str]:
         return [r[0] for r in rows], "all scenes (no splits table in this warehouse)"
 
 
+def closed_loop_rows(
+    wh: Warehouse,
+    row: SceneRow,
+    points: np.ndarray,
+    config: RunConfig,
+    checkpoint: str | None,
+    reference: tuple[float, float, float],
+) -> dict:
+    """``selection_checks`` rows of one scene: each method's top pair, checked on the mesh."""
+    import time
+
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.grasps.sampling import collider_for
+    from da2_tasks.learning.closed_loop import check_pairs
+    from da2_tasks.learning.select import CloudError, ModelScorer, NoFeasiblePair, select_pairs
+    from da2_tasks.objects import ingest
+    from da2_tasks.scenes.canonical import invert_rigid
+
+    msv_max, threshold_medium, threshold_good = reference
+    gripper = load_gripper(config.sampling.gripper)
+    scorer = None
+    methods: tuple[str, ...] = ("analytic", "random")
+    if checkpoint is not None:
+        scorer = ModelScorer(checkpoint, gripper, config.select)
+        methods = ("model", *methods)
+    base = {
+        "scene_id": row.scene_id,
+        "object_id": row.object_id,
+        "n_cloud_points": len(points),
+        "msv_max": msv_max,
+        "threshold_medium": threshold_medium,
+        "threshold_good": threshold_good,
+    }
+    start = time.perf_counter()
+    try:
+        candidates, selections = select_pairs(
+            points, gripper, config.select, msv_max, methods, 1, scorer, config.score
+        )
+    except CloudError as error:
+        status = "no_pair" if isinstance(error, NoFeasiblePair) else "bad_cloud"
+        rows = [
+            {
+                **base,
+                **_failed_check(),
+                "method": method,
+                "model_id": scorer.model_id if method == "model" and scorer else None,
+                "status": status,
+                "reason": str(error),
+                "seconds": time.perf_counter() - start,
+            }
+            for method in methods
+        ]
+        return _columns(rows)
+    seconds = time.perf_counter() - start
+    pose_object_camera = invert_rigid(row.pose_world_object) @ row.pose_world_camera1
+    mesh = ingest.load_normalised(wh.mesh_path(row.object_id))
+    collider = collider_for(row.object_id, mesh, gripper, config.sampling.approach_distance_m)
+    chosen = [selections[m] for m in methods]
+    poses_a = np.einsum(
+        "ij,njk->nik", pose_object_camera, np.concatenate([s.poses_a for s in chosen])
+    )
+    poses_b = np.einsum(
+        "ij,njk->nik", pose_object_camera, np.concatenate([s.poses_b for s in chosen])
+    )
+    checks = check_pairs(
+        collider,
+        gripper,
+        poses_a,
+        poses_b,
+        row.pose_world_object,
+        config.scenes.table_size_m,
+        config.sampling.approach_distance_m,
+        msv_max,
+        threshold_medium,
+        threshold_good,
+        config.pairs,
+        config.score,
+        config.sampling.cone_tan,
+    )
+    rows = []
+    for i, (method, selection) in enumerate(zip(methods, chosen, strict=True)):
+        rows.append(
+            {
+                **base,
+                "method": method,
+                "model_id": scorer.model_id if method == "model" and scorer else None,
+                "status": "ok",
+                "reason": None,
+                "n_object_voxels": candidates.counts["voxels"],
+                "n_grasps": candidates.counts["grasps"],
+                "n_candidates": candidates.counts["pairs"],
+                "selected_score": _finite(selection.ranking_score[0]),
+                "analytic_score": _finite(selection.scores["analytic_score"][0]),
+                "mirrored": bool(selection.scores["analytic_mirrored"][0]),
+                "T_object_tcp_a": poses_a[i].reshape(16).tolist(),
+                "T_object_tcp_b": poses_b[i].reshape(16).tolist(),
+                "mesh_collision": bool(
+                    checks["mesh_collision_a"][i] | checks["mesh_collision_b"][i]
+                ),
+                "table_collision": bool(checks["table_collision"][i]),
+                "gripper_collision": bool(checks["gripper_collision"][i]),
+                "collision_free": bool(checks["collision_free"][i]),
+                "contacts_found": bool(checks["contacts_found"][i]),
+                "antipodal": bool(checks["antipodal"][i]),
+                "force_closure": bool(checks["force_closure"][i]),
+                "omega": _finite(checks["omega"][i]),
+                "lambda_min": _finite(checks["lambda_min"][i]),
+                "msv": _finite(checks["msv"][i]),
+                "cos_theta_g": _finite(checks["cos_theta_g"][i]),
+                "score": _finite(checks["score"][i]),
+                "label": int(checks["label"][i]),
+                "good": bool(
+                    checks["collision_free"][i]
+                    & checks["force_closure"][i]
+                    & (checks["label"][i] == 2)
+                ),
+                "seconds": seconds,
+            }
+        )
+    return _columns(rows)
+
+
+def _finite(value) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def _failed_check() -> dict:
+    return {
+        "n_object_voxels": 0,
+        "n_grasps": 0,
+        "n_candidates": 0,
+        "selected_score": None,
+        "analytic_score": None,
+        "mirrored": None,
+        "T_object_tcp_a": None,
+        "T_object_tcp_b": None,
+        "mesh_collision": False,
+        "table_collision": False,
+        "gripper_collision": False,
+        "collision_free": False,
+        "contacts_found": False,
+        "antipodal": False,
+        "force_closure": False,
+        "omega": None,
+        "lambda_min": None,
+        "msv": None,
+        "cos_theta_g": None,
+        "score": None,
+        "label": -1,
+        "good": False,
+    }
+
+
+def _columns(rows: list[dict]) -> dict:
+    from schemas import SCHEMAS
+
+    names = SCHEMAS["selection_checks"].names
+    return {name: [r[name] for r in rows] for name in names}
+
+
 @task(name="closed-loop-scene", task_run_name="closed-loop-{scene_id}")
 def closed_loop_scene(
     warehouse: str,
@@ -142,8 +303,6 @@ def closed_loop_scene(
     reference: tuple[float, float, float],
 ) -> dict:
     """Selection on one scene's camera-1 cloud, checked on its mesh; writes its shard."""
-    from da2_tasks.learning.select import closed_loop_rows
-
     wh = Warehouse(Path(warehouse))
     points, row = export_scene_cloud(wh, scene_id, config)
     rows = closed_loop_rows(wh, row, points, config, checkpoint, reference)

@@ -389,3 +389,128 @@ def describe(table: str) -> list[tuple[str, str, str]]:
     return [
         (f.name, str(f.type), (f.metadata or {}).get(b"doc", b"").decode()) for f in SCHEMAS[table]
     ]
+
+
+SELECTION_CHECKS = pa.schema(
+    [
+        _f("scene_id", pa.string(), "scene whose camera-1 cloud (object + table) was selected on"),
+        _f("object_id", pa.string(), "object standing in the scene"),
+        _f(
+            "method",
+            pa.string(),
+            "'model' (a checkpoint's P(good)), 'analytic' (analytic-from-cloud) or 'random' (a random feasible pair)",
+        ),
+        _f(
+            "model_id",
+            pa.string(),
+            "checkpoint's model_id for method 'model', else null",
+            nullable=True,
+        ),
+        _f(
+            "status",
+            pa.string(),
+            "'ok' (a pair was selected), 'no_pair' (no feasible pair on the cloud) or 'bad_cloud' (no support plane / object)",
+        ),
+        _f(
+            "reason",
+            pa.string(),
+            "one-line reason when status is not 'ok', else null",
+            nullable=True,
+        ),
+        _f(
+            "n_cloud_points", pa.int64(), "points of the exported camera-1 cloud (object and table)"
+        ),
+        _f(
+            "n_object_voxels",
+            pa.int64(),
+            "3 mm object voxels after plane, component and voxel grid",
+        ),
+        _f("n_grasps", pa.int64(), "collision-free single grasps found on the cloud"),
+        _f(
+            "n_candidates",
+            pa.int64(),
+            "feasible pairs ranked (≥ min pair distance, no gripper overlap)",
+        ),
+        _f(
+            "selected_score",
+            pa.float64(),
+            "what the method ranked by: P(good), analytic Q, or the random key",
+            nullable=True,
+        ),
+        _f(
+            "analytic_score",
+            pa.float64(),
+            "analytic-from-cloud Q of the selected pair",
+            nullable=True,
+        ),
+        _f(
+            "mirrored",
+            pa.bool_(),
+            "a contact of the selected pair was unseen on the cloud and taken as the mirror image of its partner",
+            nullable=True,
+        ),
+        _f(
+            "T_object_tcp_a",
+            POSE,
+            "selected gripper a in the object frame: T_object_world · T_world_camera1 · T_cam_tcp [m]",
+            nullable=True,
+        ),
+        _f("T_object_tcp_b", POSE, "selected gripper b in the object frame [m]", nullable=True),
+        _f(
+            "mesh_collision",
+            pa.bool_(),
+            "either gripper (incl. approach sweep) touches the mesh (MeshCollider, exact)",
+        ),
+        _f(
+            "table_collision",
+            pa.bool_(),
+            "either gripper (incl. approach) intersects the table box",
+        ),
+        _f("gripper_collision", pa.bool_(), "the two grippers (incl. approaches) overlap"),
+        _f(
+            "collision_free",
+            pa.bool_(),
+            "no mesh, table or gripper–gripper collision (false when no pair)",
+        ),
+        _f("contacts_found", pa.bool_(), "all four fingers hit the mesh closing along their axis"),
+        _f(
+            "antipodal",
+            pa.bool_(),
+            "contacts found and each gripper's contacts pass the friction-cone test (SPEC §4)",
+        ),
+        _f(
+            "force_closure",
+            pa.bool_(),
+            "contacts found, ω < 1 and λ_min(GGᵀ) ≥ ε (SPEC §5) on the mesh contacts",
+        ),
+        _f(
+            "omega",
+            pa.float64(),
+            "ω of the mesh contacts (object frame, origin = centre of mass)",
+            nullable=True,
+        ),
+        _f("lambda_min", pa.float64(), "λ_min(GGᵀ) of the mesh contacts [m²]", nullable=True),
+        _f("msv", pa.float64(), "σ_m of the mesh contacts [m]", nullable=True),
+        _f("cos_theta_g", pa.float64(), "cos θ_G of the mesh contacts", nullable=True),
+        _f("score", pa.float64(), "true Q = α(1 − ω) + β σ_m/msv_max + γ_w cos θ_G", nullable=True),
+        _f("label", pa.int8(), "true class of Q: 0 bad, 1 medium, 2 good; −1 when no contacts"),
+        _f("good", pa.bool_(), "collision_free, force_closure and label = 2: a success"),
+        _f(
+            "msv_max",
+            pa.float64(),
+            "σ_m normaliser used [m] (checkpoint, else the warehouse's reference pairs)",
+        ),
+        _f("threshold_medium", pa.float64(), "Q ≥ this is medium (checkpoint or pair_scores)"),
+        _f("threshold_good", pa.float64(), "Q ≥ this is good"),
+        _f(
+            "seconds",
+            pa.float64(),
+            "selection time on this cloud (all methods' shared geometry included) [s]",
+        ),
+    ]
+)
+SCHEMAS["selection_checks"] = SELECTION_CHECKS
+PARTITION_KEY["selection_checks"] = "scene_id"
+TABLE_DOCS["selection_checks"] = (
+    "one row per (scene, method): the pair selected on camera 1's cloud alone, checked on the mesh"
+)

@@ -169,10 +169,7 @@ def prepare_cloud(
 
     Raises CloudError (bad input) or NoSupportPlane (a CloudError too, see below).
     """
-    try:
-        from da2_tasks.learning.features import voxelise
-    except ImportError:  # TEMPORARY until learn-train's features module is merged
-        voxelise = _voxelise_mean
+    from da2_tasks.learning.features import voxelise
 
     points = validate_cloud(points_camera, config.min_cloud_points)
     scene_config = dataclasses.replace(
@@ -605,11 +602,3 @@ def analytic_pair_scores(
         )
         out["force_closure"][rows] = (omega < omega_max) & (lam >= lambda_eps_m2)
     return out
-
-
-def _voxelise_mean(points, voxel_m):
-    cells = np.floor(points / voxel_m).astype(np.int64)
-    _, inverse, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    sums = np.stack([np.bincount(inverse, weights=points[:, a]) for a in range(3)], axis=1)
-    return sums / counts[:, None]

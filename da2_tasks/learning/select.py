@@ -1,0 +1,281 @@
+"""Best-pair selection on a raw camera cloud (SPEC §8): cloud → top-k pairs as two T_cam_tcp.
+
+``select_pairs(points_camera, ...)`` runs the geometry of ``learning.cloud`` (support plane,
+object, canonical frame, voxels, normals, single grasps, collision-free pairs) once and ranks the
+candidate pairs by one or more methods:
+
+- ``model``: a checkpoint's P(good). Crops are the voxels in each grasp's closing volume
+  (``features.crop_index``), ``points_per_gripper`` drawn per grasp, scaled by the checkpoint's
+  ``scale_m``. The siamese model encodes each grasp once and runs its head over the pairs; the
+  paper model runs per pair (at most ``max_model_pairs``, a random subset).
+- ``analytic``: analytic-from-cloud, the SPEC §5 measures from the cloud's contacts and normals
+  (``cloud.analytic_pair_scores``); force-closure pairs first, then by Q.
+- ``random``: a uniformly random feasible pair (the closed loop's reference).
+
+Ties are broken by a seeded random key, never by index order (SPEC §8 trap). Poses are returned
+as ``T_cam_tcp = T_cam_canonical · T_canonical_tcp``. torch is imported only by the model scorer.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from da2_tasks.config import ScoreConfig, SelectConfig
+from da2_tasks.grasps.gripper import Gripper
+from da2_tasks.learning import cloud as cloud_ops
+from da2_tasks.learning.cloud import CloudError, NoFeasiblePair
+
+METHODS = ("model", "analytic", "random")
+KERNEL_VERSION = "select-1"  # bump when ranking or the returned poses change
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """The geometry shared by every method: the prepared cloud, its grasps and feasible pairs."""
+
+    cloud: cloud_ops.PreparedCloud
+    grasps: cloud_ops.CloudGrasps
+    index_a: np.ndarray
+    index_b: np.ndarray
+    analytic: dict[str, np.ndarray]
+    timings: dict[str, float]
+    counts: dict[str, int]
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The top-k pairs of one method, best first.
+
+    pose_camera_canonical : (4, 4) T_cam_canonical (the estimated canonical frame)
+    poses_a, poses_b : (k, 4, 4) T_cam_tcp of the two grippers
+    canonical_a, canonical_b : (k, 4, 4) T_canonical_tcp
+    grasp_a, grasp_b : (k,) rows of ``Candidates.grasps``
+    ranking_score : (k,) what the method ranked by (P(good), Q, or a random key)
+    scores : (k,) arrays: p_bad/p_medium/p_good (model), and the analytic measures
+    """
+
+    method: str
+    pose_camera_canonical: np.ndarray
+    poses_a: np.ndarray
+    poses_b: np.ndarray
+    canonical_a: np.ndarray
+    canonical_b: np.ndarray
+    grasp_a: np.ndarray
+    grasp_b: np.ndarray
+    ranking_score: np.ndarray
+    scores: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def find_candidates(
+    points_camera: np.ndarray,
+    gripper: Gripper,
+    config: SelectConfig,
+    msv_max: float,
+    score: ScoreConfig = ScoreConfig(),
+    rng: np.random.Generator | None = None,
+) -> Candidates:
+    """Steps 1–8 of ``learning.cloud`` on a camera-frame cloud; NoFeasiblePair when no pair.
+
+    points_camera : (n, 3) — camera frame (OpenCV) [m]; msv_max : σ_m normaliser [m]
+    """
+    rng = np.random.default_rng(config.seed) if rng is None else rng
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+    cloud = cloud_ops.prepare_cloud(points_camera, config, rng)
+    timings["prepare"] = time.perf_counter() - start
+    start = time.perf_counter()
+    grasps = cloud_ops.cloud_grasps(cloud, gripper, config, rng)
+    timings["grasps"] = time.perf_counter() - start
+    start = time.perf_counter()
+    index_a, index_b = cloud_ops.candidate_pairs(grasps.poses, gripper, config)
+    timings["pairs"] = time.perf_counter() - start
+    counts = {**cloud.counts, **grasps.counts, "pairs": len(index_a)}
+    if len(index_a) == 0:
+        raise NoFeasiblePair(
+            f"no feasible pair: {grasps.counts['grasps']} collision-free grasps on "
+            f"{cloud.counts['voxels']} object voxels, no two of them at "
+            f"≥ {config.min_pair_distance_m} m without gripper overlap"
+        )
+    start = time.perf_counter()
+    analytic = cloud_ops.analytic_pair_scores(
+        cloud.points,
+        cloud.normals,
+        grasps.poses,
+        index_a,
+        index_b,
+        msv_max,
+        gripper.max_width_m,
+        score,
+        config.contact_radius_m,
+        config.omega_max,
+        config.lambda_eps_m2,
+    )
+    timings["analytic"] = time.perf_counter() - start
+    return Candidates(cloud, grasps, index_a, index_b, analytic, timings, counts)
+
+
+class ModelScorer:
+    """A checkpoint's P(good) over candidate pairs (torch imported here only)."""
+
+    def __init__(self, path, gripper: Gripper, config: SelectConfig):
+        from da2_tasks.learning.checkpoint import CheckpointError, load_checkpoint
+
+        self.model, self.meta = load_checkpoint(path)
+        if self.meta.gripper != gripper.name:
+            raise CheckpointError(
+                f"{path}: trained for gripper {self.meta.gripper!r}, not {gripper.name!r}"
+            )
+        if abs(self.meta.voxel_size_m - config.voxel_size_m) > 1e-12:
+            raise CheckpointError(
+                f"{path}: trained on a {self.meta.voxel_size_m} m voxel grid, selection uses "
+                f"{config.voxel_size_m} m"
+            )
+        self.gripper = gripper
+        self.config = config
+
+    @property
+    def model_id(self) -> str:
+        return self.meta.model_id
+
+    def probabilities(self, candidates: Candidates, rng: np.random.Generator) -> np.ndarray:
+        """(m, 3) float64 P(bad, medium, good) per candidate pair (NaN rows: not scored)."""
+        import torch
+
+        from da2_tasks.learning.features import crop_index, network_points, sample_crops
+
+        points, poses = candidates.cloud.points, candidates.grasps.poses
+        offsets, indices = crop_index(points, poses, self.gripper)
+        chosen = sample_crops(
+            offsets, indices, np.arange(len(poses)), self.meta.points_per_gripper, rng
+        )  # (g, n)
+        crops = torch.from_numpy(network_points(points[chosen], self.meta.scale_m))  # (g, n, 3)
+        index_a, index_b = candidates.index_a, candidates.index_b
+        m = len(index_a)
+        out = np.full((m, 3), np.nan)
+        batch = self.config.model_batch
+        with torch.no_grad():
+            if self.meta.model_config.kind == "siamese":
+                features = torch.cat(
+                    [self.model.encode(crops[i : i + batch]) for i in range(0, len(crops), batch)]
+                )  # (g, F): one encoder pass per grasp
+                rows = np.arange(m)
+                for i in range(0, m, batch):
+                    a = torch.from_numpy(index_a[i : i + batch])
+                    b = torch.from_numpy(index_b[i : i + batch])
+                    out[i : i + batch] = (
+                        self.model.head_log_probs(features[a], features[b]).exp().numpy()
+                    )
+            else:
+                rows = np.arange(m)
+                if m > self.config.max_model_pairs:
+                    rows = np.sort(rng.choice(m, size=self.config.max_model_pairs, replace=False))
+                for i in range(0, len(rows), batch):
+                    part = rows[i : i + batch]
+                    a = torch.from_numpy(index_a[part])
+                    b = torch.from_numpy(index_b[part])
+                    out[part] = self.model.log_probs(crops[a], crops[b]).exp().numpy()
+        return out
+
+
+def rank(
+    method: str,
+    candidates: Candidates,
+    rng: np.random.Generator,
+    scorer: ModelScorer | None = None,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Order of the candidate pairs for one method, best first.
+
+    Returns order (m,), the ranking score (m,) and extra per-pair arrays (model probabilities).
+    """
+    m = len(candidates.index_a)
+    tie = rng.random(m)  # seeded tie-break: never the index order
+    extra: dict[str, np.ndarray] = {}
+    if method == "model":
+        if scorer is None:
+            raise ValueError("method 'model' needs a checkpoint")
+        probs = scorer.probabilities(candidates, rng)
+        extra = {"p_bad": probs[:, 0], "p_medium": probs[:, 1], "p_good": probs[:, 2]}
+        key = np.nan_to_num(probs[:, 2], nan=-1.0)
+        order = np.lexsort((tie, -key))
+        return order, probs[:, 2], extra
+    if method == "analytic":
+        q = candidates.analytic["score"]
+        fc = candidates.analytic["force_closure"]
+        order = np.lexsort((tie, -np.nan_to_num(q, nan=-np.inf), ~fc))
+        return order, q, extra
+    if method == "random":
+        return np.argsort(tie), tie, extra
+    raise ValueError(f"unknown selection method {method!r}; choose one of {METHODS}")
+
+
+def top_pairs(
+    method: str,
+    candidates: Candidates,
+    top_k: int,
+    rng: np.random.Generator,
+    scorer: ModelScorer | None = None,
+) -> Selection:
+    """The method's top-k pairs of the candidates as a Selection."""
+    start = time.perf_counter()
+    order, ranking, extra = rank(method, candidates, rng, scorer)
+    candidates.timings[f"rank_{method}"] = time.perf_counter() - start
+    best = order[: max(1, top_k)]
+    a, b = candidates.index_a[best], candidates.index_b[best]
+    poses = candidates.grasps.poses
+    camera = candidates.cloud.pose_camera_canonical
+    scores = {name: values[best] for name, values in extra.items()}
+    for name in ("score", "omega", "msv", "cos_theta_g", "force_closure", "mirrored"):
+        scores[f"analytic_{name}"] = candidates.analytic[name][best]
+    return Selection(
+        method=method,
+        pose_camera_canonical=camera,
+        poses_a=np.einsum("ij,njk->nik", camera, poses[a]),
+        poses_b=np.einsum("ij,njk->nik", camera, poses[b]),
+        canonical_a=poses[a],
+        canonical_b=poses[b],
+        grasp_a=a,
+        grasp_b=b,
+        ranking_score=ranking[best],
+        scores=scores,
+    )
+
+
+def select_pairs(
+    points_camera: np.ndarray,
+    gripper: Gripper,
+    config: SelectConfig,
+    msv_max: float,
+    methods: tuple[str, ...] = ("analytic",),
+    top_k: int | None = None,
+    scorer: ModelScorer | None = None,
+    score: ScoreConfig = ScoreConfig(),
+) -> tuple[Candidates, dict[str, Selection]]:
+    """The whole pipeline: candidates once, then each method's top-k.
+
+    Raises CloudError (bad cloud, no support plane) or NoFeasiblePair (a CloudError too).
+    """
+    rng = np.random.default_rng(config.seed)
+    candidates = find_candidates(points_camera, gripper, config, msv_max, score, rng)
+    k = config.top_k if top_k is None else top_k
+    selections = {}
+    for method in methods:
+        method_rng = np.random.default_rng([config.seed, METHODS.index(method) + 1])
+        selections[method] = top_pairs(method, candidates, k, method_rng, scorer)
+    return candidates, selections
+
+
+__all__ = [
+    "METHODS",
+    "Candidates",
+    "CloudError",
+    "ModelScorer",
+    "NoFeasiblePair",
+    "Selection",
+    "find_candidates",
+    "rank",
+    "select_pairs",
+    "top_pairs",
+]

@@ -1,0 +1,353 @@
+"""``da2 select``, ``da2 export-cloud`` and ``da2 closed-loop``.
+
+    da2 select --cloud FILE [--checkpoint CKPT] [--method model|analytic|random] [--top-k K]
+               --out best.json [--png best.png] [--warehouse DIR]
+    da2 export-cloud SCENE_ID --out cloud.npy [--warehouse DIR]
+    da2 closed-loop [--checkpoint CKPT] [--split test] [--warehouse DIR]
+
+``select`` takes a raw cloud in a camera frame (.npy, .npz with one N×3 array or ``points``,
+.ply; metres, OpenCV axes) and writes the top-k pairs as two ``T_cam_tcp`` each (JSON) and a
+picture. Bad input (unreadable file, wrong shape, NaN, too few points, no support plane, a
+checkpoint that does not fit) and "no feasible pair" are one-line errors with exit 2, and
+nothing is written. ``export-cloud`` re-renders a stored scene's camera 1 with the table: what a
+depth camera gives. ``closed-loop`` checks selection on the mesh (table ``selection_checks``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from flows.cli import common
+
+
+def register(subparsers, show, formatter_class) -> None:
+    p = subparsers.add_parser(
+        "select",
+        help="best grasp pairs on a raw camera cloud (top-k T_cam_tcp + picture)",
+        formatter_class=formatter_class,
+    )
+    p.add_argument("--cloud", type=Path, required=True, help="N×3 cloud: .npy, .npz or .ply [m]")
+    p.add_argument("--checkpoint", type=Path, default=None, help="trained model (da2 train)")
+    p.add_argument(
+        "--method",
+        choices=("model", "analytic", "random"),
+        default=None,
+        help="ranking (default: model with --checkpoint, else analytic)",
+    )
+    p.add_argument("--top-k", type=int, default=None, help="pairs returned (default: config)")
+    p.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    p.add_argument("--png", type=Path, default=None, help="picture of the cloud and the pairs")
+    p.add_argument(
+        "--msv-max",
+        type=float,
+        default=None,
+        help="σ_m normaliser [m] for analytic scores (default: checkpoint, else the "
+        "warehouse's pairs, else the built-in reference)",
+    )
+    common.warehouse_arg(p)
+    common.add_config_args(p)
+    p.set_defaults(func=cmd_select)
+
+    e = subparsers.add_parser(
+        "export-cloud",
+        help="a scene's camera-1 depth cloud (object + table), camera frame",
+        formatter_class=formatter_class,
+    )
+    add_export_cloud_args(e)
+    e.set_defaults(func=cmd_export_cloud)
+
+    c = subparsers.add_parser(
+        "closed-loop",
+        help="select on each test scene's camera-1 cloud, check the pair on the mesh",
+        formatter_class=formatter_class,
+    )
+    c.add_argument("--checkpoint", type=Path, default=None, help="trained model (da2 train)")
+    c.add_argument("--split", default="test", help="splits.split whose scenes are checked")
+    common.warehouse_arg(c)
+    common.add_config_args(c)
+    c.set_defaults(func=cmd_closed_loop)
+
+
+def add_export_cloud_args(parser) -> None:
+    parser.add_argument("scene_id", help="scenes.scene_id")
+    parser.add_argument("--out", type=Path, required=True, help=".npy file to write (N×3, m)")
+    common.warehouse_arg(parser)
+    common.add_config_args(parser)
+
+
+FALLBACK_MSV_MAX = 0.048  # σ_m normaliser [m] when neither checkpoint nor warehouse gives one:
+#   the max σ_m of the tiny preset's pairs (measured 0.0479 m); Q_dex only rescales ranking
+
+
+def _error(command: str, message: str) -> int:
+    print(f"da2 {command}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def load_cloud_file(path: Path):
+    """(n, 3) array from .npy / .npz / .ply; CloudError naming the file and the problem."""
+    import numpy as np
+
+    from da2_tasks.learning.cloud import CloudError
+
+    if not path.is_file():
+        raise CloudError(f"{path}: no such file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            return np.load(path, allow_pickle=False)
+        if suffix == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                names = list(data.keys())
+                name = "points" if "points" in names else names[0] if len(names) == 1 else None
+                if name is None:
+                    raise CloudError(f"{path}: .npz holds {names}; name the cloud 'points'")
+                return data[name]
+        if suffix == ".ply":
+            import trimesh
+
+            loaded = trimesh.load(path, process=False)
+            return np.asarray(loaded.vertices)
+    except CloudError:
+        raise
+    except Exception as error:  # numpy and trimesh raise many types on damaged files
+        raise CloudError(f"{path}: unreadable ({type(error).__name__}: {error})") from None
+    raise CloudError(f"{path}: unknown cloud format {suffix!r} (use .npy, .npz or .ply)")
+
+
+def _msv_max(args, scorer) -> float:
+    if args.msv_max is not None:
+        return float(args.msv_max)
+    if scorer is not None:
+        return float(scorer.meta.msv_max)
+    if (args.warehouse / "tables").is_dir():
+        from da2_tasks.store.warehouse import Warehouse
+        from flows.select import SceneUnavailable, score_reference
+
+        try:
+            return score_reference(Warehouse(args.warehouse))[0]
+        except SceneUnavailable:
+            pass
+    return FALLBACK_MSV_MAX
+
+
+def cmd_select(args) -> int:
+    import numpy as np
+
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.learning.cloud import CloudError
+
+    started = time.perf_counter()
+    config = common.load_config(args)
+    method = args.method or ("model" if args.checkpoint is not None else "analytic")
+    if method == "model" and args.checkpoint is None:
+        return _error("select", "--method model needs --checkpoint")
+    if args.top_k is not None and args.top_k < 1:
+        return _error("select", "--top-k must be >= 1")
+    gripper = load_gripper(config.sampling.gripper)
+    try:
+        points = load_cloud_file(args.cloud)
+    except CloudError as error:
+        return _error("select", str(error))
+    scorer = None
+    if args.checkpoint is not None and method == "model":
+        from da2_tasks.learning.checkpoint import CheckpointError
+        from da2_tasks.learning.select import ModelScorer
+
+        try:
+            scorer = ModelScorer(args.checkpoint, gripper, config.select)
+        except CheckpointError as error:
+            return _error("select", str(error))
+    from da2_tasks.learning.select import select_pairs
+
+    msv_max = _msv_max(args, scorer)
+    try:
+        candidates, selections = select_pairs(
+            points, gripper, config.select, msv_max, (method,), args.top_k, scorer, config.score
+        )
+    except CloudError as error:
+        return _error("select", f"{args.cloud}: {error}")
+    selection = selections[method]
+    result = {
+        "cloud": str(args.cloud),
+        "method": method,
+        "model_id": scorer.model_id if scorer else None,
+        "frame": "camera (OpenCV: x right, y down, z forward), metres; poses row-major 4x4",
+        "T_cam_canonical": selection.pose_camera_canonical.tolist(),
+        "msv_max": msv_max,
+        "counts": {k: int(v) for k, v in candidates.counts.items()},
+        "timings_s": {k: round(v, 4) for k, v in candidates.timings.items()},
+        "pairs": [],
+    }
+    for rank in range(len(selection.grasp_a)):
+        entry = {
+            "rank": rank + 1,
+            "grasp_a": int(selection.grasp_a[rank]),
+            "grasp_b": int(selection.grasp_b[rank]),
+            "score": _json_float(selection.ranking_score[rank]),
+            "T_cam_tcp_a": selection.poses_a[rank].tolist(),
+            "T_cam_tcp_b": selection.poses_b[rank].tolist(),
+        }
+        for name, values in selection.scores.items():
+            value = values[rank]
+            entry[name] = bool(value) if values.dtype == bool else _json_float(value)
+        result["pairs"].append(entry)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(result, indent=1)
+    tmp = args.out.with_name(args.out.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(args.out)
+    if args.png is not None:
+        draw_selection(np.asarray(points, dtype=np.float64), selection, gripper, args)
+    best = selection.ranking_score[0]
+    print(
+        f"da2 select: {len(selection.grasp_a)} pair(s) of {candidates.counts['pairs']} candidates "
+        f"({candidates.counts['grasps']} grasps); best {method} score {best:.3f} in "
+        f"{time.perf_counter() - started:.2f} s -> {args.out}"
+        + (f", {args.png}" if args.png else "")
+    )
+    return 0
+
+
+def _json_float(value):
+    value = float(value)
+    return value if value == value and abs(value) != float("inf") else None
+
+
+def cmd_export_cloud(args) -> int:
+    import io
+
+    import numpy as np
+
+    from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
+    from flows.select import SceneUnavailable, export_scene_cloud
+
+    if not (args.warehouse / "tables").is_dir():
+        return _error("export-cloud", f"no warehouse at {args.warehouse} (run `da2 dataset`)")
+    if args.out.suffix.lower() != ".npy":
+        return _error("export-cloud", f"{args.out}: write a .npy file")
+    config = common.load_config(args)
+    try:
+        points, _ = export_scene_cloud(Warehouse(args.warehouse), args.scene_id, config)
+    except SceneUnavailable as error:
+        return _error("export-cloud", str(error))
+    buffer = io.BytesIO()
+    np.save(buffer, points)
+    atomic_write_bytes(buffer.getvalue(), args.out)
+    print(
+        f"da2 export-cloud: {len(points):,} points of scene {args.scene_id} (camera 1, object "
+        f"and table, camera frame [m]) -> {args.out}"
+    )
+    return 0
+
+
+def cmd_closed_loop(args) -> int:
+    from da2_tasks.store.queries import run_query
+    from da2_tasks.store.warehouse import Warehouse
+    from flows.select import SceneUnavailable, closed_loop, test_scenes
+
+    if not (args.warehouse / "tables").is_dir():
+        return _error("closed-loop", f"no warehouse at {args.warehouse} (run `da2 dataset`)")
+    config = common.load_config(args)
+    wh = Warehouse(args.warehouse).init()
+    scene_ids, note = test_scenes(wh, args.split)
+    if not scene_ids:
+        return _error("closed-loop", f"no rendered scene in {note}")
+    if args.checkpoint is not None:
+        from da2_tasks.grasps.gripper import load_gripper
+        from da2_tasks.learning.checkpoint import CheckpointError
+        from da2_tasks.learning.select import ModelScorer
+
+        try:
+            ModelScorer(args.checkpoint, load_gripper(config.sampling.gripper), config.select)
+        except CheckpointError as error:
+            return _error("closed-loop", str(error))
+    started = time.perf_counter()
+    try:
+        summary = closed_loop(
+            str(args.warehouse),
+            config,
+            None if args.checkpoint is None else str(args.checkpoint),
+            args.split,
+        )
+    except SceneUnavailable as error:
+        return _error("closed-loop", str(error))
+    report = run_query(wh.connect(), "selection_report")
+    print(common.format_table(report))
+    print(
+        f"da2 closed-loop: {len(summary['scenes'])} scenes ({summary['note']}) in "
+        f"{time.perf_counter() - started:.1f} s -> table selection_checks"
+    )
+    return 0
+
+
+def draw_selection(points, selection, gripper, args, max_points: int = 30000) -> None:
+    """The cloud and the chosen grippers, drawn in the estimated canonical frame (z up).
+
+    points : (n, 3) camera frame [m]; the top pairs (at most 5) in distinct colours.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from da2_tasks.scenes.canonical import invert_rigid
+
+    to_canonical = invert_rigid(selection.pose_camera_canonical)
+    if len(points) > max_points:  # a random subset: a stride would draw the image's scanlines
+        keep = np.random.default_rng(0).choice(len(points), max_points, replace=False)
+        points = points[np.sort(keep)]
+    shown = points @ to_canonical[:3, :3].T + to_canonical[:3, 3]
+    colours = ("tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
+    pairs = []
+    for rank in range(min(len(selection.grasp_a), len(colours))):
+        score = _json_float(selection.ranking_score[rank])
+        label = (
+            f"#{rank + 1} ({selection.method} {score:.3f})" if score is not None else f"#{rank + 1}"
+        )
+        pairs.append(
+            (label, (selection.canonical_a[rank], selection.canonical_b[rank]), colours[rank])
+        )
+    centre = np.array([0.0, 0.0, 0.0])
+    span = 0.7
+    figure = plt.figure(figsize=(13, 6.5))
+    for panel, (elevation, azimuth, name) in enumerate(
+        [(25, -60, "perspective"), (89, -90, "top")]
+    ):
+        axes = figure.add_subplot(1, 2, panel + 1, projection="3d")
+        axes.scatter(*shown.T, c=shown[:, 2], cmap="viridis", s=0.3, alpha=0.5, linewidths=0)
+        for _, poses, colour in pairs:
+            for pose in poses:
+                for box in gripper.box_meshes():
+                    box.apply_transform(pose)
+                    axes.add_collection3d(
+                        Poly3DCollection(
+                            box.vertices[box.faces],
+                            facecolor=colour,
+                            edgecolor="k",
+                            linewidths=0.2,
+                            alpha=0.5,
+                        )
+                    )
+        axes.set_xlim(centre[0] - span, centre[0] + span)
+        axes.set_ylim(centre[1] - span, centre[1] + span)
+        axes.set_zlim(centre[2] - span, centre[2] + span)
+        axes.set_box_aspect((1, 1, 1))
+        axes.view_init(elev=elevation, azim=azimuth)
+        axes.set_xlabel("x [m]")
+        axes.set_ylabel("y [m]")
+        axes.set_zlabel("z (table normal) [m]")
+        axes.set_title(f"{name}, canonical frame")
+    handles = [plt.Line2D([], [], color=c, lw=6, alpha=0.6, label=lab) for lab, _, c in pairs]
+    figure.legend(handles=handles, loc="lower center", ncol=max(1, len(handles)))
+    figure.suptitle(
+        f"{args.cloud.name}: {len(points):,} points drawn; top pairs by {selection.method}"
+    )
+    args.png.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(args.png, dpi=110)
+    plt.close(figure)
