@@ -105,10 +105,10 @@ def score_reference(wh: Warehouse) -> tuple[float, float, float]:
     con = wh.connect()
     msv_max = con.execute(
         "select max(msv) from pairs semi join score_reference_objects using (object_id)"
-    ).fetchone()[0]
+    ).fetchall()[0][0]
     thresholds = con.execute(
         "select any_value(threshold_medium), any_value(threshold_good) from pair_scores"
-    ).fetchone()
+    ).fetchall()[0]
     if msv_max is None or thresholds[0] is None:
         raise SceneUnavailable(f"no scored pairs in {wh.root}: run `da2 dataset` first")
     return float(msv_max), float(thresholds[0]), float(thresholds[1])
