@@ -230,6 +230,10 @@ class SelectConfig:
     plane_fit_voxel_m: float = 0.01  # the plane is fitted on one point per cell of this grid [m]:
     #   RANSAC scores hypotheses by covered area anyway, and 300 k points cost 10× more for
     #   the same plane (inliers are then re-selected on the full cloud)
+    plane_iterations: int = 1000  # RANSAC plane hypotheses (SceneConfig's: three table points are
+    #   drawn together with probability f³, f ≈ 0.2 at 10° elevation)
+    plane_sample_points: int = 2000  # points scoring each hypothesis (the refits use all): half
+    #   of SceneConfig's 4000 — measured the same plane on the tiny scenes at half the time
     min_height_m: float = 0.006  # points this far above the plane are object [m]: just above the
     #   5 mm inlier band, as SceneConfig.canonical_min_height_m
     component_cell_m: float = 0.01  # connectivity grid of "largest component" [m]: 26-connected

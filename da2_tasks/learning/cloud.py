@@ -73,19 +73,39 @@ class PreparedCloud:
     """A camera cloud reduced to its object, in the canonical frame.
 
     points : (m, 3) float64 — object voxels, canonical frame [m]
-    normals : (m, 3) float64 — outward unit normals (towards the camera), canonical frame
+    normals : LazyNormals — ``normals[idx]`` (k, 3) outward unit normals (towards the camera),
+        canonical frame, computed on demand; tree : cKDTree of ``points``
     pose_camera_canonical : (4, 4) float64 — T_cam_canonical (canonical → camera)
     table_z : height of the support plane in the canonical frame [m] (< 0: below the origin)
     camera : (3,) float64 — the camera centre in the canonical frame [m]
     counts : how many points each step kept (input, plane inliers, above, component, voxels)
+    timings : seconds per step (plane, object, voxels, index)
     """
 
     points: np.ndarray
-    normals: np.ndarray
+    normals: LazyNormals
+    tree: object
     pose_camera_canonical: np.ndarray
     table_z: float
     camera: np.ndarray
     counts: dict[str, int]
+    timings: dict[str, float]
+
+
+class _Clock:
+    """Seconds between laps (stage timings for the benchmark and the JSON answer)."""
+
+    def __init__(self):
+        import time
+
+        self._time = time.perf_counter
+        self._last = self._time()
+        self.laps: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = self._time()
+        self.laps[name] = now - self._last
+        self._last = now
 
 
 def validate_cloud(points, min_points: int, name: str = "cloud") -> np.ndarray:
@@ -104,10 +124,24 @@ def validate_cloud(points, min_points: int, name: str = "cloud") -> np.ndarray:
     return array
 
 
+def cell_keys(points: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Integer cells of a ``cell_m`` grid as one int64 key per point (row-major, 1-D: sorting
+    int64 keys is ~10× faster than ``np.unique(axis=0)`` on rows).
+
+    Returns keys (n,) int64, cells (n, 3) int64 (shifted so the minimum is 1), dims (3,) with
+    a free cell of margin on every side (neighbour offsets of ±1 never wrap).
+    """
+    cells = np.floor(points / cell_m).astype(np.int64)
+    cells -= cells.min(axis=0) - 1
+    dims = cells.max(axis=0) + 2
+    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    return keys, cells, dims
+
+
 def first_per_cell(points: np.ndarray, cell_m: float) -> np.ndarray:
     """Indices (sorted) of the first point in each occupied cell of a ``cell_m`` grid."""
-    keys = np.floor(points / cell_m).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    keys, _, _ = cell_keys(points, cell_m)
+    _, first = np.unique(keys, return_index=True)
     return np.sort(first)
 
 
@@ -116,18 +150,13 @@ def largest_component(points: np.ndarray, cell_m: float) -> np.ndarray:
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    cells = np.floor(points / cell_m).astype(np.int64)
-    unique, inverse = np.unique(cells, axis=0, return_inverse=True)
+    point_keys, _, dims = cell_keys(points, cell_m)
+    keys, inverse = np.unique(point_keys, return_inverse=True)  # (k,) ascending
     inverse = inverse.reshape(-1)
-    k = len(unique)
+    k = len(keys)
     if k == 1:
         return np.ones(len(points), dtype=bool)
-    # Neighbours: look up the 13 "forward" offsets of each cell in the sorted cell keys.
-    low = unique.min(axis=0) - 1
-    dims = unique.max(axis=0) - low + 2
-    keys = ((unique[:, 0] - low[0]) * dims[1] + (unique[:, 1] - low[1])) * dims[2] + (
-        unique[:, 2] - low[2]
-    )  # (k,) ascending (np.unique sorts rows lexicographically)
+    # Neighbours: look up the 13 "forward" offsets of each cell among the sorted cell keys.
     offsets = np.array(
         [(i, j, h) for i in (-1, 0, 1) for j in (-1, 0, 1) for h in (-1, 0, 1)], dtype=np.int64
     )
@@ -144,22 +173,69 @@ def largest_component(points: np.ndarray, cell_m: float) -> np.ndarray:
     return labels[inverse] == int(np.argmax(sizes))
 
 
-def pca_normals(points: np.ndarray, k: int, viewpoint: np.ndarray, workers: int = -1) -> np.ndarray:
-    """(m, 3) unit normals: smallest-eigenvalue eigenvector of the k-neighbourhood covariance,
-    flipped to point towards ``viewpoint`` (3,)."""
+def pca_normals(
+    points: np.ndarray,
+    k: int,
+    viewpoint: np.ndarray,
+    workers: int = -1,
+    at: np.ndarray | None = None,
+    tree=None,
+) -> np.ndarray:
+    """Unit normals: smallest-eigenvalue eigenvector of the k-neighbourhood covariance,
+    flipped to point towards ``viewpoint`` (3,).
+
+    at : indices of the points whose normals are wanted (default: all); tree : a cKDTree of
+    ``points`` to reuse. Returns (len(at), 3) float64.
+    """
     from scipy.spatial import cKDTree
 
+    at = np.arange(len(points)) if at is None else np.asarray(at, dtype=np.int64)
+    tree = cKDTree(points) if tree is None else tree
     k = min(k, len(points))
-    _, neighbours = cKDTree(points).query(points, k=k, workers=workers)  # (m, k)
-    neighbours = neighbours.reshape(len(points), k)
-    local = points[neighbours]  # (m, k, 3)
-    centred = local - local.mean(axis=1, keepdims=True)
-    covariance = np.einsum("mki,mkj->mij", centred, centred)  # (m, 3, 3)
+    _, neighbours = tree.query(points[at], k=k, workers=workers)  # (a, k)
+    local = points[neighbours.reshape(len(at), k)]  # (a, k, 3)
+    total = local.sum(axis=1)  # (a, 3)
+    covariance = np.einsum("aki,akj->aij", local, local) - total[:, :, None] * total[:, None, :] / k
     _, vectors = np.linalg.eigh(covariance)
-    normals = vectors[:, :, 0]  # (m, 3): eigenvector of the smallest eigenvalue
-    flip = np.einsum("mi,mi->m", normals, viewpoint[None, :] - points) < 0.0
+    normals = vectors[:, :, 0]  # (a, 3): eigenvector of the smallest eigenvalue
+    flip = np.einsum("ai,ai->a", normals, viewpoint[None, :] - points[at]) < 0.0
     normals[flip] *= -1.0
     return normals
+
+
+class LazyNormals:
+    """PCA normals of a cloud, computed on first use per point and cached.
+
+    Selection needs normals only at seeds, ray hits and contacts (a few thousand of tens of
+    thousands of voxels), so ``normals[indices]`` computes just those. ``full()`` gives all.
+    """
+
+    def __init__(self, points: np.ndarray, k: int, viewpoint: np.ndarray, tree, workers: int):
+        self.points, self.k, self.viewpoint, self.tree, self.workers = (
+            points,
+            k,
+            viewpoint,
+            tree,
+            workers,
+        )
+        self._cache = np.zeros((len(points), 3))
+        self._known = np.zeros(len(points), dtype=bool)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def __getitem__(self, indices) -> np.ndarray:
+        indices = np.asarray(indices, dtype=np.int64)
+        missing = np.unique(indices[~self._known[indices]])
+        if len(missing):
+            self._cache[missing] = pca_normals(
+                self.points, self.k, self.viewpoint, self.workers, missing, self.tree
+            )
+            self._known[missing] = True
+        return self._cache[indices]
+
+    def full(self) -> np.ndarray:
+        return self[np.arange(len(self.points))]
 
 
 def prepare_cloud(
@@ -171,11 +247,14 @@ def prepare_cloud(
     """
     from da2_tasks.learning.features import voxelise
 
+    clock = _Clock()
     points = validate_cloud(points_camera, config.min_cloud_points)
     scene_config = dataclasses.replace(
         SceneConfig(),
         canonical_inlier_m=config.plane_inlier_m,
         canonical_min_height_m=config.min_height_m,
+        canonical_sample_points=config.plane_sample_points,
+        canonical_ransac_iterations=config.plane_iterations,
     )
     sample = points[first_per_cell(points, config.plane_fit_voxel_m)]
     if len(sample) < 3:
@@ -184,6 +263,7 @@ def prepare_cloud(
         normal, offset, _ = fit_support_plane(sample, scene_config, rng)
     except NoSupportPlane as error:
         raise CloudError(f"cloud: {error}") from error
+    clock.lap("plane")
     height = points @ normal + offset  # (n,) above the plane, towards the camera
     inliers = int((np.abs(height) <= config.plane_inlier_m).sum())
     above = height > config.min_height_m
@@ -196,17 +276,24 @@ def prepare_cloud(
     object_points = candidates[component]
     if len(object_points) < config.min_points:
         raise CloudError(f"cloud: the largest object component has {len(object_points)} points")
+    clock.lap("object")
     centroid = object_points.mean(axis=0)
     pose_canonical_camera = canonical_from_plane(normal, centroid)
     pose_camera_canonical = invert_rigid(pose_canonical_camera)
     canonical = object_points @ pose_canonical_camera[:3, :3].T + pose_canonical_camera[:3, 3]
     voxels = voxelise(canonical, config.voxel_size_m).astype(np.float64)
+    clock.lap("voxels")
     camera = pose_canonical_camera[:3, 3].copy()  # the camera origin in the canonical frame
-    normals = pca_normals(voxels, config.normal_neighbours, camera, config.workers)
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(voxels)
+    normals = LazyNormals(voxels, config.normal_neighbours, camera, tree, config.workers)
+    clock.lap("index")
     table_z = float(-(normal @ centroid + offset))
     return PreparedCloud(
         points=voxels,
         normals=normals,
+        tree=tree,
         pose_camera_canonical=pose_camera_canonical,
         table_z=table_z,
         camera=camera,
@@ -217,6 +304,7 @@ def prepare_cloud(
             "component": len(object_points),
             "voxels": len(voxels),
         },
+        timings=clock.laps,
     )
 
 
@@ -355,9 +443,7 @@ def cloud_grasps(
     cloud: PreparedCloud, gripper: Gripper, config: SelectConfig, rng: np.random.Generator
 ) -> CloudGrasps:
     """Step 6: collision-free antipodal single grasps on the prepared cloud."""
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(cloud.points)
+    tree = cloud.tree
     index1, index2, direction = antipodal_contacts(cloud, tree, gripper.max_width_m, config, rng)
     occluded = index2 < 0
     counts = {
@@ -454,7 +540,18 @@ def candidate_pairs(
     centres = poses[:, :3, 3]
     far = np.linalg.norm(centres[index_a] - centres[index_b], axis=1) >= config.min_pair_distance_m
     index_a, index_b = index_a[far], index_b[far]
-    collide = grippers_collide(gripper, poses[index_a], poses[index_b], config.approach_distance_m)
+    # Bounding spheres of the swept grippers: pairs farther apart than two radii cannot touch,
+    # so the 15-axis box test runs only on the near ones (exact either way).
+    box_min = gripper.box_min.min(axis=0) - np.array([0.0, 0.0, config.approach_distance_m])
+    box_max = gripper.box_max.max(axis=0)
+    local_centre = (box_min + box_max) / 2.0
+    radius = float(np.linalg.norm((box_max - box_min) / 2.0))
+    spheres = np.einsum("nij,j->ni", poses[:, :3, :3], local_centre) + centres  # (g, 3)
+    near = np.linalg.norm(spheres[index_a] - spheres[index_b], axis=1) <= 2.0 * radius
+    collide = np.zeros(len(index_a), dtype=bool)
+    collide[near] = grippers_collide(
+        gripper, poses[index_a[near]], poses[index_b[near]], config.approach_distance_m
+    )
     return index_a[~collide].astype(np.int64), index_b[~collide].astype(np.int64)
 
 
@@ -481,7 +578,8 @@ def cloud_contacts(
     With ``mirror_unseen``, a side with no point (one camera sees one side of a part) takes the
     mirror image of the other side's contact and normal about the TCP's y–z plane.
 
-    points, normals : (n, 3) — canonical frame cloud and outward unit normals
+    points : (n, 3) — canonical frame cloud; normals : (n, 3) outward unit normals, or any
+        object indexed by point indices (``LazyNormals``)
     tcp_poses_ : (g, 4, 4) — T_canonical_tcp
     Returns contact1, contact2 (g, 3) [m], normal1, normal2 (g, 3), found (g,) bool (both
     contacts known; NaN rows where not), mirrored (g,) bool (one contact is a mirror image).
@@ -546,7 +644,9 @@ def analytic_pair_scores(
 
     points : (n, 3) float — the object cloud in the canonical frame [m] (origin = mean of the
         visible object points, z = table normal: ω, σ_m depend on the origin, cos θ_G on z)
-    normals : (n, 3) float — outward unit normals of those points (e.g. ``pca_normals``)
+    normals : (n, 3) float — outward unit normals of those points (``pca_normals``; on a cloud
+        merged from several cameras, orient each point towards its own camera), or an object
+        indexed by point indices returning their normals (``LazyNormals``: computed on demand)
     tcp_poses_ : (g, 4, 4) float64 — T_canonical_tcp of the grasps (any source: cloud grasps or
         the dataset's grasps mapped into this frame)
     index_a, index_b : (m,) int — the pairs, rows of tcp_poses_
@@ -566,7 +666,7 @@ def analytic_pair_scores(
     index_b = np.asarray(index_b, dtype=np.int64)
     c1, c2, n1, n2, found_grasp, mirrored = cloud_contacts(
         points,
-        np.asarray(normals, dtype=np.float64),
+        normals if isinstance(normals, LazyNormals) else np.asarray(normals, dtype=np.float64),
         tcp_poses_,
         max_width,
         contact_radius_m,

@@ -85,6 +85,7 @@ def find_candidates(
     timings: dict[str, float] = {}
     start = time.perf_counter()
     cloud = cloud_ops.prepare_cloud(points_camera, config, rng)
+    timings.update({f"prepare_{k}": v for k, v in cloud.timings.items()})
     timings["prepare"] = time.perf_counter() - start
     start = time.perf_counter()
     grasps = cloud_ops.cloud_grasps(cloud, gripper, config, rng)
