@@ -44,3 +44,18 @@ def stage_versions(stage: str) -> tuple[str, ...]:
 def kernel_versions() -> dict[str, str]:
     """Every kernel's version (for ``runs.code_version`` and the manifest)."""
     return {kernel: kernel_version(kernel) for kernel in KERNEL_MODULES}
+
+
+# Selection on a raw cloud and its closed-loop check (SPEC §8).
+KERNEL_MODULES["select_cloud"] = "da2_tasks.learning.cloud"
+KERNEL_MODULES["select"] = "da2_tasks.learning.select"
+KERNEL_MODULES["closed_loop"] = "da2_tasks.learning.closed_loop"
+STAGE_KERNELS["closed_loop"] = (
+    "closed_loop",
+    "select",
+    "select_cloud",
+    "render",
+    "sampling",
+    "geometry",
+    "canonical",
+)

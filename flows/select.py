@@ -294,7 +294,46 @@ def _columns(rows: list[dict]) -> dict:
     return {name: [r[name] for r in rows] for name in names}
 
 
-@task(name="closed-loop-scene", task_run_name="closed-loop-{scene_id}")
+def file_hash(path: str | None) -> str:
+    """sha256 of a file's bytes ('none' for no file): a checkpoint's identity in cache keys."""
+    if path is None:
+        return "none"
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def closed_loop_base_key(parameters) -> str:
+    from da2_tasks.versions import stage_versions
+    from flows.keys import gripper_hash, hash_key, warehouse_part
+
+    config = parameters["config"]
+    return hash_key(
+        "closed-loop",
+        *stage_versions("closed_loop"),
+        parameters["scene_id"],
+        config.stage_hash("sampling", "pairs", "score", "scenes", "select"),
+        gripper_hash(config.sampling.gripper),
+        file_hash(parameters["checkpoint"]),
+        repr(tuple(float(v) for v in parameters["reference"])),
+        warehouse_part(parameters),
+    )
+
+
+def closed_loop_cache_key(context, parameters) -> str:
+    from flows.keys import guarded_key
+
+    return guarded_key(
+        closed_loop_base_key(parameters),
+        parameters["warehouse"],
+        [("selection_checks", parameters["scene_id"])],
+    )
+
+
+@task(
+    name="closed-loop-scene",
+    cache_key_fn=closed_loop_cache_key,
+    persist_result=True,
+    task_run_name="closed-loop-{scene_id}",
+)
 def closed_loop_scene(
     warehouse: str,
     scene_id: str,
@@ -306,7 +345,16 @@ def closed_loop_scene(
     wh = Warehouse(Path(warehouse))
     points, row = export_scene_cloud(wh, scene_id, config)
     rows = closed_loop_rows(wh, row, points, config, checkpoint, reference)
-    wh.write("selection_checks", scene_id, rows)
+    fingerprint = closed_loop_base_key(
+        {
+            "warehouse": warehouse,
+            "scene_id": scene_id,
+            "config": config,
+            "checkpoint": checkpoint,
+            "reference": reference,
+        }
+    )
+    wh.write("selection_checks", scene_id, rows, fingerprint)
     return {"scene_id": scene_id, "n_rows": len(rows["scene_id"])}
 
 
@@ -326,3 +374,22 @@ def closed_loop(
     for scene_id in scene_ids:  # one task per scene, run in order (rendering is one GL thread)
         closed_loop_scene(warehouse, scene_id, config, checkpoint, reference)
     return {"scenes": scene_ids, "note": note, "reference": reference}
+
+
+def run_closed_loop(
+    warehouse: Path, config: RunConfig, checkpoint: Path | None = None, split: str = "test"
+) -> dict:
+    """Run the closed-loop flow with Prefect's result storage (the cache) in the warehouse."""
+    import os
+
+    from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
+
+    wh = Warehouse(Path(warehouse).resolve()).init()
+    os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)
+    with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
+        return closed_loop(
+            str(wh.root),
+            config,
+            None if checkpoint is None else str(Path(checkpoint).resolve()),
+            split,
+        )

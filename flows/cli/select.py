@@ -247,7 +247,7 @@ def cmd_export_cloud(args) -> int:
 def cmd_closed_loop(args) -> int:
     from da2_tasks.store.queries import run_query
     from da2_tasks.store.warehouse import Warehouse
-    from flows.select import SceneUnavailable, closed_loop, test_scenes
+    from flows.select import SceneUnavailable, run_closed_loop, test_scenes
 
     if not (args.warehouse / "tables").is_dir():
         return _error("closed-loop", f"no warehouse at {args.warehouse} (run `da2 dataset`)")
@@ -267,12 +267,7 @@ def cmd_closed_loop(args) -> int:
             return _error("closed-loop", str(error))
     started = time.perf_counter()
     try:
-        summary = closed_loop(
-            str(args.warehouse),
-            config,
-            None if args.checkpoint is None else str(args.checkpoint),
-            args.split,
-        )
+        summary = run_closed_loop(args.warehouse, config, args.checkpoint, args.split)
     except SceneUnavailable as error:
         return _error("closed-loop", str(error))
     report = run_query(wh.connect(), "selection_report")
