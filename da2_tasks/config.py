@@ -274,8 +274,9 @@ class SelectConfig:
     omega_max: float = 1.0  # force-closure relaxation ω < this (SPEC §5, = PairConfig's)
     lambda_eps_m2: float = 1e-6  # ... and λ_min(GGᵀ) ≥ this [m²] (SPEC §5, = PairConfig's)
     top_k: int = 5  # pairs returned by default
-    max_model_pairs: int = 20000  # the `paper` model scores at most this many pairs (a random
-    #   subset: it runs the whole network per pair; siamese scores every pair)
+    max_model_pairs: int = 2000  # the `paper` model scores at most this many pairs (a random
+    #   subset: it runs the whole network per pair — measured ~1 s per 1,000 pairs at tiny
+    #   widths on 2 loaded cores; siamese encodes each grasp once and scores every pair)
     model_batch: int = 2048  # pairs (or grasps) per network forward pass (bounds memory)
     export_seed: int = 0  # seed of the depth noise of `da2 export-cloud` (with the scene id)
     seed: int = 0  # RANSAC, seeds, approach offsets and subsets draw from this seed

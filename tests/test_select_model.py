@@ -1,0 +1,119 @@
+"""Selection ranked by a checkpoint (SPEC §8): both model kinds score every candidate pair,
+the siamese path (N encoder passes + head over pairs) equals the model's own log_probs, and the
+closed loop records the model row. Untrained weights: this tests plumbing, not quality."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from da2_tasks.config import load_config
+from da2_tasks.grasps.gripper import load_gripper
+from da2_tasks.learning.cloud import largest_component
+from da2_tasks.learning.select import ModelScorer, select_pairs
+from flows.cli import main
+
+CONFIG = load_config("tiny")
+
+
+def _checkpoint(tmp_path, kind: str):
+    import torch
+
+    from da2_tasks.learning.checkpoint import CheckpointMeta, save_checkpoint
+    from da2_tasks.learning.model import build_model, tiny_config
+
+    torch.manual_seed(0)
+    meta = CheckpointMeta(
+        model_id=f"test-{kind}", model_config=tiny_config(kind), threshold_medium=0.5,
+        threshold_good=0.6, msv_max=0.048, scale_m=0.5, voxel_size_m=0.003,
+        points_per_gripper=32, gripper="robotiq_2f85", split_hash="s",
+    )  # fmt: skip
+    return save_checkpoint(tmp_path / f"{kind}.pt", build_model(tiny_config(kind)), meta)
+
+
+@pytest.fixture(scope="module")
+def chair_cloud(tiny_warehouse):
+    from da2_tasks.store.queries import connect
+    from da2_tasks.store.warehouse import Warehouse
+    from flows.select import export_scene_cloud
+
+    scene_id = sorted(
+        r[0] for r in connect(tiny_warehouse).sql("select scene_id from scenes").fetchall()
+    )[0]
+    return export_scene_cloud(Warehouse(tiny_warehouse), scene_id, CONFIG)
+
+
+@pytest.mark.parametrize("kind", ["siamese", "paper"])
+def test_model_ranks_every_candidate(tmp_path, chair_cloud, kind):
+    import torch
+
+    from da2_tasks.learning.features import crop_index, network_points, sample_crops
+
+    gripper = load_gripper()
+    scorer = ModelScorer(_checkpoint(tmp_path, kind), gripper, CONFIG.select)
+    candidates, selections = select_pairs(
+        chair_cloud[0], gripper, CONFIG.select, 0.048, ("model", "analytic"), 4, scorer
+    )
+    if kind == "paper":  # a random subset of max_model_pairs is scored, the rest ranked last
+        assert np.isfinite(candidates_scored(scorer, candidates)).sum() == min(
+            CONFIG.select.max_model_pairs, len(candidates.index_a)
+        )
+    chosen = selections["model"]
+    p_good = chosen.scores["p_good"]
+    assert np.all(np.diff(p_good) <= 0) and np.all((p_good >= 0) & (p_good <= 1))
+    total = chosen.scores["p_bad"] + chosen.scores["p_medium"] + p_good
+    np.testing.assert_allclose(total, 1.0, rtol=1e-5)
+    # The batched path equals log_probs on the same crops (same rng stream).
+    rng = np.random.default_rng(7)
+    probs = scorer.probabilities(candidates, rng)
+    scored = np.flatnonzero(np.isfinite(probs[:, 0]))
+    assert kind == "paper" or len(scored) == len(probs)
+    offsets, indices = crop_index(candidates.cloud.points, candidates.grasps.poses, gripper)
+    chosen_idx = sample_crops(
+        offsets, indices, np.arange(len(candidates.grasps)), 32, np.random.default_rng(7)
+    )
+    crops = torch.from_numpy(network_points(candidates.cloud.points[chosen_idx], 0.5))
+    a, b = candidates.index_a[scored[:50]], candidates.index_b[scored[:50]]
+    with torch.no_grad():
+        direct = (
+            scorer.model.log_probs(crops[torch.from_numpy(a)], crops[torch.from_numpy(b)])
+            .exp()
+            .numpy()
+        )
+    np.testing.assert_allclose(probs[scored[:50]], direct, rtol=1e-4, atol=1e-6)
+
+
+def candidates_scored(scorer, candidates):
+    return scorer.probabilities(candidates, np.random.default_rng(0))[:, 2]
+
+
+def test_select_cli_with_checkpoint(tmp_path, chair_cloud, capsys):
+    cloud = tmp_path / "cloud.npy"
+    np.save(cloud, chair_cloud[0])
+    out = tmp_path / "best.json"
+    code = main(
+        [
+            "select",
+            "--cloud",
+            str(cloud),
+            "--checkpoint",
+            str(_checkpoint(tmp_path, "siamese")),
+            "--out",
+            str(out),
+            "--warehouse",
+            str(tmp_path / "none"),
+        ]
+    )
+    assert code == 0, capsys.readouterr().err
+    result = json.loads(out.read_text())
+    assert result["method"] == "model" and result["model_id"] == "test-siamese"
+    assert 0.0 <= result["pairs"][0]["p_good"] <= 1.0
+
+
+def test_largest_component_drops_separate_clutter(rng):
+    cluster = rng.uniform(0.0, 0.3, size=(3000, 3))
+    clutter = rng.uniform(0.0, 0.05, size=(200, 3)) + np.array([0.6, 0.0, 0.0])  # 30 cm away
+    mask = largest_component(np.concatenate([cluster, clutter]), 0.01 * 3)
+    assert mask[:3000].all() and not mask[3000:].any()
