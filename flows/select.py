@@ -115,22 +115,29 @@ def score_reference(wh: Warehouse) -> tuple[float, float, float]:
 
 
 def test_scenes(wh: Warehouse, split: str) -> tuple[list[str], str]:
-    """Scene ids of the split's objects, and a note: all scenes when no ``splits`` table exists."""
+    """Scene ids of the split's objects, and a note saying which scenes they are.
+
+    Without a ``splits`` table (or with an empty one: a warehouse built before training), every
+    rendered scene is used and the note says so; a split with no scene gives an empty list.
+    """
     import duckdb
 
     con = wh.connect()
     try:
-        rows = con.execute(
-            "select s.scene_id from scenes s join splits p using (object_id) "
-            "where s.status = 'ok' and p.split = ? order by s.scene_id",
-            [split],
-        ).fetchall()
-        return [r[0] for r in rows], f"split {split!r}"
+        n_split_rows = con.execute("select count(*) from splits").fetchall()[0][0]
     except duckdb.Error:
+        n_split_rows = 0
+    if n_split_rows == 0:
         rows = con.execute(
             "select scene_id from scenes where status = 'ok' order by scene_id"
         ).fetchall()
         return [r[0] for r in rows], "all scenes (no splits table in this warehouse)"
+    rows = con.execute(
+        "select s.scene_id from scenes s join splits p using (object_id) "
+        "where s.status = 'ok' and p.split = ? order by s.scene_id",
+        [split],
+    ).fetchall()
+    return [r[0] for r in rows], f"split {split!r}"
 
 
 def closed_loop_rows(
