@@ -9,7 +9,7 @@ export PREFECT_HOME := $(CURDIR)/.prefect
 export PREFECT_SERVER_ANALYTICS_ENABLED := false
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup dataset test test-fast stats bench ui clean-warehouse
+.PHONY: setup dataset test test-fast stats bench ui clean-warehouse train evaluate
 
 $(STAMP): requirements.lock pyproject.toml
 	rm -f $(VENV)/.installed-*
@@ -44,3 +44,10 @@ ui: setup
 
 clean-warehouse:
 	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/da2.duckdb
+
+# Dual-PointNetGPD on warehouse/ (tiny preset: CPU, minutes; cached), then its evaluation.
+train: setup
+	$(BIN)/da2 train --preset tiny
+
+evaluate: setup
+	$(BIN)/da2 evaluate

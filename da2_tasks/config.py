@@ -129,6 +129,8 @@ class RunConfig:
     pairs: PairConfig = field(default_factory=PairConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
     scenes: SceneConfig = field(default_factory=SceneConfig)
+    # by-object splits (SplitConfig is defined below, hence the lambda)
+    splits: SplitConfig = field(default_factory=lambda: SplitConfig())
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -212,3 +214,87 @@ def load_config(preset: str = "default", path: Path | None = None, **overrides: 
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
     return _merge(RunConfig(), data)
+
+
+@dataclass(frozen=True)
+class SplitConfig:
+    """By-object train/val/test splits (SPEC §8): the ``splits`` table."""
+
+    seed: int = 0  # seed of the object shuffle (its own, so a split can be redrawn alone)
+    val_fraction: float = 0.15  # share of 'ok' objects held out for validation (rounded,
+    #   ≥ 1 object): on the default 28 objects 4 objects, 8 scenes
+    test_fraction: float = 0.15  # share held out for testing (rounded, ≥ 1 object); the
+    #   rest train. Held-out objects are drawn round-robin over categories (spread over the set)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training Dual-PointNetGPD (SPEC §7–§8). Presets: ``TRAIN_PRESETS``."""
+
+    model: str = "siamese"  # 'siamese' (shared encoder per gripper) or 'paper' (union cloud)
+    widths: str = "tiny"  # layer widths: 'tiny' (siamese 3→32→64→128 / 256→128→64→3, ~53 k
+    #   parameters, for CPUs) or 'paper' (SPEC §8: 3→64→128→512 or 1024 / …→512→256→3)
+    dropout: float = 0.3  # dropout in the head (PointNetGPD: 0.3)
+    points_per_gripper: int = 128  # points resampled per gripper each epoch (SPEC §7: 128 on a
+    #   CPU, 512 in the paper preset)
+    voxel_size_m: float = 0.003  # voxel grid of the clouds [m] (SPEC §7: the same in selection)
+    scale_m: float = 0.5  # network points = canonical points / this [m], fixed (never per sample)
+    min_points: int = 20  # a pair trains only when both closing volumes hold ≥ this many voxel
+    #   points (SPEC §7's visibility, counted on the 3 mm grid selection also uses)
+    batch_size: int = 64  # pairs per step; the last partial batch is dropped (batch norm)
+    epochs: int = 4  # passes over the training pairs
+    max_pairs_per_epoch: int = 0  # > 0: an epoch is a seeded draw of this many training pairs
+    #   (bounds a CPU epoch; 0 = every pair once)
+    lr: float = 5e-3  # Adam's initial learning rate (paper §V)
+    lr_halving_epochs: int = 60  # the rate halves every this many epochs (paper §V)
+    weight_decay: float = 0.0  # Adam's L2 penalty (the paper gives none)
+    augment_yaw: bool = True  # a random yaw about z per training sample (SPEC §7)
+    seed: int = 0  # weights, shuffling and crops (torch and numpy generators derive from it)
+    num_workers: int = 0  # DataLoader worker processes (0: the main process; the loader is
+    #   vectorised per batch, so one process keeps up with a CPU model)
+    threads: int = 0  # torch intra-op threads (0: torch's default); no effect on results' meaning
+    device: str = "auto"  # 'auto' (CUDA when present, else CPU), 'cpu' or 'cuda'
+    eval_batch_size: int = 512  # pairs per forward pass when predicting (no gradients)
+
+
+# Named training presets (``da2 train --preset``); fields of TrainConfig. Separate from the
+# dataset presets: a tiny model trains on any warehouse.
+TRAIN_PRESETS: dict[str, dict[str, Any]] = {
+    # A CPU run that trains and evaluates from the default warehouse in minutes on 2 cores.
+    "tiny": {
+        "widths": "tiny",
+        "points_per_gripper": 128,
+        "epochs": 6,
+        "batch_size": 64,
+        "max_pairs_per_epoch": 16000,
+        "threads": 1,  # measured on 2 shared cores: one thread 9× faster than two (spin-waits)
+    },
+    # SPEC §8's schedule (250 epochs, halving every 60), 512 points: for a GPU.
+    "paper": {
+        "widths": "paper",
+        "points_per_gripper": 512,
+        "epochs": 250,
+        "batch_size": 128,
+        "max_pairs_per_epoch": 0,
+        "num_workers": 4,
+    },
+}
+
+# TrainConfig fields that change how training runs, never what it produces.
+TRAIN_EXECUTION_ONLY = frozenset({"num_workers", "threads", "device", "eval_batch_size"})
+
+
+def load_train_config(preset: str = "tiny", **overrides: Any) -> TrainConfig:
+    """A TrainConfig from a preset and keyword overrides (None values ignored)."""
+    if preset not in TRAIN_PRESETS:
+        raise ValueError(
+            f"unknown training preset {preset!r}; choose one of {sorted(TRAIN_PRESETS)}"
+        )
+    config = _merge(TrainConfig(), TRAIN_PRESETS[preset])
+    return _merge(config, {k: v for k, v in overrides.items() if v is not None})
+
+
+def train_config_hash(config: TrainConfig) -> str:
+    """Hash of the fields that change a trained model (execution-only fields left out)."""
+    fields = {k: v for k, v in dataclasses.asdict(config).items() if k not in TRAIN_EXECUTION_ONLY}
+    return _hash_json(fields)

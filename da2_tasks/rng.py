@@ -20,6 +20,7 @@ class RngStream(IntEnum):
     SAMPLING = 1  # block antipodal sampling of single grasps
     PAIRS = 2  # pruning to at most 2001 pairs
     SCENES = 3  # scenes: scene k uses child k of this stream (placement, cameras, noise)
+    SPLITS = 4  # by-object splits: one generator per run, SeedSequence([split seed, 4])
 
 
 def object_rng(seed: int, sha256: str, stream: RngStream) -> np.random.Generator:

@@ -20,6 +20,9 @@ KERNEL_MODULES: dict[str, str] = {
     "render": "da2_tasks.scenes.render",
     "crops": "da2_tasks.scenes.crops",
     "canonical": "da2_tasks.scenes.canonical",
+    "features": "da2_tasks.learning.features",  # voxels, canonical frame, crops (numpy)
+    "splits": "da2_tasks.learning.splits",
+    "train": "da2_tasks.learning.train",  # models, loader, checkpoints, training loop (torch lazy)
 }
 
 # stage → the kernels its output depends on, in cache-key order
@@ -28,6 +31,8 @@ STAGE_KERNELS: dict[str, tuple[str, ...]] = {
     "sample": ("sampling",),
     "label": ("sampling", "pairing", "geometry"),
     "render": ("scenes", "render", "crops", "sampling", "pairing", "geometry"),
+    "crops_learning": ("features", "crops"),
+    "train": ("splits", "features", "crops", "train"),
 }
 
 

@@ -346,6 +346,76 @@ IMPORTED_QUALITIES = pa.schema(
     ]
 )
 
+SPLITS = pa.schema(
+    [
+        _f("split_set", pa.string(), "name of the split set ('default'; one shard per set)"),
+        _f("object_id", pa.string(), "object ('ok' in objects)"),
+        _f("category", pa.string(), "the object's category (held-out objects spread over these)"),
+        _f("split", pa.string(), "'train', 'val' or 'test': every scene and pair of the object"),
+        _f("seed", pa.int64(), "SplitConfig.seed the assignment was drawn with"),
+        _f("val_fraction", pa.float64(), "SplitConfig.val_fraction (rounded to whole objects)"),
+        _f("test_fraction", pa.float64(), "SplitConfig.test_fraction (rounded to whole objects)"),
+        _f(
+            "split_hash",
+            pa.string(),
+            "identity of the assignment (seed, fractions, objects, splits)",
+        ),
+    ]
+)
+
+MODELS = pa.schema(
+    [
+        _f("model_id", pa.string(), "training task's id: hash of split, data, configs, seed, code"),
+        _f("kind", pa.string(), "'siamese' or 'paper' (SPEC §8)"),
+        _f("widths", pa.string(), "TrainConfig.widths preset ('tiny' or 'paper')"),
+        _f("n_parameters", pa.int64(), "trainable parameters"),
+        _f("split_hash", pa.string(), "splits.split_hash the model was trained on"),
+        _f("checkpoint_path", pa.string(), "final checkpoint, relative to the warehouse"),
+        _f("epochs", pa.int32(), "epochs trained"),
+        _f("n_train_pairs", pa.int64(), "usable (scene, pair) samples of the training split"),
+        _f("n_val_pairs", pa.int64(), "usable (scene, pair) samples of the validation split"),
+        _f("device", pa.string(), "where it trained ('cpu', or 'cuda: <card name>')"),
+        _f("seconds", pa.float64(), "wall-clock training time of the run that finished it [s]"),
+        _f("train_config_json", pa.string(), "the TrainConfig as JSON"),
+        _f("finished_at", pa.timestamp("us", tz="UTC"), "when training finished (UTC)"),
+    ]
+)
+
+TRAIN_EPOCHS = pa.schema(
+    [
+        _f("model_id", pa.string(), "models.model_id"),
+        _f("epoch", pa.int32(), "1-based epoch"),
+        _f("split", pa.string(), "'train' (running means over the epoch's batches) or 'val'"),
+        _f("loss", pa.float64(), "class-weighted NLL (weights from the training split's counts)"),
+        _f("accuracy", pa.float64(), "fraction of pairs whose arg-max class is the label"),
+        _f("balanced_accuracy", pa.float64(), "mean of the three per-class recalls"),
+        _f("recall_bad", pa.float64(), "recall of class 0 (bad)", nullable=True),
+        _f("recall_medium", pa.float64(), "recall of class 1 (medium)", nullable=True),
+        _f("recall_good", pa.float64(), "recall of class 2 (good)", nullable=True),
+        _f("lr", pa.float64(), "Adam learning rate during the epoch"),
+        _f(
+            "seconds", pa.float64(), "wall-clock time of the epoch (train) or of the pass (val) [s]"
+        ),
+        _f("n_pairs", pa.int64(), "pairs seen"),
+    ]
+)
+
+PREDICTIONS = pa.schema(
+    [
+        _f("model_id", pa.string(), "models.model_id (or 'analytic-cloud' for that reference)"),
+        _f("scene_id", pa.string(), "scene of a val or test object"),
+        _f("object_id", pa.string(), "object; (object_id, pair_id) joins pair_scores"),
+        _f("pair_id", pa.int32(), "pairs.pair_id; one row per usable pair of the scene"),
+        _f("split", pa.string(), "the object's split ('val' or 'test')"),
+        _f("p_bad", pa.float64(), "P(class 0 | crops)"),
+        _f("p_medium", pa.float64(), "P(class 1 | crops)"),
+        _f("p_good", pa.float64(), "P(class 2 | crops): the ranking score of selection"),
+        _f(
+            "tie_break", pa.float64(), "seeded U[0, 1) key breaking ties in rankings (SPEC §8 trap)"
+        ),
+    ]
+)
+
 SCHEMAS: dict[str, pa.Schema] = {
     "objects": OBJECTS,
     "grasps": GRASPS,
@@ -356,6 +426,10 @@ SCHEMAS: dict[str, pa.Schema] = {
     "scene_pairs": SCENE_PAIRS,
     "runs": RUNS,
     "imported_qualities": IMPORTED_QUALITIES,
+    "splits": SPLITS,
+    "models": MODELS,
+    "train_epochs": TRAIN_EPOCHS,
+    "predictions": PREDICTIONS,
 }
 
 # The column that names each table's shard (one file per value).
@@ -369,6 +443,10 @@ PARTITION_KEY: dict[str, str] = {
     "scene_pairs": "scene_id",
     "runs": "run_id",
     "imported_qualities": "object_id",
+    "splits": "split_set",
+    "models": "model_id",
+    "train_epochs": "model_id",
+    "predictions": "model_id",
 }
 
 TABLE_DOCS: dict[str, str] = {
@@ -381,6 +459,10 @@ TABLE_DOCS: dict[str, str] = {
     "scene_pairs": "one row per (scene, pair): closing-volume point counts, visibility",
     "runs": "one row per pipeline run",
     "imported_qualities": "one row per imported pair: the qualities as the h5 file stored them",
+    "splits": "one row per 'ok' object: its train/val/test split (by object, seeded)",
+    "models": "one row per trained Dual-PointNetGPD model",
+    "train_epochs": "one row per (model, epoch, train|val): loss, accuracy, recalls, lr",
+    "predictions": "one row per (model, usable pair of a val/test scene): class probabilities",
 }
 
 

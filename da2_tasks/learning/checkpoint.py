@@ -23,7 +23,6 @@ from typing import Any
 
 from da2_tasks.learning.model import ModelConfig
 
-KERNEL_VERSION = "checkpoint-1"
 CHECKPOINT_FORMAT = "da2-checkpoint-1"
 
 

@@ -18,6 +18,9 @@ when there are enough, else every point once and the rest drawn again.
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
 
 from da2_tasks.grasps.gripper import Gripper
@@ -137,3 +140,77 @@ def simulation_canonical(points_world: np.ndarray) -> np.ndarray:
     pose = np.eye(4)
     pose[:3, 3] = -np.asarray(points_world, dtype=np.float64).mean(axis=0)
     return pose
+
+
+@dataclass(frozen=True)
+class SceneCrops:
+    """A scene's network-ready cloud and the crops of the grasps of its usable pairs.
+
+    points : (m, 3) float32 — the voxelised object cloud, canonical frame [m]
+    pose_canonical_world : (4, 4) float64 — T_canonical←world of the scene
+    grasp_ids : (u,) int32 — grasps with a crop (those of usable pairs), ascending
+    offsets : (u + 1,) int64, indices : (k,) int32 — CSR crops over ``grasp_ids``' rows
+    pair_id : (p,) int32 — the scene's usable pairs (scene_pairs.usable), ascending
+    row_a, row_b : (p,) int32 — each pair's two grasps as rows of ``grasp_ids``
+    n_points_a, n_points_b : (p,) int32 — voxel points in each closing volume
+    """
+
+    points: np.ndarray
+    pose_canonical_world: np.ndarray
+    grasp_ids: np.ndarray
+    offsets: np.ndarray
+    indices: np.ndarray
+    pair_id: np.ndarray
+    row_a: np.ndarray
+    row_b: np.ndarray
+    n_points_a: np.ndarray
+    n_points_b: np.ndarray
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_arrays(cls, data) -> SceneCrops:
+        return cls(**{f.name: np.asarray(data[f.name]) for f in dataclasses.fields(cls)})
+
+
+def build_scene_crops(
+    points_world: np.ndarray,
+    pose_world_object: np.ndarray,
+    grasp_poses: np.ndarray,
+    pair_id: np.ndarray,
+    grasp_a: np.ndarray,
+    grasp_b: np.ndarray,
+    gripper: Gripper,
+    voxel_m: float,
+) -> SceneCrops:
+    """Voxelise a simulated scene's cloud in its canonical frame and crop every used grasp.
+
+    points_world : (n, 3) — the stored object cloud, world frame [m]
+    pose_world_object : (4, 4) — ``scenes.T_world_object``
+    grasp_poses : (g, 4, 4) — T_object_tcp indexed by grasp_id
+    pair_id, grasp_a, grasp_b : (p,) — the usable pairs and their grasp ids
+    """
+    pose_canonical_world = simulation_canonical(points_world)
+    canonical = np.asarray(points_world, dtype=np.float64) @ pose_canonical_world[:3, :3].T
+    canonical += pose_canonical_world[:3, 3]
+    voxels = voxelise(canonical, voxel_m)  # (m, 3) on the canonical grid
+    grasp_ids, inverse = np.unique(np.concatenate([grasp_a, grasp_b]), return_inverse=True)
+    p = len(pair_id)
+    poses = pose_canonical_world @ np.asarray(pose_world_object) @ grasp_poses[grasp_ids]
+    offsets, indices = crop_index(voxels, poses, gripper)
+    counts = np.diff(offsets).astype(np.int32)
+    order = np.argsort(pair_id, kind="stable")
+    row_a, row_b = inverse[:p][order].astype(np.int32), inverse[p:][order].astype(np.int32)
+    return SceneCrops(
+        points=voxels,
+        pose_canonical_world=pose_canonical_world,
+        grasp_ids=grasp_ids.astype(np.int32),
+        offsets=offsets,
+        indices=indices,
+        pair_id=np.asarray(pair_id, dtype=np.int32)[order],
+        row_a=row_a,
+        row_b=row_b,
+        n_points_a=counts[row_a],
+        n_points_b=counts[row_b],
+    )

@@ -32,7 +32,6 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-KERNEL_VERSION = "model-1"  # bump when an architecture changes what a config builds
 MODEL_KINDS = ("paper", "siamese")
 
 
@@ -137,8 +136,9 @@ class PaperModel(nn.Module):
         super().__init__()
         self.config = config
         self.encoder = PointEncoder(config.encoder_widths)
-        self.head = Head(config.head_input_width, config.head_widths, config.dropout,
-                         config.n_classes)  # fmt: skip
+        self.head = Head(
+            config.head_input_width, config.head_widths, config.dropout, config.n_classes
+        )
 
     def log_probs(self, points_a: torch.Tensor, points_b: torch.Tensor) -> torch.Tensor:
         union = torch.cat([points_a, points_b], dim=1)  # (B, 2n, 3)
@@ -156,8 +156,9 @@ class SiameseModel(nn.Module):
         super().__init__()
         self.config = config
         self.encoder = PointEncoder(config.encoder_widths)
-        self.head = Head(config.head_input_width, config.head_widths, config.dropout,
-                         config.n_classes)  # fmt: skip
+        self.head = Head(
+            config.head_input_width, config.head_widths, config.dropout, config.n_classes
+        )
 
     def encode(self, points: torch.Tensor) -> torch.Tensor:
         """(B, n, 3) → (B, F): one gripper's crop feature."""

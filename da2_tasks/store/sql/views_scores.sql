@@ -17,9 +17,17 @@ SELECT
     coalesce((SELECT json_extract(config_json, '$.score.paper_threshold_good')::DOUBLE FROM latest), 0.92) AS paper_good;
 
 -- The objects whose pairs define the normalisation and the balanced thresholds: the training
--- split once splits exist; until then every 'ok' object.
+-- split (split set 'default') once the splits table has rows; until then every 'ok' object.
+-- Thresholds and max σ_m from the training split only, so val/test labels leak nothing.
 CREATE OR REPLACE VIEW score_reference_objects AS
-SELECT object_id FROM objects WHERE status = 'ok';
+SELECT object_id FROM objects
+WHERE status = 'ok'
+  AND (
+    NOT EXISTS (SELECT 1 FROM splits WHERE split_set = 'default')
+    OR object_id IN (
+        SELECT object_id FROM splits WHERE split_set = 'default' AND split = 'train'
+    )
+  );
 
 CREATE OR REPLACE VIEW pair_scores AS
 WITH settings AS (SELECT * FROM score_settings),

@@ -1,0 +1,176 @@
+"""Training Dual-PointNetGPD (SPEC §8): class-weighted NLL, Adam, a checkpoint every epoch.
+
+``fit`` runs the epochs from the last checkpoint in its folder (a killed run resumes there),
+writes ``last.pt`` atomically after every epoch (weights, optimizer, epoch, meta) and reports
+each epoch's train and validation metrics to a callback (the flow writes them into
+``train_epochs`` and prints a progress line). The learning rate halves every
+``lr_halving_epochs`` (a function of the epoch, so a resumed run continues the schedule).
+
+torch is imported inside the functions: importing this module (for its KERNEL_VERSION) is free.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from da2_tasks.config import TrainConfig
+
+KERNEL_VERSION = "train-1"  # covers model.py, data.py, checkpoint.py and this training loop
+LAST_CHECKPOINT = "last.pt"
+FINAL_CHECKPOINT = "model.pt"
+CLASS_NAMES = ("bad", "medium", "good")
+
+
+@dataclass(frozen=True)
+class EpochMetrics:
+    """One pass's metrics. recall : (3,) with NaN for a class absent from the pass."""
+
+    loss: float
+    accuracy: float
+    balanced_accuracy: float
+    recall: tuple[float, float, float]
+    n_pairs: int
+    seconds: float
+
+
+def confusion_matrix(truth: np.ndarray, predicted: np.ndarray, n_classes: int = 3) -> np.ndarray:
+    """(n_classes, n_classes) int64 counts; rows = truth, columns = prediction."""
+    flat = np.asarray(truth, np.int64) * n_classes + np.asarray(predicted, np.int64)
+    return np.bincount(flat, minlength=n_classes * n_classes).reshape(n_classes, n_classes)
+
+
+def metrics_from_confusion(confusion: np.ndarray, loss: float, seconds: float) -> EpochMetrics:
+    support = confusion.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        recall = np.where(support > 0, np.diag(confusion) / np.maximum(support, 1), np.nan)
+    total = int(confusion.sum())
+    return EpochMetrics(
+        loss=float(loss),
+        accuracy=float(np.trace(confusion) / total) if total else float("nan"),
+        balanced_accuracy=float(np.nanmean(recall)) if np.isfinite(recall).any() else float("nan"),
+        recall=tuple(float(r) for r in recall),
+        n_pairs=total,
+        seconds=float(seconds),
+    )
+
+
+def class_weights(labels: np.ndarray, n_classes: int = 3) -> np.ndarray:
+    """(n_classes,) float32: N / (n_classes · n_c) from the training split's counts (a class
+    with no sample gets weight 0)."""
+    counts = np.bincount(np.asarray(labels, np.int64), minlength=n_classes).astype(np.float64)
+    weights = np.where(counts > 0, counts.sum() / (n_classes * np.maximum(counts, 1)), 0.0)
+    return weights.astype(np.float32)
+
+
+def learning_rate(config: TrainConfig, epoch: int) -> float:
+    """The rate of 1-based ``epoch``: halved every ``lr_halving_epochs`` (paper §V)."""
+    return config.lr * 0.5 ** ((epoch - 1) // max(1, config.lr_halving_epochs))
+
+
+def resolve_device(name: str) -> str:
+    import torch
+
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return name
+
+
+def device_label(device: str) -> str:
+    import torch
+
+    if device.startswith("cuda"):
+        return f"cuda: {torch.cuda.get_device_name(0)}"
+    return "cpu"
+
+
+def evaluate_pass(model, loader, weights, device: str) -> tuple[EpochMetrics, np.ndarray]:
+    """Loss and metrics of one pass without gradients; also the (S, 3) probabilities in the
+    loader's order."""
+    import torch
+    from torch.nn import functional as F
+
+    started = time.perf_counter()
+    model.eval()
+    weight = torch.as_tensor(weights, device=device)
+    confusion = np.zeros((3, 3), np.int64)
+    loss_sum, weight_sum, probabilities = 0.0, 0.0, []
+    with torch.no_grad():
+        for batch in loader:
+            a, b = batch["points_a"].to(device), batch["points_b"].to(device)
+            label = batch["label"].to(device)
+            log_probs = model.log_probs(a, b)
+            loss_sum += float(F.nll_loss(log_probs, label, weight=weight, reduction="sum"))
+            weight_sum += float(weight[label].sum())
+            confusion += confusion_matrix(label.cpu().numpy(), log_probs.argmax(1).cpu().numpy())
+            probabilities.append(log_probs.exp().cpu().numpy())
+    loss = loss_sum / weight_sum if weight_sum else float("nan")
+    stacked = np.concatenate(probabilities) if probabilities else np.zeros((0, 3))
+    return metrics_from_confusion(confusion, loss, time.perf_counter() - started), stacked
+
+
+def fit(
+    model,
+    make_train_loader: Callable[[int], object],
+    val_loader,
+    config: TrainConfig,
+    weights: np.ndarray,
+    folder: Path,
+    meta,
+    device: str,
+    on_epoch: Callable[[int, float, EpochMetrics, EpochMetrics], None],
+) -> int:
+    """Train ``model`` for ``config.epochs`` epochs, resuming from ``folder/last.pt``.
+
+    make_train_loader : epoch (1-based) → that epoch's training DataLoader
+    on_epoch : called after each epoch with (epoch, lr, train metrics, val metrics)
+    Returns the epoch it resumed after (0 for a fresh run).
+    """
+    import torch
+    from torch.nn import functional as F
+
+    from da2_tasks.learning.checkpoint import load_weights, read_checkpoint, save_checkpoint
+
+    model.to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    start = 0
+    last = folder / LAST_CHECKPOINT
+    if last.exists():
+        payload = read_checkpoint(last, device)
+        load_weights(model, payload["state_dict"], meta.model_config, last)
+        if payload.get("optimizer_state") is not None:
+            optimizer.load_state_dict(payload["optimizer_state"])
+        start = int(payload.get("epoch") or 0)
+    weight = torch.as_tensor(weights, device=device)
+    for epoch in range(start + 1, config.epochs + 1):
+        lr = learning_rate(config, epoch)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        model.train()
+        started = time.perf_counter()
+        confusion = np.zeros((3, 3), np.int64)
+        loss_sum, weight_sum = 0.0, 0.0
+        for batch in make_train_loader(epoch):
+            a, b = batch["points_a"].to(device), batch["points_b"].to(device)
+            label = batch["label"].to(device)
+            optimizer.zero_grad(set_to_none=True)
+            log_probs = model.log_probs(a, b)
+            loss = F.nll_loss(log_probs, label, weight=weight)
+            loss.backward()
+            optimizer.step()
+            batch_weight = float(weight[label].sum())
+            loss_sum += float(loss.detach()) * batch_weight
+            weight_sum += batch_weight
+            confusion += confusion_matrix(
+                label.cpu().numpy(), log_probs.detach().argmax(1).cpu().numpy()
+            )
+        mean_loss = loss_sum / weight_sum if weight_sum else float("nan")
+        train_metrics = metrics_from_confusion(confusion, mean_loss, time.perf_counter() - started)
+        val_metrics, _ = evaluate_pass(model, val_loader, weights, device)
+        on_epoch(epoch, lr, train_metrics, val_metrics)  # rows first: a kill before the
+        save_checkpoint(last, model, meta, optimizer.state_dict(), epoch)  # save reruns it
+    return start

@@ -1,0 +1,9 @@
+-- What a checkpoint must remember about its labels (SPEC §8): the class thresholds and the σ_m
+-- normaliser of Q_dex, both from the training split (score_reference_objects), and the preset.
+SELECT
+    any_value(threshold_preset) AS threshold_preset,
+    any_value(threshold_medium) AS threshold_medium,
+    any_value(threshold_good) AS threshold_good,
+    (SELECT max(p.msv) FROM pairs p SEMI JOIN score_reference_objects r USING (object_id))
+        AS msv_max
+FROM pair_scores;

@@ -1,0 +1,181 @@
+"""``da2 train`` and ``da2 evaluate`` (SPEC §8): Dual-PointNetGPD on the warehouse's scenes.
+
+da2 train [--preset tiny|paper] [--model siamese|paper] [--epochs N] [--warehouse DIR]
+da2 evaluate [--checkpoint FILE] [--warehouse DIR]
+
+Bad input (no warehouse, no usable scene pairs, an empty split, a checkpoint whose weights do
+not fit its model config) is one line on stderr and exit status 2, with nothing written.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from flows.cli import common
+
+
+def register(subparsers, show, formatter_class) -> None:
+    p = subparsers.add_parser(
+        "train",
+        help="train Dual-PointNetGPD on the rendered scenes (cached; resumes when killed)",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    p.add_argument(
+        "--preset",
+        default="tiny",
+        choices=["tiny", "paper"],
+        help="training preset: tiny (CPU, minutes) or paper (SPEC §8's schedule, for a GPU)",
+    )
+    p.add_argument(
+        "--model",
+        default=None,
+        choices=["siamese", "paper"],
+        help="siamese (shared encoder per gripper) or paper (union cloud); default siamese",
+    )
+    p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
+    p.add_argument("--seed", type=int, default=None, help="training seed (default 0)")
+    p.add_argument("--device", default=None, choices=["auto", "cpu", "cuda"], help="default: auto")
+    p.add_argument(
+        "--evaluate", action="store_true", help="run `da2 evaluate` on the model afterwards"
+    )
+    p.set_defaults(func=cmd_train)
+
+    p = subparsers.add_parser(
+        "evaluate",
+        help="predictions on the val/test scenes and every SPEC §8 metric, with references",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    p.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="a checkpoint file (default: the warehouse's latest trained model)",
+    )
+    p.add_argument("--no-figures", action="store_true", help="skip the PNGs in reports/")
+    p.set_defaults(func=cmd_evaluate)
+
+
+def _fail(command: str, message: str) -> int:
+    print(f"da2 {command}: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _check_warehouse(warehouse: Path) -> str | None:
+    if not (warehouse / "tables").is_dir():
+        return f"no warehouse at {warehouse} (run `da2 dataset` first)"
+    return None
+
+
+def precheck_training(warehouse: Path, split_config, train_config) -> str | None:
+    """The reason training cannot start (before anything is written), or None."""
+    from da2_tasks.learning.splits import SplitError, make_split
+    from da2_tasks.store.warehouse import Warehouse
+
+    problem = _check_warehouse(warehouse)
+    if problem:
+        return problem
+    con = Warehouse(warehouse).connect()
+    try:
+        objects = con.sql(
+            "select object_id, category from objects where status = 'ok' order by object_id"
+        ).fetchall()
+        if not objects:
+            return f"{warehouse}: no 'ok' objects (run `da2 dataset`)"
+        try:
+            split = make_split([o for o, _ in objects], [c for _, c in objects], split_config)
+        except SplitError as error:
+            return f"{warehouse}: {error}"
+        usable = dict(
+            con.sql(
+                "select object_id, sum(n_usable) from scenes where status = 'ok' group by 1"
+            ).fetchall()
+        )
+    finally:
+        con.close()
+    for name in ("train", "val"):
+        members = split.members(name)
+        if not members:
+            return f"{warehouse}: the {name} split is empty ({len(objects)} objects)"
+        if not sum(int(usable.get(o) or 0) for o in members):
+            return (
+                f"{warehouse}: no usable scene pairs in the {name} split (render scenes with "
+                "`da2 dataset`; a pair is usable when visible and free of the table)"
+            )
+    return None
+
+
+def cmd_train(args) -> int:
+    from da2_tasks.config import RunConfig, load_train_config
+
+    try:
+        train_config = load_train_config(
+            args.preset, model=args.model, epochs=args.epochs, seed=args.seed, device=args.device
+        )
+    except ValueError as error:
+        return _fail("train", str(error))
+    split_config = RunConfig().splits
+    problem = precheck_training(args.warehouse, split_config, train_config)
+    if problem:
+        return _fail("train", problem)
+    from da2_tasks.learning.checkpoint import CheckpointError
+    from flows.learning import LearningInputError, run_training
+
+    started = time.perf_counter()
+    try:
+        result = run_training(args.warehouse, train_config, split_config)
+    except (LearningInputError, CheckpointError) as error:
+        return _fail("train", str(error))
+    elapsed = time.perf_counter() - started
+    print(
+        f"da2 train: model {result['model_id']} ({result['kind']}, {result['widths']}) "
+        f"{result['epochs']} epochs on {result['n_train_pairs']} train pairs, "
+        f"{result['device']}, in {elapsed:.1f} s -> {result['checkpoint']}"
+    )
+    if args.evaluate:
+        args.checkpoint = Path(result["checkpoint"])
+        args.no_figures = False
+        return cmd_evaluate(args)
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    problem = _check_warehouse(args.warehouse)
+    if problem:
+        return _fail("evaluate", problem)
+    from da2_tasks.config import load_train_config
+    from da2_tasks.learning.checkpoint import CheckpointError, load_checkpoint
+
+    if args.checkpoint is not None:
+        try:
+            load_checkpoint(args.checkpoint)  # a bad file fails here, before anything is written
+        except CheckpointError as error:
+            return _fail("evaluate", str(error))
+    from flows.learning import (
+        LearningInputError,
+        evaluation_report,
+        latest_model,
+        learning_figures,
+        run_evaluation,
+    )
+
+    if args.checkpoint is None and latest_model(args.warehouse) is None:
+        return _fail("evaluate", f"{args.warehouse}: no trained model (run `da2 train` first)")
+    started = time.perf_counter()
+    try:
+        result = run_evaluation(args.warehouse, args.checkpoint, load_train_config("tiny"))
+    except (LearningInputError, CheckpointError) as error:
+        return _fail("evaluate", str(error))
+    report = evaluation_report(args.warehouse, result["model_id"])
+    print(report["text"])
+    if not result["analytic"].get("available"):
+        print(f"(analytic-from-cloud reference skipped: {result['analytic'].get('reason')})")
+    if not args.no_figures:
+        for path in learning_figures(args.warehouse, result["model_id"], report):
+            print(f"  figure {path}")
+    elapsed = time.perf_counter() - started
+    print(f"da2 evaluate: {result['n_predictions']} predictions in {elapsed:.1f} s")
+    return 0
