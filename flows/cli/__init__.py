@@ -16,6 +16,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "flows.cli.scenes",
     "flows.cli.stats",
     "flows.cli.select",
+    "flows.cli.learning",
 )
 
 
