@@ -133,7 +133,7 @@ def test_scenes(wh: Warehouse, split: str) -> tuple[list[str], str]:
         ).fetchall()
         return [r[0] for r in rows], "all scenes (no splits table in this warehouse)"
     rows = con.execute(
-        "select s.scene_id from scenes s join splits p using (object_id) "
+        "select distinct s.scene_id from scenes s join splits p using (object_id) "
         "where s.status = 'ok' and p.split = ? order by s.scene_id",
         [split],
     ).fetchall()

@@ -243,3 +243,28 @@ def test_closed_loop_table(tiny_warehouse, exported, tmp_path):
     assert {r["method"] for r in report} == {"analytic", "random"}
     for r in report:
         assert 0 <= r["pct_good"] <= r["pct_collision_free"] <= 100
+
+
+def test_closed_loop_empty_split_exits_2(tiny_warehouse, tmp_path, capsys):
+    root = tmp_path / "wh"
+    shutil.copytree(tiny_warehouse, root)
+    wh = Warehouse(root).init()
+    objects = connect(root).sql("select object_id, category from objects").fetchall()
+    wh.write(
+        "splits",
+        "default",
+        {
+            "split_set": ["default"] * len(objects),
+            "object_id": [o for o, _ in objects],
+            "category": [c for _, c in objects],
+            "split": ["train"] * len(objects),
+            "seed": [0] * len(objects),
+            "val_fraction": [0.0] * len(objects),
+            "test_fraction": [0.0] * len(objects),
+            "split_hash": ["h"] * len(objects),
+        },
+    )
+    code = main(["closed-loop", "--split", "test", "--warehouse", str(root), "--preset", "tiny"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "split 'test'" in err, err
+    assert not list((root / "tables" / "selection_checks").glob("shard=*-*"))
