@@ -117,8 +117,9 @@ def score_reference(wh: Warehouse) -> tuple[float, float, float]:
 def test_scenes(wh: Warehouse, split: str) -> tuple[list[str], str]:
     """Scene ids of the split's objects, and a note saying which scenes they are.
 
-    Without a ``splits`` table (or with an empty one: a warehouse built before training), every
-    rendered scene is used and the note says so; a split with no scene gives an empty list.
+    ``split = 'all'``, or no ``splits`` table (or an empty one: a warehouse built before
+    training): every rendered scene, and the note says so; a split with no scene gives an empty
+    list.
     """
     import duckdb
 
@@ -127,11 +128,12 @@ def test_scenes(wh: Warehouse, split: str) -> tuple[list[str], str]:
         n_split_rows = con.execute("select count(*) from splits").fetchall()[0][0]
     except duckdb.Error:
         n_split_rows = 0
-    if n_split_rows == 0:
+    if n_split_rows == 0 or split == "all":
         rows = con.execute(
             "select scene_id from scenes where status = 'ok' order by scene_id"
         ).fetchall()
-        return [r[0] for r in rows], "all scenes (no splits table in this warehouse)"
+        note = "all scenes" if split == "all" else "all scenes (no splits table in this warehouse)"
+        return [r[0] for r in rows], note
     rows = con.execute(
         "select distinct s.scene_id from scenes s join splits p using (object_id) "
         "where s.status = 'ok' and p.split = ? order by s.scene_id",

@@ -239,7 +239,7 @@ def test_closed_loop_table(tiny_warehouse, exported, tmp_path):
         "or (status = 'ok' and T_object_tcp_a is null)"
     ).fetchall()[0][0]
     assert bad == 0
-    report = run_query(con, "selection_report").to_pylist()
+    report = run_query(con, "selection_report", scene_ids=sorted(exported)[:2]).to_pylist()
     assert {r["method"] for r in report} == {"analytic", "random"}
     for r in report:
         assert 0 <= r["pct_good"] <= r["pct_collision_free"] <= 100

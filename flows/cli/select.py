@@ -65,7 +65,9 @@ def register(subparsers, show, formatter_class) -> None:
         formatter_class=formatter_class,
     )
     c.add_argument("--checkpoint", type=Path, default=None, help="trained model (da2 train)")
-    c.add_argument("--split", default="test", help="splits.split whose scenes are checked")
+    c.add_argument(
+        "--split", default="test", help="splits.split whose scenes are checked ('all': every scene)"
+    )
     common.warehouse_arg(c)
     common.add_config_args(c)
     c.set_defaults(func=cmd_closed_loop)
@@ -270,7 +272,7 @@ def cmd_closed_loop(args) -> int:
         summary = run_closed_loop(args.warehouse, config, args.checkpoint, args.split)
     except SceneUnavailable as error:
         return _error("closed-loop", str(error))
-    report = run_query(wh.connect(), "selection_report")
+    report = run_query(wh.connect(), "selection_report", scene_ids=summary["scenes"])
     print(common.format_table(report))
     print(
         f"da2 closed-loop: {len(summary['scenes'])} scenes ({summary['note']}) in "

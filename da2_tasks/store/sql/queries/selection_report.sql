@@ -1,7 +1,7 @@
 -- The closed-loop report (SPEC §8, the paper's Table II without a robot): per selection method,
 -- the share of scenes whose selected pair is collision-free on the mesh, in force closure, and
 -- truly "good" (collision-free, force closure and true label 2). A scene without a feasible
--- pair counts as a failure in every column.
+-- pair counts as a failure in every column. $scene_ids: the scenes of the run to report (a list).
 SELECT
     method,
     count(*) AS scenes,
@@ -13,5 +13,6 @@ SELECT
     round(avg(score), 3) AS mean_true_q,
     round(avg(seconds), 2) AS mean_seconds
 FROM selection_checks
+WHERE list_contains($scene_ids, scene_id)
 GROUP BY method
 ORDER BY CASE method WHEN 'model' THEN 0 WHEN 'analytic' THEN 1 ELSE 2 END;
