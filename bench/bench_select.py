@@ -126,8 +126,8 @@ def main() -> None:
     _, vec_wall, _ = timed(
         cloud_ops.pca_normals, cloud.points, config.normal_neighbours, cloud.camera, -1
     )
-    lazy = timings.get("grasps", 0.0)
     grasps = cloud_ops.cloud_grasps(cloud, gripper, config, np.random.default_rng(1))
+    n_lazy = int(cloud.normals._known.sum())  # normals selection actually computed
     index_a, index_b = np.triu_indices(len(grasps.poses), k=1)
     far = (
         np.linalg.norm(grasps.poses[index_a, :3, 3] - grasps.poses[index_b, :3, 3], axis=1)
@@ -143,8 +143,8 @@ def main() -> None:
     print("|---|---|---|---|")
     loop_all = per_point * len(cloud.points)
     print(f"| normals: per-point KD-tree + eigh loop, all {len(cloud.points):,} voxels "
-          f"(scaled from 2,000) | {loop_all:.2f} | {vec_wall:.3f} (all, vectorised); "
-          f"lazy inside grasps {lazy:.3f} | {loop_all / vec_wall:.0f}× |")  # fmt: skip
+          f"(scaled from 2,000) | {loop_all:.2f} | {vec_wall:.3f} (all, vectorised; selection "
+          f"computes only {n_lazy:,} of them, lazily) | {loop_all / vec_wall:.0f}× |")  # fmt: skip
     loop_pairs = per_pair * len(index_a)
     speed = loop_pairs / pair_wall
     print(f"| pairs: one-at-a-time gripper check, {len(index_a):,} pairs (scaled from "
