@@ -20,6 +20,7 @@ class RngStream(IntEnum):
     SAMPLING = 1  # block antipodal sampling of single grasps
     PAIRS = 2  # pruning to at most 2001 pairs
     SCENES = 3  # scenes: scene k uses child k of this stream (placement, cameras, noise)
+    SPLITS = 5  # by-object splits: one generator per run, SeedSequence([split seed, 5])
     LIFTS = 4  # the stratified sample of pairs simulated by da2 lift
 
 

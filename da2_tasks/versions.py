@@ -20,6 +20,9 @@ KERNEL_MODULES: dict[str, str] = {
     "render": "da2_tasks.scenes.render",
     "crops": "da2_tasks.scenes.crops",
     "canonical": "da2_tasks.scenes.canonical",
+    "features": "da2_tasks.learning.features",  # voxels, canonical frame, crops (numpy)
+    "splits": "da2_tasks.learning.splits",
+    "train": "da2_tasks.learning.train",  # models, loader, checkpoints, training loop (torch lazy)
     "physics": "da2_tasks.physics.payload",
     "lift": "da2_tasks.physics.lift",
 }
@@ -30,6 +33,8 @@ STAGE_KERNELS: dict[str, tuple[str, ...]] = {
     "sample": ("sampling",),
     "label": ("sampling", "pairing", "geometry"),
     "render": ("scenes", "render", "crops", "sampling", "pairing", "geometry"),
+    "crops_learning": ("features", "crops"),
+    "train": ("splits", "features", "crops", "train"),
     "physics": ("sampling", "pairing", "geometry", "physics"),
     "lift": ("sampling", "pairing", "geometry", "physics", "lift"),
 }
@@ -48,6 +53,21 @@ def stage_versions(stage: str) -> tuple[str, ...]:
 def kernel_versions() -> dict[str, str]:
     """Every kernel's version (for ``runs.code_version`` and the manifest)."""
     return {kernel: kernel_version(kernel) for kernel in KERNEL_MODULES}
+
+
+# Selection on a raw cloud and its closed-loop check (SPEC §8).
+KERNEL_MODULES["select_cloud"] = "da2_tasks.learning.cloud"
+KERNEL_MODULES["select"] = "da2_tasks.learning.select"
+KERNEL_MODULES["closed_loop"] = "da2_tasks.learning.closed_loop"
+STAGE_KERNELS["closed_loop"] = (
+    "closed_loop",
+    "select",
+    "select_cloud",
+    "render",
+    "sampling",
+    "geometry",
+    "canonical",
+)
 
 
 # the dual-arm reachability stage (da2_tasks/reach): one kernel module; the arm setup file's

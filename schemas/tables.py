@@ -495,6 +495,76 @@ SCENE_REACH = pa.schema(
     ]
 )
 
+SPLITS = pa.schema(
+    [
+        _f("split_set", pa.string(), "name of the split set ('default'; one shard per set)"),
+        _f("object_id", pa.string(), "object ('ok' in objects)"),
+        _f("category", pa.string(), "the object's category (held-out objects spread over these)"),
+        _f("split", pa.string(), "'train', 'val' or 'test': every scene and pair of the object"),
+        _f("seed", pa.int64(), "SplitConfig.seed the assignment was drawn with"),
+        _f("val_fraction", pa.float64(), "SplitConfig.val_fraction (rounded to whole objects)"),
+        _f("test_fraction", pa.float64(), "SplitConfig.test_fraction (rounded to whole objects)"),
+        _f(
+            "split_hash",
+            pa.string(),
+            "identity of the assignment (seed, fractions, objects, splits)",
+        ),
+    ]
+)
+
+MODELS = pa.schema(
+    [
+        _f("model_id", pa.string(), "training task's id: hash of split, data, configs, seed, code"),
+        _f("kind", pa.string(), "'siamese' or 'paper' (SPEC §8)"),
+        _f("widths", pa.string(), "TrainConfig.widths preset ('tiny' or 'paper')"),
+        _f("n_parameters", pa.int64(), "trainable parameters"),
+        _f("split_hash", pa.string(), "splits.split_hash the model was trained on"),
+        _f("checkpoint_path", pa.string(), "final checkpoint, relative to the warehouse"),
+        _f("epochs", pa.int32(), "epochs trained"),
+        _f("n_train_pairs", pa.int64(), "usable (scene, pair) samples of the training split"),
+        _f("n_val_pairs", pa.int64(), "usable (scene, pair) samples of the validation split"),
+        _f("device", pa.string(), "where it trained ('cpu', or 'cuda: <card name>')"),
+        _f("seconds", pa.float64(), "wall-clock training time of the run that finished it [s]"),
+        _f("train_config_json", pa.string(), "the TrainConfig as JSON"),
+        _f("finished_at", pa.timestamp("us", tz="UTC"), "when training finished (UTC)"),
+    ]
+)
+
+TRAIN_EPOCHS = pa.schema(
+    [
+        _f("model_id", pa.string(), "models.model_id"),
+        _f("epoch", pa.int32(), "1-based epoch"),
+        _f("split", pa.string(), "'train' (running means over the epoch's batches) or 'val'"),
+        _f("loss", pa.float64(), "class-weighted NLL (weights from the training split's counts)"),
+        _f("accuracy", pa.float64(), "fraction of pairs whose arg-max class is the label"),
+        _f("balanced_accuracy", pa.float64(), "mean of the three per-class recalls"),
+        _f("recall_bad", pa.float64(), "recall of class 0 (bad)", nullable=True),
+        _f("recall_medium", pa.float64(), "recall of class 1 (medium)", nullable=True),
+        _f("recall_good", pa.float64(), "recall of class 2 (good)", nullable=True),
+        _f("lr", pa.float64(), "Adam learning rate during the epoch"),
+        _f(
+            "seconds", pa.float64(), "wall-clock time of the epoch (train) or of the pass (val) [s]"
+        ),
+        _f("n_pairs", pa.int64(), "pairs seen"),
+    ]
+)
+
+PREDICTIONS = pa.schema(
+    [
+        _f("model_id", pa.string(), "models.model_id (or 'analytic-cloud' for that reference)"),
+        _f("scene_id", pa.string(), "scene of a val or test object"),
+        _f("object_id", pa.string(), "object; (object_id, pair_id) joins pair_scores"),
+        _f("pair_id", pa.int32(), "pairs.pair_id; one row per usable pair of the scene"),
+        _f("split", pa.string(), "the object's split ('val' or 'test')"),
+        _f("p_bad", pa.float64(), "P(class 0 | crops)"),
+        _f("p_medium", pa.float64(), "P(class 1 | crops)"),
+        _f("p_good", pa.float64(), "P(class 2 | crops): the ranking score of selection"),
+        _f(
+            "tie_break", pa.float64(), "seeded U[0, 1) key breaking ties in rankings (SPEC §8 trap)"
+        ),
+    ]
+)
+
 SCHEMAS: dict[str, pa.Schema] = {
     "objects": OBJECTS,
     "grasps": GRASPS,
@@ -505,6 +575,10 @@ SCHEMAS: dict[str, pa.Schema] = {
     "scene_pairs": SCENE_PAIRS,
     "runs": RUNS,
     "imported_qualities": IMPORTED_QUALITIES,
+    "splits": SPLITS,
+    "models": MODELS,
+    "train_epochs": TRAIN_EPOCHS,
+    "predictions": PREDICTIONS,
     "pair_physics": PAIR_PHYSICS,
     "pair_lifts": PAIR_LIFTS,
     "scene_reach": SCENE_REACH,
@@ -521,6 +595,10 @@ PARTITION_KEY: dict[str, str] = {
     "scene_pairs": "scene_id",
     "runs": "run_id",
     "imported_qualities": "object_id",
+    "splits": "split_set",
+    "models": "model_id",
+    "train_epochs": "model_id",
+    "predictions": "model_id",
     "pair_physics": "object_id",
     "pair_lifts": "object_id",
     "scene_reach": "scene_id",
@@ -536,6 +614,10 @@ TABLE_DOCS: dict[str, str] = {
     "scene_pairs": "one row per (scene, pair): closing-volume point counts, visibility",
     "runs": "one row per pipeline run",
     "imported_qualities": "one row per imported pair: the qualities as the h5 file stored them",
+    "splits": "one row per 'ok' object: its train/val/test split (by object, seeded)",
+    "models": "one row per trained Dual-PointNetGPD model",
+    "train_epochs": "one row per (model, epoch, train|val): loss, accuracy, recalls, lr",
+    "predictions": "one row per (model, usable pair of a val/test scene): class probabilities",
     "pair_physics": "one row per kept pair: its force-optimised payload (minimum peak force)",
     "pair_lifts": "one row per simulated pair (da2 lift): the MuJoCo lift's outcome",
     "scene_reach": "one row per (scene, pair): can the setup's two arms execute the pair together",
@@ -547,3 +629,128 @@ def describe(table: str) -> list[tuple[str, str, str]]:
     return [
         (f.name, str(f.type), (f.metadata or {}).get(b"doc", b"").decode()) for f in SCHEMAS[table]
     ]
+
+
+SELECTION_CHECKS = pa.schema(
+    [
+        _f("scene_id", pa.string(), "scene whose camera-1 cloud (object + table) was selected on"),
+        _f("object_id", pa.string(), "object standing in the scene"),
+        _f(
+            "method",
+            pa.string(),
+            "'model' (a checkpoint's P(good)), 'analytic' (analytic-from-cloud) or 'random' (a random feasible pair)",
+        ),
+        _f(
+            "model_id",
+            pa.string(),
+            "checkpoint's model_id for method 'model', else null",
+            nullable=True,
+        ),
+        _f(
+            "status",
+            pa.string(),
+            "'ok' (a pair was selected), 'no_pair' (no feasible pair on the cloud) or 'bad_cloud' (no support plane / object)",
+        ),
+        _f(
+            "reason",
+            pa.string(),
+            "one-line reason when status is not 'ok', else null",
+            nullable=True,
+        ),
+        _f(
+            "n_cloud_points", pa.int64(), "points of the exported camera-1 cloud (object and table)"
+        ),
+        _f(
+            "n_object_voxels",
+            pa.int64(),
+            "3 mm object voxels after plane, component and voxel grid",
+        ),
+        _f("n_grasps", pa.int64(), "collision-free single grasps found on the cloud"),
+        _f(
+            "n_candidates",
+            pa.int64(),
+            "feasible pairs ranked (≥ min pair distance, no gripper overlap)",
+        ),
+        _f(
+            "selected_score",
+            pa.float64(),
+            "what the method ranked by: P(good), analytic Q, or the random key",
+            nullable=True,
+        ),
+        _f(
+            "analytic_score",
+            pa.float64(),
+            "analytic-from-cloud Q of the selected pair",
+            nullable=True,
+        ),
+        _f(
+            "mirrored",
+            pa.bool_(),
+            "a contact of the selected pair was unseen on the cloud and taken as the mirror image of its partner",
+            nullable=True,
+        ),
+        _f(
+            "T_object_tcp_a",
+            POSE,
+            "selected gripper a in the object frame: T_object_world · T_world_camera1 · T_cam_tcp [m]",
+            nullable=True,
+        ),
+        _f("T_object_tcp_b", POSE, "selected gripper b in the object frame [m]", nullable=True),
+        _f(
+            "mesh_collision",
+            pa.bool_(),
+            "either gripper (incl. approach sweep) touches the mesh (MeshCollider, exact)",
+        ),
+        _f(
+            "table_collision",
+            pa.bool_(),
+            "either gripper (incl. approach) intersects the table box",
+        ),
+        _f("gripper_collision", pa.bool_(), "the two grippers (incl. approaches) overlap"),
+        _f(
+            "collision_free",
+            pa.bool_(),
+            "no mesh, table or gripper–gripper collision (false when no pair)",
+        ),
+        _f("contacts_found", pa.bool_(), "all four fingers hit the mesh closing along their axis"),
+        _f(
+            "antipodal",
+            pa.bool_(),
+            "contacts found and each gripper's contacts pass the friction-cone test (SPEC §4)",
+        ),
+        _f(
+            "force_closure",
+            pa.bool_(),
+            "contacts found, ω < 1 and λ_min(GGᵀ) ≥ ε (SPEC §5) on the mesh contacts",
+        ),
+        _f(
+            "omega",
+            pa.float64(),
+            "ω of the mesh contacts (object frame, origin = centre of mass)",
+            nullable=True,
+        ),
+        _f("lambda_min", pa.float64(), "λ_min(GGᵀ) of the mesh contacts [m²]", nullable=True),
+        _f("msv", pa.float64(), "σ_m of the mesh contacts [m]", nullable=True),
+        _f("cos_theta_g", pa.float64(), "cos θ_G of the mesh contacts", nullable=True),
+        _f("score", pa.float64(), "true Q = α(1 − ω) + β σ_m/msv_max + γ_w cos θ_G", nullable=True),
+        _f("label", pa.int8(), "true class of Q: 0 bad, 1 medium, 2 good; −1 when no contacts"),
+        _f("good", pa.bool_(), "collision_free, force_closure and label = 2: a success"),
+        _f(
+            "msv_max",
+            pa.float64(),
+            "σ_m normaliser used [m] (checkpoint, else the warehouse's reference pairs)",
+        ),
+        _f("threshold_medium", pa.float64(), "Q ≥ this is medium (checkpoint or pair_scores)"),
+        _f("threshold_good", pa.float64(), "Q ≥ this is good"),
+        _f(
+            "seconds",
+            pa.float64(),
+            "selection time on this cloud (all methods' shared geometry included) [s]",
+        ),
+    ]
+)
+SCHEMAS["selection_checks"] = SELECTION_CHECKS
+PARTITION_KEY["selection_checks"] = "scene_id"
+TABLE_DOCS["selection_checks"] = (
+    "one row per (scene, method): the pair selected on camera 1's cloud alone, checked on the mesh"
+)

@@ -16,9 +16,18 @@ COMMAND_MODULES: tuple[str, ...] = (
     "flows.cli.core",
     "flows.cli.scenes",
     "flows.cli.stats",
+    "flows.cli.select",
+    "flows.cli.learning",
+)
+COMMAND_MODULES: tuple[str, ...] = (
+    "flows.cli.core",
+    "flows.cli.scenes",
+    "flows.cli.stats",
     "flows.cli.interop",
     "flows.cli.physics",
     "flows.cli.reach",
+    "flows.cli.select",
+    "flows.cli.learning",
 )
 
 
