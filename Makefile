@@ -1,5 +1,10 @@
 # Two commands on a fresh machine: `make dataset` and `make test`. Each creates or refreshes
 # .venv from the committed pins (requirements.lock), then runs.
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := help
+MAKEFLAGS += --warn-undefined-variables --no-builtin-rules
+
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -9,7 +14,12 @@ export PREFECT_HOME := $(CURDIR)/.prefect
 export PREFECT_SERVER_ANALYTICS_ENABLED := false
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup dataset test test-fast stats bench ui clean-warehouse
+.PHONY: help setup dataset test test-fast stats bench ui lint format typecheck clean-warehouse
+
+# `make` alone lists the targets: every target with a `## text` comment on its line.
+help:
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | sort \
+		| awk 'BEGIN {FS = ":.*## "}; {printf "  %-16s %s\n", $$1, $$2}'
 
 $(STAMP): requirements.lock pyproject.toml
 	rm -f $(VENV)/.installed-*
@@ -18,29 +28,43 @@ $(STAMP): requirements.lock pyproject.toml
 	$(BIN)/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $@
 
-setup: $(STAMP)
+setup: $(STAMP)  ## create or refresh .venv from requirements.lock
 
 # The main job: the embedded procedural set into warehouse/ (cached: a re-run executes no task).
-dataset: setup
+dataset: setup  ## build the default dataset into warehouse/ (cached)
 	$(BIN)/da2 dataset
 
-test: setup
+test: setup  ## run the whole test suite
 	$(BIN)/python -m pytest
 
-test-fast: setup
+test-fast: setup  ## run the tests not marked slow
 	$(BIN)/python -m pytest -m "not slow"
 
 # Statistics report, figures, dataset card and manifest of warehouse/ into warehouse/reports/.
-stats: setup
+stats: setup  ## statistics report, figures, card and manifest into warehouse/reports/
 	$(BIN)/da2 stats
 
-bench: setup
+bench: setup  ## benchmarks against their baselines (bench/RESULTS.md)
 	$(BIN)/python bench/run_all.py
 
 # The Prefect UI on http://127.0.0.1:4200; in another shell:
 #   PREFECT_API_URL=http://127.0.0.1:4200/api make dataset
-ui: setup
+ui: setup  ## the Prefect UI on http://127.0.0.1:4200
 	$(BIN)/prefect server start --host 127.0.0.1
 
-clean-warehouse:
-	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/da2.duckdb
+clean-warehouse:  ## delete the built warehouse (tables, meshes, models, superseded shards, ...)
+	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/superseded warehouse/models warehouse/da2.duckdb
+
+# Static checks, all run by .ci/run before the tests: ruff (lint + format), mypy, import layering.
+lint: setup  ## ruff check, ruff format --check, mypy and lint-imports
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+	$(BIN)/lint-imports
+
+format: setup  ## apply ruff's import sorting and formatting
+	$(BIN)/ruff check --select I --fix .
+	$(BIN)/ruff format .
+
+typecheck: setup  ## mypy on da2_tasks/ and schemas/ (config in pyproject.toml)
+	$(BIN)/mypy

@@ -3,12 +3,61 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import flows  # noqa: F401  (configures Prefect's environment before Prefect is imported)
+
+# ------------------------------------------------------------------ GL tests (`render` marker)
+
+# Fixtures whose tests render (the shared renderer, or a warehouse built by the real flow,
+# which renders its scenes): their tests are `render` tests without a marker of their own.
+RENDER_FIXTURES = {"renderer", "tiny_warehouse"}
+GL_PROBE_TIMEOUT_S = 120  # a cold EGL start with Mesa takes a few seconds; a hang is a failure
+
+_GL_PROBE = "from da2_tasks.scenes.render import check_gl\ncheck_gl()\n"
+
+
+def _gl_unavailable() -> str | None:
+    """Why offscreen GL fails on this machine (one line), or None when it works.
+
+    Run in a subprocess: a failed EGL/OSMesa start cannot be retried in the same process, and
+    the probe must not leave a GL context in the test process.
+    """
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", _GL_PROBE],
+            capture_output=True,
+            text=True,
+            timeout=GL_PROBE_TIMEOUT_S,
+            env={**os.environ, "PYOPENGL_PLATFORM": os.environ.get("PYOPENGL_PLATFORM", "egl")},
+        )
+    except subprocess.TimeoutExpired:
+        return f"creating an offscreen GL context took over {GL_PROBE_TIMEOUT_S} s"
+    if done.returncode == 0:
+        return None
+    lines = [line for line in done.stderr.strip().splitlines() if line.strip()]
+    return lines[-1] if lines else f"GL probe exited with {done.returncode}"
+
+
+def pytest_collection_modifyitems(config, items):
+    """Skip the `render` tests, with the reason, where no EGL/OSMesa context can be created."""
+    for item in items:
+        if RENDER_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.render)
+    render_items = [item for item in items if item.get_closest_marker("render")]
+    if not render_items:
+        return
+    reason = _gl_unavailable()  # probed once per session, only when a render test is selected
+    if reason is None:
+        return
+    skip = pytest.mark.skip(reason=f"no offscreen OpenGL (EGL/OSMesa) on this machine: {reason}")
+    for item in render_items:
+        item.add_marker(skip)
 
 
 @pytest.fixture

@@ -80,6 +80,7 @@ def _task_run_states(run_id: str, expected: int) -> list[str]:
             time.sleep(0.5)
 
 
+@pytest.mark.render
 def test_flow_rejects_bad_meshes_caches_and_reruns_only_what_changed(
     prefect_harness, mixed_folder, warehouse
 ):
@@ -132,6 +133,7 @@ def test_flow_rejects_bad_meshes_caches_and_reruns_only_what_changed(
     assert fourth["n_failed"] == 0 and fourth["n_executed"] == 1, fourth["task_states"]
 
 
+@pytest.mark.render
 def test_same_seed_gives_identical_tables(prefect_harness, tmp_path):
     from flows.pipeline import run_dataset
 
@@ -173,6 +175,7 @@ def _da2(args: list[str], env: dict, **kwargs):
     )
 
 
+@pytest.mark.render
 def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_prefect_env):
     warehouse = tmp_path / "wh"
     args = ["dataset", "--preset", "tiny", "--limit", "6", "--warehouse", str(warehouse)]
@@ -229,6 +232,7 @@ def test_cli_missing_meshes_folder_is_a_one_line_error(tmp_path, isolated_prefec
     assert not (tmp_path / "wh").exists()
 
 
+@pytest.mark.render
 def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp_path):
     """The flows run unchanged on a Dask cluster (prefect-dask), worker processes included,
     and produce the same tables as the local thread runner."""
@@ -250,6 +254,7 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
         ), table
 
 
+@pytest.mark.render
 def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness, tmp_path):
     """Shards are keyed by object, cache records by config: after A → B → A the tables must
     hold A's rows again, not B's left behind by a cache hit."""
@@ -282,6 +287,7 @@ def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness,
     assert run_dataset(wh.root, CONFIG, folder, preset="tiny")["n_executed"] == 0
 
 
+@pytest.mark.render
 def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_path):
     """Same file, another seed: the new object replaces the old in the views; the old shards
     move to superseded/ (nothing is deleted)."""
@@ -315,6 +321,7 @@ def test_a_new_version_of_a_source_supersedes_the_old_one(prefect_harness, tmp_p
     assert kept == old_ids
 
 
+@pytest.mark.render
 def test_a_deleted_shard_is_rewritten_on_the_next_run(prefect_harness, tmp_path):
     """Cache records outlive shards deleted by hand, or a task killed between two writes:
     such a task runs again instead of being a hit that names missing data."""

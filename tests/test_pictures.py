@@ -176,6 +176,7 @@ def test_pair_drawings_mark_only_reused_grasps(plate_root):
     assert colours.shape == (4, 4) and lo < hi
 
 
+@pytest.mark.render
 def test_the_rendered_pairs_change_the_picture(plate_root):
     from da2_tasks.objects.ingest import load_normalised
 
@@ -200,6 +201,7 @@ def test_the_rendered_pairs_change_the_picture(plate_root):
         )
 
 
+@pytest.mark.render
 def test_object_picture_png_has_the_configured_size(plate_root, tmp_path):
     out = pictures.write_object_picture(plate_root, "plate", tmp_path / "plate.png", SMALL)
     with Image.open(out) as image:
@@ -211,6 +213,7 @@ def test_object_picture_png_has_the_configured_size(plate_root, tmp_path):
         pictures.write_object_picture(plate_root, "empty", tmp_path / "x.png", SMALL)
 
 
+@pytest.mark.render
 def test_da2_show_object(plate_root, tmp_path, capsys):
     from flows import cli
 

@@ -109,6 +109,7 @@ def test_tilted_plane_back_projects_onto_itself_to_microns(renderer):
         assert np.percentile(distance, 99) < 1e-4
 
 
+@pytest.mark.render
 def test_noise_free_points_lie_on_the_posed_mesh(renderer, chair):
     config = NOISE_OFF
     rotation = placement.standing_rotation(chair)
@@ -158,6 +159,7 @@ def test_object_only_render_equals_segmentation_against_the_table(renderer, chai
     assert (alone.depth[~alone.mask] == 0).all()
 
 
+@pytest.mark.render
 def test_depth_noise_is_bounded_and_only_on_valid_pixels(renderer, chair):
     rotation = placement.standing_rotation(chair)
     plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(5))
@@ -174,6 +176,7 @@ def test_depth_noise_is_bounded_and_only_on_valid_pixels(renderer, chair):
     assert 0.0008 < delta.std() < 0.0012
 
 
+@pytest.mark.render
 def test_a_camera_below_the_table_top_sees_no_object_through_the_table(renderer, chair):
     """With a camera at z < 0 the table is drawn and segmented: it hides the object."""
     rotation = placement.standing_rotation(chair)
@@ -199,6 +202,7 @@ def test_a_camera_below_the_table_top_sees_no_object_through_the_table(renderer,
     assert alone.mask.sum() > 1000
 
 
+@pytest.mark.render
 def test_voxel_downsampled_cloud_is_a_subset_of_the_full_one(renderer, chair):
     rotation = placement.standing_rotation(chair)
     plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(4))
@@ -224,6 +228,7 @@ def test_voxel_downsample_keeps_one_point_per_voxel(rng):
 # ----------------------------------------------------------------------------------------------
 
 
+@pytest.mark.render
 def test_one_renderer_per_process_uploads_each_mesh_once(renderer, chair):
     assert render.get_renderer() is renderer
     box = trimesh.creation.box((0.2, 0.2, 0.2))

@@ -262,6 +262,7 @@ def small_scene(tmp_path, rng):
     return wh, obj, poses, config
 
 
+@pytest.mark.render
 def test_render_task_writes_scene_rows_cloud_and_pair_counts(small_scene):
     from flows.scenes import load_cloud, render_scene
 
@@ -301,6 +302,7 @@ def _brute_count(points: np.ndarray, pose: np.ndarray) -> int:
     )
 
 
+@pytest.mark.render
 def test_render_task_is_deterministic(small_scene, tmp_path):
     from flows.scenes import render_scene
 
@@ -320,6 +322,7 @@ def test_render_task_is_deterministic(small_scene, tmp_path):
     )
 
 
+@pytest.mark.render
 def test_an_object_without_stable_pose_is_recorded_and_skipped(tmp_path, rng):
     from flows.scenes import render_scene
 
@@ -369,6 +372,7 @@ def test_cache_key_ignores_the_scene_count_but_not_the_scene(small_scene):
     assert key(config) != key(noisier)
 
 
+@pytest.mark.render
 def test_the_warehouse_views_see_scenes(small_scene):
     from flows.scenes import render_scene
 
@@ -383,6 +387,7 @@ def test_the_warehouse_views_see_scenes(small_scene):
     assert columns == SCHEMAS["scenes"].names
 
 
+@pytest.mark.render
 @pytest.mark.slow
 def test_dataset_flow_renders_scenes_end_to_end(tmp_path, prefect_harness):
     from flows.pipeline import run_dataset

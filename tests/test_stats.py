@@ -545,6 +545,7 @@ def test_sweep_curves_take_gamma_from_the_data_not_the_folder(tmp_path):
     assert collected.curves_from_sweep and len(collected.curves) == 2
 
 
+@pytest.mark.render
 def test_gamma_sweep_runs_one_warehouse_per_gamma_with_the_latest_run_config(tmp_path, monkeypatch):
     import flows.pipeline
     from flows import cli
@@ -663,6 +664,7 @@ def test_da2_stats_and_card_commands(known_root, tmp_path, capsys):
     assert cli.main(["stats", "--no-sweep", "--warehouse", str(tmp_path / "missing")]) == 2
 
 
+@pytest.mark.render
 def test_every_command_parses_and_show_holds_both_pictures():
     from flows import cli
 
