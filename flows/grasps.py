@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 from prefect import task
 
 from da2_tasks.config import RunConfig
@@ -19,9 +18,10 @@ from da2_tasks.grasps import pairing, sampling
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.objects import ingest
 from da2_tasks.rng import RngStream, object_rng
-from da2_tasks.store.warehouse import Warehouse, fixed_width
+from da2_tasks.store.warehouse import Warehouse
 from da2_tasks.versions import stage_versions
 from flows.keys import gripper_hash, guarded_key, hash_key, warehouse_part
+from schemas.records import GraspSet, GraspStats, PairStats
 
 
 def sample_base_key(parameters) -> str:
@@ -81,37 +81,11 @@ def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     rng = object_rng(config.seed, obj["source_sha256"], RngStream.SAMPLING)
     grasps = sampling.sample_grasps(mesh, config.sampling, gripper, rng, mesh_key=object_id)
     n = len(grasps)
-    rows = {
-        "object_id": [object_id] * n,
-        "grasp_id": np.arange(n, dtype=np.int32),
-        "pose": list(grasps.poses.reshape(n, 16)),
-        "contact1": list(grasps.contact1),
-        "contact2": list(grasps.contact2),
-        "normal1": list(grasps.normal1),
-        "normal2": list(grasps.normal2),
-        "width_m": grasps.width_m,
-        "block_id": grasps.block_id,
-        "approach_index": grasps.approach_index,
-        "cone_tan": np.full(n, config.sampling.cone_tan),
-    }
-    stats = {
-        k: [grasps.stats[k]]
-        for k in (
-            "target",
-            "n_grasps",
-            "shortfall",
-            "n_points",
-            "n_antipodal",
-            "n_collision_free",
-            "n_fcl_queries",
-            "rounds",
-            "reason",
-        )
-    }
+    stats = GraspStats.from_counts(grasps.stats)
     fingerprint = sample_base_key({"obj": obj, "warehouse": warehouse, "config": config})
     shards = [
-        str(wh.write("grasps", object_id, rows, fingerprint)),
-        str(wh.write("grasp_stats", object_id, {"object_id": [object_id], **stats}, fingerprint)),
+        str(wh.write("grasps", object_id, grasps.to_table(object_id), fingerprint)),
+        str(wh.write("grasp_stats", object_id, stats.to_table(object_id), fingerprint)),
     ]
     return {**obj, "n_grasps": n, "grasp_reason": grasps.stats["reason"], "shards": shards}
 
@@ -126,14 +100,7 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     """Pair the object's grasps, compute the dexterity measures, prune; writes ``pairs``."""
     wh = Warehouse(Path(warehouse))
     object_id = obj["object_id"]
-    grasps = wh.read("grasps", object_id)
-    grasp_set = pairing.GraspSet(
-        poses=fixed_width(grasps, "pose", 16).reshape(-1, 4, 4),
-        contact1=fixed_width(grasps, "contact1", 3),
-        contact2=fixed_width(grasps, "contact2", 3),
-        normal1=fixed_width(grasps, "normal1", 3),
-        normal2=fixed_width(grasps, "normal2", 3),
-    )
+    grasp_set = GraspSet.from_table(wh.read("grasps", object_id))
     rng = object_rng(config.seed, obj["source_sha256"], RngStream.PAIRS)
     pairs = pairing.label_pairs(
         grasp_set,
@@ -142,34 +109,11 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         config.sampling.approach_distance_m,
         rng,
     )
-    m = len(pairs.grasp_a)
-    rows = {
-        "object_id": [object_id] * m,
-        "pair_id": np.arange(m, dtype=np.int32),
-        "grasp_a": pairs.grasp_a.astype(np.int32),
-        "grasp_b": pairs.grasp_b.astype(np.int32),
-        "omega": pairs.omega,
-        "msv": pairs.msv,
-        "lambda_min": pairs.lambda_min,
-        "cos_theta_g": pairs.cos_theta_g,
-        "tercile": pairs.tercile.astype(np.int8),
-    }
-    stats = dict(pairs.stats)
-    stat_rows = {"object_id": [object_id], "n_grasps": [len(grasp_set.poses)]}
-    for name in (
-        "n_candidates",
-        "n_too_close",
-        "n_omega_fail",
-        "n_lambda_fail",
-        "n_force_closure",
-        "n_gripper_collisions_replaced",
-        "n_kept",
-    ):
-        stat_rows[name] = [stats.get(name, 0)]
-    stat_rows["reason"] = [stats.get("reason")]
+    m = len(pairs)
+    stats = PairStats.from_counts(len(grasp_set), pairs.stats)
     fingerprint = label_base_key({"obj": obj, "warehouse": warehouse, "config": config})
     shards = [
-        str(wh.write("pairs", object_id, rows, fingerprint)),
-        str(wh.write("pair_stats", object_id, stat_rows, fingerprint)),
+        str(wh.write("pairs", object_id, pairs.to_table(object_id), fingerprint)),
+        str(wh.write("pair_stats", object_id, stats.to_table(object_id), fingerprint)),
     ]
-    return {**obj, "n_pairs": m, "pair_reason": stats.get("reason"), "shards": shards}
+    return {**obj, "n_pairs": m, "pair_reason": stats.reason, "shards": shards}

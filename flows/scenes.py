@@ -27,10 +27,12 @@ from prefect import task
 from da2_tasks.config import RunConfig
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.objects import ingest
-from da2_tasks.scenes import cameras, canonical, compose, placement, render
-from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, fixed_width
+from da2_tasks.scenes import cameras, compose, placement, render
+from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
+from da2_tasks.transforms import invert_rigid
 from da2_tasks.versions import stage_versions
 from flows.keys import gripper_hash, guarded_key, hash_key, warehouse_part
+from schemas.records import GraspSet, PairSet, ScenePairs, SceneRecord
 
 CLOUDS_DIR = "clouds"
 
@@ -92,10 +94,6 @@ def _standing_rotation(object_id: str, mesh) -> np.ndarray:
     return value
 
 
-def _nan_pose() -> list[float]:
-    return [float("nan")] * 16
-
-
 @task(
     name="render-scene",
     cache_key_fn=render_cache_key,
@@ -118,58 +116,38 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     )
     scene_config = config.scenes
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
-    grasps = wh.read("grasps", object_id)
-    pairs = wh.read("pairs", object_id)
-    grasp_poses = np.zeros((0, 4, 4))
-    if grasps.num_rows:
-        poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
-        grasp_ids = grasps.column("grasp_id").to_numpy()
-        grasp_poses = np.zeros((int(grasp_ids.max()) + 1, 4, 4))
-        grasp_poses[grasp_ids] = poses
-    pair_id = pairs.column("pair_id").to_numpy().astype(np.int32)
-    grasp_a = pairs.column("grasp_a").to_numpy().astype(np.int64)
-    grasp_b = pairs.column("grasp_b").to_numpy().astype(np.int64)
-    base = {
-        "scene_id": [scene_id],
-        "object_id": [object_id],
-        "scene_index": [scene_index],
-        "intrinsics_preset": [scene_config.intrinsics],
-        "voxel_size_m": [scene_config.voxel_size_m],
-        "depth_noise_m": [scene_config.depth_noise_m],
-        "seed": [config.seed],
+    grasp_poses = GraspSet.from_table(wh.read("grasps", object_id)).poses_by_id()
+    pairs = PairSet.from_table(wh.read("pairs", object_id))
+    pair_id = pairs.pair_id
+    settings = {
+        "intrinsics_preset": scene_config.intrinsics,
+        "voxel_size_m": scene_config.voxel_size_m,
+        "depth_noise_m": scene_config.depth_noise_m,
+        "seed": config.seed,
     }
     summary = {"scene_id": scene_id, "object_id": object_id, "name": obj.get("name", object_id)}
 
     try:
         rotation = _standing_rotation(object_id, mesh)
     except placement.NoStablePose as error:
-        nan2 = [float("nan")] * 2
-        row = {
-            **base,
-            "status": ["skipped"],
-            "reason": [str(error)],
-            "T_world_object": [_nan_pose()],
-            "T_object_world": [_nan_pose()],
-            "T_world_camera1": [_nan_pose()],
-            "T_world_camera2": [_nan_pose()],
-            "intrinsics": [cameras.intrinsics_preset(scene_config.intrinsics).as_list()],
-            "look_at": [[float("nan")] * 3],
-            "yaw_rad": [float("nan")],
-            "camera_radius_m": [nan2],
-            "camera_elevation_rad": [nan2],
-            "camera_azimuth_rad": [nan2],
-            "points_path": [None],
-            "n_points": [0],
-            "n_points_camera1": [0],
-            "n_points_camera2": [0],
-            "n_pairs": [0],
-            "n_visible": [0],
-            "n_table_collision": [0],
-            "n_usable": [0],
-        }
+        row = SceneRecord.skipped(
+            scene_id,
+            object_id,
+            scene_index,
+            str(error),
+            cameras.intrinsics_preset(scene_config.intrinsics).as_list(),
+            **settings,
+        )
         shards = [
-            str(wh.write("scenes", scene_id, row, fingerprint)),
-            str(wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id), fingerprint)),
+            str(wh.write("scenes", scene_id, row.to_table(), fingerprint)),
+            str(
+                wh.write(
+                    "scene_pairs",
+                    scene_id,
+                    ScenePairs.empty().to_table(scene_id, object_id),
+                    fingerprint,
+                )
+            ),
         ]
         return {
             **summary,
@@ -189,8 +167,8 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
         object_id,
         rotation,
         grasp_poses,
-        grasp_a,
-        grasp_b,
+        pairs.grasp_a,
+        pairs.grasp_b,
         scene_config,
         load_gripper(config.sampling.gripper),
         config.sampling.approach_distance_m,
@@ -201,47 +179,46 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
     np.savez(buffer, points=result.points, view=result.view)
     path = cloud_path(wh, scene_id)
     atomic_write_bytes(buffer.getvalue(), path)
-    usable = result.visible & ~result.table_collision
-    row = {
-        **base,
-        "status": ["ok"],
-        "reason": [None],
-        "T_world_object": [plan.pose_world_object.reshape(16)],
-        "T_object_world": [canonical.invert_rigid(plan.pose_world_object).reshape(16)],
-        "T_world_camera1": [plan.cameras.poses[0].reshape(16)],
-        "T_world_camera2": [plan.cameras.poses[1].reshape(16)],
-        "intrinsics": [plan.intrinsics.as_list()],
-        "look_at": [plan.cameras.target],
-        "yaw_rad": [plan.yaw],
-        "camera_radius_m": [plan.cameras.radius],
-        "camera_elevation_rad": [plan.cameras.elevation],
-        "camera_azimuth_rad": [plan.cameras.azimuth],
-        "points_path": [str(path.relative_to(wh.root))],
-        "n_points": [len(result.points)],
-        "n_points_camera1": [int(result.n_points_view[0])],
-        "n_points_camera2": [int(result.n_points_view[1])],
-        "n_pairs": [len(pair_id)],
-        "n_visible": [int(result.visible.sum())],
-        "n_table_collision": [int(result.table_collision.sum())],
-        "n_usable": [int(usable.sum())],
-    }
+    scene_pairs = ScenePairs(
+        pair_id=pair_id,
+        n_points_a=result.n_points_a,
+        n_points_b=result.n_points_b,
+        visible=result.visible,
+        table_collision=result.table_collision,
+    )
+    usable = scene_pairs.usable
+    row = SceneRecord(
+        scene_id=scene_id,
+        object_id=object_id,
+        scene_index=scene_index,
+        status="ok",
+        reason=None,
+        T_world_object=plan.pose_world_object,
+        T_object_world=invert_rigid(plan.pose_world_object),
+        T_world_camera1=plan.cameras.poses[0],
+        T_world_camera2=plan.cameras.poses[1],
+        intrinsics=np.asarray(plan.intrinsics.as_list()),
+        look_at=plan.cameras.target,
+        yaw_rad=plan.yaw,
+        camera_radius_m=plan.cameras.radius,
+        camera_elevation_rad=plan.cameras.elevation,
+        camera_azimuth_rad=plan.cameras.azimuth,
+        points_path=str(path.relative_to(wh.root)),
+        n_points=len(result.points),
+        n_points_camera1=int(result.n_points_view[0]),
+        n_points_camera2=int(result.n_points_view[1]),
+        n_pairs=len(pair_id),
+        n_visible=int(result.visible.sum()),
+        n_table_collision=int(result.table_collision.sum()),
+        n_usable=int(usable.sum()),
+        **settings,
+    )
     shards = [
         str(path),
-        str(wh.write("scenes", scene_id, row, fingerprint)),
+        str(wh.write("scenes", scene_id, row.to_table(), fingerprint)),
         str(
             wh.write(
-                "scene_pairs",
-                scene_id,
-                fingerprint=fingerprint,
-                rows=_pair_rows(
-                    scene_id,
-                    object_id,
-                    pair_id,
-                    result.n_points_a,
-                    result.n_points_b,
-                    result.visible,
-                    result.table_collision,
-                ),
+                "scene_pairs", scene_id, scene_pairs.to_table(scene_id, object_id), fingerprint
             )
         ),
     ]
@@ -254,30 +231,4 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
         "n_visible": int(result.visible.sum()),
         "n_usable": int(usable.sum()),
         "shards": shards,
-    }
-
-
-def _pair_rows(
-    scene_id,
-    object_id,
-    pair_id=None,
-    n_points_a=None,
-    n_points_b=None,
-    visible=None,
-    table_collision=None,
-) -> dict:
-    if pair_id is None:  # a skipped scene: no pair rows
-        pair_id = np.zeros(0, dtype=np.int32)
-        n_points_a = n_points_b = np.zeros(0, dtype=np.int32)
-        visible = table_collision = np.zeros(0, dtype=bool)
-    m = len(pair_id)
-    return {
-        "scene_id": [scene_id] * m,
-        "object_id": [object_id] * m,
-        "pair_id": pair_id,
-        "n_points_a": n_points_a,
-        "n_points_b": n_points_b,
-        "visible": visible,
-        "table_collision": table_collision,
-        "usable": visible & ~table_collision,
     }

@@ -10,13 +10,8 @@ import trimesh
 
 from da2_tasks.config import SamplingConfig
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
-from da2_tasks.grasps.sampling import (
-    MeshCollider,
-    block_index,
-    cone_directions,
-    sample_grasps,
-    sample_surface,
-)
+from da2_tasks.grasps.collision import MeshCollider
+from da2_tasks.grasps.sampling import block_index, cone_directions, sample_grasps
 
 GRIPPER = load_gripper()
 CONFIG = SamplingConfig(target_grasps=200)
@@ -157,7 +152,7 @@ def test_collider_sees_a_gripper_wholly_inside_a_closed_mesh():
 
 def test_collider_agrees_with_exact_fcl_on_random_poses(stool, rng):
     collider = MeshCollider(stool, GRIPPER, CONFIG.approach_distance_m)
-    p1, _ = sample_surface(stool, 300, rng)
+    p1, _ = trimesh.sample.sample_surface(stool, 300, seed=rng)
     p2 = p1 + rng.normal(size=(300, 3)) * 0.04
     approach = rng.normal(size=(300, 3))
     poses = tcp_poses(p1, p2, approach)

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from da2_tasks.transforms import perpendicular_basis
+
 GRIPPER_DIR = Path(__file__).parent / "grippers"
 
 
@@ -32,10 +34,6 @@ class Gripper:
     box_max: np.ndarray
     closing_min: np.ndarray
     closing_max: np.ndarray
-
-    @property
-    def n_boxes(self) -> int:
-        return len(self.part_names)
 
     def boxes(self, approach_distance_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Box centres and half extents in the TCP frame, optionally swept along −z.
@@ -69,7 +67,7 @@ class Gripper:
 
         centres, half = self.boxes(approach_distance_m)
         meshes = []
-        for centre, h in zip(centres, half):
+        for centre, h in zip(centres, half, strict=True):
             transform = np.eye(4)
             transform[:3, 3] = centre
             meshes.append(trimesh.creation.box(extents=2 * h, transform=transform))
@@ -135,12 +133,6 @@ def approach_directions(
     offset : (n,) radians — random start angle per contact pair
     Returns (n, n_approach, 3) unit vectors.
     """
-    # A reference vector not parallel to the axis, then an orthonormal basis (u, v) of its plane.
-    reference = np.where(
-        np.abs(closing_axis[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
-    )
-    u = np.cross(closing_axis, reference)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    v = np.cross(closing_axis, u)
+    u, v = perpendicular_basis(closing_axis)
     angles = offset[:, None] + np.arange(n_approach) * (2 * np.pi / n_approach)  # (n, k)
     return np.cos(angles)[..., None] * u[:, None] + np.sin(angles)[..., None] * v[:, None]

@@ -21,90 +21,18 @@ Output order: by (tercile, ω), ties in (grasp_a, grasp_b) order — the order o
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from da2_tasks.config import PairConfig
 from da2_tasks.grasps import measures
 from da2_tasks.grasps.collision import grippers_collide
 from da2_tasks.grasps.gripper import Gripper
+from schemas.records import GraspSet, PairSet  # the grasps and pairs tables' records
 
 KERNEL_VERSION = "pairing-1"  # bump when label_pairs or the measures change their output
 
 N_TERCILES = 3  # paper §III-C: the force-closure pairs are split into three ω-parts
 _MIN_CHECK = 64  # smallest gripper-collision chunk (one vectorised call per chunk)
-
-
-@dataclass(frozen=True)
-class GraspSet:
-    """An object's single grasps, object frame.
-
-    poses : (g, 4, 4) float64 — T_object_tcp
-    contact1, contact2 : (g, 3) float64 — contacts [m]
-    normal1, normal2 : (g, 3) float64 — outward unit normals at the contacts
-    """
-
-    poses: np.ndarray
-    contact1: np.ndarray
-    contact2: np.ndarray
-    normal1: np.ndarray
-    normal2: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.poses)
-
-    def pair_contacts(self, index_a: np.ndarray, index_b: np.ndarray):
-        """Contacts and normals of pairs in the order ``[a.p1, a.p2, b.p1, b.p2]``: the input
-        of ``measures.pair_measures`` and of any explicit-G reference (tests, benchmarks).
-
-        Returns contacts (n, 4, 3) [m], normals (n, 4, 3).
-        """
-        contacts = np.stack(
-            [
-                self.contact1[index_a],
-                self.contact2[index_a],
-                self.contact1[index_b],
-                self.contact2[index_b],
-            ],
-            axis=1,
-        )
-        normals = np.stack(
-            [
-                self.normal1[index_a],
-                self.normal2[index_a],
-                self.normal1[index_b],
-                self.normal2[index_b],
-            ],
-            axis=1,
-        )
-        return contacts, normals
-
-
-@dataclass(frozen=True)
-class PairSet:
-    """An object's kept grasp pairs, ordered by (tercile, omega).
-
-    grasp_a, grasp_b : (m,) int64 — grasp indices, grasp_a < grasp_b
-    omega : (m,) float64 — ‖G c‖₂ (< omega_max)
-    msv : (m,) float64 — σ_min(G) [m]
-    lambda_min : (m,) float64 — λ_min(GGᵀ) [m²] (≥ lambda_eps_m2)
-    cos_theta_g : (m,) float64 — in [0, 1]
-    tercile : (m,) int8 — ω-tercile among the force-closure pairs, 0 = lowest ω
-    stats : counts (see ``label_pairs``) and, when m = 0, a one-line ``reason``
-    """
-
-    grasp_a: np.ndarray
-    grasp_b: np.ndarray
-    omega: np.ndarray
-    msv: np.ndarray
-    lambda_min: np.ndarray
-    cos_theta_g: np.ndarray
-    tercile: np.ndarray
-    stats: dict[str, int | str] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.grasp_a)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -148,7 +76,7 @@ def label_pairs(
 
     stats (all int, plus ``reason`` when no pair is kept):
     n_candidates (C(g, 2)), n_too_close, n_omega_fail, n_lambda_fail (pairs ε removed),
-    n_force_closure, n_gripper_checks (selected pairs whose grippers were tested),
+    n_force_closure,
     n_gripper_collisions_replaced (selected pairs found colliding, each replaced by the next of
     its tercile when one is left), n_kept. n_candidates = n_too_close + n_omega_fail +
     n_lambda_fail + n_force_closure.
@@ -164,7 +92,6 @@ def label_pairs(
         "n_omega_fail": 0,
         "n_lambda_fail": 0,
         "n_force_closure": 0,
-        "n_gripper_checks": 0,
         "n_gripper_collisions_replaced": 0,
         "n_kept": 0,
     }
@@ -295,7 +222,6 @@ def _first_collision_free(
         )
         free = np.flatnonzero(~collide)
         used = len(chunk) if len(free) < need else free[need - 1] + 1  # entries consumed
-        stats["n_gripper_checks"] += int(used)
         stats["n_gripper_collisions_replaced"] += int(np.count_nonzero(collide[:used]))
         kept.append(chunk[free[:need]])
         n_kept += len(kept[-1])

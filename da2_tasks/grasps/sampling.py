@@ -4,269 +4,58 @@ Per round, all blocks are sampled together in one vectorised batch: first contac
 area-uniformly over the surface and binned into the i×i×i blocks of the bounding box; blocks
 whose quota is met drop their points. Each first contact p1 casts a ray inside its friction cone;
 the first exit hit is p2. Antipodal contact pairs get ``n_approach`` approach directions, and the
-first pose whose gripper is free of the object at the pose and along the approach becomes a grasp.
+first pose whose gripper is free of the object at the pose and along the approach becomes a grasp
+(collision queries: ``grasps.collision``).
 
-Collision checking dominates (most antipodal pairs collide at every approach), so it is a
-cascade: (1) rays along segments inside each swept gripper box — any surface hit proves a
-collision; (2) containment of one point per box (FCL misses a box wholly inside a closed mesh);
-(3) exact FCL box–mesh tests for the few poses left.
+``sample_grasps`` reads as the paper's loop: block quotas from an area estimate, rounds until
+every block has its quota or is barren, one top-up round that gives the barren blocks' share to
+the productive ones; the per-block counters live in one ``_SamplerState``.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
-import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+import trimesh
 
 from da2_tasks.config import SamplingConfig
+from da2_tasks.grasps.collision import MeshCollider, collider_for, first_hits, ray_engine
 from da2_tasks.grasps.gripper import Gripper, approach_directions, tcp_poses
+from da2_tasks.transforms import perpendicular_basis
+from schemas.records import GraspSet
 
 log = logging.getLogger(__name__)
 
-KERNEL_VERSION = "sampling-3"  # bump when sampled grasps change
+KERNEL_VERSION = "sampling-4"  # bump when sampled grasps change (4: trimesh's area estimate)
+
+GraspSamples = GraspSet  # the sampler's output is the grasps table's record (kept name)
+
+# Rejection sampling inside a block (``BlockSurface.sample``): points drawn per try =
+#   ceil(wanted / max(acceptance, MIN_ACCEPTANCE) · DRAW_MARGIN) + DRAW_EXTRA_POINTS.
+MIN_ACCEPTANCE = 0.02  # floor of the in-block fraction: bounds a try's draw at 50× what is wanted
+DRAW_MARGIN = 1.1  # 10 % more points than the acceptance estimate predicts, so one try suffices
+DRAW_EXTRA_POINTS = 8  # points: keeps small requests from falling short on sampling noise
+ACCEPTANCE_FLOOR = 1e-3  # the running acceptance estimate never reaches 0 (a miss is not proof)
+BLOCK_TRIES = 4  # tries per block per round before its shortfall is left to the next round
+BLOCK_SLACK_M = 1e-12  # face bounding boxes touching a block's face count as meeting it [m]
 
 
-class SlowRayEngineWarning(RuntimeWarning):
-    """trimesh fell back to its pure-numpy ray engine (embreex missing): ~100× slower."""
+def cone_cos(cone_tan: float) -> float:
+    """cos of the friction-cone half-angle atan(γ): 1 / sqrt(1 + γ²)."""
+    return 1.0 / math.sqrt(1.0 + cone_tan**2)
 
 
-@dataclass(frozen=True)
-class GraspSamples:
-    """Collision-free single grasps of one object (object frame).
-
-    poses : (g, 4, 4) float64 — T_object_tcp
-    contact1, contact2, normal1, normal2 : (g, 3) float64 — contacts [m], outward unit normals
-    block_id : (g,) int16 — block of contact1; approach_index : (g,) int8
-    stats : counters of the sampler (GRASP_STATS columns)
-    """
-
-    poses: np.ndarray
-    contact1: np.ndarray
-    contact2: np.ndarray
-    normal1: np.ndarray
-    normal2: np.ndarray
-    block_id: np.ndarray
-    approach_index: np.ndarray
-    stats: dict = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return len(self.poses)
-
-    @property
-    def width_m(self) -> np.ndarray:
-        return np.linalg.norm(self.contact1 - self.contact2, axis=1)
-
-
-# --------------------------------------------------------------------------- ray engine
-
-
-def ray_engine(mesh):
-    """The mesh's ray intersector, asserting it is embree (warns loudly when it is not)."""
-    engine = mesh.ray
-    if "embree" not in type(engine).__module__:
-        warnings.warn(
-            f"trimesh ray engine is {type(engine).__module__}, not embree: install embreex "
-            "(pinned in requirements.lock); sampling will be ~100x slower",
-            SlowRayEngineWarning,
-            stacklevel=2,
-        )
-    return engine
-
-
-def first_hits(engine, origins: np.ndarray, directions: np.ndarray):
-    """First hit of each ray: (face index (n,) int64, −1 for a miss; location (n, 3)).
-
-    Calls embree through trimesh's scaled scene (``engine._scene``, trimesh pinned) for the hit
-    distance directly: trimesh's own ``intersects_id`` recomputes locations by plane–line
-    intersection, which cost more than the rays themselves.
-    """
-    if len(origins) == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-    scene = engine._scene
-    result = scene.run(origins, directions.astype(np.float32), output=1)
-    faces = result["primID"].astype(np.int64)
-    distance = result["tfar"].astype(np.float64) / scene.scale
-    locations = origins + directions * np.where(faces >= 0, distance, np.nan)[:, None]
-    return faces, locations
-
-
-def segments_hit(
-    engine, starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray
-) -> np.ndarray:
-    """Does each segment (start, unit direction, length) cross the mesh surface? (n,) bool.
-
-    One embree occlusion query per segment (any hit within the length; no location needed).
-    """
-    scene = engine._scene
-    occluded = scene.run(
-        starts,
-        directions.astype(np.float32),
-        dists=(lengths * scene.scale).astype(np.float32),
-        query="OCCLUDED",
-    )
-    return np.asarray(occluded) == 0
-
-
-# --------------------------------------------------------------------------- mesh collider
-
-
-class MeshCollider:
-    """Exact gripper–object collision queries for one mesh.
-
-    The FCL BVH is built once per mesh per process (building it from Python is slow, and FCL
-    objects cannot be pickled, so workers build their own); box objects are made per query.
-    """
-
-    def __init__(self, mesh, gripper: Gripper, approach_distance_m: float):
-        import fcl
-
-        self.mesh = mesh
-        self.engine = ray_engine(mesh)
-        self.gripper = gripper
-        self.approach_distance_m = approach_distance_m
-        bvh = fcl.BVHModel()
-        bvh.beginModel(len(mesh.vertices), len(mesh.faces))
-        bvh.addSubModel(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces))
-        bvh.endModel()
-        self._mesh_object = fcl.CollisionObject(bvh, fcl.Transform())
-        self._lock = threading.Lock()
-        centres, half = gripper.boxes(approach_distance_m)
-        self._stages = _segment_stages(centres, half)
-        self.n_fcl_queries = 0
-
-    def collides(self, poses: np.ndarray) -> np.ndarray:
-        """Does the gripper at each pose, swept back along −z, touch the object? (n,) bool."""
-        n = len(poses)
-        colliding = np.zeros(n, dtype=bool)
-        if n == 0:
-            return colliding
-        rotations = poses[:, :3, :3]
-        translations = poses[:, :3, 3]
-        # (1) ray pre-filter, cheapest segments first, only on poses not yet proven colliding
-        for starts_local, directions_local, lengths in self._stages:
-            todo = np.flatnonzero(~colliding)
-            if len(todo) == 0:
-                return colliding
-            rot_t = rotations[todo].transpose(0, 2, 1)
-            starts = np.matmul(starts_local, rot_t) + translations[todo, None]  # (n, s, 3)
-            directions = np.matmul(directions_local, rot_t)  # (n, s, 3), unit
-            hit = segments_hit(
-                self.engine,
-                starts.reshape(-1, 3),
-                directions.reshape(-1, 3),
-                np.tile(lengths, len(todo)),
-            )
-            colliding[todo] = hit.reshape(len(todo), -1).any(axis=1)
-        # (2) containment: a box with no surface crossing is wholly inside or wholly outside
-        todo = np.flatnonzero(~colliding)
-        if len(todo) == 0:
-            return colliding
-        centres, _, half = self.gripper.boxes_at(poses[todo], self.approach_distance_m)
-        inside = self.mesh.ray.contains_points(centres.reshape(-1, 3)).reshape(len(todo), -1)
-        colliding[todo] = inside.any(axis=1)
-        # (3) exact FCL on what is left
-        todo = todo[~colliding[todo]]
-        colliding[todo] = self._fcl_collides(poses[todo])
-        return colliding
-
-    def _fcl_collides(self, poses: np.ndarray) -> np.ndarray:
-        import fcl
-
-        centres, rotations, half = self.gripper.boxes_at(poses, self.approach_distance_m)
-        boxes = [fcl.CollisionObject(fcl.Box(*(2 * h))) for h in half]
-        request = fcl.CollisionRequest()
-        result = np.zeros(len(poses), dtype=bool)
-        with self._lock:
-            self.n_fcl_queries += len(poses)
-            # FCL's API is one query per object pair: this loop runs only over the few poses
-            # the ray pre-filter could not decide.
-            for i in range(len(poses)):
-                for k, box in enumerate(boxes):
-                    box.setTransform(fcl.Transform(rotations[i], centres[i, k]))
-                    if fcl.collide(box, self._mesh_object, request, fcl.CollisionResult()):
-                        result[i] = True
-                        break
-        return result
-
-
-def _segment_stages(centres: np.ndarray, half: np.ndarray):
-    """Segments inside each box (TCP frame), in stages of increasing cost.
-
-    Stage 1: the largest box's (the palm's) z axis (along the approach) and x axis (across the
-    closing direction: it crosses a wall or slab the palm would sit in); stage 2: the other
-    boxes' z axes; stage 3: the 4 body diagonals of every box; stage 4: the remaining x and y
-    axes. Measured: most colliding poses are decided by stage 1.
-    Returns [(starts (s, 3), unit directions (s, 3), lengths (s,))].
-    """
-
-    def segments(starts, ends):
-        vector = ends - starts
-        length = np.linalg.norm(vector, axis=1)
-        return starts, vector / length[:, None], length
-
-    unit = np.eye(3)
-    largest = int(np.argmax(np.prod(half, axis=1)))
-    others = np.arange(len(centres)) != largest
-    big = slice(largest, largest + 1)
-    stage1 = [
-        (centres[big] - half[big] * unit[2], centres[big] + half[big] * unit[2]),
-        (centres[big] - half[big] * unit[0], centres[big] + half[big] * unit[0]),
-    ]
-    stage2 = [(centres[others] - half[others] * unit[2], centres[others] + half[others] * unit[2])]
-    signs = np.array([[1, 1, 1], [1, -1, 1], [-1, 1, 1], [-1, -1, 1]], dtype=np.float64)
-    stage3 = [
-        (
-            (centres[:, None] - half[:, None] * signs).reshape(-1, 3),
-            (centres[:, None] + half[:, None] * signs).reshape(-1, 3),
-        )
-    ]
-    stage4 = [
-        (centres[others] - half[others] * unit[0], centres[others] + half[others] * unit[0]),
-        (centres - half * unit[1], centres + half * unit[1]),
-    ]
-    stages = []
-    for parts in (stage1, stage2, stage3, stage4):
-        starts = np.concatenate([p[0] for p in parts])
-        ends = np.concatenate([p[1] for p in parts])
-        stages.append(segments(starts, ends))
-    return stages
-
-
-_COLLIDERS: dict[tuple, MeshCollider] = {}
-_COLLIDERS_LOCK = threading.Lock()
-
-
-def collider_for(key: str, mesh, gripper: Gripper, approach_distance_m: float) -> MeshCollider:
-    """The process's MeshCollider for a mesh (keyed by its content hash), built on first use."""
-    cache_key = (key, gripper.name, approach_distance_m)
-    with _COLLIDERS_LOCK:
-        collider = _COLLIDERS.get(cache_key)
-        if collider is None:
-            if len(_COLLIDERS) >= 8:  # bound memory in long-lived workers
-                _COLLIDERS.pop(next(iter(_COLLIDERS)))
-            collider = _COLLIDERS[cache_key] = MeshCollider(mesh, gripper, approach_distance_m)
-    return collider
-
-
-# --------------------------------------------------------------------------- sampling kernels
-
-
-def sample_surface(mesh, count: int, rng: np.random.Generator):
-    """Area-uniform surface points: (points (n, 3), face index (n,))."""
-    areas = mesh.area_faces
-    cumulative = np.cumsum(areas)
-    faces = np.searchsorted(cumulative, rng.random(count) * cumulative[-1], side="right")
-    faces = np.minimum(faces, len(areas) - 1)
-    triangles = mesh.triangles[faces]  # (n, 3, 3)
-    r1 = np.sqrt(rng.random(count))
-    r2 = rng.random(count)
+def barycentric_points(triangles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One area-uniform point in each triangle: (n, 3, 3) → (n, 3) (two draws per point)."""
+    count = len(triangles)
+    r1, r2 = np.sqrt(rng.random(count)), rng.random(count)
     weights = np.stack([1 - r1, r1 * (1 - r2), r1 * r2], axis=1)  # (n, 3)
-    return np.einsum("nk,nki->ni", weights, triangles), faces
+    return np.einsum("nk,nki->ni", weights, triangles)
 
 
 class BlockSurface:
@@ -289,15 +78,17 @@ class BlockSurface:
         )
         block_lo = bounds[0] + grid * size  # (b, 3), x-major like block_index
         block_hi = block_lo + size
-        overlap = np.all(lo[None] <= block_hi[:, None] + 1e-12, axis=2) & np.all(
-            hi[None] >= block_lo[:, None] - 1e-12, axis=2
+        overlap = np.all(lo[None] <= block_hi[:, None] + BLOCK_SLACK_M, axis=2) & np.all(
+            hi[None] >= block_lo[:, None] - BLOCK_SLACK_M, axis=2
         )  # (b, f)
         areas = mesh.area_faces
         self.faces = [np.flatnonzero(row) for row in overlap]
         self.cumulative = [np.cumsum(areas[f]) for f in self.faces]
         self.acceptance = np.ones(len(self.faces))  # running estimate of in-block fraction
 
-    def sample(self, needed: np.ndarray, rng: np.random.Generator, max_tries: int = 4):
+    def sample(
+        self, needed: np.ndarray, rng: np.random.Generator, max_tries: int = BLOCK_TRIES
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Up to ``needed[b]`` points in each block b: (points (n, 3), faces (n,), blocks (n,))."""
         points, faces, blocks = [], [], []
         triangles = self.mesh.triangles
@@ -310,14 +101,13 @@ class BlockSurface:
                 want = int(needed[block]) - got
                 if want <= 0:
                     break
-                draw = int(np.ceil(want / max(self.acceptance[block], 0.02) * 1.1)) + 8
+                acceptance = max(self.acceptance[block], MIN_ACCEPTANCE)
+                draw = int(np.ceil(want / acceptance * DRAW_MARGIN)) + DRAW_EXTRA_POINTS
                 pick = np.searchsorted(cumulative, rng.random(draw) * cumulative[-1], side="right")
                 face = candidates[np.minimum(pick, len(candidates) - 1)]
-                r1, r2 = np.sqrt(rng.random(draw)), rng.random(draw)
-                weights = np.stack([1 - r1, r1 * (1 - r2), r1 * r2], axis=1)
-                point = np.einsum("nk,nki->ni", weights, triangles[face])
+                point = barycentric_points(triangles[face], rng)
                 inside = block_index(point, self.bounds, self.blocks_per_axis) == block
-                self.acceptance[block] = max(inside.mean(), 1e-3)
+                self.acceptance[block] = max(inside.mean(), ACCEPTANCE_FLOOR)
                 point, face = point[inside][:want], face[inside][:want]
                 points.append(point)
                 faces.append(face)
@@ -339,14 +129,11 @@ def block_index(points: np.ndarray, bounds: np.ndarray, blocks_per_axis: int) ->
 def cone_directions(axis: np.ndarray, cone_tan: float, rng: np.random.Generator) -> np.ndarray:
     """Unit directions uniform in solid angle within the cone of half-angle atan(γ) about axis."""
     n = len(axis)
-    cos_max = 1.0 / math.sqrt(1.0 + cone_tan**2)
+    cos_max = cone_cos(cone_tan)
     cos_theta = 1.0 - rng.random(n) * (1.0 - cos_max)
     sin_theta = np.sqrt(1.0 - cos_theta**2)
     phi = rng.random(n) * 2 * np.pi
-    reference = np.where(np.abs(axis[:, 2:3]) < 0.9, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
-    u = np.cross(axis, reference)
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    v = np.cross(axis, u)
+    u, v = perpendicular_basis(axis)
     return (
         cos_theta[:, None] * axis
         + (sin_theta * np.cos(phi))[:, None] * u
@@ -382,7 +169,7 @@ def antipodal_contacts(mesh, engine, p1, face1, config: SamplingConfig, max_widt
     chord = p2 - p1
     width = np.linalg.norm(chord, axis=1)
     unit = chord / np.maximum(width, 1e-12)[:, None]
-    cos_max = 1.0 / math.sqrt(1.0 + config.cone_tan**2)
+    cos_max = cone_cos(config.cone_tan)
     keep = (
         (width <= max_width)
         & (width > config.ray_offset_m)
@@ -436,108 +223,212 @@ def _dedup(centres, axes, kept_centres, kept_axes, radius, max_angle):
     return keep
 
 
-def sample_grasps(
-    mesh, config: SamplingConfig, gripper: Gripper, rng: np.random.Generator, mesh_key: str = ""
-) -> GraspSamples:
-    """Block antipodal sampling of up to ``config.target_grasps`` collision-free grasps.
+@dataclass
+class _SamplerState:
+    """What the rounds of ``sample_grasps`` accumulate for one object.
 
-    mesh : trimesh.Trimesh in the object frame [m]
-    mesh_key : content hash used to reuse this process's FCL model of the mesh
+    count, tried, found : (n_blocks,) int64 — grasps kept, first contacts processed and
+        collision-free contact pairs found, per block
+    kept : the kept grasps of each round (concatenated at the end)
+    counters : the sampler's counts (n_points, n_antipodal, n_collision_free, rounds)
     """
-    started = time.perf_counter()
-    engine = ray_engine(mesh)
-    collider = collider_for(mesh_key or str(id(mesh)), mesh, gripper, config.approach_distance_m)
-    fcl_before = collider.n_fcl_queries
-    n_blocks = config.blocks_per_axis**3
-    bounds = np.asarray(mesh.bounds, dtype=np.float64)
-    target = config.target_grasps
 
-    # Area share of each block, estimated from a uniform surface sample.
-    estimate, _ = sample_surface(mesh, config.area_estimate_points, rng)
+    count: np.ndarray
+    tried: np.ndarray
+    found: np.ndarray
+    kept: list[GraspSet] = field(default_factory=list)
+    counters: dict[str, int] = field(
+        default_factory=lambda: dict(n_points=0, n_antipodal=0, n_collision_free=0, rounds=0)
+    )
+
+    @classmethod
+    def empty(cls, n_blocks: int) -> _SamplerState:
+        zeros = lambda: np.zeros(n_blocks, dtype=np.int64)  # noqa: E731
+        return cls(count=zeros(), tried=zeros(), found=zeros())
+
+    def barren(self, config: SamplingConfig) -> np.ndarray:
+        """(n_blocks,) bool — blocks that gave no grasp after ``barren_points`` first contacts."""
+        return (self.found == 0) & (self.tried >= config.barren_points)
+
+    def kept_poses(self) -> np.ndarray:
+        return np.concatenate([g.poses for g in self.kept]) if self.kept else np.zeros((0, 4, 4))
+
+
+@dataclass(frozen=True)
+class _Object:
+    """The per-object constants of a sampling run (mesh, its ray engine and collider)."""
+
+    mesh: trimesh.Trimesh
+    engine: Any
+    collider: MeshCollider
+    surface: BlockSurface
+    config: SamplingConfig
+    gripper: Gripper
+
+
+def _points_needed(state: _SamplerState, quota: np.ndarray, config: SamplingConfig) -> np.ndarray:
+    """First contacts to draw per block this round, from its observed yield (a prior before it
+    has one), so that blocks are not over-sampled: every surplus grasp costs exact FCL checks."""
+    missing = np.clip(quota - state.count, 0, None)
+    yield_rate = np.where(
+        state.tried > 0, (state.found + 1) / (state.tried + 1), config.prior_yield
+    )
+    needed = np.ceil(missing / yield_rate * config.oversample).astype(np.int64)
+    needed = np.minimum(needed, config.max_points_per_block_round)
+    needed[state.barren(config)] = 0  # barren: leave to the top-up
+    return needed
+
+
+def _new_grasps(
+    obj: _Object, state: _SamplerState, quota: np.ndarray, rng: np.random.Generator
+) -> tuple[GraspSet, np.ndarray]:
+    """Sample first contacts, find antipodal pairs and free approaches: (grasps, their blocks).
+
+    Updates the state's per-block ``tried``/``found`` and its counters.
+    """
+    config = obj.config
+    points, faces, blocks = obj.surface.sample(_points_needed(state, quota, config), rng)
+    np.add.at(state.tried, blocks, 1)
+    state.counters["n_points"] += len(points)
+    index, p2, n1, n2 = antipodal_contacts(
+        obj.mesh, obj.engine, points, faces, config, obj.gripper.max_width_m, rng
+    )
+    state.counters["n_antipodal"] += len(index)
+    p1, blocks = points[index], blocks[index]
+    poses, approach = first_free_approach(obj.collider, p1, p2, config.n_approach, rng)
+    free = approach >= 0
+    state.counters["n_collision_free"] += int(free.sum())
+    np.add.at(state.found, blocks[free], 1)
+    grasps = GraspSet(
+        poses=poses[free],
+        contact1=p1[free],
+        contact2=p2[free],
+        normal1=n1[free],
+        normal2=n2[free],
+        block_id=blocks[free],
+        approach_index=approach[free],
+    )
+    return grasps, blocks[free]
+
+
+def _one_round(
+    obj: _Object,
+    state: _SamplerState,
+    quota: np.ndarray,
+    rng: np.random.Generator,
+    pooled: int | None = None,
+) -> None:
+    """One sampling round: keep new, non-duplicate grasps up to each block's quota (in order of
+    discovery); ``pooled`` (top-up) keeps up to that many in all instead."""
+    grasps, blocks = _new_grasps(obj, state, quota, rng)
+    kept_poses = state.kept_poses()
+    unique = _dedup(
+        grasps.poses[:, :3, 3],
+        grasps.poses[:, :3, 0],
+        kept_poses[:, :3, 3],
+        kept_poses[:, :3, 0],
+        obj.config.dedup_center_m,
+        obj.config.dedup_axis_rad,
+    )
+    order = np.flatnonzero(unique)
+    if pooled is None:
+        rank = _rank_within(blocks[order])
+        order = order[rank < (quota - state.count)[blocks[order]]]
+    else:
+        order = order[:pooled]
+    state.kept.append(_take(grasps, order))
+    np.add.at(state.count, blocks[order], 1)
+
+
+def _take(grasps: GraspSet, index: np.ndarray) -> GraspSet:
+    assert grasps.block_id is not None and grasps.approach_index is not None
+    return GraspSet(
+        poses=grasps.poses[index],
+        contact1=grasps.contact1[index],
+        contact2=grasps.contact2[index],
+        normal1=grasps.normal1[index],
+        normal2=grasps.normal2[index],
+        block_id=grasps.block_id[index],
+        approach_index=grasps.approach_index[index],
+    )
+
+
+def _block_quotas(
+    mesh: trimesh.Trimesh, bounds: np.ndarray, config: SamplingConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each block's area share (from a uniform surface sample) and grasp quota, (n_blocks,)."""
+    n_blocks = config.blocks_per_axis**3
+    estimate, _ = trimesh.sample.sample_surface(mesh, config.area_estimate_points, seed=rng)
     share = np.bincount(block_index(estimate, bounds, config.blocks_per_axis), minlength=n_blocks)
     share = share / share.sum()
-    quota = np.ceil(target * share).astype(np.int64)  # (n_blocks,)
+    return share, np.ceil(config.target_grasps * share).astype(np.int64)
 
-    block_surface = BlockSurface(mesh, bounds, config.blocks_per_axis)
-    kept: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("pose", "p1", "p2", "n1", "n2", "block", "k")
+
+def _top_up_quota(state: _SamplerState, share: np.ndarray, shortfall: int) -> np.ndarray:
+    """The barren blocks' remaining quota, spread over the blocks that produced grasps."""
+    productive = state.count > 0
+    extra = np.zeros(len(share), dtype=np.int64)
+    extra[productive] = np.ceil(shortfall * share[productive] / share[productive].sum())
+    return state.count + extra
+
+
+def _concatenate(parts: list[GraspSet], limit: int, cone_tan: float) -> GraspSet:
+    """The kept grasps of all rounds, in order of discovery, at most ``limit``."""
+    if not parts or sum(len(p) for p in parts) == 0:
+        return GraspSet.empty(cone_tan)
+    joined = {
+        name: np.concatenate([getattr(p, name) for p in parts])[:limit]
+        for name in ("poses", "contact1", "contact2", "normal1", "normal2")
     }
-    count = np.zeros(n_blocks, dtype=np.int64)  # grasps kept per block
-    tried = np.zeros(n_blocks, dtype=np.int64)  # first contacts processed per block
-    found = np.zeros(n_blocks, dtype=np.int64)  # collision-free contact pairs per block
-    stats = dict(n_points=0, n_antipodal=0, n_collision_free=0, rounds=0)
+    return GraspSet(
+        **joined,
+        block_id=np.concatenate([p.block_id for p in parts])[:limit].astype(np.int16),
+        approach_index=np.concatenate([p.approach_index for p in parts])[:limit].astype(np.int8),
+        cone_tan=cone_tan,
+    )
 
-    def one_round(active_quota: np.ndarray, pooled: int | None = None) -> None:
-        """One sampling round; ``pooled`` (top-up) keeps up to that many new grasps in all,
-        in order of discovery, instead of capping each block at its quota."""
-        # Points each block needs, from its observed yield (a prior before it has one), so
-        # that blocks are not over-sampled: every surplus grasp costs exact FCL checks.
-        missing = np.clip(active_quota - count, 0, None)
-        yield_rate = np.where(tried > 0, (found + 1) / (tried + 1), config.prior_yield)
-        needed = np.ceil(missing / yield_rate * config.oversample).astype(np.int64)
-        needed = np.minimum(needed, config.max_points_per_block_round)
-        needed[(found == 0) & (tried >= config.barren_points)] = 0  # barren: leave to top-up
-        points, faces, blocks = block_surface.sample(needed, rng)
-        np.add.at(tried, blocks, 1)
-        stats["n_points"] += len(points)
-        index, p2, n1, n2 = antipodal_contacts(
-            mesh, engine, points, faces, config, gripper.max_width_m, rng
-        )
-        stats["n_antipodal"] += len(index)
-        p1, blocks = points[index], blocks[index]
-        poses, approach = first_free_approach(collider, p1, p2, config.n_approach, rng)
-        free = approach >= 0
-        stats["n_collision_free"] += int(free.sum())
-        p1, p2, n1, n2, blocks, poses, approach = (
-            a[free] for a in (p1, p2, n1, n2, blocks, poses, approach)
-        )
-        np.add.at(found, blocks, 1)
-        kept_poses = np.concatenate(kept["pose"]) if kept["pose"] else np.zeros((0, 4, 4))
-        unique = _dedup(
-            poses[:, :3, 3],
-            poses[:, :3, 0],
-            kept_poses[:, :3, 3],
-            kept_poses[:, :3, 0],
-            config.dedup_center_m,
-            config.dedup_axis_rad,
-        )
-        order = np.flatnonzero(unique)
-        # Fill each block up to its quota, in order of discovery.
-        rank = _rank_within(blocks[order])
-        if pooled is None:
-            order = order[rank < (active_quota - count)[blocks[order]]]
-        else:
-            order = order[:pooled]
-        for name, array in zip(kept, (poses, p1, p2, n1, n2, blocks, approach)):
-            kept[name].append(array[order])
-        np.add.at(count, blocks[order], 1)
 
+def sample_grasps(
+    mesh: trimesh.Trimesh,
+    config: SamplingConfig,
+    gripper: Gripper,
+    rng: np.random.Generator,
+    mesh_key: str = "",
+) -> GraspSet:
+    """Block antipodal sampling of up to ``config.target_grasps`` collision-free grasps.
+
+    mesh : object frame [m]
+    mesh_key : content hash used to reuse this process's FCL model of the mesh
+    Returns the grasps (``cone_tan`` = config's γ) with the sampler's counters in ``stats``.
+    """
+    started = time.perf_counter()
+    collider = collider_for(mesh_key or str(id(mesh)), mesh, gripper, config.approach_distance_m)
+    fcl_before = collider.n_fcl_queries
+    bounds = np.asarray(mesh.bounds, dtype=np.float64)
+    obj = _Object(
+        mesh=mesh,
+        engine=ray_engine(mesh),
+        collider=collider,
+        surface=BlockSurface(mesh, bounds, config.blocks_per_axis),
+        config=config,
+        gripper=gripper,
+    )
+    target = config.target_grasps
+    share, quota = _block_quotas(mesh, bounds, config, rng)
+    state = _SamplerState.empty(len(quota))
     for _ in range(config.max_rounds):
-        barren = (found == 0) & (tried >= config.barren_points)
-        if ((count >= quota) | barren).all():
+        if ((state.count >= quota) | state.barren(config)).all():
             break
-        stats["rounds"] += 1
-        one_round(quota)
-    # Top-up: the barren blocks' remaining quota goes to the blocks that produced grasps.
-    shortfall = target - int(count.sum())
-    productive = count > 0
-    if shortfall > 0 and productive.any():
-        stats["rounds"] += 1
-        extra = np.zeros(n_blocks, dtype=np.int64)
-        extra[productive] = np.ceil(shortfall * share[productive] / share[productive].sum())
-        one_round(count + extra, pooled=shortfall)
+        state.counters["rounds"] += 1
+        _one_round(obj, state, quota, rng)
+    shortfall = target - int(state.count.sum())
+    if shortfall > 0 and (state.count > 0).any():
+        state.counters["rounds"] += 1
+        _one_round(obj, state, _top_up_quota(state, share, shortfall), rng, pooled=shortfall)
 
-    arrays = {name: (np.concatenate(v) if v else None) for name, v in kept.items()}
-    n = 0 if arrays["pose"] is None else len(arrays["pose"])
-    order = np.arange(min(n, target))
-    if n == 0:
-        arrays = {
-            "pose": np.zeros((0, 4, 4)),
-            **{k: np.zeros((0, 3)) for k in ("p1", "p2", "n1", "n2")},
-            "block": np.zeros(0, dtype=np.int64),
-            "k": np.zeros(0, dtype=np.int64),
-        }
-    n_grasps = len(order)
+    grasps = _concatenate(state.kept, target, config.cone_tan)
+    n_grasps = len(grasps)
+    stats: dict[str, Any] = dict(state.counters)
     stats.update(
         target=target,
         n_grasps=n_grasps,
@@ -546,14 +437,15 @@ def sample_grasps(
         seconds=time.perf_counter() - started,
         reason=_shortfall_reason(stats, n_grasps, target),
     )
-    return GraspSamples(
-        poses=arrays["pose"][order],
-        contact1=arrays["p1"][order],
-        contact2=arrays["p2"][order],
-        normal1=arrays["n1"][order],
-        normal2=arrays["n2"][order],
-        block_id=arrays["block"][order].astype(np.int16),
-        approach_index=arrays["k"][order].astype(np.int8),
+    return GraspSet(
+        poses=grasps.poses,
+        contact1=grasps.contact1,
+        contact2=grasps.contact2,
+        normal1=grasps.normal1,
+        normal2=grasps.normal2,
+        block_id=grasps.block_id,
+        approach_index=grasps.approach_index,
+        cone_tan=config.cone_tan,
         stats=stats,
     )
 

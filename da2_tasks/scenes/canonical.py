@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from da2_tasks.config import SceneConfig
+from da2_tasks.transforms import invert_rigid  # re-exported: scenes.T_object_world is its output
 
 KERNEL_VERSION = "canonical-1"
 DEGENERATE_NORMAL = 1e-12  # |cross| below this: the three points are collinear
@@ -66,14 +67,6 @@ def canonical_from_plane(normal: np.ndarray, centroid: np.ndarray) -> np.ndarray
     pose_camera_object[:3, :3] = np.stack([n_x, n_y, n_z], axis=1)
     pose_camera_object[:3, 3] = centroid
     return invert_rigid(pose_camera_object)
-
-
-def invert_rigid(pose: np.ndarray) -> np.ndarray:
-    """Inverse of a (4, 4) rigid transform: [Rᵀ, −Rᵀt; 0, 1]."""
-    inverse = np.eye(4)
-    inverse[:3, :3] = pose[:3, :3].T
-    inverse[:3, 3] = -pose[:3, :3].T @ pose[:3, 3]
-    return inverse
 
 
 def ground_truth_canonical(

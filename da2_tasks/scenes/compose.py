@@ -73,14 +73,12 @@ def build_scene(
         rng,
     )
     poses_world = poses_in_world(plan.pose_world_object, np.asarray(grasp_poses, dtype=np.float64))
+    n_points_a, n_points_b = crops.pair_counts(points, poses_world, grasp_a, grasp_b, gripper)
     used = np.unique(np.concatenate([grasp_a, grasp_b]))  # grasps that appear in a pair
-    counts = np.zeros(len(poses_world), dtype=np.int64)
-    counts[used] = crops.closing_volume_counts(points, poses_world[used], gripper)
     hits_table = np.zeros(len(poses_world), dtype=bool)
     hits_table[used] = table_collisions(
         gripper, poses_world[used], approach_distance_m, config.table_size_m
     )
-    n_points_a, n_points_b = counts[grasp_a], counts[grasp_b]
     return SceneResult(
         plan=plan,
         points=points,

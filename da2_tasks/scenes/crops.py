@@ -109,15 +109,6 @@ def pair_counts(
     return counts[grasp_a], counts[grasp_b]
 
 
-def to_object_frame(points: np.ndarray, pose_object_world: np.ndarray) -> np.ndarray:
-    """A stored (world-frame) cloud in the object frame: (n, 3) float64, p_obj = R p + t.
-
-    pose_object_world : (4, 4) — ``scenes.T_object_world`` (the ground-truth canonical transform)
-    """
-    points = np.asarray(points, dtype=np.float64)
-    return points @ pose_object_world[:3, :3].T + pose_object_world[:3, 3]
-
-
 def _resample(members: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """n indices from ``members``: drawn without replacement if there are enough; else every
     member once plus n − len draws with replacement (no point of a sparse volume is lost)."""
