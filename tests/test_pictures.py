@@ -160,7 +160,7 @@ def test_look_at_pose_points_the_camera_at_the_target():
 
 
 def test_pair_drawings_mark_only_reused_grasps(plate_root):
-    from da2_tasks.reports.stats import connect, rows
+    from da2_tasks.store.queries import connect, rows
 
     top = rows(connect(plate_root), "object_top_pairs", object_id="plate", k=4)
     drawings = pictures.pair_drawings(top, min_uses=2)
@@ -241,9 +241,10 @@ def test_da2_show_object(plate_root, tmp_path, capsys):
 
 
 def test_the_report_carries_the_fig1_picture(plate_root, tmp_path):
-    from da2_tasks.reports import stats
+    from da2_tasks.config import StatsConfig
+    from da2_tasks.reports.report import write_report
 
-    config = stats.StatsConfig(figure_size_px=(320, 180), figure_dpi=40, picture_top_k=4)
-    files = stats.write_report(plate_root, tmp_path / "report", config, picture=True)
+    config = StatsConfig(figure_size_px=(320, 180), figure_dpi=40, picture_top_k=4)
+    files = write_report(plate_root, tmp_path / "report", config, picture=True)
     assert files.picture == tmp_path / "report" / "fig1_object.png" and files.picture_error is None
     assert "![Fig. 1-style picture](fig1_object.png)" in files.report_md.read_text()

@@ -12,8 +12,8 @@ import pytest
 from PIL import Image
 
 from da2_tasks.config import RunConfig
-from da2_tasks.reports import stats
-from da2_tasks.reports.stats import StatsConfig
+from da2_tasks.config import StatsConfig
+from da2_tasks.reports import card, collect, figures, report
 from da2_tasks.store import queries
 from da2_tasks.store.queries import query_names, rows
 from da2_tasks.store.warehouse import Warehouse
@@ -468,7 +468,7 @@ def assert_png(path: Path, size: tuple[int, int]) -> None:
 
 
 def test_report_writes_fig3a_fig3b_table1_and_figures_of_the_configured_size(known_root, tmp_path):
-    files = stats.write_report(known_root, tmp_path / "out", SMALL, picture=False)
+    files = report.write_report(known_root, tmp_path / "out", SMALL, picture=False)
     assert set(files.figures) == {"fig3a", "fig3b", "measures", "class_balance", "per_category"}
     for path in files.figures.values():
         assert_png(path, (480, 270))
@@ -489,12 +489,12 @@ def test_report_writes_fig3a_fig3b_table1_and_figures_of_the_configured_size(kno
 
 
 def test_the_default_figures_have_the_default_size(known_root, tmp_path):
-    path = stats.figure_pairs_by_q_for(stats.collect(known_root).curves, tmp_path / "f.png")
+    path = figures.figure_pairs_by_q_for(collect.collect(known_root).curves, tmp_path / "f.png")
     assert_png(path, StatsConfig().figure_size_px)
 
 
 def test_card_and_manifest(known_root, tmp_path):
-    card, manifest_path = stats.write_card(known_root, tmp_path / "card")
+    card_path, manifest_path = card.write_card(known_root, tmp_path / "card")
     manifest = json.loads(manifest_path.read_text())
     parquet = sorted((known_root / "tables").glob("*/shard=*/*.parquet"))
     listed = {s["path"]: s for s in manifest["shards"]}
@@ -513,19 +513,19 @@ def test_card_and_manifest(known_root, tmp_path):
     )
     assert "sampling" in manifest["code_version"]["kernels"]
     assert manifest["sources"][0]["licence"].startswith("unknown")
-    text = card.read_text()
+    text = card_path.read_text()
     assert (
         "| grasp pairs (bad / medium / good) | 9 (3 / 3 / 3) |" in text
         and "## Sources and licences" in text
     )
-    again = stats.build_manifest(known_root)
+    again = card.build_manifest(known_root)
     assert json.dumps(again, sort_keys=True, default=str) == json.dumps(
         manifest, sort_keys=True, default=str
     )
 
 
 def test_builtin_sources_carry_the_project_licence():
-    assert stats.licence_of("builtin", [], StatsConfig()).startswith("MIT")
+    assert card.licence_of("builtin", [], StatsConfig()).startswith("MIT")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -538,10 +538,10 @@ def test_sweep_curves_take_gamma_from_the_data_not_the_folder(tmp_path):
     for folder, gamma in (("gamma-0.2", 0.2), ("gamma-odd-name", 0.3)):
         known = {oid: (spec[0], spec[1], gamma, spec[3], spec[4]) for oid, spec in KNOWN.items()}
         build_known(root / "sweeps" / folder, known)
-    curves = stats.sweep_curves(root, bins=10)
+    curves = collect.sweep_curves(root, bins=10)
     assert [c.cone_tan for c in curves] == [0.2, 0.3]
     assert all(c.summary["n_pairs"] == 9 and int(c.n_pairs.sum()) == 9 for c in curves)
-    collected = stats.collect(root, SMALL)
+    collected = collect.collect(root, SMALL)
     assert collected.curves_from_sweep and len(collected.curves) == 2
 
 

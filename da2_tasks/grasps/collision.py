@@ -138,7 +138,9 @@ def embree_scene(engine: Any) -> Any:
     return engine._scene
 
 
-def first_hits(engine: Any, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def first_hits(
+    engine: Any, origins: np.ndarray, directions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """First hit of each ray: (face index (n,) int64, −1 for a miss; location (n, 3)).
 
     Hit distances come straight from embree (``embree_scene``), in the scene's scaled units.

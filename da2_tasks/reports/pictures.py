@@ -24,35 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from da2_tasks.config import PictureConfig
+
 
 class PictureError(RuntimeError):
     """A picture that cannot be drawn (unknown object, no mesh, no offscreen GL)."""
-
-
-@dataclass(frozen=True)
-class PictureConfig:
-    """Fig. 1-style object pictures."""
-
-    top_k: int = 30  # best pairs (by combined score) drawn
-    render_size_px: tuple[int, int] = (1000, 800)  # the 3-D render, width × height [px]
-    figure_size_px: tuple[int, int] = (1200, 900)  # the PNG written (render + title + colour bar)
-    figure_dpi: int = 120  # text size of the frame; the pixel size stays figure_size_px
-    yfov_rad: float = 0.7  # vertical field of view of the camera
-    elevation_deg: float = 30.0  # camera elevation above the object's xy-plane (z-up)
-    azimuth_deg: float = -55.0  # camera azimuth about the object's z axis (from +x)
-    margin: float = 1.08  # the bounding sphere of object + grippers fills 1/margin of the view
-    colormap: str = "viridis"  # pair score → colour (low = purple, high = yellow)
-    object_rgba: tuple[float, float, float, float] = (0.72, 0.72, 0.74, 1.0)
-    sphere_radius_m: float = 0.01  # the authors' marker spheres have a 1 cm radius
-    sphere_spacing_m: float = 0.02  # ... and sit 2 cm apart along the gripper's stem
-    min_uses_for_spheres: int = 2  # spheres only on grasps reused by at least this many pairs
-    gripper_style: str = "sticks"  # "sticks": the authors' stick-figure marker, built from the
-    #   gripper's boxes (fingers, cross bar, stem; the object stays visible), or "boxes": the
-    #   collision boxes themselves (Gripper.visual_mesh())
-    stick_radius_m: float = 0.004  # radius of the stick-figure's cylinders
-    ambient: float = 0.3  # ambient light level (0..1)
-    light_intensity: float = 2.0  # directional light from the camera (another, weaker, from above)
-    platform: str = "egl"  # PYOPENGL_PLATFORM when the environment does not set one
 
 
 @dataclass(frozen=True)
@@ -130,17 +106,12 @@ def stick_gripper(gripper, radius_m: float):
 
 
 def look_at_pose(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """(4, 4) camera pose in the OpenGL convention (looks along −z, y up) at ``target``."""
-    z_axis = eye - target
-    z_axis = z_axis / np.linalg.norm(z_axis)
-    x_axis = np.cross(np.asarray(up, dtype=np.float64), z_axis)
-    if np.linalg.norm(x_axis) < 1e-9:  # looking straight down: any horizontal x will do
-        x_axis = np.array([1.0, 0.0, 0.0])
-    x_axis = x_axis / np.linalg.norm(x_axis)
-    y_axis = np.cross(z_axis, x_axis)
-    pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, eye
-    return pose
+    """(4, 4) camera pose in the OpenGL convention (looks along −z, y up) at ``target``: the
+    renderer's form of ``scenes.cameras.look_at_cv`` (one look-at for scenes and pictures)."""
+    from da2_tasks.scenes.cameras import gl_from_cv, look_at_cv
+
+    pose_cv = look_at_cv(eye, target, np.asarray(up, dtype=np.float64))
+    return gl_from_cv(pose_cv)
 
 
 def render_pairs(

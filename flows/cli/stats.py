@@ -33,7 +33,7 @@ STATS_MODES = ("report", "gamma-sweep")
 
 def register(subparsers, show, formatter_class) -> None:
     from da2_tasks.interop.h5 import FORMATS
-    from da2_tasks.reports.stats import StatsConfig
+    from da2_tasks.config import StatsConfig
 
     defaults = StatsConfig()
     p = subparsers.add_parser(
@@ -182,7 +182,7 @@ def _require_warehouse(path: Path) -> bool:
 
 
 def _stats_config(args):
-    from da2_tasks.reports.stats import StatsConfig
+    from da2_tasks.config import StatsConfig
 
     return dataclasses.replace(
         StatsConfig(), sweep_gammas=tuple(args.gammas), sweep_limit=args.sweep_limit
@@ -197,12 +197,12 @@ def cmd_stats(args) -> int:
         sweep_code = run_gamma_sweep(args)
         if args.mode == "gamma-sweep":
             return sweep_code
-    from da2_tasks.reports import stats
+    from da2_tasks.reports import card, report
 
     config = _stats_config(args)
     started = time.perf_counter()
-    files = stats.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
-    card, manifest = stats.write_card(args.warehouse, args.out, config)
+    files = report.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
+    card, manifest = card.write_card(args.warehouse, args.out, config)
     print(
         f"da2 stats: wrote {files.report_md} and {files.report_html}, {len(files.figures)} figures"
         + (f", {files.picture.name}" if files.picture else "")
@@ -274,7 +274,7 @@ def run_gamma_sweep(args) -> int:
     """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's table."""
     from prefect.task_runners import ThreadPoolTaskRunner
 
-    from da2_tasks.reports import stats
+    from da2_tasks.reports import collect, figures, report
     from da2_tasks.store import queries
     from flows.pipeline import run_dataset
 
@@ -297,7 +297,7 @@ def run_gamma_sweep(args) -> int:
             limit=args.sweep_limit,
             sampling=dataclasses.replace(base.sampling, cone_tan=gamma),
         )
-        target = stats.sweep_warehouse(args.warehouse, gamma)
+        target = collect.sweep_warehouse(args.warehouse, gamma)
         _reset_if_other_config(target, config.config_hash)
         summary = run_dataset(
             target,
@@ -312,14 +312,14 @@ def run_gamma_sweep(args) -> int:
         for line in summary["failures"]:
             print(f"    FAILED {line}")
     config = _stats_config(args)
-    curves = stats.sweep_curves(args.warehouse, config.bins_q_for)
-    out = (args.out or args.warehouse / stats.REPORT_DIR) / "fig3a_gamma_sweep.png"
-    stats.figure_pairs_by_q_for(curves, out, config, from_sweep=True)
+    curves = collect.sweep_curves(args.warehouse, config.bins_q_for)
+    out = (args.out or args.warehouse / report.REPORT_DIR) / "fig3a_gamma_sweep.png"
+    figures.figure_pairs_by_q_for(curves, out, config, from_sweep=True)
     print(f"{'curve':<24} {'objects':>7} {'pairs':>7} {'mean Q_for':>10} {'median Q_for':>12}")
     for curve in curves:  # q_for_by_gamma.sql of each sweep warehouse
         row = curve.summary
         print(
-            f"{stats._gamma_label(curve.cone_tan):<24} {row['n_objects']:>7} {row['n_pairs']:>7} "
+            f"{figures.gamma_label(curve.cone_tan):<24} {row['n_objects']:>7} {row['n_pairs']:>7} "
             f"{row['mean_q_for']:>10.4f} {row['median_q_for']:>12.4f}"
         )
     print(
@@ -380,10 +380,10 @@ def cmd_import(args) -> int:
 
 
 def cmd_card(args) -> int:
-    from da2_tasks.reports import stats
+    from da2_tasks.reports import card
 
     if not _require_warehouse(args.warehouse):
         return 2
-    card, manifest = stats.write_card(args.warehouse, args.out)
+    card, manifest = card.write_card(args.warehouse, args.out)
     print(f"da2 card: wrote {card} and {manifest}")
     return 0

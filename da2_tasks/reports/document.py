@@ -1,0 +1,136 @@
+"""A tiny document model: one source, rendered as Markdown and as self-contained HTML.
+
+A ``Document`` is a list of blocks — ``Heading``, ``Paragraph``, ``Table``, ``Image`` — each a
+small frozen dataclass that renders itself both ways. The HTML embeds its images (base64), the
+Markdown links them relative to the folder it is written to.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HTML_STYLE = (
+    "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto;line-height:1.4}"
+    "table{border-collapse:collapse;font-size:90%}td,th{border:1px solid #ccc;padding:2px 6px}"
+    "img{max-width:100%}code{background:#f4f4f4}</style>"
+)
+
+
+def format_cell(value: Any) -> str:
+    """A table cell: – for None, yes/no, 4 significant digits (scientific when tiny or huge)."""
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        if np.isnan(value):
+            return "NaN"
+        if value != 0 and (abs(value) < 1e-3 or abs(value) >= 1e6):
+            return f"{value:.3e}"
+        return f"{value:.4g}"
+    if isinstance(value, int):
+        return f"{value:,}"
+    return str(value)
+
+
+@dataclass(frozen=True)
+class Heading:
+    text: str
+    level: int = 2
+
+    def markdown(self, base: Path) -> str:
+        return "#" * self.level + " " + self.text
+
+    def html(self) -> str:
+        return f"<h{self.level}>{html.escape(self.text)}</h{self.level}>"
+
+
+@dataclass(frozen=True)
+class Paragraph:
+    text: str  # Markdown-ish: `code` spans become <code> in HTML
+
+    def markdown(self, base: Path) -> str:
+        return self.text
+
+    def html(self) -> str:
+        text = re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(self.text))
+        return f"<p>{text}</p>"
+
+
+@dataclass(frozen=True)
+class Table:
+    header: list[str]
+    body: list[list[str]]  # cells already formatted (``format_cell``)
+
+    def markdown(self, base: Path) -> str:
+        lines = ["| " + " | ".join(self.header) + " |"]
+        lines.append("|" + "|".join("---" for _ in self.header) + "|")
+        lines += [
+            "| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in self.body
+        ]
+        return "\n".join(lines)
+
+    def html(self) -> str:
+        head = "".join(f"<th>{html.escape(h)}</th>" for h in self.header)
+        body = "".join(
+            "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>"
+            for row in self.body
+        )
+        return f"<table><tr>{head}</tr>{body}</table>"
+
+
+@dataclass(frozen=True)
+class Image:
+    path: Path
+    alt: str
+
+    def markdown(self, base: Path) -> str:
+        return f"![{self.alt}]({self.path.relative_to(base).as_posix()})"
+
+    def html(self) -> str:
+        data = base64.b64encode(self.path.read_bytes()).decode()
+        return f"<p><img alt='{html.escape(self.alt)}' src='data:image/png;base64,{data}'></p>"
+
+
+Block = Heading | Paragraph | Table | Image
+
+
+@dataclass
+class Document:
+    blocks: list[Block] = field(default_factory=list)
+
+    def heading(self, text: str, level: int = 2) -> None:
+        self.blocks.append(Heading(text, level))
+
+    def paragraph(self, text: str) -> None:
+        self.blocks.append(Paragraph(text))
+
+    def table(self, header: list[str], body: list[list[Any]]) -> None:
+        self.blocks.append(Table(list(header), [[format_cell(v) for v in row] for row in body]))
+
+    def image(self, path: Path, alt: str) -> None:
+        self.blocks.append(Image(Path(path), alt))
+
+    def markdown(self, base: Path) -> str:
+        out = []
+        for block in self.blocks:
+            out += [block.markdown(base), ""]
+        return "\n".join(out)
+
+    def html(self, title: str) -> str:
+        parts = [
+            "<!DOCTYPE html>",
+            "<html><head><meta charset='utf-8'>",
+            f"<title>{html.escape(title)}</title>",
+            HTML_STYLE + "</head><body>",
+        ]
+        parts += [block.html() for block in self.blocks]
+        parts.append("</body></html>")
+        return "\n".join(parts)
