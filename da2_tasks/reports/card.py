@@ -138,9 +138,12 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
     latest = manifest["runs"][0] if manifest["runs"] else None
     lines = ["# Dataset card — DA² dual-arm grasp pairs", ""]
     lines += [
-        "Dual-arm (two parallel-jaw grippers, Robotiq 2F-85) grasp pairs on large objects rescaled to "
-        "0.6–1.0 m, labelled with three dexterity measures from the grasp matrix — the force-closure "
-        "residual ω, the minimum singular value σ_m and the angle θ_G between gravity and the force "
+        "Dual-arm (two parallel-jaw grippers, Robotiq 2F-85) grasp pairs on large objects rescaled "
+        "to "
+        "0.6–1.0 m, labelled with three dexterity measures from the grasp matrix — the "
+        "force-closure "
+        "residual ω, the minimum singular value σ_m and the angle θ_G between gravity and the "
+        "force "
         "ellipsoid's major axis — and classed bad / medium / good by a combined score. A Python "
         "reimplementation of *DA² Dataset: Toward Dexterity-Aware Dual-Arm Grasping* (Zhai et al., "
         "RA-L 2022); where it departs from the paper, SPEC.md says why.",
@@ -155,7 +158,8 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
         f"| grasp pairs (bad / medium / good) | {counts['n_pairs']:,} ({counts['n_bad']:,} / "
         f"{counts['n_medium']:,} / {counts['n_good']:,}) |",
         f"| rendered scenes | {counts['n_scenes']:,} |",
-        f"| scene pairs (visible / usable) | {counts['n_scene_pairs']:,} ({counts['n_scene_pairs_visible']:,}"
+        f"| scene pairs (visible / usable) | {counts['n_scene_pairs']:,} "
+        f"({counts['n_scene_pairs_visible']:,}"
         f" / {counts['n_scene_pairs_usable']:,}) |",
         f"| pairs imported from h5 files | {counts['n_imported_pairs']:,} |",
         "",
@@ -165,7 +169,8 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     lines += [
-        f"| {r['category']} | {r['n_ok']} | {r['n_grasps']:,} | {r['n_pairs']:,} | {r['n_bad']:,} | "
+        f"| {r['category']} | {r['n_ok']} | {r['n_grasps']:,} | {r['n_pairs']:,} | {r['n_bad']:,} "
+        "| "
         f"{r['n_medium']:,} | {r['n_good']:,} |"
         for r in per_category
     ]
@@ -174,7 +179,8 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
         c = preset["counts"]
         lines.append(
             f"- **{name}**{' (active: pair_scores.label)' if preset['active'] else ''}: medium ≥ "
-            f"{format_cell(preset['threshold_medium'])}, good ≥ {format_cell(preset['threshold_good'])} → bad "
+            f"{format_cell(preset['threshold_medium'])}, good ≥ "
+            f"{format_cell(preset['threshold_good'])} → bad "
             f"{c.get('bad', 0):,}, medium {c.get('medium', 0):,}, good {c.get('good', 0):,}"
         )
     lines += [
@@ -196,9 +202,12 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
     lines += ["", "## Generation", ""]
     if latest:
         lines += [
-            f"- latest run `{latest['run_id']}`: preset `{latest['preset']}`, meshes `{latest['meshes']}`, "
-            f"seed {latest['seed']}, config hash `{latest['config_hash']}`, finished {latest['finished_at']}",
-            f"- runs recorded: {len(manifest['runs'])} (seeds {sorted({r['seed'] for r in manifest['runs']})})",
+            f"- latest run `{latest['run_id']}`: preset `{latest['preset']}`, meshes "
+            f"`{latest['meshes']}`, "
+            f"seed {latest['seed']}, config hash `{latest['config_hash']}`, finished "
+            f"{latest['finished_at']}",
+            f"- runs recorded: {len(manifest['runs'])} (seeds "
+            f"{sorted({r['seed'] for r in manifest['runs']})})",
         ]
     else:
         lines.append("- no pipeline run recorded (imported data only?)")
@@ -213,8 +222,10 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
     lines += [
         "## Frames",
         "",
-        "Object frame: z-up, origin at the volume centroid (area centroid if not watertight), metres. "
-        "A grasp pose is `T_object_tcp` (row-major 4×4): +z approach, +x closing axis from contact 2 "
+        "Object frame: z-up, origin at the volume centroid (area centroid if not watertight), "
+        "metres. "
+        "A grasp pose is `T_object_tcp` (row-major 4×4): +z approach, +x closing axis from contact "
+        "2 "
         "to contact 1, origin at the contacts' midpoint. `da2 export --format da2-h5|acronym-h5` "
         "writes the authors' and ACRONYM's h5 layouts (frames: `da2_tasks/interop.py`).",
         "",
@@ -232,10 +243,12 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
     lines += [
         "## Limitations",
         "",
-        "- Grasps are analytic (antipodal, collision-free against the mesh), not tried in a physics "
+        "- Grasps are analytic (antipodal, collision-free against the mesh), not tried in a "
+        "physics "
         "simulator; ω and the relaxed force closure ignore friction magnitude and object mass.",
         "- The embedded objects are procedural; real meshes come from `da2 dataset --meshes DIR`.",
-        "- The balanced thresholds are terciles of this warehouse's scores: classes are relative to it.",
+        "- The balanced thresholds are terciles of this warehouse's scores: classes are relative "
+        "to it.",
         "",
     ]
     return "\n".join(lines)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -155,3 +156,9 @@ def collect(root: Path, config: StatsConfig = StatsConfig()) -> Statistics:
         latest = json.loads(runs[0]["config_json"])
         stats.lambda_eps_m2 = latest.get("pairs", {}).get("lambda_eps_m2")
     return stats
+
+
+def latest_run_config(con) -> dict[str, Any]:
+    """The RunConfig (as JSON) of the warehouse's latest run; {} when no run is recorded."""
+    latest = con.sql("select config_json from runs order by finished_at desc limit 1").fetchall()
+    return json.loads(latest[0][0]) if latest else {}

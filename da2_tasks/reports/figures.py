@@ -140,7 +140,7 @@ def figure_measures(
 ) -> Path:
     """The distributions of ω, σ_m, λ_min (log10, with the ε guard) and cos θ_G, 2 × 2."""
     figure, axes = _figure(config, ncols=2, nrows=2)
-    for ax, measure in zip(axes.ravel(), MEASURE_TITLES):
+    for ax, measure in zip(axes.ravel(), MEASURE_TITLES, strict=False):
         part = [r for r in histograms if r["measure"] == measure]
         if part:
             lo = np.array([r["bin_lo"] for r in part])
@@ -189,7 +189,7 @@ def figure_class_balance(
             width=width,
             label=f"{preset}{' (active)' if active else ''}",
         )
-        for bar, label in zip(bars, range(3)):
+        for bar, label in zip(bars, range(3), strict=False):
             fraction = part[label]["fraction"] if label in part else None
             if fraction is not None:
                 ax.annotate(

@@ -1,16 +1,16 @@
 """Pictures of an object with its best grasp pairs, as the paper's Fig. 1 (offscreen pyrender).
 
 What is drawn. The object's normalised mesh (grey), and for each of its ``top_k`` best pairs by
-combined score (``da2_tasks/store/sql/queries/object_top_pairs.sql``) both grippers at ``T_object_tcp`` in
-the colour of the pair's score (``colormap`` over the drawn scores): by default as the authors'
-stick-figure marker (fingers, cross bar, stem; built from the gripper's boxes, so it keeps their
-dimensions), or as the 2F-85 collision boxes of ``Gripper.visual_mesh()``
-(``gripper_style="boxes"``). As in the paper, a single grasp may belong to several pairs;
-the paper attaches one sphere per pair to such a grasp, so that the number of spheres tells how
-often the grasp is reused. Here a grasp used by at least ``min_uses_for_spheres`` of the drawn
-pairs carries one sphere per pair, in that pair's colour, stacked behind its palm along −z of the
-TCP frame (``sphere_spacing_m`` apart, the first just behind the palm's back face), as the
-authors' viewer stacks them along the gripper's stem.
+combined score (``da2_tasks/store/sql/queries/object_top_pairs.sql``) both grippers at
+``T_object_tcp`` in the colour of the pair's score (``colormap`` over the drawn scores): by
+default as the authors' stick-figure marker (fingers, cross bar, stem; built from the gripper's
+boxes, so it keeps their dimensions), or as the 2F-85 collision boxes of
+``Gripper.visual_mesh()`` (``gripper_style="boxes"``). As in the paper, a single grasp may
+belong to several pairs; the paper attaches one sphere per pair to such a grasp, so that the
+number of spheres tells how often the grasp is reused. Here a grasp used by at least
+``min_uses_for_spheres`` of the drawn pairs carries one sphere per pair, in that pair's colour,
+stacked behind its palm along −z of the TCP frame (``sphere_spacing_m`` apart, the first just
+behind the palm's back face), as the authors' viewer stacks them along the gripper's stem.
 
 Rendering is offscreen (``PYOPENGL_PLATFORM=egl`` by default, set by ``flows/env.py`` or here
 through ``render.gl_platform``); pyrender is imported inside the functions. The rendered image is
@@ -153,7 +153,7 @@ def render_pairs(
     sphere = trimesh.creation.icosphere(subdivisions=2, radius=config.sphere_radius_m)
     palm_back_z = float(gripper.box_min[:, 2].min())
     points = [np.asarray(mesh.vertices)]
-    for pair, colour in zip(pairs, colours):
+    for pair, colour in zip(pairs, colours, strict=True):
         material = pyrender.MetallicRoughnessMaterial(
             baseColorFactor=tuple(colour), metallicFactor=0.0, roughnessFactor=0.6
         )
@@ -316,18 +316,15 @@ def write_object_picture(
     )
     title = (
         f"{name} ({category}, {object_id}): its {len(top)} best pairs by score; "
-        f"{reused} arms on grasps reused by ≥ {config.min_uses_for_spheres} pairs carry one sphere per pair"
+        f"{reused} arms on grasps reused by ≥ {config.min_uses_for_spheres} pairs carry one sphere "
+        "per pair"
     )
     return frame_picture(image, np.array([p.score for p in drawings]), title, out, config)
 
 
 def _run_gripper(con) -> str:
     """The gripper of the latest run (sampling.gripper), or the default one."""
-    import json
+    from da2_tasks.config import SamplingConfig
+    from da2_tasks.reports.collect import latest_run_config
 
-    latest = con.sql("select config_json from runs order by finished_at desc limit 1").fetchall()
-    if latest:
-        name = json.loads(latest[0][0]).get("sampling", {}).get("gripper")
-        if name:
-            return name
-    return "robotiq_2f85"
+    return latest_run_config(con).get("sampling", {}).get("gripper") or SamplingConfig().gripper

@@ -156,7 +156,8 @@ def _report_document(
         doc.paragraph(
             f"Warehouse `{Path(root).resolve()}`; latest run `{latest['run_id']}` (preset "
             f"`{latest['preset']}`, seed {latest['seed']}, config `{latest['config_hash']}`, code "
-            f"{latest['code_version']}), finished {latest['finished_at']}. Every number below comes "
+            f"{latest['code_version']}), finished {latest['finished_at']}. Every number below "
+            "comes "
             f"from a committed query in `da2_tasks/store/sql/queries/` (named in each section)."
         )
     else:
@@ -167,7 +168,8 @@ def _report_document(
     doc.table(TABLE1_HEADER, [PAPER_TABLE1_ROW, table1_row(stats.table1, max_pairs)])
     t1 = stats.table1
     doc.paragraph(
-        f"`table1_dataset_row`: {t1['n_objects_with_pairs']} of {t1['n_objects']} objects have pairs; "
+        f"`table1_dataset_row`: {t1['n_objects_with_pairs']} of {t1['n_objects']} objects have "
+        "pairs; "
         f"{t1['n_grasps']:,} single grasps; each pair carries {t1['n_measure_kinds']} dexterity "
         f'measures (ω, σ_m, cos θ_G) and one of {t1["n_label_classes"]} classes. "Total grasps" '
         f"counts grasp pairs, as the paper's 9.0M does."
@@ -177,8 +179,10 @@ def _report_document(
     doc.image(figures["fig3a"], "Fig. 3a")
     if stats.curves_from_sweep:
         doc.paragraph(
-            "`pairs_by_q_for` on each γ-sweep warehouse (`sweeps/gamma-<γ>/`: the same first objects "
-            "sampled with each γ; `q_for_by_gamma` summarises them). The paper: as γ increases, more "
+            "`pairs_by_q_for` on each γ-sweep warehouse (`sweeps/gamma-<γ>/`: the same first "
+            "objects "
+            "sampled with each γ; `q_for_by_gamma` summarises them). The paper: as γ increases, "
+            "more "
             "pairs with lower Q_for appear."
         )
     else:
@@ -195,7 +199,8 @@ def _report_document(
                 c.summary["n_objects"],
                 c.summary["n_pairs"],
                 c.summary["mean_q_for"],
-                f"{c.summary['q25_q_for']:.4f} / {c.summary['median_q_for']:.4f} / {c.summary['q75_q_for']:.4f}",
+                f"{c.summary['q25_q_for']:.4f} / {c.summary['median_q_for']:.4f} / "
+                f"{c.summary['q75_q_for']:.4f}",
             ]
             for c in stats.curves
         ],
@@ -239,8 +244,10 @@ def _report_document(
     )
     f = stats.pair_filters
     doc.paragraph(
-        f"`measure_histograms`, `measure_summary`, `pair_filters`: of {f['n_candidates']:,} candidate "
-        f"pairs, {f['n_too_close']:,} had TCP centres too close, {f['n_omega_fail']:,} failed ω < 1 and "
+        f"`measure_histograms`, `measure_summary`, `pair_filters`: of {f['n_candidates']:,} "
+        "candidate "
+        f"pairs, {f['n_too_close']:,} had TCP centres too close, {f['n_omega_fail']:,} failed ω < "
+        "1 and "
         f"{f['n_lambda_fail']:,} (in {f['n_objects_lambda_fail']} objects) failed λ_min ≥ ε"
         + (f" (ε = {stats.lambda_eps_m2:g} m²)" if stats.lambda_eps_m2 else "")
         + f"; {f['n_force_closure']:,} were force-closure pairs, {f['n_kept']:,} were kept "
@@ -286,8 +293,10 @@ def _report_document(
         doc.image(picture_path, "Fig. 1-style picture")
         doc.paragraph(
             f"`object_top_pairs`: {picture_object['source_name']} ({picture_object['category']}, "
-            f"`{picture_object['object_id']}`), its {config.picture_top_k} best pairs by score, both "
-            "grippers of a pair in the colour of its score; a grasp reused by several of these pairs "
+            f"`{picture_object['object_id']}`), its {config.picture_top_k} best pairs by score, "
+            "both "
+            "grippers of a pair in the colour of its score; a grasp reused by several of these "
+            "pairs "
             "carries one sphere per pair behind its palm (the paper's Fig. 1 markers). "
             f"`da2 show object {picture_object['object_id']} --out object.png` draws any object."
         )
@@ -298,8 +307,9 @@ def _report_document(
 
     doc.heading("Queries")
     doc.paragraph(
-        ", ".join(f"`{name}`" for name in stats.queries + ["object_top_pairs"])
-        + ' — in `da2_tasks/store/sql/queries/`; run any of them with `da2 sql "$(cat da2_tasks/store/sql/queries/NAME.sql)"` '
+        ", ".join(f"`{name}`" for name in [*stats.queries, "object_top_pairs"])
+        + " — in `da2_tasks/store/sql/queries/`; run any of them with "
+        + '`da2 sql "$(cat da2_tasks/store/sql/queries/NAME.sql)"` '
         "(queries with `$` parameters need bound values)."
     )
     return doc

@@ -112,6 +112,10 @@ def _ranked_pairs(con, scene_id: str):
 def cmd_show_scene(args) -> int:
     import numpy as np
 
+    from da2_tasks.config import SamplingConfig, SceneConfig
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.reports.collect import latest_run_config
+    from da2_tasks.reports.scene_view import draw_scene
     from da2_tasks.store.warehouse import Warehouse, fixed_width
     from flows.scenes import load_cloud
 
@@ -132,7 +136,7 @@ def cmd_show_scene(args) -> int:
     points, _view = load_cloud(wh, points_path)
     grasps = wh.read("grasps", object_id)
     grasp_poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
-    by_id = dict(zip(grasps.column("grasp_id").to_pylist(), range(grasps.num_rows)))
+    by_id = dict(zip(grasps.column("grasp_id").to_pylist(), range(grasps.num_rows), strict=True))
     ranked, score_name = _ranked_pairs(con, args.scene_id)
     world_object = np.array(world_object).reshape(4, 4)
     chosen = []
@@ -150,81 +154,9 @@ def cmd_show_scene(args) -> int:
         f"scene {args.scene_id}: {len(points):,} points, {n_usable}/{n_pairs} usable pairs "
         f"({n_visible} visible)"
     )
-    draw_scene(points, drawn, title, args.out, args.max_points)
+    run = latest_run_config(con)  # the run's gripper and table, not the defaults
+    gripper = load_gripper(run.get("sampling", {}).get("gripper", SamplingConfig().gripper))
+    table_size_m = run.get("scenes", {}).get("table_size_m", SceneConfig().table_size_m)
+    draw_scene(points, drawn, title, args.out, args.max_points, gripper, table_size_m)
     print(f"da2 show: wrote {args.out}" + ("" if ranked else " (no usable pair to draw)"))
     return 0
-
-
-def draw_scene(points, pairs, title: str, out: Path, max_points: int) -> None:
-    """Two views (perspective and top) of the cloud, the table outline, the pairs' gripper boxes.
-
-    points : (n, 3) world [m]; pairs : [(label, (2, 4, 4) T_world_tcp, colour)]
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    from da2_tasks.grasps.gripper import load_gripper
-
-    gripper = load_gripper()
-    if len(points) > max_points:  # a random subset: a stride would draw the image's scanlines
-        points = points[
-            np.sort(np.random.default_rng(0).choice(len(points), max_points, replace=False))
-        ]
-    shown = points
-    figure = plt.figure(figsize=(13, 6.5))
-    centre = (shown.min(axis=0) + shown.max(axis=0)) / 2.0 if len(shown) else np.zeros(3)
-    span = max(float(np.ptp(shown, axis=0).max()) if len(shown) else 0.5, 0.3) * 0.65
-    for panel, (elevation, azimuth, name) in enumerate(
-        [(25, -60, "perspective"), (89, -90, "top")]
-    ):
-        axes = figure.add_subplot(1, 2, panel + 1, projection="3d")
-        axes.scatter(
-            shown[:, 0],
-            shown[:, 1],
-            shown[:, 2],
-            c=shown[:, 2],
-            cmap="viridis",
-            s=0.3,
-            alpha=0.6,
-            linewidths=0,
-        )
-        corners = np.array([[-0.6, -0.6], [0.6, -0.6], [0.6, 0.6], [-0.6, 0.6], [-0.6, -0.6]])
-        axes.plot(corners[:, 0], corners[:, 1], 0.0, color="0.6", lw=0.8)
-        for label, poses, colour in pairs:
-            for pose in poses:
-                for box in gripper.box_meshes():
-                    box.apply_transform(pose)
-                    axes.add_collection3d(
-                        Poly3DCollection(
-                            box.vertices[box.faces],
-                            facecolor=colour,
-                            edgecolor="k",
-                            linewidths=0.2,
-                            alpha=0.45,
-                        )
-                    )
-        axes.set_xlim(centre[0] - span, centre[0] + span)
-        axes.set_ylim(centre[1] - span, centre[1] + span)
-        axes.set_zlim(max(centre[2] - span, -0.05), centre[2] + span)
-        axes.set_box_aspect((1, 1, 1))
-        axes.view_init(elev=elevation, azim=azimuth)
-        axes.set_xlabel("x [m]")
-        axes.set_ylabel("y [m]")
-        axes.set_zlabel("z [m]")
-        axes.set_title(name)
-        if name == "top":
-            axes.set_zticks([])
-            axes.set_zlabel("")
-    handles = [
-        plt.Line2D([], [], color=colour, lw=6, alpha=0.6, label=label) for label, _, colour in pairs
-    ]
-    if handles:
-        figure.legend(handles=handles, loc="lower center", ncol=len(handles))
-    figure.suptitle(title)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out, dpi=120)
-    plt.close(figure)
