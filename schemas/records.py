@@ -249,7 +249,7 @@ class PairSet:
     lambda_min: np.ndarray
     cos_theta_g: np.ndarray
     tercile: np.ndarray
-    stats: dict[str, int | str] = field(default_factory=dict, compare=False)
+    stats: dict[str, Any] = field(default_factory=dict, compare=False)
     pair_id: np.ndarray | None = None
 
     schema: ClassVar[pa.Schema] = PAIRS

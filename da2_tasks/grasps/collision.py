@@ -104,13 +104,13 @@ def grippers_collide(
         rot_b[:, None, None],
         half[None, :],  # (1, k, 3)
     )  # (n, k, k)
-    return overlap.any(axis=(1, 2))
+    return np.asarray(overlap.any(axis=(1, 2)))
 
 
 # --------------------------------------------------------------------------- ray engine
 
 
-def ray_engine(mesh):
+def ray_engine(mesh: trimesh.Trimesh) -> Any:
     """The mesh's ray intersector, asserting it is embree (warns loudly when it is not)."""
     engine = mesh.ray
     if "embree" not in type(engine).__module__:
@@ -156,7 +156,7 @@ def first_hits(
 
 
 def segments_hit(
-    engine, starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray
+    engine: Any, starts: np.ndarray, directions: np.ndarray, lengths: np.ndarray
 ) -> np.ndarray:
     """Does each segment (start, unit direction, length) cross the mesh surface? (n,) bool.
 
@@ -182,7 +182,7 @@ class MeshCollider:
     objects cannot be pickled, so workers build their own); box objects are made per query.
     """
 
-    def __init__(self, mesh, gripper: Gripper, approach_distance_m: float):
+    def __init__(self, mesh: trimesh.Trimesh, gripper: Gripper, approach_distance_m: float):
         import fcl
 
         self.mesh = mesh
@@ -226,7 +226,7 @@ class MeshCollider:
         todo = np.flatnonzero(~colliding)
         if len(todo) == 0:
             return colliding
-        centres, _, half = self.gripper.boxes_at(poses[todo], self.approach_distance_m)
+        centres, _, _ = self.gripper.boxes_at(poses[todo], self.approach_distance_m)
         inside = self.mesh.ray.contains_points(centres.reshape(-1, 3)).reshape(len(todo), -1)
         colliding[todo] = inside.any(axis=1)
         # (3) exact FCL on what is left
@@ -254,7 +254,10 @@ class MeshCollider:
         return result
 
 
-def _segment_stages(centres: np.ndarray, half: np.ndarray):
+Segments = tuple[np.ndarray, np.ndarray, np.ndarray]  # starts (s, 3), unit directions, lengths
+
+
+def _segment_stages(centres: np.ndarray, half: np.ndarray) -> list[Segments]:
     """Segments inside each box (TCP frame), in stages of increasing cost.
 
     Stage 1: the largest box's (the palm's) z axis (along the approach) and x axis (across the
@@ -264,7 +267,7 @@ def _segment_stages(centres: np.ndarray, half: np.ndarray):
     Returns [(starts (s, 3), unit directions (s, 3), lengths (s,))].
     """
 
-    def segments(starts, ends):
+    def segments(starts: np.ndarray, ends: np.ndarray) -> Segments:
         vector = ends - starts
         length = np.linalg.norm(vector, axis=1)
         return starts, vector / length[:, None], length
@@ -304,7 +307,9 @@ _COLLIDERS: dict[tuple[str, str, float], MeshCollider] = {}
 _COLLIDERS_LOCK = threading.Lock()
 
 
-def collider_for(key: str, mesh, gripper: Gripper, approach_distance_m: float) -> MeshCollider:
+def collider_for(
+    key: str, mesh: trimesh.Trimesh, gripper: Gripper, approach_distance_m: float
+) -> MeshCollider:
     """The process's MeshCollider for a mesh (keyed by its content hash), built on first use."""
     cache_key = (key, gripper.name, approach_distance_m)
     with _COLLIDERS_LOCK:

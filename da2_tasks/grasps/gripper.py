@@ -11,10 +11,14 @@ import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from da2_tasks.transforms import perpendicular_basis
+
+if TYPE_CHECKING:
+    import trimesh
 
 GRIPPER_DIR = Path(__file__).parent / "grippers"
 
@@ -61,7 +65,7 @@ class Gripper:
         world = np.einsum("nij,kj->nki", rotations, centres) + poses[:, None, :3, 3]  # (n, k, 3)
         return world, rotations, half
 
-    def box_meshes(self, approach_distance_m: float = 0.0):
+    def box_meshes(self, approach_distance_m: float = 0.0) -> list[trimesh.Trimesh]:
         """trimesh boxes in the TCP frame (for pictures and independent checks)."""
         import trimesh
 
@@ -73,11 +77,13 @@ class Gripper:
             meshes.append(trimesh.creation.box(extents=2 * h, transform=transform))
         return meshes
 
-    def visual_mesh(self):
+    def visual_mesh(self) -> trimesh.Trimesh:
         """One mesh of the gripper at the origin TCP frame, for pictures."""
         import trimesh
 
-        return trimesh.util.concatenate(self.box_meshes())
+        mesh = trimesh.util.concatenate(self.box_meshes())
+        assert isinstance(mesh, trimesh.Trimesh)
+        return mesh
 
 
 @functools.cache

@@ -22,6 +22,7 @@ about the gravity axis z.
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -160,7 +161,10 @@ def eigen_measures(
     gram : (n, 6, 6) float64 — ``G Gᵀ`` per pair (any symmetric matrices are accepted)
     Returns lambda_min (n,) [m²], cos_theta_g (n,) in [0, 1].
     """
-    return _map_ranges(lambda lo, hi: _eigen_chunk(gram[lo:hi], eigen_tol), len(gram), threads)
+    lambda_min, cos = _map_ranges(
+        lambda lo, hi: _eigen_chunk(gram[lo:hi], eigen_tol), len(gram), threads
+    )
+    return lambda_min, cos
 
 
 def pair_eigen_measures(
@@ -181,7 +185,8 @@ def pair_eigen_measures(
         gram = grasp_grams[index_a[lo:hi]] + grasp_grams[index_b[lo:hi]]  # (chunk, 6, 6)
         return _eigen_chunk(gram, eigen_tol)
 
-    return _map_ranges(kernel, len(index_a), threads)
+    lambda_min, cos = _map_ranges(kernel, len(index_a), threads)
+    return lambda_min, cos
 
 
 def pair_measures(
@@ -289,10 +294,10 @@ def _map_ranges(
     n_chunks = max(1, -(-n // _CHUNK_PAIRS))
     bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64).tolist()
     if threads == 1 or n_chunks == 1:
-        parts = [kernel(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:])]
+        parts = [kernel(lo, hi) for lo, hi in itertools.pairwise(bounds)]
     else:
         with ThreadPoolExecutor(max_workers=min(threads, n_chunks)) as pool:
             parts = list(pool.map(kernel, bounds[:-1], bounds[1:]))
     if len(parts) == 1:
         return parts[0]
-    return tuple(np.concatenate(arrays) for arrays in zip(*parts))
+    return tuple(np.concatenate(arrays) for arrays in zip(*parts, strict=True))

@@ -20,7 +20,9 @@ Output order: by (tercile, ω), ties in (grasp_a, grasp_b) order — the order o
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import Any
+
 import numpy as np
 
 from da2_tasks.config import PairConfig
@@ -86,7 +88,7 @@ def label_pairs(
             f"unknown prune_rank {config.prune_rank!r}; choose one of {sorted(PRUNE_RANKS)}"
         )
     n_grasps = len(grasps)
-    stats: dict[str, int | str] = {
+    stats: dict[str, Any] = {
         "n_candidates": n_grasps * (n_grasps - 1) // 2,
         "n_too_close": 0,
         "n_omega_fail": 0,
@@ -111,7 +113,7 @@ def label_pairs(
     rank = PRUNE_RANKS[config.prune_rank]
     msv_all = measures.msv(lambda_min)
     kept_parts, tercile_parts = [], []
-    for tercile_id, (members, quota) in enumerate(zip(terciles, quotas)):
+    for tercile_id, (members, quota) in enumerate(zip(terciles, quotas, strict=True)):
         ranked = members[rank(msv_all[members], rng)]  # this tercile, best first
         kept = _first_collision_free(
             ranked, quota, index_a, index_b, grasps.poses, gripper, approach_distance_m, stats
@@ -146,7 +148,7 @@ def label_pairs(
 
 
 def _force_closure_pairs(
-    grasps: GraspSet, config: PairConfig, stats: dict[str, int | str]
+    grasps: GraspSet, config: PairConfig, stats: dict[str, Any]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Index pairs (i < j), ω and λ_min of all force-closure pairs, computed in batches."""
     centres = grasps.poses[:, :3, 3]
@@ -167,14 +169,16 @@ def _force_closure_pairs(
         closure = lambda_min >= config.lambda_eps_m2
         stats["n_lambda_fail"] += int(np.count_nonzero(~closure))
         found.append((index_a[closure], index_b[closure], omega[closure], lambda_min[closure]))
-    index_a, index_b, omega, lambda_min = (np.concatenate(column) for column in zip(*found))
+    index_a, index_b, omega, lambda_min = (
+        np.concatenate(column) for column in zip(*found, strict=True)
+    )
     stats["n_force_closure"] = len(omega)
     if len(omega) == 0:
         return None
     return index_a.astype(np.int64), index_b.astype(np.int64), omega, lambda_min
 
 
-def _combination_batches(n: int, batch_pairs: int):
+def _combination_batches(n: int, batch_pairs: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """Yield all index pairs i < j of n items, row-major, in batches of about batch_pairs.
 
     A batch holds whole rows i (at least one), so memory stays O(batch_pairs + n).
@@ -204,7 +208,7 @@ def _first_collision_free(
     poses: np.ndarray,
     gripper: Gripper,
     approach_distance_m: float,
-    stats: dict[str, int | str],
+    stats: dict[str, Any],
 ) -> np.ndarray:
     """The first ``quota`` entries of ``ranked`` whose grippers do not collide.
 
@@ -233,7 +237,7 @@ def _threads(config: PairConfig) -> int | None:
     return config.threads or None  # 0: every core this process may use
 
 
-def _empty(stats: dict[str, int | str], reason: str) -> PairSet:
+def _empty(stats: dict[str, Any], reason: str) -> PairSet:
     stats["n_kept"] = 0
     stats["reason"] = reason
     empty_float = np.zeros(0, dtype=np.float64)

@@ -66,7 +66,7 @@ class BlockSurface:
     on the part of the surface inside the block, and costs work only where points are needed.
     """
 
-    def __init__(self, mesh, bounds: np.ndarray, blocks_per_axis: int):
+    def __init__(self, mesh: trimesh.Trimesh, bounds: np.ndarray, blocks_per_axis: int):
         self.mesh = mesh
         self.bounds = bounds
         self.blocks_per_axis = blocks_per_axis
@@ -141,7 +141,15 @@ def cone_directions(axis: np.ndarray, cone_tan: float, rng: np.random.Generator)
     )
 
 
-def antipodal_contacts(mesh, engine, p1, face1, config: SamplingConfig, max_width: float, rng):
+def antipodal_contacts(
+    mesh: trimesh.Trimesh,
+    engine: Any,
+    p1: np.ndarray,
+    face1: np.ndarray,
+    config: SamplingConfig,
+    max_width: float,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Second contacts by friction-cone rays, and the antipodal test with signs.
 
     Returns (keep index into p1 (m,), p2 (m, 3), n1 (m, 3), n2 (m, 3)).
@@ -179,7 +187,13 @@ def antipodal_contacts(mesh, engine, p1, face1, config: SamplingConfig, max_widt
     return hit[keep], p2[keep], n1[keep], n2[keep]
 
 
-def first_free_approach(collider: MeshCollider, p1, p2, n_approach: int, rng):
+def first_free_approach(
+    collider: MeshCollider,
+    p1: np.ndarray,
+    p2: np.ndarray,
+    n_approach: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
     """For each contact pair, the first collision-free of n_approach evenly spaced approaches.
 
     Returns (pose (m, 4, 4) with NaN rows where none is free, approach index (m,) with −1).
@@ -200,7 +214,14 @@ def first_free_approach(collider: MeshCollider, p1, p2, n_approach: int, rng):
     return poses, found
 
 
-def _dedup(centres, axes, kept_centres, kept_axes, radius, max_angle):
+def _dedup(
+    centres: np.ndarray,
+    axes: np.ndarray,
+    kept_centres: np.ndarray,
+    kept_axes: np.ndarray,
+    radius: float,
+    max_angle: float,
+) -> np.ndarray:
     """Mask of new grasps that are not near-duplicates of kept ones nor of earlier new ones."""
     from scipy.spatial import cKDTree
 
@@ -376,14 +397,18 @@ def _concatenate(parts: list[GraspSet], limit: int, cone_tan: float) -> GraspSet
     """The kept grasps of all rounds, in order of discovery, at most ``limit``."""
     if not parts or sum(len(p) for p in parts) == 0:
         return GraspSet.empty(cone_tan)
-    joined = {
-        name: np.concatenate([getattr(p, name) for p in parts])[:limit]
-        for name in ("poses", "contact1", "contact2", "normal1", "normal2")
-    }
+
+    def join(name: str) -> np.ndarray:
+        return np.concatenate([getattr(p, name) for p in parts])[:limit]
+
     return GraspSet(
-        **joined,
-        block_id=np.concatenate([p.block_id for p in parts])[:limit].astype(np.int16),
-        approach_index=np.concatenate([p.approach_index for p in parts])[:limit].astype(np.int8),
+        poses=join("poses"),
+        contact1=join("contact1"),
+        contact2=join("contact2"),
+        normal1=join("normal1"),
+        normal2=join("normal2"),
+        block_id=join("block_id").astype(np.int16),
+        approach_index=join("approach_index").astype(np.int8),
         cone_tan=cone_tan,
     )
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Literal
 
 import manifold3d
 import numpy as np
@@ -41,7 +42,8 @@ TORUS_MAJOR_SECTIONS = 32  # facets along a torus' ring (bucket handle arc, befo
 TORUS_MINOR_SECTIONS = 12  # facets around a torus' tube
 OVERLAP_M = 0.003  # [m] depth by which joined parts interpenetrate (no touching faces in booleans)
 CUTTER_SIZE_M = 10.0  # [m] edge of the boxes used as half-spaces (the bucket handle's arc cut)
-BOOLEAN_ENGINE = "manifold"  # trimesh boolean backend: manifold3d, exact and watertight
+# trimesh boolean backend: manifold3d, exact and watertight
+BOOLEAN_ENGINE: Literal["manifold"] = "manifold"
 SIMPLIFY_TOLERANCE_M = 1e-5  # [m] the united solid is simplified to this tolerance, which collapses
 #   the needle and sliver triangles booleans leave where parts meet (ingestion would drop them as
 #   degenerate and break watertightness); 10 µm is far below any feature of these objects
@@ -332,8 +334,8 @@ def _oblique_leg(foot: np.ndarray, joint: np.ndarray, radius: float) -> trimesh.
     return _hull(
         np.vstack(
             [
-                _circle(radius, 0.0) + [foot[0], foot[1], 0.0],
-                _circle(radius, joint[2]) + [joint[0], joint[1], 0.0],
+                _circle(radius, 0.0) + np.array([foot[0], foot[1], 0.0]),
+                _circle(radius, joint[2]) + np.array([joint[0], joint[1], 0.0]),
             ]
         )
     )
@@ -597,7 +599,7 @@ def build_keyboard(rng: np.random.Generator) -> trimesh.Trimesh:
         for row in range(1, rows)
         for column in range(columns)
     ]
-    bar_start = int(round(KEYBOARD_SPACEBAR_FRAC * columns))
+    bar_start = round(KEYBOARD_SPACEBAR_FRAC * columns)
     bar_end = columns - bar_start  # exclusive
     keys += [
         _box(key_size, key_center(0, column))
@@ -940,6 +942,8 @@ def export_bytes(mesh: trimesh.Trimesh) -> bytes:
     Vertex normals and attributes are excluded explicitly: trimesh would otherwise write vertex
     normals only when they happen to be cached, so equal meshes could export different bytes.
     """
-    return mesh.export(
+    data = mesh.export(
         file_type="ply", encoding="binary", vertex_normal=False, include_attributes=False
     )
+    assert isinstance(data, bytes)  # trimesh returns bytes for a binary PLY
+    return data

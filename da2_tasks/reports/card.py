@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 from da2_tasks.config import StatsConfig
 from da2_tasks.reports.collect import paper_thresholds
@@ -97,7 +98,7 @@ def build_manifest(root: Path, config: StatsConfig = StatsConfig()) -> dict:
     medium, good = paper_thresholds(con)
     runs = rows(con, "runs_summary")
     balance = rows(con, "class_balance", paper_medium=medium, paper_good=good)
-    presets = {}
+    presets: dict[str, dict[str, Any]] = {}
     for row in balance:
         preset = presets.setdefault(
             row["preset"],

@@ -16,12 +16,15 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from da2_tasks.config import StatsConfig
 from da2_tasks.store.queries import connect, rows
+
+if TYPE_CHECKING:
+    import duckdb
 
 SWEEP_DIR = "sweeps"  # <warehouse>/sweeps/gamma-<γ>/: one warehouse per swept γ
 
@@ -61,7 +64,7 @@ class Statistics:
     queries: list[str] = field(default_factory=list)
 
 
-def q_for_curves(con, bins: int, source: str) -> list[SweepCurve]:
+def q_for_curves(con: duckdb.DuckDBPyConnection, bins: int, source: str) -> list[SweepCurve]:
     """Fig. 3a curves of one warehouse, one per γ found in its grasps."""
     table = rows(con, "pairs_by_q_for", bins=bins)
     summaries = rows(con, "q_for_by_gamma")
@@ -107,7 +110,7 @@ def sweep_curves(root: Path, bins: int) -> list[SweepCurve]:
     return sorted(curves, key=lambda c: c.cone_tan)
 
 
-def paper_thresholds(con) -> tuple[float, float]:
+def paper_thresholds(con: duckdb.DuckDBPyConnection) -> tuple[float, float]:
     """The 'paper' preset's thresholds in force (ScoreConfig of the latest run, via SQL)."""
     medium, good = con.sql("select paper_medium, paper_good from score_settings").fetchall()[0]
     return float(medium), float(good)
@@ -158,7 +161,7 @@ def collect(root: Path, config: StatsConfig = StatsConfig()) -> Statistics:
     return stats
 
 
-def latest_run_config(con) -> dict[str, Any]:
+def latest_run_config(con: duckdb.DuckDBPyConnection) -> dict[str, Any]:
     """The RunConfig (as JSON) of the warehouse's latest run; {} when no run is recorded."""
     latest = con.sql("select config_json from runs order by finished_at desc limit 1").fetchall()
     return json.loads(latest[0][0]) if latest else {}

@@ -7,14 +7,18 @@ collected rows (``reports.collect``) and a path, and returns the path it wrote.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from da2_tasks.config import StatsConfig
 from da2_tasks.reports.collect import SweepCurve
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-def _figure(config: StatsConfig, ncols: int = 1, nrows: int = 1):
+
+def _figure(config: StatsConfig, ncols: int = 1, nrows: int = 1) -> tuple[Figure, Any]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -31,7 +35,7 @@ def _figure(config: StatsConfig, ncols: int = 1, nrows: int = 1):
     return figure, axes
 
 
-def _save(figure, path: Path, config: StatsConfig) -> Path:
+def _save(figure: Figure, path: Path, config: StatsConfig) -> Path:
     import matplotlib.pyplot as plt
 
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -21,10 +21,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from da2_tasks.config import PictureConfig
+
+if TYPE_CHECKING:
+    import duckdb
+    import trimesh
+
+    from da2_tasks.grasps.gripper import Gripper
 
 
 class PictureError(RuntimeError):
@@ -73,7 +80,7 @@ def sphere_centres(
     return np.einsum("nij,nj->ni", poses, local)[:, :3]
 
 
-def stick_gripper(gripper, radius_m: float):
+def stick_gripper(gripper: Gripper, radius_m: float) -> trimesh.Trimesh:
     """The gripper as a stick figure in its TCP frame (trimesh), as the authors' marker draws it.
 
     Fingers: the boxes reaching the top (largest z_max), one cylinder each along z through the
@@ -102,10 +109,14 @@ def stick_gripper(gripper, radius_m: float):
     parts.append(
         trimesh.creation.cylinder(radius=radius_m, segment=[[0.0, 0.0, back_z], [0.0, 0.0, base_z]])
     )
-    return trimesh.util.concatenate(parts)
+    figure = trimesh.util.concatenate(parts)
+    assert isinstance(figure, trimesh.Trimesh)
+    return figure
 
 
-def look_at_pose(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+def look_at_pose(
+    eye: np.ndarray, target: np.ndarray, up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+) -> np.ndarray:
     """(4, 4) camera pose in the OpenGL convention (looks along −z, y up) at ``target``: the
     renderer's form of ``scenes.cameras.look_at_cv`` (one look-at for scenes and pictures)."""
     from da2_tasks.scenes.cameras import gl_from_cv, look_at_cv
@@ -115,7 +126,10 @@ def look_at_pose(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.
 
 
 def render_pairs(
-    mesh, pairs: list[PairDrawing], gripper, config: PictureConfig = PictureConfig()
+    mesh: trimesh.Trimesh,
+    pairs: list[PairDrawing],
+    gripper: Gripper,
+    config: PictureConfig = PictureConfig(),
 ) -> np.ndarray:
     """Render the object and the pairs' grippers offscreen.
 
@@ -322,7 +336,7 @@ def write_object_picture(
     return frame_picture(image, np.array([p.score for p in drawings]), title, out, config)
 
 
-def _run_gripper(con) -> str:
+def _run_gripper(con: duckdb.DuckDBPyConnection) -> str:
     """The gripper of the latest run (sampling.gripper), or the default one."""
     from da2_tasks.config import SamplingConfig
     from da2_tasks.reports.collect import latest_run_config

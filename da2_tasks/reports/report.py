@@ -140,12 +140,12 @@ def _latest_config(stats: Statistics) -> dict:
 
 
 def _report_document(
-    root,
+    root: Path,
     stats: Statistics,
-    figures,
-    picture_path,
-    picture_error,
-    picture_object,
+    figures: dict[str, Path],
+    picture_path: Path | None,
+    picture_error: str | None,
+    picture_object: dict[str, Any] | None,
     config: StatsConfig,
 ) -> Document:
     doc = Document()
@@ -289,7 +289,7 @@ def _report_document(
     )
 
     doc.heading("Fig. 1 — an object with its best pairs")
-    if picture_path is not None:
+    if picture_path is not None and picture_object is not None:
         doc.image(picture_path, "Fig. 1-style picture")
         doc.paragraph(
             f"`object_top_pairs`: {picture_object['source_name']} ({picture_object['category']}, "

@@ -73,7 +73,10 @@ def ground_truth_canonical(
     pose_world_camera: np.ndarray, object_points_camera: np.ndarray
 ) -> np.ndarray:
     """The same definition from known poses: n_z = world +z in the camera frame, t = the mean of
-    the (segmented) object points. pose_world_camera : (4, 4) OpenCV; points : (n, 3) camera frame."""
+    the (segmented) object points.
+
+    pose_world_camera : (4, 4) OpenCV; object_points_camera : (n, 3) camera frame [m]
+    """
     normal = pose_world_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     return canonical_from_plane(
         normal, np.asarray(object_points_camera, dtype=np.float64).mean(axis=0)
@@ -115,7 +118,9 @@ def fit_support_plane(
     return normal, offset, np.abs(points @ normal + offset) <= config.canonical_inlier_m
 
 
-def _ransac_plane(points: np.ndarray, config: SceneConfig, rng: np.random.Generator):
+def _ransac_plane(
+    points: np.ndarray, config: SceneConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, float] | None:
     """The plane with most inliers among random three-point hypotheses, refitted by least
     squares; (normal towards the origin, offset), or None when every hypothesis is degenerate."""
     n_sample = min(config.canonical_sample_points, len(points))

@@ -1,13 +1,14 @@
 """One scene end to end: place → render both views → object cloud → every pair's counts.
 
 The composition of ``placement`` (pure numpy), ``render`` (OpenGL) and ``crops`` (closing
-volumes); it takes a renderer object (``render.DepthRenderer``) made once per process. Its output is versioned by
-``placement.KERNEL_VERSION`` (with ``render`` and ``crops``).
+volumes); it takes a renderer object (``render.DepthRenderer``) made once per process. Its
+output is versioned by ``placement.KERNEL_VERSION`` (with ``render`` and ``crops``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,6 +16,9 @@ from da2_tasks.config import SceneConfig
 from da2_tasks.grasps.gripper import Gripper
 from da2_tasks.scenes import crops, render
 from da2_tasks.scenes.placement import ScenePlan, plan_scene, poses_in_world, table_collisions
+
+if TYPE_CHECKING:
+    import trimesh
 
 
 @dataclass(frozen=True)
@@ -40,8 +44,8 @@ class SceneResult:
 
 
 def build_scene(
-    renderer,
-    mesh,
+    renderer: render.DepthRenderer,
+    mesh: trimesh.Trimesh,
     mesh_key: str,
     rotation: np.ndarray,
     grasp_poses: np.ndarray,

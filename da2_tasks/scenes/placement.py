@@ -20,6 +20,7 @@ cloud → counts composition in ``compose``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from da2_tasks.grasps.collision import obb_overlap
 from da2_tasks.grasps.gripper import Gripper
 from da2_tasks.rng import RngStream, object_rng
 from da2_tasks.scenes.cameras import CameraRig, Intrinsics, intrinsics_preset, sample_cameras
+
+if TYPE_CHECKING:
+    import trimesh
 
 KERNEL_VERSION = "scenes-1"  # bump when placement, cameras or the per-scene composition change
 STANDING_TOLERANCE = 1e-6  # stable poses whose z-alignment is within this of the best are ties
@@ -49,7 +53,8 @@ def scene_rng(seed: int, source_sha256: str, scene_index: int) -> np.random.Gene
     n > scene_index, so it does not depend on how many scenes are rendered.
     """
     root = object_rng(seed, source_sha256, RngStream.SCENES).bit_generator.seed_seq
-    child = np.random.SeedSequence(root.entropy, spawn_key=tuple(root.spawn_key) + (scene_index,))
+    assert isinstance(root, np.random.SeedSequence)  # default_rng(SeedSequence) keeps it
+    child = np.random.SeedSequence(root.entropy, spawn_key=(*root.spawn_key, scene_index))
     return np.random.default_rng(child)
 
 
@@ -63,7 +68,7 @@ def scene_id_for(object_id: str, scene_index: int) -> str:
 # ----------------------------------------------------------------------------------------------
 
 
-def standing_rotation(mesh) -> np.ndarray:
+def standing_rotation(mesh: trimesh.Trimesh) -> np.ndarray:
     """Rotation of the "standing" stable pose (paper §IV-A).
 
     Among trimesh's stable poses (computed about the object origin, which is the centre of mass
@@ -169,7 +174,7 @@ def table_collisions(
     overlap = obb_overlap(
         centres, rotations[:, None], half, table_centre, np.eye(3), table_half
     )  # (n, k)
-    return overlap.any(axis=1)
+    return np.asarray(overlap.any(axis=1))
 
 
 # ----------------------------------------------------------------------------------------------

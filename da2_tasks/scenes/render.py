@@ -31,12 +31,16 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from da2_tasks.config import SceneConfig
 from da2_tasks.scenes.cameras import Intrinsics, gl_from_cv
 from da2_tasks.scenes.placement import table_box
+
+if TYPE_CHECKING:
+    import trimesh
 
 KERNEL_VERSION = "render-1"  # bump when rendering, noise or back-projection change their output
 PLATFORMS = ("egl", "osmesa")
@@ -83,11 +87,12 @@ class DepthRenderer:
 
     def __init__(self, width: int = 64, height: int = 64):
         self._gl = ThreadPoolExecutor(max_workers=1, thread_name_prefix="da2-gl")
-        self._renderer = None
-        self._mesh_key: tuple | None = None  # (key, fingerprint) of the uploaded mesh
-        self._mesh_node = None
-        self._table_key = None
-        self._table_node = None
+        # pyrender objects (untyped), created on the GL thread by _create
+        self._renderer: Any = None
+        self._mesh_key: tuple[Any, ...] | None = None  # (key, fingerprint) of the uploaded mesh
+        self._mesh_node: Any = None
+        self._table_key: tuple[float, float, float] | None = None
+        self._table_node: Any = None
         self.n_uploads = 0  # object meshes uploaded so far (one per object, not per scene)
         try:
             self._gl.submit(self._create, width, height).result()
@@ -105,27 +110,28 @@ class DepthRenderer:
         self._camera_node = self._scene.add(self._camera, pose=np.eye(4))
         self._renderer.render(self._scene, pyrender.RenderFlags.SEG, {})  # the context works
 
-    def _set_mesh(self, mesh_key: str, mesh) -> None:
+    def _set_mesh(self, mesh_key: str, mesh: trimesh.Trimesh) -> None:
         vertices = np.asarray(mesh.vertices)
         # The key names the mesh; the fingerprint guards against a reused key (a wrong picture).
-        mesh_key = (
+        fingerprint = (
             mesh_key,
             vertices.shape,
             len(mesh.faces),
             float(vertices.sum()),
             float(np.abs(vertices).sum()),
         )
-        if mesh_key == self._mesh_key:
+        if fingerprint == self._mesh_key:
             return
         if self._mesh_node is not None:
             self._scene.remove_node(self._mesh_node)  # its GL buffers are freed on the next render
         primitive = self._pyrender.Mesh.from_trimesh(mesh, smooth=False)
         self._mesh_node = self._scene.add(primitive)
-        self._mesh_key = mesh_key
+        self._mesh_key = fingerprint
         self.n_uploads += 1
 
-    def _set_table(self, table_size_m) -> None:
-        key = tuple(float(s) for s in table_size_m)
+    def _set_table(self, table_size_m: tuple[float, float, float]) -> None:
+        x, y, z = (float(s) for s in table_size_m)
+        key = (x, y, z)
         if key == self._table_key:
             return
         import trimesh
@@ -142,7 +148,7 @@ class DepthRenderer:
     def render(
         self,
         mesh_key: str,
-        mesh,
+        mesh: trimesh.Trimesh,
         pose_world_object: np.ndarray,
         cameras: np.ndarray,
         intrinsics: Intrinsics,
@@ -171,7 +177,15 @@ class DepthRenderer:
         ).result()
 
     def _render(
-        self, mesh_key, mesh, pose_world_object, cameras, intrinsics, znear_m, zfar_m, table_size_m
+        self,
+        mesh_key: str,
+        mesh: trimesh.Trimesh,
+        pose_world_object: np.ndarray,
+        cameras: np.ndarray,
+        intrinsics: Intrinsics,
+        znear_m: float,
+        zfar_m: float,
+        table_size_m: tuple[float, float, float] | None,
     ) -> RenderedViews:
         flags = self._pyrender.RenderFlags.SEG
         cameras = np.asarray(cameras, dtype=np.float64)
@@ -182,7 +196,7 @@ class DepthRenderer:
         self._set_mesh(mesh_key, mesh)
         self._scene.set_pose(self._mesh_node, pose_world_object)
         seg_map = {self._mesh_node: OBJECT_COLOUR}
-        if with_table:
+        if table_size_m is not None:
             self._set_table(table_size_m)
             seg_map[self._table_node] = TABLE_COLOUR
         camera = self._camera
@@ -215,7 +229,7 @@ class DepthRenderer:
     def close(self) -> None:
         """Free the GL context and stop the renderer's thread (a closed renderer cannot render)."""
 
-        def delete():
+        def delete() -> None:
             if self._renderer is not None:
                 self._renderer.delete()
                 self._renderer = None
@@ -303,7 +317,7 @@ def voxel_downsample(points: np.ndarray, voxel_size_m: float) -> np.ndarray:
 
 def render_cloud(
     renderer: DepthRenderer,
-    mesh,
+    mesh: trimesh.Trimesh,
     mesh_key: str,
     pose_world_object: np.ndarray,
     cameras: np.ndarray,

@@ -31,12 +31,13 @@ def _literal(value: object) -> str:
 
 
 def score_defaults_sql(config: ScoreConfig = ScoreConfig()) -> str:
-    """The DDL of the ``score_defaults`` view for ``config`` (by default: ScoreConfig's defaults)."""
+    """The DDL of the ``score_defaults`` view for ``config`` (default: ScoreConfig's defaults)."""
     columns = ",\n".join(
         f"    {_literal(getattr(config, f.name))} AS {f.name}" for f in dataclasses.fields(config)
     )
     return (
-        "-- GENERATED from da2_tasks.config.ScoreConfig by `python -m da2_tasks.store.score_defaults`;\n"
+        "-- GENERATED from da2_tasks.config.ScoreConfig by\n"
+        "-- `python -m da2_tasks.store.score_defaults`;\n"
         "-- do not edit (tests/test_score_defaults.py checks it). The score settings a warehouse\n"
         "-- with no run falls back on (views_scores.sql: score_settings).\n"
         "CREATE OR REPLACE VIEW score_defaults AS\nSELECT\n" + columns + ";\n"

@@ -1,4 +1,5 @@
--- GENERATED from da2_tasks.config.ScoreConfig by `python -m da2_tasks.store.score_defaults`;
+-- GENERATED from da2_tasks.config.ScoreConfig by
+-- `python -m da2_tasks.store.score_defaults`;
 -- do not edit (tests/test_score_defaults.py checks it). The score settings a warehouse
 -- with no run falls back on (views_scores.sql: score_settings).
 CREATE OR REPLACE VIEW score_defaults AS
