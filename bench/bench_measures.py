@@ -52,7 +52,10 @@ def explicit_g(points: np.ndarray) -> np.ndarray:
 
 def naive_omega(contacts: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.array(
-        [np.linalg.norm(explicit_g(p) @ -n.reshape(12)) for p, n in zip(contacts, normals)]
+        [
+            np.linalg.norm(explicit_g(p) @ -n.reshape(12))
+            for p, n in zip(contacts, normals, strict=True)
+        ]
     )
 
 
@@ -135,7 +138,7 @@ def main() -> None:
     t_lambda, lam_only = best_of(args.repeats, fast_lambda)
     t_lambda_1, _ = best_of(args.repeats, lambda: fast_lambda(threads=1))
     t_naive_omega, naive_w = best_of(1, lambda: naive_omega(contacts, normals))
-    t_naive_eigen, (naive_lam, naive_cos) = best_of(1, lambda: naive_eigen(contacts))
+    t_naive_eigen, (naive_lam, _naive_cos) = best_of(1, lambda: naive_eigen(contacts))
     # The fast and naive results agree (a benchmark of wrong numbers is worthless).
     np.testing.assert_allclose(omega[naive_sample], naive_w, rtol=1e-10)
     np.testing.assert_allclose(lam[: len(naive_sample)], naive_lam, rtol=1e-6, atol=1e-13)
@@ -193,7 +196,8 @@ def main() -> None:
         ),
     ]
     print(
-        f"machine: {platform.machine()}, {os.cpu_count()} CPUs, threads used: {measures.default_threads()}, "
+        f"machine: {platform.machine()}, {os.cpu_count()} CPUs, threads used: "
+        f"{measures.default_threads()}, "
         f"numpy {np.__version__}; g = {g} grasps on a hoop; best of {args.repeats}; "
         f"naive timed on {n_naive} pairs and extrapolated\n"
     )
@@ -201,20 +205,23 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|")
     for name, count, seconds, rate, naive_rate in rows:
         print(
-            f"| {name} | {count:,} | {seconds:.3f} | {rate:,.0f} | {naive_rate:,.0f} | {rate / naive_rate:,.0f}× |"
+            f"| {name} | {count:,} | {seconds:.3f} | {rate:,.0f} | {naive_rate:,.0f} | "
+            f"{rate / naive_rate:,.0f}× |"
         )
     # Naive labelling: ω for every combination, an SVD for every ω-survivor.
     survivors = n_pairs - pairs.stats["n_too_close"] - pairs.stats["n_omega_fail"]
     naive_label = n_pairs / naive_omega_rate + survivors / naive_eigen_rate
     print(
-        f"| label_pairs end to end (g = {g}) | {n_pairs:,} | {t_label:.3f} | {n_pairs / t_label:,.0f} | "
+        f"| label_pairs end to end (g = {g}) | {n_pairs:,} | {t_label:.3f} | "
+        f"{n_pairs / t_label:,.0f} | "
         f"{n_pairs / naive_label:,.0f} | {naive_label / t_label:,.0f}× |"
     )
     print()
     print(f"label_pairs stats: {pairs.stats}")
     print(
         f"kept ω range [{pairs.omega.min():.3f}, {pairs.omega.max():.3f}], "
-        f"σ_m median {np.median(pairs.msv):.4f} m, cos θ_G median {np.median(pairs.cos_theta_g):.3f}"
+        f"σ_m median {np.median(pairs.msv):.4f} m, cos θ_G median "
+        f"{np.median(pairs.cos_theta_g):.3f}"
     )
 
 

@@ -65,13 +65,16 @@ def main() -> str:
         ) + n_candidates / naive_pairs_per_second(grasp_set, np.random.default_rng(2))
         total = finished - started
         rows.append(
-            f"| {name} | {len(mesh.faces)} | {len(grasps)} | {n_candidates:,} | {len(labelled.grasp_a)} | "
-            f"{sampled - started:.2f} | {finished - sampled:.2f} | **{total:.2f}** | {naive:,.0f} | "
+            f"| {name} | {len(mesh.faces)} | {len(grasps)} | {n_candidates:,} | "
+            f"{len(labelled.grasp_a)} | "
+            f"{sampled - started:.2f} | {finished - sampled:.2f} | **{total:.2f}** | {naive:,.0f} "
+            "| "
             f"{naive / total:,.0f}× |"
         )
     return "\n".join(
         [
-            "| object | faces | grasps | candidate pairs | kept pairs | sampling [s] | labelling [s] | total [s] | naive, extrapolated [s] | speed-up |",
+            "| object | faces | grasps | candidate pairs | kept pairs | sampling [s] | labelling "
+            "[s] | total [s] | naive, extrapolated [s] | speed-up |",
             "|---|---|---|---|---|---|---|---|---|---|",
             *rows,
         ]

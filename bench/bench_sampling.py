@@ -17,8 +17,8 @@ import numpy as np
 import trimesh
 
 from da2_tasks.config import IngestConfig, SamplingConfig
-from da2_tasks.grasps.gripper import approach_directions, load_gripper, tcp_poses
 from da2_tasks.grasps.collision import MeshCollider, ray_engine
+from da2_tasks.grasps.gripper import approach_directions, load_gripper, tcp_poses
 from da2_tasks.grasps.sampling import antipodal_contacts, sample_grasps
 from da2_tasks.objects.ingest import normalise
 from da2_tasks.objects.procedural import builtin_objects
@@ -75,7 +75,8 @@ def main() -> str:
         )
     table = "\n".join(
         [
-            "| object | faces | longest side [m] | grasps | seconds | grasps/s | naive loop grasps/s | speed-up | FCL queries |",
+            "| object | faces | longest side [m] | grasps | seconds | grasps/s | naive loop "
+            "grasps/s | speed-up | FCL queries |",
             "|---|---|---|---|---|---|---|---|---|",
             *rows,
         ]

@@ -177,17 +177,20 @@ def main() -> None:
     print(
         f"{args.scenes} scenes per way over {len(objects)} objects (the embedded set, one per "
         f"category; {args.grasps} grasps, {args.pairs} pairs each), {intrinsics.width}×"
-        f"{intrinsics.height}, 2 views; object points per scene: median {int(np.median(points)):,}, "
+        f"{intrinsics.height}, 2 views; object points per scene: median "
+        f"{int(np.median(points)):,}, "
         f"max {max(points):,}; {np.mean(visible):.0%} of pairs visible\n"
     )
     print("| way | s/scene (median) | s/scene (mean) | s/scene (max) | scenes/s | vs rebuilt |")
     print("|---|---:|---:|---:|---:|---:|")
     print(
         f"| renderer reused (ours) | {median_reused:.3f} | {np.mean(reused):.3f} | "
-        f"{max(reused):.3f} | {1 / np.mean(reused):.1f} | {np.mean(rebuilt) / np.mean(reused):.2f}× |"
+        f"{max(reused):.3f} | {1 / np.mean(reused):.1f} | "
+        f"{np.mean(rebuilt) / np.mean(reused):.2f}× |"
     )
     print(
-        f"| renderer rebuilt per scene (authors') | {median_rebuilt:.3f} | {np.mean(rebuilt):.3f} | "
+        f"| renderer rebuilt per scene (authors') | {median_rebuilt:.3f} | {np.mean(rebuilt):.3f} "
+        "| "
         f"{max(rebuilt):.3f} | {1 / np.mean(rebuilt):.1f} | 1.00× |"
     )
     print(f"\n| stage (reused renderer, densest scene: {name}, {max(points):,} points) | s |")

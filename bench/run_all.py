@@ -16,8 +16,12 @@ from pathlib import Path
 
 BENCH_DIR = Path(__file__).resolve().parent
 TARGETS = {
-    "bench_sampling": "≥ 1,000 collision-free single grasps/s in one process on a ~1,000-face object of 0.6–1.0 m",
-    "bench_measures": "≥ 1,000,000 candidate pairs/s for ω; ≥ 200,000 pairs/s for the eigen-measures",
+    "bench_sampling": (
+        "≥ 1,000 collision-free single grasps/s in one process on a ~1,000-face object of 0.6–1.0 m"
+    ),
+    "bench_measures": (
+        "≥ 1,000,000 candidate pairs/s for ω; ≥ 200,000 pairs/s for the eigen-measures"
+    ),
     "bench_object": "one object end to end (1,000 singles → ≤ 2,001 labelled pairs) in ≤ 5 s",
     "bench_scenes": "≤ 0.25 s per scene (2 views at 1280×720, clouds, crops for all pairs)",
 }

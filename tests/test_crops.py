@@ -58,7 +58,7 @@ def test_points_just_inside_the_faces_count_and_just_outside_do_not(rng):
                 local[axis] = bound[axis] + sign * depth
                 probes.append(local)
     world = np.array(probes) @ pose[:3, :3].T + pose[:3, 3]
-    box, point = crops.CloudIndex(world).members(pose[None], lo, hi)
+    _box, point = crops.CloudIndex(world).members(pose[None], lo, hi)
     assert sorted(point.tolist()) == list(range(0, 12, 2))  # the six inside probes only
 
 

@@ -39,7 +39,7 @@ def skew(p: np.ndarray) -> np.ndarray:
 def naive_measures(contacts: np.ndarray, normals: np.ndarray) -> dict[str, np.ndarray]:
     """Per pair: the explicit 6×12 G, ω = ‖G c‖, SVD for σ_min and the major axis U[:, 0]."""
     out = {"omega": [], "lambda_min": [], "cos_theta_g": [], "gap": []}
-    for points, normal in zip(contacts, normals):
+    for points, normal in zip(contacts, normals, strict=True):
         grasp_matrix = np.hstack([np.vstack([np.eye(3), skew(p)]) for p in points])  # (6, 12)
         cone_axes = -normal.reshape(12)
         out["omega"].append(np.linalg.norm(grasp_matrix @ cone_axes))
@@ -84,7 +84,7 @@ def fcl_grippers_collide(gripper, pose_a: np.ndarray, pose_b: np.ndarray) -> boo
     boxes = []
     for pose in (pose_a, pose_b):
         world = centres @ pose[:3, :3].T + pose[:3, 3]
-        boxes.append([fcl_box(c, pose[:3, :3], h) for c, h in zip(world, half)])
+        boxes.append([fcl_box(c, pose[:3, :3], h) for c, h in zip(world, half, strict=True)])
     return any(fcl_collide(a, b) for a in boxes[0] for b in boxes[1])
 
 
@@ -159,7 +159,7 @@ def test_fast_measures_match_naive_svd(rng):
 
 
 def test_threaded_eigen_kernels_equal_single_thread(rng):
-    contacts, normals = random_pairs(rng, 40_000)  # more than two threaded chunks
+    contacts, _normals = random_pairs(rng, 40_000)  # more than two threaded chunks
     gram = measures.grasp_gram(contacts[:, 0], contacts[:, 1]) + measures.grasp_gram(
         contacts[:, 2], contacts[:, 3]
     )
@@ -191,7 +191,7 @@ def test_threaded_eigen_kernels_equal_single_thread(rng):
 
 def test_generic_major_eigenvector_path_matches_eigh(rng, ring):
     """The 3×3 null-vector shortcut for a 1-D major eigenspace equals the eigh-and-project path."""
-    contacts, normals = random_pairs(rng, 20_000, spread_m=1.0)
+    contacts, _normals = random_pairs(rng, 20_000, spread_m=1.0)
     # Nearly symmetric pairs (centroid ≈ origin): λ_max ≈ 4, multi-dimensional or tight E.
     x0 = rng.uniform(-0.4, 0.4, (6000, 3)) * [1, 1, 0]
     h = rng.uniform(0.005, 0.04, (6000, 1)) * [0, 0, 1]
@@ -410,7 +410,9 @@ def test_grippers_collide_matches_fcl(rng):
     poses_a[:, :3, 3] = rng.uniform(-0.15, 0.15, (n, 3))
     poses_b[:, :3, 3] = rng.uniform(-0.15, 0.15, (n, 3))
     ours = grippers_collide(gripper, poses_a, poses_b, APPROACH_M)
-    theirs = np.array([fcl_grippers_collide(gripper, a, b) for a, b in zip(poses_a, poses_b)])
+    theirs = np.array(
+        [fcl_grippers_collide(gripper, a, b) for a, b in zip(poses_a, poses_b, strict=True)]
+    )
     assert 0.2 < theirs.mean() < 0.95
     assert np.mean(ours == theirs) >= 0.995
     assert grippers_collide(gripper, poses_a[:0], poses_b[:0], APPROACH_M).shape == (0,)
@@ -432,7 +434,7 @@ def check_pair_set(pairs, grasps: GraspSet, config: PairConfig):
     assert np.all(np.bincount(pairs.tercile, minlength=3) <= config.per_tercile)
     assert pairs.grasp_a.dtype == np.int64 and pairs.tercile.dtype == np.int8
     assert np.all(pairs.grasp_a < pairs.grasp_b)
-    assert len(set(zip(pairs.grasp_a.tolist(), pairs.grasp_b.tolist()))) == len(pairs)
+    assert len(set(zip(pairs.grasp_a.tolist(), pairs.grasp_b.tolist(), strict=True))) == len(pairs)
     assert np.all(pairs.omega < config.omega_max)
     assert np.all(pairs.lambda_min >= config.lambda_eps_m2)
     centres = grasps.poses[:, :3, 3]
@@ -455,7 +457,7 @@ def check_pair_set(pairs, grasps: GraspSet, config: PairConfig):
     # No kept pair's grippers collide (FCL, swept boxes).
     assert not any(
         fcl_grippers_collide(gripper, grasps.poses[a], grasps.poses[b])
-        for a, b in zip(pairs.grasp_a, pairs.grasp_b)
+        for a, b in zip(pairs.grasp_a, pairs.grasp_b, strict=True)
     )
     stats = pairs.stats
     assert stats["n_candidates"] == len(grasps) * (len(grasps) - 1) // 2
@@ -523,7 +525,7 @@ def test_label_pairs_against_naive_reference(prune_rank):
     tercile_of = {}
     for tercile, members in enumerate(np.array_split(order, 3)):
         tercile_of.update({(index_a[k], index_b[k]): tercile for k in members})
-    kept = list(zip(pairs.grasp_a.tolist(), pairs.grasp_b.tolist()))
+    kept = list(zip(pairs.grasp_a.tolist(), pairs.grasp_b.tolist(), strict=True))
     assert [tercile_of[pair] for pair in kept] == pairs.tercile.tolist()
     replaced = 0
     for tercile, members in enumerate(np.array_split(order, 3)):
@@ -541,7 +543,9 @@ def test_label_pairs_against_naive_reference(prune_rank):
             ranking = np.argsort(-np.sqrt(naive["lambda_min"][members]), kind="stable")
             free_rank = np.flatnonzero(~collides[ranking])[:n_kept]
             expected = {(index_a[members[r]], index_b[members[r]]) for r in ranking[free_rank]}
-            assert expected == {pair for pair, t in zip(kept, pairs.tercile) if t == tercile}
+            assert expected == {
+                pair for pair, t in zip(kept, pairs.tercile, strict=True) if t == tercile
+            }
             replaced += np.count_nonzero(collides[ranking][: free_rank[-1] + 1])
     if prune_rank == "msv":
         assert pairs.stats["n_gripper_collisions_replaced"] == replaced > 0

@@ -8,6 +8,7 @@ the shape tests slice the mesh horizontally and count the disjoint regions of th
 from __future__ import annotations
 
 import io
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -114,7 +115,7 @@ def regions_at(mesh: trimesh.Trimesh, z: float) -> list[Region]:
     outer = [loop for loop in loops if loop[0] > 0.0]
     holes = [loop for loop in loops if loop[0] < 0.0]
     hole_count, hole_area = np.zeros(len(outer), dtype=int), np.zeros(len(outer))
-    for area, centroid, lower, upper, mine in holes:
+    for area, _centroid, _lower, _upper, mine in holes:
         probe = segments[mine][0, 0]
         around = [i for i, loop in enumerate(outer) if _crossings(segments[loop[4]], probe) % 2]
         innermost = min(around, key=lambda i: outer[i][0])  # a hole lies in some outer loop
@@ -136,7 +137,7 @@ def board_levels(mesh: trimesh.Trimesh) -> list[tuple[float, list[Region]]]:
     faces: one sample inside every board, seat, tread and gap of box-built furniture."""
     horizontal = np.abs(mesh.face_normals[:, 2]) > 0.999
     heights = np.unique(np.round(mesh.triangles_center[horizontal, 2], 6))
-    middles = [(lo + hi) / 2.0 for lo, hi in zip(heights[:-1], heights[1:]) if hi - lo > 0.002]
+    middles = [(lo + hi) / 2.0 for lo, hi in itertools.pairwise(heights) if hi - lo > 0.002]
     return [(float(z), regions_at(mesh, z)) for z in middles]
 
 
@@ -222,7 +223,7 @@ def test_per_category_scales_the_set():
 
 
 def test_unknown_category_is_a_clear_error():
-    with pytest.raises(ValueError, match="unknown procedural category 'sofa'.*stool3"):
+    with pytest.raises(ValueError, match=r"unknown procedural category 'sofa'.*stool3"):
         make_object("sofa", np.random.default_rng(0))
 
 
@@ -493,5 +494,5 @@ def test_step_stool_has_two_steps_on_four_feet(shape_objects):
         assert upper[0].area > 0.05 and upper[0].centroid[1] > 0.05  # a tread, at the back
         height = mesh.extents[2]
         middle = [level for level in board_levels(mesh) if 0.3 * height < level[0] < 0.65 * height]
-        z_lower, lower = max(middle, key=total_area)
+        _z_lower, lower = max(middle, key=total_area)
         assert len(lower) == 1 and lower[0].extents[1] > 0.9 * depth  # spans front to back

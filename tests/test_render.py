@@ -1,4 +1,5 @@
-"""Rendering: camera conventions, back-projection onto the posed mesh, segmentation, noise, GL errors."""
+"""Rendering: camera conventions, back-projection onto the posed mesh, segmentation, noise, GL
+errors."""
 
 from __future__ import annotations
 
@@ -183,8 +184,8 @@ def test_a_camera_below_the_table_top_sees_no_object_through_the_table(renderer,
     plan = placement.plan_scene(chair.vertices, rotation, NOISE_OFF, np.random.default_rng(2))
     target = plan.cameras.target
     below = cameras.look_at_cv(np.array([0.4, 0.0, -0.6]), target)  # under the table, looking up
-    above = cameras.look_at_cv(target + [1.6, 0.0, 0.6], target)
-    points, _, n_view = render.render_cloud(
+    above = cameras.look_at_cv(target + np.array([1.6, 0.0, 0.6]), target)
+    _points, _, n_view = render.render_cloud(
         renderer,
         chair,
         "chair",

@@ -9,8 +9,8 @@ import pytest
 import trimesh
 
 from da2_tasks.config import SamplingConfig
-from da2_tasks.grasps.gripper import load_gripper, tcp_poses
 from da2_tasks.grasps.collision import MeshCollider
+from da2_tasks.grasps.gripper import load_gripper, tcp_poses
 from da2_tasks.grasps.sampling import block_index, cone_directions, sample_grasps
 
 GRIPPER = load_gripper()
@@ -50,7 +50,7 @@ def test_sampler_reaches_target_on_a_stool(stool_grasps):
 def test_contacts_lie_on_the_surface_with_outward_unit_normals(stool, stool_grasps):
     g = stool_grasps
     for contact, normal in ((g.contact1, g.normal1), (g.contact2, g.normal2)):
-        closest, distance, faces = trimesh.proximity.closest_point(stool, contact)
+        _closest, distance, _faces = trimesh.proximity.closest_point(stool, contact)
         assert distance.max() < 1e-6
         np.testing.assert_allclose(np.linalg.norm(normal, axis=1), 1.0, atol=1e-9)
         # Outward: a step along the normal leaves the solid, a step against it enters.

@@ -358,15 +358,12 @@ def test_cache_key_ignores_the_scene_count_but_not_the_scene(small_scene):
     noisier = dataclasses.replace(
         config, scenes=dataclasses.replace(config.scenes, depth_noise_m=0.002)
     )
-    key = lambda cfg, k=0: render_cache_key(
-        None,
-        {
-            "obj": obj,
-            "config": cfg,
-            "scene_index": k,
-            "warehouse": str(wh.root),
-        },
-    )
+
+    def key(cfg, k=0):
+        return render_cache_key(
+            None, {"obj": obj, "config": cfg, "scene_index": k, "warehouse": str(wh.root)}
+        )
+
     assert key(config) == key(more)
     assert key(config) != key(config, 1)
     assert key(config) != key(noisier)

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from da2_tasks.config import RunConfig
-from da2_tasks.config import StatsConfig
+from da2_tasks.config import RunConfig, StatsConfig
 from da2_tasks.reports import card, collect, figures, report
 from da2_tasks.store import queries
 from da2_tasks.store.queries import query_names, rows
@@ -445,7 +444,8 @@ def test_queries_on_an_empty_warehouse(tmp_path):
 
 
 def test_every_committed_query_is_tested():
-    """Each file in da2_tasks/store/sql/queries/ is run by a test of this module against a known answer."""
+    """Each file in da2_tasks/store/sql/queries/ is run by a test of this module against a known
+    answer."""
     import re
 
     called = set(re.findall(r'query\(con, "(\w+)"', Path(__file__).read_text()))

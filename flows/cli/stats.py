@@ -10,9 +10,9 @@
 ``stats`` writes the figures (the paper's Fig. 3a/3b, measure distributions, class balance, per
 category, a Fig. 1-style picture), ``report.md`` / ``report.html``, ``DATASET_CARD.md`` and
 ``manifest.json`` into ``<warehouse>/reports/``; every number comes from
-``da2_tasks/store/sql/queries/*.sql``. ``stats gamma-sweep`` samples the first ``--sweep-limit`` objects
-once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``) and
-compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
+``da2_tasks/store/sql/queries/*.sql``. ``stats gamma-sweep`` samples the first ``--sweep-limit``
+objects once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``)
+and compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
 ``--no-sweep`` (the sweep reuses the warehouse's latest run configuration, so a ``tiny`` warehouse
 gets a ``tiny`` sweep).
 
@@ -32,14 +32,15 @@ STATS_MODES = ("report", "gamma-sweep")
 
 
 def register(subparsers, show, formatter_class) -> None:
-    from da2_tasks.interop.h5 import FORMATS
     from da2_tasks.config import StatsConfig
+    from da2_tasks.interop.h5 import FORMATS
 
     defaults = StatsConfig()
     p = subparsers.add_parser(
         "stats",
         formatter_class=formatter_class,
-        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) from committed SQL",
+        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) "
+        "from committed SQL",
     )
     p.add_argument(
         "mode",
@@ -81,7 +82,8 @@ def register(subparsers, show, formatter_class) -> None:
         "--meshes",
         type=Path,
         default=None,
-        help="meshes folder for the sweep (default: the warehouse's latest run's, or the embedded set)",
+        help="meshes folder for the sweep "
+        "(default: the warehouse's latest run's, or the embedded set)",
     )
     p.add_argument(
         "--preset",
@@ -230,7 +232,8 @@ def _sweep_base_config(args):
         data, dropped = known_fields(json.loads(runs[0]["config_json"]), RunConfig)
         if dropped:
             print(
-                f"  the latest run's configuration has fields this code lacks, ignored: {', '.join(dropped)}"
+                "  the latest run's configuration has fields this code lacks, ignored: "
+                f"{', '.join(dropped)}"
             )
         return load_config_dict(data), runs[0]["preset"]
     return load_config("default", None, seed=args.seed), "default"
@@ -271,7 +274,8 @@ def _reset_if_other_config(target: Path, config_hash: str) -> None:
 
 
 def run_gamma_sweep(args) -> int:
-    """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's table."""
+    """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's
+    table."""
     from prefect.task_runners import ThreadPoolTaskRunner
 
     from da2_tasks.reports import collect, figures, report
@@ -323,7 +327,8 @@ def run_gamma_sweep(args) -> int:
             f"{row['mean_q_for']:>10.4f} {row['median_q_for']:>12.4f}"
         )
     print(
-        f"da2 stats gamma-sweep: {len(args.gammas)} runs in {time.perf_counter() - started:.1f} s -> {out}"
+        f"da2 stats gamma-sweep: {len(args.gammas)} runs in {time.perf_counter() - started:.1f} s "
+        f"-> {out}"
     )
     return 1 if failed else 0
 
