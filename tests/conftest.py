@@ -90,6 +90,9 @@ def isolated_prefect_env(tmp_path):
     """Environment for `da2` subprocesses: their own Prefect home (own ephemeral server)."""
     env = dict(os.environ)
     env["PREFECT_HOME"] = str(tmp_path / "prefect-home")
+    # A fresh PREFECT_HOME starts its own ephemeral API server; on a loaded machine (shared
+    # cores) that can take longer than Prefect's 20 s default.
+    env.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
     env.pop("PREFECT_API_URL", None)
     return env
 

@@ -50,9 +50,6 @@ def test_a_wheel_installed_elsewhere_runs_the_tiny_preset(tmp_path, isolated_pre
     source = tmp_path / "source"  # a copy: a build writes build/ and *.egg-info beside setup
     shutil.copytree(REPO, source, ignore=NOT_SOURCES)
     env = {k: v for k, v in isolated_prefect_env.items() if k != "PYTHONPATH"}
-    # A loaded machine (2 shared cores) can take longer than Prefect's 20 s default to start
-    # the ephemeral API server of a fresh PREFECT_HOME.
-    env["PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS"] = "180"
     wheels = tmp_path / "wheels"
     _run(
         [

@@ -33,8 +33,6 @@ log = logging.getLogger(__name__)
 
 KERNEL_VERSION = "sampling-4"  # bump when sampled grasps change (4: trimesh's area estimate)
 
-GraspSamples = GraspSet  # the sampler's output is the grasps table's record (kept name)
-
 # Rejection sampling inside a block (``BlockSurface.sample``): points drawn per try =
 #   ceil(wanted / max(acceptance, MIN_ACCEPTANCE) · DRAW_MARGIN) + DRAW_EXTRA_POINTS.
 MIN_ACCEPTANCE = 0.02  # floor of the in-block fraction: bounds a try's draw at 50× what is wanted
