@@ -1,2 +1,4 @@
-"""Statistics from committed SQL: figures, the report document, the dataset card and manifest
-(``stats``), and pictures of objects with their best pairs (``pictures``)."""
+"""Statistics from committed SQL, one topic per module: every number (``collect``), the figures
+(``figures``), the Markdown/HTML document model (``document``), the one-page report
+(``report``), the dataset card, manifest and licences (``card``), pictures of objects with their
+best pairs (``pictures``) and of one scene (``scene_view``). ``stats`` re-exports the lot."""
