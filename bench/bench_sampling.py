@@ -45,7 +45,7 @@ def naive_grasps_per_second(mesh, config, gripper, rng) -> float:
         for k in range(config.n_approach):
             pose = tcp_poses(p1[i : i + 1], p2[i : i + 1], approaches[i : i + 1, k])
             centres, _, _ = gripper.boxes_at(pose, config.approach_distance_m)
-            if mesh.ray.contains_points(centres[0]).any() or collider._fcl_collides(pose)[0]:
+            if mesh.ray.contains_points(centres[0]).any() or collider.exact_collides(pose)[0]:
                 continue
             found += 1
             break

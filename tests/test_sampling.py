@@ -147,7 +147,7 @@ def test_collider_sees_a_gripper_wholly_inside_a_closed_mesh():
     outside[:, :3, 3] = [3.0, 0, 0]
     assert collider.collides(inside).tolist() == [True]
     assert collider.collides(outside).tolist() == [False]
-    assert collider._fcl_collides(inside).tolist() == [False]  # why containment is tested too
+    assert collider.exact_collides(inside).tolist() == [False]  # why containment is tested too
 
 
 def test_collider_agrees_with_exact_fcl_on_random_poses(stool, rng):
@@ -157,7 +157,7 @@ def test_collider_agrees_with_exact_fcl_on_random_poses(stool, rng):
     approach = rng.normal(size=(300, 3))
     poses = tcp_poses(p1, p2, approach)
     fast = collider.collides(poses)
-    exact = collider._fcl_collides(poses)
+    exact = collider.exact_collides(poses)
     centres, _, _ = GRIPPER.boxes_at(poses, CONFIG.approach_distance_m)
     contained = stool.contains(centres.reshape(-1, 3)).reshape(len(poses), -1).any(axis=1)
     np.testing.assert_array_equal(fast, exact | contained)

@@ -231,10 +231,13 @@ class MeshCollider:
         colliding[todo] = inside.any(axis=1)
         # (3) exact FCL on what is left
         todo = todo[~colliding[todo]]
-        colliding[todo] = self._fcl_collides(poses[todo])
+        colliding[todo] = self.exact_collides(poses[todo])
         return colliding
 
-    def _fcl_collides(self, poses: np.ndarray) -> np.ndarray:
+    def exact_collides(self, poses: np.ndarray) -> np.ndarray:
+        """FCL box–mesh tests alone (the cascade's last stage; also the baseline of tests and
+        benchmarks). Misses a box wholly inside a closed mesh: ``collides`` checks that first.
+        (n,) bool."""
         import fcl
 
         centres, rotations, half = self.gripper.boxes_at(poses, self.approach_distance_m)
