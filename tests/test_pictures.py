@@ -240,6 +240,7 @@ def test_da2_show_object(plate_root, tmp_path, capsys):
     assert "no object 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.render
 def test_the_report_carries_the_fig1_picture(plate_root, tmp_path):
     from da2_tasks.config import StatsConfig
     from da2_tasks.reports.report import write_report
