@@ -116,8 +116,9 @@ def cmd_show_scene(args) -> int:
     from da2_tasks.grasps.gripper import load_gripper
     from da2_tasks.reports.collect import latest_run_config
     from da2_tasks.reports.scene_view import draw_scene
-    from da2_tasks.store.warehouse import Warehouse, fixed_width
+    from da2_tasks.store.warehouse import Warehouse
     from flows.scenes import load_cloud
+    from schemas.records import GraspSet
 
     con = common.connect(args.warehouse)
     rows = con.execute(
@@ -134,9 +135,7 @@ def cmd_show_scene(args) -> int:
         return 2
     wh = Warehouse(args.warehouse)
     points, _view = load_cloud(wh, points_path)
-    grasps = wh.read("grasps", object_id)
-    grasp_poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
-    by_id = dict(zip(grasps.column("grasp_id").to_pylist(), range(grasps.num_rows), strict=True))
+    grasp_poses = GraspSet.from_table(wh.read("grasps", object_id)).poses_by_id()
     ranked, score_name = _ranked_pairs(con, args.scene_id)
     world_object = np.array(world_object).reshape(4, 4)
     chosen = []
@@ -146,9 +145,7 @@ def cmd_show_scene(args) -> int:
             chosen.append(("worst", ranked[-1], "tab:red"))
     drawn = []
     for label, (pair_id, grasp_a, grasp_b, score), colour in chosen:
-        poses = (
-            world_object @ grasp_poses[[by_id[grasp_a], by_id[grasp_b]]]
-        )  # (2, 4, 4) T_world_tcp
+        poses = world_object @ grasp_poses[[grasp_a, grasp_b]]  # (2, 4, 4) T_world_tcp
         drawn.append((f"{label}: pair {pair_id}, {score_name} = {score:.3f}", poses, colour))
     title = (
         f"scene {args.scene_id}: {len(points):,} points, {n_usable}/{n_pairs} usable pairs "
