@@ -14,12 +14,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import trimesh
 
 from da2_tasks.config import IngestConfig, SamplingConfig
 from da2_tasks.grasps.collision import MeshCollider, ray_engine
 from da2_tasks.grasps.gripper import approach_directions, load_gripper, tcp_poses
-from da2_tasks.grasps.sampling import antipodal_contacts, sample_grasps
+from da2_tasks.grasps.sampling import antipodal_contacts, sample_grasps, surface_points
 from da2_tasks.objects.ingest import normalise
 from da2_tasks.objects.procedural import builtin_objects
 
@@ -31,7 +30,7 @@ def naive_grasps_per_second(mesh, config, gripper, rng) -> float:
     """Per-candidate Python loop: each pose checked alone with FCL (+ containment)."""
     collider = MeshCollider(mesh, gripper, config.approach_distance_m)
     engine = ray_engine(mesh)
-    points, faces = trimesh.sample.sample_surface(mesh, 20000, seed=rng)
+    points, faces = surface_points(mesh, 20000, rng)
     index, p2, _, _ = antipodal_contacts(
         mesh, engine, points, faces, config, gripper.max_width_m, rng
     )

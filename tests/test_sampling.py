@@ -11,7 +11,7 @@ import trimesh
 from da2_tasks.config import SamplingConfig
 from da2_tasks.grasps.collision import MeshCollider
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
-from da2_tasks.grasps.sampling import block_index, cone_directions, sample_grasps
+from da2_tasks.grasps.sampling import block_index, cone_directions, sample_grasps, surface_points
 
 GRIPPER = load_gripper()
 CONFIG = SamplingConfig(target_grasps=200)
@@ -179,3 +179,14 @@ def test_block_index_covers_the_grid():
     bounds = np.array([[0.0, 0, 0], [3.0, 3, 3]])
     corners = np.array([[0.1, 0.1, 0.1], [2.9, 2.9, 2.9], [3.0, 0.0, 1.5]])
     assert block_index(corners, bounds, 3).tolist() == [0, 26, 19]
+
+
+def test_surface_points_are_area_uniform_and_on_their_faces(rng):
+    mesh = trimesh.creation.box(extents=(0.1, 0.4, 0.9))  # face areas differ 36-fold
+    points, faces = surface_points(mesh, 40_000, rng)
+    plane = np.einsum("ij,ij->i", points - mesh.triangles[faces, 0], mesh.face_normals[faces])
+    np.testing.assert_allclose(plane, 0.0, atol=1e-12)
+    share = mesh.area_faces / mesh.area
+    counts = np.bincount(faces, minlength=len(mesh.faces))
+    sigma = np.sqrt(len(points) * share * (1 - share))
+    assert np.all(np.abs(counts - len(points) * share) < 5 * sigma)

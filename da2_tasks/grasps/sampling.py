@@ -31,7 +31,7 @@ from schemas.records import GraspSet
 
 log = logging.getLogger(__name__)
 
-KERNEL_VERSION = "sampling-4"  # bump when sampled grasps change (4: trimesh's area estimate)
+KERNEL_VERSION = "sampling-3"  # bump when sampled grasps change
 
 # Rejection sampling inside a block (``BlockSurface.sample``): points drawn per try =
 #   ceil(wanted / max(acceptance, MIN_ACCEPTANCE) · DRAW_MARGIN) + DRAW_EXTRA_POINTS.
@@ -46,6 +46,30 @@ BLOCK_SLACK_M = 1e-12  # face bounding boxes touching a block's face count as me
 def cone_cos(cone_tan: float) -> float:
     """cos of the friction-cone half-angle atan(γ): 1 / sqrt(1 + γ²)."""
     return 1.0 / math.sqrt(1.0 + cone_tan**2)
+
+
+def area_weighted_faces(
+    cumulative_area: np.ndarray, count: int, rng: np.random.Generator
+) -> np.ndarray:
+    """``count`` face indices drawn with probability ∝ area (one draw each), (count,) int64.
+
+    cumulative_area : (f,) running sum of the candidate faces' areas
+    """
+    pick = np.searchsorted(cumulative_area, rng.random(count) * cumulative_area[-1], side="right")
+    return np.minimum(pick, len(cumulative_area) - 1)
+
+
+def surface_points(
+    mesh: trimesh.Trimesh, count: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Area-uniform points on the whole surface: (points (n, 3), face index (n,)).
+
+    The same distribution as ``trimesh.sample.sample_surface``, drawn as ``BlockSurface`` draws
+    (area-weighted faces, then ``barycentric_points``), so one pair of helpers serves both; the
+    draws (and so the grasp tables of ``sampling-3``) differ from trimesh's.
+    """
+    faces = area_weighted_faces(np.cumsum(mesh.area_faces), count, rng)
+    return barycentric_points(mesh.triangles[faces], rng), faces
 
 
 def barycentric_points(triangles: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -101,8 +125,7 @@ class BlockSurface:
                     break
                 acceptance = max(self.acceptance[block], MIN_ACCEPTANCE)
                 draw = int(np.ceil(want / acceptance * DRAW_MARGIN)) + DRAW_EXTRA_POINTS
-                pick = np.searchsorted(cumulative, rng.random(draw) * cumulative[-1], side="right")
-                face = candidates[np.minimum(pick, len(candidates) - 1)]
+                face = candidates[area_weighted_faces(cumulative, draw, rng)]
                 point = barycentric_points(triangles[face], rng)
                 inside = block_index(point, self.bounds, self.blocks_per_axis) == block
                 self.acceptance[block] = max(inside.mean(), ACCEPTANCE_FLOOR)
@@ -377,7 +400,7 @@ def _block_quotas(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each block's area share (from a uniform surface sample) and grasp quota, (n_blocks,)."""
     n_blocks = config.blocks_per_axis**3
-    estimate, _ = trimesh.sample.sample_surface(mesh, config.area_estimate_points, seed=rng)
+    estimate, _ = surface_points(mesh, config.area_estimate_points, rng)
     share = np.bincount(block_index(estimate, bounds, config.blocks_per_axis), minlength=n_blocks)
     share = share / share.sum()
     return share, np.ceil(config.target_grasps * share).astype(np.int64)
