@@ -16,14 +16,9 @@ import time
 import numpy as np
 
 from da2_tasks.config import IngestConfig, SamplingConfig
+from da2_tasks.grasps.collision import MeshCollider, ray_engine
 from da2_tasks.grasps.gripper import approach_directions, load_gripper, tcp_poses
-from da2_tasks.grasps.sampling import (
-    MeshCollider,
-    antipodal_contacts,
-    ray_engine,
-    sample_grasps,
-    sample_surface,
-)
+from da2_tasks.grasps.sampling import antipodal_contacts, sample_grasps, surface_points
 from da2_tasks.objects.ingest import normalise
 from da2_tasks.objects.procedural import builtin_objects
 
@@ -35,7 +30,7 @@ def naive_grasps_per_second(mesh, config, gripper, rng) -> float:
     """Per-candidate Python loop: each pose checked alone with FCL (+ containment)."""
     collider = MeshCollider(mesh, gripper, config.approach_distance_m)
     engine = ray_engine(mesh)
-    points, faces = sample_surface(mesh, 20000, rng)
+    points, faces = surface_points(mesh, 20000, rng)
     index, p2, _, _ = antipodal_contacts(
         mesh, engine, points, faces, config, gripper.max_width_m, rng
     )
@@ -49,7 +44,7 @@ def naive_grasps_per_second(mesh, config, gripper, rng) -> float:
         for k in range(config.n_approach):
             pose = tcp_poses(p1[i : i + 1], p2[i : i + 1], approaches[i : i + 1, k])
             centres, _, _ = gripper.boxes_at(pose, config.approach_distance_m)
-            if mesh.ray.contains_points(centres[0]).any() or collider._fcl_collides(pose)[0]:
+            if mesh.ray.contains_points(centres[0]).any() or collider.exact_collides(pose)[0]:
                 continue
             found += 1
             break
@@ -79,7 +74,8 @@ def main() -> str:
         )
     table = "\n".join(
         [
-            "| object | faces | longest side [m] | grasps | seconds | grasps/s | naive loop grasps/s | speed-up | FCL queries |",
+            "| object | faces | longest side [m] | grasps | seconds | grasps/s | naive loop "
+            "grasps/s | speed-up | FCL queries |",
             "|---|---|---|---|---|---|---|---|---|",
             *rows,
         ]

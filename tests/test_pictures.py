@@ -160,7 +160,7 @@ def test_look_at_pose_points_the_camera_at_the_target():
 
 
 def test_pair_drawings_mark_only_reused_grasps(plate_root):
-    from da2_tasks.reports.stats import connect, rows
+    from da2_tasks.store.queries import connect, rows
 
     top = rows(connect(plate_root), "object_top_pairs", object_id="plate", k=4)
     drawings = pictures.pair_drawings(top, min_uses=2)
@@ -176,6 +176,7 @@ def test_pair_drawings_mark_only_reused_grasps(plate_root):
     assert colours.shape == (4, 4) and lo < hi
 
 
+@pytest.mark.render
 def test_the_rendered_pairs_change_the_picture(plate_root):
     from da2_tasks.objects.ingest import load_normalised
 
@@ -200,6 +201,7 @@ def test_the_rendered_pairs_change_the_picture(plate_root):
         )
 
 
+@pytest.mark.render
 def test_object_picture_png_has_the_configured_size(plate_root, tmp_path):
     out = pictures.write_object_picture(plate_root, "plate", tmp_path / "plate.png", SMALL)
     with Image.open(out) as image:
@@ -211,6 +213,7 @@ def test_object_picture_png_has_the_configured_size(plate_root, tmp_path):
         pictures.write_object_picture(plate_root, "empty", tmp_path / "x.png", SMALL)
 
 
+@pytest.mark.render
 def test_da2_show_object(plate_root, tmp_path, capsys):
     from flows import cli
 
@@ -237,10 +240,12 @@ def test_da2_show_object(plate_root, tmp_path, capsys):
     assert "no object 'nope'" in capsys.readouterr().err
 
 
+@pytest.mark.render
 def test_the_report_carries_the_fig1_picture(plate_root, tmp_path):
-    from da2_tasks.reports import stats
+    from da2_tasks.config import StatsConfig
+    from da2_tasks.reports.report import write_report
 
-    config = stats.StatsConfig(figure_size_px=(320, 180), figure_dpi=40, picture_top_k=4)
-    files = stats.write_report(plate_root, tmp_path / "report", config, picture=True)
+    config = StatsConfig(figure_size_px=(320, 180), figure_dpi=40, picture_top_k=4)
+    files = write_report(plate_root, tmp_path / "report", config, picture=True)
     assert files.picture == tmp_path / "report" / "fig1_object.png" and files.picture_error is None
     assert "![Fig. 1-style picture](fig1_object.png)" in files.report_md.read_text()

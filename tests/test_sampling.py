@@ -9,14 +9,9 @@ import pytest
 import trimesh
 
 from da2_tasks.config import SamplingConfig
+from da2_tasks.grasps.collision import MeshCollider
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
-from da2_tasks.grasps.sampling import (
-    MeshCollider,
-    block_index,
-    cone_directions,
-    sample_grasps,
-    sample_surface,
-)
+from da2_tasks.grasps.sampling import block_index, cone_directions, sample_grasps, surface_points
 
 GRIPPER = load_gripper()
 CONFIG = SamplingConfig(target_grasps=200)
@@ -55,7 +50,7 @@ def test_sampler_reaches_target_on_a_stool(stool_grasps):
 def test_contacts_lie_on_the_surface_with_outward_unit_normals(stool, stool_grasps):
     g = stool_grasps
     for contact, normal in ((g.contact1, g.normal1), (g.contact2, g.normal2)):
-        closest, distance, faces = trimesh.proximity.closest_point(stool, contact)
+        _closest, distance, _faces = trimesh.proximity.closest_point(stool, contact)
         assert distance.max() < 1e-6
         np.testing.assert_allclose(np.linalg.norm(normal, axis=1), 1.0, atol=1e-9)
         # Outward: a step along the normal leaves the solid, a step against it enters.
@@ -152,17 +147,17 @@ def test_collider_sees_a_gripper_wholly_inside_a_closed_mesh():
     outside[:, :3, 3] = [3.0, 0, 0]
     assert collider.collides(inside).tolist() == [True]
     assert collider.collides(outside).tolist() == [False]
-    assert collider._fcl_collides(inside).tolist() == [False]  # why containment is tested too
+    assert collider.exact_collides(inside).tolist() == [False]  # why containment is tested too
 
 
 def test_collider_agrees_with_exact_fcl_on_random_poses(stool, rng):
     collider = MeshCollider(stool, GRIPPER, CONFIG.approach_distance_m)
-    p1, _ = sample_surface(stool, 300, rng)
+    p1, _ = trimesh.sample.sample_surface(stool, 300, seed=rng)
     p2 = p1 + rng.normal(size=(300, 3)) * 0.04
     approach = rng.normal(size=(300, 3))
     poses = tcp_poses(p1, p2, approach)
     fast = collider.collides(poses)
-    exact = collider._fcl_collides(poses)
+    exact = collider.exact_collides(poses)
     centres, _, _ = GRIPPER.boxes_at(poses, CONFIG.approach_distance_m)
     contained = stool.contains(centres.reshape(-1, 3)).reshape(len(poses), -1).any(axis=1)
     np.testing.assert_array_equal(fast, exact | contained)
@@ -184,3 +179,14 @@ def test_block_index_covers_the_grid():
     bounds = np.array([[0.0, 0, 0], [3.0, 3, 3]])
     corners = np.array([[0.1, 0.1, 0.1], [2.9, 2.9, 2.9], [3.0, 0.0, 1.5]])
     assert block_index(corners, bounds, 3).tolist() == [0, 26, 19]
+
+
+def test_surface_points_are_area_uniform_and_on_their_faces(rng):
+    mesh = trimesh.creation.box(extents=(0.1, 0.4, 0.9))  # face areas differ 36-fold
+    points, faces = surface_points(mesh, 40_000, rng)
+    plane = np.einsum("ij,ij->i", points - mesh.triangles[faces, 0], mesh.face_normals[faces])
+    np.testing.assert_allclose(plane, 0.0, atol=1e-12)
+    share = mesh.area_faces / mesh.area
+    counts = np.bincount(faces, minlength=len(mesh.faces))
+    sigma = np.sqrt(len(points) * share * (1 - share))
+    assert np.all(np.abs(counts - len(points) * share) < 5 * sigma)

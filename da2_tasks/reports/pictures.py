@@ -1,16 +1,16 @@
 """Pictures of an object with its best grasp pairs, as the paper's Fig. 1 (offscreen pyrender).
 
 What is drawn. The object's normalised mesh (grey), and for each of its ``top_k`` best pairs by
-combined score (``da2_tasks/store/sql/queries/object_top_pairs.sql``) both grippers at ``T_object_tcp`` in
-the colour of the pair's score (``colormap`` over the drawn scores): by default as the authors'
-stick-figure marker (fingers, cross bar, stem; built from the gripper's boxes, so it keeps their
-dimensions), or as the 2F-85 collision boxes of ``Gripper.visual_mesh()``
-(``gripper_style="boxes"``). As in the paper, a single grasp may belong to several pairs;
-the paper attaches one sphere per pair to such a grasp, so that the number of spheres tells how
-often the grasp is reused. Here a grasp used by at least ``min_uses_for_spheres`` of the drawn
-pairs carries one sphere per pair, in that pair's colour, stacked behind its palm along −z of the
-TCP frame (``sphere_spacing_m`` apart, the first just behind the palm's back face), as the
-authors' viewer stacks them along the gripper's stem.
+combined score (``da2_tasks/store/sql/queries/object_top_pairs.sql``) both grippers at
+``T_object_tcp`` in the colour of the pair's score (``colormap`` over the drawn scores): by
+default as the authors' stick-figure marker (fingers, cross bar, stem; built from the gripper's
+boxes, so it keeps their dimensions), or as the 2F-85 collision boxes of
+``Gripper.visual_mesh()`` (``gripper_style="boxes"``). As in the paper, a single grasp may
+belong to several pairs; the paper attaches one sphere per pair to such a grasp, so that the
+number of spheres tells how often the grasp is reused. Here a grasp used by at least
+``min_uses_for_spheres`` of the drawn pairs carries one sphere per pair, in that pair's colour,
+stacked behind its palm along −z of the TCP frame (``sphere_spacing_m`` apart, the first just
+behind the palm's back face), as the authors' viewer stacks them along the gripper's stem.
 
 Rendering is offscreen (``PYOPENGL_PLATFORM=egl`` by default, set by ``flows/env.py`` or here
 through ``render.gl_platform``); pyrender is imported inside the functions. The rendered image is
@@ -21,38 +21,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+from da2_tasks.config import PictureConfig
+
+if TYPE_CHECKING:
+    import duckdb
+    import trimesh
+
+    from da2_tasks.grasps.gripper import Gripper
 
 
 class PictureError(RuntimeError):
     """A picture that cannot be drawn (unknown object, no mesh, no offscreen GL)."""
-
-
-@dataclass(frozen=True)
-class PictureConfig:
-    """Fig. 1-style object pictures."""
-
-    top_k: int = 30  # best pairs (by combined score) drawn
-    render_size_px: tuple[int, int] = (1000, 800)  # the 3-D render, width × height [px]
-    figure_size_px: tuple[int, int] = (1200, 900)  # the PNG written (render + title + colour bar)
-    figure_dpi: int = 120  # text size of the frame; the pixel size stays figure_size_px
-    yfov_rad: float = 0.7  # vertical field of view of the camera
-    elevation_deg: float = 30.0  # camera elevation above the object's xy-plane (z-up)
-    azimuth_deg: float = -55.0  # camera azimuth about the object's z axis (from +x)
-    margin: float = 1.08  # the bounding sphere of object + grippers fills 1/margin of the view
-    colormap: str = "viridis"  # pair score → colour (low = purple, high = yellow)
-    object_rgba: tuple[float, float, float, float] = (0.72, 0.72, 0.74, 1.0)
-    sphere_radius_m: float = 0.01  # the authors' marker spheres have a 1 cm radius
-    sphere_spacing_m: float = 0.02  # ... and sit 2 cm apart along the gripper's stem
-    min_uses_for_spheres: int = 2  # spheres only on grasps reused by at least this many pairs
-    gripper_style: str = "sticks"  # "sticks": the authors' stick-figure marker, built from the
-    #   gripper's boxes (fingers, cross bar, stem; the object stays visible), or "boxes": the
-    #   collision boxes themselves (Gripper.visual_mesh())
-    stick_radius_m: float = 0.004  # radius of the stick-figure's cylinders
-    ambient: float = 0.3  # ambient light level (0..1)
-    light_intensity: float = 2.0  # directional light from the camera (another, weaker, from above)
-    platform: str = "egl"  # PYOPENGL_PLATFORM when the environment does not set one
 
 
 @dataclass(frozen=True)
@@ -97,7 +80,7 @@ def sphere_centres(
     return np.einsum("nij,nj->ni", poses, local)[:, :3]
 
 
-def stick_gripper(gripper, radius_m: float):
+def stick_gripper(gripper: Gripper, radius_m: float) -> trimesh.Trimesh:
     """The gripper as a stick figure in its TCP frame (trimesh), as the authors' marker draws it.
 
     Fingers: the boxes reaching the top (largest z_max), one cylinder each along z through the
@@ -126,25 +109,27 @@ def stick_gripper(gripper, radius_m: float):
     parts.append(
         trimesh.creation.cylinder(radius=radius_m, segment=[[0.0, 0.0, back_z], [0.0, 0.0, base_z]])
     )
-    return trimesh.util.concatenate(parts)
+    figure = trimesh.util.concatenate(parts)
+    assert isinstance(figure, trimesh.Trimesh)
+    return figure
 
 
-def look_at_pose(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """(4, 4) camera pose in the OpenGL convention (looks along −z, y up) at ``target``."""
-    z_axis = eye - target
-    z_axis = z_axis / np.linalg.norm(z_axis)
-    x_axis = np.cross(np.asarray(up, dtype=np.float64), z_axis)
-    if np.linalg.norm(x_axis) < 1e-9:  # looking straight down: any horizontal x will do
-        x_axis = np.array([1.0, 0.0, 0.0])
-    x_axis = x_axis / np.linalg.norm(x_axis)
-    y_axis = np.cross(z_axis, x_axis)
-    pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x_axis, y_axis, z_axis, eye
-    return pose
+def look_at_pose(
+    eye: np.ndarray, target: np.ndarray, up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+) -> np.ndarray:
+    """(4, 4) camera pose in the OpenGL convention (looks along −z, y up) at ``target``: the
+    renderer's form of ``scenes.cameras.look_at_cv`` (one look-at for scenes and pictures)."""
+    from da2_tasks.scenes.cameras import gl_from_cv, look_at_cv
+
+    pose_cv = look_at_cv(eye, target, np.asarray(up, dtype=np.float64))
+    return gl_from_cv(pose_cv)
 
 
 def render_pairs(
-    mesh, pairs: list[PairDrawing], gripper, config: PictureConfig = PictureConfig()
+    mesh: trimesh.Trimesh,
+    pairs: list[PairDrawing],
+    gripper: Gripper,
+    config: PictureConfig = PictureConfig(),
 ) -> np.ndarray:
     """Render the object and the pairs' grippers offscreen.
 
@@ -182,7 +167,7 @@ def render_pairs(
     sphere = trimesh.creation.icosphere(subdivisions=2, radius=config.sphere_radius_m)
     palm_back_z = float(gripper.box_min[:, 2].min())
     points = [np.asarray(mesh.vertices)]
-    for pair, colour in zip(pairs, colours):
+    for pair, colour in zip(pairs, colours, strict=True):
         material = pyrender.MetallicRoughnessMaterial(
             baseColorFactor=tuple(colour), metallicFactor=0.0, roughnessFactor=0.6
         )
@@ -345,18 +330,15 @@ def write_object_picture(
     )
     title = (
         f"{name} ({category}, {object_id}): its {len(top)} best pairs by score; "
-        f"{reused} arms on grasps reused by ≥ {config.min_uses_for_spheres} pairs carry one sphere per pair"
+        f"{reused} arms on grasps reused by ≥ {config.min_uses_for_spheres} pairs carry one sphere "
+        "per pair"
     )
     return frame_picture(image, np.array([p.score for p in drawings]), title, out, config)
 
 
-def _run_gripper(con) -> str:
+def _run_gripper(con: duckdb.DuckDBPyConnection) -> str:
     """The gripper of the latest run (sampling.gripper), or the default one."""
-    import json
+    from da2_tasks.config import SamplingConfig
+    from da2_tasks.reports.collect import latest_run_config
 
-    latest = con.sql("select config_json from runs order by finished_at desc limit 1").fetchall()
-    if latest:
-        name = json.loads(latest[0][0]).get("sampling", {}).get("gripper")
-        if name:
-            return name
-    return "robotiq_2f85"
+    return latest_run_config(con).get("sampling", {}).get("gripper") or SamplingConfig().gripper

@@ -8,9 +8,9 @@
 ``stats`` writes the figures (the paper's Fig. 3a/3b, measure distributions, class balance, per
 category, a Fig. 1-style picture), ``report.md`` / ``report.html``, ``DATASET_CARD.md`` and
 ``manifest.json`` into ``<warehouse>/reports/``; every number comes from
-``da2_tasks/store/sql/queries/*.sql``. ``stats gamma-sweep`` samples the first ``--sweep-limit`` objects
-once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``) and
-compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
+``da2_tasks/store/sql/queries/*.sql``. ``stats gamma-sweep`` samples the first ``--sweep-limit``
+objects once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``)
+and compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
 ``--no-sweep`` (the sweep reuses the warehouse's latest run configuration, so a ``tiny`` warehouse
 gets a ``tiny`` sweep).
 
@@ -30,13 +30,14 @@ STATS_MODES = ("report", "gamma-sweep")
 
 
 def register(subparsers, show, formatter_class) -> None:
-    from da2_tasks.reports.stats import StatsConfig
+    from da2_tasks.config import StatsConfig
 
     defaults = StatsConfig()
     p = subparsers.add_parser(
         "stats",
         formatter_class=formatter_class,
-        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) from committed SQL",
+        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) "
+        "from committed SQL",
     )
     p.add_argument(
         "mode",
@@ -78,7 +79,8 @@ def register(subparsers, show, formatter_class) -> None:
         "--meshes",
         type=Path,
         default=None,
-        help="meshes folder for the sweep (default: the warehouse's latest run's, or the embedded set)",
+        help="meshes folder for the sweep "
+        "(default: the warehouse's latest run's, or the embedded set)",
     )
     p.add_argument(
         "--preset",
@@ -143,7 +145,7 @@ def _require_warehouse(path: Path) -> bool:
 
 
 def _stats_config(args):
-    from da2_tasks.reports.stats import StatsConfig
+    from da2_tasks.config import StatsConfig
 
     return dataclasses.replace(
         StatsConfig(), sweep_gammas=tuple(args.gammas), sweep_limit=args.sweep_limit
@@ -158,12 +160,12 @@ def cmd_stats(args) -> int:
         sweep_code = run_gamma_sweep(args)
         if args.mode == "gamma-sweep":
             return sweep_code
-    from da2_tasks.reports import stats
+    from da2_tasks.reports import card, report
 
     config = _stats_config(args)
     started = time.perf_counter()
-    files = stats.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
-    card, manifest = stats.write_card(args.warehouse, args.out, config)
+    files = report.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
+    card, manifest = card.write_card(args.warehouse, args.out, config)
     print(
         f"da2 stats: wrote {files.report_md} and {files.report_html}, {len(files.figures)} figures"
         + (f", {files.picture.name}" if files.picture else "")
@@ -191,7 +193,8 @@ def _sweep_base_config(args):
         data, dropped = known_fields(json.loads(runs[0]["config_json"]), RunConfig)
         if dropped:
             print(
-                f"  the latest run's configuration has fields this code lacks, ignored: {', '.join(dropped)}"
+                "  the latest run's configuration has fields this code lacks, ignored: "
+                f"{', '.join(dropped)}"
             )
         return load_config_dict(data), runs[0]["preset"]
     return load_config("default", None, seed=args.seed), "default"
@@ -232,10 +235,11 @@ def _reset_if_other_config(target: Path, config_hash: str) -> None:
 
 
 def run_gamma_sweep(args) -> int:
-    """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's table."""
+    """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's
+    table."""
     from prefect.task_runners import ThreadPoolTaskRunner
 
-    from da2_tasks.reports import stats
+    from da2_tasks.reports import collect, figures, report
     from da2_tasks.store import queries
     from flows.pipeline import run_dataset
 
@@ -258,7 +262,7 @@ def run_gamma_sweep(args) -> int:
             limit=args.sweep_limit,
             sampling=dataclasses.replace(base.sampling, cone_tan=gamma),
         )
-        target = stats.sweep_warehouse(args.warehouse, gamma)
+        target = collect.sweep_warehouse(args.warehouse, gamma)
         _reset_if_other_config(target, config.config_hash)
         summary = run_dataset(
             target,
@@ -273,18 +277,19 @@ def run_gamma_sweep(args) -> int:
         for line in summary["failures"]:
             print(f"    FAILED {line}")
     config = _stats_config(args)
-    curves = stats.sweep_curves(args.warehouse, config.bins_q_for)
-    out = (args.out or args.warehouse / stats.REPORT_DIR) / "fig3a_gamma_sweep.png"
-    stats.figure_pairs_by_q_for(curves, out, config, from_sweep=True)
+    curves = collect.sweep_curves(args.warehouse, config.bins_q_for)
+    out = (args.out or args.warehouse / report.REPORT_DIR) / "fig3a_gamma_sweep.png"
+    figures.figure_pairs_by_q_for(curves, out, config, from_sweep=True)
     print(f"{'curve':<24} {'objects':>7} {'pairs':>7} {'mean Q_for':>10} {'median Q_for':>12}")
     for curve in curves:  # q_for_by_gamma.sql of each sweep warehouse
         row = curve.summary
         print(
-            f"{stats._gamma_label(curve.cone_tan):<24} {row['n_objects']:>7} {row['n_pairs']:>7} "
+            f"{figures.gamma_label(curve.cone_tan):<24} {row['n_objects']:>7} {row['n_pairs']:>7} "
             f"{row['mean_q_for']:>10.4f} {row['median_q_for']:>12.4f}"
         )
     print(
-        f"da2 stats gamma-sweep: {len(args.gammas)} runs in {time.perf_counter() - started:.1f} s -> {out}"
+        f"da2 stats gamma-sweep: {len(args.gammas)} runs in {time.perf_counter() - started:.1f} s "
+        f"-> {out}"
     )
     return 1 if failed else 0
 
@@ -307,10 +312,10 @@ def cmd_show_object(args) -> int:
 
 
 def cmd_card(args) -> int:
-    from da2_tasks.reports import stats
+    from da2_tasks.reports import card
 
     if not _require_warehouse(args.warehouse):
         return 2
-    card, manifest = stats.write_card(args.warehouse, args.out)
+    card, manifest = card.write_card(args.warehouse, args.out)
     print(f"da2 card: wrote {card} and {manifest}")
     return 0
