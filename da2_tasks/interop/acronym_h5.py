@@ -130,7 +130,8 @@ def export_acronym(
             summary.skipped.append(f"{object_id}: no normalised mesh in the warehouse")
             continue
         grasps = rows(con, "export_single_grasps", object_id=object_id)
-        lift = rows(con, "pair_lift_results", object_id=object_id) if lifts else None
+        # only objects whose pairs were simulated get the simulated-lift datasets
+        lift = (rows(con, "pair_lift_results", object_id=object_id) or None) if lifts else None
         path = _export_acronym_object(root, out_dir, obj, grasps, lift, gripper, metadata, config)
         summary.files.append(path)
         summary.n_rows += len(grasps)

@@ -118,7 +118,8 @@ def export_da2(
             summary.skipped.append(f"{object_id}: no normalised mesh in the warehouse")
             continue
         arms = rows(con, "export_pair_arms", object_id=object_id)
-        lift = rows(con, "pair_lift_results", object_id=object_id) if lifts else None
+        # only objects whose pairs were simulated get the simulated-lift datasets
+        lift = (rows(con, "pair_lift_results", object_id=object_id) or None) if lifts else None
         path = _export_da2_object(root, out_dir, obj, arms, lift, gripper, metadata, config)
         summary.files.append(path)
         summary.n_rows += len(arms)
