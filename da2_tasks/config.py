@@ -5,6 +5,22 @@ manifest. Named presets (``tiny``, ``default``, ``paper``) replace edited consta
 JSON file given with ``--config`` overrides individual fields (``[sampling] target_grasps = 500``).
 
 All defaults are those of SPEC.md; where the paper and the spec differ, the comment says why.
+
+Validation (``validate``, run by every loader before any task): every field's value must have
+the field's annotated type, and lie in the range or set declared next to it. The pattern for
+a new section — nothing else to register::
+
+    @dataclass(frozen=True)
+    class MyConfig:
+        n_items: PosInt = 10  # an int ≥ 1 (aliases: PosInt, NonNegInt, PosFloat, NonNegFloat,
+        #   UnitFloat, Seed)
+        ratio: Annotated[float, Range(0.0, 1.0, high_open=True)] = 0.5  # 0 ≤ ratio < 1
+        mode: Annotated[str, OneOf("fast", "exact")] = "fast"
+        size_m: tuple[float, float, float] = (1.0, 1.0, 1.0)  # type (and length) checked only
+
+Supported types: int (bool refused), float (an int is accepted and stored as a float), str,
+bool, ``X | None``, fixed-length ``tuple[...]`` and nested config dataclasses. A wrong value
+raises ConfigError with one line naming the field, the value and what is allowed.
 """
 
 from __future__ import annotations
@@ -12,22 +28,78 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import tomllib
+import types
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used: the message is one line naming the field."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """Allowed numeric interval of a field, declared in its annotation (None: unbounded)."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def allows(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            return False
+        return not (
+            self.high is not None and (value >= self.high if self.high_open else value > self.high)
+        )
+
+    def describe(self) -> str:
+        low = "-inf" if self.low is None else _number(self.low)
+        high = "inf" if self.high is None else _number(self.high)
+        return f"{'(' if self.low_open else '['}{low}, {high}{')' if self.high_open else ']'}"
+
+
+def _number(value: float) -> str:
+    return str(value) if isinstance(value, int) else f"{value:g}"
+
+
+@dataclass(frozen=True)
+class OneOf:
+    """The values a string field may take, declared in its annotation."""
+
+    values: tuple[str, ...]
+
+    def __init__(self, *values: str) -> None:
+        object.__setattr__(self, "values", values)
+
+
+MAX_SEED = 2**63 - 1  # seeds are stored as int64 (runs.seed) and feed numpy's SeedSequence
+PosInt = Annotated[int, Range(1)]
+NonNegInt = Annotated[int, Range(0)]
+PosFloat = Annotated[float, Range(0.0, low_open=True)]
+NonNegFloat = Annotated[float, Range(0.0)]
+UnitFloat = Annotated[float, Range(0.0, 1.0)]
+Seed = Annotated[int, Range(0, MAX_SEED)]
+Elevation = Annotated[float, Range(0.0, 90.0)]  # degrees above the table plane
 
 
 @dataclass(frozen=True)
 class IngestConfig:
     """Mesh ingestion and normalisation (SPEC §3)."""
 
-    scale_min_m: float = 0.6  # paper §III-A: longest bounding-box side drawn in [0.6, 1.0] m
-    scale_max_m: float = 1.0  # ... objects above 1 m exceed a dual-arm workspace
+    scale_min_m: PosFloat = 0.6  # paper §III-A: longest bounding-box side drawn in [0.6, 1.0] m
+    scale_max_m: PosFloat = 1.0  # ... objects above 1 m exceed a dual-arm workspace
     default_up: tuple[float, float, float] = (0.0, 0.0, 1.0)  # up-vector when no metadata gives one
-    merge_tolerance_m: float = 1e-8  # vertices equal to this many decimals (file units) are
+    merge_tolerance_m: Annotated[float, Range(0.0, 1.0, low_open=True)] = 1e-8  # vertices equal
+    #   to this many decimals (file units) are
     #   merged, and faces lower than this are degenerate (dropped)
-    min_area_m2: float = 1e-12  # a mesh with less total area than this is rejected as degenerate
+    min_area_m2: NonNegFloat = 1e-12  # less total area than this: rejected as degenerate
 
 
 @dataclass(frozen=True)
@@ -35,95 +107,105 @@ class SamplingConfig:
     """Block antipodal sampling of single grasps (SPEC §4, paper §III-B)."""
 
     gripper: str = "robotiq_2f85"  # gripper data file under da2_tasks/grippers/
-    target_grasps: int = 1000  # g: collision-free single grasps per object (a cap, not a promise)
-    blocks_per_axis: int = 3  # i: the bounding box is split into i×i×i blocks (paper §IV-A)
-    cone_tan: float = 0.4  # γ = tan(α/2): friction-cone half-angle atan(γ) (paper §IV-A)
-    ray_offset_m: float = 0.001  # the second contact must lie beyond 1 mm (skips self-hits)
-    max_internal_passes: int = 3  # entry faces passed through on meshes with internal faces
-    n_approach: int = 8  # approach directions tried per contact pair, evenly spaced
-    approach_distance_m: float = 0.05  # pre-grasp back-off along −z checked for collisions
-    dedup_center_m: float = 0.0025  # grasps closer than this (centre) ...
-    dedup_axis_rad: float = 0.1  # ... and this (closing axis, sign-free) are duplicates
-    max_rounds: int = 10  # sampling rounds per block before it is declared barren
-    prior_yield: float = 0.5  # grasps per sampled point assumed for a block not yet sampled
-    oversample: float = 1.2  # points drawn per block = missing grasps / yield × this
-    max_points_per_block_round: int = 5000  # bounds one round's work per block
-    barren_points: int = 2000  # a block with no grasp after this many points is barren
-    area_estimate_points: int = 20000  # surface samples used to estimate each block's area share
+    target_grasps: PosInt = 1000  # g: collision-free grasps per object (a cap, not a promise)
+    blocks_per_axis: Annotated[int, Range(1, 100)] = 3  # i: the bounding box is split into i×i×i
+    #   blocks (paper §IV-A)
+    cone_tan: PosFloat = 0.4  # γ = tan(α/2): friction-cone half-angle atan(γ) (paper §IV-A)
+    ray_offset_m: NonNegFloat = 0.001  # the second contact must lie beyond 1 mm (skips self-hits)
+    max_internal_passes: NonNegInt = 3  # entry faces passed through on meshes with internal faces
+    n_approach: PosInt = 8  # approach directions tried per contact pair, evenly spaced
+    approach_distance_m: NonNegFloat = 0.05  # pre-grasp back-off along −z checked for collisions
+    dedup_center_m: NonNegFloat = 0.0025  # grasps closer than this (centre) ...
+    dedup_axis_rad: NonNegFloat = 0.1  # ... and this (closing axis, sign-free) are duplicates
+    max_rounds: PosInt = 10  # sampling rounds per block before it is declared barren
+    prior_yield: PosFloat = 0.5  # grasps per sampled point assumed for a block not yet sampled
+    oversample: Annotated[float, Range(1.0)] = 1.2  # points per block = missing / yield × this
+    max_points_per_block_round: PosInt = 5000  # bounds one round's work per block
+    barren_points: PosInt = 2000  # a block with no grasp after this many points is barren
+    area_estimate_points: PosInt = 20000  # surface samples used to estimate each block's area share
 
 
 @dataclass(frozen=True)
 class PairConfig:
     """Pairing, dexterity measures and pruning (SPEC §5, paper §III-C)."""
 
-    min_pair_distance_m: float = 0.05  # TCP centres closer than this cannot host two grippers
-    omega_max: float = 1.0  # force-closure relaxation: keep ω < 1
-    lambda_eps_m2: float = 1e-6  # λ_min(GGᵀ) ≥ ε guards rank deficiency only (SPEC §5: the
+    min_pair_distance_m: NonNegFloat = 0.05  # TCP centres closer than this cannot host two grippers
+    omega_max: PosFloat = 1.0  # force-closure relaxation: keep ω < 1
+    lambda_eps_m2: NonNegFloat = 1e-6  # λ_min(GGᵀ) ≥ ε guards rank deficiency only (SPEC §5: the
     #   authors' 0.01 exceeds max_width² and would reject every pair of a 2F-85)
-    eigen_tol: float = 1e-6  # eigenvalues within tol·λ_max of λ_max span the major eigenspace
-    max_pairs: int = 2001  # paper §III-C: at most 2001 pairs per object
-    per_tercile: int = 667  # ... 667 from each ω-tercile
-    prune_rank: str = "random"  # "random" (authors' code, keeps dexterity variety) or "msv"
-    batch_pairs: int = 250_000  # pairs per vectorised batch (bounds memory: ~100 B per pair)
-    threads: int = 0  # threads of the eigen kernels (results do not depend on it); 0 = all cores
+    eigen_tol: UnitFloat = 1e-6  # eigenvalues within tol·λ_max of λ_max span the major eigenspace
+    max_pairs: PosInt = 2001  # paper §III-C: at most 2001 pairs per object
+    per_tercile: PosInt = 667  # ... 667 from each ω-tercile
+    prune_rank: Annotated[str, OneOf("random", "msv")] = "random"  # "random" (authors' code,
+    #   keeps dexterity variety) or "msv"
+    batch_pairs: PosInt = 250_000  # pairs per vectorised batch (bounds memory: ~100 B per pair)
+    threads: NonNegInt = 0  # eigen-kernel threads (results do not depend on it); 0 = all cores
 
 
 @dataclass(frozen=True)
 class ScoreConfig:
     """Combined score and classes (SPEC §5, paper §IV-C); applied in SQL."""
 
-    alpha: float = 0.4  # weight of Q_for = 1 − ω
-    beta: float = 0.5  # weight of Q_dex = σ_m / max σ_m
-    gamma_w: float = 0.1  # weight of Q_tor = cos θ_G
-    thresholds: str = "balanced"  # "balanced" (terciles of Q) or "paper" (the two below)
-    paper_threshold_medium: float = 0.85  # paper §IV-C: Q ≥ this is medium ...
-    paper_threshold_good: float = 0.92  # ... and Q ≥ this good (tuned to the authors' formulas)
+    alpha: NonNegFloat = 0.4  # weight of Q_for = 1 − ω
+    beta: NonNegFloat = 0.5  # weight of Q_dex = σ_m / max σ_m
+    gamma_w: NonNegFloat = 0.1  # weight of Q_tor = cos θ_G
+    thresholds: Annotated[str, OneOf("balanced", "paper")] = "balanced"  # "balanced" (terciles of
+    #   Q) or "paper" (the two below)
+    paper_threshold_medium: UnitFloat = 0.85  # paper §IV-C: Q ≥ this is medium ...
+    paper_threshold_good: UnitFloat = 0.92  # ... and Q ≥ this good (tuned to the authors' formulas)
 
 
 @dataclass(frozen=True)
 class SceneConfig:
     """Scene rendering (SPEC §6, paper §IV-A)."""
 
-    scenes_per_object: int = 2  # rendered scenes per 'ok' object
+    scenes_per_object: Annotated[int, Range(0, 1000)] = 2  # rendered scenes per 'ok' object
     table_size_m: tuple[float, float, float] = (1.2, 1.2, 0.05)  # table box; its top is z = 0
-    radius_min_m: float = 1.5  # camera distance to the look-at point (paper: 1.5–2.0 m)
-    radius_max_m: float = 2.0
-    elevation_min_deg: float = 10.0  # camera elevation above the table plane
-    elevation_max_deg: float = 50.0
-    second_azimuth_jitter_deg: float = 10.0  # antipodal camera: azimuth + 180° ± this
-    second_elevation_jitter_deg: float = 10.0  # ... elevation ± this (clipped to the range)
-    second_radius_jitter_m: float = 0.05  # ... radius ± this
-    intrinsics: str = "kinect_azure"  # "kinect_azure" (1280×720) or "realsense" (640×480)
-    depth_noise_m: float = 0.001  # σ of Gaussian depth noise on valid pixels
-    depth_noise_clip_m: float = 0.005  # noise clipped at ± this
-    voxel_size_m: float = 0.0  # 0 keeps the full cloud; > 0 stores a voxel-downsampled copy
-    min_points: int = 20  # a pair is visible when both closing volumes hold ≥ this many points
-    platform: str = "egl"  # PYOPENGL_PLATFORM: "egl" (default) or "osmesa"; used only when the
+    radius_min_m: PosFloat = 1.5  # camera distance to the look-at point (paper: 1.5–2.0 m)
+    radius_max_m: PosFloat = 2.0
+    elevation_min_deg: Elevation = 10.0  # camera elevation above the table plane
+    elevation_max_deg: Elevation = 50.0
+    second_azimuth_jitter_deg: Annotated[float, Range(0.0, 180.0)] = 10.0  # antipodal camera:
+    #   azimuth + 180° ± this
+    second_elevation_jitter_deg: Elevation = 10.0  # ... elevation ± this (clipped to the range)
+    second_radius_jitter_m: NonNegFloat = 0.05  # ... radius ± this
+    intrinsics: Annotated[str, OneOf("kinect_azure", "realsense")] = "kinect_azure"  # (1280×720)
+    #   or "realsense" (640×480): the presets of da2_tasks/scenes/cameras.py INTRINSICS
+    depth_noise_m: NonNegFloat = 0.001  # σ of Gaussian depth noise on valid pixels
+    depth_noise_clip_m: NonNegFloat = 0.005  # noise clipped at ± this
+    voxel_size_m: NonNegFloat = 0.0  # 0 keeps the full cloud; > 0 stores a voxel-downsampled copy
+    min_points: NonNegInt = 20  # a pair is visible when both closing volumes hold ≥ this
+    platform: Annotated[str, OneOf("egl", "osmesa")] = "egl"  # PYOPENGL_PLATFORM: "egl" (default)
+    #   or "osmesa"; used only when the
     #   environment variable is unset (the variable is the machine's choice and wins)
-    znear_m: float = 0.05  # camera near clipping plane [m]: far below the 1.45 m minimum distance
-    zfar_m: float = 6.0  # camera far plane [m]: beyond radius 2.05 m + the 1.2 m table diagonal;
+    znear_m: PosFloat = 0.05  # camera near clipping plane [m]: far below the 1.45 m minimum
+    zfar_m: PosFloat = 6.0  # camera far plane [m]: beyond radius 2.05 m + the 1.2 m table diagonal;
     #   a tight range keeps the 24-bit depth buffer's resolution at ~µm
-    canonical_ransac_iterations: int = 1000  # plane hypotheses tried on a real cloud (SPEC §7):
+    canonical_ransac_iterations: PosInt = 1000  # plane hypotheses tried on a real cloud (SPEC §7):
     #   three table points are drawn together with probability f³ (f ≈ 0.2 at 10° elevation)
-    canonical_inlier_m: float = 0.005  # a point within this of a plane supports it [m]: the depth
+    canonical_inlier_m: PosFloat = 0.005  # a point within this of a plane supports it [m]: the
+    #   depth
     #   noise is clipped at 5 mm
-    canonical_min_height_m: float = 0.006  # points this far above the support plane are object
+    canonical_min_height_m: NonNegFloat = 0.006  # points this far above the support plane are
+    #   object
     #   [m]: just above the inlier band (noise is clipped at 5 mm); thinner parts look like table
-    canonical_sample_points: int = 4000  # points scoring each hypothesis (the refits use all)
-    canonical_max_planes: int = 4  # planes peeled off by sequential RANSAC; the largest in area
+    canonical_sample_points: Annotated[int, Range(3)] = 4000  # points scoring each hypothesis
+    #   (the refits use all)
+    canonical_max_planes: PosInt = 4  # planes peeled off by sequential RANSAC; the largest in area
     #   is the support (the table is larger than any face of a ≤ 1 m object)
-    canonical_cell_m: float = 0.02  # grid cell measuring a plane's covered area [m]
-    canonical_min_area_m2: float = 0.1  # a support plane covers at least this [m²] (a table)
+    canonical_cell_m: PosFloat = 0.02  # grid cell measuring a plane's covered area [m]
+    canonical_min_area_m2: NonNegFloat = 0.1  # a support plane covers at least this [m²] (a table)
 
 
 @dataclass(frozen=True)
 class RunConfig:
     """Everything a dataset run depends on. Its hash is part of every cache key."""
 
-    seed: int = 0  # global seed; each object's RNG derives from (seed, mesh sha) — SPEC §9
-    limit: int | None = None  # ingest at most this many source meshes (None: all)
-    builtin_per_category: int = 2  # procedural objects generated per built-in category
-    builtin_seed: int = 0  # seed of the procedural shapes (separate, so `seed` keeps the objects)
+    seed: Seed = 0  # global seed; each object's RNG derives from (seed, mesh sha) — SPEC §9
+    limit: PosInt | None = None  # ingest at most this many source meshes (None: all)
+    builtin_per_category: Annotated[int, Range(1, 1000)] = 2  # procedural objects generated per
+    #   built-in category
+    builtin_seed: Seed = 0  # seed of the procedural shapes (separate, so `seed` keeps the objects)
     ingest: IngestConfig = field(default_factory=IngestConfig)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
     pairs: PairConfig = field(default_factory=PairConfig)
@@ -180,35 +262,119 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-def _merge(base: Any, overrides: dict[str, Any]) -> Any:
+def _merge(base: Any, overrides: dict[str, Any], where: str = "") -> Any:
+    """``base`` with ``overrides`` applied (unchecked: ``validate`` checks the result)."""
     updates = {}
+    names = {f.name for f in dataclasses.fields(base)}
     for key, value in overrides.items():
-        if not hasattr(base, key):
-            raise ValueError(f"unknown config field {type(base).__name__}.{key}")
+        name = f"{where}{key}"
+        if key not in names:
+            known = ", ".join(sorted(names))
+            raise ConfigError(f"unknown config field {name!r} (known here: {known})")
         current = getattr(base, key)
         if dataclasses.is_dataclass(current):
             if not isinstance(value, dict):
-                raise ValueError(f"config section {key!r} must be a table, got {value!r}")
-            value = _merge(current, value)
-        elif isinstance(current, tuple):
-            value = tuple(value)
+                raise ConfigError(f"config section {name!r} must be a table, got {value!r}")
+            value = _merge(current, value, f"{name}.")
         updates[key] = value
     return dataclasses.replace(base, **updates)
 
 
+def _check(hint: Any, value: Any, name: str) -> Any:
+    """``value`` checked against a field's annotation (and coerced: int → float, list →
+    tuple); raises ConfigError naming the field, the value and what is allowed."""
+    constraints: tuple = ()
+    if typing.get_origin(hint) is Annotated:
+        hint, *rest = typing.get_args(hint)
+        constraints = tuple(rest)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+
+    def bad(allowed: str) -> ConfigError:
+        return ConfigError(f"config field {name!r} = {value!r}: expected {allowed}")
+
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        hint = inner if not constraints else Annotated[inner, *constraints]
+        return _check(hint, value, name)
+    if dataclasses.is_dataclass(hint):
+        if not isinstance(value, hint):
+            raise bad(f"a [{name}] section")
+        return validate(value, f"{name}.")
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise bad(f"a list of {len(args)} values")
+        return tuple(_check(a, v, f"{name}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise bad("true or false")
+    elif hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad("an integer")
+    elif hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad("a number")
+        value = float(value)
+    elif hint is str and not isinstance(value, str):
+        raise bad("a string")
+    for constraint in constraints:
+        if isinstance(constraint, Range) and not constraint.allows(value):
+            kind = "an integer" if hint is int else "a number"
+            raise bad(f"{kind} in {constraint.describe()}")
+        if isinstance(constraint, OneOf) and value not in constraint.values:
+            raise bad("one of " + ", ".join(repr(v) for v in constraint.values))
+    return value
+
+
+def validate(config: Any, where: str = "") -> Any:
+    """Check every field of a config dataclass (recursively) against its annotation and its
+    declared Range/OneOf; returns the config with values coerced (int → float, list →
+    tuple). Raises ConfigError, one line naming the first bad field."""
+    hints = typing.get_type_hints(type(config), include_extras=True)
+    updates = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        checked = _check(hints[f.name], value, f"{where}{f.name}")
+        if checked is not value:
+            updates[f.name] = checked
+    return dataclasses.replace(config, **updates) if updates else config
+
+
+def _read_file(path: Path) -> dict[str, Any]:
+    """A TOML or JSON config file; ConfigError (one line) when missing or unparsable."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {path}") from None
+    except OSError as error:
+        raise ConfigError(f"config file {path}: {error.strerror or error}") from None
+    try:
+        if path.suffix == ".json":
+            data = json.loads(text)
+        else:
+            data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as error:
+        kind = "JSON" if path.suffix == ".json" else "TOML"
+        raise ConfigError(f"config file {path}: {kind} syntax error: {error}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: expected a table of fields")
+    return data
+
+
 def load_config(preset: str = "default", path: Path | None = None, **overrides: Any) -> RunConfig:
-    """Build a RunConfig from a preset, an optional TOML/JSON file, then keyword overrides."""
+    """Build a RunConfig from a preset, an optional TOML/JSON file, then keyword overrides;
+    validated (``validate``) before it is returned. Raises ConfigError."""
     if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
+        raise ConfigError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     config = _merge(RunConfig(), PRESETS[preset])
     if path is not None:
-        text = Path(path).read_text()
-        data = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
-        config = _merge(config, data)
+        config = _merge(config, _read_file(path))
     overrides = {k: v for k, v in overrides.items() if v is not None}
-    return _merge(config, overrides)
+    return validate(_merge(config, overrides))
 
 
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
-    """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
-    return _merge(RunConfig(), data)
+    """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter), validated."""
+    return validate(_merge(RunConfig(), data))

@@ -19,66 +19,56 @@ from da2_tasks.grasps import pairing, sampling
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.objects import ingest
 from da2_tasks.rng import RngStream, object_rng
+from da2_tasks.store.refs import LabelResult, ObjectRef, SampleResult
 from da2_tasks.store.warehouse import Warehouse, fixed_width
 from da2_tasks.versions import stage_versions
-from flows.keys import gripper_hash, guarded_key, hash_key, warehouse_part
+from flows.keys import gripper_hash, hash_key
+
+SAMPLE_TABLES = ("grasps", "grasp_stats")  # the shards (key: object_id) a sample task writes
+LABEL_TABLES = ("pairs", "pair_stats")  # ... and a label task
 
 
-def sample_base_key(parameters) -> str:
-    obj, config = parameters["obj"], parameters["config"]
+def sample_base_key(obj: ObjectRef, config: RunConfig) -> str:
     return hash_key(
         "sample",
         *stage_versions("sample"),
-        obj["object_id"],
+        obj.object_id,
         config.stage_hash("sampling"),
         gripper_hash(config.sampling.gripper),
-        warehouse_part(parameters),
     )
 
 
-def label_base_key(parameters) -> str:
-    obj, config = parameters["obj"], parameters["config"]
+def label_base_key(obj: ObjectRef, config: RunConfig) -> str:
     return hash_key(
         "label",
         *stage_versions("label"),
-        obj["object_id"],
+        obj.object_id,
         config.stage_hash("sampling", "pairs"),
         gripper_hash(config.sampling.gripper),
-        warehouse_part(parameters),
     )
 
 
 def sample_cache_key(context, parameters) -> str:
-    object_id = parameters["obj"]["object_id"]
-    return guarded_key(
-        sample_base_key(parameters),
-        parameters["warehouse"],
-        [("grasps", object_id), ("grasp_stats", object_id)],
-    )
+    return sample_base_key(parameters["obj"], parameters["config"])
 
 
 def label_cache_key(context, parameters) -> str:
-    object_id = parameters["obj"]["object_id"]
-    return guarded_key(
-        label_base_key(parameters),
-        parameters["warehouse"],
-        [("pairs", object_id), ("pair_stats", object_id)],
-    )
+    return label_base_key(parameters["obj"].obj, parameters["config"])
 
 
 @task(
     name="sample-grasps",
     cache_key_fn=sample_cache_key,
     persist_result=True,
-    task_run_name="sample-{obj[name]}",
+    task_run_name="sample-{obj.name}",
 )
-def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
+def sample_object(obj: ObjectRef, warehouse: str, config: RunConfig) -> SampleResult:
     """Block antipodal sampling for one object; writes ``grasps`` and ``grasp_stats``."""
     wh = Warehouse(Path(warehouse))
-    object_id = obj["object_id"]
+    object_id = obj.object_id
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
     gripper = load_gripper(config.sampling.gripper)
-    rng = object_rng(config.seed, obj["source_sha256"], RngStream.SAMPLING)
+    rng = object_rng(config.seed, obj.source_sha256, RngStream.SAMPLING)
     grasps = sampling.sample_grasps(mesh, config.sampling, gripper, rng, mesh_key=object_id)
     n = len(grasps)
     rows = {
@@ -108,24 +98,26 @@ def sample_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
             "reason",
         )
     }
-    fingerprint = sample_base_key({"obj": obj, "warehouse": warehouse, "config": config})
-    shards = [
-        str(wh.write("grasps", object_id, rows, fingerprint)),
-        str(wh.write("grasp_stats", object_id, {"object_id": [object_id], **stats}, fingerprint)),
-    ]
-    return {**obj, "n_grasps": n, "grasp_reason": grasps.stats["reason"], "shards": shards}
+    fingerprint = sample_base_key(obj, config)
+    shards = (
+        wh.artefact(wh.write("grasps", object_id, rows, fingerprint)),
+        wh.artefact(
+            wh.write("grasp_stats", object_id, {"object_id": [object_id], **stats}, fingerprint)
+        ),
+    )
+    return SampleResult(obj, n, grasps.stats["reason"], shards)
 
 
 @task(
     name="label-pairs",
     cache_key_fn=label_cache_key,
     persist_result=True,
-    task_run_name="label-{obj[name]}",
+    task_run_name="label-{obj.obj.name}",
 )
-def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
+def label_object(obj: SampleResult, warehouse: str, config: RunConfig) -> LabelResult:
     """Pair the object's grasps, compute the dexterity measures, prune; writes ``pairs``."""
     wh = Warehouse(Path(warehouse))
-    object_id = obj["object_id"]
+    object_id = obj.obj.object_id
     grasps = wh.read("grasps", object_id)
     grasp_set = pairing.GraspSet(
         poses=fixed_width(grasps, "pose", 16).reshape(-1, 4, 4),
@@ -134,7 +126,7 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         normal1=fixed_width(grasps, "normal1", 3),
         normal2=fixed_width(grasps, "normal2", 3),
     )
-    rng = object_rng(config.seed, obj["source_sha256"], RngStream.PAIRS)
+    rng = object_rng(config.seed, obj.obj.source_sha256, RngStream.PAIRS)
     pairs = pairing.label_pairs(
         grasp_set,
         config.pairs,
@@ -167,9 +159,9 @@ def label_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     ):
         stat_rows[name] = [stats.get(name, 0)]
     stat_rows["reason"] = [stats.get("reason")]
-    fingerprint = label_base_key({"obj": obj, "warehouse": warehouse, "config": config})
-    shards = [
-        str(wh.write("pairs", object_id, rows, fingerprint)),
-        str(wh.write("pair_stats", object_id, stat_rows, fingerprint)),
-    ]
-    return {**obj, "n_pairs": m, "pair_reason": stats.get("reason"), "shards": shards}
+    fingerprint = label_base_key(obj.obj, config)
+    shards = (
+        wh.artefact(wh.write("pairs", object_id, rows, fingerprint)),
+        wh.artefact(wh.write("pair_stats", object_id, stat_rows, fingerprint)),
+    )
+    return LabelResult(obj.obj, obj.n_grasps, m, obj.reason, stats.get("reason"), shards)

@@ -1,28 +1,34 @@
-"""Cache keys of the pipeline's tasks (SPEC §9).
+"""Cache keys of the pipeline's tasks (SPEC §9), and the check that decides a repair.
 
 A key is the hash of: the stage's name, the KERNEL_VERSION of every kernel the stage's output
 goes through (``da2_tasks.versions``), the input content hashes, the hash of the config sections
-the stage depends on (``RunConfig.stage_hash``), the gripper file's hash, and the warehouse.
-``guarded_key`` then checks that the shards on disk are the ones this key wrote.
+the stage depends on (``RunConfig.stage_hash``) and the gripper file's hash. Never the
+warehouse's path: the cache records live inside the warehouse (``<warehouse>/cache``) and name
+files relative to it, so a moved or copied warehouse stays cached.
+
+Tasks write their key into each Parquet shard's metadata (the shard's *fingerprint*). Before
+submitting a task, the flow asks ``outputs_intact``: are the files this key would produce on
+disk, written by this key, and undamaged (``manifest.json``'s sizes, readable footers)? When not
+— a shard truncated or deleted by hand, a mesh or cloud deleted, a shard rewritten by a run with
+another config, a task killed between two writes — the task is submitted with
+``refresh_cache=True``: it runs again and overwrites its cache record, however many times the
+damage happens, and only that object's task runs.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
-from pathlib import Path
 
 from da2_tasks.grasps.gripper import GRIPPER_DIR
 from da2_tasks.store.warehouse import Warehouse
 
+KEY_FORMAT = "keys-2"  # bump when what a key hashes, or what a task returns, changes
+
 
 def hash_key(*parts: str) -> str:
-    """sha256 of the parts joined by "|"."""
-    return hashlib.sha256("|".join(parts).encode()).hexdigest()
-
-
-def warehouse_part(parameters) -> str:
-    return str(Path(parameters["warehouse"]).resolve())
+    """sha256 of the parts joined by "|" (with the key format, so old records never match)."""
+    return hashlib.sha256("|".join((KEY_FORMAT, *parts)).encode()).hexdigest()
 
 
 @functools.cache
@@ -31,21 +37,23 @@ def gripper_hash(name: str) -> str:
     return hashlib.sha256((GRIPPER_DIR / f"{name}.json").read_bytes()).hexdigest()[:16]
 
 
-def guarded_key(base: str, warehouse: str, shards: list[tuple[str, str]]) -> str:
-    """The cache key ``base`` (SPEC §9), unless the task's shards on disk are not the ones it wrote.
+def outputs_intact(
+    wh: Warehouse,
+    fingerprint: str,
+    shards: list[tuple[str, str]],
+    files: list[str],
+    damaged: set[str] | frozenset[str] = frozenset(),
+) -> bool:
+    """Whether a task's outputs on disk are the ones its key ``fingerprint`` wrote, undamaged.
 
-    Shards are keyed by object or scene, cache records by configuration: a run with another
-    config rewrites the shards, and a later cache hit for the first config would then leave the
-    other config's rows in place. Tasks write ``base`` into each shard's metadata; when a shard
-    there carries another fingerprint, or is missing while the record remains (a deleted
-    shard, a task killed between two writes), the key changes, so the task runs again.
-
-    shards : [(table, shard key)] — every shard the task writes
+    shards : [(table, shard key)] — every Parquet shard the task writes
+    files : other files it writes (relative paths: meshes/<id>.ply, clouds/<id>.npz)
+    damaged : relative paths the run's cheap check (``check_manifest``) found damaged
+    A task that never ran here has no outputs: not intact, and running it is what happens
+    anyway.
     """
-    wh = Warehouse(Path(warehouse))
-    found = [wh.shard_fingerprint(table, key) for table, key in shards]
-    if all(f == base for f in found):
-        return base
-    if all(f is None for f in found) and not (wh.cache_dir / base).exists():
-        return base  # never run here
-    return hash_key(base, "rewrite", *(f or "absent" for f in found))
+    for table, key in shards:
+        path = wh.shard_path(table, key)
+        if wh.relative(path) in damaged or wh.shard_fingerprint(table, key) != fingerprint:
+            return False
+    return all(path not in damaged and (wh.root / path).is_file() for path in files)

@@ -1,4 +1,4 @@
-"""The ingest task: one source mesh → its ``objects`` row (ok or rejected) and its normalised mesh."""
+"""The ingest task: one source mesh → its ``objects`` row (ok or rejected), its normalised mesh."""
 
 from __future__ import annotations
 
@@ -8,33 +8,32 @@ from prefect import task
 
 from da2_tasks.config import RunConfig
 from da2_tasks.objects import ingest
+from da2_tasks.store.refs import ObjectRef
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
 from da2_tasks.versions import stage_versions
-from flows.keys import guarded_key, hash_key, warehouse_part
+from flows.keys import hash_key
 
 
-def ingest_base_key(parameters) -> tuple[str, str]:
-    """(base key, object_id) of an ingest task."""
-    source: ingest.SourceMesh = parameters["source"]
-    config: RunConfig = parameters["config"]
-    sha = ingest.hashed(source).sha256
-    base = hash_key(
+def ingest_base_key(source: ingest.SourceMesh, config: RunConfig) -> str:
+    """The ingest task's cache key: the file's content, where it sits in its set, the config."""
+    return hash_key(
         "ingest",
         *stage_versions("ingest"),
-        sha,
+        ingest.hashed(source).sha256,
         source.rel_path,
         source.category,
         repr(source.up),
         source.source_set,
         config.stage_hash("ingest"),
-        warehouse_part(parameters),
     )
-    return base, ingest.object_id_for(sha, source.up, config.ingest, config.seed)
+
+
+def ingest_object_id(source: ingest.SourceMesh, config: RunConfig) -> str:
+    return ingest.object_id_for(ingest.hashed(source).sha256, source.up, config.ingest, config.seed)
 
 
 def ingest_cache_key(context, parameters) -> str:
-    base, object_id = ingest_base_key(parameters)
-    return guarded_key(base, parameters["warehouse"], [("objects", object_id)])
+    return ingest_base_key(parameters["source"], parameters["config"])
 
 
 @task(
@@ -43,27 +42,27 @@ def ingest_cache_key(context, parameters) -> str:
     persist_result=True,
     task_run_name="ingest-{source.name}",
 )
-def ingest_object(source: ingest.SourceMesh, warehouse: str, config: RunConfig) -> dict:
+def ingest_object(source: ingest.SourceMesh, warehouse: str, config: RunConfig) -> ObjectRef:
     """Normalise one source mesh; write its ``objects`` row (ok or rejected) and its mesh."""
     wh = Warehouse(Path(warehouse))
-    fingerprint, _ = ingest_base_key({"source": source, "warehouse": warehouse, "config": config})
+    fingerprint = ingest_base_key(source, config)
     row, ply = ingest.ingest_source(source, config.ingest, config.seed)
     shards = []
     if ply is not None:
         mesh_path = wh.mesh_path(row["object_id"])
-        if not mesh_path.exists():  # content-addressed: written once
+        # Content-addressed, but rewritten when the file on disk is not these bytes (damaged).
+        if not mesh_path.is_file() or mesh_path.read_bytes() != ply:
             atomic_write_bytes(ply, mesh_path)
-        row["mesh_path"] = str(mesh_path.relative_to(wh.root))
-        shards.append(str(mesh_path))
-    shards.append(
-        str(wh.write("objects", row["object_id"], {k: [v] for k, v in row.items()}, fingerprint))
+        row["mesh_path"] = wh.relative(mesh_path)
+        shards.append(wh.artefact(mesh_path))
+    path = wh.write("objects", row["object_id"], {k: [v] for k, v in row.items()}, fingerprint)
+    shards.append(wh.artefact(path))
+    return ObjectRef(
+        object_id=row["object_id"],
+        source_sha256=row["source_sha256"],
+        name=source.name,
+        category=row["category"],
+        status=row["status"],
+        reason=row["reason"],
+        shards=tuple(shards),
     )
-    return {
-        "object_id": row["object_id"],
-        "source_sha256": row["source_sha256"],
-        "name": source.name,
-        "category": row["category"],
-        "status": row["status"],
-        "reason": row["reason"],
-        "shards": shards,
-    }

@@ -4,19 +4,31 @@ Reads like the paper's pipeline: each stage is one cached task per object, submi
 concurrent task runner (threads by default; processes or a Dask cluster on request). A failure
 in one object's task is recorded with the object's name and the run goes on.
 
-The render stage (one task per scene, ``scenes_per_object`` per object with pairs) first checks
-once that this machine can render offscreen. If it cannot, that is a machine problem, not an
-object problem: the stage is skipped with one error naming ``PYOPENGL_PLATFORM`` and what to
-install, counted as one failure (so ``da2 dataset`` exits non-zero), while the ingest, sample
-and label results and the ``runs`` row are still written.
+    run = _start(...)                      lock held; the cheap damage check of the manifest
+    refs = _ingest(run, sources)           one ObjectRef per source (ok or rejected)
+    labelled = _sample_and_label(run, ok)  grasps, then pairs, per object as each finishes
+    _render(run, labelled)                 scenes of the objects with pairs
+    _record_run(run, ...)                  supersede old versions, the runs row, the manifest
+
+Repair: before each task is submitted, ``flows.keys.outputs_intact`` checks the files it would
+write against the manifest and their fingerprints; a task whose outputs are damaged or missing
+runs again (``refresh_cache``), every time, and only that task.
+
+The render stage first checks once that this machine can render offscreen. If it cannot, that
+is a machine problem, not an object problem: the stage is skipped with one error naming
+``PYOPENGL_PLATFORM`` and what to install, counted as one failure (so ``da2 dataset`` exits
+non-zero), while the ingest, sample and label results and the ``runs`` row are still written.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import datetime as dt
 import io
 import json
+import os
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,10 +40,19 @@ from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 from da2_tasks import __version__
 from da2_tasks.config import RunConfig
 from da2_tasks.objects import ingest
-from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, remove_abandoned_temp_files
+from da2_tasks.scenes import placement
+from da2_tasks.store.refs import Artefact, LabelResult, ObjectRef, SceneResult
+from da2_tasks.store.warehouse import (
+    Warehouse,
+    atomic_write_bytes,
+    check_manifest,
+    remove_abandoned_temp_files,
+    warehouse_lock,
+)
 from flows import grasps as grasp_tasks
 from flows import objects as object_tasks
 from flows import scenes as scene_tasks
+from flows.keys import outputs_intact
 
 BUILTIN_SET = "builtin"
 DEFAULT_STAGES = ("ingest", "sample", "label", "render")
@@ -40,31 +61,42 @@ DEFAULT_STAGES = ("ingest", "sample", "label", "render")
 @dataclass
 class RunSummary:
     run_id: str
-    n_objects: int = 0
+    n_found: int = 0  # source meshes found (before --limit)
+    n_objects: int = 0  # objects rows this run wrote or kept (ok + rejected)
     n_ok: int = 0
-    n_rejected: int = 0
+    n_rejected: int = 0  # rejected rows, duplicates and unreadable paths included
+    n_duplicates: int = 0  # ... of which duplicates of another file
     n_tasks: int = 0
     n_executed: int = 0
+    n_cached: int = 0
     n_failed: int = 0
+    n_repaired: int = 0  # tasks run again because their outputs were damaged or missing
     n_grasps: int = 0
     n_pairs: int = 0
     n_scenes: int = 0  # scenes rendered (status 'ok')
     n_scenes_skipped: int = 0  # scenes of objects without a usable stable pose
     n_visible: int = 0  # (scene, pair) rows visible in both closing volumes
     n_usable: int = 0  # ... and free of the table
+    limit: int | None = None
     failures: list[str] = field(default_factory=list)
     rejected: list[str] = field(default_factory=list)
     task_states: list[tuple[str, str]] = field(default_factory=list)  # (task run name, state)
 
     def line(self) -> str:
-        cached = self.n_tasks - self.n_executed
+        found = (
+            f" (of {self.n_found} source meshes; limit {self.limit})"
+            if self.limit is not None and self.n_found > self.limit
+            else ""
+        )
+        duplicates = f" ({self.n_duplicates} duplicates)" if self.n_duplicates else ""
+        repaired = f", {self.n_repaired} repaired" if self.n_repaired else ""
         return (
-            f"{self.n_objects} objects: {self.n_ok} ok, {self.n_rejected} rejected; "
-            f"{self.n_grasps} grasps, {self.n_pairs} pairs; "
+            f"{self.n_objects} objects{found}: {self.n_ok} ok, {self.n_rejected} rejected"
+            f"{duplicates}; {self.n_grasps} grasps, {self.n_pairs} pairs; "
             f"{self.n_scenes} scenes ({self.n_scenes_skipped} skipped), "
             f"{self.n_visible} visible / {self.n_usable} usable scene pairs; "
-            f"{self.n_tasks} tasks ({self.n_executed} executed, {cached} cached, "
-            f"{self.n_failed} failed)"
+            f"{self.n_tasks} tasks ({self.n_executed} executed{repaired}, "
+            f"{self.n_cached} cached, {self.n_failed} failed)"
         )
 
 
@@ -94,23 +126,6 @@ def materialise_builtin(root: Path, per_category: int, seed: int) -> Path:
     return folder
 
 
-def _unique_sources(sources: list[ingest.SourceMesh]):
-    """Sources with distinct content: two files of equal bytes and up-vector are one object
-    (SPEC §3: identity is content, never the name), ingested once under the first path."""
-    first: dict[tuple, ingest.SourceMesh] = {}
-    unique, duplicates = [], []
-    for source in map(ingest.hashed, sources):  # each file read once here
-        identity = (source.sha256, source.up)
-        if identity in first:
-            duplicates.append(
-                f"{source.rel_path}: same content as {first[identity].rel_path}, ingested once"
-            )
-            continue
-        first[identity] = source
-        unique.append(source)
-    return unique, duplicates
-
-
 def code_version() -> str:
     """Package version, every stage's KERNEL_VERSION, and the git commit when known."""
     import subprocess
@@ -131,23 +146,268 @@ def code_version() -> str:
     return f"{__version__} {kernels}" + (f" git={commit}" if commit else "")
 
 
-def _supersede_older_versions(wh: Warehouse, ingested: list[dict], run_id: str) -> set[str]:
+@dataclass
+class _Run:
+    """What the stages of one flow run share: the warehouse, config, summary and damage."""
+
+    wh: Warehouse
+    config: RunConfig
+    summary: RunSummary
+    logger: object
+    damaged: set[str]  # relative paths the cheap check found damaged
+    manifest: dict[str, Artefact]
+    written: list[Artefact] = field(default_factory=list)
+    started: dt.datetime = field(default_factory=lambda: dt.datetime.now(dt.UTC))
+
+    def progress(self, line: str) -> None:
+        """A progress line on the console (the CLI's) and in the run's log (the UI's)."""
+        print(line, flush=True)
+        self.logger.info("%s", line.strip())
+
+    def fail(self, message: str) -> None:
+        self.summary.n_failed += 1
+        self.summary.failures.append(message)
+        self.logger.error("%s", message)
+
+    def submit(self, task, fingerprint: str, shards, files, *args):
+        """Submit a task; with ``refresh_cache`` when its outputs on disk are not intact."""
+        if not outputs_intact(self.wh, fingerprint, shards, files, self.damaged):
+            present = [self.wh.shard_path(t, k) for t, k in shards] + [
+                self.wh.root / f for f in files
+            ]
+            if any(p.exists() for p in present) or any(
+                self.wh.relative(p) in self.manifest for p in present
+            ):
+                self.summary.n_repaired += 1
+            task = task.with_options(refresh_cache=True)
+        return task.submit(*args, warehouse=str(self.wh.root), config=self.config)
+
+    def account(self, future, what: str):
+        """Record a finished task's state; return its result, or None if it failed."""
+        future.wait()  # as_completed can yield before the future's state is final
+        state = future.state
+        self.summary.n_tasks += 1
+        self.summary.task_states.append((what, state.name))
+        if state.is_failed() or state.is_crashed():
+            self.fail(f"{what}: {state.message or state.name}")
+            return None
+        if state.name == "Cached":
+            self.summary.n_cached += 1
+        else:
+            self.summary.n_executed += 1
+        result = future.result()
+        self.written.extend(result.shards)
+        return result
+
+    def save_manifest(self, removed=()) -> None:
+        self.manifest = self.wh.update_manifest(self.written, removed)
+        self.written = []
+
+
+def _in_manifest(run: _Run, path: str) -> list[str]:
+    return [path] if path in run.manifest else []
+
+
+def _start(warehouse: str, config: RunConfig) -> _Run:
+    """Open the warehouse and run the cheap check (every recorded file present, right size,
+    readable footer): what it finds damaged is repaired by re-running its task."""
+    wh = Warehouse(Path(warehouse)).init()
+    if Path(PREFECT_LOCAL_STORAGE_PATH.value()).resolve() != wh.cache_dir.resolve():
+        raise RuntimeError(
+            "run the dataset flow through flows.pipeline.run_dataset (it points "
+            "Prefect's result storage at the warehouse's cache)"
+        )
+    run = _Run(
+        wh=wh,
+        config=config,
+        summary=RunSummary(run_id=str(flow_run.id or "local"), limit=config.limit),
+        logger=get_run_logger(),
+        damaged=set(),
+        manifest=wh.read_manifest(),
+    )
+    problems = check_manifest(wh)
+    run.damaged = set(problems)
+    if problems:
+        first = next(iter(sorted(problems.items())))
+        run.progress(
+            f"verify: {len(problems)} damaged or missing files (e.g. {first[0]}: {first[1]}); "
+            "their tasks run again"
+        )
+    return run
+
+
+def _discover(run: _Run, meshes: str | None) -> tuple[list[ingest.SourceMesh], list]:
+    """(sources to ingest, paths that become rejected rows), --limit applied to the sources."""
+    config = run.config
+    if meshes is None:
+        folder = materialise_builtin(run.wh.root, config.builtin_per_category, config.builtin_seed)
+        found = ingest.discover(folder, config.ingest.default_up, BUILTIN_SET)
+    else:
+        found = ingest.discover(Path(meshes), config.ingest.default_up)
+    sources = found.sources
+    run.summary.n_found = len(sources)
+    if config.limit is not None:
+        sources = sources[: config.limit]
+    sources, unreadable = ingest.hash_sources(sources)
+    sources, duplicates = ingest.unique_sources(sources)
+    run.summary.n_duplicates = len(duplicates)
+    limited = (
+        f" (of {run.summary.n_found}; limit {config.limit})"
+        if config.limit is not None and run.summary.n_found > config.limit
+        else ""
+    )
+    run.progress(f"ingest: {len(sources)} source meshes{limited}")
+    return sources, [*found.problems, *unreadable, *duplicates]
+
+
+def _record_problems(run: _Run, problems) -> list[dict]:
+    """A rejected ``objects`` row per path that could not be ingested (no task: no kernel)."""
+    current = []
+    for problem in problems:
+        row = ingest.problem_row(problem, run.config.seed)
+        path = run.wh.write("objects", row["object_id"], {k: [v] for k, v in row.items()})
+        run.written.append(run.wh.artefact(path))
+        run.summary.rejected.append(f"{problem.rel_path}: {problem.reason}")
+        current.append(row)
+    return current
+
+
+def _ingest(run: _Run, sources: list[ingest.SourceMesh]) -> tuple[list[ObjectRef], list[dict]]:
+    """One ingest task per source; the ok ObjectRefs and (source_set, path, id) of each row."""
+    task, config, wh = object_tasks.ingest_object, run.config, run.wh
+    futures = {}
+    for source in sources:
+        object_id = object_tasks.ingest_object_id(source, config)
+        shards = [("objects", object_id)]
+        files = _in_manifest(run, wh.relative(wh.mesh_path(object_id)))
+        fingerprint = object_tasks.ingest_base_key(source, config)
+        futures[run.submit(task, fingerprint, shards, files, source)] = source
+    ok, current = [], []
+    for done, future in enumerate(as_completed(list(futures)), 1):
+        source = futures[future]
+        ref = run.account(future, f"ingest {source.rel_path}")
+        if ref is None:
+            continue
+        current.append(
+            {
+                "source_set": source.source_set,
+                "source_path": source.rel_path,
+                "object_id": ref.object_id,
+            }
+        )
+        verdict = "ok" if ref.status == "ok" else f"rejected: {ref.reason}"
+        run.progress(f"  ingest {done:>3}/{len(futures)}  {source.rel_path:<28} {verdict}")
+        if ref.status == "ok":
+            ok.append(ref)
+        else:
+            run.summary.rejected.append(f"{source.rel_path}: {ref.reason}")
+    ok.sort(key=lambda r: r.name)
+    return ok, current
+
+
+def _sample_and_label(run: _Run, ok: list[ObjectRef], stages) -> list[LabelResult]:
+    """Sample each object's grasps, then label its pairs as soon as its sampling is done."""
+    if "sample" not in stages:
+        return []
+    config = run.config
+    sample, label = grasp_tasks.sample_object, grasp_tasks.label_object
+    samples = {}
+    for ref in ok:
+        shards = [(t, ref.object_id) for t in grasp_tasks.SAMPLE_TABLES]
+        fingerprint = grasp_tasks.sample_base_key(ref, config)
+        samples[run.submit(sample, fingerprint, shards, [], ref)] = ref
+    labels = {}
+    for done, future in enumerate(as_completed(list(samples)), 1):
+        ref = samples[future]
+        result = run.account(future, f"sample {ref.name} ({ref.object_id})")
+        if result is None:
+            continue
+        run.summary.n_grasps += result.n_grasps
+        run.progress(
+            f"  sample {done:>3}/{len(samples)}  {ref.name:<28} {result.n_grasps:>5} grasps"
+        )
+        if "label" in stages:
+            shards = [(t, ref.object_id) for t in grasp_tasks.LABEL_TABLES]
+            fingerprint = grasp_tasks.label_base_key(ref, config)
+            labels[run.submit(label, fingerprint, shards, [], result)] = ref
+    labelled = []
+    for done, future in enumerate(as_completed(list(labels)), 1):
+        ref = labels[future]
+        result = run.account(future, f"label {ref.name} ({ref.object_id})")
+        if result is None:
+            continue
+        run.summary.n_pairs += result.n_pairs
+        why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
+        run.progress(
+            f"  label  {done:>3}/{len(labels)}  {ref.name:<28} {result.n_grasps:>5} grasps "
+            f"{result.n_pairs:>5} pairs{why}"
+        )
+        labelled.append(result)
+    return labelled
+
+
+def _render(run: _Run, labelled: list[LabelResult]) -> None:
+    """``scenes_per_object`` render tasks per object with pairs (if this machine can render)."""
+    config = run.config
+    if config.scenes.scenes_per_object <= 0 or not _render_available(run):
+        return
+    futures = {}
+    for result in sorted(labelled, key=lambda r: r.obj.name):
+        if result.n_pairs == 0:
+            continue
+        for index in range(config.scenes.scenes_per_object):
+            scene_id = placement.scene_id_for(result.obj.object_id, index)
+            shards = [(t, scene_id) for t in scene_tasks.SCENE_TABLES]
+            files = _in_manifest(run, scene_tasks.cloud_relative(scene_id))
+            fingerprint = scene_tasks.render_base_key(result.obj, index, config)
+            task = scene_tasks.render_scene
+            futures[run.submit(task, fingerprint, shards, files, result, index)] = result.obj
+    for done, future in enumerate(as_completed(list(futures)), 1):
+        ref = futures[future]
+        scene: SceneResult | None = run.account(future, f"render {ref.name} ({ref.object_id})")
+        if scene is None:
+            continue
+        if scene.status == "ok":
+            run.summary.n_scenes += 1
+            run.summary.n_visible += scene.n_visible
+            run.summary.n_usable += scene.n_usable
+            run.progress(
+                f"  render {done:>3}/{len(futures)}  {ref.name:<28} scene {scene.scene_index}: "
+                f"{scene.n_points:>7} points, {scene.n_visible:>4}/{scene.n_pairs} pairs "
+                f"visible, {scene.n_usable} usable"
+            )
+        else:
+            run.summary.n_scenes_skipped += 1
+            run.summary.rejected.append(f"scene {scene.scene_id}: {scene.reason}")
+
+
+def _render_available(run: _Run) -> bool:
+    """Can this machine render? If not: one error, one failure, and the stage is skipped."""
+    from da2_tasks.scenes.render import RenderUnavailable, check_gl
+
+    try:
+        check_gl(run.config.scenes.platform)
+    except RenderUnavailable as error:
+        run.fail(f"render stage skipped: {error}")
+        return False
+    return True
+
+
+def _supersede_older_versions(run: _Run, current: list[dict]) -> list[str]:
     """Objects of an earlier run made from the same source file (same source set and path)
     under other parameters — another seed, ingest config or normalisation code — are
-    superseded by this run's version: their shards move out of the views' sight."""
-    if not ingested:
-        return set()
+    superseded by this run's version: their shards move out of the views' sight. Returns the
+    relative paths (folders or files) that moved."""
+    if not current:
+        return []
     import pyarrow as pa
 
-    current = pa.table(
-        {
-            "source_set": [r["source_set"] for r in ingested],
-            "source_path": [r["source_path"] for r in ingested],
-            "object_id": [r["object_id"] for r in ingested],
-        }
+    wh = run.wh
+    table = pa.table(
+        {k: [r[k] for r in current] for k in ("source_set", "source_path", "object_id")}
     )
     con = wh.connect()
-    con.register("current_sources", current)
+    con.register("current_sources", table)
     rows = con.sql(
         "select distinct o.object_id from objects o join current_sources c "
         "using (source_set, source_path) where o.object_id not in "
@@ -155,14 +415,42 @@ def _supersede_older_versions(wh: Warehouse, ingested: list[dict], run_id: str) 
     ).fetchall()
     con.close()
     stale = {row[0] for row in rows}
-    wh.supersede(stale, run_id)
-    return stale
+    label = run.summary.run_id
+    moved = wh.supersede(stale, label)
+    if stale:
+        run.logger.info("%d older object versions moved to superseded/%s", len(stale), label)
+    base = wh.root / "superseded" / label
+    return [target.relative_to(base).as_posix() for target in moved]
 
 
-def _progress(logger, line: str) -> None:
-    """A progress line on the console (the CLI's) and in the run's log (the UI's)."""
-    print(line, flush=True)
-    logger.info("%s", line.strip())
+def _record_run(run: _Run, current: list[dict], preset: str, meshes: str | None) -> None:
+    """Supersede older versions, write the ``runs`` row, the manifest and ``da2.duckdb``."""
+    summary, wh = run.summary, run.wh
+    moved = _supersede_older_versions(run, current)
+    removed = [
+        path for path in run.manifest if any(path == m or path.startswith(m + "/") for m in moved)
+    ]
+    finished = dt.datetime.now(dt.UTC)
+    row = {
+        "run_id": [summary.run_id],
+        "config_hash": [run.config.config_hash],
+        "code_version": [code_version()],
+        "seed": [run.config.seed],
+        "preset": [preset],
+        "meshes": [meshes or BUILTIN_SET],
+        "started_at": [run.started],
+        "finished_at": [finished],
+        "n_objects": [summary.n_objects],
+        "n_ok": [summary.n_ok],
+        "n_rejected": [summary.n_rejected],
+        "n_tasks": [summary.n_tasks],
+        "n_executed": [summary.n_executed],
+        "n_failed": [summary.n_failed],
+        "config_json": [json.dumps(run.config.to_dict(), sort_keys=True)],
+    }
+    run.written.append(wh.artefact(wh.write("runs", summary.run_id, row)))
+    run.save_manifest(removed)
+    wh.write_duckdb_file()
 
 
 @flow(name="dataset")
@@ -181,185 +469,38 @@ def dataset_flow(
     """
     from da2_tasks.config import load_config_dict
 
-    logger = get_run_logger()
-    run_config: RunConfig = load_config_dict(config)
-    started = dt.datetime.now(dt.UTC)
-    wh = Warehouse(Path(warehouse)).init()
-    summary = RunSummary(run_id=str(flow_run.id or "local"))
-
-    if meshes is None:
-        folder = materialise_builtin(
-            wh.root, run_config.builtin_per_category, run_config.builtin_seed
-        )
-        sources = ingest.discover_sources(folder, run_config.ingest.default_up, BUILTIN_SET)
-    else:
-        sources = ingest.discover_sources(Path(meshes), run_config.ingest.default_up)
-    if run_config.limit is not None:
-        sources = sources[: run_config.limit]
-    summary.n_objects = len(sources)
-    sources, duplicates = _unique_sources(sources)
-    summary.rejected.extend(duplicates)
-    logger.info("%d source meshes", len(sources))
-
-    def account(future, what: str):
-        """Record a finished task's state; return its result or None if it failed."""
-        future.wait()  # as_completed can yield before the future's state is final
-        state = future.state
-        summary.n_tasks += 1
-        summary.task_states.append((what, state.name))
-        if state.is_failed() or state.is_crashed():
-            summary.n_failed += 1
-            message = f"{what}: {state.message or state.name}"
-            summary.failures.append(message)
-            logger.error("%s", message)
-            return None
-        if state.name != "Cached":
-            summary.n_executed += 1
-        result = future.result()
-        missing = [p for p in result.get("shards", []) if not Path(p).exists()]
-        if missing:  # a mesh or cloud deleted by hand (Parquet shards are guarded by the key)
-            summary.n_failed += 1
-            message = (
-                f"{what}: cached result names files that no longer exist ({missing[0]}); "
-                "run again with PREFECT_TASKS_REFRESH_CACHE=true"
-            )
-            summary.failures.append(message)
-            logger.error("%s", message)
-            return None
-        return result
-
-    if Path(PREFECT_LOCAL_STORAGE_PATH.value()).resolve() != wh.cache_dir.resolve():
-        raise RuntimeError(
-            "run the dataset flow through flows.pipeline.run_dataset (it points "
-            "Prefect's result storage at the warehouse's cache)"
-        )
-    ingest_task = object_tasks.ingest_object
-    sample_task, label_task = grasp_tasks.sample_object, grasp_tasks.label_object
-    render_task = scene_tasks.render_scene
-    ingest_futures = [ingest_task.submit(s, warehouse, run_config) for s in sources]
-    ok, ingested = [], []
-    for source, future in zip(sources, ingest_futures):
-        future.wait()
-        result = account(future, f"ingest {source.rel_path}")
-        if result is None:
-            continue
-        ingested.append(
-            {
-                "source_set": source.source_set,
-                "source_path": source.rel_path,
-                "object_id": result["object_id"],
-            }
-        )
-        if result["status"] == "ok":
-            ok.append(result)
-        else:
-            summary.rejected.append(f"{source.rel_path}: {result['reason']}")
-    summary.n_ok = len(ok)
-    summary.n_rejected = summary.n_objects - summary.n_ok - summary.n_failed
-
-    if "sample" in stages:
-        sample_futures = {sample_task.submit(o, warehouse, run_config): o for o in ok}
-        label_futures = {}
-        for future in as_completed(list(sample_futures)):
-            obj = sample_futures[future]
-            result = account(future, f"sample {obj['name']} ({obj['object_id']})")
-            if result is None:
-                continue
-            summary.n_grasps += result["n_grasps"]
-            if "label" in stages:
-                label_futures[label_task.submit(result, warehouse, run_config)] = obj
-        render_ok = (
-            "render" in stages
-            and run_config.scenes.scenes_per_object > 0
-            and _render_available(run_config, summary, logger)
-        )
-        render_futures = {}
-        for future in as_completed(list(label_futures)):
-            obj = label_futures[future]
-            result = account(future, f"label {obj['name']} ({obj['object_id']})")
-            if result is not None:
-                summary.n_pairs += result["n_pairs"]
-                _progress(
-                    logger,
-                    f"  {obj['name']:<24} {result['n_grasps']:>5} grasps "
-                    f"{result['n_pairs']:>5} pairs"
-                    + (
-                        f"  ({result['pair_reason'] or result['grasp_reason']})"
-                        if result["n_pairs"] == 0
-                        else ""
-                    ),
-                )
-                if render_ok and result["n_pairs"] > 0:
-                    for index in range(run_config.scenes.scenes_per_object):
-                        render_futures[render_task.submit(result, index, warehouse, run_config)] = (
-                            obj,
-                            index,
-                        )
-        for future in as_completed(list(render_futures)):
-            obj, index = render_futures[future]
-            result = account(future, f"render {obj['name']} #{index} ({obj['object_id']})")
-            if result is None:
-                continue
-            if result["status"] == "ok":
-                summary.n_scenes += 1
-                summary.n_visible += result["n_visible"]
-                summary.n_usable += result["n_usable"]
-                _progress(
-                    logger,
-                    f"  {obj['name']:<24} scene {index}: {result['n_points']:>7} points, "
-                    f"{result['n_visible']:>4}/{result['n_pairs']} pairs visible, "
-                    f"{result['n_usable']} usable",
-                )
-            else:
-                summary.n_scenes_skipped += 1
-                summary.rejected.append(f"scene {result['scene_id']}: {result['reason']}")
-
-    superseded = _supersede_older_versions(wh, ingested, summary.run_id)
-    if superseded:
-        logger.info(
-            "%d older object versions moved to superseded/%s", len(superseded), summary.run_id
-        )
-
-    finished = dt.datetime.now(dt.UTC)
-    wh.write(
-        "runs",
-        summary.run_id,
-        {
-            "run_id": [summary.run_id],
-            "config_hash": [run_config.config_hash],
-            "code_version": [code_version()],
-            "seed": [run_config.seed],
-            "preset": [preset],
-            "meshes": [meshes or BUILTIN_SET],
-            "started_at": [started],
-            "finished_at": [finished],
-            "n_objects": [summary.n_objects],
-            "n_ok": [summary.n_ok],
-            "n_rejected": [summary.n_rejected],
-            "n_tasks": [summary.n_tasks],
-            "n_executed": [summary.n_executed],
-            "n_failed": [summary.n_failed],
-            "config_json": [json.dumps(run_config.to_dict(), sort_keys=True)],
-        },
-    )
-    wh.write_duckdb_file()
-    logger.info("%s", summary.line())
-    return summary.__dict__
+    run = _start(warehouse, load_config_dict(config))
+    sources, problems = _discover(run, meshes)
+    current = _record_problems(run, problems)
+    ok, ingested = _ingest(run, sources)
+    current += ingested
+    run.summary.n_ok = len(ok)
+    run.summary.n_objects = len(current)
+    run.summary.n_rejected = run.summary.n_objects - run.summary.n_ok
+    run.save_manifest()
+    labelled = _sample_and_label(run, ok, stages)
+    run.save_manifest()
+    if "render" in stages:
+        _render(run, labelled)
+    _record_run(run, current, preset, meshes)
+    run.logger.info("%s", run.summary.line())
+    return run.summary.__dict__
 
 
-def _render_available(run_config: RunConfig, summary: RunSummary, logger) -> bool:
-    """Can this machine render? If not: one error, one failure, and the stage is skipped."""
-    from da2_tasks.scenes.render import RenderUnavailable, check_gl
-
+@contextlib.contextmanager
+def _environment(updates: dict[str, str]) -> Iterator[None]:
+    """``os.environ`` with ``updates`` for the duration (process and Dask workers inherit it),
+    restored afterwards: a library call must not change its caller's environment."""
+    saved = {name: os.environ.get(name) for name in updates}
+    os.environ.update(updates)
     try:
-        check_gl(run_config.scenes.platform)
-    except RenderUnavailable as error:
-        message = f"render stage skipped: {error}"
-        summary.n_failed += 1
-        summary.failures.append(message)
-        logger.error("%s", message)
-        return False
-    return True
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
 
 
 def run_dataset(
@@ -369,25 +510,41 @@ def run_dataset(
     preset: str = "default",
     task_runner=None,
     stages: tuple[str, ...] = DEFAULT_STAGES,
+    wait_s: float | None = None,
+    on_wait: Callable[[str], None] | None = None,
 ) -> dict:
     """Run the dataset flow with Prefect's result storage (the cache) inside the warehouse.
 
     Task results live in ``<warehouse>/cache``: deleting the warehouse deletes its cache, and
-    two warehouses never share cache records.
+    two warehouses never share cache records. The run holds the warehouse lock
+    (``warehouse_lock``): a second run on the same warehouse waits for it, at most ``wait_s``
+    seconds (None: as long as it takes), then raises ``WarehouseLocked``. Without a Prefect API
+    (``PREFECT_API_URL``) a temporary server is started for the run and dies with this process
+    (``flows.server``); runs of this warehouse left 'Running' by a killed process are marked
+    crashed first.
     """
-    import os
+    from flows.server import mark_crashed_runs, prefect_api
 
-    wh = Warehouse(Path(warehouse).resolve()).init()
-    remove_abandoned_temp_files(wh.root)  # left by a run killed mid-write
-    os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)  # for process/Dask workers
-    flow_fn = (
-        dataset_flow if task_runner is None else dataset_flow.with_options(task_runner=task_runner)
-    )
-    with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
-        return flow_fn(
-            warehouse=str(wh.root),
-            config=config.to_dict(),
-            meshes=str(Path(meshes).resolve()) if meshes else None,
-            preset=preset,
-            stages=stages,
+    root = Path(warehouse).resolve()
+    with warehouse_lock(root, wait_s, on_wait):
+        wh = Warehouse(root).init()
+        remove_abandoned_temp_files(wh.root)  # left by a run killed mid-write
+        flow_fn = (
+            dataset_flow
+            if task_runner is None
+            else dataset_flow.with_options(task_runner=task_runner)
         )
+        storage = {"PREFECT_LOCAL_STORAGE_PATH": str(wh.cache_dir)}  # for process/Dask workers
+        with (
+            prefect_api(on_start=on_wait) as api_env,
+            _environment({**storage, **api_env}),
+            temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}),
+        ):
+            mark_crashed_runs(str(wh.root))
+            return flow_fn(
+                warehouse=str(wh.root),
+                config=config.to_dict(),
+                meshes=str(Path(meshes).resolve()) if meshes else None,
+                preset=preset,
+                stages=stages,
+            )

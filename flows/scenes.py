@@ -11,7 +11,7 @@ Warehouse layout added by this stage: ``clouds/<scene_id>.npz`` (uncompressed ``
 Cache key (SPEC §9): the object id + the hash of the sampling, pairs and scenes config sections
 (the stages this one depends on) with ``scenes_per_object`` left out — scene k does not depend
 on how many scenes there are, so raising K renders only the new ones — + the scene index + the
-KERNEL_VERSION of every kernel the scene's content goes through + the warehouse.
+KERNEL_VERSION of every kernel the scene's content goes through (never the warehouse's path).
 """
 
 from __future__ import annotations
@@ -28,11 +28,13 @@ from da2_tasks.config import RunConfig
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.objects import ingest
 from da2_tasks.scenes import cameras, canonical, compose, placement, render
+from da2_tasks.store.refs import LabelResult, ObjectRef, SceneResult
 from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes, fixed_width
 from da2_tasks.versions import stage_versions
-from flows.keys import gripper_hash, guarded_key, hash_key, warehouse_part
+from flows.keys import gripper_hash, hash_key
 
 CLOUDS_DIR = "clouds"
+SCENE_TABLES = ("scenes", "scene_pairs")  # the shards (key: scene_id) a render task writes
 
 _STANDING: dict[str, np.ndarray | placement.NoStablePose] = {}  # object_id → rotation, per process
 _STANDING_LOCK = threading.Lock()
@@ -46,30 +48,27 @@ def scene_stage_hash(config: RunConfig) -> str:
     return unscaled.stage_hash("sampling", "pairs", "scenes")
 
 
-def render_base_key(parameters) -> str:
-    obj, config = parameters["obj"], parameters["config"]
+def render_base_key(obj: ObjectRef, scene_index: int, config: RunConfig) -> str:
     return hash_key(
         "render",
         *stage_versions("render"),
-        obj["object_id"],
-        str(parameters["scene_index"]),
+        obj.object_id,
+        str(scene_index),
         scene_stage_hash(config),
         gripper_hash(config.sampling.gripper),
-        warehouse_part(parameters),
     )
 
 
 def render_cache_key(context, parameters) -> str:
-    scene_id = placement.scene_id_for(parameters["obj"]["object_id"], parameters["scene_index"])
-    return guarded_key(
-        render_base_key(parameters),
-        parameters["warehouse"],
-        [("scenes", scene_id), ("scene_pairs", scene_id)],
-    )
+    return render_base_key(parameters["obj"].obj, parameters["scene_index"], parameters["config"])
 
 
 def cloud_path(wh: Warehouse, scene_id: str) -> Path:
     return wh.root / CLOUDS_DIR / f"{scene_id}.npz"
+
+
+def cloud_relative(scene_id: str) -> str:
+    return f"{CLOUDS_DIR}/{scene_id}.npz"
 
 
 def load_cloud(wh: Warehouse, points_path: str) -> tuple[np.ndarray, np.ndarray]:
@@ -100,22 +99,23 @@ def _nan_pose() -> list[float]:
     name="render-scene",
     cache_key_fn=render_cache_key,
     persist_result=True,
-    task_run_name="render-{obj[name]}-{scene_index}",
+    task_run_name="render-{obj.obj.name}-{scene_index}",
 )
-def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig) -> dict:
+def render_scene(
+    obj: LabelResult, scene_index: int, warehouse: str, config: RunConfig
+) -> SceneResult:
     """Render scene ``scene_index`` of one object; writes its cloud, ``scenes`` and ``scene_pairs``.
 
-    obj : the label task's result (object_id, source_sha256, name, ...)
-    Returns a summary dict (scene_id, status, reason, n_points, n_pairs, n_visible, n_usable,
+    obj : the label task's result (its ``obj`` is the ObjectRef)
+    Returns a SceneResult (scene_id, status, reason, n_points, n_pairs, n_visible, n_usable,
     shards). An object without a usable stable pose gives status 'skipped' (recorded in
     ``scenes``); a machine without GL raises ``render.RenderUnavailable``.
     """
     wh = Warehouse(Path(warehouse))
-    object_id = obj["object_id"]
+    ref = obj.obj
+    object_id = ref.object_id
     scene_id = placement.scene_id_for(object_id, scene_index)
-    fingerprint = render_base_key(
-        {"obj": obj, "scene_index": scene_index, "warehouse": warehouse, "config": config}
-    )
+    fingerprint = render_base_key(ref, scene_index, config)
     scene_config = config.scenes
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
     grasps = wh.read("grasps", object_id)
@@ -138,7 +138,6 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
         "depth_noise_m": [scene_config.depth_noise_m],
         "seed": [config.seed],
     }
-    summary = {"scene_id": scene_id, "object_id": object_id, "name": obj.get("name", object_id)}
 
     try:
         rotation = _standing_rotation(object_id, mesh)
@@ -167,20 +166,15 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
             "n_table_collision": [0],
             "n_usable": [0],
         }
-        shards = [
-            str(wh.write("scenes", scene_id, row, fingerprint)),
-            str(wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id), fingerprint)),
-        ]
-        return {
-            **summary,
-            "status": "skipped",
-            "reason": str(error),
-            "n_points": 0,
-            "n_pairs": 0,
-            "n_visible": 0,
-            "n_usable": 0,
-            "shards": shards,
-        }
+        skipped_shards = (
+            wh.artefact(wh.write("scenes", scene_id, row, fingerprint)),
+            wh.artefact(
+                wh.write("scene_pairs", scene_id, _pair_rows(scene_id, object_id), fingerprint)
+            ),
+        )
+        return SceneResult(
+            ref, scene_id, scene_index, "skipped", str(error), 0, 0, 0, 0, skipped_shards
+        )
 
     renderer = render.get_renderer(scene_config.platform)
     result = compose.build_scene(
@@ -194,7 +188,7 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
         scene_config,
         load_gripper(config.sampling.gripper),
         config.sampling.approach_distance_m,
-        placement.scene_rng(config.seed, obj["source_sha256"], scene_index),
+        placement.scene_rng(config.seed, ref.source_sha256, scene_index),
     )
     plan = result.plan
     buffer = io.BytesIO()
@@ -216,7 +210,7 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
         "camera_radius_m": [plan.cameras.radius],
         "camera_elevation_rad": [plan.cameras.elevation],
         "camera_azimuth_rad": [plan.cameras.azimuth],
-        "points_path": [str(path.relative_to(wh.root))],
+        "points_path": [wh.relative(path)],
         "n_points": [len(result.points)],
         "n_points_camera1": [int(result.n_points_view[0])],
         "n_points_camera2": [int(result.n_points_view[1])],
@@ -225,10 +219,10 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
         "n_table_collision": [int(result.table_collision.sum())],
         "n_usable": [int(usable.sum())],
     }
-    shards = [
-        str(path),
-        str(wh.write("scenes", scene_id, row, fingerprint)),
-        str(
+    shards = (
+        wh.artefact(path),
+        wh.artefact(wh.write("scenes", scene_id, row, fingerprint)),
+        wh.artefact(
             wh.write(
                 "scene_pairs",
                 scene_id,
@@ -244,17 +238,19 @@ def render_scene(obj: dict, scene_index: int, warehouse: str, config: RunConfig)
                 ),
             )
         ),
-    ]
-    return {
-        **summary,
-        "status": "ok",
-        "reason": None,
-        "n_points": len(result.points),
-        "n_pairs": len(pair_id),
-        "n_visible": int(result.visible.sum()),
-        "n_usable": int(usable.sum()),
-        "shards": shards,
-    }
+    )
+    return SceneResult(
+        ref,
+        scene_id,
+        scene_index,
+        "ok",
+        None,
+        n_points=len(result.points),
+        n_pairs=len(pair_id),
+        n_visible=int(result.visible.sum()),
+        n_usable=int(usable.sum()),
+        shards=shards,
+    )
 
 
 def _pair_rows(

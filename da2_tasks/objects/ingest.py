@@ -14,6 +14,7 @@ import hashlib
 import io
 import json
 import math
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -63,34 +64,220 @@ class NormalisedMesh:
     watertight: bool
 
 
+@dataclass(frozen=True)
+class PathProblem:
+    """A path that looks like a mesh (or may hold meshes) but cannot be ingested.
+
+    Becomes a ``rejected`` row of ``objects`` with ``reason``, so nothing is skipped without a
+    trace: an unreadable file or directory, a directory named like a mesh file, a dangling
+    symlink, a symlink loop, a duplicate of another file (reason ``duplicate_of <path>``).
+    """
+
+    rel_path: str
+    reason: str
+    source_set: str
+    name: str
+    category: str = "unknown"
+    sha256: str = ""  # the file's content hash where it could be read (duplicates)
+
+
+@dataclass(frozen=True)
+class Discovery:
+    """What ``discover`` found: ingestible sources and the paths that become rejected rows."""
+
+    sources: list[SourceMesh]
+    problems: list[PathProblem]
+
+
 def discover_sources(folder: Path, default_up=(0.0, 0.0, 1.0), source_set: str | None = None):
+    """The mesh files of ``discover`` (the problems left out); see ``discover``."""
+    return discover(folder, default_up, source_set).sources
+
+
+def discover(folder: Path, default_up=(0.0, 0.0, 1.0), source_set: str | None = None) -> Discovery:
     """All mesh files under ``folder`` (recursively, sorted), with ShapeNetSem metadata if any.
 
     A ``metadata.csv`` at the folder's root in ShapeNetSem layout (``fullId``, ``category``,
     ``up``, ``front``, ``unit``) supplies category and up-vector; files match by stem, with or
     without the ``wss.`` prefix of ``fullId``. ``unit`` is ignored: every mesh is rescaled.
+
+    Symlinked directories are followed once (a directory reached twice, or a link back to an
+    ancestor, is a problem, not a loop); every path with a mesh suffix that is not a readable
+    file, and every directory that cannot be listed, is a ``PathProblem``.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise FileNotFoundError(f"meshes folder not found: {folder}")
+    name_of_set = source_set or folder.name
     metadata = _read_metadata(folder / METADATA_FILE)
-    sources = []
-    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
-        if path.suffix.lower() not in MESH_SUFFIXES:
-            continue
-        row = metadata.get(path.stem) or metadata.get("wss." + path.stem) or {}
+    sources: list[SourceMesh] = []
+    problems: list[PathProblem] = []
+
+    def meta(stem: str) -> dict[str, str]:
+        return metadata.get(stem) or metadata.get("wss." + stem) or {}
+
+    def problem(rel: str, reason: str) -> None:
+        stem = Path(rel).stem
+        row = meta(stem)
         category = (row.get("category") or "").split(",")[0].strip() or "unknown"
-        sources.append(
-            SourceMesh(
-                path=str(path.resolve()),
-                rel_path=str(path.relative_to(folder)),
-                name=row.get("fullId") or path.stem,
-                category=category,
-                up=_parse_vector(row.get("up"), default_up),
-                source_set=source_set or folder.name,
+        problems.append(PathProblem(rel, reason, name_of_set, row.get("fullId") or stem, category))
+
+    for rel, kind, detail in _walk(folder):
+        looks_like_mesh = Path(rel).suffix.lower() in MESH_SUFFIXES
+        if kind == "file" and looks_like_mesh:
+            path = folder / rel
+            row = meta(path.stem)
+            category = (row.get("category") or "").split(",")[0].strip() or "unknown"
+            sources.append(
+                SourceMesh(
+                    path=str(path.absolute()),
+                    rel_path=rel,
+                    name=row.get("fullId") or path.stem,
+                    category=category,
+                    up=_parse_vector(row.get("up"), default_up),
+                    source_set=name_of_set,
+                )
             )
-        )
-    return sources
+        elif kind == "dir-problem" or (kind != "file" and looks_like_mesh):
+            problem(rel, detail)
+    sources.sort(key=lambda s: s.rel_path)
+    problems.sort(key=lambda p: p.rel_path)
+    return Discovery(sources, problems)
+
+
+def _walk(folder: Path):
+    """(relative path, kind, detail) of every entry under ``folder``, sorted per directory.
+
+    kind: 'file'; 'dir' (a directory with a mesh-like name: detail says so); 'other' (a
+    dangling link, a socket, ...: detail says what); 'dir-problem' (a directory that could not
+    be listed, or a symlink to a directory already visited). Directory symlinks are followed
+    once: each real directory (device, inode) is listed at most once.
+    """
+    seen: dict[tuple[int, int], str] = {}
+    root_stat = folder.stat()
+    seen[(root_stat.st_dev, root_stat.st_ino)] = "."
+    stack: list[tuple[Path, str]] = [(folder, "")]
+    while stack:
+        directory, prefix = stack.pop()
+        try:
+            entries = sorted(os.scandir(directory), key=lambda e: e.name)
+        except OSError as error:
+            yield prefix.rstrip("/") or ".", "dir-problem", f"unreadable directory ({_why(error)})"
+            continue
+        subdirs = []
+        for entry in entries:
+            rel = prefix + entry.name
+            try:
+                is_dir = entry.is_dir(follow_symlinks=True)
+                is_file = not is_dir and entry.is_file(follow_symlinks=True)
+            except OSError as error:
+                yield rel, "other", f"unreadable path ({_why(error)})"
+                continue
+            if is_file:
+                yield rel, "file", ""
+            elif is_dir:
+                try:
+                    info = entry.stat(follow_symlinks=True)
+                except OSError as error:
+                    yield rel, "dir-problem", f"unreadable directory ({_why(error)})"
+                    continue
+                identity = (info.st_dev, info.st_ino)
+                if identity in seen:
+                    yield (
+                        rel,
+                        "dir-problem",
+                        f"symlink to a directory already read as {seen[identity]!r} "
+                        "(followed once: a loop or a second route to the same meshes)",
+                    )
+                    continue
+                seen[identity] = rel
+                yield rel, "dir", "a directory, not a mesh file"
+                subdirs.append((Path(entry.path), rel + "/"))
+            elif entry.is_symlink():
+                target = os.readlink(entry.path)
+                yield rel, "other", f"dangling symlink (its target {target!r} does not exist)"
+            else:
+                yield rel, "other", "not a regular file"
+        stack.extend(reversed(subdirs))
+
+
+def _why(error: OSError) -> str:
+    return (error.strerror or type(error).__name__).lower()
+
+
+def hash_sources(sources: list[SourceMesh]) -> tuple[list[SourceMesh], list[PathProblem]]:
+    """Each source with its content hash, and the ones that could not be read as problems."""
+    hashed_sources, problems = [], []
+    for source in sources:
+        try:
+            hashed_sources.append(hashed(source))
+        except OSError as error:
+            problems.append(
+                PathProblem(
+                    source.rel_path,
+                    f"unreadable file ({_why(error)})",
+                    source.source_set,
+                    source.name,
+                    source.category,
+                )
+            )
+    return hashed_sources, problems
+
+
+def unique_sources(sources: list[SourceMesh]) -> tuple[list[SourceMesh], list[PathProblem]]:
+    """Sources of distinct content (hashed): two files of equal bytes and up-vector are one
+    object (SPEC §3: identity is content, never the name), ingested under the first path; the
+    others are problems whose reason is ``duplicate_of <first path>``."""
+    first: dict[tuple, SourceMesh] = {}
+    unique, duplicates = [], []
+    for source in sources:
+        identity = (source.sha256, source.up)
+        if identity in first:
+            duplicates.append(
+                PathProblem(
+                    source.rel_path,
+                    f"duplicate_of {first[identity].rel_path} (same bytes and up-vector: "
+                    "ingested once)",
+                    source.source_set,
+                    source.name,
+                    source.category,
+                    source.sha256,
+                )
+            )
+            continue
+        first[identity] = source
+        unique.append(source)
+    return unique, duplicates
+
+
+def problem_row(problem: PathProblem, seed: int) -> dict:
+    """The ``objects`` row (status 'rejected') of a path that could not be ingested.
+
+    Its object_id hashes the path (there may be no content to hash), so the row is replaced
+    by the real object once the file can be read (``superseded`` by source path).
+    """
+    object_id = hashlib.sha256(
+        json.dumps(["path-problem", problem.source_set, problem.rel_path, problem.sha256]).encode()
+    ).hexdigest()[:16]
+    return {
+        "object_id": object_id,
+        "source_path": problem.rel_path,
+        "source_sha256": problem.sha256,
+        "source_name": problem.name,
+        "source_set": problem.source_set,
+        "category": problem.category,
+        "status": "rejected",
+        "reason": problem.reason,
+        "scale": None,
+        "extents_m": None,
+        "n_vertices": 0,
+        "n_faces": 0,
+        "watertight": False,
+        "area_m2": None,
+        "volume_m3": None,
+        "mesh_path": None,
+        "seed": seed,
+    }
 
 
 def _read_metadata(path: Path) -> dict[str, dict[str, str]]:

@@ -7,18 +7,36 @@ Layout under a warehouse root::
     clouds/<scene_id>.npz                     each scene's object points (float32, world frame)
     sources/builtin/                          the embedded procedural set, as mesh files
     cache/                                    Prefect task results (the cache records)
+    manifest.json                             every file the tasks wrote: sha256, size, rows
+    .da2.lock                                 advisory lock of the run writing (pid, host)
     da2.duckdb                                the same views, for the DuckDB CLI
 
 Parquet is the truth; DuckDB only reads it through one view per table (generated from ``schemas.SCHEMAS``) and the derived views of ``da2_tasks/store/sql/views_*.sql``
 (committed SQL). Every shard is written to a temporary file in its own folder and
 ``os.replace``d, so an interrupted run never leaves a partial shard.
+
+Nothing in the warehouse holds its own absolute path: cache keys and task results name files
+relative to the root, ``da2.duckdb``'s views read ``tables/...`` relative to the warehouse
+folder, so a warehouse can be moved, copied or mounted elsewhere and stay cached.
+
+Damage (a shard truncated or deleted by hand, a disk error) is found by comparing the files
+with ``manifest.json`` (``check_manifest``: cheap, sizes and Parquet footers; ``verify`` in
+``da2_tasks/store/verify.py``: every byte). The views of ``connect()`` skip a shard whose
+footer cannot be read, so queries over intact tables keep working while one shard is damaged.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
+import json
 import os
 import re
+import socket
 import tempfile
+import time
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,11 +44,17 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from da2_tasks.store.refs import Artefact
 from schemas import PARTITION_KEY, SCHEMAS
 
 SQL_DIR = Path(__file__).resolve().parent / "sql"  # committed SQL, shipped as package data
 EMPTY_SHARD = "_empty"
 FINGERPRINT_KEY = b"da2.fingerprint"  # Parquet metadata: the cache key of the task that wrote it
+MANIFEST_FILE = "manifest.json"
+LOCK_FILE = ".da2.lock"
+DUCKDB_FILE = "da2.duckdb"
+HASH_CHUNK = 1 << 20  # bytes read at a time when hashing a file
+LOCK_POLL_S = 0.2  # how often a waiting run retries the warehouse lock [s]
 
 
 class SchemaError(ValueError):
@@ -55,7 +79,56 @@ class Warehouse:
 
     @property
     def duckdb_path(self) -> Path:
-        return self.root / "da2.duckdb"
+        return self.root / DUCKDB_FILE
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.root / MANIFEST_FILE
+
+    def relative(self, path: Path | str) -> str:
+        """A path inside the warehouse as the manifest and task results name it."""
+        path = Path(path)
+        if not path.is_absolute():
+            return path.as_posix()
+        return path.relative_to(self.root).as_posix()
+
+    def artefact(self, path: Path | str) -> Artefact:
+        """The manifest entry of a file just written (its hash, size and Parquet row count)."""
+        full = self.root / self.relative(path)
+        rows = pq.read_metadata(full).num_rows if full.suffix == ".parquet" else None
+        return Artefact(self.relative(full), file_sha256(full), full.stat().st_size, rows)
+
+    def read_manifest(self) -> dict[str, Artefact]:
+        """Every file the runs recorded, by relative path ({} for a warehouse without one)."""
+        try:
+            data = json.loads(self.manifest_path.read_text())
+        except FileNotFoundError:
+            return {}
+        except (OSError, ValueError) as error:
+            raise WarehouseError(f"{self.manifest_path}: unreadable manifest ({error})") from error
+        return {path: Artefact(path, **entry) for path, entry in data["artefacts"].items()}
+
+    def update_manifest(
+        self, added: Iterable[Artefact] = (), removed: Iterable[str] = ()
+    ) -> dict[str, Artefact]:
+        """Record written files and forget moved ones; the file is replaced atomically.
+
+        Only the run holding the warehouse lock calls this (one writer at a time).
+        """
+        manifest = self.read_manifest()
+        for path in removed:
+            manifest.pop(path, None)
+        for entry in added:
+            manifest[entry.path] = entry
+        blob = {
+            "version": 1,
+            "artefacts": {
+                path: {"sha256": a.sha256, "size": a.size, "rows": a.rows}
+                for path, a in sorted(manifest.items())
+            },
+        }
+        atomic_write_bytes(json.dumps(blob, indent=1).encode(), self.manifest_path)
+        return manifest
 
     def shard_path(self, table: str, key: str) -> Path:
         return self.tables_dir / table / f"shard={key}" / "data.parquet"
@@ -131,61 +204,258 @@ class Warehouse:
     def read(self, table: str, key: str) -> pa.Table:
         return pq.read_table(self.shard_path(table, key), schema=SCHEMAS[table])
 
-    def connect(self, read_only_file: bool = False):
-        """An in-memory DuckDB connection with every table as a view.
+    def readable_shards(self, table: str) -> tuple[list[Path], list[tuple[Path, str]]]:
+        """(shards a view can read, [(damaged shard, why)]) of one table.
 
-        Tables added to the schemas after this warehouse was built get their zero-row shard
-        here, so the views of an older warehouse stay valid.
+        Cheap: a shard whose size the manifest records is trusted when the size matches;
+        any other is trusted when its Parquet footer reads. Nothing is written.
+        """
+        manifest = self._manifest_or_empty()
+        good, bad = [], []
+        for path in sorted((self.tables_dir / table).glob("shard=*/*.parquet")):
+            problem = _cheap_problem(path, manifest.get(self.relative(path)))
+            if problem is None:
+                good.append(path)
+            else:
+                bad.append((path, problem))
+        return good, bad
+
+    def _manifest_or_empty(self) -> dict[str, Artefact]:
+        try:
+            return self.read_manifest()
+        except WarehouseError:
+            return {}
+
+    def connect(self, read_only: bool = False, on_damage: Callable[[str], None] | None = None):
+        """An in-memory DuckDB connection with every table as a view. Writes nothing.
+
+        Each view reads the table's readable shards only (``readable_shards``): a damaged
+        shard is left out, named through ``on_damage``, and every other query keeps working.
+        A table with no shard (a warehouse built before the table existed) is an empty view.
+
+        read_only : sandbox the connection for user SQL (``da2 sql``): no file access outside
+            the warehouse, no extension installs, settings locked. Statements that write are
+            refused by ``run_read_only`` before they reach DuckDB.
         """
         import duckdb
 
-        self.init()
+        root = self.root.resolve()
         con = duckdb.connect()
-        con.execute("SET VARIABLE da2_root = ?", [str(self.root.resolve())])
+        con.execute("SET VARIABLE da2_root = ?", [str(root)])
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
-        _create_views(con)
+        for table, schema in SCHEMAS.items():
+            _check_identifier(table)
+            good, bad = self.readable_shards(table) if root.is_dir() else ([], [])
+            for path, why in bad:
+                if on_damage is not None:
+                    on_damage(f"{self.relative(path)}: {why}; left out of the {table} view")
+            if good:
+                files = ", ".join(_sql_literal(str(p.resolve())) for p in good)
+                con.execute(TABLE_FILES_VIEW_SQL.format(table=table, files=files))
+            else:
+                con.register(f"_da2_empty_{table}", schema.empty_table())
+                con.execute(f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM _da2_empty_{table}")
+        _create_derived_views(con)
+        if read_only:
+            sandbox(con, root)
         return con
 
     def write_duckdb_file(self) -> Path:
         """(Re)write ``da2.duckdb`` holding the same views, for users of the DuckDB CLI.
 
-        The file's ``da2_root()`` macro holds the warehouse's absolute path as a SQL string
-        literal (DDL takes no bound parameters); quotes are escaped.
+        The views read ``tables/<table>/*/*.parquet`` relative to the warehouse folder, so the
+        file works wherever the warehouse is: open it from inside the folder
+        (``cd warehouse && duckdb da2.duckdb``) or ``SET file_search_path = '<warehouse>'``.
+        Written under a unique temporary name, so two writers never collide.
         """
         import duckdb
 
-        tmp = self.duckdb_path.with_suffix(".duckdb.tmp")
-        tmp.unlink(missing_ok=True)
-        con = duckdb.connect(str(tmp))
+        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=_temp_prefix(), suffix=".duckdb.tmp")
+        os.close(fd)
+        os.unlink(tmp)  # DuckDB creates the file itself
         try:
-            literal = "'" + str(self.root.resolve()).replace("'", "''") + "'"
-            con.execute("CREATE OR REPLACE MACRO da2_root() AS " + literal)
-            _create_views(con)
-        finally:
-            con.close()
-        os.replace(tmp, self.duckdb_path)
+            con = duckdb.connect(tmp)
+            try:
+                con.execute("SET file_search_path = ?", [str(self.root.resolve())])
+                con.execute("CREATE OR REPLACE MACRO da2_root() AS '.'")
+                for table in SCHEMAS:
+                    _check_identifier(table)
+                    con.execute(TABLE_VIEW_SQL.format(table=table))
+                _create_derived_views(con)
+            finally:
+                con.close()
+            os.replace(tmp, self.duckdb_path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            Path(tmp + ".wal").unlink(missing_ok=True)
+            raise
         return self.duckdb_path
 
 
 _TABLE_NAME = re.compile(r"[a-z][a-z0-9_]*")
 TABLE_VIEW_SQL = (
     "CREATE OR REPLACE VIEW {table} AS SELECT * EXCLUDE (shard) FROM read_parquet("
-    "da2_root() || '/tables/{table}/*/*.parquet', hive_partitioning = true, union_by_name = true)"
-)  # one view per table of ``schemas.SCHEMAS``; the zero-row shard=_empty keeps each valid
+    "'tables/{table}/*/*.parquet', hive_partitioning = true, union_by_name = true)"
+)  # da2.duckdb: relative to the warehouse; the zero-row shard=_empty keeps each view valid
+TABLE_FILES_VIEW_SQL = (
+    "CREATE OR REPLACE VIEW {table} AS SELECT * EXCLUDE (shard) FROM read_parquet("
+    "[{files}], hive_partitioning = true, union_by_name = true)"
+)  # connect(): the table's readable shards, listed
 
 
-def _create_views(con) -> None:
-    """A view per table (over its shards), then the derived views of ``sql/views_*.sql``.
+class WarehouseError(RuntimeError):
+    """A warehouse that cannot be used as asked (locked, unreadable manifest, ...)."""
 
-    View DDL takes no bound parameters: table names come from ``schemas.SCHEMAS`` (checked to
-    be plain identifiers), the root from the ``da2_root()`` macro.
-    """
-    for table in SCHEMAS:
-        if not _TABLE_NAME.fullmatch(table):
-            raise SchemaError(f"table name {table!r} is not a plain identifier")
-        con.execute(TABLE_VIEW_SQL.format(table=table))
+
+class WarehouseLocked(WarehouseError):
+    """Another run holds the warehouse lock (and the caller would not wait longer)."""
+
+
+def _check_identifier(table: str) -> None:
+    """View DDL takes no bound parameters: table names must be plain identifiers."""
+    if not _TABLE_NAME.fullmatch(table):
+        raise SchemaError(f"table name {table!r} is not a plain identifier")
+
+
+def _sql_literal(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
+
+
+def _create_derived_views(con) -> None:
+    """The derived views of ``sql/views_*.sql`` (over the per-table views)."""
     for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
         con.execute(sql_file.read_text())
+
+
+def sandbox(con, root: Path) -> None:
+    """Lock a connection down for user SQL: files only under ``root``, no extensions."""
+    con.execute("SET allowed_directories = ?", [[str(Path(root).resolve()) + "/"]])
+    con.execute("SET enable_external_access = false")
+    con.execute("SET autoinstall_known_extensions = false")
+    con.execute("SET autoload_known_extensions = false")
+    con.execute("SET lock_configuration = true")
+
+
+def _cheap_problem(path: Path, recorded: Artefact | None) -> str | None:
+    """Why a file cannot be trusted without reading it all (None: it looks intact)."""
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        return "missing"
+    except OSError as error:
+        return f"unreadable ({error.strerror or error})"
+    if recorded is not None and size != recorded.size:
+        return f"{size} bytes, the manifest recorded {recorded.size}"
+    if path.suffix == ".parquet":
+        try:
+            rows = pq.read_metadata(path).num_rows
+        except (OSError, pa.ArrowException) as error:
+            return f"not a readable Parquet file ({str(error).splitlines()[0][:80]})"
+        if recorded is not None and recorded.rows is not None and rows != recorded.rows:
+            return f"{rows} rows, the manifest recorded {recorded.rows}"
+    elif recorded is None:
+        return None
+    return None
+
+
+def check_manifest(wh: Warehouse) -> dict[str, str]:
+    """The cheap check: {relative path: problem} for every recorded file that is missing,
+    has another size than recorded, or (Parquet) whose footer or row count is wrong."""
+    problems = {}
+    for path, entry in wh._manifest_or_empty().items():
+        problem = _cheap_problem(wh.root / path, entry)
+        if problem is not None:
+            problems[path] = problem
+    return problems
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while chunk := handle.read(HASH_CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def lock_holder(root: Path) -> str:
+    """What the lock file says about its holder ('pid 123 on host x since ...')."""
+    try:
+        text = (Path(root) / LOCK_FILE).read_text().strip()
+    except OSError:
+        return "another process"
+    return text or "another process"
+
+
+@contextlib.contextmanager
+def warehouse_lock(
+    root: Path, wait_s: float | None = None, on_wait: Callable[[str], None] | None = None
+) -> Iterator[None]:
+    """Hold the warehouse's advisory lock (``flock`` on ``.da2.lock``) while writing.
+
+    The lock file names the holder (pid, host, start time). A second run waits for it —
+    ``on_wait`` gets one message naming the holder — for at most ``wait_s`` seconds (None:
+    as long as it takes; 0: not at all), then raises WarehouseLocked. The kernel releases
+    the lock when its holder exits, killed or not, so a crash never leaves it stale.
+    """
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    fd = os.open(root / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        deadline = None if wait_s is None else time.monotonic() + wait_s
+        told = False
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                holder = lock_holder(root)
+                if deadline is not None and time.monotonic() >= deadline:
+                    raise WarehouseLocked(
+                        f"warehouse {root} is in use by {holder}"
+                        + (f" (waited {wait_s:g} s)" if wait_s else "")
+                    ) from None
+                if not told and on_wait is not None:
+                    on_wait(f"warehouse {root} is in use by {holder}; waiting for it to finish")
+                    told = True
+                time.sleep(LOCK_POLL_S)
+        stamp = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode(), 0)
+        try:
+            yield
+        finally:
+            os.ftruncate(fd, 0)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
+
+
+def existing_objects(wh: Warehouse, sha256s: Iterable[str]) -> dict[str, str]:
+    """{sha256: object_id} of the given content hashes the warehouse already holds.
+
+    A hash matches an object when it is the object's source file (``objects.source_sha256``)
+    or its normalised mesh (``meshes/<object_id>.ply``, hashed in the manifest) — the mesh
+    ``da2 export`` writes beside each h5 file. An import calls this to refuse re-importing
+    its own export (which would double the dataset).
+    """
+    wanted = set(sha256s)
+    if not wanted:
+        return {}
+    found = {}
+    for path, entry in wh._manifest_or_empty().items():
+        if path.startswith("meshes/") and entry.sha256 in wanted:
+            found[entry.sha256] = Path(path).stem
+    con = wh.connect()
+    try:
+        for sha, object_id in con.execute(
+            "SELECT source_sha256, object_id FROM objects WHERE source_sha256 IN "
+            "(SELECT unnest(?::VARCHAR[]))",
+            [sorted(wanted)],
+        ).fetchall():
+            found.setdefault(sha, object_id)
+    finally:
+        con.close()
+    return found
 
 
 def to_table(table: str, rows: pa.Table | dict) -> pa.Table:

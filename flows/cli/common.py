@@ -1,13 +1,75 @@
-"""Argument helpers shared by the ``da2`` sub-commands."""
+"""Argument helpers shared by the ``da2`` sub-commands.
+
+Errors at the boundary are one line on stderr and exit status 2 (``fail``): a bad flag value,
+a bad config field, a missing folder. Parsers made with ``one_line_errors`` print argparse's
+own errors the same way (no usage block).
+"""
 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
+import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 DEFAULT_WAREHOUSE = Path("warehouse")  # relative to the working directory
 PRESET_NAMES = ("tiny", "default", "paper")
+EXIT_BAD_INPUT = 2  # a bad flag, config value, path
+EXIT_LOCKED = 3  # the warehouse is in use by another run (and --wait ran out)
+
+
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> NoReturn:
+    """One line on stderr, then exit with ``code``."""
+    print(f"da2: error: {message}", file=sys.stderr)
+    raise SystemExit(code)
+
+
+def one_line_errors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Make argparse's errors of this parser one line (``da2 <cmd>: error: ...``), exit 2."""
+
+    def error(message: str) -> NoReturn:
+        print(f"{parser.prog}: error: {message} (see {parser.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+    parser.error = error  # type: ignore[method-assign]
+    return parser
+
+
+def _integer(text: str, low: int | None, what: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if low is not None and value < low:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed: {what}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer ≥ 1."""
+    return _integer(text, 1, "expected an integer ≥ 1")
+
+
+def seed_int(text: str) -> int:
+    """argparse type: a seed, 0 ≤ seed < 2**63 (stored as int64)."""
+    from da2_tasks.config import MAX_SEED
+
+    value = _integer(text, 0, "a seed is an integer ≥ 0")
+    if value > MAX_SEED:
+        raise argparse.ArgumentTypeError(f"{value} is not allowed: a seed is at most {MAX_SEED}")
+    return value
+
+
+def seconds(text: str) -> float:
+    """argparse type: a duration in seconds ≥ 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text} is not allowed: expected seconds ≥ 0")
+    return value
 
 
 def add_config_args(parser: argparse.ArgumentParser) -> None:
@@ -22,12 +84,12 @@ def add_config_args(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--limit",
-        type=int,
+        type=positive_int,
         default=None,
-        help="ingest at most N source meshes (None: the preset's limit; all)",
+        help="ingest at most N source meshes, N ≥ 1 (None: the preset's limit; all)",
     )
     parser.add_argument(
-        "--seed", type=int, default=None, help="global seed (None: the preset's, 0)"
+        "--seed", type=seed_int, default=None, help="global seed ≥ 0 (None: the preset's, 0)"
     )
 
 
@@ -41,10 +103,14 @@ def warehouse_arg(parser: argparse.ArgumentParser) -> None:
 
 
 def load_config(args: argparse.Namespace) -> Any:
-    """The RunConfig of a command's --preset, --config, --limit and --seed."""
-    from da2_tasks.config import load_config
+    """The RunConfig of a command's --preset, --config, --limit and --seed (validated: a bad
+    value is one line and exit 2)."""
+    from da2_tasks.config import ConfigError, load_config
 
-    return load_config(args.preset, args.config, limit=args.limit, seed=args.seed)
+    try:
+        return load_config(args.preset, args.config, limit=args.limit, seed=args.seed)
+    except ConfigError as error:
+        fail(str(error))
 
 
 def summary_line(summary: dict) -> str:
@@ -54,16 +120,43 @@ def summary_line(summary: dict) -> str:
     return RunSummary(**fields).line()
 
 
-def connect(warehouse: Path):
+def connect(warehouse: Path, read_only: bool = False):
+    """A connection to an existing warehouse's views (writes nothing). Damaged shards are left
+    out of the views, each named in one warning line on stderr."""
     from da2_tasks.store.warehouse import Warehouse
 
     if not (warehouse / "tables").is_dir():
-        raise SystemExit(f"da2: error: no warehouse at {warehouse} (run `da2 dataset` first)")
-    return Warehouse(warehouse).connect()
+        fail(f"no warehouse at {warehouse} (run `da2 dataset` first)")
+
+    def warn(line: str) -> None:
+        print(f"da2: warning: damaged shard {line} (`da2 verify` says more)", file=sys.stderr)
+
+    return Warehouse(warehouse).connect(read_only=read_only, on_damage=warn)
+
+
+def format_duration(value: Any) -> str:
+    """An interval as seconds (under a minute) or h:mm:ss; months/days spelled out."""
+    months = days = 0
+    if isinstance(value, dt.timedelta):
+        total = value.total_seconds()
+    else:  # pyarrow MonthDayNano
+        months, days, total = value.months, value.days, value.nanoseconds / 1e9
+    prefix = (f"{months} months " if months else "") + (f"{days} days " if days else "")
+    if abs(total) < 60:
+        return f"{prefix}{total:.3g} s"
+    sign, total = ("-" if total < 0 else ""), abs(total)
+    hours, rest = divmod(int(round(total)), 3600)
+    return f"{prefix}{sign}{hours}:{rest // 60:02d}:{rest % 60:02d}"
+
+
+def _is_duration(value: Any) -> bool:
+    return isinstance(value, dt.timedelta) or all(
+        hasattr(value, name) for name in ("months", "days", "nanoseconds")
+    )
 
 
 def format_table(table, max_rows: int = 100) -> str:
-    """A plain-text table of a pyarrow Table (lists shown compactly)."""
+    """A plain-text table of a pyarrow Table (lists shown compactly, intervals as durations)."""
     columns = table.column_names
     rows = table.slice(0, max_rows).to_pylist()
 
@@ -73,6 +166,8 @@ def format_table(table, max_rows: int = 100) -> str:
         if isinstance(value, list):
             inner = ", ".join(show(v) for v in value[:4])
             return f"[{inner}{', …' if len(value) > 4 else ''}]"
+        if value is not None and _is_duration(value):
+            return format_duration(value)
         return "NULL" if value is None else str(value)
 
     cells = [[show(row[c]) for c in columns] for row in rows]

@@ -1,21 +1,30 @@
-"""``da2 dataset``, ``serve``, ``sql``, ``info`` and ``config``.
+"""``da2 dataset``, ``serve``, ``sql``, ``verify``, ``info`` and ``config``.
 
 da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper]
-            [--config FILE] [--limit N] [--seed S] [--runner thread|process|dask]
+            [--config FILE] [--limit N] [--seed S] [--runner thread|process|dask] [--wait S]
 da2 serve --cron "0 3 * * *" [--meshes DIR] ...
-da2 sql "QUERY"        run SQL over the warehouse's views, print the result as a table
+da2 sql "QUERY"        read-only SQL over the warehouse's views, printed as a table
+da2 sql --query NAME [--param name=value ...]   a committed query, its $parameters bound
+da2 verify             every file intact (manifest: hash, rows), every object complete
 da2 info               what the warehouse holds
 da2 config             the resolved configuration (preset + file + flags) as JSON
+
+Exit status: 0 done, 1 some task failed (or damage found by verify), 2 bad input (one line on
+stderr), 3 the warehouse is in use by another run and ``--wait`` ran out.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
 from flows.cli import common
+
+READ_ONLY_STATEMENTS = ("SELECT", "EXPLAIN")  # what `da2 sql` runs; anything else is refused
+API_PROBE_TIMEOUT_S = 3.0  # a PREFECT_API_URL that does not answer /health in this is down
 
 
 def register(subparsers, show, formatter_class) -> None:
@@ -24,6 +33,7 @@ def register(subparsers, show, formatter_class) -> None:
         help="ingest, sample grasps, label pairs (cached per object)",
         formatter_class=formatter_class,
     )
+    common.one_line_errors(p)
     p.add_argument(
         "--meshes",
         type=Path,
@@ -40,12 +50,22 @@ def register(subparsers, show, formatter_class) -> None:
         help="Prefect task runner: threads, local processes, or a Dask cluster",
     )
     p.add_argument(
-        "--workers", type=int, default=2, help="concurrent tasks (thread/process/local dask)"
+        "--workers",
+        type=common.positive_int,
+        default=2,
+        help="concurrent tasks, ≥ 1 (thread/process/local dask)",
     )
     p.add_argument(
         "--dask-address",
         default=None,
         help="scheduler address of an existing Dask cluster (with --runner dask)",
+    )
+    p.add_argument(
+        "--wait",
+        type=common.seconds,
+        default=None,
+        help="seconds to wait while another run holds the warehouse (default: until it is "
+        "free; 0: exit 3 at once)",
     )
 
     p = subparsers.add_parser(
@@ -59,25 +79,61 @@ def register(subparsers, show, formatter_class) -> None:
     )
     common.warehouse_arg(p)
     common.add_config_args(p)
+    common.one_line_errors(p)
 
     p = subparsers.add_parser(
-        "sql", help="run a SQL query over the warehouse views", formatter_class=formatter_class
+        "sql",
+        help="read-only SQL over the warehouse views (or a committed query by name)",
+        formatter_class=formatter_class,
+    )
+    common.one_line_errors(p)
+    p.add_argument(
+        "query",
+        nargs="?",
+        default=None,
+        help='SQL text, e.g. "select category, count(*) from objects group by 1" (SELECT and '
+        "EXPLAIN only: the connection cannot write, attach, install or read outside the "
+        "warehouse)",
     )
     p.add_argument(
-        "query", help='SQL text, e.g. "select category, count(*) from objects group by 1"'
+        "--query",
+        dest="query_name",
+        default=None,
+        metavar="NAME",
+        help="run the committed query da2_tasks/store/sql/queries/NAME.sql",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="bind $NAME of the query (repeatable; numbers are passed as numbers)",
     )
     common.warehouse_arg(p)
-    p.add_argument("--max-rows", type=int, default=100, help="rows printed at most")
+    p.add_argument("--max-rows", type=common.positive_int, default=100, help="rows printed at most")
     p.add_argument("--csv", action="store_true", help="print CSV instead of a table")
+
+    p = subparsers.add_parser(
+        "verify",
+        help="check every shard against the manifest and every object for completeness",
+        formatter_class=formatter_class,
+    )
+    common.one_line_errors(p)
+    common.warehouse_arg(p)
+    p.add_argument(
+        "--quick", action="store_true", help="sizes and footers only (no hashing), as runs do"
+    )
 
     p = subparsers.add_parser(
         "info", help="what the warehouse holds", formatter_class=formatter_class
     )
+    common.one_line_errors(p)
     common.warehouse_arg(p)
 
     p = subparsers.add_parser(
         "config", help="print the resolved configuration", formatter_class=formatter_class
     )
+    common.one_line_errors(p)
     common.add_config_args(p)
 
     for name, func in COMMANDS.items():
@@ -102,15 +158,64 @@ def _task_runner(args):
     )
 
 
+def _check_writable(warehouse: Path) -> None:
+    """One line, exit 2, when the warehouse (or the folder it would be made in) is not
+    writable: before any task runs, not 245 lines of traceback later."""
+    target = warehouse if warehouse.exists() else warehouse.parent
+    while not target.exists() and target != target.parent:
+        target = target.parent
+    if warehouse.exists() and not warehouse.is_dir():
+        common.fail(f"warehouse {warehouse} is a file, not a folder")
+    if not os.access(target, os.W_OK | os.X_OK):
+        what = "warehouse" if target == warehouse else "folder"
+        common.fail(f"cannot write to the {what} {target} (read-only, or not yours)")
+    tables = warehouse / "tables"
+    if tables.exists() and not os.access(tables, os.W_OK | os.X_OK):
+        common.fail(f"cannot write to the warehouse {warehouse} (its tables/ are read-only)")
+
+
+def _check_api() -> None:
+    """One line, exit 2, when PREFECT_API_URL names a server that does not answer."""
+    url = os.environ.get("PREFECT_API_URL")
+    if not url:
+        return
+    import httpx
+
+    try:
+        httpx.get(url.rstrip("/") + "/health", timeout=API_PROBE_TIMEOUT_S).raise_for_status()
+    except httpx.HTTPError as error:
+        common.fail(
+            f"no Prefect server answers at PREFECT_API_URL={url} ({type(error).__name__}); "
+            "start it (`make ui`) or unset PREFECT_API_URL to use a temporary one"
+        )
+
+
 def cmd_dataset(args) -> int:
     if args.meshes is not None and not args.meshes.is_dir():
-        print(f"da2: error: meshes folder not found: {args.meshes}", file=sys.stderr)
-        return 2
+        common.fail(f"meshes folder not found: {args.meshes}")
     config = common.load_config(args)
+    _check_writable(args.warehouse)
+    _check_api()
+    from da2_tasks.store.warehouse import WarehouseLocked
     from flows.pipeline import run_dataset
 
     started = time.perf_counter()
-    summary = run_dataset(args.warehouse, config, args.meshes, args.preset, _task_runner(args))
+
+    def note(line: str) -> None:
+        print(f"da2 dataset: {line}", flush=True)
+
+    try:
+        summary = run_dataset(
+            args.warehouse,
+            config,
+            args.meshes,
+            args.preset,
+            _task_runner(args),
+            wait_s=args.wait,
+            on_wait=note,
+        )
+    except WarehouseLocked as error:
+        common.fail(f"{error}; try again later, or --wait SECONDS", common.EXIT_LOCKED)
     for line in summary["rejected"]:
         print(f"  rejected {line}")
     for line in summary["failures"]:
@@ -122,10 +227,7 @@ def cmd_dataset(args) -> int:
 
 def cmd_serve(args) -> int:
     if args.meshes is not None and not args.meshes.is_dir():
-        print(f"da2: error: meshes folder not found: {args.meshes}", file=sys.stderr)
-        return 2
-    import os
-
+        common.fail(f"meshes folder not found: {args.meshes}")
     if not os.environ.get("PREFECT_API_URL"):
         print(
             "da2 serve: error: schedules need a running Prefect server (the temporary one runs "
@@ -143,14 +245,77 @@ def cmd_serve(args) -> int:
     return 0
 
 
+def _param_value(text: str):
+    """A --param value: an int or float when it reads as one, else the string."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _parse_params(items: list[str]) -> dict:
+    params = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.isidentifier():
+            common.fail(f"--param {item!r}: expected NAME=VALUE")
+        params[name] = _param_value(value)
+    return params
+
+
+def run_read_only(con, sql: str, params: dict | None = None):
+    """Run user SQL on a sandboxed connection: only SELECT/EXPLAIN statements reach DuckDB
+    (a `drop view` would otherwise "succeed" on the in-memory views and change nothing)."""
+    import duckdb
+
+    statements = con.extract_statements(sql)
+    if not statements:
+        raise duckdb.Error("no SQL statement given")
+    for statement in statements:
+        kind = statement.type.name
+        if kind not in READ_ONLY_STATEMENTS:
+            raise PermissionError(
+                f"{kind} statements are refused: da2 sql is read-only (SELECT and EXPLAIN only)"
+            )
+    relation = None
+    for statement in statements:
+        relation = con.sql(statement.query, params=params) if params else con.sql(statement.query)
+    return relation
+
+
 def cmd_sql(args) -> int:
     import duckdb
 
-    con = common.connect(args.warehouse)
+    from da2_tasks.store.queries import QueryError, query_parameters, query_text
+
+    params = _parse_params(args.param)
+    if (args.query is None) == (args.query_name is None):
+        common.fail("give SQL text or --query NAME (one of the two)")
+    if args.query_name is not None:
+        try:
+            sql = query_text(args.query_name)
+        except QueryError as error:
+            common.fail(str(error))
+    else:
+        sql = args.query
+    wanted = query_parameters(sql)
+    if set(params) != wanted:
+        missing, extra = sorted(wanted - set(params)), sorted(set(params) - wanted)
+        common.fail(
+            f"the query binds {sorted(wanted) or 'no parameters'}"
+            + (f"; missing --param {', '.join(missing)}" if missing else "")
+            + (f"; unknown --param {', '.join(extra)}" if extra else "")
+        )
+    con = common.connect(args.warehouse, read_only=True)
     try:
-        relation = con.sql(args.query)
-    except duckdb.Error as error:
+        relation = run_read_only(con, sql, params)
+    except PermissionError as error:
         print(f"da2 sql: {error}", file=sys.stderr)
+        return common.EXIT_BAD_INPUT
+    except duckdb.Error as error:
+        print(f"da2 sql: {str(error).splitlines()[0]}", file=sys.stderr)
         return 1
     if relation is None:
         return 0
@@ -162,6 +327,26 @@ def cmd_sql(args) -> int:
     else:
         print(common.format_table(table, args.max_rows))
     return 0
+
+
+def cmd_verify(args) -> int:
+    from da2_tasks.store.verify import verify
+    from da2_tasks.store.warehouse import Warehouse, WarehouseError
+
+    if not (args.warehouse / "tables").is_dir():
+        common.fail(f"no warehouse at {args.warehouse} (run `da2 dataset` first)")
+    try:
+        report = verify(Warehouse(args.warehouse.resolve()), full=not args.quick)
+    except WarehouseError as error:
+        common.fail(str(error))
+    if report.ok:
+        print(f"da2 verify: {report.n_checked} files intact, every object complete")
+        return 0
+    for line in report.lines():
+        print(f"  {line}")
+    n_objects = len({d.owner for d in report.damage})
+    print(f"da2 verify: {len(report.damage)} damaged or missing files in {n_objects} objects")
+    return 1
 
 
 def cmd_info(args) -> int:
@@ -184,7 +369,8 @@ def cmd_info(args) -> int:
     if runs:
         last = runs[0]
         print(
-            f"last run {last[0]} at {last[1]}: {last[2]} tasks, {last[3]} executed, {last[4]} failed"
+            f"last run {last[0]} at {last[1]}: {last[2]} tasks, {last[3]} executed, "
+            f"{last[4]} failed"
         )
     return 0
 
@@ -197,6 +383,7 @@ def cmd_config(args) -> int:
 COMMANDS = {
     "dataset": cmd_dataset,
     "sql": cmd_sql,
+    "verify": cmd_verify,
     "info": cmd_info,
     "config": cmd_config,
     "serve": cmd_serve,

@@ -1,0 +1,170 @@
+"""``da2 verify``: is every file the runs wrote intact, and every object complete?
+
+Checks, against ``manifest.json`` (written atomically by each run from its tasks' results):
+
+1. every recorded file exists, has its recorded size, SHA-256 and (Parquet) row count, and
+   reads (the cheap part — size, footer, rows — runs at the start of every ``da2 dataset``);
+2. every Parquet shard on disk that the manifest does not know still has a readable footer;
+3. every 'ok' object is complete across its tables: its mesh, its ``grasps``,
+   ``grasp_stats``, ``pairs`` and ``pair_stats`` shards; every rendered scene its cloud and its
+   ``scene_pairs`` shard.
+
+Damage is reported per object, with the command that repairs it (the last run's command: a
+run re-executes exactly the tasks whose outputs are damaged).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pyarrow.parquet as pq
+
+from da2_tasks.store.warehouse import EMPTY_SHARD, Warehouse, _cheap_problem, file_sha256
+from schemas import PARTITION_KEY, SCHEMAS
+
+OBJECT_TABLES = ("grasps", "grasp_stats", "pairs", "pair_stats")  # every 'ok' object has these
+
+
+@dataclass(frozen=True)
+class Damage:
+    """One damaged or missing file, and the object (or scene) it belongs to."""
+
+    path: str  # relative to the warehouse
+    problem: str
+    owner: str  # object_id (scene shards and clouds: the scene's object), or the run id
+
+
+@dataclass
+class VerifyReport:
+    n_checked: int = 0
+    damage: list[Damage] = field(default_factory=list)
+    names: dict[str, str] = field(default_factory=dict)  # object_id → source name
+    repair: str = "da2 dataset"
+
+    @property
+    def ok(self) -> bool:
+        return not self.damage
+
+    def lines(self) -> list[str]:
+        """One line per damaged object (its files and problems), then the repair command."""
+        by_owner: dict[str, list[Damage]] = defaultdict(list)
+        for item in self.damage:
+            by_owner[item.owner].append(item)
+        lines = []
+        for owner, items in sorted(by_owner.items()):
+            name = self.names.get(owner)
+            label = f"object {owner}" + (f" ({name})" if name else "")
+            what = "; ".join(f"{d.path}: {d.problem}" for d in items)
+            lines.append(f"{label}: {what}")
+        if lines:
+            lines.append(f"repair: {self.repair}")
+        return lines
+
+
+def _owner(path: str) -> str:
+    """The object a warehouse file belongs to (scene ids are '<object_id>-<index>')."""
+    parts = Path(path).parts
+    if parts[0] == "tables" and len(parts) >= 3:
+        table, key = parts[1], parts[2].removeprefix("shard=")
+        if PARTITION_KEY.get(table) == "scene_id":
+            return key.rsplit("-", 1)[0]
+        return key
+    return Path(path).stem.rsplit("-", 1)[0] if parts[0] == "clouds" else Path(path).stem
+
+
+def verify(wh: Warehouse, full: bool = True) -> VerifyReport:
+    """Check the warehouse (module docstring); ``full`` hashes every file (else: cheap)."""
+    report = VerifyReport()
+    manifest = wh.read_manifest()
+    damaged: set[str] = set()
+
+    def add(path: str, problem: str) -> None:
+        damaged.add(path)
+        report.damage.append(Damage(path, problem, _owner(path)))
+
+    for path, entry in sorted(manifest.items()):
+        report.n_checked += 1
+        full_path = wh.root / path
+        problem = _cheap_problem(full_path, entry)
+        if problem is None and full:
+            try:
+                if file_sha256(full_path) != entry.sha256:
+                    problem = "content differs from what the run wrote (SHA-256)"
+                elif full_path.suffix == ".parquet":
+                    pq.read_table(full_path)
+            except OSError as error:
+                problem = f"unreadable ({error})"
+            except Exception as error:  # pyarrow raises many types for corrupt pages
+                problem = f"not a readable Parquet file ({str(error).splitlines()[0][:80]})"
+        if problem is not None:
+            add(path, problem)
+    for table in SCHEMAS:
+        good, bad = wh.readable_shards(table)
+        report.n_checked += len(good) + len(bad)
+        for shard, problem in bad:
+            if wh.relative(shard) not in damaged:
+                add(wh.relative(shard), problem)
+    _check_complete(wh, report, damaged)
+    report.repair = _repair_command(wh)
+    return report
+
+
+def _check_complete(wh: Warehouse, report: VerifyReport, damaged: set[str]) -> None:
+    """Every 'ok' object has its mesh and its per-object shards; every scene its cloud."""
+    con = wh.connect()
+    try:
+        objects = con.sql(
+            "select object_id, source_name, status, mesh_path from objects"
+        ).fetchall()
+        scenes = con.sql("select scene_id, object_id, status, points_path from scenes").fetchall()
+    finally:
+        con.close()
+    for object_id, name, status, mesh_path in objects:
+        report.names[object_id] = name
+        if status != "ok":
+            continue
+        expected = [mesh_path or wh.relative(wh.mesh_path(object_id))]
+        expected += [wh.relative(wh.shard_path(t, object_id)) for t in OBJECT_TABLES]
+        for path in expected:
+            if path not in damaged and not (wh.root / path).is_file():
+                damaged.add(path)
+                report.damage.append(Damage(path, "missing", object_id))
+    for scene_id, object_id, status, points_path in scenes:
+        expected = [wh.relative(wh.shard_path("scene_pairs", scene_id))]
+        if status == "ok" and points_path:
+            expected.append(points_path)
+        for path in expected:
+            if path not in damaged and not (wh.root / path).is_file():
+                damaged.add(path)
+                report.damage.append(Damage(path, "missing", object_id))
+
+
+def _repair_command(wh: Warehouse) -> str:
+    """The last run's command line (its preset, meshes, seed, limit), which repairs."""
+    runs_dir = wh.tables_dir / "runs"
+    rows = []
+    for path in runs_dir.glob("shard=*/*.parquet"):
+        if path.parent.name == f"shard={EMPTY_SHARD}":
+            continue
+        try:
+            rows += pq.read_table(
+                path, columns=["finished_at", "preset", "meshes", "config_json"]
+            ).to_pylist()
+        except Exception:  # a damaged runs shard: reported above, not the repair's concern
+            continue
+    command = f"da2 dataset --warehouse {wh.root}"
+    if not rows:
+        return command
+    last = max(rows, key=lambda r: r["finished_at"])
+    config = json.loads(last["config_json"])
+    command += f" --preset {last['preset']}"
+    if last["meshes"] and last["meshes"] != "builtin":
+        command += f" --meshes {last['meshes']}"
+    if config.get("seed"):
+        command += f" --seed {config['seed']}"
+    if config.get("limit") is not None:
+        command += f" --limit {config['limit']}"
+    return command
