@@ -12,6 +12,7 @@ from da2_tasks.config import SceneConfig, load_config
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
 from da2_tasks.objects.procedural import build_stool4, export_bytes
 from da2_tasks.scenes import cameras, placement
+from da2_tasks.store.refs import LabelResult, ObjectRef
 from da2_tasks.store.warehouse import Warehouse
 from schemas import SCHEMAS
 
@@ -249,7 +250,8 @@ def _small_warehouse(root, mesh, rng, object_id="0123456789abcdef", n_grasps=60,
             "tercile": (np.arange(n_pairs) * 3 // n_pairs).astype(np.int8),
         },
     )
-    obj = {"object_id": object_id, "source_sha256": "cd" * 32, "name": "stool-test"}
+    ref = ObjectRef(object_id, "cd" * 32, "stool-test", "stool4", "ok", None)
+    obj = LabelResult(ref, n_grasps, n_pairs, None, None, ())
     return wh, obj, poses
 
 
@@ -267,9 +269,9 @@ def test_render_task_writes_scene_rows_cloud_and_pair_counts(small_scene):
 
     wh, obj, poses, config = small_scene
     result = render_scene.fn(obj, 0, str(wh.root), config)
-    assert result["status"] == "ok" and result["n_pairs"] == 150
-    scene = wh.read("scenes", result["scene_id"]).to_pylist()[0]
-    pairs = wh.read("scene_pairs", result["scene_id"])
+    assert result.status == "ok" and result.n_pairs == 150
+    scene = wh.read("scenes", result.scene_id).to_pylist()[0]
+    pairs = wh.read("scene_pairs", result.scene_id)
     assert pairs.schema.equals(SCHEMAS["scene_pairs"], check_metadata=False)
     points, view = load_cloud(wh, scene["points_path"])
     assert points.dtype == np.float32 and points.shape == (scene["n_points"], 3)
@@ -281,7 +283,7 @@ def test_render_task_writes_scene_rows_cloud_and_pair_counts(small_scene):
     assert scene["intrinsics"] == cameras.INTRINSICS["realsense"].as_list()
     # Counts equal a brute-force count on the stored cloud.
     grasps_world = placement.poses_in_world(world_object, poses)
-    stored = wh.read("pairs", obj["object_id"])
+    stored = wh.read("pairs", obj.obj.object_id)
     grasp_a, grasp_b = stored.column("grasp_a").to_numpy(), stored.column("grasp_b").to_numpy()
     brute = np.array([_brute_count(points, pose) for pose in grasps_world])
     np.testing.assert_array_equal(pairs.column("n_points_a").to_numpy(), brute[grasp_a])
@@ -306,18 +308,16 @@ def test_render_task_is_deterministic(small_scene, tmp_path):
 
     wh, obj, _, config = small_scene
     first = render_scene.fn(obj, 1, str(wh.root), config)
-    cloud = (wh.root / "clouds" / f"{first['scene_id']}.npz").read_bytes()
-    scene_rows = wh.read("scenes", first["scene_id"])
-    pair_rows = wh.read("scene_pairs", first["scene_id"])
+    cloud = (wh.root / "clouds" / f"{first.scene_id}.npz").read_bytes()
+    scene_rows = wh.read("scenes", first.scene_id)
+    pair_rows = wh.read("scene_pairs", first.scene_id)
     again = render_scene.fn(obj, 1, str(wh.root), config)
-    assert again["scene_id"] == first["scene_id"]
-    assert (wh.root / "clouds" / f"{first['scene_id']}.npz").read_bytes() == cloud
-    assert wh.read("scenes", first["scene_id"]).equals(scene_rows)
-    assert wh.read("scene_pairs", first["scene_id"]).equals(pair_rows)
+    assert again.scene_id == first.scene_id
+    assert (wh.root / "clouds" / f"{first.scene_id}.npz").read_bytes() == cloud
+    assert wh.read("scenes", first.scene_id).equals(scene_rows)
+    assert wh.read("scene_pairs", first.scene_id).equals(pair_rows)
     other = render_scene.fn(obj, 2, str(wh.root), config)
-    assert (
-        wh.read("scenes", other["scene_id"]).column("yaw_rad")[0] != scene_rows.column("yaw_rad")[0]
-    )
+    assert wh.read("scenes", other.scene_id).column("yaw_rad")[0] != scene_rows.column("yaw_rad")[0]
 
 
 def test_an_object_without_stable_pose_is_recorded_and_skipped(tmp_path, rng):
@@ -336,10 +336,10 @@ def test_an_object_without_stable_pose_is_recorded_and_skipped(tmp_path, rng):
         tmp_path / "wh", flat, rng, object_id="fedcba9876543210", n_grasps=10, n_pairs=5
     )
     result = render_scene.fn(obj, 0, str(wh.root), load_config("tiny"))
-    assert result["status"] == "skipped" and "stable" in result["reason"]
+    assert result.status == "skipped" and "stable" in result.reason
     con = wh.connect()
     status, reason, path = con.execute(
-        "select status, reason, points_path from scenes where scene_id = ?", [result["scene_id"]]
+        "select status, reason, points_path from scenes where scene_id = ?", [result.scene_id]
     ).fetchall()[0]
     assert status == "skipped" and reason and path is None
     assert con.execute("select count(*) from scene_pairs").fetchall()[0][0] == 0
@@ -397,4 +397,4 @@ def test_dataset_flow_renders_scenes_end_to_end(tmp_path, prefect_harness):
     ).fetchall()[0]
     assert n_scenes == 1 and n_pairs == con.sql("select count(*) from scene_pairs").fetchall()[0][0]
     again = run_dataset(tmp_path / "wh", config)
-    assert again["n_executed"] == 0  # every task, the render task included, is a cache hit
+    assert again.n_executed == 0  # every task, the render task included, is a cache hit

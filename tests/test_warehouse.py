@@ -60,9 +60,14 @@ def test_written_shards_are_visible_through_views_and_the_duckdb_file(tmp_path):
     rows = con.sql("select category, count(*) from objects group by 1 order by 1").fetchall()
     assert rows == [("chair", 1), ("stool4", 1)]
     path = wh.write_duckdb_file()
-    file_con = duckdb.connect(str(path), read_only=True)
+    # The file names no absolute path: it reads the warehouse it sits in, wherever that is.
+    moved = tmp_path.parent / (tmp_path.name + "-moved")
+    tmp_path.rename(moved)
+    file_con = duckdb.connect(str(moved / path.name), read_only=True)
+    file_con.execute("SET file_search_path = ?", [str(moved)])
     assert file_con.sql("select count(*) from objects").fetchall()[0][0] == 2
     file_con.close()
+    assert str(tmp_path).encode() not in (moved / path.name).read_bytes()
 
 
 def test_rows_that_break_the_schema_are_refused(tmp_path):

@@ -41,7 +41,7 @@ def query_parameters(sql: str) -> set[str]:
 
 
 def run_query(con, name: str, **params: Any) -> pa.Table:
-    """Run ``da2_tasks/store/sql/queries/<name>.sql`` with bound parameters; its result as a pyarrow Table.
+    """Run ``da2_tasks/store/sql/queries/<name>.sql`` with bound parameters (a pyarrow Table).
 
     Raises QueryError when a parameter the query binds is missing or an unknown one is given.
     """
@@ -59,5 +59,6 @@ def rows(con, name: str, **params: Any) -> list[dict]:
 
 
 def connect(root: Path):
-    """A connection with every view; creates the zero-row shards a newer schema added."""
-    return Warehouse(Path(root)).init().connect()
+    """A connection with every view (writes nothing; a table without shards is an empty
+    view, a damaged shard is left out of its view)."""
+    return Warehouse(Path(root)).connect()

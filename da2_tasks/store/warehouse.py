@@ -11,9 +11,10 @@ Layout under a warehouse root::
     .da2.lock                                 advisory lock of the run writing (pid, host)
     da2.duckdb                                the same views, for the DuckDB CLI
 
-Parquet is the truth; DuckDB only reads it through one view per table (generated from ``schemas.SCHEMAS``) and the derived views of ``da2_tasks/store/sql/views_*.sql``
-(committed SQL). Every shard is written to a temporary file in its own folder and
-``os.replace``d, so an interrupted run never leaves a partial shard.
+Parquet is the truth; DuckDB only reads it through one view per table (generated from
+``schemas.SCHEMAS``) and the derived views of ``da2_tasks/store/sql/views_*.sql`` (committed
+SQL). Every shard is written to a temporary file in its own folder and ``os.replace``d, so an
+interrupted run never leaves a partial shard.
 
 Nothing in the warehouse holds its own absolute path: cache keys and task results name files
 relative to the root, ``da2.duckdb``'s views read ``tables/...`` relative to the warehouse
