@@ -511,7 +511,7 @@ def run_dataset(
     task_runner=None,
     stages: tuple[str, ...] = DEFAULT_STAGES,
     wait_s: float | None = None,
-    on_wait: Callable[[str], None] | None = None,
+    notify: Callable[[str], None] | None = None,
 ) -> dict:
     """Run the dataset flow with Prefect's result storage (the cache) inside the warehouse.
 
@@ -521,12 +521,13 @@ def run_dataset(
     seconds (None: as long as it takes), then raises ``WarehouseLocked``. Without a Prefect API
     (``PREFECT_API_URL``) a temporary server is started for the run and dies with this process
     (``flows.server``); runs of this warehouse left 'Running' by a killed process are marked
-    crashed first.
+    crashed first. ``notify`` gets one-line messages (waiting for the lock, starting the
+    server, runs marked crashed).
     """
     from flows.server import mark_crashed_runs, prefect_api
 
     root = Path(warehouse).resolve()
-    with warehouse_lock(root, wait_s, on_wait):
+    with warehouse_lock(root, wait_s, notify):
         wh = Warehouse(root).init()
         remove_abandoned_temp_files(wh.root)  # left by a run killed mid-write
         flow_fn = (
@@ -536,11 +537,13 @@ def run_dataset(
         )
         storage = {"PREFECT_LOCAL_STORAGE_PATH": str(wh.cache_dir)}  # for process/Dask workers
         with (
-            prefect_api(on_start=on_wait) as api_env,
+            prefect_api(on_start=notify) as api_env,
             _environment({**storage, **api_env}),
             temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}),
         ):
-            mark_crashed_runs(str(wh.root))
+            crashed = mark_crashed_runs(str(wh.root))
+            if crashed and notify is not None:
+                notify(f"{len(crashed)} earlier runs of this warehouse were killed: marked crashed")
             return flow_fn(
                 warehouse=str(wh.root),
                 config=config.to_dict(),

@@ -62,12 +62,12 @@ class _OwnedServer(SubprocessASGIServer):
 
 @contextlib.contextmanager
 def prefect_api(on_start: Callable[[str], None] | None = None) -> Iterator[dict[str, str]]:
-    """The API to report to; yields the environment variables workers need ({} if set).
+    """The API to report to; yields the environment variables workers need to report there.
 
     on_start : told (one line) when a temporary server is being started
     """
-    if PREFECT_API_URL.value():
-        yield {}
+    if PREFECT_API_URL.value():  # a running server, or a test harness's (a setting)
+        yield {"PREFECT_API_URL": PREFECT_API_URL.value()}
         return
     if on_start is not None:
         on_start(

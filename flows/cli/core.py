@@ -212,7 +212,7 @@ def cmd_dataset(args) -> int:
             args.preset,
             _task_runner(args),
             wait_s=args.wait,
-            on_wait=note,
+            notify=note,
         )
     except WarehouseLocked as error:
         common.fail(f"{error}; try again later, or --wait SECONDS", common.EXIT_LOCKED)

@@ -1,0 +1,145 @@
+"""Fault injection, in-process part: damage every kind of artefact a task writes, twice in a
+row, and check that each run repairs it (re-running only the damaged object's task), that
+queries over intact tables keep working meanwhile, and that a moved warehouse stays cached.
+
+Real Prefect (the session's test server), real Parquet, real DuckDB; every round asserts the
+warehouse afterwards: ``verify`` clean and the tables equal to the clean run's.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from da2_tasks.config import load_config
+from da2_tasks.store.verify import verify
+from da2_tasks.store.warehouse import Warehouse, existing_objects
+
+pytestmark = pytest.mark.slow
+
+CONFIG = load_config(
+    "tiny",
+    limit=2,
+    sampling={"target_grasps": 60},
+    pairs={"max_pairs": 60, "per_tercile": 20},
+    scenes={"scenes_per_object": 1},
+)
+TABLES = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats", "scenes", "scene_pairs")
+
+
+def _tables(root: Path) -> dict[str, list]:
+    con = Warehouse(root).connect()
+    try:
+        return {
+            t: con.sql(f"select * exclude (seed) from {t} order by all").fetchall()
+            if t in ("objects", "scenes")
+            else con.sql(f"select * from {t} order by all").fetchall()
+            for t in TABLES
+        }
+    finally:
+        con.close()
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory, prefect_harness) -> tuple[Path, dict]:
+    """A clean 2-object warehouse (builtin set, tiny preset, --limit 2) and its tables."""
+    from flows.pipeline import run_dataset
+
+    root = tmp_path_factory.mktemp("clean") / "wh"
+    summary = run_dataset(root, CONFIG, preset="tiny")
+    assert summary["n_failed"] == 0, summary["failures"]
+    assert summary["n_objects"] == summary["n_ok"] == 2 and summary["n_scenes"] == 2
+    return root, _tables(root)
+
+
+def _executed(summary: dict) -> list[str]:
+    return sorted(name.split()[0] for name, state in summary["task_states"] if state != "Cached")
+
+
+def _truncate(path: Path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def test_every_artefact_kind_is_repaired_every_time_it_is_damaged(clean, tmp_path):
+    """Truncate, truncate again, delete, delete again: a pairs shard, a mesh, a cloud. Each
+    run re-executes exactly the tasks that wrote the damaged files — one label, one ingest,
+    one render — and leaves the tables equal to the clean run's, with verify clean."""
+    from flows.pipeline import run_dataset
+
+    root = tmp_path / "wh"
+    shutil.copytree(clean[0], root)
+    wh = Warehouse(root)
+    objects = sorted(p.stem for p in wh.meshes_dir.glob("*.ply"))
+    pairs = wh.shard_path("pairs", objects[0])
+    mesh = wh.mesh_path(objects[1])
+    cloud = next((root / "clouds").glob(f"{objects[0]}-*.npz"))
+    for damage in (_truncate, _truncate, Path.unlink, Path.unlink):
+        for path in (pairs, mesh, cloud):
+            damage(path)
+        problems = verify(wh, full=False)
+        assert {d.path for d in problems.damage} >= {
+            wh.relative(p) for p in (pairs, mesh, cloud)
+        }, problems.lines()
+        summary = run_dataset(root, CONFIG, preset="tiny")
+        assert summary["n_failed"] == 0, summary["failures"]
+        assert _executed(summary) == ["ingest", "label", "render"], summary["task_states"]
+        assert summary["n_repaired"] == 3
+        report = verify(wh)
+        assert report.ok, report.lines()
+        assert _tables(root) == clean[1]
+    # ... and once intact, a run is all cache hits again.
+    assert run_dataset(root, CONFIG, preset="tiny")["n_executed"] == 0
+
+
+def test_one_damaged_shard_leaves_every_other_query_working(clean, tmp_path):
+    root = tmp_path / "wh"
+    shutil.copytree(clean[0], root)
+    wh = Warehouse(root)
+    victim = next(p for p in (root / "tables" / "pairs").glob("shard=*") if "_empty" not in p.name)
+    _truncate(victim / "data.parquet")
+    skipped: list[str] = []
+    con = wh.connect(on_damage=skipped.append)
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == 2
+    assert con.sql("select count(*) from grasps").fetchall()[0][0] == len(clean[1]["grasps"])
+    assert 0 < con.sql("select count(*) from pairs").fetchall()[0][0] < len(clean[1]["pairs"])
+    assert len(skipped) == 1 and "tables/pairs/" in skipped[0]
+    report = verify(wh)
+    object_id = victim.name.removeprefix("shard=")
+    assert [d.owner for d in report.damage] == [object_id]
+    lines = report.lines()
+    assert lines[0].startswith(f"object {object_id} (") and "the manifest recorded" in lines[0]
+    assert lines[-1].startswith("repair: da2 dataset --warehouse") and "--preset tiny" in lines[-1]
+    # A deleted shard no longer lowers the counts silently: verify names it.
+    (victim / "data.parquet").unlink()
+    assert any(d.problem == "missing" for d in verify(wh, full=False).damage)
+
+
+def test_a_moved_warehouse_stays_cached(clean, tmp_path):
+    """No absolute path in keys, task results or da2.duckdb: copied elsewhere, every task is
+    a cache hit and the DuckDB file reads the copy."""
+    import duckdb
+
+    from flows.pipeline import run_dataset
+
+    moved = tmp_path / "elsewhere" / "copy"
+    shutil.copytree(clean[0], moved)
+    summary = run_dataset(moved, CONFIG, preset="tiny")
+    assert summary["n_executed"] == 0 and summary["n_tasks"] == 8, summary["task_states"]
+    assert str(clean[0]).encode() not in (moved / "da2.duckdb").read_bytes()
+    con = duckdb.connect(str(moved / "da2.duckdb"), read_only=True)
+    con.execute("SET file_search_path = ?", [str(moved)])
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == 2
+    con.close()
+    assert verify(Warehouse(moved)).ok
+
+
+def test_an_export_of_this_warehouse_is_recognised(clean):
+    """The import check: a file whose bytes are one of our sources or normalised meshes."""
+    from da2_tasks.store.warehouse import file_sha256
+
+    wh = Warehouse(clean[0])
+    mesh = sorted(wh.meshes_dir.glob("*.ply"))[0]
+    found = existing_objects(wh, [file_sha256(mesh), "0" * 64])
+    assert found == {file_sha256(mesh): mesh.stem}
