@@ -543,7 +543,8 @@ def run_dataset(
         ):
             crashed = mark_crashed_runs(str(wh.root))
             if crashed and notify is not None:
-                notify(f"{len(crashed)} earlier runs of this warehouse were killed: marked crashed")
+                runs = "1 earlier run" if len(crashed) == 1 else f"{len(crashed)} earlier runs"
+                notify(f"{runs} of this warehouse had been killed: marked crashed in Prefect")
             return flow_fn(
                 warehouse=str(wh.root),
                 config=config.to_dict(),

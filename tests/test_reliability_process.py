@@ -193,10 +193,12 @@ def test_kill_minus_nine_leaves_no_orphan_and_the_next_run_completes(
     late = Da2(args, isolated_prefect_env)
     late.wait_for(lambda: len(list(grasps.glob("shard=*/data.parquet"))) >= 2)
     _kill_and_check_no_orphan(late)
+    killed = "1 earlier run of this warehouse had been killed: marked crashed"
+    assert killed in late.output  # the first kill, found by the second run
 
     resumed = Da2(args, isolated_prefect_env)
     assert resumed.finish() == 0, resumed.output
-    assert "2 earlier runs of this warehouse were killed: marked crashed" in resumed.output
+    assert killed in resumed.output
     assert "2 objects (of 14 source meshes; limit 2): 2 ok, 0 rejected" in resumed.output
     assert not _descendants(resumed.process.pid)
     _verify(warehouse, isolated_prefect_env)
