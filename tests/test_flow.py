@@ -196,7 +196,7 @@ def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_
     resumed = _da2(args, isolated_prefect_env)
     output, _ = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, output
-    assert "6 objects: 6 ok" in output
+    assert "6 objects (of 14 source meshes; limit 6): 6 ok" in output
     assert "0 failed" in output
     leftovers = [p for p in (warehouse / "tables").rglob("*") if p.name.startswith(".")]
     assert not leftovers
@@ -229,9 +229,24 @@ def test_cli_missing_meshes_folder_is_a_one_line_error(tmp_path, isolated_prefec
     assert not (tmp_path / "wh").exists()
 
 
-def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp_path):
+def _servers_marked(marker: str) -> list[int]:
+    """Prefect servers (uvicorn) whose environment carries ``marker``: started by us."""
+    found = []
+    for entry in os.listdir("/proc"):
+        try:
+            cmdline = Path(f"/proc/{entry}/cmdline").read_bytes()
+            environ = Path(f"/proc/{entry}/environ").read_bytes()
+        except OSError:
+            continue
+        if b"uvicorn" in cmdline and marker.encode() in environ:
+            found.append(int(entry))
+    return found
+
+
+def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp_path, monkeypatch):
     """The flows run unchanged on a Dask cluster (prefect-dask), worker processes included,
-    and produce the same tables as the local thread runner."""
+    and produce the same tables as the local thread runner. The workers report to the flow's
+    API (their task runs are in it) and start no Prefect server of their own."""
     from prefect_dask import DaskTaskRunner
 
     from flows.pipeline import run_dataset
@@ -239,11 +254,15 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
     folder = tmp_path / "meshes"
     _good_meshes(folder)
     run_dataset(tmp_path / "local", CONFIG, folder, preset="tiny")
+    marker = f"da2-test-{uuid.uuid4()}"
+    monkeypatch.setenv("DA2_TEST_MARKER", marker)  # inherited by every process the run starts
     runner = DaskTaskRunner(
         cluster_kwargs={"n_workers": 2, "threads_per_worker": 1, "processes": True}
     )
     on_dask = run_dataset(tmp_path / "dask", CONFIG, folder, preset="tiny", task_runner=runner)
     assert on_dask["n_failed"] == 0 and on_dask["n_executed"] == on_dask["n_tasks"] > 0
+    assert len(_task_run_states(on_dask["run_id"], on_dask["n_tasks"])) == on_dask["n_tasks"]
+    assert not _servers_marked(marker)
     for table in TABLES_BY_OBJECT:
         assert _table_rows(Warehouse(tmp_path / "dask"), table, "all") == _table_rows(
             Warehouse(tmp_path / "local"), table, "all"
@@ -269,8 +288,11 @@ def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness,
 
     first = run_dataset(wh.root, CONFIG, folder, preset="tiny")
     assert first["n_failed"] == 0
-    assert any("plank_copy.stl: same content as plank.stl" in line for line in first["rejected"])
-    assert len(_table_rows(wh, "objects", "all")) == 2  # one object per content
+    assert any("plank_copy.stl: duplicate_of plank.stl" in line for line in first["rejected"])
+    objects = _table_rows(wh, "objects", "all")
+    assert len([r for r in objects if r["status"] == "ok"]) == 2  # one object per content
+    (copy,) = [r for r in objects if r["source_path"] == "plank_copy.stl"]  # ... and a row
+    assert copy["status"] == "rejected" and copy["reason"].startswith("duplicate_of plank.stl")
     tables_a = {t: _table_rows(wh, t, "all") for t in TABLES_BY_OBJECT}
     run_dataset(wh.root, smaller, folder, preset="tiny")
     assert {r["target"] for r in _table_rows(wh, "grasp_stats", "all")} == {40}

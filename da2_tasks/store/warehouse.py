@@ -205,13 +205,16 @@ class Warehouse:
     def read(self, table: str, key: str) -> pa.Table:
         return pq.read_table(self.shard_path(table, key), schema=SCHEMAS[table])
 
-    def readable_shards(self, table: str) -> tuple[list[Path], list[tuple[Path, str]]]:
+    def readable_shards(
+        self, table: str, manifest: dict[str, Artefact] | None = None
+    ) -> tuple[list[Path], list[tuple[Path, str]]]:
         """(shards a view can read, [(damaged shard, why)]) of one table.
 
         Cheap: a shard whose size the manifest records is trusted when the size matches;
         any other is trusted when its Parquet footer reads. Nothing is written.
         """
-        manifest = self._manifest_or_empty()
+        if manifest is None:
+            manifest = self._manifest_or_empty()
         good, bad = [], []
         for path in sorted((self.tables_dir / table).glob("shard=*/*.parquet")):
             problem = _cheap_problem(path, manifest.get(self.relative(path)))
@@ -241,12 +244,13 @@ class Warehouse:
         import duckdb
 
         root = self.root.resolve()
+        manifest = self._manifest_or_empty() if root.is_dir() else {}
         con = duckdb.connect()
         con.execute("SET VARIABLE da2_root = ?", [str(root)])
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
         for table, schema in SCHEMAS.items():
             _check_identifier(table)
-            good, bad = self.readable_shards(table) if root.is_dir() else ([], [])
+            good, bad = self.readable_shards(table, manifest) if root.is_dir() else ([], [])
             for path, why in bad:
                 if on_damage is not None:
                     on_damage(f"{self.relative(path)}: {why}; left out of the {table} view")
