@@ -172,13 +172,12 @@ class _Run:
     def submit(self, task, fingerprint: str, shards, files, *args):
         """Submit a task; with ``refresh_cache`` when its outputs on disk are not intact."""
         if not outputs_intact(self.wh, fingerprint, shards, files, self.damaged):
-            present = [self.wh.shard_path(t, k) for t, k in shards] + [
-                self.wh.root / f for f in files
-            ]
-            if any(p.exists() for p in present) or any(
-                self.wh.relative(p) in self.manifest for p in present
+            paths = [self.wh.relative(self.wh.shard_path(t, k)) for t, k in shards] + files
+            if any(
+                p in self.damaged or (p in self.manifest and not (self.wh.root / p).exists())
+                for p in paths
             ):
-                self.summary.n_repaired += 1
+                self.summary.n_repaired += 1  # damaged or lost, not just another config's
             task = task.with_options(refresh_cache=True)
         return task.submit(*args, warehouse=str(self.wh.root), config=self.config)
 
