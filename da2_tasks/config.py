@@ -299,7 +299,7 @@ def _check(hint: Any, value: Any, name: str) -> Any:
         hint = inner if not constraints else Annotated[inner, *constraints]
         return _check(hint, value, name)
     if dataclasses.is_dataclass(hint):
-        if not isinstance(value, hint):
+        if type(value) is not hint:
             raise bad(f"a [{name}] section")
         return validate(value, f"{name}.")
     if origin is tuple:
