@@ -56,6 +56,7 @@ from flows.keys import outputs_intact
 
 BUILTIN_SET = "builtin"
 DEFAULT_STAGES = ("ingest", "sample", "label", "render")
+_LOCKED_HERE: set[str] = set()  # warehouses whose lock this process holds (run_dataset)
 
 
 @dataclass
@@ -468,7 +469,17 @@ def dataset_flow(
     """
     from da2_tasks.config import load_config_dict
 
-    run = _start(warehouse, load_config_dict(config))
+    run_config = load_config_dict(config)
+    with contextlib.ExitStack() as stack:
+        root = str(Path(warehouse).resolve())
+        if root not in _LOCKED_HERE:  # a scheduled run (da2 serve): take the lock here
+            stack.enter_context(warehouse_lock(Path(root), on_wait=print))
+        return _dataset(warehouse, run_config, meshes, preset, stages)
+
+
+def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages) -> dict:
+    """The flow's body, with the warehouse lock held."""
+    run = _start(warehouse, run_config)
     sources, problems = _discover(run, meshes)
     current = _record_problems(run, problems)
     ok, ingested = _ingest(run, sources)
@@ -523,31 +534,38 @@ def run_dataset(
     crashed first. ``notify`` gets one-line messages (waiting for the lock, starting the
     server, runs marked crashed).
     """
-    from flows.server import mark_crashed_runs, prefect_api
-
     root = Path(warehouse).resolve()
     with warehouse_lock(root, wait_s, notify):
-        wh = Warehouse(root).init()
-        remove_abandoned_temp_files(wh.root)  # left by a run killed mid-write
-        flow_fn = (
-            dataset_flow
-            if task_runner is None
-            else dataset_flow.with_options(task_runner=task_runner)
+        _LOCKED_HERE.add(str(root))
+        try:
+            return _run_locked(root, config, meshes, preset, task_runner, stages, notify)
+        finally:
+            _LOCKED_HERE.discard(str(root))
+
+
+def _run_locked(root: Path, config, meshes, preset, task_runner, stages, notify) -> dict:
+    """``run_dataset`` with the lock held: the Prefect API, the environment, the flow."""
+    from flows.server import mark_crashed_runs, prefect_api
+
+    wh = Warehouse(root).init()
+    remove_abandoned_temp_files(wh.root)  # left by a run killed mid-write
+    flow_fn = (
+        dataset_flow if task_runner is None else dataset_flow.with_options(task_runner=task_runner)
+    )
+    storage = {"PREFECT_LOCAL_STORAGE_PATH": str(wh.cache_dir)}  # for process/Dask workers
+    with (
+        prefect_api(on_start=notify) as api_env,
+        _environment({**storage, **api_env}),
+        temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}),
+    ):
+        crashed = mark_crashed_runs(str(wh.root))
+        if crashed and notify is not None:
+            runs = "1 earlier run" if len(crashed) == 1 else f"{len(crashed)} earlier runs"
+            notify(f"{runs} of this warehouse had been killed: marked crashed in Prefect")
+        return flow_fn(
+            warehouse=str(wh.root),
+            config=config.to_dict(),
+            meshes=str(Path(meshes).resolve()) if meshes else None,
+            preset=preset,
+            stages=stages,
         )
-        storage = {"PREFECT_LOCAL_STORAGE_PATH": str(wh.cache_dir)}  # for process/Dask workers
-        with (
-            prefect_api(on_start=notify) as api_env,
-            _environment({**storage, **api_env}),
-            temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}),
-        ):
-            crashed = mark_crashed_runs(str(wh.root))
-            if crashed and notify is not None:
-                runs = "1 earlier run" if len(crashed) == 1 else f"{len(crashed)} earlier runs"
-                notify(f"{runs} of this warehouse had been killed: marked crashed in Prefect")
-            return flow_fn(
-                warehouse=str(wh.root),
-                config=config.to_dict(),
-                meshes=str(Path(meshes).resolve()) if meshes else None,
-                preset=preset,
-                stages=stages,
-            )

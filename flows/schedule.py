@@ -5,6 +5,8 @@ Tasks are keyed by content, so a scheduled run costs only what changed since the
 process that registers the deployment with the Prefect API and runs the flow on schedule;
 each run is visible in the UI. The serving process points Prefect's result storage at the
 warehouse's cache (flow runs it starts inherit its environment), as ``run_dataset`` does.
+A scheduled run takes the warehouse lock itself (``dataset_flow``), so it waits for a
+``da2 dataset`` running on the same warehouse, and the other way round.
 """
 
 from __future__ import annotations
