@@ -132,3 +132,50 @@ def _dead_pid() -> int:
     process = subprocess.Popen(["true"])
     process.wait()
     return process.pid
+
+
+def test_concurrent_duckdb_file_writers_never_collide(tmp_path):
+    """Two writers of da2.duckdb at once (today: two runs finishing together) each use their
+    own temporary name; the last rename wins and the file is whole."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    wh = Warehouse(tmp_path).init()
+    wh.write("objects", "aaaa", _object_row("aaaa"))
+    with ThreadPoolExecutor(4) as pool:
+        paths = list(pool.map(lambda _: wh.write_duckdb_file(), range(8)))
+    assert set(paths) == {wh.duckdb_path}
+    assert not list(tmp_path.glob("*.tmp*"))
+    con = duckdb.connect(str(wh.duckdb_path), read_only=True)
+    con.execute("SET file_search_path = ?", [str(tmp_path)])
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == 1
+    con.close()
+
+
+def test_the_lock_names_its_holder_and_refuses_a_second_taker(tmp_path):
+    import os
+    import socket
+
+    from da2_tasks.store.warehouse import WarehouseLocked, lock_holder, warehouse_lock
+
+    messages = []
+    with warehouse_lock(tmp_path):
+        assert lock_holder(tmp_path).startswith(f"pid {os.getpid()} on {socket.gethostname()}")
+        with pytest.raises(WarehouseLocked, match=f"in use by pid {os.getpid()}"):
+            with warehouse_lock(tmp_path, wait_s=0.3, on_wait=messages.append):
+                pass
+    assert len(messages) == 1 and "waiting for it to finish" in messages[0]
+    with warehouse_lock(tmp_path, wait_s=0):  # free again
+        pass
+
+
+def test_connect_writes_nothing(tmp_path):
+    wh = Warehouse(tmp_path / "wh").init()
+    wh.write("objects", "aaaa", _object_row("aaaa"))
+    before = sorted((tmp_path / "wh").rglob("*"))
+    con = wh.connect()
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == 1
+    assert con.sql("select count(*) from imported_qualities").fetchall()[0][0] == 0
+    con.close()
+    assert sorted((tmp_path / "wh").rglob("*")) == before
+    assert Warehouse(tmp_path / "none").connect().sql("select count(*) from runs").fetchall()
+    assert not (tmp_path / "none").exists()
