@@ -160,9 +160,11 @@ def test_the_lock_names_its_holder_and_refuses_a_second_taker(tmp_path):
     messages = []
     with warehouse_lock(tmp_path):
         assert lock_holder(tmp_path).startswith(f"pid {os.getpid()} on {socket.gethostname()}")
-        with pytest.raises(WarehouseLocked, match=f"in use by pid {os.getpid()}"):
-            with warehouse_lock(tmp_path, wait_s=0.3, on_wait=messages.append):
-                pass
+        with (
+            pytest.raises(WarehouseLocked, match=f"in use by pid {os.getpid()}"),
+            warehouse_lock(tmp_path, wait_s=0.3, on_wait=messages.append),
+        ):
+            pass
     assert len(messages) == 1 and "waiting for it to finish" in messages[0]
     with warehouse_lock(tmp_path, wait_s=0):  # free again
         pass
