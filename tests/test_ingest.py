@@ -116,3 +116,28 @@ def test_each_bad_mesh_is_rejected_with_a_one_line_reason(bad_folder):
 def test_discover_rejects_a_missing_folder(tmp_path):
     with pytest.raises(FileNotFoundError, match="meshes folder not found"):
         discover_sources(tmp_path / "nope")
+
+
+def test_discover_follows_directory_links_once_and_reports_every_odd_path(tmp_path):
+    from da2_tasks.objects.ingest import discover, hash_sources, unique_sources
+
+    folder = tmp_path / "meshes"
+    write_mesh(folder / "a.stl", trimesh.creation.box([0.2, 1.0, 0.3]))
+    (folder / "x.obj").mkdir()
+    (folder / "gone.ply").symlink_to(tmp_path / "missing.ply")
+    (folder / "loop").symlink_to(".")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "b.stl").write_bytes((folder / "a.stl").read_bytes())
+    (folder / "link").symlink_to(elsewhere)
+    (folder / "link2").symlink_to(elsewhere)  # a second route to the same directory
+    found = discover(folder)
+    assert [s.rel_path for s in found.sources] == ["a.stl", "link/b.stl"]
+    reasons = {p.rel_path: p.reason for p in found.problems}
+    assert set(reasons) == {"x.obj", "gone.ply", "loop", "link2"}
+    assert "dangling symlink" in reasons["gone.ply"] and "directory" in reasons["x.obj"]
+    assert "already read as '.'" in reasons["loop"]
+    assert "already read as 'link'" in reasons["link2"]
+    unique, duplicates = unique_sources(hash_sources(found.sources)[0])
+    assert [s.rel_path for s in unique] == ["a.stl"]
+    assert [d.reason.split(" (")[0] for d in duplicates] == ["duplicate_of a.stl"]
