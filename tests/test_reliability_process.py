@@ -25,7 +25,16 @@ from tests.conftest import write_mesh
 
 pytestmark = pytest.mark.slow
 
-TINY = ["--preset", "tiny", "--limit", "2"]
+SMALL = "[sampling]\ntarget_grasps = 40\n[pairs]\nmax_pairs = 60\nper_tercile = 20\n"
+
+
+def _tiny(tmp_path: Path) -> list[str]:
+    """The tiny preset, two objects, fewer grasps and pairs: each run is mostly start-up."""
+    config = tmp_path / "small.toml"
+    config.write_text(SMALL)
+    return ["--preset", "tiny", "--limit", "2", "--config", str(config)]
+
+
 DROP_DAC = "-dac_override,-dac_read_search"
 UNPRIVILEGED = ["setpriv", f"--bounding-set={DROP_DAC}", f"--inh-caps={DROP_DAC}", "--"]
 
@@ -132,7 +141,7 @@ def test_concurrent_runs_on_one_warehouse_wait_for_each_other_or_exit_3(
     from da2_tasks.store.warehouse import warehouse_lock
 
     warehouse = tmp_path / "wh"
-    args = ["dataset", *TINY, "--warehouse", str(warehouse)]
+    args = ["dataset", *_tiny(tmp_path), "--warehouse", str(warehouse)]
     holder = f"pid {os.getpid()} on"
     with warehouse_lock(warehouse):
         runs = [Da2(args, isolated_prefect_env) for _ in range(2)]
@@ -183,7 +192,7 @@ def test_kill_minus_nine_leaves_no_orphan_and_the_next_run_completes(
     tmp_path, isolated_prefect_env
 ):
     warehouse = tmp_path / "wh"
-    args = ["dataset", *TINY, "--warehouse", str(warehouse)]
+    args = ["dataset", *_tiny(tmp_path), "--warehouse", str(warehouse)]
     # Kill 1: the temporary server is up, no task has finished.
     early = Da2(args, isolated_prefect_env)
     early.wait_for(lambda: "ingest:" in early.output)

@@ -167,4 +167,17 @@ def _repair_command(wh: Warehouse) -> str:
         command += f" --seed {config['seed']}"
     if config.get("limit") is not None:
         command += f" --limit {config['limit']}"
+    from da2_tasks.config import ConfigError, load_config
+
+    try:
+        same = (
+            load_config(
+                last["preset"], seed=config.get("seed"), limit=config.get("limit")
+            ).to_dict()
+            == load_config("default", **config).to_dict()
+        )
+    except (ConfigError, TypeError):
+        same = False
+    if not same:
+        command += " --config FILE (the last run's own config: runs.config_json)"
     return command
