@@ -305,7 +305,8 @@ def _check(hint: Any, value: Any, name: str) -> Any:
     if origin is tuple:
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
             raise bad(f"a list of {len(args)} values")
-        return tuple(_check(a, v, f"{name}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        pairs = enumerate(zip(args, value, strict=True))
+        return tuple(_check(a, v, f"{name}[{i}]") for i, (a, v) in pairs)
     if hint is bool:
         if not isinstance(value, bool):
             raise bad("true or false")

@@ -145,7 +145,7 @@ def format_duration(value: Any) -> str:
     if abs(total) < 60:
         return f"{prefix}{total:.3g} s"
     sign, total = ("-" if total < 0 else ""), abs(total)
-    hours, rest = divmod(int(round(total)), 3600)
+    hours, rest = divmod(round(total), 3600)
     return f"{prefix}{sign}{hours}:{rest // 60:02d}:{rest % 60:02d}"
 
 
@@ -173,10 +173,10 @@ def format_table(table, max_rows: int = 100) -> str:
     cells = [[show(row[c]) for c in columns] for row in rows]
     widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(columns)]
     lines = [
-        " | ".join(c.ljust(w) for c, w in zip(columns, widths)),
+        " | ".join(c.ljust(w) for c, w in zip(columns, widths, strict=True)),
         "-+-".join("-" * w for w in widths),
     ]
-    lines += [" | ".join(v.ljust(w) for v, w in zip(r, widths)) for r in cells]
+    lines += [" | ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) for r in cells]
     if table.num_rows > max_rows:
         lines.append(f"… {table.num_rows - max_rows} more rows")
     lines.append(f"({table.num_rows} row{'s' if table.num_rows != 1 else ''})")
