@@ -397,4 +397,4 @@ def test_dataset_flow_renders_scenes_end_to_end(tmp_path, prefect_harness):
     ).fetchall()[0]
     assert n_scenes == 1 and n_pairs == con.sql("select count(*) from scene_pairs").fetchall()[0][0]
     again = run_dataset(tmp_path / "wh", config)
-    assert again.n_executed == 0  # every task, the render task included, is a cache hit
+    assert again["n_executed"] == 0  # every task, the render task included, is a cache hit
