@@ -26,7 +26,7 @@ from da2_tasks.config import RunConfig
 from da2_tasks.physics import payload
 from da2_tasks.store.warehouse import Warehouse, fixed_width
 from da2_tasks.versions import stage_versions
-from flows.keys import guarded_key, hash_key, warehouse_part
+from flows.keys import guarded_key, hash_key
 
 OBJECT_FIELDS = ("object_id", "source_sha256", "name")
 
@@ -61,7 +61,6 @@ def payload_base_key(parameters) -> str:
         obj["object_id"],
         pairs_fingerprint,
         config.stage_hash("sampling", "pairs", "physics"),
-        warehouse_part(parameters),
     )
 
 
@@ -224,7 +223,6 @@ def lift_base_key(parameters) -> str:
         obj["source_sha256"],
         physics_fingerprint,
         config.stage_hash("sampling", "pairs", "physics"),
-        warehouse_part(parameters),
     )
 
 

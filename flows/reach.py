@@ -28,7 +28,7 @@ from da2_tasks.reach import kernel
 from da2_tasks.reach.arms import load_setup, setup_hash
 from da2_tasks.store.warehouse import Warehouse, fixed_width
 from da2_tasks.versions import stage_versions
-from flows.keys import guarded_key, hash_key, warehouse_part
+from flows.keys import guarded_key, hash_key
 
 
 def reach_base_key(parameters) -> str:
@@ -42,7 +42,6 @@ def reach_base_key(parameters) -> str:
         config.stage_hash("reach"),
         json.dumps(list(config.scenes.table_size_m)),  # the table box the arms must clear
         setup_hash(config.reach.setup),
-        warehouse_part(parameters),
     )
 
 

@@ -312,7 +312,7 @@ def file_hash(path: str | None) -> str:
 
 def closed_loop_base_key(parameters) -> str:
     from da2_tasks.versions import stage_versions
-    from flows.keys import gripper_hash, hash_key, warehouse_part
+    from flows.keys import gripper_hash, hash_key
 
     config = parameters["config"]
     return hash_key(
@@ -323,7 +323,6 @@ def closed_loop_base_key(parameters) -> str:
         gripper_hash(config.sampling.gripper),
         file_hash(parameters["checkpoint"]),
         repr(tuple(float(v) for v in parameters["reference"])),
-        warehouse_part(parameters),
     )
 
 

@@ -60,9 +60,14 @@ def test_written_shards_are_visible_through_views_and_the_duckdb_file(tmp_path):
     rows = con.sql("select category, count(*) from objects group by 1 order by 1").fetchall()
     assert rows == [("chair", 1), ("stool4", 1)]
     path = wh.write_duckdb_file()
-    file_con = duckdb.connect(str(path), read_only=True)
+    # The file names no absolute path: it reads the warehouse it sits in, wherever that is.
+    moved = tmp_path.parent / (tmp_path.name + "-moved")
+    tmp_path.rename(moved)
+    file_con = duckdb.connect(str(moved / path.name), read_only=True)
+    file_con.execute("SET file_search_path = ?", [str(moved)])
     assert file_con.sql("select count(*) from objects").fetchall()[0][0] == 2
     file_con.close()
+    assert str(tmp_path).encode() not in (moved / path.name).read_bytes()
 
 
 def test_rows_that_break_the_schema_are_refused(tmp_path):
@@ -127,3 +132,52 @@ def _dead_pid() -> int:
     process = subprocess.Popen(["true"])
     process.wait()
     return process.pid
+
+
+def test_concurrent_duckdb_file_writers_never_collide(tmp_path):
+    """Two writers of da2.duckdb at once (today: two runs finishing together) each use their
+    own temporary name; the last rename wins and the file is whole."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    wh = Warehouse(tmp_path).init()
+    wh.write("objects", "aaaa", _object_row("aaaa"))
+    with ThreadPoolExecutor(4) as pool:
+        paths = list(pool.map(lambda _: wh.write_duckdb_file(), range(8)))
+    assert set(paths) == {wh.duckdb_path}
+    assert not list(tmp_path.glob("*.tmp*"))
+    con = duckdb.connect(str(wh.duckdb_path), read_only=True)
+    con.execute("SET file_search_path = ?", [str(tmp_path)])
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == 1
+    con.close()
+
+
+def test_the_lock_names_its_holder_and_refuses_a_second_taker(tmp_path):
+    import os
+    import socket
+
+    from da2_tasks.store.warehouse import WarehouseLocked, lock_holder, warehouse_lock
+
+    messages = []
+    with warehouse_lock(tmp_path):
+        assert lock_holder(tmp_path).startswith(f"pid {os.getpid()} on {socket.gethostname()}")
+        with (
+            pytest.raises(WarehouseLocked, match=f"in use by pid {os.getpid()}"),
+            warehouse_lock(tmp_path, wait_s=0.3, on_wait=messages.append),
+        ):
+            pass
+    assert len(messages) == 1 and "waiting for it to finish" in messages[0]
+    with warehouse_lock(tmp_path, wait_s=0):  # free again
+        pass
+
+
+def test_connect_writes_nothing(tmp_path):
+    wh = Warehouse(tmp_path / "wh").init()
+    wh.write("objects", "aaaa", _object_row("aaaa"))
+    before = sorted((tmp_path / "wh").rglob("*"))
+    con = wh.connect()
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == 1
+    assert con.sql("select count(*) from imported_qualities").fetchall()[0][0] == 0
+    con.close()
+    assert sorted((tmp_path / "wh").rglob("*")) == before
+    assert Warehouse(tmp_path / "none").connect().sql("select count(*) from runs").fetchall()
+    assert not (tmp_path / "none").exists()
