@@ -51,11 +51,13 @@ from da2_tasks.store.warehouse import (
 )
 from flows import grasps as grasp_tasks
 from flows import objects as object_tasks
+from flows import physics as physics_tasks
+from flows import reach as reach_tasks
 from flows import scenes as scene_tasks
 from flows.keys import outputs_intact
 
 BUILTIN_SET = "builtin"
-DEFAULT_STAGES = ("ingest", "sample", "label", "render")
+DEFAULT_STAGES = ("ingest", "sample", "label", "physics", "render", "reach")
 _LOCKED_HERE: set[str] = set()  # warehouses whose lock this process holds (run_dataset)
 
 
@@ -78,6 +80,8 @@ class RunSummary:
     n_scenes_skipped: int = 0  # scenes of objects without a usable stable pose
     n_visible: int = 0  # (scene, pair) rows visible in both closing volumes
     n_usable: int = 0  # ... and free of the table
+    n_payload_ok: int = 0  # pairs whose force-optimised payload reaches physics.payload_kg
+    n_reachable: int = 0  # (scene, pair) rows the arm setup can execute
     limit: int | None = None
     failures: list[str] = field(default_factory=list)
     rejected: list[str] = field(default_factory=list)
@@ -96,6 +100,8 @@ class RunSummary:
             f"{duplicates}; {self.n_grasps} grasps, {self.n_pairs} pairs; "
             f"{self.n_scenes} scenes ({self.n_scenes_skipped} skipped), "
             f"{self.n_visible} visible / {self.n_usable} usable scene pairs; "
+            f"{self.n_payload_ok} pairs hold the payload, "
+            f"{self.n_reachable} scene pairs reachable; "
             f"{self.n_tasks} tasks ({self.n_executed} executed{repaired}, "
             f"{self.n_cached} cached, {self.n_failed} failed)"
         )
@@ -196,7 +202,8 @@ class _Run:
         else:
             self.summary.n_executed += 1
         result = future.result()
-        self.written.extend(result.shards)
+        shards = result["shards"] if isinstance(result, dict) else result.shards
+        self.written.extend(s if isinstance(s, Artefact) else self.wh.artefact(s) for s in shards)
         return result
 
     def save_manifest(self, removed=()) -> None:
@@ -346,11 +353,53 @@ def _sample_and_label(run: _Run, ok: list[ObjectRef], stages) -> list[LabelResul
     return labelled
 
 
-def _render(run: _Run, labelled: list[LabelResult]) -> None:
-    """``scenes_per_object`` render tasks per object with pairs (if this machine can render)."""
+def _physics(run: _Run, labelled: list[LabelResult]) -> None:
+    """The force-optimised payload of every labelled object's pairs (``pair_physics``)."""
+    futures = {}
+    for result in labelled:
+        if result.n_pairs:
+            future = physics_tasks.submit_payload(result.obj, str(run.wh.root), run.config)
+            futures[future] = result.obj
+    payload_kg = run.config.physics.payload_kg
+    for done, future in enumerate(as_completed(list(futures)), 1):
+        ref = futures[future]
+        out = run.account(future, f"payload {ref.name} ({ref.object_id})")
+        if out is None:
+            continue
+        run.summary.n_payload_ok += out["n_payload_ok"]
+        run.progress(
+            f"  payload {done:>3}/{len(futures)} {ref.name:<28} {out['n_payload_ok']:>5} of "
+            f"{out['n_pairs']} pairs hold {payload_kg:g} kg"
+        )
+
+
+def _reach(run: _Run, scenes: list[SceneResult]) -> None:
+    """Dual-arm reachability of every pair of every rendered scene (``scene_reach``)."""
+    futures = {}
+    for scene in scenes:
+        future = reach_tasks.submit_reach(
+            {"scene_id": scene.scene_id}, str(run.wh.root), run.config
+        )
+        futures[future] = scene
+    for done, future in enumerate(as_completed(list(futures)), 1):
+        scene = futures[future]
+        out = run.account(future, f"reach {scene.scene_id}")
+        if out is None:
+            continue
+        run.summary.n_reachable += out["n_reachable"]
+        run.progress(
+            f"  reach  {done:>3}/{len(futures)}  {scene.scene_id:<28} {out['n_reachable']:>5} of "
+            f"{out['n_pairs']} pairs reachable ({run.config.reach.setup})"
+        )
+
+
+def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
+    """``scenes_per_object`` render tasks per object with pairs (if this machine can render);
+    returns the scenes rendered (status 'ok')."""
     config = run.config
+    rendered: list[SceneResult] = []
     if config.scenes.scenes_per_object <= 0 or not _render_available(run):
-        return
+        return rendered
     futures = {}
     for result in sorted(labelled, key=lambda r: r.obj.name):
         if result.n_pairs == 0:
@@ -368,6 +417,7 @@ def _render(run: _Run, labelled: list[LabelResult]) -> None:
         if scene is None:
             continue
         if scene.status == "ok":
+            rendered.append(scene)
             run.summary.n_scenes += 1
             run.summary.n_visible += scene.n_visible
             run.summary.n_usable += scene.n_usable
@@ -379,6 +429,7 @@ def _render(run: _Run, labelled: list[LabelResult]) -> None:
         else:
             run.summary.n_scenes_skipped += 1
             run.summary.rejected.append(f"scene {scene.scene_id}: {scene.reason}")
+    return rendered
 
 
 def _render_available(run: _Run) -> bool:
@@ -489,9 +540,13 @@ def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages) -> dict:
     run.summary.n_rejected = run.summary.n_objects - run.summary.n_ok
     run.save_manifest()
     labelled = _sample_and_label(run, ok, stages)
+    if "physics" in stages:
+        _physics(run, labelled)
     run.save_manifest()
     if "render" in stages:
-        _render(run, labelled)
+        scenes = _render(run, labelled)
+        if "reach" in stages:
+            _reach(run, scenes)
     _record_run(run, current, preset, meshes)
     run.logger.info("%s", run.summary.line())
     return run.summary.__dict__
