@@ -83,12 +83,13 @@ def update_splits(warehouse: str | Path, config: SplitConfig) -> dict:
         current = con.sql(
             "select distinct split_hash from splits where split_set = ?", params=[SPLIT_SET]
         ).fetchall()
+        eligible = holdout_eligible(con, [o for o, _ in objects])
     finally:
         con.close()
     if not objects:
         raise LearningInputError(f"{wh.root}: no 'ok' objects to split (run `da2 dataset`)")
     try:
-        split = make_split([o for o, _ in objects], [c for _, c in objects], config)
+        split = make_split([o for o, _ in objects], [c for _, c in objects], config, eligible)
     except SplitError as error:
         raise LearningInputError(f"{wh.root}: {error}") from None
     counts = {name: len(split.members(name)) for name in ("train", "val", "test")}
@@ -110,6 +111,18 @@ def update_splits(warehouse: str | Path, config: SplitConfig) -> dict:
             },
         )
     return {"split_hash": split.split_hash, "written": written, "counts": counts}
+
+
+def holdout_eligible(con, object_ids: list[str]) -> np.ndarray:
+    """(n,) bool: objects with a usable scene pair (they can be evaluated); every object when
+    no scene has any (scenes not rendered yet)."""
+    usable = dict(
+        con.sql(
+            "select object_id, sum(n_usable) from scenes where status = 'ok' group by 1"
+        ).fetchall()
+    )
+    eligible = np.array([int(usable.get(o) or 0) > 0 for o in object_ids], dtype=bool)
+    return eligible if eligible.any() else np.ones(len(object_ids), dtype=bool)
 
 
 @task(name="write-splits")

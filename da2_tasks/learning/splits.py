@@ -55,12 +55,19 @@ def split_counts(n: int, config: SplitConfig) -> tuple[int, int, int]:
     return n_train, n_val, n_test
 
 
-def make_split(object_ids, categories, config: SplitConfig) -> Split:
+def make_split(object_ids, categories, config: SplitConfig, eligible=None) -> Split:
     """Assign each object to 'train', 'val' or 'test' (deterministic for the inputs and seed;
     independent of their order).
 
     object_ids : (n,) str; categories : (n,) str, aligned
+    eligible : (n,) bool or None — objects that may be held out (e.g. those with a usable scene
+        pair: an object no scene can evaluate would only shrink the test set); the others
+        train. None: every object. The counts are fractions of all n objects.
     """
+    eligible = np.ones(len(object_ids), bool) if eligible is None else np.asarray(eligible, bool)
+    if len(eligible) != len(object_ids):
+        raise SplitError("eligible must align with object_ids")
+    can_hold = {o for o, e in zip(object_ids, eligible, strict=True) if e}
     pairs = sorted(zip(object_ids, categories, strict=True))
     if len({o for o, _ in pairs}) != len(pairs):
         raise SplitError("object ids are not unique")
@@ -68,13 +75,14 @@ def make_split(object_ids, categories, config: SplitConfig) -> Split:
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, int(RngStream.SPLITS)]))
     by_category: dict[str, list[str]] = {}
     for object_id, category in pairs:
-        by_category.setdefault(category, []).append(object_id)
+        if object_id in can_hold:
+            by_category.setdefault(category, []).append(object_id)
     names = sorted(by_category)
     category_order = [names[i] for i in rng.permutation(len(names))]
     shuffled = {c: [by_category[c][i] for i in rng.permutation(len(by_category[c]))] for c in names}
     sequence = [
         shuffled[c][k]
-        for k in range(max(len(v) for v in shuffled.values()))
+        for k in range(max((len(v) for v in shuffled.values()), default=0))
         for c in category_order
         if k < len(shuffled[c])
     ]  # round-robin over categories

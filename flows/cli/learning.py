@@ -85,8 +85,13 @@ def precheck_training(warehouse: Path, split_config, train_config) -> str | None
         ).fetchall()
         if not objects:
             return f"{warehouse}: no 'ok' objects (run `da2 dataset`)"
+        from flows.learning import holdout_eligible
+
+        ids = [o for o, _ in objects]
         try:
-            split = make_split([o for o, _ in objects], [c for _, c in objects], split_config)
+            split = make_split(
+                ids, [c for _, c in objects], split_config, holdout_eligible(con, ids)
+            )
         except SplitError as error:
             return f"{warehouse}: {error}"
         usable = dict(
