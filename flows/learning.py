@@ -125,6 +125,24 @@ def holdout_eligible(con, object_ids: list[str]) -> np.ndarray:
     return eligible if eligible.any() else np.ones(len(object_ids), dtype=bool)
 
 
+def split_config_of(warehouse: str | Path) -> SplitConfig:
+    """The SplitConfig of the warehouse's latest dataset run (``runs.config_json``), else the
+    default: ``da2 train`` then keeps the split the dataset run wrote."""
+    con = Warehouse(Path(warehouse)).connect()
+    try:
+        found = con.sql(
+            "select json_extract_string(config_json, '$.splits') from runs "
+            "order by finished_at desc limit 1"
+        ).fetchall()
+    finally:
+        con.close()
+    if not found or not found[0][0]:
+        return SplitConfig()
+    data = json.loads(found[0][0])
+    known = {f.name for f in dataclasses.fields(SplitConfig)}
+    return SplitConfig(**{k: v for k, v in data.items() if k in known})
+
+
 @task(name="write-splits")
 def write_splits(warehouse: str, config: dict) -> dict:
     """The splits table (a cheap task, not cached: it compares and rewrites only on change)."""
@@ -376,8 +394,6 @@ def train_cache_key(context, parameters) -> str:
 )
 def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
     """Train one model; resumes from its folder's last checkpoint. Returns the models row."""
-    import torch
-
     from da2_tasks.learning import train as train_kernel
     from da2_tasks.learning.checkpoint import CheckpointMeta, save_checkpoint
     from da2_tasks.learning.data import make_loader
@@ -394,9 +410,7 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
     samples = learning_samples(warehouse, crops, train_config.min_points)
     datasets = build_datasets(samples, crops, train_config)
     settings = label_settings(warehouse)
-    if train_config.threads > 0:
-        torch.set_num_threads(train_config.threads)
-    torch.manual_seed(train_config.seed)
+    train_kernel.setup_torch(train_config.threads, train_config.seed)
     model_config = model_config_for(train_config)
     model = build_model(model_config)
     device = train_kernel.resolve_device(train_config.device)
@@ -658,14 +672,13 @@ def predict_model(
     warehouse: str, model_id: str, checkpoint: str, inputs: dict, config: dict
 ) -> dict:
     """Predictions of one checkpoint on every usable pair of the val and test scenes."""
-    import torch
-
     from da2_tasks.learning.checkpoint import load_checkpoint
     from da2_tasks.learning.data import make_loader
-    from da2_tasks.learning.train import resolve_device
+    from da2_tasks.learning.train import predict_probabilities, resolve_device, setup_torch
 
     train_config = TrainConfig(**config)
     device = resolve_device(train_config.device)
+    setup_torch(train_config.threads, train_config.seed)
     model, meta = load_checkpoint(checkpoint, device)
     samples = learning_samples(warehouse, inputs["crops"], train_config.min_points)
     datasets = build_datasets(samples, inputs["crops"], train_config)
@@ -675,16 +688,10 @@ def predict_model(
     for split in EVAL_SPLITS:
         mask = np.flatnonzero(samples.split == split)
         dataset = datasets[split]
-        probabilities = []
-        with torch.no_grad():
-            for batch in make_loader(
-                dataset, train_config.eval_batch_size, 0, shuffle=False, drop_last=False
-            ):
-                log_probs = model.log_probs(
-                    batch["points_a"].to(device), batch["points_b"].to(device)
-                )
-                probabilities.append(log_probs.exp().cpu().numpy())
-        p = np.concatenate(probabilities) if probabilities else np.zeros((0, 3))
+        loader = make_loader(
+            dataset, train_config.eval_batch_size, 0, shuffle=False, drop_last=False
+        )
+        p = predict_probabilities(model, loader, device)
         scene_ids = np.asarray(samples.scene_ids, dtype=object)[samples.scene[mask]]
         parts.append((split, mask, p, scene_ids))
     for split, mask, p, scene_ids in parts:

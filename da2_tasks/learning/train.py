@@ -88,6 +88,28 @@ def device_label(device: str) -> str:
     return "cpu"
 
 
+def setup_torch(threads: int, seed: int) -> None:
+    """Intra-op threads (0: torch's default) and the seed of the weights' initialisation."""
+    import torch
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+
+
+def predict_probabilities(model, loader, device: str) -> np.ndarray:
+    """(S, 3) float64 class probabilities of a loader's samples, in its order (eval mode)."""
+    import torch
+
+    model.eval()
+    parts = []
+    with torch.no_grad():
+        for batch in loader:
+            log_probs = model.log_probs(batch["points_a"].to(device), batch["points_b"].to(device))
+            parts.append(log_probs.exp().cpu().numpy().astype(np.float64))
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+
 def evaluate_pass(model, loader, weights, device: str) -> tuple[EpochMetrics, np.ndarray]:
     """Loss and metrics of one pass without gradients; also the (S, 3) probabilities in the
     loader's order."""

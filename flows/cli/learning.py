@@ -114,7 +114,7 @@ def precheck_training(warehouse: Path, split_config, train_config) -> str | None
 
 
 def cmd_train(args) -> int:
-    from da2_tasks.config import RunConfig, load_train_config
+    from da2_tasks.config import load_train_config
 
     try:
         train_config = load_train_config(
@@ -122,7 +122,12 @@ def cmd_train(args) -> int:
         )
     except ValueError as error:
         return _fail("train", str(error))
-    split_config = RunConfig().splits
+    problem = _check_warehouse(args.warehouse)
+    if problem:
+        return _fail("train", problem)
+    from flows.learning import split_config_of
+
+    split_config = split_config_of(args.warehouse)
     problem = precheck_training(args.warehouse, split_config, train_config)
     if problem:
         return _fail("train", problem)
