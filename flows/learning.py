@@ -395,7 +395,12 @@ def train_cache_key(context, parameters) -> str:
 def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
     """Train one model; resumes from its folder's last checkpoint. Returns the models row."""
     from da2_tasks.learning import train as train_kernel
-    from da2_tasks.learning.checkpoint import CheckpointMeta, save_checkpoint
+    from da2_tasks.learning.checkpoint import (
+        CheckpointMeta,
+        load_weights,
+        read_checkpoint,
+        save_checkpoint,
+    )
     from da2_tasks.learning.data import make_loader
     from da2_tasks.learning.model import build_model, count_parameters
 
@@ -490,14 +495,24 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
             f"({train_metrics.seconds + val_metrics.seconds:.1f} s)",
         )
 
+    best = max(
+        (r["balanced_accuracy"] for r in epoch_rows if r["split"] == "val"),
+        default=float("-inf"),
+    )
     resumed = train_kernel.fit(
-        model, loader, val_loader, train_config, weights, folder, meta, device, on_epoch
+        model, loader, val_loader, train_config, weights, folder, meta, device, on_epoch, best
     )
     if resumed:
         _progress(logger, f"  resumed after epoch {resumed} from {folder / 'last.pt'}")
-    final = save_checkpoint(
-        folder / train_kernel.FINAL_CHECKPOINT, model, meta, None, train_config.epochs
-    )
+    # The final model is the epoch of the best validation balanced accuracy (model selection
+    # on the validation split; the test split stays untouched).
+    best_path = folder / train_kernel.BEST_CHECKPOINT
+    best_path = best_path if best_path.exists() else folder / train_kernel.LAST_CHECKPOINT
+    chosen = read_checkpoint(best_path, device)
+    load_weights(model, chosen["state_dict"], model_config, best_path)
+    best_epoch = int(chosen["epoch"])
+    final = save_checkpoint(folder / train_kernel.FINAL_CHECKPOINT, model, meta, None, best_epoch)
+    _progress(logger, f"  model = epoch {best_epoch} (best validation balanced accuracy)")
     seconds = time.perf_counter() - started
     row = {
         "model_id": model_id,
@@ -507,6 +522,7 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
         "split_hash": inputs["split_hash"],
         "checkpoint_path": str(final.relative_to(wh.root)),
         "epochs": train_config.epochs,
+        "best_epoch": best_epoch,
         "n_train_pairs": n_train,
         "n_val_pairs": len(datasets["val"]),
         "device": train_kernel.device_label(device),

@@ -372,6 +372,7 @@ MODELS = pa.schema(
         _f("split_hash", pa.string(), "splits.split_hash the model was trained on"),
         _f("checkpoint_path", pa.string(), "final checkpoint, relative to the warehouse"),
         _f("epochs", pa.int32(), "epochs trained"),
+        _f("best_epoch", pa.int32(), "epoch kept: the best validation balanced accuracy"),
         _f("n_train_pairs", pa.int64(), "usable (scene, pair) samples of the training split"),
         _f("n_val_pairs", pa.int64(), "usable (scene, pair) samples of the validation split"),
         _f("device", pa.string(), "where it trained ('cpu', or 'cuda: <card name>')"),

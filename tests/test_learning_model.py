@@ -57,7 +57,16 @@ def test_siamese_is_exactly_swap_invariant():
     assert torch.equal(net.head_log_probs(f_a, f_b), net.log_probs(a, b))
 
 
-def test_model_overfits_a_tiny_batch():
+@pytest.fixture
+def one_thread():
+    """One intra-op thread: on shared cores two threads spin-wait (measured 9× slower)."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def test_model_overfits_a_tiny_batch(one_thread):
     torch.manual_seed(0)
     net = model.build_model(dataclasses.replace(model.tiny_config(), dropout=0.0))
     a, b = torch.randn(24, 32, 3), torch.randn(24, 32, 3)

@@ -22,6 +22,7 @@ from da2_tasks.config import TrainConfig
 
 KERNEL_VERSION = "train-1"  # covers model.py, data.py, checkpoint.py and this training loop
 LAST_CHECKPOINT = "last.pt"
+BEST_CHECKPOINT = "best.pt"  # the epoch of the best validation balanced accuracy so far
 FINAL_CHECKPOINT = "model.pt"
 CLASS_NAMES = ("bad", "medium", "good")
 
@@ -145,11 +146,14 @@ def fit(
     meta,
     device: str,
     on_epoch: Callable[[int, float, EpochMetrics, EpochMetrics], None],
+    best_score: float = float("-inf"),
 ) -> int:
     """Train ``model`` for ``config.epochs`` epochs, resuming from ``folder/last.pt``.
 
     make_train_loader : epoch (1-based) → that epoch's training DataLoader
     on_epoch : called after each epoch with (epoch, lr, train metrics, val metrics)
+    best_score : the best validation balanced accuracy of the epochs already run (resuming);
+        ``best.pt`` is rewritten whenever an epoch beats it (model selection on validation)
     Returns the epoch it resumed after (0 for a fresh run).
     """
     import torch
@@ -194,5 +198,9 @@ def fit(
         train_metrics = metrics_from_confusion(confusion, mean_loss, time.perf_counter() - started)
         val_metrics, _ = evaluate_pass(model, val_loader, weights, device)
         on_epoch(epoch, lr, train_metrics, val_metrics)  # rows first: a kill before the
-        save_checkpoint(last, model, meta, optimizer.state_dict(), epoch)  # save reruns it
+        score = val_metrics.balanced_accuracy  # save reruns the epoch
+        if (np.isfinite(score) and score > best_score) or not (folder / BEST_CHECKPOINT).exists():
+            best_score = score if np.isfinite(score) else best_score
+            save_checkpoint(folder / BEST_CHECKPOINT, model, meta, None, epoch)
+        save_checkpoint(last, model, meta, optimizer.state_dict(), epoch)
     return start
