@@ -20,7 +20,7 @@ import numpy as np
 
 from da2_tasks.config import TrainConfig
 
-KERNEL_VERSION = "train-1"  # covers model.py, data.py, checkpoint.py and this training loop
+KERNEL_VERSION = "train-2"  # covers model.py, data.py, checkpoint.py and this training loop
 LAST_CHECKPOINT = "last.pt"
 BEST_CHECKPOINT = "best.pt"  # the epoch of the best validation balanced accuracy so far
 FINAL_CHECKPOINT = "model.pt"
