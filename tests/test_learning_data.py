@@ -43,10 +43,19 @@ def _datasets(crops_warehouse, **overrides):
 
 
 def test_samples_are_usable_pairs_with_dense_crops(crops_warehouse):
-    from da2_tasks.store.queries import connect
+    from da2_tasks.store.queries import connect, run_query
     from flows.learning import load_crops
 
     root, crops, samples = crops_warehouse
+    con = connect(root)
+    listed = run_query(con, "learning_samples").to_pylist()
+    expected = con.sql(
+        "select count(*) from scene_pairs sp join scenes s using (scene_id) "
+        "where sp.usable and s.status = 'ok'"
+    ).fetchall()[0][0]
+    assert len(listed) == expected  # every object has a split in the tiny warehouse
+    assert {r["split"] for r in listed} <= {"train", "val", "test"}
+    assert all(r["label"] in (0, 1, 2) for r in listed)
     assert len(samples.label) > 100 and set(samples.split) <= {"train", "val", "test"}
     usable = connect(root).sql("select count(*) from scene_pairs where usable").fetchall()[0][0]
     assert len(samples.label) <= usable
@@ -131,7 +140,7 @@ def test_workers_draw_different_crops_and_repeat_for_a_seed(crops_warehouse):
 
 def test_no_label_leak_through_tie_order(crops_warehouse):
     """All-equal P(good): the model's ranking must be as good as random, not pair_id order."""
-    from da2_tasks.store.queries import connect, rows
+    from da2_tasks.store.queries import connect, run_query
     from da2_tasks.store.warehouse import Warehouse
     from flows.learning import tie_break_keys
 
@@ -156,7 +165,7 @@ def test_no_label_leak_through_tie_order(crops_warehouse):
     )
     con = connect(root)
     for split in ("val", "test"):
-        ranked = rows(con, "learning_ranking", model_id="ties", split=split, k=10)
+        ranked = run_query(con, "learning_ranking", model_id="ties", split=split, k=10).to_pylist()
         by_method = {(r["method"], r["scene_id"]): r for r in ranked}
         scenes = {r["scene_id"] for r in ranked}
         assert scenes

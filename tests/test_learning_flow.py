@@ -155,29 +155,35 @@ def _write_predictions(root, model_id, probabilities_of):
 
 
 def test_metric_queries_on_known_answers(trained):
-    from da2_tasks.store.queries import connect, rows
+    from da2_tasks.store.queries import connect, run_query
 
     root = trained[0]
     labels = _write_predictions(root, "perfect", lambda y: np.eye(3)[y] * 0.9 + 0.1 / 3)
     _write_predictions(root, "shifted", lambda y: np.eye(3)[(y + 1) % 3])
     con = connect(root)
     for split in ("val", "test"):
-        perfect = rows(con, "learning_classification", model_id="perfect", split=split)[0]
+        perfect = run_query(
+            con, "learning_classification", model_id="perfect", split=split
+        ).to_pylist()[0]
         assert perfect["accuracy"] == 1.0 and perfect["dangerous_rate"] in (0.0, None)
-        shifted = rows(con, "learning_classification", model_id="shifted", split=split)[0]
+        shifted = run_query(
+            con, "learning_classification", model_id="shifted", split=split
+        ).to_pylist()[0]
         assert shifted["accuracy"] == 0.0
         # predicting 'good' for every true 'medium': all predicted-good pairs are medium
         assert shifted["dangerous_rate"] in (0.0, None)
-        cells = rows(con, "learning_confusion", model_id="perfect", split=split)
+        cells = run_query(con, "learning_confusion", model_id="perfect", split=split).to_pylist()
         assert len(cells) == 9
         assert all(c["n_pairs"] == 0 for c in cells if c["truth"] != c["predicted"])
         assert sum(c["n_pairs"] for c in cells) == perfect["n_pairs"]
-        ranking = rows(con, "learning_ranking", model_id="perfect", split=split, k=10)
+        ranking = run_query(
+            con, "learning_ranking", model_id="perfect", split=split, k=10
+        ).to_pylist()
         for r in ranking:
             if r["method"] == "model" and r["good_fraction"] > 0:
                 assert r["top1_good"] == 1.0
     assert len(labels) > 0
-    settings = rows(con, "learning_label_settings")[0]
+    settings = run_query(con, "learning_label_settings").to_pylist()[0]
     assert settings["threshold_medium"] < settings["threshold_good"] and settings["msv_max"] > 0
 
 
