@@ -17,6 +17,7 @@ import numpy as np
 
 RANKING_METRICS = ("top1_good", "top_k_precision", "regret_at_1", "spearman")
 METHOD_ORDER = ("model", "analytic-cloud", "random", "oracle")
+METHOD_COLOURS = {"model": "C0", "analytic-cloud": "C2", "random": "C7", "oracle": "C1"}
 
 
 @dataclass(frozen=True)
@@ -208,7 +209,7 @@ def ranking_png(summary: dict[str, dict], k: int) -> bytes:
             means,
             yerr=np.nan_to_num(errors),
             capsize=3,
-            color=["C0", "C2", "C7", "C1", "C3"][: len(methods)],
+            color=[METHOD_COLOURS.get(m, "C3") for m in methods],
         )
         axis.set_xticks(range(len(methods)), methods, rotation=20)
         axis.set(title=label, ylim=(-0.1 if metric == "spearman" else 0, 1.05))
