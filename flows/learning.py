@@ -83,12 +83,13 @@ def update_splits(warehouse: str | Path, config: SplitConfig) -> dict:
         current = con.sql(
             "select distinct split_hash from splits where split_set = ?", params=[SPLIT_SET]
         ).fetchall()
+        eligible = holdout_eligible(con, [o for o, _ in objects])
     finally:
         con.close()
     if not objects:
         raise LearningInputError(f"{wh.root}: no 'ok' objects to split (run `da2 dataset`)")
     try:
-        split = make_split([o for o, _ in objects], [c for _, c in objects], config)
+        split = make_split([o for o, _ in objects], [c for _, c in objects], config, eligible)
     except SplitError as error:
         raise LearningInputError(f"{wh.root}: {error}") from None
     counts = {name: len(split.members(name)) for name in ("train", "val", "test")}
@@ -110,6 +111,36 @@ def update_splits(warehouse: str | Path, config: SplitConfig) -> dict:
             },
         )
     return {"split_hash": split.split_hash, "written": written, "counts": counts}
+
+
+def holdout_eligible(con, object_ids: list[str]) -> np.ndarray:
+    """(n,) bool: objects with a usable scene pair (they can be evaluated); every object when
+    no scene has any (scenes not rendered yet)."""
+    usable = dict(
+        con.sql(
+            "select object_id, sum(n_usable) from scenes where status = 'ok' group by 1"
+        ).fetchall()
+    )
+    eligible = np.array([int(usable.get(o) or 0) > 0 for o in object_ids], dtype=bool)
+    return eligible if eligible.any() else np.ones(len(object_ids), dtype=bool)
+
+
+def split_config_of(warehouse: str | Path) -> SplitConfig:
+    """The SplitConfig of the warehouse's latest dataset run (``runs.config_json``), else the
+    default: ``da2 train`` then keeps the split the dataset run wrote."""
+    con = Warehouse(Path(warehouse)).connect()
+    try:
+        found = con.sql(
+            "select json_extract_string(config_json, '$.splits') from runs "
+            "order by finished_at desc limit 1"
+        ).fetchall()
+    finally:
+        con.close()
+    if not found or not found[0][0]:
+        return SplitConfig()
+    data = json.loads(found[0][0])
+    known = {f.name for f in dataclasses.fields(SplitConfig)}
+    return SplitConfig(**{k: v for k, v in data.items() if k in known})
 
 
 @task(name="write-splits")
@@ -363,10 +394,13 @@ def train_cache_key(context, parameters) -> str:
 )
 def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
     """Train one model; resumes from its folder's last checkpoint. Returns the models row."""
-    import torch
-
     from da2_tasks.learning import train as train_kernel
-    from da2_tasks.learning.checkpoint import CheckpointMeta, save_checkpoint
+    from da2_tasks.learning.checkpoint import (
+        CheckpointMeta,
+        load_weights,
+        read_checkpoint,
+        save_checkpoint,
+    )
     from da2_tasks.learning.data import make_loader
     from da2_tasks.learning.model import build_model, count_parameters
 
@@ -381,9 +415,7 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
     samples = learning_samples(warehouse, crops, train_config.min_points)
     datasets = build_datasets(samples, crops, train_config)
     settings = label_settings(warehouse)
-    if train_config.threads > 0:
-        torch.set_num_threads(train_config.threads)
-    torch.manual_seed(train_config.seed)
+    train_kernel.setup_torch(train_config.threads, train_config.seed)
     model_config = model_config_for(train_config)
     model = build_model(model_config)
     device = train_kernel.resolve_device(train_config.device)
@@ -463,14 +495,24 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
             f"({train_metrics.seconds + val_metrics.seconds:.1f} s)",
         )
 
+    best = max(
+        (r["balanced_accuracy"] for r in epoch_rows if r["split"] == "val"),
+        default=float("-inf"),
+    )
     resumed = train_kernel.fit(
-        model, loader, val_loader, train_config, weights, folder, meta, device, on_epoch
+        model, loader, val_loader, train_config, weights, folder, meta, device, on_epoch, best
     )
     if resumed:
         _progress(logger, f"  resumed after epoch {resumed} from {folder / 'last.pt'}")
-    final = save_checkpoint(
-        folder / train_kernel.FINAL_CHECKPOINT, model, meta, None, train_config.epochs
-    )
+    # The final model is the epoch of the best validation balanced accuracy (model selection
+    # on the validation split; the test split stays untouched).
+    best_path = folder / train_kernel.BEST_CHECKPOINT
+    best_path = best_path if best_path.exists() else folder / train_kernel.LAST_CHECKPOINT
+    chosen = read_checkpoint(best_path, device)
+    load_weights(model, chosen["state_dict"], model_config, best_path)
+    best_epoch = int(chosen["epoch"])
+    final = save_checkpoint(folder / train_kernel.FINAL_CHECKPOINT, model, meta, None, best_epoch)
+    _progress(logger, f"  model = epoch {best_epoch} (best validation balanced accuracy)")
     seconds = time.perf_counter() - started
     row = {
         "model_id": model_id,
@@ -480,6 +522,7 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
         "split_hash": inputs["split_hash"],
         "checkpoint_path": str(final.relative_to(wh.root)),
         "epochs": train_config.epochs,
+        "best_epoch": best_epoch,
         "n_train_pairs": n_train,
         "n_val_pairs": len(datasets["val"]),
         "device": train_kernel.device_label(device),
@@ -645,14 +688,13 @@ def predict_model(
     warehouse: str, model_id: str, checkpoint: str, inputs: dict, config: dict
 ) -> dict:
     """Predictions of one checkpoint on every usable pair of the val and test scenes."""
-    import torch
-
     from da2_tasks.learning.checkpoint import load_checkpoint
     from da2_tasks.learning.data import make_loader
-    from da2_tasks.learning.train import resolve_device
+    from da2_tasks.learning.train import predict_probabilities, resolve_device, setup_torch
 
     train_config = TrainConfig(**config)
     device = resolve_device(train_config.device)
+    setup_torch(train_config.threads, train_config.seed)
     model, meta = load_checkpoint(checkpoint, device)
     samples = learning_samples(warehouse, inputs["crops"], train_config.min_points)
     datasets = build_datasets(samples, inputs["crops"], train_config)
@@ -662,16 +704,10 @@ def predict_model(
     for split in EVAL_SPLITS:
         mask = np.flatnonzero(samples.split == split)
         dataset = datasets[split]
-        probabilities = []
-        with torch.no_grad():
-            for batch in make_loader(
-                dataset, train_config.eval_batch_size, 0, shuffle=False, drop_last=False
-            ):
-                log_probs = model.log_probs(
-                    batch["points_a"].to(device), batch["points_b"].to(device)
-                )
-                probabilities.append(log_probs.exp().cpu().numpy())
-        p = np.concatenate(probabilities) if probabilities else np.zeros((0, 3))
+        loader = make_loader(
+            dataset, train_config.eval_batch_size, 0, shuffle=False, drop_last=False
+        )
+        p = predict_probabilities(model, loader, device)
         scene_ids = np.asarray(samples.scene_ids, dtype=object)[samples.scene[mask]]
         parts.append((split, mask, p, scene_ids))
     for split, mask, p, scene_ids in parts:

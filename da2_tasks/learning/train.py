@@ -20,8 +20,9 @@ import numpy as np
 
 from da2_tasks.config import TrainConfig
 
-KERNEL_VERSION = "train-1"  # covers model.py, data.py, checkpoint.py and this training loop
+KERNEL_VERSION = "train-2"  # covers model.py, data.py, checkpoint.py and this training loop
 LAST_CHECKPOINT = "last.pt"
+BEST_CHECKPOINT = "best.pt"  # the epoch of the best validation balanced accuracy so far
 FINAL_CHECKPOINT = "model.pt"
 CLASS_NAMES = ("bad", "medium", "good")
 
@@ -88,6 +89,28 @@ def device_label(device: str) -> str:
     return "cpu"
 
 
+def setup_torch(threads: int, seed: int) -> None:
+    """Intra-op threads (0: torch's default) and the seed of the weights' initialisation."""
+    import torch
+
+    if threads > 0:
+        torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+
+
+def predict_probabilities(model, loader, device: str) -> np.ndarray:
+    """(S, 3) float64 class probabilities of a loader's samples, in its order (eval mode)."""
+    import torch
+
+    model.eval()
+    parts = []
+    with torch.no_grad():
+        for batch in loader:
+            log_probs = model.log_probs(batch["points_a"].to(device), batch["points_b"].to(device))
+            parts.append(log_probs.exp().cpu().numpy().astype(np.float64))
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+
 def evaluate_pass(model, loader, weights, device: str) -> tuple[EpochMetrics, np.ndarray]:
     """Loss and metrics of one pass without gradients; also the (S, 3) probabilities in the
     loader's order."""
@@ -123,11 +146,14 @@ def fit(
     meta,
     device: str,
     on_epoch: Callable[[int, float, EpochMetrics, EpochMetrics], None],
+    best_score: float = float("-inf"),
 ) -> int:
     """Train ``model`` for ``config.epochs`` epochs, resuming from ``folder/last.pt``.
 
     make_train_loader : epoch (1-based) → that epoch's training DataLoader
     on_epoch : called after each epoch with (epoch, lr, train metrics, val metrics)
+    best_score : the best validation balanced accuracy of the epochs already run (resuming);
+        ``best.pt`` is rewritten whenever an epoch beats it (model selection on validation)
     Returns the epoch it resumed after (0 for a fresh run).
     """
     import torch
@@ -172,5 +198,9 @@ def fit(
         train_metrics = metrics_from_confusion(confusion, mean_loss, time.perf_counter() - started)
         val_metrics, _ = evaluate_pass(model, val_loader, weights, device)
         on_epoch(epoch, lr, train_metrics, val_metrics)  # rows first: a kill before the
-        save_checkpoint(last, model, meta, optimizer.state_dict(), epoch)  # save reruns it
+        score = val_metrics.balanced_accuracy  # save reruns the epoch
+        if (np.isfinite(score) and score > best_score) or not (folder / BEST_CHECKPOINT).exists():
+            best_score = score if np.isfinite(score) else best_score
+            save_checkpoint(folder / BEST_CHECKPOINT, model, meta, None, epoch)
+        save_checkpoint(last, model, meta, optimizer.state_dict(), epoch)
     return start
