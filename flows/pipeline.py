@@ -432,6 +432,24 @@ def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
     return rendered
 
 
+def _splits(run: _Run) -> None:
+    """The seeded by-object train/val/test split of the 'ok' objects (``splits``): from then on
+    ``pair_scores`` takes its σ_m normaliser and class thresholds from the training split."""
+    from flows.learning import SPLIT_SET, LearningInputError, update_splits
+
+    try:
+        result = update_splits(run.wh.root, run.config.splits)
+    except LearningInputError as error:
+        run.progress(f"splits: none written ({error})")
+        return
+    if result["written"]:
+        run.written.append(run.wh.artefact(run.wh.shard_path("splits", SPLIT_SET)))
+    counts = result["counts"]
+    run.progress(
+        f"splits: {counts['train']} train / {counts['val']} val / {counts['test']} test objects"
+    )
+
+
 def _render_available(run: _Run) -> bool:
     """Can this machine render? If not: one error, one failure, and the stage is skipped."""
     from da2_tasks.scenes.render import RenderUnavailable, check_gl
@@ -547,6 +565,8 @@ def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages) -> dict:
         scenes = _render(run, labelled)
         if "reach" in stages:
             _reach(run, scenes)
+    if run.summary.n_ok:
+        _splits(run)
     _record_run(run, current, preset, meshes)
     run.logger.info("%s", run.summary.line())
     return run.summary.__dict__

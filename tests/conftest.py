@@ -112,3 +112,46 @@ def tiny_warehouse(tmp_path_factory, prefect_harness) -> Path:
     summary = run_dataset(root, load_config("tiny"))
     assert summary["n_failed"] == 0, summary["failures"]
     return root
+
+
+# Every committed query must be run by some test: ``run_query`` logs each name it runs to the
+# file named by DA2_QUERY_LOG (subprocesses inherit it); after a whole-suite run, a committed
+# query that no test ran fails the session.
+
+
+def pytest_configure(config):
+    import tempfile
+
+    from da2_tasks.store.queries import QUERY_LOG_ENV
+
+    log = Path(tempfile.mkdtemp(prefix="da2-queries-")) / "queries.log"
+    log.touch()
+    os.environ[QUERY_LOG_ENV] = str(log)
+    config.stash[_QUERY_LOG] = log
+
+
+_QUERY_LOG = pytest.StashKey[Path]()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    from da2_tasks.store.queries import query_names
+
+    config = session.config
+    whole_suite = (
+        not config.option.keyword
+        and not config.option.markexpr
+        and all(
+            Path(arg).resolve() == (Path(config.rootpath) / "tests").resolve()
+            for arg in config.args
+        )
+    )
+    if exitstatus != 0 or not whole_suite or _QUERY_LOG not in config.stash:
+        return
+    ran = set(config.stash[_QUERY_LOG].read_text().split())
+    missing = sorted(set(query_names()) - ran)
+    if missing:
+        reporter = config.pluginmanager.get_plugin("terminalreporter")
+        message = f"committed queries that no test ran: {', '.join(missing)}"
+        if reporter is not None:
+            reporter.write_line(message, red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

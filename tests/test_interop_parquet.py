@@ -10,7 +10,6 @@ import sys
 from pathlib import Path
 
 import h5py
-import pyarrow as pa
 import pytest
 
 from da2_tasks.interop import parquet
@@ -143,38 +142,30 @@ def test_a_damaged_export_is_refused(exported, tmp_path):
         export_warehouse(exported[0], out, parquet.PARQUET_FORMAT)
 
 
-SPLITS = pa.schema(
-    [
-        pa.field("object_id", pa.string(), nullable=False),
-        pa.field("category", pa.string(), nullable=False),
-        pa.field("split", pa.string(), nullable=False),
-    ]
-)
-
-
 @pytest.fixture
-def split_warehouse(tiny_warehouse, tmp_path, monkeypatch):
-    """A copy of the tiny warehouse with a splits table (the columns the splits stage writes):
-    two objects in val, one in test, the rest in train."""
-    import schemas
-
-    monkeypatch.setitem(schemas.SCHEMAS, "splits", SPLITS)
-    monkeypatch.setitem(schemas.PARTITION_KEY, "splits", "split")
+def split_warehouse(tiny_warehouse, tmp_path):
+    """A copy of the tiny warehouse with a known splits table (the real schema): two objects in
+    val, one in test, the rest in train."""
     root = tmp_path / "wh"
     shutil.copytree(tiny_warehouse, root)
+    shutil.rmtree(root / "tables" / "splits", ignore_errors=True)  # the dataset run's own split
     objects = connect(root).sql("SELECT object_id, category FROM objects ORDER BY 1").fetchall()
     names = ["val", "val", "test"] + ["train"] * (len(objects) - 3)
-    for split in ("train", "val", "test"):
-        rows = [(o, s) for o, s in zip(objects, names, strict=True) if s == split]
-        Warehouse(root).write(
-            "splits",
-            split,
-            {
-                "object_id": [o[0] for o, _ in rows],
-                "category": [o[1] for o, _ in rows],
-                "split": [s for _, s in rows],
-            },
-        )
+    n = len(objects)
+    Warehouse(root).write(
+        "splits",
+        "default",
+        {
+            "split_set": ["default"] * n,
+            "object_id": [o[0] for o in objects],
+            "category": [o[1] for o in objects],
+            "split": names,
+            "seed": [0] * n,
+            "val_fraction": [2 / n] * n,
+            "test_fraction": [1 / n] * n,
+            "split_hash": ["test-split"] * n,
+        },
+    )
     return root, {o[0]: s for o, s in zip(objects, names, strict=True)}
 
 
@@ -212,7 +203,10 @@ def test_exports_limited_to_a_split_record_it(split_warehouse, tmp_path):
 def test_split_without_a_splits_table_is_a_one_line_error(tiny_warehouse, tmp_path, capsys):
     from flows import cli
 
-    out, wh = str(tmp_path / "out"), str(tiny_warehouse)
+    root = tmp_path / "wh"
+    shutil.copytree(tiny_warehouse, root)
+    shutil.rmtree(root / "tables" / "splits")  # a warehouse without a split
+    out, wh = str(tmp_path / "out"), str(root)
     code = cli.main(["export", "--format", "parquet", out, "--split", "train", "--warehouse", wh])
     assert code == 2
     err = capsys.readouterr().err.strip()

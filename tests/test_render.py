@@ -279,15 +279,19 @@ def test_render_stage_is_skipped_with_one_failure_when_gl_is_missing(monkeypatch
         raise render.RenderUnavailable("no GL here. " + render.GL_HELP)
 
     monkeypatch.setattr(render, "check_gl", broken)
-    errors = []
+    import types
 
-    class Logger:
-        def error(self, fmt, *args):
-            errors.append(fmt % args)
-
-    summary = dataset.RunSummary(run_id="test")
     from da2_tasks.config import RunConfig
 
-    assert dataset._render_available(RunConfig(), summary, Logger()) is False
+    summary = dataset.RunSummary(run_id="test")
+    errors: list[str] = []
+
+    def fail(message: str) -> None:  # _Run.fail: one failure, one logged error
+        summary.n_failed += 1
+        summary.failures.append(message)
+        errors.append(message)
+
+    run = types.SimpleNamespace(config=RunConfig(), summary=summary, fail=fail)
+    assert dataset._render_available(run) is False
     assert summary.n_failed == 1 and len(summary.failures) == 1 and len(errors) == 1
     assert "PYOPENGL_PLATFORM=egl" in summary.failures[0]

@@ -31,3 +31,12 @@ def test_an_empty_warehouse_scores_with_score_config_defaults(tmp_path):
         defaults.paper_threshold_medium,
         defaults.paper_threshold_good,
     )
+
+
+def test_the_score_view_has_no_literal_defaults_of_its_own():
+    from da2_tasks.store.warehouse import SQL_DIR
+
+    text = (SQL_DIR / "views_scores.sql").read_text()
+    assert text.count("FROM score_defaults") == len(dataclasses.fields(ScoreConfig))
+    for literal in ("0.4)", "0.5)", "0.1)", "'balanced')", "0.85)", "0.92)"):
+        assert f"FROM latest), {literal}" not in text

@@ -14,7 +14,7 @@ from PIL import Image
 from da2_tasks.config import RunConfig, StatsConfig
 from da2_tasks.reports import card, collect, figures, report
 from da2_tasks.store import queries
-from da2_tasks.store.queries import query_names, rows
+from da2_tasks.store.queries import rows
 from da2_tasks.store.warehouse import Warehouse
 
 # object -> (category, status, cone_tan, n_grasps, pairs [(grasp_a, grasp_b, omega, msv, cos θ_G)])
@@ -441,15 +441,6 @@ def test_queries_on_an_empty_warehouse(tmp_path):
     assert [
         r["n_pairs"] for r in rows(con, "class_balance", paper_medium=0.85, paper_good=0.92)
     ] == [0] * 6
-
-
-def test_every_committed_query_is_tested():
-    """Each file in da2_tasks/store/sql/queries/ is run by a test of this module against a known
-    answer."""
-    import re
-
-    called = set(re.findall(r'query\(con, "(\w+)"', Path(__file__).read_text()))
-    assert set(query_names()) <= called, sorted(set(query_names()) - called)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ question per file, named for what it answers, ``$name`` parameters bound, never 
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,10 @@ from da2_tasks.store.warehouse import SQL_DIR, Warehouse
 
 QUERY_DIR = SQL_DIR / "queries"
 _PARAMETER = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
+
+
+QUERY_LOG_ENV = "DA2_QUERY_LOG"  # when set (the test suite does), each committed query run
+#   appends its name to this file: the suite checks that every committed query is exercised
 
 
 class QueryError(ValueError):
@@ -50,7 +55,12 @@ def run_query(con, name: str, **params: Any) -> pa.Table:
     if wanted != set(params):
         raise QueryError(f"query {name!r} binds {sorted(wanted)}, got {sorted(params)}")
     relation = con.sql(sql, params=params) if params else con.sql(sql)
-    return relation.to_arrow_table()
+    table = relation.to_arrow_table()
+    log = os.environ.get(QUERY_LOG_ENV)
+    if log:
+        with open(log, "a", encoding="utf-8") as handle:
+            handle.write(name + "\n")
+    return table
 
 
 def rows(con, name: str, **params: Any) -> list[dict]:

@@ -210,14 +210,15 @@ class Warehouse:
     ) -> tuple[list[Path], list[tuple[Path, str]]]:
         """(shards a view can read, [(damaged shard, why)]) of one table.
 
-        Cheap: a shard whose size the manifest records is trusted when the size matches;
-        any other is trusted when its Parquet footer reads. Nothing is written.
+        Cheap: a shard is readable when its Parquet footer reads. Whether it is the file a run
+        recorded (size, rows, hash against the manifest) is for ``check_manifest`` and ``da2
+        verify``: a shard rewritten by a stage run outside the dataset flow (``da2 physics``,
+        ``da2 reach``, ``da2 train``) is a valid shard the manifest has not seen yet, and the
+        views must show it. Nothing is written. ``manifest`` is accepted for symmetry.
         """
-        if manifest is None:
-            manifest = self._manifest_or_empty()
         good, bad = [], []
         for path in sorted((self.tables_dir / table).glob("shard=*/*.parquet")):
-            problem = _cheap_problem(path, manifest.get(self.relative(path)))
+            problem = _cheap_problem(path, None)
             if problem is None:
                 good.append(path)
             else:

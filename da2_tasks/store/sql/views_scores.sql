@@ -2,19 +2,19 @@
 -- In SQL because Q_dex needs a dataset-wide maximum. Loaded after the per-table views (store/warehouse.py: one view per schema).
 
 -- The score settings of the latest run (its RunConfig.score), or ScoreConfig's defaults on an
--- empty warehouse: alpha, beta, gamma_w weight Q_for, Q_dex, Q_tor; thresholds is the class
+-- empty warehouse (score_defaults: generated from ScoreConfig, views_0_score_defaults.sql): alpha, beta, gamma_w weight Q_for, Q_dex, Q_tor; thresholds is the class
 -- preset; paper_medium, paper_good are the 'paper' preset's thresholds.
 CREATE OR REPLACE VIEW score_settings AS
 WITH latest AS (
     SELECT config_json FROM runs ORDER BY finished_at DESC LIMIT 1
 )
 SELECT
-    coalesce((SELECT json_extract(config_json, '$.score.alpha')::DOUBLE FROM latest), 0.4) AS alpha,
-    coalesce((SELECT json_extract(config_json, '$.score.beta')::DOUBLE FROM latest), 0.5) AS beta,
-    coalesce((SELECT json_extract(config_json, '$.score.gamma_w')::DOUBLE FROM latest), 0.1) AS gamma_w,
-    coalesce((SELECT json_extract_string(config_json, '$.score.thresholds') FROM latest), 'balanced') AS thresholds,
-    coalesce((SELECT json_extract(config_json, '$.score.paper_threshold_medium')::DOUBLE FROM latest), 0.85) AS paper_medium,
-    coalesce((SELECT json_extract(config_json, '$.score.paper_threshold_good')::DOUBLE FROM latest), 0.92) AS paper_good;
+    coalesce((SELECT json_extract(config_json, '$.score.alpha')::DOUBLE FROM latest), (SELECT alpha FROM score_defaults)) AS alpha,
+    coalesce((SELECT json_extract(config_json, '$.score.beta')::DOUBLE FROM latest), (SELECT beta FROM score_defaults)) AS beta,
+    coalesce((SELECT json_extract(config_json, '$.score.gamma_w')::DOUBLE FROM latest), (SELECT gamma_w FROM score_defaults)) AS gamma_w,
+    coalesce((SELECT json_extract_string(config_json, '$.score.thresholds') FROM latest), (SELECT thresholds FROM score_defaults)) AS thresholds,
+    coalesce((SELECT json_extract(config_json, '$.score.paper_threshold_medium')::DOUBLE FROM latest), (SELECT paper_threshold_medium FROM score_defaults)) AS paper_medium,
+    coalesce((SELECT json_extract(config_json, '$.score.paper_threshold_good')::DOUBLE FROM latest), (SELECT paper_threshold_good FROM score_defaults)) AS paper_good;
 
 -- The objects whose pairs define the normalisation and the balanced thresholds: the training
 -- split (split set 'default') once the splits table has rows; until then every 'ok' object.
