@@ -44,6 +44,10 @@ def test_export_cloud_lies_on_mesh_or_table(tiny_warehouse, exported, tmp_path):
     )
     points = np.load(out)
     np.testing.assert_array_equal(points, exported[scene_id][0])  # deterministic noise
+    alias = tmp_path / "alias.npy"  # the spelling: `da2 export cloud SCENE_ID`
+    wh = str(tiny_warehouse)
+    assert main(["export", "cloud", scene_id, "--out", str(alias), "--warehouse", wh]) == 0
+    np.testing.assert_array_equal(np.load(alias), points)
     row = exported[scene_id][1]
     world = points @ row.pose_world_camera1[:3, :3].T + row.pose_world_camera1[:3, 3]
     mesh = ingest.load_normalised(Warehouse(tiny_warehouse).mesh_path(row.object_id))

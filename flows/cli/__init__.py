@@ -48,7 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+ALIASES = {("export", "cloud"): ["export-cloud"]}  # `da2 export cloud SCENE` = `da2 export-cloud`
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    for prefix, replacement in ALIASES.items():
+        if tuple(argv[: len(prefix)]) == prefix:
+            argv = replacement + argv[len(prefix) :]
     args = build_parser().parse_args(argv)
     return int(args.func(args))
 
