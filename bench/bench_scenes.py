@@ -82,7 +82,7 @@ def main() -> None:
     )
     parser.add_argument("--grasps", type=int, default=1000, help="grasps per object")
     parser.add_argument(
-        "--pairs", type=int, default=2001, help="pairs per object (SPEC §5: ≤ 2001)"
+        "--pairs", type=int, default=2001, help="pairs per object (docs/spec.md §5: ≤ 2001)"
     )
     parser.add_argument("--intrinsics", default="kinect_azure", choices=sorted(cameras.INTRINSICS))
     parser.add_argument("--seed", type=int, default=0)

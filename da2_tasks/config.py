@@ -4,7 +4,8 @@ Loaded once at the boundary (CLI or flow), hashed into every cache key and into 
 manifest. Named presets (``tiny``, ``default``, ``paper``) replace edited constants; a TOML or
 JSON file given with ``--config`` overrides individual fields (``[sampling] target_grasps = 500``).
 
-All defaults are those of SPEC.md; where the paper and the spec differ, the comment says why.
+All defaults are those of docs/spec.md; where the paper and the spec differ, the comment says why
+(docs/departures.md collects the departures).
 
 Validation (``validate``, run by every loader before any task): every field's value must have
 the field's annotated type, and lie in the range or set declared next to it. The pattern for
@@ -91,7 +92,7 @@ Elevation = Annotated[float, Range(0.0, 90.0)]  # degrees above the table plane
 
 @dataclass(frozen=True)
 class IngestConfig:
-    """Mesh ingestion and normalisation (SPEC §3)."""
+    """Mesh ingestion and normalisation (docs/spec.md §3)."""
 
     scale_min_m: PosFloat = 0.6  # paper §III-A: longest bounding-box side drawn in [0.6, 1.0] m
     scale_max_m: PosFloat = 1.0  # ... objects above 1 m exceed a dual-arm workspace
@@ -104,7 +105,7 @@ class IngestConfig:
 
 @dataclass(frozen=True)
 class SamplingConfig:
-    """Block antipodal sampling of single grasps (SPEC §4, paper §III-B)."""
+    """Block antipodal sampling of single grasps (docs/spec.md §4, paper §III-B)."""
 
     gripper: str = "robotiq_2f85"  # gripper data file under da2_tasks/grippers/
     target_grasps: PosInt = 1000  # g: collision-free grasps per object (a cap, not a promise)
@@ -127,11 +128,11 @@ class SamplingConfig:
 
 @dataclass(frozen=True)
 class PairConfig:
-    """Pairing, dexterity measures and pruning (SPEC §5, paper §III-C)."""
+    """Pairing, dexterity measures and pruning (docs/spec.md §5, paper §III-C)."""
 
     min_pair_distance_m: NonNegFloat = 0.05  # TCP centres closer than this cannot host two grippers
     omega_max: PosFloat = 1.0  # force-closure relaxation: keep ω < 1
-    lambda_eps_m2: NonNegFloat = 1e-6  # λ_min(GGᵀ) ≥ ε guards rank deficiency only (SPEC §5: the
+    lambda_eps_m2: NonNegFloat = 1e-6  # λ_min(GGᵀ) ≥ ε guards rank deficiency only (docs/spec.md §5: the
     #   authors' 0.01 exceeds max_width² and would reject every pair of a 2F-85)
     eigen_tol: UnitFloat = 1e-6  # eigenvalues within tol·λ_max of λ_max span the major eigenspace
     max_pairs: PosInt = 2001  # paper §III-C: at most 2001 pairs per object
@@ -144,7 +145,7 @@ class PairConfig:
 
 @dataclass(frozen=True)
 class ScoreConfig:
-    """Combined score and classes (SPEC §5, paper §IV-C); applied in SQL."""
+    """Combined score and classes (docs/spec.md §5, paper §IV-C); applied in SQL."""
 
     alpha: NonNegFloat = 0.4  # weight of Q_for = 1 − ω
     beta: NonNegFloat = 0.5  # weight of Q_dex = σ_m / max σ_m
@@ -157,7 +158,7 @@ class ScoreConfig:
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """Scene rendering (SPEC §6, paper §IV-A)."""
+    """Scene rendering (docs/spec.md §6, paper §IV-A)."""
 
     scenes_per_object: Annotated[int, Range(0, 1000)] = 2  # rendered scenes per 'ok' object
     table_size_m: tuple[float, float, float] = (1.2, 1.2, 0.05)  # table box; its top is z = 0
@@ -181,7 +182,7 @@ class SceneConfig:
     znear_m: PosFloat = 0.05  # camera near clipping plane [m]: far below the 1.45 m minimum
     zfar_m: PosFloat = 6.0  # camera far plane [m]: beyond radius 2.05 m + the 1.2 m table diagonal;
     #   a tight range keeps the 24-bit depth buffer's resolution at ~µm
-    canonical_ransac_iterations: PosInt = 1000  # plane hypotheses tried on a real cloud (SPEC §7):
+    canonical_ransac_iterations: PosInt = 1000  # plane hypotheses tried on a real cloud (docs/spec.md §7):
     #   three table points are drawn together with probability f³ (f ≈ 0.2 at 10° elevation)
     canonical_inlier_m: PosFloat = 0.005  # a point within this of a plane supports it [m]: the
     #   depth
@@ -201,7 +202,7 @@ class SceneConfig:
 class RunConfig:
     """Everything a dataset run depends on. Its hash is part of every cache key."""
 
-    seed: Seed = 0  # global seed; each object's RNG derives from (seed, mesh sha) — SPEC §9
+    seed: Seed = 0  # global seed; each object's RNG derives from (seed, mesh sha) — docs/spec.md §9
     limit: PosInt | None = None  # ingest at most this many source meshes (None: all)
     builtin_per_category: Annotated[int, Range(1, 1000)] = 2  # procedural objects generated per
     #   built-in category
@@ -445,7 +446,7 @@ class PictureConfig:
 
 @dataclass(frozen=True)
 class SelectConfig:
-    """Best-pair selection on a raw camera cloud (SPEC §8) and its closed-loop check.
+    """Best-pair selection on a raw camera cloud (docs/spec.md §8) and its closed-loop check.
 
     Geometry constants first (they change what is selected), then work bounds (they trade time
     for coverage), then execution-only settings.
@@ -453,7 +454,7 @@ class SelectConfig:
 
     min_cloud_points: int = 500  # a cloud with fewer points is rejected: RANSAC needs the table
     #   and a ≥ 20-point closing volume needs an object of hundreds of points
-    plane_inlier_m: float = 0.005  # RANSAC inlier band of the support plane [m] (SPEC §8: 5 mm,
+    plane_inlier_m: float = 0.005  # RANSAC inlier band of the support plane [m] (docs/spec.md §8: 5 mm,
     #   the clipped depth noise)
     plane_fit_voxel_m: float = 0.01  # the plane is fitted on one point per cell of this grid [m]:
     #   RANSAC scores hypotheses by covered area anyway, and 300 k points cost 10× more for
@@ -468,9 +469,9 @@ class SelectConfig:
     #   cells of 1 cm join a surface sampled every ~3 mm at 1.5–2 m across depth gaps of a few
     #   mm, and separate the object from clutter ≥ 1 cm away
     voxel_size_m: float = 0.003  # object points are voxelised on this grid in the canonical
-    #   frame [m] (SPEC §7: the grid of training, features.voxelise)
-    normal_neighbours: int = 30  # k of the PCA normals (SPEC §8); oriented towards the camera
-    cone_tan: float = 0.4  # γ = tan(α/2) of the antipodal test (SPEC §4, = SamplingConfig's)
+    #   frame [m] (docs/spec.md §7: the grid of training, features.voxelise)
+    normal_neighbours: int = 30  # k of the PCA normals (docs/spec.md §8); oriented towards the camera
+    cone_tan: float = 0.4  # γ = tan(α/2) of the antipodal test (docs/spec.md §4, = SamplingConfig's)
     n_seeds: int = 3000  # first contacts drawn per cloud (voxels, without replacement): bounds
     #   the antipodal search; ~10 % of a 1 m object's visible voxels
     ray_start_m: float = 0.006  # the closing ray's first sample, beyond the seed's own surface
@@ -482,25 +483,25 @@ class SelectConfig:
     #   camera sees one side of a part, so the exit contact is hidden (measured on the tiny set:
     #   < 1 % of 3000 rays meet a voxel, and none passes the cone test with signs). Its TCP is
     #   placed max_width/2 − finger_clearance_m behind p1 along the ray; the closed loop tests
-    #   what the hidden side does. False: only fully seen antipodal pairs (SPEC §8 literally)
+    #   what the hidden side does. False: only fully seen antipodal pairs (docs/spec.md §8 literally)
     finger_clearance_m: float = 0.005  # gap between a seen contact and its finger pad [m]
     max_contact_pairs: int = 600  # contact pairs whose approaches are collision-checked (a
     #   random subset beyond): 8 approaches each bound the checks to ~5 k poses
-    n_approach: int = 8  # approach directions tried per contact pair (SPEC §4's n_approach)
+    n_approach: int = 8  # approach directions tried per contact pair (docs/spec.md §4's n_approach)
     approach_distance_m: float = 0.05  # pre-grasp back-off along −z whose swept boxes must hold
-    #   no cloud point (SPEC §4's approach_distance_m)
+    #   no cloud point (docs/spec.md §4's approach_distance_m)
     coarse_voxel_m: float = 0.01  # collisions are first tested against one voxel per cell of
     #   this grid [m] (a subset of the cloud, so a hit is a real hit); only survivors see all
     table_clearance_m: float = 0.005  # every gripper box (incl. approach) stays this far above
     #   the estimated plane [m]: the plane is known to the 5 mm inlier band
-    min_points: int = 20  # closing volume must hold ≥ this many voxels (SPEC §7 min_points)
+    min_points: int = 20  # closing volume must hold ≥ this many voxels (docs/spec.md §7 min_points)
     max_grasps: int = 150  # single grasps kept for pairing (random subset beyond): C(150, 2) ≈
     #   11 k pairs keep the all-pairs gripper–gripper check and scoring well under a second
-    min_pair_distance_m: float = 0.05  # TCP centres at least this far apart (SPEC §5)
+    min_pair_distance_m: float = 0.05  # TCP centres at least this far apart (docs/spec.md §5)
     contact_radius_m: float = 0.003  # analytic-from-cloud: a finger's contact is the first point
     #   within this of the closing line [m] (one voxel), projected onto the line
-    omega_max: float = 1.0  # force-closure relaxation ω < this (SPEC §5, = PairConfig's)
-    lambda_eps_m2: float = 1e-6  # ... and λ_min(GGᵀ) ≥ this [m²] (SPEC §5, = PairConfig's)
+    omega_max: float = 1.0  # force-closure relaxation ω < this (docs/spec.md §5, = PairConfig's)
+    lambda_eps_m2: float = 1e-6  # ... and λ_min(GGᵀ) ≥ this [m²] (docs/spec.md §5, = PairConfig's)
     top_k: int = 5  # pairs returned by default
     max_model_pairs: int = 2000  # the `paper` model scores at most this many pairs (a random
     #   subset: it runs the whole network per pair — measured ~1 s per 1,000 pairs at tiny
@@ -513,7 +514,7 @@ class SelectConfig:
 
 @dataclass(frozen=True)
 class SplitConfig:
-    """By-object train/val/test splits (SPEC §8): the ``splits`` table."""
+    """By-object train/val/test splits (docs/spec.md §8): the ``splits`` table."""
 
     seed: int = 0  # seed of the object shuffle (its own, so a split can be redrawn alone)
     val_fraction: float = 0.15  # share of 'ok' objects held out for validation (rounded,
@@ -524,18 +525,18 @@ class SplitConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Training Dual-PointNetGPD (SPEC §7–§8). Presets: ``TRAIN_PRESETS``."""
+    """Training Dual-PointNetGPD (docs/spec.md §7–§8). Presets: ``TRAIN_PRESETS``."""
 
     model: str = "siamese"  # 'siamese' (shared encoder per gripper) or 'paper' (union cloud)
     widths: str = "tiny"  # layer widths: 'tiny' (siamese 3→32→64→128 / 256→128→64→3, ~53 k
-    #   parameters, for CPUs) or 'paper' (SPEC §8: 3→64→128→512 or 1024 / …→512→256→3)
+    #   parameters, for CPUs) or 'paper' (docs/spec.md §8: 3→64→128→512 or 1024 / …→512→256→3)
     dropout: float = 0.3  # dropout in the head (PointNetGPD: 0.3)
-    points_per_gripper: int = 128  # points resampled per gripper each epoch (SPEC §7: 128 on a
+    points_per_gripper: int = 128  # points resampled per gripper each epoch (docs/spec.md §7: 128 on a
     #   CPU, 512 in the paper preset)
-    voxel_size_m: float = 0.003  # voxel grid of the clouds [m] (SPEC §7: the same in selection)
+    voxel_size_m: float = 0.003  # voxel grid of the clouds [m] (docs/spec.md §7: the same in selection)
     scale_m: float = 0.5  # network points = canonical points / this [m], fixed (never per sample)
     min_points: int = 20  # a pair trains only when both closing volumes hold ≥ this many voxel
-    #   points (SPEC §7's visibility, counted on the 3 mm grid selection also uses)
+    #   points (docs/spec.md §7's visibility, counted on the 3 mm grid selection also uses)
     batch_size: int = 64  # pairs per step; the last partial batch is dropped (batch norm)
     epochs: int = 4  # passes over the training pairs
     max_pairs_per_epoch: int = 0  # > 0: an epoch is a seeded draw of this many training pairs
@@ -543,7 +544,7 @@ class TrainConfig:
     lr: float = 5e-3  # Adam's initial learning rate (paper §V)
     lr_halving_epochs: int = 60  # the rate halves every this many epochs (paper §V)
     weight_decay: float = 0.0  # Adam's L2 penalty (the paper gives none)
-    augment_yaw: bool = True  # a random yaw about z per training sample (SPEC §7)
+    augment_yaw: bool = True  # a random yaw about z per training sample (docs/spec.md §7)
     seed: int = 0  # weights, shuffling and crops (torch and numpy generators derive from it)
     num_workers: int = 0  # DataLoader worker processes (0: the main process; the loader is
     #   vectorised per batch, so one process keeps up with a CPU model)
@@ -564,7 +565,7 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
         "max_pairs_per_epoch": 16000,
         "threads": 1,  # measured on 2 shared cores: one thread 9× faster than two (spin-waits)
     },
-    # SPEC §8's schedule (250 epochs, halving every 60), 512 points: for a GPU.
+    # docs/spec.md §8's schedule (250 epochs, halving every 60), 512 points: for a GPU.
     "paper": {
         "widths": "paper",
         "points_per_gripper": 512,
@@ -598,7 +599,7 @@ def train_config_hash(config: TrainConfig) -> str:
 @dataclass(frozen=True)
 class InteropConfig:
     """Exports and imports (``da2 export`` / ``da2 import``): frames, physical properties and
-    tolerances of the DA² authors' h5, ACRONYM's h5 and our Parquet layout (SPEC §1, §2)."""
+    tolerances of the DA² authors' h5, ACRONYM's h5 and our Parquet layout (docs/spec.md §1, §2)."""
 
     gripper: str = "robotiq_2f85"  # our gripper model (max width for end_points, finger span)
     da2_mesh_offset_m: float = 0.0675  # the authors' robotiq_85 T_mesh_gripper: the mesh frame's
@@ -624,7 +625,7 @@ class PhysicsConfig:
     f_max_n: float = 60.0  # largest force one contact may apply [N] (DG16M: 60 N per contact)
     payload_kg: float = 6.0  # mass a pair must hold for payload_ok [kg] (DG16M: 6 kg)
     gravity: float = 9.81  # gravitational acceleration [m/s²]; the weight acts at the centre of
-    #   mass, the object frame's origin (SPEC §1)
+    #   mass, the object frame's origin (docs/spec.md §1)
     torsion_m: float = 0.0  # soft-finger torsion [m]: > 0 lets a contact apply a moment τ about
     #   its normal with ‖(f_t, τ/e)‖ ≤ μ f_n (e = this, ~ the pad's contact radius); 0 = point
     #   contacts with friction, as DG16M

@@ -3,7 +3,7 @@
 Prefect's default cache policy hashes only a task's own source, not the kernels it calls; each
 kernel module therefore declares a ``KERNEL_VERSION`` (bumped when its output changes), and a
 stage's cache key holds the versions of every kernel its output depends on, in this order
-(SPEC §9). ``runs.code_version`` records them all.
+(docs/spec.md §9). ``runs.code_version`` records them all.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def kernel_versions() -> dict[str, str]:
     return {kernel: kernel_version(kernel) for kernel in KERNEL_MODULES}
 
 
-# Selection on a raw cloud and its closed-loop check (SPEC §8).
+# Selection on a raw cloud and its closed-loop check (docs/spec.md §8).
 KERNEL_MODULES["select_cloud"] = "da2_tasks.learning.cloud"
 KERNEL_MODULES["select"] = "da2_tasks.learning.select"
 KERNEL_MODULES["closed_loop"] = "da2_tasks.learning.closed_loop"

@@ -1,7 +1,7 @@
 """Thin Prefect tasks: read inputs by hash/path → call one kernel → write shards atomically.
 
 One task per (stage, object), never per grasp or pair (a task run costs ~7 ms of Prefect
-overhead). Cache keys follow SPEC §9: input content hashes + the hash of the config sections
+overhead). Cache keys follow docs/spec.md §9: input content hashes + the hash of the config sections
 the stage depends on + the KERNEL_VERSION of the code it calls (Prefect's TASK_SOURCE would hash
 only the task's body, not the kernels) + the warehouse. Tasks take paths and hashes, never
 meshes or arrays.

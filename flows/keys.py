@@ -1,4 +1,4 @@
-"""Cache keys of the pipeline's tasks (SPEC §9), and the check that decides a repair.
+"""Cache keys of the pipeline's tasks (docs/spec.md §9), and the check that decides a repair.
 
 A key is the hash of: the stage's name, the KERNEL_VERSION of every kernel the stage's output
 goes through (``da2_tasks.versions``), the input content hashes, the hash of the config sections

@@ -1,4 +1,4 @@
-"""The learning stage (SPEC §7–§8): splits, per-scene crops, training and evaluation flows.
+"""The learning stage (docs/spec.md §7–§8): splits, per-scene crops, training and evaluation flows.
 
 - ``update_splits`` (plain function, and the ``write-splits`` task): the by-object ``splits``
   table from ``objects`` (status 'ok'); rewritten only when the assignment changes. The dataset
@@ -672,7 +672,7 @@ def predict_cache_key(context, parameters) -> str:
 
 def tie_break_keys(seed: int, scene_ids: np.ndarray, pair_id: np.ndarray) -> np.ndarray:
     """(s,) float64 U[0, 1) keys, a seeded function of (seed, scene, pair): rankings break ties
-    with these, never with pair_id (SPEC §8 trap)."""
+    with these, never with pair_id (docs/spec.md §8 trap)."""
     out = np.empty(len(pair_id))
     for scene in np.unique(scene_ids):  # per scene (tens)
         rows = np.flatnonzero(scene_ids == scene)
@@ -863,14 +863,14 @@ def run_evaluation(warehouse: Path, checkpoint: Path | None, train_config: Train
 # --- the evaluation report ----------------------------------------------------------------
 
 REPORTS_DIR = "reports"
-TOP_K = 10  # SPEC §8: precision of "good" among the 10 best-ranked pairs of a scene
+TOP_K = 10  # docs/spec.md §8: precision of "good" among the 10 best-ranked pairs of a scene
 BOOTSTRAP_SEED = 0  # seed of the bootstrap over objects (fixed: the intervals are reproducible)
 
 
 def evaluation_report(
     warehouse: str | Path, model_id: str, k: int = TOP_K, seed: int = BOOTSTRAP_SEED
 ) -> dict:
-    """Every SPEC §8 metric of a model from the committed SQL, with intervals over objects.
+    """Every docs/spec.md §8 metric of a model from the committed SQL, with intervals over objects.
 
     Returns {"classification": {split: row}, "confusion": {split: cells},
     "ranking": {split: {method: {metric: Interval}}}, "text": a printable summary}.

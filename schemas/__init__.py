@@ -1,4 +1,4 @@
-"""The warehouse's data contract: one explicit pyarrow schema per table (SPEC §10).
+"""The warehouse's data contract: one explicit pyarrow schema per table (docs/spec.md §10).
 
 Every field carries its unit, frame and meaning in its metadata (``doc``). Poses are row-major
 4×4 transforms stored as ``fixed_size_list<float64, 16>``, never nullable. Shards are written

@@ -195,7 +195,7 @@ SCENES = pa.schema(
         _f(
             "T_object_world",
             POSE,
-            "ground-truth canonical transform T_obj←table (SPEC §7); T_obj←cam_i = T_object_world · T_world_camera_i [m]",
+            "ground-truth canonical transform T_obj←table (docs/spec.md §7); T_obj←cam_i = T_object_world · T_world_camera_i [m]",
         ),
         _f(
             "T_world_camera1",
@@ -287,10 +287,10 @@ SCENE_PAIRS = pa.schema(
         _f(
             "n_points_a",
             pa.int32(),
-            "stored object points inside grasp_a's closing volume (TCP-frame box, SPEC §2)",
+            "stored object points inside grasp_a's closing volume (TCP-frame box, docs/spec.md §2)",
         ),
         _f("n_points_b", pa.int32(), "stored object points inside grasp_b's closing volume"),
-        _f("visible", pa.bool_(), "n_points_a ≥ min_points and n_points_b ≥ min_points (SPEC §7)"),
+        _f("visible", pa.bool_(), "n_points_a ≥ min_points and n_points_b ≥ min_points (docs/spec.md §7)"),
         _f(
             "table_collision",
             pa.bool_(),
@@ -515,7 +515,7 @@ SPLITS = pa.schema(
 MODELS = pa.schema(
     [
         _f("model_id", pa.string(), "training task's id: hash of split, data, configs, seed, code"),
-        _f("kind", pa.string(), "'siamese' or 'paper' (SPEC §8)"),
+        _f("kind", pa.string(), "'siamese' or 'paper' (docs/spec.md §8)"),
         _f("widths", pa.string(), "TrainConfig.widths preset ('tiny' or 'paper')"),
         _f("n_parameters", pa.int64(), "trainable parameters"),
         _f("split_hash", pa.string(), "splits.split_hash the model was trained on"),
@@ -561,7 +561,7 @@ PREDICTIONS = pa.schema(
         _f("p_medium", pa.float64(), "P(class 1 | crops)"),
         _f("p_good", pa.float64(), "P(class 2 | crops): the ranking score of selection"),
         _f(
-            "tie_break", pa.float64(), "seeded U[0, 1) key breaking ties in rankings (SPEC §8 trap)"
+            "tie_break", pa.float64(), "seeded U[0, 1) key breaking ties in rankings (docs/spec.md §8 trap)"
         ),
     ]
 )
@@ -717,12 +717,12 @@ SELECTION_CHECKS = pa.schema(
         _f(
             "antipodal",
             pa.bool_(),
-            "contacts found and each gripper's contacts pass the friction-cone test (SPEC §4)",
+            "contacts found and each gripper's contacts pass the friction-cone test (docs/spec.md §4)",
         ),
         _f(
             "force_closure",
             pa.bool_(),
-            "contacts found, ω < 1 and λ_min(GGᵀ) ≥ ε (SPEC §5) on the mesh contacts",
+            "contacts found, ω < 1 and λ_min(GGᵀ) ≥ ε (docs/spec.md §5) on the mesh contacts",
         ),
         _f(
             "omega",

@@ -1,4 +1,4 @@
-"""Canonical frame (SPEC §7): the formula, and the RANSAC estimate on rendered scenes."""
+"""Canonical frame (docs/spec.md §7): the formula, and the RANSAC estimate on rendered scenes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The loader (SPEC §7) and the tie-order trap of the ranking SQL (SPEC §8)."""
+"""The loader (docs/spec.md §7) and the tie-order trap of the ranking SQL (docs/spec.md §8)."""
 
 from __future__ import annotations
 

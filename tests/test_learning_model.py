@@ -1,4 +1,4 @@
-"""Models, checkpoints and network features (SPEC §7–§8)."""
+"""Models, checkpoints and network features (docs/spec.md §7–§8)."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_shapes_and_log_softmax(kind, size):
 
 
 def test_parameter_counts_match_spec():
-    # SPEC §8: paper ~0.8 M, siamese ~0.73 M, tiny siamese ~53 k
+    # docs/spec.md §8: paper ~0.8 M, siamese ~0.73 M, tiny siamese ~53 k
     assert 0.78e6 < model.count_parameters(model.build_model(model.paper_config("paper"))) < 0.82e6
     assert 0.72e6 < model.count_parameters(model.build_model(model.paper_config())) < 0.75e6
     assert 50e3 < model.count_parameters(model.build_model(model.tiny_config())) < 56e3

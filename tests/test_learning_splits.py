@@ -1,4 +1,4 @@
-"""By-object splits (SPEC §8) and the training-split normalisation of pair_scores."""
+"""By-object splits (docs/spec.md §8) and the training-split normalisation of pair_scores."""
 
 from __future__ import annotations
 

@@ -17,7 +17,7 @@ from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
 
 GRIPPER = load_gripper()
 SMALL = PictureConfig(render_size_px=(320, 240), figure_size_px=(400, 300), figure_dpi=50, top_k=6)
-PALM_BACK_Z = -0.1409  # the 2F-85 palm's back face in the TCP frame (SPEC §2)
+PALM_BACK_Z = -0.1409  # the 2F-85 palm's back face in the TCP frame (docs/spec.md §2)
 
 
 def plate_grasps(n: int, rng) -> np.ndarray:

@@ -29,7 +29,7 @@ def renderer():
 @pytest.fixture(scope="module")
 def chair():
     mesh = build_chair(np.random.default_rng(3))
-    mesh.apply_translation(-mesh.center_mass)  # the object frame of SPEC §1
+    mesh.apply_translation(-mesh.center_mass)  # the object frame of docs/spec.md §1
     return mesh
 
 

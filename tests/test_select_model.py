@@ -1,4 +1,4 @@
-"""Selection ranked by a checkpoint (SPEC §8): both model kinds score every candidate pair,
+"""Selection ranked by a checkpoint (docs/spec.md §8): both model kinds score every candidate pair,
 the siamese path (N encoder passes + head over pairs) equals the model's own log_probs, and the
 closed loop records the model row. Untrained weights: this tests plumbing, not quality."""
 

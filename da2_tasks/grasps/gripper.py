@@ -1,4 +1,4 @@
-"""Parallel-jaw grippers as data: oriented boxes in the TCP frame (SPEC §2).
+"""Parallel-jaw grippers as data: oriented boxes in the TCP frame (docs/spec.md §2).
 
 TCP frame: origin at the grasp centre, +z approach (palm → fingertips), +x closing axis,
 +y = z × x. A gripper file (``grippers/<name>.json``) lists axis-aligned boxes in that frame;
@@ -43,7 +43,7 @@ class Gripper:
         """Box centres and half extents in the TCP frame, optionally swept along −z.
 
         A box moved along its own −z by d sweeps exactly the box with z_min lowered by d,
-        so the approach path of each part is one box (SPEC §4).
+        so the approach path of each part is one box (docs/spec.md §4).
 
         Returns centres (k, 3), half_extents (k, 3) [m].
         """

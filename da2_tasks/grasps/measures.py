@@ -1,4 +1,4 @@
-"""Dexterity measures of a dual-arm grasp pair (SPEC §5, paper §III-C).
+"""Dexterity measures of a dual-arm grasp pair (docs/spec.md §5, paper §III-C).
 
 A pair's four contacts are ``p = [a.p1, a.p2, b.p1, b.p2]`` (object frame) with friction-cone
 axes ``c_i = −n_i`` (``n`` outward unit normals). ``G_i = [I₃; [p_i]×]`` and
@@ -31,9 +31,9 @@ import numpy as np
 
 from da2_tasks.config import PairConfig
 
-GRAVITY_WRENCH = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])  # ĝ₆: gravity, a unit force (SPEC §5)
+GRAVITY_WRENCH = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])  # ĝ₆: gravity, a unit force (docs/spec.md §5)
 GRAVITY = GRAVITY_WRENCH[:3]  # (0, 0, −1): the object frame is z-up
-VF_MIN_NORM = 1e-9  # SPEC §5: cos θ_G = 0 when the major axis has (almost) no force part
+VF_MIN_NORM = 1e-9  # docs/spec.md §5: cos θ_G = 0 when the major axis has (almost) no force part
 _PROJECTION_MIN_NORM = 1e-12  # ‖P_E ĝ₆‖ below this is rounding: ĝ₆ ⟂ E, take E's top eigenvector
 _RANK_TWO_MIN = 1e-8  # A(λ_max) is rank 2 when σ₁σ₂ ≥ this·‖A‖²_F (else eigh decides)
 _CHUNK_PAIRS = 4096  # pairs per LAPACK batch: a chunk's 6×6 stack (1.2 MB) stays in cache
@@ -144,7 +144,7 @@ def pair_lambda_min(
 def cos_theta_g(
     gram: np.ndarray, eigen_tol: float = PairConfig.eigen_tol, threads: int | None = None
 ) -> np.ndarray:
-    """``cos θ_G`` between gravity and the force ellipsoid's major axis (SPEC §5).
+    """``cos θ_G`` between gravity and the force ellipsoid's major axis (docs/spec.md §5).
 
     gram : (n, 6, 6) float64 — ``G Gᵀ`` per pair
     eigen_tol : eigenvalues within ``eigen_tol·λ_max`` of λ_max span the major eigenspace E

@@ -1,4 +1,4 @@
-"""From an object's single grasps to its labelled, pruned grasp pairs (SPEC §5, paper §III-C).
+"""From an object's single grasps to its labelled, pruned grasp pairs (docs/spec.md §5, paper §III-C).
 
 Pipeline of ``label_pairs``:
 
@@ -69,7 +69,7 @@ def label_pairs(
     approach_distance_m: float,
     rng: np.random.Generator,
 ) -> PairSet:
-    """Label and prune an object's grasp pairs (SPEC §5).
+    """Label and prune an object's grasp pairs (docs/spec.md §5).
 
     grasps : the object's single grasps (object frame)
     config : thresholds, pruning sizes and strategy, batch size

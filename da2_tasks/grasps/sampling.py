@@ -1,4 +1,4 @@
-"""Block antipodal sampling of collision-free single grasps (SPEC §4, paper §III-B).
+"""Block antipodal sampling of collision-free single grasps (docs/spec.md §4, paper §III-B).
 
 Per round, all blocks are sampled together in one vectorised batch: first contacts are drawn
 area-uniformly over the surface and binned into the i×i×i blocks of the bounding box; blocks

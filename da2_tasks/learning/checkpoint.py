@@ -1,4 +1,4 @@
-"""Checkpoints (SPEC §8): weights + everything needed to use them on a new cloud.
+"""Checkpoints (docs/spec.md §8): weights + everything needed to use them on a new cloud.
 
 A checkpoint file (``torch.save`` of plain containers, loadable with ``weights_only=True``)::
 
@@ -39,7 +39,7 @@ class CheckpointMeta:
     threshold_medium: float  # Q ≥ this is 'medium' (training split's class thresholds)
     threshold_good: float  # Q ≥ this is 'good'
     msv_max: float  # σ_m normaliser of Q_dex over the training split [m]
-    scale_m: float  # network points = canonical points / scale_m (fixed, SPEC §7) [m]
+    scale_m: float  # network points = canonical points / scale_m (fixed, docs/spec.md §7) [m]
     voxel_size_m: float  # voxel grid of the clouds the model saw [m]
     points_per_gripper: int  # crop size per gripper
     gripper: str  # gripper file whose closing volume defines the crops

@@ -1,4 +1,4 @@
-"""The closed-loop check in simulation (SPEC §8, the paper's Table II without a robot).
+"""The closed-loop check in simulation (docs/spec.md §8, the paper's Table II without a robot).
 
 A rendered scene's camera-1 cloud (``camera_cloud``: what a depth camera gives — table included,
 camera frame) goes through selection alone; the chosen pair is mapped through the true pose,
@@ -12,10 +12,10 @@ exact checks of the grasp stage (``check_pairs``):
   closing axis towards the other finger; its contact is the first mesh hit (embree ray), its
   normal that face's outward normal; ``contacts_found`` when both fingers of both grippers hit
   before passing each other;
-- force_closure: ω < omega_max and λ_min(GGᵀ) ≥ ε of those four contacts (SPEC §5, object
+- force_closure: ω < omega_max and λ_min(GGᵀ) ≥ ε of those four contacts (docs/spec.md §5, object
   frame, origin at the centre of mass as in ``pairs``); ``antipodal``: each gripper's contacts
-  also pass the friction-cone test of SPEC §4;
-- the true score Q (SPEC §5 weights, σ_m over the given normaliser) and its label with the given
+  also pass the friction-cone test of docs/spec.md §4;
+- the true score Q (docs/spec.md §5 weights, σ_m over the given normaliser) and its label with the given
   thresholds (0 bad, 1 medium, 2 good).
 
 No torch, no warehouse: the flow (``flows.select``) reads the rows and writes the table.

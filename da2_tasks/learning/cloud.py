@@ -1,4 +1,4 @@
-"""Geometry of best-pair selection on a raw camera cloud (SPEC §8), numpy/scipy only.
+"""Geometry of best-pair selection on a raw camera cloud (docs/spec.md §8), numpy/scipy only.
 
 Pipeline (``prepare_cloud`` → ``cloud_grasps`` → ``candidate_pairs`` → ``analytic_pair_scores``):
 
@@ -6,7 +6,7 @@ Pipeline (``prepare_cloud`` → ``cloud_grasps`` → ``candidate_pairs`` → ``a
    one point per ``plane_fit_voxel_m`` cell; inliers re-selected on the full cloud.
 2. **Object points**: those more than ``min_height_m`` above the plane, then the largest
    26-connected component of a ``component_cell_m`` grid (clutter and stray points drop out).
-3. **Canonical frame** (SPEC §7): z = the plane normal (towards the camera), origin = the mean of
+3. **Canonical frame** (docs/spec.md §7): z = the plane normal (towards the camera), origin = the mean of
    the object points, x = ``[n_z2, −n_z1, 0]`` normalised (``canonical_from_plane``).
 4. **Voxels**: the object points in the canonical frame on the 3 mm grid of training
    (``features.voxelise``: the mean of each voxel's points).
@@ -16,7 +16,7 @@ Pipeline (``prepare_cloud`` → ``cloud_grasps`` → ``candidate_pairs`` → ``a
 6. **Single grasps on the cloud**: each seed voxel p1 casts a ray into the material along a
    direction drawn in the friction cone about −n1 (half-angle atan γ); the first voxel within
    ``hit_radius_m`` of a ray sample is p2. The pair is antipodal when both cone tests pass with
-   signs (the chord enters the material at p1 and leaves it at p2, SPEC §4) and ‖p1 − p2‖ ≤
+   signs (the chord enters the material at p1 and leaves it at p2, docs/spec.md §4) and ‖p1 − p2‖ ≤
    max width. For each contact pair, ``n_approach`` approaches perpendicular to the closing axis
    are tried; the first whose gripper boxes, each swept back along −z by the approach distance,
    hold no voxel and stay above the plane (``table_clearance_m``) becomes a grasp, kept if its
@@ -359,7 +359,7 @@ def antipodal_contacts(
     """Seed voxels, their partners and the closing rays.
 
     Each seed casts one ray in the cone about −n1; the first voxel within ``hit_radius_m`` of a
-    ray sample is the exit p2, kept when the SPEC §4 cone tests pass with signs. A ray that
+    ray sample is the exit p2, kept when the docs/spec.md §4 cone tests pass with signs. A ray that
     meets no voxel within the max width has an **occluded** exit (index2 = −1), kept when
     ``config.occluded_far_contact``.
     Returns index1 (c,), index2 (c,) (−1: occluded), direction (c, 3) unit, p1 → p2.
@@ -640,7 +640,7 @@ def analytic_pair_scores(
     lambda_eps_m2: float = SelectConfig.lambda_eps_m2,
     mirror_unseen: bool = True,
 ) -> dict[str, np.ndarray]:
-    """The SPEC §5 measures of pairs from the cloud alone ("analytic-from-cloud", SPEC §8).
+    """The docs/spec.md §5 measures of pairs from the cloud alone ("analytic-from-cloud", docs/spec.md §8).
 
     points : (n, 3) float — the object cloud in the canonical frame [m] (origin = mean of the
         visible object points, z = table normal: ω, σ_m depend on the origin, cos θ_G on z)

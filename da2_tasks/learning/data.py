@@ -1,4 +1,4 @@
-"""The point-cloud loader (SPEC §7): (scene, usable pair) samples → two crops and a label.
+"""The point-cloud loader (docs/spec.md §7): (scene, usable pair) samples → two crops and a label.
 
 Each scene's voxel cloud and crop index are built once (``features.build_scene_crops``, a
 cached task per scene); this module only gathers: a sample's crops are drawn from the CSR

@@ -1,4 +1,4 @@
-"""Dual-PointNetGPD models (SPEC §8, paper §IV-B): one interface, two ways to combine two crops.
+"""Dual-PointNetGPD models (docs/spec.md §8, paper §IV-B): one interface, two ways to combine two crops.
 
 Every model maps the two grippers' crops of a pair to log-probabilities of the three classes
 (0 bad, 1 medium, 2 good)::
@@ -44,7 +44,7 @@ class ModelConfig:
     #   feature width F (paper model: 1024, as PointNet)
     head_widths: tuple[int, ...] = (512, 256)  # hidden FC layers of the classifier head
     dropout: float = 0.3  # dropout after each hidden FC layer of the head (PointNetGPD: 0.3)
-    n_classes: int = 3  # bad / medium / good (SPEC §5)
+    n_classes: int = 3  # bad / medium / good (docs/spec.md §5)
 
     def __post_init__(self):
         if self.kind not in MODEL_KINDS:
@@ -82,7 +82,7 @@ class ModelConfig:
 
 
 def paper_config(kind: str = "siamese") -> ModelConfig:
-    """SPEC §8's widths: paper 3→64→128→1024 / 1024→512→256→3; siamese 3→64→128→512 /
+    """docs/spec.md §8's widths: paper 3→64→128→1024 / 1024→512→256→3; siamese 3→64→128→512 /
     1024→512→256→3."""
     if kind == "paper":
         return ModelConfig(kind="paper", encoder_widths=(64, 128, 1024), head_widths=(512, 256))

@@ -1,4 +1,4 @@
-"""Training Dual-PointNetGPD (SPEC §8): class-weighted NLL, Adam, a checkpoint every epoch.
+"""Training Dual-PointNetGPD (docs/spec.md §8): class-weighted NLL, Adam, a checkpoint every epoch.
 
 ``fit`` runs the epochs from the last checkpoint in its folder (a killed run resumes there),
 writes ``last.pt`` atomically after every epoch (weights, optimizer, epoch, meta) and reports

@@ -1,4 +1,4 @@
-"""Mesh discovery, validation and normalisation (SPEC §3).
+"""Mesh discovery, validation and normalisation (docs/spec.md §3).
 
 A source is a file; its identity is the SHA-256 of its bytes plus the normalisation
 parameters, never its name. Normalising a mesh: load, merge duplicate vertices, drop degenerate
@@ -226,7 +226,7 @@ def hash_sources(sources: list[SourceMesh]) -> tuple[list[SourceMesh], list[Path
 
 def unique_sources(sources: list[SourceMesh]) -> tuple[list[SourceMesh], list[PathProblem]]:
     """Sources of distinct content (hashed): two files of equal bytes and up-vector are one
-    object (SPEC §3: identity is content, never the name), ingested under the first path; the
+    object (docs/spec.md §3: identity is content, never the name), ingested under the first path; the
     others are problems whose reason is ``duplicate_of <first path>``."""
     first: dict[tuple, SourceMesh] = {}
     unique, duplicates = [], []
@@ -344,7 +344,7 @@ def load_mesh(data: bytes, suffix: str):
 
 
 def normalise(mesh, up, config: IngestConfig, rng: np.random.Generator) -> NormalisedMesh:
-    """Validate and normalise a mesh into the object frame (SPEC §1, §3). Raises MeshRejected."""
+    """Validate and normalise a mesh into the object frame (docs/spec.md §1, §3). Raises MeshRejected."""
     import trimesh
 
     vertices = np.asarray(mesh.vertices, dtype=np.float64)

@@ -1,4 +1,4 @@
-"""The embedded default object set: procedural large objects built by code (SPEC §3).
+"""The embedded default object set: procedural large objects built by code (docs/spec.md §3).
 
 Each category echoes the paper's real-world objects (stools, a tripod, a crate, a dustpan, a
 keyboard) and ShapeNetSem's furniture (chairs, tables, benches, shelves). Every object is one
@@ -12,7 +12,7 @@ Thin parts (legs, rungs, handles, rims, slats) are 1–5 cm thick, so a parallel
 lift them — the point of a dual-arm dataset.
 
 Frame: metres, z up, the object resting on the floor (lowest point at z = 0) and centred on its
-bounding box in x and y. Ingestion later recentres and rescales (SPEC §3).
+bounding box in x and y. Ingestion later recentres and rescales (docs/spec.md §3).
 
 Randomness: every proportion is drawn, in a fixed order, from the object's own generator
 ``default_rng(SeedSequence([seed, category_index, index]))`` (see ``shape_rng``); nothing reads the

@@ -10,7 +10,7 @@ The scene, in the object frame (z up, origin at the centre of mass):
   the object is not there to collide with; the pairs were checked against it when sampled.
 - two floating 2F-85-sized grippers, each a free base welded (a soft weld: the wrist
   compliance) to a mocap target at the grasp's TCP pose, with two prismatic jaws along the
-  closing axis carrying the finger pads (SPEC §2 boxes). Each jaw is driven by its own
+  closing axis carrying the finger pads (docs/spec.md §2 boxes). Each jaw is driven by its own
   position actuator whose force is limited to ``grip_force_n``: once the pads touch, each
   presses with that force. Elliptic friction cones, μ as the payload stage.
 
@@ -31,7 +31,7 @@ from da2_tasks.config import PhysicsConfig
 
 KERNEL_VERSION = "lift-2"  # bump when the scene or the protocol changes its output
 
-# SPEC §2 finger pad box in the TCP frame (the +x pad; the other mirrored), and the opening
+# docs/spec.md §2 finger pad box in the TCP frame (the +x pad; the other mirrored), and the opening
 PAD_X = (0.0425, 0.0555)
 PAD_Y = 0.011
 PAD_Z = (-0.047, 0.0059)

@@ -2,7 +2,7 @@
 
 Per pair, with contacts ``p = [a.p1, a.p2, b.p1, b.p2]`` in the object frame (whose origin is
 the object's centre of mass: the volume centroid of a watertight mesh, else the area-weighted
-surface centroid — SPEC §1) and inward cone axes ``c_i = −n_i`` (``n`` outward normals):
+surface centroid — docs/spec.md §1) and inward cone axes ``c_i = −n_i`` (``n`` outward normals):
 
     minimise s   subject to   Σ_i G_i f_i = −w_gravity,
                               f_i ∈ K_i = {f : ‖f − (c_i·f) c_i‖ ≤ μ c_i·f},

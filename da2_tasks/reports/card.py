@@ -147,7 +147,7 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
         "force "
         "ellipsoid's major axis — and classed bad / medium / good by a combined score. A Python "
         "reimplementation of *DA² Dataset: Toward Dexterity-Aware Dual-Arm Grasping* (Zhai et al., "
-        "RA-L 2022); where it departs from the paper, SPEC.md says why.",
+        "RA-L 2022); where it departs from the paper, docs/departures.md says why.",
         "",
         "## Contents",
         "",
@@ -187,7 +187,7 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
     lines += [
         "",
         "Q = α Q_for + β Q_dex + γ_w Q_tor with Q_for = 1 − ω, Q_dex = σ_m / max σ_m (over the "
-        "reference objects), Q_tor = cos θ_G (SPEC §5; `pair_scores` view).",
+        "reference objects), Q_tor = cos θ_G (docs/spec.md §5; `pair_scores` view).",
         "",
     ]
     lines += [
@@ -217,7 +217,7 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
         f"- code: da2 {code['package']}; kernels "
         + ", ".join(f"{k} `{v}`" for k, v in sorted(code["kernels"].items())),
         "- the full configuration of every run is in `manifest.json` (`runs[].config`); each "
-        "object's random numbers derive from (seed, mesh SHA-256) (SPEC §9)",
+        "object's random numbers derive from (seed, mesh SHA-256) (docs/spec.md §9)",
         "",
     ]
     lines += [

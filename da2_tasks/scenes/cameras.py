@@ -1,4 +1,4 @@
-"""Cameras (SPEC §6): intrinsics presets, OpenCV ↔ OpenGL conventions, look-at poses, and the
+"""Cameras (docs/spec.md §6): intrinsics presets, OpenCV ↔ OpenGL conventions, look-at poses, and the
 two antipodal cameras of a scene.
 
 Poses are ``T_world_camera`` in the **OpenCV** convention (x right, y down, z forward). pyrender
@@ -47,7 +47,7 @@ class Intrinsics:
 
 
 INTRINSICS: dict[str, Intrinsics] = {
-    # Azure Kinect, 720p colour-aligned depth, as the paper's real setup (SPEC §6).
+    # Azure Kinect, 720p colour-aligned depth, as the paper's real setup (docs/spec.md §6).
     "kinect_azure": Intrinsics(631.55, 631.21, 638.44, 366.50, 1280, 720),
     # Intel RealSense D435 at 640×480: a quarter of the pixels, for quick runs.
     "realsense": Intrinsics(616.37, 616.20, 310.26, 236.60, 640, 480),
@@ -127,7 +127,7 @@ class CameraRig:
 
 
 def sample_cameras(target: np.ndarray, config: SceneConfig, rng: np.random.Generator) -> CameraRig:
-    """Camera 1 uniform on the hemisphere shell, camera 2 antipodal with a perturbation (SPEC §6).
+    """Camera 1 uniform on the hemisphere shell, camera 2 antipodal with a perturbation (docs/spec.md §6).
 
     radius ~ U[radius_min, radius_max], elevation ~ U[elevation_min, elevation_max],
     azimuth ~ U[0, 2π); camera 2: azimuth + π + U[±jitter], elevation + U[±jitter] clipped to

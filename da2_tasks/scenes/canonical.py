@@ -1,4 +1,4 @@
-"""The canonical transform of a cloud (SPEC §7, paper §IV-B, eq. for T_obj←cam).
+"""The canonical transform of a cloud (docs/spec.md §7, paper §IV-B, eq. for T_obj←cam).
 
 Simulation knows the poses: ``T_obj←cam = T_obj←table · T_table←cam`` (``scenes`` stores
 ``T_object_world`` and ``T_world_camera1/2``). A real cloud does not, so the frame is estimated:

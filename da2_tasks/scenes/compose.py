@@ -29,7 +29,7 @@ class SceneResult:
     view : (n,) uint8 — 0 camera 1, 1 camera 2
     n_points_view : (2,) int64 — points per view (before any voxel downsampling)
     n_points_a, n_points_b : (m,) int32 — stored points in each gripper's closing volume
-    visible : (m,) bool — both counts ≥ min_points (SPEC §7)
+    visible : (m,) bool — both counts ≥ min_points (docs/spec.md §7)
     table_collision : (m,) bool — either gripper or its approach intersects the table
     """
 

@@ -1,6 +1,6 @@
 """Points in a gripper's closing volume: counts for every pair of a scene, crops for learning.
 
-SPEC §7: a pair's network input is the object points inside **either** gripper's closing volume
+docs/spec.md §7: a pair's network input is the object points inside **either** gripper's closing volume
 (an axis-aligned box in the TCP frame, ``Gripper.closing_min/max``), in the object frame,
 resampled to ``n_points`` (half per gripper, with replacement when fewer); a pair with fewer than
 ``min_points`` points in either volume is not visible.
@@ -128,7 +128,7 @@ def crop_pairs(
     rng: np.random.Generator,
     index: CloudIndex | None = None,
 ) -> np.ndarray:
-    """Network inputs of a batch of pairs (SPEC §7).
+    """Network inputs of a batch of pairs (docs/spec.md §7).
 
     points : (n, 3) — the object cloud in the object frame [m] (stored clouds are in the world:
         ``p_object = T_object_world · p_world``)

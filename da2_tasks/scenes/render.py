@@ -1,4 +1,4 @@
-"""Depth rendering and depth → point clouds (SPEC §6), with one reused renderer per process.
+"""Depth rendering and depth → point clouds (docs/spec.md §6), with one reused renderer per process.
 
 Renderer. pyrender's ``OffscreenRenderer`` (headless: ``PYOPENGL_PLATFORM=egl`` by default,
 ``osmesa`` as the fallback a user selects) costs ~0.15 s and a GL context to create, so each

@@ -1,4 +1,4 @@
-"""``da2 train`` and ``da2 evaluate`` (SPEC §8): Dual-PointNetGPD on the warehouse's scenes.
+"""``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
 da2 train [--preset tiny|paper] [--model siamese|paper] [--epochs N] [--warehouse DIR]
 da2 evaluate [--checkpoint FILE] [--warehouse DIR]
@@ -27,7 +27,7 @@ def register(subparsers, show, formatter_class) -> None:
         "--preset",
         default="tiny",
         choices=["tiny", "paper"],
-        help="training preset: tiny (CPU, minutes) or paper (SPEC §8's schedule, for a GPU)",
+        help="training preset: tiny (CPU, minutes) or paper (docs/spec.md §8's schedule, for a GPU)",
     )
     p.add_argument(
         "--model",
@@ -45,7 +45,7 @@ def register(subparsers, show, formatter_class) -> None:
 
     p = subparsers.add_parser(
         "evaluate",
-        help="predictions on the val/test scenes and every SPEC §8 metric, with references",
+        help="predictions on the val/test scenes and every docs/spec.md §8 metric, with references",
         formatter_class=formatter_class,
     )
     common.warehouse_arg(p)

@@ -1,4 +1,4 @@
--- Normalised measures, combined score and classes (SPEC §5, paper §IV-C).
+-- Normalised measures, combined score and classes (docs/spec.md §5, paper §IV-C).
 -- In SQL because Q_dex needs a dataset-wide maximum. Loaded after the per-table views (store/warehouse.py: one view per schema).
 
 -- The score settings of the latest run (its RunConfig.score), or ScoreConfig's defaults on an

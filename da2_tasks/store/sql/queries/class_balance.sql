@@ -1,4 +1,4 @@
--- Class balance (bad 0 / medium 1 / good 2) under both threshold presets (SPEC §5):
+-- Class balance (bad 0 / medium 1 / good 2) under both threshold presets (docs/spec.md §5):
 -- 'balanced' = the terciles of Q over the reference objects (as pair_scores computes them),
 -- 'paper' = ($paper_medium, $paper_good) = (0.85, 0.92). `active` marks the preset the
 -- warehouse's pair_scores.label uses. Every (preset, label) is listed, empty ones with 0.

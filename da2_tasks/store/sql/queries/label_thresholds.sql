@@ -1,4 +1,4 @@
--- The class thresholds of pair_scores (SPEC §5): the preset ('balanced' or 'paper') and the two
+-- The class thresholds of pair_scores (docs/spec.md §5): the preset ('balanced' or 'paper') and the two
 -- score thresholds (medium, good); NULL thresholds when the warehouse has no pairs.
 SELECT
     s.thresholds AS threshold_preset,

@@ -1,4 +1,4 @@
--- Classification metrics of one model on one split (SPEC §8), from predictions joined with
+-- Classification metrics of one model on one split (docs/spec.md §8), from predictions joined with
 -- pair_scores: accuracy, balanced accuracy (mean per-class recall), per-class precision and
 -- recall, the dangerous rate P(true bad | predicted good), and the majority-class baseline's
 -- accuracy (its balanced accuracy is 1/3 by definition). Predicted class = arg max p

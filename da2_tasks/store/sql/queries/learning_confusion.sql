@@ -1,4 +1,4 @@
--- The 3×3 confusion matrix of one model on one split (SPEC §8): rows = truth, columns =
+-- The 3×3 confusion matrix of one model on one split (docs/spec.md §8): rows = truth, columns =
 -- prediction (arg max p); every (truth, predicted) cell listed, empty ones with 0.
 WITH p AS (
     SELECT

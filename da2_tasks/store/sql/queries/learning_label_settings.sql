@@ -1,4 +1,4 @@
--- What a checkpoint must remember about its labels (SPEC §8): the class thresholds and the σ_m
+-- What a checkpoint must remember about its labels (docs/spec.md §8): the class thresholds and the σ_m
 -- normaliser of Q_dex, both from the training split (score_reference_objects), and the preset.
 SELECT
     any_value(threshold_preset) AS threshold_preset,

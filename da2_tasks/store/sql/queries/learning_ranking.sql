@@ -1,8 +1,8 @@
--- Per-scene ranking metrics (SPEC §8) of one model beside the references on the same pairs:
+-- Per-scene ranking metrics (docs/spec.md §8) of one model beside the references on the same pairs:
 -- method 'model' ranks by P(good), 'random' by the seeded tie_break alone, 'oracle' by the true
 -- Q, and 'analytic-cloud' by that reference's P(good) when its predictions rows exist (model_id
 -- 'analytic-cloud'). Ties are broken by the seeded tie_break, never by pair_id: pair_id is
--- ordered by (tercile, ω), so a stable sort on tied scores would leak the label (the SPEC §8
+-- ordered by (tercile, ω), so a stable sort on tied scores would leak the label (the docs/spec.md §8
 -- trap). Per scene: top-1 "good", precision of "good" among the top $k, regret@1 = max Q −
 -- Q(top-1), Spearman ρ between the method's rank and the rank of Q.
 WITH base AS (

@@ -1,4 +1,4 @@
--- The learning samples (SPEC §7–§8): every usable (scene, pair) of a rendered scene whose object
+-- The learning samples (docs/spec.md §7–§8): every usable (scene, pair) of a rendered scene whose object
 -- has a split, with its split, label and combined score Q (pair_scores: thresholds and max σ_m
 -- from the training split). Ordered by (scene_id, pair_id); the loader keeps those whose voxel
 -- crops hold ≥ min_points points.

@@ -1,4 +1,4 @@
--- How the pair filters of SPEC §5 acted, summed over objects (pair_stats): candidates, TCP
+-- How the pair filters of docs/spec.md §5 acted, summed over objects (pair_stats): candidates, TCP
 -- centres too close, ω ≥ 1, λ_min < ε (the rank-deficiency guard), force-closure pairs, gripper
 -- collisions replaced, pairs kept; and how many objects lost any pair to ε.
 SELECT

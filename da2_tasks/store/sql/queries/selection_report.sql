@@ -1,4 +1,4 @@
--- The closed-loop report (SPEC §8, the paper's Table II without a robot): per selection method,
+-- The closed-loop report (docs/spec.md §8, the paper's Table II without a robot): per selection method,
 -- the share of scenes whose selected pair is collision-free on the mesh, in force closure, and
 -- truly "good" (collision-free, force closure and true label 2). A scene without a feasible
 -- pair counts as a failure in every column. $scene_ids: the scenes of the run to report (a list).
