@@ -1,4 +1,5 @@
-"""Benchmark of the learning loader (docs/spec.md §7): pair samples per second at 128 points per gripper.
+"""Benchmark of the learning loader (docs/spec.md §7): pair samples per second at 128 points per
+gripper.
 
 Run: ``.venv/bin/python bench/bench_loader.py --warehouse warehouse [--scenes 16]``
 (a warehouse with rendered scenes: ``da2 dataset`` first).

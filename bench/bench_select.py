@@ -1,4 +1,5 @@
-"""Benchmark of best-pair selection on a raw 300k-point camera cloud (docs/spec.md §8), stage by stage.
+"""Benchmark of best-pair selection on a raw 300k-point camera cloud (docs/spec.md §8), stage by
+stage.
 
 Run: ``.venv/bin/python bench/bench_select.py [--points 300000] [--repeats 3]``.
 

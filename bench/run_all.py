@@ -25,7 +25,9 @@ TARGETS = {
     "bench_object": "one object end to end (1,000 singles → ≤ 2,001 labelled pairs) in ≤ 5 s",
     "bench_scenes": "≤ 0.25 s per scene (2 views at 1280×720, clouds, crops for all pairs)",
     "bench_payload": "≥ 3,000 pairs/s/process exact; ≥ 20,000 pairs/s with the screen (payload_ok)",
-    "bench_reach": "≥ 20,000 arm–arm configuration checks/s; one scene (≤ 1,000 grasps, 2,001 pairs) in ≤ 2 s",
+    "bench_reach": (
+        "≥ 20,000 arm–arm configuration checks/s; one scene (≤ 1,000 grasps, 2,001 pairs) in ≤ 2 s"
+    ),
 }
 
 

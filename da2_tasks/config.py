@@ -132,7 +132,9 @@ class PairConfig:
 
     min_pair_distance_m: NonNegFloat = 0.05  # TCP centres closer than this cannot host two grippers
     omega_max: PosFloat = 1.0  # force-closure relaxation: keep ω < 1
-    lambda_eps_m2: NonNegFloat = 1e-6  # λ_min(GGᵀ) ≥ ε guards rank deficiency only (docs/spec.md §5: the
+    lambda_eps_m2: NonNegFloat = (
+        1e-6  # λ_min(GGᵀ) ≥ ε guards rank deficiency only (docs/spec.md §5: the
+    )
     #   authors' 0.01 exceeds max_width² and would reject every pair of a 2F-85)
     eigen_tol: UnitFloat = 1e-6  # eigenvalues within tol·λ_max of λ_max span the major eigenspace
     max_pairs: PosInt = 2001  # paper §III-C: at most 2001 pairs per object
@@ -182,7 +184,9 @@ class SceneConfig:
     znear_m: PosFloat = 0.05  # camera near clipping plane [m]: far below the 1.45 m minimum
     zfar_m: PosFloat = 6.0  # camera far plane [m]: beyond radius 2.05 m + the 1.2 m table diagonal;
     #   a tight range keeps the 24-bit depth buffer's resolution at ~µm
-    canonical_ransac_iterations: PosInt = 1000  # plane hypotheses tried on a real cloud (docs/spec.md §7):
+    canonical_ransac_iterations: PosInt = (
+        1000  # plane hypotheses tried on a real cloud (docs/spec.md §7):
+    )
     #   three table points are drawn together with probability f³ (f ≈ 0.2 at 10° elevation)
     canonical_inlier_m: PosFloat = 0.005  # a point within this of a plane supports it [m]: the
     #   depth
@@ -454,7 +458,9 @@ class SelectConfig:
 
     min_cloud_points: int = 500  # a cloud with fewer points is rejected: RANSAC needs the table
     #   and a ≥ 20-point closing volume needs an object of hundreds of points
-    plane_inlier_m: float = 0.005  # RANSAC inlier band of the support plane [m] (docs/spec.md §8: 5 mm,
+    plane_inlier_m: float = (
+        0.005  # RANSAC inlier band of the support plane [m] (docs/spec.md §8: 5 mm,
+    )
     #   the clipped depth noise)
     plane_fit_voxel_m: float = 0.01  # the plane is fitted on one point per cell of this grid [m]:
     #   RANSAC scores hypotheses by covered area anyway, and 300 k points cost 10× more for
@@ -470,8 +476,12 @@ class SelectConfig:
     #   mm, and separate the object from clutter ≥ 1 cm away
     voxel_size_m: float = 0.003  # object points are voxelised on this grid in the canonical
     #   frame [m] (docs/spec.md §7: the grid of training, features.voxelise)
-    normal_neighbours: int = 30  # k of the PCA normals (docs/spec.md §8); oriented towards the camera
-    cone_tan: float = 0.4  # γ = tan(α/2) of the antipodal test (docs/spec.md §4, = SamplingConfig's)
+    normal_neighbours: int = (
+        30  # k of the PCA normals (docs/spec.md §8); oriented towards the camera
+    )
+    cone_tan: float = (
+        0.4  # γ = tan(α/2) of the antipodal test (docs/spec.md §4, = SamplingConfig's)
+    )
     n_seeds: int = 3000  # first contacts drawn per cloud (voxels, without replacement): bounds
     #   the antipodal search; ~10 % of a 1 m object's visible voxels
     ray_start_m: float = 0.006  # the closing ray's first sample, beyond the seed's own surface
@@ -483,7 +493,8 @@ class SelectConfig:
     #   camera sees one side of a part, so the exit contact is hidden (measured on the tiny set:
     #   < 1 % of 3000 rays meet a voxel, and none passes the cone test with signs). Its TCP is
     #   placed max_width/2 − finger_clearance_m behind p1 along the ray; the closed loop tests
-    #   what the hidden side does. False: only fully seen antipodal pairs (docs/spec.md §8 literally)
+    #   what the hidden side does. False: only fully seen antipodal pairs (docs/spec.md §8
+    # literally)
     finger_clearance_m: float = 0.005  # gap between a seen contact and its finger pad [m]
     max_contact_pairs: int = 600  # contact pairs whose approaches are collision-checked (a
     #   random subset beyond): 8 approaches each bound the checks to ~5 k poses
@@ -531,9 +542,13 @@ class TrainConfig:
     widths: str = "tiny"  # layer widths: 'tiny' (siamese 3→32→64→128 / 256→128→64→3, ~53 k
     #   parameters, for CPUs) or 'paper' (docs/spec.md §8: 3→64→128→512 or 1024 / …→512→256→3)
     dropout: float = 0.3  # dropout in the head (PointNetGPD: 0.3)
-    points_per_gripper: int = 128  # points resampled per gripper each epoch (docs/spec.md §7: 128 on a
+    points_per_gripper: int = (
+        128  # points resampled per gripper each epoch (docs/spec.md §7: 128 on a
+    )
     #   CPU, 512 in the paper preset)
-    voxel_size_m: float = 0.003  # voxel grid of the clouds [m] (docs/spec.md §7: the same in selection)
+    voxel_size_m: float = (
+        0.003  # voxel grid of the clouds [m] (docs/spec.md §7: the same in selection)
+    )
     scale_m: float = 0.5  # network points = canonical points / this [m], fixed (never per sample)
     min_points: int = 20  # a pair trains only when both closing volumes hold ≥ this many voxel
     #   points (docs/spec.md §7's visibility, counted on the 3 mm grid selection also uses)

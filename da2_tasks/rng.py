@@ -1,4 +1,5 @@
-"""Randomness (docs/spec.md §9): one generator per object and stage, independent of scheduling order.
+"""Randomness (docs/spec.md §9): one generator per object and stage, independent of scheduling
+order.
 
 Each object's generator is ``default_rng(SeedSequence([seed, int(sha[:16], 16), stream]))``: the
 global seed, the object's source hash and the stage's stream id. Separate streams mean that a

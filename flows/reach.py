@@ -4,7 +4,8 @@ Reads the scene's placement and cloud, the object's grasps and pairs →
 ``da2_tasks.reach.kernel.scene_reach`` (IK per grasp and arm, arm–arm checks per pair) → writes
 the ``scene_reach`` shard (key ``scene_id``) atomically.
 
-Cache key (docs/spec.md §9): the scene id + the fingerprint of its ``scenes`` shard (the render task's
+Cache key (docs/spec.md §9): the scene id + the fingerprint of its ``scenes`` shard (the render
+task's
 key, which holds every upstream input and config section) + the hash of the ``reach`` config
 section + the table size + the arm setup file's hash + the reach kernel's KERNEL_VERSION + the
 warehouse.

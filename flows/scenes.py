@@ -8,7 +8,8 @@ Warehouse layout added by this stage: ``clouds/<scene_id>.npz`` (uncompressed ``
 ``points`` (n, 3) float32 world frame [m], ``view`` (n,) uint8), referenced by
 ``scenes.points_path`` relative to the warehouse.
 
-Cache key (docs/spec.md §9): the object id + the hash of the sampling, pairs and scenes config sections
+Cache key (docs/spec.md §9): the object id + the hash of the sampling, pairs and scenes config
+sections
 (the stages this one depends on) with ``scenes_per_object`` left out — scene k does not depend
 on how many scenes there are, so raising K renders only the new ones — + the scene index + the
 KERNEL_VERSION of every kernel the scene's content goes through (never the warehouse's path).

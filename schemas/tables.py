@@ -290,7 +290,11 @@ SCENE_PAIRS = pa.schema(
             "stored object points inside grasp_a's closing volume (TCP-frame box, docs/spec.md §2)",
         ),
         _f("n_points_b", pa.int32(), "stored object points inside grasp_b's closing volume"),
-        _f("visible", pa.bool_(), "n_points_a ≥ min_points and n_points_b ≥ min_points (docs/spec.md §7)"),
+        _f(
+            "visible",
+            pa.bool_(),
+            "n_points_a ≥ min_points and n_points_b ≥ min_points (docs/spec.md §7)",
+        ),
         _f(
             "table_collision",
             pa.bool_(),
@@ -561,7 +565,9 @@ PREDICTIONS = pa.schema(
         _f("p_medium", pa.float64(), "P(class 1 | crops)"),
         _f("p_good", pa.float64(), "P(class 2 | crops): the ranking score of selection"),
         _f(
-            "tie_break", pa.float64(), "seeded U[0, 1) key breaking ties in rankings (docs/spec.md §8 trap)"
+            "tie_break",
+            pa.float64(),
+            "seeded U[0, 1) key breaking ties in rankings (docs/spec.md §8 trap)",
         ),
     ]
 )

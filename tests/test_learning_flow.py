@@ -1,4 +1,5 @@
-"""`da2 train` / `da2 evaluate` end to end on the tiny warehouse (docs/spec.md §8), caching, resuming,
+"""`da2 train` / `da2 evaluate` end to end on the tiny warehouse (docs/spec.md §8), caching,
+resuming,
 bad input, and the metric SQL against known answers."""
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Invariants of the dexterity measures, the box-overlap test and the pair labelling (docs/spec.md §5)."""
+"""Invariants of the dexterity measures, the box-overlap test and the pair labelling (docs/spec.md
+§5)."""
 
 from __future__ import annotations
 

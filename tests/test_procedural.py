@@ -262,7 +262,8 @@ def test_every_mesh_is_one_watertight_solid(objects):
 
 
 def test_ingestion_cleaning_leaves_every_mesh_unchanged(objects):
-    # ingestion merges duplicate vertices and drops degenerate faces (docs/spec.md §3); a sliver or a
+    # ingestion merges duplicate vertices and drops degenerate faces (docs/spec.md §3); a sliver or
+    # a
     # needle left by the booleans would be dropped there and open a hole in the solid
     tolerance = IngestConfig().merge_tolerance_m
     for obj in objects:

@@ -1,4 +1,5 @@
-"""Selection on a raw cloud (docs/spec.md §8): export, geometry invariants, bad input, analytic scores,
+"""Selection on a raw cloud (docs/spec.md §8): export, geometry invariants, bad input, analytic
+scores,
 the closed-loop table. Uses the session's tiny warehouse (read only; copied where written)."""
 
 from __future__ import annotations

@@ -31,7 +31,9 @@ import numpy as np
 
 from da2_tasks.config import PairConfig
 
-GRAVITY_WRENCH = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])  # ĝ₆: gravity, a unit force (docs/spec.md §5)
+GRAVITY_WRENCH = np.array(
+    [0.0, 0.0, -1.0, 0.0, 0.0, 0.0]
+)  # ĝ₆: gravity, a unit force (docs/spec.md §5)
 GRAVITY = GRAVITY_WRENCH[:3]  # (0, 0, −1): the object frame is z-up
 VF_MIN_NORM = 1e-9  # docs/spec.md §5: cos θ_G = 0 when the major axis has (almost) no force part
 _PROJECTION_MIN_NORM = 1e-12  # ‖P_E ĝ₆‖ below this is rounding: ĝ₆ ⟂ E, take E's top eigenvector

@@ -1,4 +1,5 @@
-"""From an object's single grasps to its labelled, pruned grasp pairs (docs/spec.md §5, paper §III-C).
+"""From an object's single grasps to its labelled, pruned grasp pairs (docs/spec.md §5, paper
+§III-C).
 
 Pipeline of ``label_pairs``:
 

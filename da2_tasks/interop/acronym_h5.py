@@ -29,7 +29,8 @@ our normalised mesh as is (object frame, scale 1): ``load_mesh`` does not re-cen
 
 Honest qualities. ``object_in_gripper`` is ACRONYM's FleX simulation outcome. We did not run
 FleX: every grasp we export is a collision-free antipodal grasp — free of the object along its
-approach and at the grasp, both contacts inside the friction cone of ``cone_tan`` (docs/spec.md §4) —
+approach and at the grasp, both contacts inside the friction cone of ``cone_tan`` (docs/spec.md §4)
+—
 so we write 1 for each and say in the dataset's attributes (``meaning``, ``simulated`` = 0) that
 it means "passed our analytic checks", not "held in a physics simulation". We do not write
 ACRONYM's other ``flex/object_motion_*`` datasets (simulated measurements). Where the physics

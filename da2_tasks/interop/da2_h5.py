@@ -33,7 +33,8 @@ frame of their poses. Export writes our normalised mesh translated by −(its ar
 (``meshes/<object_id>.ply``, scale 1), so their loader's centring is a no-op, and every pose and
 point in the file frame: p_file = p_object − centroid. Import loads the mesh the authors' way (if
 found under the mesh root) and moves the origin to our object frame's: the one our export
-recorded (``da2py/T_file_object``), else the mesh's volume centroid when watertight (docs/spec.md §1),
+recorded (``da2py/T_file_object``), else the mesh's volume centroid when watertight (docs/spec.md
+§1),
 recording that offset per pair (``imported_qualities.object_origin_in_file``); without the mesh
 and the record the file's frame is kept (offset 0). Meshes are stored as float32 PLY, so an
 origin recomputed from a mesh is exact to ~1e-8 m. Imported objects keep the file's orientation

@@ -1,6 +1,7 @@
 """Frame kernels between our TCP frame and the frames of the DA² authors' and ACRONYM's files.
 
-Our frames (docs/spec.md §1). Object frame: z-up, origin at the volume centroid (area centroid if the mesh
+Our frames (docs/spec.md §1). Object frame: z-up, origin at the volume centroid (area centroid if
+the mesh
 is not watertight), metres. A grasp is ``T_object_tcp``: origin at the midpoint of the two
 contacts, **+z = approach** (palm → fingertips), **+x = closing axis from contact 2 to contact 1**,
 +y = z × x.

@@ -15,7 +15,8 @@ exact checks of the grasp stage (``check_pairs``):
 - force_closure: ω < omega_max and λ_min(GGᵀ) ≥ ε of those four contacts (docs/spec.md §5, object
   frame, origin at the centre of mass as in ``pairs``); ``antipodal``: each gripper's contacts
   also pass the friction-cone test of docs/spec.md §4;
-- the true score Q (docs/spec.md §5 weights, σ_m over the given normaliser) and its label with the given
+- the true score Q (docs/spec.md §5 weights, σ_m over the given normaliser) and its label with the
+given
   thresholds (0 bad, 1 medium, 2 good).
 
 No torch, no warehouse: the flow (``flows.select``) reads the rows and writes the table.

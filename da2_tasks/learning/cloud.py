@@ -6,7 +6,8 @@ Pipeline (``prepare_cloud`` → ``cloud_grasps`` → ``candidate_pairs`` → ``a
    one point per ``plane_fit_voxel_m`` cell; inliers re-selected on the full cloud.
 2. **Object points**: those more than ``min_height_m`` above the plane, then the largest
    26-connected component of a ``component_cell_m`` grid (clutter and stray points drop out).
-3. **Canonical frame** (docs/spec.md §7): z = the plane normal (towards the camera), origin = the mean of
+3. **Canonical frame** (docs/spec.md §7): z = the plane normal (towards the camera), origin = the
+mean of
    the object points, x = ``[n_z2, −n_z1, 0]`` normalised (``canonical_from_plane``).
 4. **Voxels**: the object points in the canonical frame on the 3 mm grid of training
    (``features.voxelise``: the mean of each voxel's points).
@@ -562,7 +563,7 @@ def candidate_pairs(
 
 def cloud_contacts(
     points: np.ndarray,
-    normals: np.ndarray,
+    normals: np.ndarray | LazyNormals,
     tcp_poses_: np.ndarray,
     max_width: float,
     contact_radius_m: float,
@@ -589,7 +590,7 @@ def cloud_contacts(
     normal = np.full((2, g, 3), np.nan)
     found = np.zeros((2, g), dtype=bool)
     if g == 0 or len(points) == 0:
-        return contact[0], contact[1], normal[0], normal[1], found.all(axis=0), found[0]
+        return contact[0], contact[1], normal[0], normal[1], np.asarray(found.all(axis=0)), found[0]
     index = CloudIndex(points) if index is None else index
     half = max_width / 2.0
     box, point = index.members(
@@ -623,12 +624,12 @@ def cloud_contacts(
             )
             mirrored[rows] = True
             found[unseen, rows] = True
-    return contact[0], contact[1], normal[0], normal[1], found.all(axis=0), mirrored
+    return contact[0], contact[1], normal[0], normal[1], np.asarray(found.all(axis=0)), mirrored
 
 
 def analytic_pair_scores(
     points: np.ndarray,
-    normals: np.ndarray,
+    normals: np.ndarray | LazyNormals,
     tcp_poses_: np.ndarray,
     index_a: np.ndarray,
     index_b: np.ndarray,
@@ -640,7 +641,8 @@ def analytic_pair_scores(
     lambda_eps_m2: float = SelectConfig.lambda_eps_m2,
     mirror_unseen: bool = True,
 ) -> dict[str, np.ndarray]:
-    """The docs/spec.md §5 measures of pairs from the cloud alone ("analytic-from-cloud", docs/spec.md §8).
+    """The docs/spec.md §5 measures of pairs from the cloud alone ("analytic-from-cloud",
+    docs/spec.md §8).
 
     points : (n, 3) float — the object cloud in the canonical frame [m] (origin = mean of the
         visible object points, z = table normal: ω, σ_m depend on the origin, cos θ_G on z)

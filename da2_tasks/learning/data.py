@@ -125,8 +125,12 @@ def seed_worker(worker_id: int) -> None:
     """worker_init_fn: the worker's dataset generator from its torch seed (which the loader
     derives from its seeded generator and the worker id)."""
     info = torch.utils.data.get_worker_info()
+    if info is None:  # not in a worker process: the dataset keeps its own generator
+        return
     seed = torch.initial_seed() % 2**63
-    info.dataset.rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id]))
+    dataset = info.dataset
+    rng = np.random.default_rng(np.random.SeedSequence([seed, worker_id]))
+    setattr(dataset, "rng", rng)  # noqa: B010  (our PairDataset in every worker)
 
 
 def collate_batch(batch):
@@ -154,6 +158,7 @@ def make_loader(
         int(np.random.SeedSequence([dataset.seed, epoch, 1]).generate_state(1)[0])
     )
     dataset.set_epoch(epoch)
+    sampler: torch.utils.data.Sampler[int]
     if shuffle:
         count = None if not num_samples else min(int(num_samples), len(dataset))
         sampler = RandomSampler(dataset, num_samples=count, generator=generator)

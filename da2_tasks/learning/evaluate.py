@@ -1,4 +1,5 @@
-"""Evaluation summaries (docs/spec.md §8): bootstrap intervals over objects, a compact table, figures.
+"""Evaluation summaries (docs/spec.md §8): bootstrap intervals over objects, a compact table,
+figures.
 
 The metrics themselves are committed SQL over ``predictions`` joined with ``pair_scores``
 (``store/sql/queries/learning_*.sql``). This module turns the per-scene ranking rows into means

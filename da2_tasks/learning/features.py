@@ -9,7 +9,8 @@ invariant, cos θ_G is invariant about the gravity axis). Points are then divide
 ``scale_m`` (0.5 m), never normalised per sample: per-sample normalisation would erase the lever
 arms the labels depend on.
 
-Crops. A grasp's crop is the set of cloud points inside its gripper's closing box (docs/spec.md §2). The
+Crops. A grasp's crop is the set of cloud points inside its gripper's closing box (docs/spec.md
+§2). The
 crops of every grasp of a scene are computed once (``crop_index``) as CSR lists: the points of
 grasp j are ``indices[offsets[j]:offsets[j + 1]]``. Each epoch then draws
 ``points_per_gripper`` of them (``sample_crops``, vectorised over a batch): without replacement

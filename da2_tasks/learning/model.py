@@ -1,4 +1,5 @@
-"""Dual-PointNetGPD models (docs/spec.md §8, paper §IV-B): one interface, two ways to combine two crops.
+"""Dual-PointNetGPD models (docs/spec.md §8, paper §IV-B): one interface, two ways to combine two
+crops.
 
 Every model maps the two grippers' crops of a pair to log-probabilities of the three classes
 (0 bad, 1 medium, 2 good)::

@@ -1,4 +1,5 @@
-"""Best-pair selection on a raw camera cloud (docs/spec.md §8): cloud → top-k pairs as two T_cam_tcp.
+"""Best-pair selection on a raw camera cloud (docs/spec.md §8): cloud → top-k pairs as two
+T_cam_tcp.
 
 ``select_pairs(points_camera, ...)`` runs the geometry of ``learning.cloud`` (support plane,
 object, canonical frame, voxels, normals, single grasps, collision-free pairs) once and ranks the
@@ -8,11 +9,13 @@ candidate pairs by one or more methods:
   (``features.crop_index``), ``points_per_gripper`` drawn per grasp, scaled by the checkpoint's
   ``scale_m``. The siamese model encodes each grasp once and runs its head over the pairs; the
   paper model runs per pair (at most ``max_model_pairs``, a random subset).
-- ``analytic``: analytic-from-cloud, the docs/spec.md §5 measures from the cloud's contacts and normals
+- ``analytic``: analytic-from-cloud, the docs/spec.md §5 measures from the cloud's contacts and
+normals
   (``cloud.analytic_pair_scores``); force-closure pairs first, then by Q.
 - ``random``: a uniformly random feasible pair (the closed loop's reference).
 
-Ties are broken by a seeded random key, never by index order (docs/spec.md §8 trap). Poses are returned
+Ties are broken by a seeded random key, never by index order (docs/spec.md §8 trap). Poses are
+returned
 as ``T_cam_tcp = T_cam_canonical · T_canonical_tcp``. torch is imported only by the model scorer.
 """
 

@@ -1,4 +1,5 @@
-"""By-object train / val / test splits (docs/spec.md §8): seeded, held-out objects spread over categories.
+"""By-object train / val / test splits (docs/spec.md §8): seeded, held-out objects spread over
+categories.
 
 A split is by object: every scene and pair of an object is in the object's split, so a test
 score measures objects the model never saw. The held-out objects are drawn round-robin over

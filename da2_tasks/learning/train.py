@@ -12,7 +12,7 @@ torch is imported inside the functions: importing this module (for its KERNEL_VE
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,7 +54,7 @@ def metrics_from_confusion(confusion: np.ndarray, loss: float, seconds: float) -
         loss=float(loss),
         accuracy=float(np.trace(confusion) / total) if total else float("nan"),
         balanced_accuracy=float(np.nanmean(recall)) if np.isfinite(recall).any() else float("nan"),
-        recall=tuple(float(r) for r in recall),
+        recall=(float(recall[0]), float(recall[1]), float(recall[2])),
         n_pairs=total,
         seconds=float(seconds),
     )
@@ -138,7 +138,7 @@ def evaluate_pass(model, loader, weights, device: str) -> tuple[EpochMetrics, np
 
 def fit(
     model,
-    make_train_loader: Callable[[int], object],
+    make_train_loader: Callable[[int], Iterable[dict]],
     val_loader,
     config: TrainConfig,
     weights: np.ndarray,

@@ -226,7 +226,8 @@ def hash_sources(sources: list[SourceMesh]) -> tuple[list[SourceMesh], list[Path
 
 def unique_sources(sources: list[SourceMesh]) -> tuple[list[SourceMesh], list[PathProblem]]:
     """Sources of distinct content (hashed): two files of equal bytes and up-vector are one
-    object (docs/spec.md §3: identity is content, never the name), ingested under the first path; the
+    object (docs/spec.md §3: identity is content, never the name), ingested under the first path;
+    the
     others are problems whose reason is ``duplicate_of <first path>``."""
     first: dict[tuple, SourceMesh] = {}
     unique, duplicates = [], []
@@ -344,7 +345,8 @@ def load_mesh(data: bytes, suffix: str):
 
 
 def normalise(mesh, up, config: IngestConfig, rng: np.random.Generator) -> NormalisedMesh:
-    """Validate and normalise a mesh into the object frame (docs/spec.md §1, §3). Raises MeshRejected."""
+    """Validate and normalise a mesh into the object frame (docs/spec.md §1, §3). Raises
+    MeshRejected."""
     import trimesh
 
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -358,7 +360,7 @@ def normalise(mesh, up, config: IngestConfig, rng: np.random.Generator) -> Norma
         raise MeshRejected("faces index vertices that do not exist")
 
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-    digits = max(0, int(round(-math.log10(config.merge_tolerance_m))))
+    digits = max(0, round(-math.log10(config.merge_tolerance_m)))
     mesh.merge_vertices(merge_tex=True, merge_norm=True, digits_vertex=digits)
     mesh.update_faces(mesh.nondegenerate_faces(height=config.merge_tolerance_m))
     mesh.remove_unreferenced_vertices()

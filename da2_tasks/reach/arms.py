@@ -2,12 +2,14 @@
 
 A setup file (``arms/<name>.json``) gives one arm model (standard DH table, joint limits, the
 flange → TCP transform of the gripper with its coupling, capsules of the links) and two arm
-placements (``left``, ``right``) as base poses in the world / table frame (docs/spec.md §1: the table top
+placements (``left``, ``right``) as base poses in the world / table frame (docs/spec.md §1: the
+table top
 is z = 0, +z up, the table centred on the origin), plus fixed obstacles (pedestals) as boxes.
 
 Frames: frame 0 is the arm's DH base (z up, on the mounting face); frame k (k = 1..6) is the
 frame after joint k, ``T_{k-1,k} = Rz(q_k) Tz(d_k) Tx(a_k) Rx(α_k)``; frame 6 is the tool
-flange (+z out of the flange); the TCP frame (docs/spec.md §1: +z approach, +x closing axis, origin at
+flange (+z out of the flange); the TCP frame (docs/spec.md §1: +z approach, +x closing axis, origin
+at
 the contact midpoint) is ``T_flange_tcp`` beyond it. A capsule is a segment ``p0``–``p1`` in one
 of these frames swept by a sphere of ``radius_m``.
 """

@@ -542,7 +542,8 @@ def cloud_bounds(model: ArmModel, config: ReachConfig) -> tuple[float, float]:
 
 
 def table_box(table_size_m: tuple[float, float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """The table (docs/spec.md §6) as a box whose top is z = 0, centred on the origin: (min, max) [m]."""
+    """The table (docs/spec.md §6) as a box whose top is z = 0, centred on the origin: (min, max)
+    [m]."""
     sx, sy, sz = table_size_m
     return np.array([-sx / 2, -sy / 2, -sz]), np.array([sx / 2, sy / 2, 0.0])
 

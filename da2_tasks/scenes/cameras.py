@@ -1,4 +1,5 @@
-"""Cameras (docs/spec.md §6): intrinsics presets, OpenCV ↔ OpenGL conventions, look-at poses, and the
+"""Cameras (docs/spec.md §6): intrinsics presets, OpenCV ↔ OpenGL conventions, look-at poses, and
+the
 two antipodal cameras of a scene.
 
 Poses are ``T_world_camera`` in the **OpenCV** convention (x right, y down, z forward). pyrender
@@ -127,7 +128,8 @@ class CameraRig:
 
 
 def sample_cameras(target: np.ndarray, config: SceneConfig, rng: np.random.Generator) -> CameraRig:
-    """Camera 1 uniform on the hemisphere shell, camera 2 antipodal with a perturbation (docs/spec.md §6).
+    """Camera 1 uniform on the hemisphere shell, camera 2 antipodal with a perturbation
+    (docs/spec.md §6).
 
     radius ~ U[radius_min, radius_max], elevation ~ U[elevation_min, elevation_max],
     azimuth ~ U[0, 2π); camera 2: azimuth + π + U[±jitter], elevation + U[±jitter] clipped to

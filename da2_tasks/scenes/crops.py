@@ -1,6 +1,7 @@
 """Points in a gripper's closing volume: counts for every pair of a scene, crops for learning.
 
-docs/spec.md §7: a pair's network input is the object points inside **either** gripper's closing volume
+docs/spec.md §7: a pair's network input is the object points inside **either** gripper's closing
+volume
 (an axis-aligned box in the TCP frame, ``Gripper.closing_min/max``), in the object frame,
 resampled to ``n_points`` (half per gripper, with replacement when fewer); a pair with fewer than
 ``min_points`` points in either volume is not visible.

@@ -1,7 +1,9 @@
-"""Scenes (docs/spec.md §6, paper §IV-A): an object standing on a table, seen by two antipodal cameras.
+"""Scenes (docs/spec.md §6, paper §IV-A): an object standing on a table, seen by two antipodal
+cameras.
 
 Frames
-- Object frame: as in ``grasps`` and ``pairs`` (z-up, origin at the centre of mass, docs/spec.md §1).
+- Object frame: as in ``grasps`` and ``pairs`` (z-up, origin at the centre of mass, docs/spec.md
+§1).
 - World / table frame: the table top is the plane z = 0, +z up, the table centred on the origin.
   ``T_world_object`` places the object: its "standing" stable pose, a uniform yaw, resting on
   z = 0 with its bounding box centred on the table.
@@ -72,7 +74,8 @@ def standing_rotation(mesh: trimesh.Trimesh) -> np.ndarray:
     """Rotation of the "standing" stable pose (paper §IV-A).
 
     Among trimesh's stable poses (computed about the object origin, which is the centre of mass
-    by docs/spec.md §1, also for non-watertight meshes), the one whose object +z axis is most aligned
+    by docs/spec.md §1, also for non-watertight meshes), the one whose object +z axis is most
+    aligned
     with world +z; ties (within ``STANDING_TOLERANCE``) go to the most probable pose.
 
     mesh : trimesh.Trimesh — the normalised mesh, object frame

@@ -27,7 +27,7 @@ def register(subparsers, show, formatter_class) -> None:
         "--preset",
         default="tiny",
         choices=["tiny", "paper"],
-        help="training preset: tiny (CPU, minutes) or paper (docs/spec.md §8's schedule, for a GPU)",
+        help="training preset: tiny (CPU, minutes) or paper (docs/spec.md §8 schedule, GPU)",
     )
     p.add_argument(
         "--model",
