@@ -25,6 +25,8 @@ TARGETS = {
     "bench_object": "one object end to end (1,000 singles → ≤ 2,001 labelled pairs) in ≤ 5 s",
     "bench_scenes": "≤ 0.25 s per scene (2 views at 1280×720, clouds, crops for all pairs)",
     "bench_payload": "≥ 3,000 pairs/s/process exact; ≥ 20,000 pairs/s with the screen (payload_ok)",
+    "bench_loader": "≥ 5,000 pair samples/s at 128 points per gripper (2 cores)",
+    "bench_select": "selection on a 300k-point cloud in < 2 s on 2 cores, stage by stage",
     "bench_reach": (
         "≥ 20,000 arm–arm configuration checks/s; one scene (≤ 1,000 grasps, 2,001 pairs) in ≤ 2 s"
     ),

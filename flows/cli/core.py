@@ -30,7 +30,7 @@ API_PROBE_TIMEOUT_S = 3.0  # a PREFECT_API_URL that does not answer /health in t
 def register(subparsers, show, formatter_class) -> None:
     p = subparsers.add_parser(
         "dataset",
-        help="ingest, sample grasps, label pairs (cached per object)",
+        help="build the dataset: ingest, sample, label, payload, render, reach, splits (cached)",
         formatter_class=formatter_class,
     )
     common.one_line_errors(p)
