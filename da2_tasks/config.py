@@ -129,6 +129,7 @@ class RunConfig:
     pairs: PairConfig = field(default_factory=PairConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
     scenes: SceneConfig = field(default_factory=SceneConfig)
+    compaction: CompactionConfig = field(default_factory=lambda: CompactionConfig())
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -212,3 +213,19 @@ def load_config(preset: str = "default", path: Path | None = None, **overrides: 
 def load_config_dict(data: dict[str, Any]) -> RunConfig:
     """Rebuild a RunConfig from ``RunConfig.to_dict()`` (e.g. a flow parameter)."""
     return _merge(RunConfig(), data)
+
+
+@dataclass(frozen=True)
+class CompactionConfig:
+    """The compacted query layer (``da2_tasks/store/compact.py``): how shards are packed."""
+
+    part_rows: int = 2_000_000  # rows per compacted Parquet file at most [rows]; few files keep
+    # a connection's setup cheap (one footer each), and one object's rows never span two files
+    row_group_rows: int = 122_880  # rows per Parquet row group [rows]: DuckDB's own vector-
+    # aligned row-group size, so its scans parallelise per group and prune by min/max stats
+    small_part_fraction: float = 0.5  # a part under this fraction of part_rows is re-packed at
+    # the next compaction [1], so incremental runs never leave a trail of tiny files
+    keep_versions: int = 2  # compacted versions kept on disk (current + previous) [count], so a
+    # reader that bound its views just before a compaction still finds its files
+    read_threads: int = 8  # threads reading changed shards during a compaction [count]: file
+    # opening is I/O-bound and pyarrow releases the GIL

@@ -389,3 +389,22 @@ def describe(table: str) -> list[tuple[str, str, str]]:
     return [
         (f.name, str(f.type), (f.metadata or {}).get(b"doc", b"").decode()) for f in SCHEMAS[table]
     ]
+
+
+DATASET_VERSIONS = pa.schema(
+    [
+        _f("run_id", pa.string(), "runs.run_id of the run whose dataset this row belongs to"),
+        _f("object_id", pa.string(), "an object (ok or rejected) the run's sources produced"),
+        _f(
+            "recorded_at",
+            pa.timestamp("us", tz="UTC"),
+            "when the run recorded its version (UTC); the latest run_id is the current dataset",
+        ),
+    ]
+)
+
+SCHEMAS["dataset_versions"] = DATASET_VERSIONS
+PARTITION_KEY["dataset_versions"] = "run_id"
+TABLE_DOCS["dataset_versions"] = (
+    "one row per (run, object): which objects formed the dataset as of each run"
+)

@@ -1,0 +1,463 @@
+"""The compacted query layer: few sorted Parquet files per table that the views read.
+
+Per-object shards (``tables/<table>/shard=<key>/data.parquet``) stay the unit of caching and
+of atomic writes. Reading them directly does not scale: at 10 k objects a table has 10 k
+files, and a view over a glob with ``union_by_name`` opens every footer each time a connection
+is made. A compaction packs each table's shards into a few row-group-sized files::
+
+    compacted/CURRENT                          {"version": "<v>"}: the version the views read
+    compacted/<v>/manifest.json                per table: every shard compacted (size, mtime)
+                                               and which part file holds its rows
+    compacted/<v>/<table>/part-<v>-<i>.parquet  rows sorted by shard key, with a ``_shard``
+                                               column naming the shard each row came from
+
+A version is built in its own folder and published by replacing ``CURRENT`` atomically: a
+compaction that crashes leaves the previous version current, and the views never see a
+half-built one. Compaction is incremental: a part whose shards are all unchanged (same size and
+mtime as recorded) is hard-linked into the new version; only the parts holding a changed or
+removed shard (and parts too small to keep) are re-packed, from their own rows plus the changed
+shards.
+
+``create_views`` defines each table's view as its compacted parts minus the rows of shards
+changed or removed since, plus those shards' current files: exactly the rows of the per-shard
+views, at the cost of one ``stat`` per shard and the footers of the changed shards only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from da2_tasks.config import CompactionConfig
+from da2_tasks.store.warehouse import (
+    EMPTY_SHARD,
+    SQL_DIR,
+    SchemaError,
+    Warehouse,
+    atomic_write_bytes,
+)
+from schemas import PARTITION_KEY, SCHEMAS
+
+COMPACTED = "compacted"
+CURRENT = "CURRENT"
+MANIFEST = "manifest.json"
+SHARD_COLUMN = "_shard"  # the shard key of each compacted row (hidden by the views)
+SHARD_FILE = "data.parquet"
+MANIFEST_FORMAT = 1
+
+
+class CompactionError(RuntimeError):
+    """A compacted version that cannot be read (named, with the reason)."""
+
+
+@dataclass(frozen=True)
+class CompactionReport:
+    version: str
+    seconds: float
+    tables_rebuilt: tuple[str, ...]  # tables whose parts changed
+    shards_read: int  # changed shards read from their files
+    parts_written: int
+    parts_kept: int  # unchanged parts hard-linked from the previous version
+    rows: dict[str, int]  # rows per table in the new version
+
+    def line(self) -> str:
+        rebuilt = ", ".join(self.tables_rebuilt) or "none"
+        return (
+            f"compacted version {self.version} in {self.seconds:.1f} s: "
+            f"{self.shards_read} shards read, {self.parts_written} parts written, "
+            f"{self.parts_kept} kept; tables rebuilt: {rebuilt}"
+        )
+
+
+# ------------------------------------------------------------------------- shards on disk
+
+
+def scan_shards(root: Path, table: str) -> dict[str, tuple[int, int]]:
+    """Every shard of a table: key -> (size [bytes], mtime [ns]) of its data file."""
+    folder = Path(root) / "tables" / table
+    found: dict[str, tuple[int, int]] = {}
+    try:
+        entries = list(os.scandir(folder))
+    except FileNotFoundError:
+        return found
+    for entry in entries:
+        if not entry.name.startswith("shard="):
+            continue
+        try:
+            st = os.stat(os.path.join(entry.path, SHARD_FILE))
+        except FileNotFoundError:
+            continue  # a folder whose shard was moved away (supersede) or not yet written
+        found[entry.name[len("shard=") :]] = (st.st_size, st.st_mtime_ns)
+    return found
+
+
+def shard_file(root: Path, table: str, key: str) -> Path:
+    return Path(root) / "tables" / table / f"shard={key}" / SHARD_FILE
+
+
+# ------------------------------------------------------------------------- versions
+
+
+def compacted_dir(root: Path) -> Path:
+    return Path(root) / COMPACTED
+
+
+def current_version(root: Path) -> str | None:
+    """The version ``CURRENT`` names (None: never compacted)."""
+    try:
+        data = json.loads((compacted_dir(root) / CURRENT).read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as error:
+        raise CompactionError(f"{compacted_dir(root) / CURRENT}: unreadable ({error})") from error
+    return str(data["version"])
+
+
+def load_manifest(root: Path, version: str | None = None) -> dict | None:
+    """The manifest of a version (default: the current one); None when never compacted."""
+    version = version if version is not None else current_version(root)
+    if version is None:
+        return None
+    path = compacted_dir(root) / version / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CompactionError(f"{path}: unreadable ({error})") from error
+    if manifest.get("format") != MANIFEST_FORMAT:
+        raise CompactionError(f"{path}: format {manifest.get('format')!r}, expected 1")
+    return manifest
+
+
+def _new_version() -> str:
+    """Sortable by time; carries the writer's PID so a crashed build can be told apart."""
+    return f"{time.time_ns():020d}-{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _conform(table: str, data: pa.Table, source: Path) -> pa.Table:
+    """A shard's rows as exactly the table's current schema (older shards lack new nullable
+    columns: those are filled with nulls, as ``union_by_name`` does)."""
+    schema = SCHEMAS[table]
+    columns = []
+    for f in schema:
+        if f.name in data.column_names:
+            columns.append(data.column(f.name))
+        elif f.nullable:
+            columns.append(pa.nulls(data.num_rows, f.type))
+        else:
+            raise SchemaError(f"{source}: column {f.name!r} missing")
+    try:
+        return pa.Table.from_arrays(columns, schema=schema.remove_metadata()).cast(schema)
+    except (pa.ArrowInvalid, pa.ArrowTypeError) as error:
+        raise SchemaError(f"{source}: {error}") from error
+
+
+def _with_shard(data: pa.Table, key: str) -> pa.Table:
+    return data.append_column(SHARD_COLUMN, pa.array([key] * data.num_rows, pa.string()))
+
+
+def _read_shard(root: Path, table: str, key: str) -> pa.Table:
+    path = shard_file(root, table, key)
+    return _with_shard(_conform(table, pq.read_table(path), path), key)
+
+
+def _part_schema(table: str) -> pa.Schema:
+    return SCHEMAS[table].append(pa.field(SHARD_COLUMN, pa.string(), nullable=False))
+
+
+def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> CompactionReport:
+    """Build a new compacted version from the shards on disk and make it current.
+
+    Incremental: parts whose shards are unchanged are reused (hard links); the rest are
+    re-packed. Old versions beyond ``keep_versions`` and abandoned builds are removed.
+    """
+    config = config or CompactionConfig()
+    root = Path(wh.root if isinstance(wh, Warehouse) else wh)
+    started = time.perf_counter()
+    previous_version = current_version(root)
+    previous = load_manifest(root, previous_version) if previous_version else None
+    version = _new_version()
+    out = compacted_dir(root) / version
+    out.mkdir(parents=True)
+    manifest: dict = {"format": MANIFEST_FORMAT, "version": version, "tables": {}}
+    rebuilt, rows_per_table = [], {}
+    n_read = n_written = n_kept = 0
+    try:
+        for table in SCHEMAS:
+            old = (previous or {}).get("tables", {}).get(table, {"shards": {}, "parts": []})
+            entry, stats = _compact_table(root, table, old, previous_version, out, version, config)
+            manifest["tables"][table] = entry
+            rows_per_table[table] = sum(p["rows"] for p in entry["parts"])
+            n_read += stats["read"]
+            n_written += stats["written"]
+            n_kept += stats["kept"]
+            if stats["written"] or stats["dropped"]:
+                rebuilt.append(table)
+        atomic_write_bytes(json.dumps(manifest).encode(), out / MANIFEST)
+        atomic_write_bytes(json.dumps({"version": version}).encode(), compacted_dir(root) / CURRENT)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    _remove_old_versions(root, version, config.keep_versions)
+    return CompactionReport(
+        version=version,
+        seconds=time.perf_counter() - started,
+        tables_rebuilt=tuple(rebuilt),
+        shards_read=n_read,
+        parts_written=n_written,
+        parts_kept=n_kept,
+        rows=rows_per_table,
+    )
+
+
+def _compact_table(
+    root: Path,
+    table: str,
+    old: dict,
+    old_version: str | None,
+    out: Path,
+    version: str,
+    config: CompactionConfig,
+) -> tuple[dict, dict]:
+    current = scan_shards(root, table)
+    old_shards = {k: tuple(v) for k, v in old["shards"].items()}
+    changed = {k for k, stat in current.items() if old_shards.get(k) != stat}
+    removed = set(old_shards) - set(current)
+    stale = changed | removed
+    small = config.small_part_fraction * config.part_rows
+    keep, dirty = [], []
+    for part in old["parts"]:  # nothing changed: every part stays, whatever its size
+        if stale and (stale.intersection(part["keys"]) or part["rows"] < small):
+            dirty.append(part)
+        else:
+            keep.append(part)
+    folder = out / table
+    folder.mkdir(parents=True, exist_ok=True)
+    parts = []
+    for part in keep:  # unchanged: the same file, linked into the new version
+        source = compacted_dir(root) / old_version / part["file"]
+        target = out / part["file"]
+        try:
+            os.link(source, target)
+        except OSError:
+            shutil.copy2(source, target)
+        parts.append(part)
+    pieces = []
+    for part in dirty:  # their unchanged shards' rows, from the part (cheaper than the shards)
+        data = pq.read_table(compacted_dir(root) / old_version / part["file"])
+        if stale:
+            mask = pc.invert(pc.is_in(data.column(SHARD_COLUMN), pa.array(sorted(stale))))
+            data = data.filter(mask)
+        pieces.append(data)
+    to_read = sorted(k for k in changed if k != EMPTY_SHARD)
+    with ThreadPoolExecutor(max_workers=max(1, config.read_threads)) as pool:
+        pieces.extend(pool.map(lambda key: _read_shard(root, table, key), to_read))
+    pieces = [p for p in pieces if p.num_rows]
+    written = 0
+    if pieces:
+        pool_rows = pa.concat_tables(pieces).combine_chunks()
+        order = pc.sort_indices(pool_rows, sort_keys=[(SHARD_COLUMN, "ascending")])
+        pool_rows = pool_rows.take(order)  # stable: each shard's rows keep their order
+        for start, stop in _split_at_keys(pool_rows.column(SHARD_COLUMN), config.part_rows):
+            chunk = pool_rows.slice(start, stop - start)
+            name = f"{table}/part-{version}-{written:05d}.parquet"
+            pq.write_table(
+                chunk, out / name, compression="zstd", row_group_size=config.row_group_rows
+            )
+            keys = pc.unique(chunk.column(SHARD_COLUMN)).to_pylist()
+            parts.append({"file": name, "rows": chunk.num_rows, "keys": sorted(keys)})
+            written += 1
+    parts.sort(key=lambda p: p["keys"][0] if p["keys"] else "")
+    entry = {"shards": {k: list(v) for k, v in sorted(current.items())}, "parts": parts}
+    stats = {"read": len(to_read), "written": written, "kept": len(keep), "dropped": len(dirty)}
+    return entry, stats
+
+
+def _split_at_keys(keys: pa.ChunkedArray, part_rows: int) -> list[tuple[int, int]]:
+    """Row ranges of at most ``part_rows`` rows (more only for one shard bigger than that),
+    cut only where the shard key changes, so each shard's rows sit in one part."""
+    n = len(keys)
+    if n <= part_rows:
+        return [(0, n)]
+    values = keys.combine_chunks() if isinstance(keys, pa.ChunkedArray) else keys
+    boundaries = pc.indices_nonzero(
+        pc.not_equal(values.slice(1), values.slice(0, n - 1))
+    ).to_numpy()
+    starts = [0, *(int(b) + 1 for b in boundaries)]  # first row of each shard's run
+    ends = [*starts[1:], n]
+    ranges, begin = [], 0
+    for start, end in zip(starts, ends):
+        if end - begin > part_rows and start > begin:
+            ranges.append((begin, start))
+            begin = start
+    ranges.append((begin, n))
+    return ranges
+
+
+def _remove_old_versions(root: Path, current: str, keep: int) -> list[Path]:
+    """Delete versions older than the ``keep`` newest published ones, and abandoned builds
+    (a folder newer than none of them whose builder is dead); a live build stays."""
+    folder = compacted_dir(root)
+    versions = sorted(p for p in folder.iterdir() if p.is_dir())
+    published = [p for p in versions if (p / MANIFEST).exists()]
+    kept = {p.name for p in published if p.name <= current}
+    kept = set(sorted(kept)[-max(1, keep) :]) | {current}
+    removed = []
+    for path in versions:
+        if path.name in kept:
+            continue
+        pid_text = path.name.rsplit("-", 1)[-1]
+        if not (path / MANIFEST).exists() and pid_text.isdigit() and _pid_alive(int(pid_text)):
+            continue  # another process is building this version now
+        if path.name > current and (path / MANIFEST).exists():
+            continue  # published by a concurrent compaction after ours
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(path)
+    return removed
+
+
+# ------------------------------------------------------------------------- views
+
+
+def _quote(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
+
+
+def _path_expr(relative: str) -> str:
+    """A path under the warehouse as SQL: the root from the ``da2_root()`` macro."""
+    return "da2_root() || " + _quote("/" + relative)
+
+
+def _column_list(table: str) -> str:
+    return ", ".join('"' + f.name.replace('"', '""') + '"' for f in SCHEMAS[table])
+
+
+def table_view_select(root: Path, table: str, manifest: dict | None) -> str:
+    """The SELECT of a table's view: compacted parts minus stale shards, plus current shards
+    not (or no longer) in the compaction. Columns in the schema's order."""
+    current = scan_shards(root, table)
+    entry = (manifest or {}).get("tables", {}).get(table, {"shards": {}, "parts": []})
+    compacted = {k: tuple(v) for k, v in entry["shards"].items()}
+    stale = sorted(k for k, v in compacted.items() if current.get(k) != v)
+    fresh = sorted(k for k, v in current.items() if compacted.get(k) != v and k != EMPTY_SHARD)
+    columns = _column_list(table)
+    branches = []
+    if entry["parts"]:
+        files = ", ".join(
+            _path_expr(f"{COMPACTED}/{manifest['version']}/{p['file']}") for p in entry["parts"]
+        )
+        where = ""
+        if stale:
+            where = f" WHERE {SHARD_COLUMN} NOT IN ({', '.join(_quote(k) for k in stale)})"
+        branches.append(f"SELECT {columns} FROM read_parquet([{files}]){where}")
+    if fresh or not branches:
+        keys = fresh or [EMPTY_SHARD]  # the zero-row shard gives an empty table its types
+        files = ", ".join(_path_expr(f"tables/{table}/shard={k}/{SHARD_FILE}") for k in keys)
+        branches.append(
+            f"SELECT {columns} FROM read_parquet([{files}], union_by_name = true)"
+            if len(keys) > 1
+            else f"SELECT {columns} FROM read_parquet([{files}])"
+        )
+    return " UNION ALL ".join(branches)
+
+
+def create_views(con, root: Path, manifest: dict | None = None, prefix: str = "") -> None:
+    """Define every table's view over the compacted layer (see ``table_view_select``), then
+    the derived views of ``sql/views_*.sql``. The connection needs the ``da2_root()`` macro
+    (``Warehouse.connect`` defines it). Without a compaction, each view reads the shards.
+
+    prefix : name the table views ``<prefix><table>`` instead (version_filter_views uses it).
+    """
+    root = Path(root)
+    if manifest is None:
+        manifest = load_manifest(root)
+    for table in SCHEMAS:
+        select = table_view_select(root, table, manifest)
+        con.execute(f"CREATE OR REPLACE VIEW {prefix}{table} AS {select}")
+    if not prefix:
+        for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+            con.execute(sql_file.read_text())
+
+
+# ------------------------------------------------------------------------- dataset versions
+
+VERSION_PREFIX = "da2_all_"  # the unfiltered views under version_filter_views
+
+
+def record_dataset_version(
+    wh: Warehouse, run_id: str, object_ids: Iterable[str], fingerprint: str | None = None
+) -> Path:
+    """Write the ``dataset_versions`` shard of a run: the objects its sources produced.
+
+    The current dataset is the latest run's version; an object whose source file was removed
+    is simply absent from later versions, and its rows (and earlier versions) stay.
+    """
+    import datetime as dt
+
+    ids = sorted(set(object_ids))
+    now = dt.datetime.now(dt.UTC)
+    return wh.write(
+        "dataset_versions",
+        run_id,
+        {"run_id": [run_id] * len(ids), "object_id": ids, "recorded_at": [now] * len(ids)},
+        fingerprint,
+    )
+
+
+def dataset_version_ids(con) -> list[str]:
+    """Run ids with a recorded dataset version, oldest first."""
+    rows = con.sql(
+        "select run_id from dataset_versions group by run_id order by max(recorded_at)"
+    ).fetchall()
+    return [r[0] for r in rows]
+
+
+def version_filter_views(con, root: Path, run_id: str) -> None:
+    """Redefine the views of a connection so they show the dataset as of run ``run_id``.
+
+    Tables with an ``object_id`` column keep the objects of that run's version; ``runs`` and
+    ``dataset_versions`` keep that run and the earlier ones (so the score settings are that
+    run's). The unfiltered views stay available as ``da2_all_<table>``. Raises ValueError
+    naming the known versions when ``run_id`` has none.
+    """
+    known = dataset_version_ids(con)
+    if run_id not in known:
+        shown = ", ".join(known[-5:]) or "none recorded"
+        raise ValueError(f"no dataset version for run {run_id!r} (latest: {shown})")
+    create_views(con, root, prefix=VERSION_PREFIX)
+    run = _quote(run_id)
+    objects = f"SELECT object_id FROM {VERSION_PREFIX}dataset_versions WHERE run_id = {run}"
+    cutoff = f"(SELECT max(recorded_at) FROM {VERSION_PREFIX}dataset_versions WHERE run_id = {run})"
+    for table, schema in SCHEMAS.items():
+        base = f"{VERSION_PREFIX}{table}"
+        if table == "dataset_versions":
+            where = f"recorded_at <= {cutoff}"
+        elif table == "runs":
+            where = (
+                f"finished_at <= (SELECT finished_at FROM {VERSION_PREFIX}runs "
+                f"WHERE run_id = {run}) OR run_id = {run}"
+            )
+        elif "object_id" in schema.names:
+            where = f"object_id IN ({objects})"
+        else:
+            continue
+        con.execute(f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM {base} WHERE {where}")

@@ -1,0 +1,133 @@
+"""The compacted query layer: the views show exactly the per-shard rows, before and after
+incremental compactions, and a failed compaction leaves the previous version current."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import duckdb
+import pyarrow.parquet as pq
+import pytest
+
+from da2_tasks.store import compact
+from da2_tasks.store.warehouse import TABLE_VIEW_SQL, Warehouse
+from schemas import SCHEMAS
+
+
+@pytest.fixture
+def wh(tiny_warehouse, tmp_path) -> Warehouse:
+    shutil.copytree(tiny_warehouse, tmp_path / "wh", ignore=shutil.ignore_patterns("compacted"))
+    return Warehouse(tmp_path / "wh").init()
+
+
+def _con(root, per_shard: bool):
+    con = duckdb.connect()
+    con.execute("SET VARIABLE da2_root = ?", [str(root)])
+    con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+    if per_shard:  # the reference: a glob over every shard, union_by_name
+        for table in SCHEMAS:
+            con.execute(TABLE_VIEW_SQL.format(table=table))
+    else:
+        compact.create_views(con, root)
+    return con
+
+
+def _rows(con, table):
+    return sorted(map(repr, con.sql(f"select * from {table}").fetchall()))
+
+
+def assert_same_as_shards(root):
+    reference, compacted = _con(root, True), _con(root, False)
+    for table in SCHEMAS:
+        assert _rows(compacted, table) == _rows(reference, table), table
+        assert compacted.sql(f"describe {table}").fetchall() == (
+            reference.sql(f"describe {table}").fetchall()
+        ), table
+
+
+def test_views_equal_per_shard_views_through_changes(wh):
+    assert_same_as_shards(wh.root)  # never compacted: shards only
+    report = compact.compact(wh)
+    assert report.rows["pairs"] > 0 and report.shards_read > 0
+    assert_same_as_shards(wh.root)
+    con = _con(wh.root, False)
+    files = con.sql("select count(*) from duckdb_views() where sql like '%/tables/pairs/%'")
+    assert files.fetchall()[0][0] == 0  # the pairs view reads compacted files only
+
+    # Change one object's pairs, remove another's, add a new shard: the views follow at once.
+    ids = sorted(r[0] for r in con.sql("select distinct object_id from pairs").fetchall())
+    changed, removed = ids[0], ids[1]
+    rows = wh.read("pairs", changed).slice(0, 5)
+    wh.write("pairs", changed, rows)
+    shutil.rmtree(wh.shard_path("pairs", removed).parent)
+    wh.write("pairs", "feedfacefeedface", wh.read("pairs", ids[2]).slice(0, 3))
+    assert_same_as_shards(wh.root)
+
+    # The next compaction reads only the two new files and rebuilds only pairs.
+    report = compact.compact(wh)
+    assert report.shards_read == 2
+    assert report.tables_rebuilt == ("pairs",)
+    assert_same_as_shards(wh.root)
+    again = compact.compact(wh)
+    assert again.shards_read == 0 and again.tables_rebuilt == () and again.parts_written == 0
+    assert_same_as_shards(wh.root)
+
+
+def test_failed_compaction_keeps_previous_version(wh):
+    first = compact.compact(wh)
+    before = _rows(_con(wh.root, False), "grasps")
+    victim = sorted(wh.tables_dir.joinpath("grasps").glob("shard=[0-9a-f]*"))[0]
+    (victim / "data.parquet").write_bytes(b"not parquet")  # a damaged shard: compaction fails
+    with pytest.raises(Exception):
+        compact.compact(wh)
+    assert compact.current_version(wh.root) == first.version
+    versions = [p.name for p in (wh.root / "compacted").iterdir() if p.is_dir()]
+    assert versions == [first.version]  # the half-built version was removed
+    pointer = json.loads((wh.root / "compacted" / "CURRENT").read_text())
+    assert pointer == {"version": first.version}
+    manifest = compact.load_manifest(wh.root)
+    for part in manifest["tables"]["grasps"]["parts"]:
+        assert pq.read_metadata(wh.root / "compacted" / first.version / part["file"]).num_rows
+    assert len(before) == manifest["tables"]["grasps"]["parts"][0]["rows"]
+
+
+def test_parts_split_at_shard_boundaries(wh):
+    from da2_tasks.config import CompactionConfig
+
+    config = CompactionConfig(part_rows=700, row_group_rows=128)
+    compact.compact(wh, config)
+    manifest = compact.load_manifest(wh.root)
+    parts = manifest["tables"]["pairs"]["parts"]
+    assert len(parts) > 1
+    seen = [k for p in parts for k in p["keys"]]
+    assert len(seen) == len(set(seen))  # each shard's rows in one part
+    for part in parts:
+        keys = pq.read_table(wh.root / "compacted" / manifest["version"] / part["file"])
+        column = keys.column(compact.SHARD_COLUMN).to_pylist()
+        assert column == sorted(column)  # sorted by shard key
+    assert_same_as_shards(wh.root)
+    # Old versions beyond keep_versions are removed.
+    for _ in range(3):
+        wh.write("runs", "extra", wh.read("runs", sorted(compact.scan_shards(wh.root, "runs"))[0]))
+        compact.compact(wh, config)
+    assert len([p for p in (wh.root / "compacted").iterdir() if p.is_dir()]) == 2
+
+
+def test_dataset_versions_filter(wh):
+    con = _con(wh.root, False)
+    ids = sorted(r[0] for r in con.sql("select object_id from objects").fetchall())
+    compact.record_dataset_version(wh, "run-a", ids)
+    compact.record_dataset_version(wh, "run-b", ids[:-2])  # two sources removed since
+    con = _con(wh.root, False)
+    assert compact.dataset_version_ids(con) == ["run-a", "run-b"]
+    compact.version_filter_views(con, wh.root, "run-b")
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == len(ids) - 2
+    dropped = set(ids[-2:])
+    left = {r[0] for r in con.sql("select distinct object_id from pairs").fetchall()}
+    assert left and not (left & dropped)
+    assert con.sql("select count(*) from pair_scores").fetchall()[0][0] > 0  # derived views follow
+    compact.version_filter_views(con, wh.root, "run-a")
+    assert con.sql("select count(*) from objects").fetchall()[0][0] == len(ids)  # history kept
+    with pytest.raises(ValueError, match="no dataset version for run 'nope'"):
+        compact.version_filter_views(con, wh.root, "nope")
