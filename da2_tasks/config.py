@@ -219,7 +219,7 @@ def load_config_dict(data: dict[str, Any]) -> RunConfig:
 class CompactionConfig:
     """The compacted query layer (``da2_tasks/store/compact.py``): how shards are packed."""
 
-    part_rows: int = 2_000_000  # rows per compacted Parquet file at most [rows]; few files keep
+    part_rows: int = 1_000_000  # rows per compacted Parquet file at most [rows]; few files keep
     # a connection's setup cheap (one footer each), and one object's rows never span two files
     row_group_rows: int = 122_880  # rows per Parquet row group [rows]: DuckDB's own vector-
     # aligned row-group size, so its scans parallelise per group and prune by min/max stats

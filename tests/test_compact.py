@@ -79,7 +79,7 @@ def test_failed_compaction_keeps_previous_version(wh):
     before = _rows(_con(wh.root, False), "grasps")
     victim = sorted(wh.tables_dir.joinpath("grasps").glob("shard=[0-9a-f]*"))[0]
     (victim / "data.parquet").write_bytes(b"not parquet")  # a damaged shard: compaction fails
-    with pytest.raises(Exception):
+    with pytest.raises((OSError, ValueError)):  # pyarrow: ArrowInvalid
         compact.compact(wh)
     assert compact.current_version(wh.root) == first.version
     versions = [p.name for p in (wh.root / "compacted").iterdir() if p.is_dir()]
@@ -131,3 +131,17 @@ def test_dataset_versions_filter(wh):
     assert con.sql("select count(*) from objects").fetchall()[0][0] == len(ids)  # history kept
     with pytest.raises(ValueError, match="no dataset version for run 'nope'"):
         compact.version_filter_views(con, wh.root, "nope")
+
+
+def test_cli_compact_and_versions(wh, capsys):
+    from flows.cli import main
+
+    ids = sorted(k for k in compact.scan_shards(wh.root, "objects") if k != "_empty")
+    compact.record_dataset_version(wh, "run-x", ids)
+    assert main(["compact", "--warehouse", str(wh.root)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("da2 compact: compacted version ") and "shards read" in out
+    assert compact.current_version(wh.root) is not None
+    assert main(["versions", "--warehouse", str(wh.root)]) == 0
+    assert "run-x" in capsys.readouterr().out
+    assert main(["compact", "--warehouse", str(wh.root / "nowhere")]) == 2

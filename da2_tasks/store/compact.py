@@ -34,6 +34,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
@@ -46,7 +47,7 @@ from da2_tasks.store.warehouse import (
     Warehouse,
     atomic_write_bytes,
 )
-from schemas import PARTITION_KEY, SCHEMAS
+from schemas import SCHEMAS
 
 COMPACTED = "compacted"
 CURRENT = "CURRENT"
@@ -157,6 +158,8 @@ def _conform(table: str, data: pa.Table, source: Path) -> pa.Table:
     """A shard's rows as exactly the table's current schema (older shards lack new nullable
     columns: those are filled with nulls, as ``union_by_name`` does)."""
     schema = SCHEMAS[table]
+    if data.schema.remove_metadata().equals(schema.remove_metadata()):
+        return data.replace_schema_metadata(schema.metadata)  # the usual case: current schema
     columns = []
     for f in schema:
         if f.name in data.column_names:
@@ -172,7 +175,9 @@ def _conform(table: str, data: pa.Table, source: Path) -> pa.Table:
 
 
 def _with_shard(data: pa.Table, key: str) -> pa.Table:
-    return data.append_column(SHARD_COLUMN, pa.array([key] * data.num_rows, pa.string()))
+    indices = pa.array(np.zeros(data.num_rows, dtype=np.int32))
+    column = pa.DictionaryArray.from_arrays(indices, pa.array([key], pa.string()))
+    return data.append_column(SHARD_COLUMN, column.cast(pa.string()))
 
 
 def _read_shard(root: Path, table: str, key: str) -> pa.Table:
@@ -261,56 +266,51 @@ def _compact_table(
         except OSError:
             shutil.copy2(source, target)
         parts.append(part)
-    pieces = []
-    for part in dirty:  # their unchanged shards' rows, from the part (cheaper than the shards)
-        data = pq.read_table(compacted_dir(root) / old_version / part["file"])
-        if stale:
-            mask = pc.invert(pc.is_in(data.column(SHARD_COLUMN), pa.array(sorted(stale))))
-            data = data.filter(mask)
-        pieces.append(data)
+    written = buffered = 0
+    buffer: list[pa.Table] = []
+
+    def flush() -> None:
+        nonlocal written, buffered
+        rows = pa.concat_tables(buffer).combine_chunks()
+        buffer.clear()
+        buffered = 0
+        order = pc.sort_indices(rows, sort_keys=[(SHARD_COLUMN, "ascending")])
+        rows = rows.take(order)  # stable: each shard's rows keep their order
+        name = f"{table}/part-{version}-{written:05d}.parquet"
+        pq.write_table(rows, out / name, compression="zstd", row_group_size=config.row_group_rows)
+        keys = pc.unique(rows.column(SHARD_COLUMN)).to_pylist()
+        parts.append({"file": name, "rows": rows.num_rows, "keys": sorted(keys)})
+        written += 1
+
     to_read = sorted(k for k in changed if k != EMPTY_SHARD)
-    with ThreadPoolExecutor(max_workers=max(1, config.read_threads)) as pool:
-        pieces.extend(pool.map(lambda key: _read_shard(root, table, key), to_read))
-    pieces = [p for p in pieces if p.num_rows]
-    written = 0
-    if pieces:
-        pool_rows = pa.concat_tables(pieces).combine_chunks()
-        order = pc.sort_indices(pool_rows, sort_keys=[(SHARD_COLUMN, "ascending")])
-        pool_rows = pool_rows.take(order)  # stable: each shard's rows keep their order
-        for start, stop in _split_at_keys(pool_rows.column(SHARD_COLUMN), config.part_rows):
-            chunk = pool_rows.slice(start, stop - start)
-            name = f"{table}/part-{version}-{written:05d}.parquet"
-            pq.write_table(
-                chunk, out / name, compression="zstd", row_group_size=config.row_group_rows
-            )
-            keys = pc.unique(chunk.column(SHARD_COLUMN)).to_pylist()
-            parts.append({"file": name, "rows": chunk.num_rows, "keys": sorted(keys)})
-            written += 1
+    for piece in _pieces(root, table, dirty, old_version, stale, to_read, config):
+        if not piece.num_rows:
+            continue
+        if buffer and buffered + piece.num_rows > config.part_rows:
+            flush()  # parts hold whole shards: cut before the piece that would overflow
+        buffer.append(piece)
+        buffered += piece.num_rows
+    if buffer:
+        flush()
     parts.sort(key=lambda p: p["keys"][0] if p["keys"] else "")
     entry = {"shards": {k: list(v) for k, v in sorted(current.items())}, "parts": parts}
     stats = {"read": len(to_read), "written": written, "kept": len(keep), "dropped": len(dirty)}
     return entry, stats
 
 
-def _split_at_keys(keys: pa.ChunkedArray, part_rows: int) -> list[tuple[int, int]]:
-    """Row ranges of at most ``part_rows`` rows (more only for one shard bigger than that),
-    cut only where the shard key changes, so each shard's rows sit in one part."""
-    n = len(keys)
-    if n <= part_rows:
-        return [(0, n)]
-    values = keys.combine_chunks() if isinstance(keys, pa.ChunkedArray) else keys
-    boundaries = pc.indices_nonzero(
-        pc.not_equal(values.slice(1), values.slice(0, n - 1))
-    ).to_numpy()
-    starts = [0, *(int(b) + 1 for b in boundaries)]  # first row of each shard's run
-    ends = [*starts[1:], n]
-    ranges, begin = [], 0
-    for start, end in zip(starts, ends):
-        if end - begin > part_rows and start > begin:
-            ranges.append((begin, start))
-            begin = start
-    ranges.append((begin, n))
-    return ranges
+def _pieces(root, table, dirty, old_version, stale, to_read, config):
+    """The rows to re-pack, a whole shard at a time at most: the unchanged shards of dirty
+    parts (read from the part, cheaper than from the shards), then the changed shards in key
+    order, read by a thread pool a batch at a time (memory stays about one part's worth)."""
+    stale_keys = pa.array(sorted(stale), pa.string())
+    for part in dirty:
+        data = pq.read_table(compacted_dir(root) / old_version / part["file"])
+        yield data.filter(pc.invert(pc.is_in(data.column(SHARD_COLUMN), stale_keys)))
+    batch = max(1, config.read_threads) * 16
+    with ThreadPoolExecutor(max_workers=max(1, config.read_threads)) as pool:
+        for start in range(0, len(to_read), batch):
+            keys = to_read[start : start + batch]
+            yield from pool.map(lambda key: _read_shard(root, table, key), keys)
 
 
 def _remove_old_versions(root: Path, current: str, keep: int) -> list[Path]:

@@ -11,7 +11,12 @@ import argparse
 import importlib
 import sys
 
-COMMAND_MODULES: tuple[str, ...] = ("flows.cli.core", "flows.cli.scenes", "flows.cli.stats")
+COMMAND_MODULES: tuple[str, ...] = (
+    "flows.cli.core",
+    "flows.cli.scenes",
+    "flows.cli.stats",
+    "flows.cli.scale",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

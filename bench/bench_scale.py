@@ -1,0 +1,368 @@
+"""The warehouse at DA² scale: committed queries over the compacted layer vs per-shard views.
+
+A synthetic warehouse of N objects is written through the project's own writer
+(``Warehouse.write``): a real tiny warehouse's shards (built here with the tiny preset unless
+``--source`` names one) are replicated under new object ids, their rows tiled to the default
+preset's sizes (1,000 grasps, 2,001 pairs, 2 scenes × 2,001 scene pairs per object) and their
+float measures jittered so the files compress like real ones. The warehouse grows through the
+sizes asked for (default 1 k, 3 k, 10 k objects); at each size it times, in the same run:
+
+* the compaction (incremental: only the objects added since the last size), and a no-op one;
+* every committed query (``da2_tasks/store/sql/queries/*.sql``), each on a fresh connection
+  (connect + query), over the per-shard views (today's ``Warehouse.connect``) and the
+  compacted views (``compact.create_views``);
+* the CLI end to end in a fresh process: ``da2 info`` and ``da2 sql "select 1"``, both ways;
+* the DuckDB file (``da2.duckdb``) opened by a fresh process and queried, both ways.
+
+Usage: python bench/bench_scale.py [--sizes 1000 3000 10000] [--work /tmp/da2-bench-scale]
+10 k objects need ~5 GB under --work and several minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from da2_tasks.store import compact  # noqa: E402
+from da2_tasks.store.queries import query_names, query_parameters, query_text  # noqa: E402
+from da2_tasks.store.warehouse import TABLE_VIEW_SQL, Warehouse  # noqa: E402
+from schemas import SCHEMAS  # noqa: E402
+
+OBJECT_TABLES = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats")
+SCENE_TABLES = ("scenes", "scene_pairs")
+TILED = {"grasps": "grasp_id", "pairs": "pair_id", "scene_pairs": "pair_id"}  # row id columns
+JITTER = {  # float columns given a small random factor, so tiled rows are not identical
+    "grasps": ("width_m", "cone_tan"),
+    "pairs": ("omega", "msv", "lambda_min", "cos_theta_g"),
+    "scene_pairs": (),
+}
+
+
+def synthetic_id(index: int) -> str:
+    return f"{index:016x}"  # 16 hex chars like real object ids; sorts by index
+
+
+class Replicator:
+    """Holds the source shards (per source object) and writes copies under new ids."""
+
+    def __init__(self, source: Path, sizes: dict[str, int], scenes: int):
+        src = Warehouse(source)
+        objects = [k for k in compact.scan_shards(source, "objects") if k != "_empty"]
+        if not objects:
+            raise SystemExit(f"bench_scale: no objects in {source}")
+        self.sources = []
+        for oid in sorted(objects):
+            tables = {t: src.read(t, oid) for t in OBJECT_TABLES}
+            scene_keys = sorted(
+                k for k in compact.scan_shards(source, "scenes") if k.startswith(oid)
+            )
+            if not scene_keys:
+                continue
+            tables["scenes"] = src.read("scenes", scene_keys[0])
+            tables["scene_pairs"] = src.read("scene_pairs", scene_keys[0])
+            for table, id_column in TILED.items():
+                tables[table] = _tile(tables[table], id_column, sizes[table])
+            self.sources.append(tables)
+        self.scenes = scenes
+
+    def write(self, root: Path, indices: range) -> None:
+        wh = Warehouse(root)
+        rng = np.random.default_rng(indices.start)
+        for index in indices:
+            tables = self.sources[index % len(self.sources)]
+            oid = synthetic_id(index)
+            for table in OBJECT_TABLES:
+                wh.write(table, oid, _relabel(tables[table], table, oid, None, rng))
+            for s in range(self.scenes):
+                sid = f"{oid}-{s:03d}"
+                for table in SCENE_TABLES:
+                    wh.write(table, sid, _relabel(tables[table], table, oid, sid, rng))
+
+
+def _tile(data: pa.Table, id_column: str, rows: int) -> pa.Table:
+    reps = -(-rows // max(1, data.num_rows))
+    tiled = pa.concat_tables([data] * reps).slice(0, rows).combine_chunks()
+    index = tiled.schema.get_field_index(id_column)
+    return tiled.set_column(index, id_column, pa.array(np.arange(rows, dtype=np.int32)))
+
+
+def _relabel(data: pa.Table, table: str, oid: str, sid: str | None, rng) -> pa.Table:
+    n = data.num_rows
+    out = data
+    for column, value in (("object_id", oid), ("scene_id", sid)):
+        if value is not None and column in out.column_names:
+            i = out.schema.get_field_index(column)
+            out = out.set_column(i, column, pa.array(np.full(n, value, dtype=object), pa.string()))
+    for column in JITTER.get(table, ()):
+        i = out.schema.get_field_index(column)
+        factor = pa.array(1.0 + 0.01 * rng.standard_normal(n))
+        out = out.set_column(i, column, pc.multiply(out.column(column), factor))
+    return out
+
+
+_REPLICATOR: Replicator | None = None
+
+
+def _init_worker(source: str, sizes: dict, scenes: int) -> None:
+    global _REPLICATOR
+    _REPLICATOR = Replicator(Path(source), sizes, scenes)
+
+
+def _write_chunk(args) -> int:
+    root, start, stop = args
+    _REPLICATOR.write(Path(root), range(start, stop))
+    return stop - start
+
+
+def grow(root: Path, source: Path, start: int, stop: int, sizes: dict, scenes: int, workers: int):
+    chunks = [(str(root), a, min(a + 250, stop)) for a in range(start, stop, 250)]
+    ctx = get_context("fork")
+    with ctx.Pool(workers, initializer=_init_worker, initargs=(str(source), sizes, scenes)) as p:
+        for _ in p.imap_unordered(_write_chunk, chunks):
+            pass
+
+
+# ----------------------------------------------------------------------------- timing
+
+
+def per_shard_connect(root: Path):
+    import duckdb
+
+    con = duckdb.connect()
+    con.execute("SET VARIABLE da2_root = ?", [str(root)])
+    con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+    for table in SCHEMAS:
+        con.execute(TABLE_VIEW_SQL.format(table=table))
+    for sql_file in sorted((ROOT / "da2_tasks/store/sql").glob("views_*.sql")):
+        con.execute(sql_file.read_text())
+    return con
+
+
+def compacted_connect(root: Path):
+    import duckdb
+
+    con = duckdb.connect()
+    con.execute("SET VARIABLE da2_root = ?", [str(root)])
+    con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+    compact.create_views(con, root)
+    return con
+
+
+def query_params(name: str, object_id: str) -> dict:
+    values = {"bins": 20, "k": 10, "object_id": object_id, "paper_medium": 0.85, "paper_good": 0.92}
+    return {p: values[p] for p in query_parameters(query_text(name))}
+
+
+def time_queries(root: Path, connect, object_id: str) -> dict[str, float]:
+    out = {}
+    for name in query_names():
+        started = time.perf_counter()
+        con = connect(root)
+        params = query_params(name, object_id)
+        sql = query_text(name)
+        (con.sql(sql, params=params) if params else con.sql(sql)).to_arrow_table()
+        out[name] = time.perf_counter() - started
+        con.close()
+    return out
+
+
+WIRED = (
+    "import sys; from da2_tasks.store import compact, warehouse; "
+    "warehouse._create_views = lambda con: compact.create_views(con, "
+    "__import__('pathlib').Path(con.sql('select da2_root()').fetchall()[0][0])); "
+    "from flows.cli import main; sys.exit(main(sys.argv[1:]))"
+)  # the CLI with the hook the lead wires (Warehouse views from compact.create_views)
+PLAIN = "import sys; from flows.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def time_cli(argv: list[str], wired: bool) -> float:
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    started = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-c", WIRED if wired else PLAIN, *argv],
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    elapsed = time.perf_counter() - started
+    if proc.returncode != 0:
+        raise SystemExit(f"bench_scale: {' '.join(argv)} failed: {proc.stderr.strip()[-400:]}")
+    return elapsed
+
+
+def write_duckdb(root: Path, wired: bool) -> Path:
+    """da2.duckdb with per-shard or compacted views (what Warehouse.write_duckdb_file writes)."""
+    import duckdb
+
+    path = root / ("da2-compacted.duckdb" if wired else "da2.duckdb")
+    path.unlink(missing_ok=True)
+    con = duckdb.connect(str(path))
+    literal = "'" + str(root).replace("'", "''") + "'"
+    con.execute("CREATE OR REPLACE MACRO da2_root() AS " + literal)
+    if wired:
+        compact.create_views(con, root)
+    else:
+        for table in SCHEMAS:
+            con.execute(TABLE_VIEW_SQL.format(table=table))
+        for sql_file in sorted((ROOT / "da2_tasks/store/sql").glob("views_*.sql")):
+            con.execute(sql_file.read_text())
+    con.close()
+    return path
+
+
+def time_duckdb_file(path: Path, sql: str) -> float:
+    code = (
+        "import duckdb,sys; con = duckdb.connect(sys.argv[1], read_only=True); "
+        "con.sql(sys.argv[2]).fetchall()"
+    )
+    started = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, str(path), sql], check=True)
+    return time.perf_counter() - started
+
+
+def build_source(work: Path) -> Path:
+    source = work / "source"
+    if (source / "tables" / "runs").is_dir() and len(
+        compact.scan_shards(source, "runs")
+    ) > 1:  # a run beside _empty
+        return source
+    env = dict(os.environ, PYTHONPATH=str(ROOT), PREFECT_HOME=str(work / "prefect"))
+    env.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
+    da2 = [sys.executable, "-c", PLAIN]
+    subprocess.run(
+        [*da2, "dataset", "--preset", "tiny", "--warehouse", str(source)], env=env, check=True
+    )
+    return source
+
+
+def du(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1000, 3000, 10000])
+    parser.add_argument("--work", type=Path, default=Path("/tmp/da2-bench-scale"))
+    parser.add_argument("--source", type=Path, default=None, help="a built warehouse to copy")
+    parser.add_argument("--grasps", type=int, default=1000, help="grasps per object")
+    parser.add_argument("--pairs", type=int, default=2001, help="pairs per object")
+    parser.add_argument("--scenes", type=int, default=2, help="scenes per object")
+    parser.add_argument("--workers", type=int, default=2, help="writer processes")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args()
+
+    args.work.mkdir(parents=True, exist_ok=True)
+    source = args.source or build_source(args.work)
+    root = (args.work / "warehouse").resolve()
+    shutil.rmtree(root, ignore_errors=True)
+    wh = Warehouse(root).init()
+    sizes = {"grasps": args.grasps, "pairs": args.pairs, "scene_pairs": args.pairs}
+    run_keys = sorted(k for k in compact.scan_shards(source, "runs") if k != "_empty")
+    runs_row = Warehouse(source).read("runs", run_keys[-1])
+    wh.write("runs", runs_row.column("run_id")[0].as_py(), runs_row)
+
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}; "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; source {source}"
+    )
+    results, have = [], 0
+    for n in sorted(args.sizes):
+        started = time.perf_counter()
+        grow(root, source, have, n, sizes, args.scenes, args.workers)
+        write_s = time.perf_counter() - started
+        have = n
+        report = compact.compact(wh)
+        noop = compact.compact(wh)
+        object_id = synthetic_id(n // 2)
+        con = compacted_connect(root)
+        counts = {
+            t: con.sql(f"select count(*) from {t}").fetchall()[0][0]
+            for t in ("pairs", "scene_pairs")
+        }
+        con.close()
+        row = {
+            "n_objects": n,
+            "pairs": counts["pairs"],
+            "scene_pairs": counts["scene_pairs"],
+            "shard_files": sum(len(compact.scan_shards(root, t)) for t in SCHEMAS),
+            "tables_gb": du(root / "tables") / 1e9,
+            "compacted_gb": du(root / "compacted" / report.version) / 1e9,
+            "write_s": write_s,
+            "compaction_s": report.seconds,
+            "compaction_shards_read": report.shards_read,
+            "noop_compaction_s": noop.seconds,
+            "load": os.getloadavg()[0],
+        }
+        for mode, connect in (("compacted", compacted_connect), ("per_shard", per_shard_connect)):
+            started = time.perf_counter()
+            connect(root).close()
+            row[f"{mode}_connect_s"] = time.perf_counter() - started
+            row[f"{mode}_queries"] = time_queries(root, connect, object_id)
+            wired = mode == "compacted"
+            row[f"{mode}_cli_info_s"] = time_cli(["info", "--warehouse", str(root)], wired)
+            row[f"{mode}_cli_select1_s"] = time_cli(
+                ["sql", "select 1", "--warehouse", str(root)], wired
+            )
+            path = write_duckdb(root, wired)
+            row[f"{mode}_duckdb_file_count_pairs_s"] = time_duckdb_file(
+                path, "select count(*) from pairs"
+            )
+            row[f"{mode}_duckdb_file_class_balance_s"] = time_duckdb_file(
+                path,
+                query_text("class_balance")
+                .replace("$paper_medium", "0.85")
+                .replace("$paper_good", "0.92"),
+            )
+        results.append(row)
+        print_row(row)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+    return 0
+
+
+def print_row(row: dict) -> None:
+    print(
+        f"\n## N = {row['n_objects']:,} objects: {row['pairs']:,} pairs, "
+        f"{row['scene_pairs']:,} scene pairs, {row['shard_files']:,} shard files, "
+        f"{row['tables_gb']:.2f} GB of shards, compacted {row['compacted_gb']:.2f} GB; "
+        f"load {row['load']:.1f}"
+    )
+    print(
+        f"written in {row['write_s']:.0f} s; compaction {row['compaction_s']:.1f} s "
+        f"({row['compaction_shards_read']:,} shards read), no-op compaction "
+        f"{row['noop_compaction_s']:.2f} s"
+    )
+    print("\n| what | per-shard views [s] | compacted [s] | speed-up |\n|---|---:|---:|---:|")
+    lines = [("connect (views defined)", "connect_s")]
+    lines += [
+        ("`da2 info` (fresh process)", "cli_info_s"),
+        ('`da2 sql "select 1"`', "cli_select1_s"),
+    ]
+    lines += [("da2.duckdb: count(*) pairs", "duckdb_file_count_pairs_s")]
+    lines += [("da2.duckdb: class_balance", "duckdb_file_class_balance_s")]
+    for label, key in lines:
+        a, b = row[f"per_shard_{key}"], row[f"compacted_{key}"]
+        print(f"| {label} | {a:.2f} | {b:.2f} | {a / b:.1f}× |")
+    for name in row["compacted_queries"]:
+        a, b = row["per_shard_queries"][name], row["compacted_queries"][name]
+        print(f"| query {name} (connect + run) | {a:.2f} | **{b:.2f}** | {a / b:.1f}× |")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""``da2 compact`` and ``da2 versions``: the compacted query layer and dataset versions.
+
+da2 compact [--warehouse DIR]    pack changed shards into the compacted layer the views read
+da2 versions [--warehouse DIR]   the dataset versions recorded (one per run), newest last
+"""
+
+from __future__ import annotations
+
+import sys
+
+from flows.cli import common
+
+
+def register(subparsers, show, formatter_class) -> None:
+    p = subparsers.add_parser(
+        "compact",
+        help="pack changed shards into the compacted files the views read (incremental)",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    p.set_defaults(func=cmd_compact)
+
+    p = subparsers.add_parser(
+        "versions",
+        help="the dataset versions recorded (objects per run)",
+        formatter_class=formatter_class,
+    )
+    common.warehouse_arg(p)
+    p.set_defaults(func=cmd_versions)
+
+
+def cmd_compact(args) -> int:
+    from da2_tasks.store import compact
+    from da2_tasks.store.warehouse import SchemaError, Warehouse
+
+    if not (args.warehouse / "tables").is_dir():
+        print(f"da2 compact: error: no warehouse at {args.warehouse}", file=sys.stderr)
+        return 2
+    wh = Warehouse(args.warehouse.resolve()).init()
+    try:
+        report = compact.compact(wh)
+    except (SchemaError, compact.CompactionError, OSError, ValueError) as error:
+        print(f"da2 compact: error: {error}", file=sys.stderr)
+        return 2
+    wh.write_duckdb_file()
+    print(f"da2 compact: {report.line()}")
+    return 0
+
+
+def cmd_versions(args) -> int:
+    con = common.connect(args.warehouse)
+    table = con.sql(
+        "select v.run_id, max(v.recorded_at) as recorded_at, count(*) as n_objects, "
+        "count(*) filter (where o.status = 'ok') as n_ok "
+        "from dataset_versions v left join objects o using (object_id) "
+        "group by v.run_id order by recorded_at"
+    ).to_arrow_table()
+    print(common.format_table(table, max_rows=1000))
+    return 0
