@@ -7,6 +7,7 @@ STAMP := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha25
 
 export PREFECT_HOME := $(CURDIR)/.prefect
 export PREFECT_SERVER_ANALYTICS_ENABLED := false
+export PREFECT_SERVER_UI_SHOW_PROMOTIONAL_CONTENT := false
 export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: setup dataset test test-fast stats bench ui clean-warehouse
@@ -44,3 +45,8 @@ ui: setup
 
 clean-warehouse:
 	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/da2.duckdb
+
+# Pack changed shards into the compacted files the views read (every run does it at its end).
+.PHONY: compact
+compact: setup
+	$(BIN)/da2 compact
