@@ -80,18 +80,20 @@ class Replicator:
             self.sources.append(tables)
         self.scenes = scenes
 
-    def write(self, root: Path, indices: range) -> None:
+    def write(self, root: Path, indices) -> None:
         wh = Warehouse(root)
-        rng = np.random.default_rng(indices.start)
+        rng = np.random.default_rng(indices[0] if len(indices) else 0)
         for index in indices:
             tables = self.sources[index % len(self.sources)]
             oid = synthetic_id(index)
             for table in OBJECT_TABLES:
                 wh.write(table, oid, _relabel(tables[table], table, oid, None, rng))
+                compact.note_write(root, table)  # the hook Warehouse.write calls once wired
             for s in range(self.scenes):
                 sid = f"{oid}-{s:03d}"
                 for table in SCENE_TABLES:
                     wh.write(table, sid, _relabel(tables[table], table, oid, sid, rng))
+                    compact.note_write(root, table)
 
 
 def _tile(data: pa.Table, id_column: str, rows: int) -> pa.Table:
@@ -124,13 +126,22 @@ def _init_worker(source: str, sizes: dict, scenes: int) -> None:
 
 
 def _write_chunk(args) -> int:
-    root, start, stop = args
-    _REPLICATOR.write(Path(root), range(start, stop))
-    return stop - start
+    root, indices = args
+    _REPLICATOR.write(Path(root), indices)
+    return len(indices)
 
 
-def grow(root: Path, source: Path, start: int, stop: int, sizes: dict, scenes: int, workers: int):
-    chunks = [(str(root), a, min(a + 250, stop)) for a in range(start, stop, 250)]
+def complete_objects(root: Path, scenes: int) -> set[str]:
+    """Objects whose last shard (the last scene's scene_pairs) is written (resume after kill)."""
+    suffix = f"-{scenes - 1:03d}"
+    keys = compact.scan_shards(root, "scene_pairs" if scenes else "pair_stats")
+    return {k.removesuffix(suffix) for k in keys if not scenes or k.endswith(suffix)}
+
+
+def grow(root: Path, source: Path, stop: int, sizes: dict, scenes: int, workers: int):
+    done = complete_objects(root, scenes)
+    missing = [i for i in range(stop) if synthetic_id(i) not in done]
+    chunks = [(str(root), missing[a : a + 250]) for a in range(0, len(missing), 250)]
     ctx = get_context("fork")
     with ctx.Pool(workers, initializer=_init_worker, initargs=(str(source), sizes, scenes)) as p:
         for _ in p.imap_unordered(_write_chunk, chunks):
@@ -168,9 +179,14 @@ def query_params(name: str, object_id: str) -> dict:
     return {p: values[p] for p in query_parameters(query_text(name))}
 
 
-def time_queries(root: Path, connect, object_id: str) -> dict[str, float]:
+BASELINE_QUERIES = ("dataset_counts", "class_balance", "object_top_pairs", "pairs_by_q_for")
+# the per-shard views take minutes per query at 10 k objects: beyond --all-baseline-up-to
+# objects the baseline runs these (a count, the heaviest score query, one object, a join)
+
+
+def time_queries(root: Path, connect, object_id: str, names=None) -> dict[str, float]:
     out = {}
-    for name in query_names():
+    for name in names or query_names():
         started = time.perf_counter()
         con = connect(root)
         params = query_params(name, object_id)
@@ -264,12 +280,22 @@ def main() -> int:
     parser.add_argument("--scenes", type=int, default=2, help="scenes per object")
     parser.add_argument("--workers", type=int, default=2, help="writer processes")
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    parser.add_argument(
+        "--resume", action="store_true", help="keep the objects already in --work's warehouse"
+    )
+    parser.add_argument(
+        "--all-baseline-up-to",
+        type=int,
+        default=1000,
+        help="time every query on the per-shard views up to this size; beyond, a subset",
+    )
     args = parser.parse_args()
 
     args.work.mkdir(parents=True, exist_ok=True)
     source = args.source or build_source(args.work)
     root = (args.work / "warehouse").resolve()
-    shutil.rmtree(root, ignore_errors=True)
+    if not args.resume:
+        shutil.rmtree(root, ignore_errors=True)
     wh = Warehouse(root).init()
     sizes = {"grasps": args.grasps, "pairs": args.pairs, "scene_pairs": args.pairs}
     run_keys = sorted(k for k in compact.scan_shards(source, "runs") if k != "_empty")
@@ -280,12 +306,11 @@ def main() -> int:
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}; "
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; source {source}"
     )
-    results, have = [], 0
+    results = []
     for n in sorted(args.sizes):
         started = time.perf_counter()
-        grow(root, source, have, n, sizes, args.scenes, args.workers)
+        grow(root, source, n, sizes, args.scenes, args.workers)
         write_s = time.perf_counter() - started
-        have = n
         report = compact.compact(wh)
         noop = compact.compact(wh)
         object_id = synthetic_id(n // 2)
@@ -312,7 +337,10 @@ def main() -> int:
             started = time.perf_counter()
             connect(root).close()
             row[f"{mode}_connect_s"] = time.perf_counter() - started
-            row[f"{mode}_queries"] = time_queries(root, connect, object_id)
+            subset = (
+                None if mode == "compacted" or n <= args.all_baseline_up_to else BASELINE_QUERIES
+            )
+            row[f"{mode}_queries"] = time_queries(root, connect, object_id, subset)
             wired = mode == "compacted"
             row[f"{mode}_cli_info_s"] = time_cli(["info", "--warehouse", str(root)], wired)
             row[f"{mode}_cli_select1_s"] = time_cli(
@@ -359,8 +387,12 @@ def print_row(row: dict) -> None:
         a, b = row[f"per_shard_{key}"], row[f"compacted_{key}"]
         print(f"| {label} | {a:.2f} | {b:.2f} | {a / b:.1f}× |")
     for name in row["compacted_queries"]:
-        a, b = row["per_shard_queries"][name], row["compacted_queries"][name]
-        print(f"| query {name} (connect + run) | {a:.2f} | **{b:.2f}** | {a / b:.1f}× |")
+        b = row["compacted_queries"][name]
+        a = row["per_shard_queries"].get(name)
+        if a is None:
+            print(f"| query {name} (connect + run) | – | **{b:.2f}** | |")
+        else:
+            print(f"| query {name} (connect + run) | {a:.2f} | **{b:.2f}** | {a / b:.1f}× |")
     sys.stdout.flush()
 
 

@@ -229,3 +229,6 @@ class CompactionConfig:
     # reader that bound its views just before a compaction still finds its files
     read_threads: int = 8  # threads reading changed shards during a compaction [count]: file
     # opening is I/O-bound and pyarrow releases the GIL
+    racy_margin_s: float = 0.05  # a table folder's mtime is recorded once it is this old [s]:
+    # file-system timestamps tick coarsely (a jiffy, ≤ 10 ms), so a write just after the
+    # compaction read it must not get the same timestamp and go unnoticed by the views

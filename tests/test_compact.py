@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from da2_tasks.store import compact
-from da2_tasks.store.warehouse import TABLE_VIEW_SQL, Warehouse
+from da2_tasks.store.warehouse import SQL_DIR, TABLE_VIEW_SQL, Warehouse
 from schemas import SCHEMAS
 
 
@@ -28,6 +28,8 @@ def _con(root, per_shard: bool):
     if per_shard:  # the reference: a glob over every shard, union_by_name
         for table in SCHEMAS:
             con.execute(TABLE_VIEW_SQL.format(table=table))
+        for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+            con.execute(sql_file.read_text())
     else:
         compact.create_views(con, root)
     return con
@@ -39,7 +41,7 @@ def _rows(con, table):
 
 def assert_same_as_shards(root):
     reference, compacted = _con(root, True), _con(root, False)
-    for table in SCHEMAS:
+    for table in (*SCHEMAS, "pair_scores"):
         assert _rows(compacted, table) == _rows(reference, table), table
         assert compacted.sql(f"describe {table}").fetchall() == (
             reference.sql(f"describe {table}").fetchall()
@@ -74,6 +76,31 @@ def test_views_equal_per_shard_views_through_changes(wh):
     assert_same_as_shards(wh.root)
 
 
+def _reads_materialised(root) -> bool:
+    con = _con(root, False)
+    sql = con.sql("select sql from duckdb_views() where view_name = 'pair_scores'").fetchall()
+    return "/compacted/" in sql[0][0]
+
+
+def test_folder_mtimes_hook_and_materialised_scores(wh):
+    """With writers bumping their table's folder (note_write), an untouched table costs one
+    stat; a shard rewritten in place is still seen; pair_scores reads its materialised files
+    only while pairs, objects and runs are unchanged."""
+    compact.note_write(wh.root, "pairs")  # the first hooked write creates the marker
+    compact.compact(wh)
+    assert_same_as_shards(wh.root)
+    assert _reads_materialised(wh.root)
+    key = sorted(k for k in compact.scan_shards(wh.root, "pairs") if k != "_empty")[0]
+    wh.write("pairs", key, wh.read("pairs", key).slice(0, 7))  # rewritten in place
+    compact.note_write(wh.root, "pairs")  # what Warehouse.write does once wired
+    assert not _reads_materialised(wh.root)
+    assert_same_as_shards(wh.root)
+    report = compact.compact(wh)
+    assert report.tables_rebuilt == ("pairs",) and report.shards_read == 1
+    assert _reads_materialised(wh.root)
+    assert_same_as_shards(wh.root)
+
+
 def test_failed_compaction_keeps_previous_version(wh):
     first = compact.compact(wh)
     before = _rows(_con(wh.root, False), "grasps")
@@ -87,6 +114,7 @@ def test_failed_compaction_keeps_previous_version(wh):
     pointer = json.loads((wh.root / "compacted" / "CURRENT").read_text())
     assert pointer == {"version": first.version}
     manifest = compact.load_manifest(wh.root)
+    assert manifest["version"] == first.version
     for part in manifest["tables"]["grasps"]["parts"]:
         assert pq.read_metadata(wh.root / "compacted" / first.version / part["file"]).num_rows
     assert len(before) == manifest["tables"]["grasps"]["parts"][0]["rows"]
@@ -98,7 +126,7 @@ def test_parts_split_at_shard_boundaries(wh):
     config = CompactionConfig(part_rows=700, row_group_rows=128)
     compact.compact(wh, config)
     manifest = compact.load_manifest(wh.root)
-    parts = manifest["tables"]["pairs"]["parts"]
+    parts = compact.load_table_shards(wh.root, manifest, "pairs")["parts"]
     assert len(parts) > 1
     seen = [k for p in parts for k in p["keys"]]
     assert len(seen) == len(set(seen))  # each shard's rows in one part

@@ -54,7 +54,13 @@ CURRENT = "CURRENT"
 MANIFEST = "manifest.json"
 SHARD_COLUMN = "_shard"  # the shard key of each compacted row (hidden by the views)
 SHARD_FILE = "data.parquet"
-MANIFEST_FORMAT = 1
+SHARDS_FILE = "shards.json"  # per table and version: every shard's (size, mtime), part keys
+MANIFEST_FORMAT = 2
+DIR_MTIMES_MARKER = ".dir-mtimes"  # under tables/: writers bump a table folder's mtime
+# The derived views materialised by a compaction, and the tables each depends on: when none of
+# those changed since, the view reads the materialised files (its dataset-wide max and
+# quantiles were computed once) instead of recomputing them on every query.
+MATERIALISED: dict[str, tuple[str, ...]] = {"pair_scores": ("pairs", "objects", "runs")}
 
 
 class CompactionError(RuntimeError):
@@ -106,6 +112,36 @@ def shard_file(root: Path, table: str, key: str) -> Path:
     return Path(root) / "tables" / table / f"shard={key}" / SHARD_FILE
 
 
+def note_write(root: Path, table: str) -> None:
+    """Mark a table as written: bump its folder's mtime (the hook ``Warehouse.write`` calls
+    after each shard). With it, opening a connection costs one ``stat`` per table, not one per
+    shard: a table whose folder is as old as at the compaction has no newer shard. Creating or
+    removing a shard folder bumps it anyway; rewriting a shard in place needs this call."""
+    tables = Path(root) / "tables"
+    marker = tables / DIR_MTIMES_MARKER
+    if not marker.exists():
+        tables.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    os.utime(tables / table)
+
+
+def _dir_mtime(root: Path, table: str) -> int | None:
+    try:
+        return os.stat(Path(root) / "tables" / table).st_mtime_ns
+    except FileNotFoundError:
+        return None
+
+
+def _settled_dir_mtime(root: Path, table: str, margin_s: float) -> int | None:
+    """A table folder's mtime, once it is at least ``margin_s`` old: a write just after this
+    read then gets a later timestamp (file-system clocks tick coarsely), never the same one."""
+    while True:
+        mtime = _dir_mtime(root, table)
+        if mtime is None or time.time_ns() - mtime >= margin_s * 1e9:
+            return mtime
+        time.sleep(margin_s)
+
+
 # ------------------------------------------------------------------------- versions
 
 
@@ -135,8 +171,33 @@ def load_manifest(root: Path, version: str | None = None) -> dict | None:
     except (OSError, ValueError) as error:
         raise CompactionError(f"{path}: unreadable ({error})") from error
     if manifest.get("format") != MANIFEST_FORMAT:
-        raise CompactionError(f"{path}: format {manifest.get('format')!r}, expected 1")
+        raise CompactionError(
+            f"{path}: format {manifest.get('format')!r}, expected {MANIFEST_FORMAT} "
+            "(run da2 compact)"
+        )
     return manifest
+
+
+def load_table_shards(root: Path, manifest: dict, table: str) -> dict:
+    """A table's shard record in a version: {"shards": {key: [size, mtime]}, "parts": [...]}
+    with each part's keys (kept apart from the manifest, which stays small)."""
+    entry = manifest["tables"].get(table)
+    if entry is None:
+        return {"shards": {}, "parts": []}
+    path = compacted_dir(root) / manifest["version"] / table / SHARDS_FILE
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CompactionError(f"{path}: unreadable ({error})") from error
+
+
+def _views_hash() -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+        digest.update(sql_file.read_bytes())
+    return digest.hexdigest()[:16]
 
 
 def _new_version() -> str:
@@ -193,7 +254,8 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
     """Build a new compacted version from the shards on disk and make it current.
 
     Incremental: parts whose shards are unchanged are reused (hard links); the rest are
-    re-packed. Old versions beyond ``keep_versions`` and abandoned builds are removed.
+    re-packed. The derived views of ``MATERIALISED`` are computed once over the new version and
+    stored beside it. Old versions beyond ``keep_versions`` and abandoned builds are removed.
     """
     config = config or CompactionConfig()
     root = Path(wh.root if isinstance(wh, Warehouse) else wh)
@@ -203,20 +265,37 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
     version = _new_version()
     out = compacted_dir(root) / version
     out.mkdir(parents=True)
-    manifest: dict = {"format": MANIFEST_FORMAT, "version": version, "tables": {}}
+    manifest: dict = {
+        "format": MANIFEST_FORMAT,
+        "version": version,
+        "dir_mtimes": (root / "tables" / DIR_MTIMES_MARKER).exists(),
+        "tables": {},
+        "materialised": {},
+    }
     rebuilt, rows_per_table = [], {}
     n_read = n_written = n_kept = 0
     try:
         for table in SCHEMAS:
-            old = (previous or {}).get("tables", {}).get(table, {"shards": {}, "parts": []})
+            old = (
+                load_table_shards(root, previous, table)
+                if previous
+                else {"shards": {}, "parts": []}
+            )
+            dir_mtime = _settled_dir_mtime(root, table, config.racy_margin_s)
             entry, stats = _compact_table(root, table, old, previous_version, out, version, config)
-            manifest["tables"][table] = entry
+            atomic_write_bytes(json.dumps(entry).encode(), out / table / SHARDS_FILE)
+            manifest["tables"][table] = {
+                "parts": [{"file": p["file"], "rows": p["rows"]} for p in entry["parts"]],
+                "dir_mtime_ns": dir_mtime,
+                "n_shards": len(entry["shards"]),
+            }
             rows_per_table[table] = sum(p["rows"] for p in entry["parts"])
             n_read += stats["read"]
             n_written += stats["written"]
             n_kept += stats["kept"]
             if stats["written"] or stats["dropped"]:
                 rebuilt.append(table)
+        manifest["materialised"] = _materialise(root, manifest, out, version, config)
         atomic_write_bytes(json.dumps(manifest).encode(), out / MANIFEST)
         atomic_write_bytes(json.dumps({"version": version}).encode(), compacted_dir(root) / CURRENT)
     except BaseException:
@@ -232,6 +311,33 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
         parts_kept=n_kept,
         rows=rows_per_table,
     )
+
+
+def _materialise(root: Path, manifest: dict, out: Path, version: str, config) -> dict:
+    """Compute each view of ``MATERIALISED`` once over the new version; its files + the hash
+    of the committed view SQL they were computed with."""
+    import duckdb
+
+    con = duckdb.connect()
+    try:
+        con.execute("SET VARIABLE da2_root = ?", [str(root.resolve())])
+        con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+        create_views(con, root, manifest)
+        done = {}
+        for name in MATERIALISED:
+            folder = out / name
+            folder.mkdir(parents=True, exist_ok=True)
+            relative = f"{name}/part-{version}-00000.parquet"
+            target = _quote(str(out / relative))
+            con.execute(
+                f"COPY (SELECT * FROM {name}) TO {target} (FORMAT parquet, COMPRESSION zstd, "
+                f"ROW_GROUP_SIZE {int(config.row_group_rows)})"
+            )
+            rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
+            done[name] = {"parts": [{"file": relative, "rows": rows}], "views_hash": _views_hash()}
+        return done
+    finally:
+        con.close()
 
 
 def _compact_table(
@@ -351,24 +457,40 @@ def _column_list(table: str) -> str:
     return ", ".join('"' + f.name.replace('"', '""') + '"' for f in SCHEMAS[table])
 
 
-def table_view_select(root: Path, table: str, manifest: dict | None) -> str:
-    """The SELECT of a table's view: compacted parts minus stale shards, plus current shards
-    not (or no longer) in the compaction. Columns in the schema's order."""
-    current = scan_shards(root, table)
-    entry = (manifest or {}).get("tables", {}).get(table, {"shards": {}, "parts": []})
-    compacted = {k: tuple(v) for k, v in entry["shards"].items()}
+def _parts_select(table: str, version: str, parts: list[dict], stale: list[str]) -> str:
+    files = ", ".join(_path_expr(f"{COMPACTED}/{version}/{p['file']}") for p in parts)
+    where = ""
+    if stale:
+        where = f" WHERE {SHARD_COLUMN} NOT IN ({', '.join(_quote(k) for k in stale)})"
+    return f"SELECT {_column_list(table)} FROM read_parquet([{files}]){where}"
+
+
+def table_view_select(root: Path, table: str, manifest: dict | None) -> tuple[str, bool]:
+    """The SELECT of a table's view, and whether it reads the compacted files only.
+
+    Compacted parts minus the rows of shards changed or removed since, plus the current files
+    of shards not (or no longer) in the compaction; columns in the schema's order. With the
+    writers' folder-mtime hook (``note_write``) an untouched table costs one ``stat``;
+    otherwise every shard is ``stat``-ed (exact either way).
+    """
+    entry = (manifest or {}).get("tables", {}).get(table)
+    if entry is None:
+        current, record = scan_shards(root, table), {"shards": {}, "parts": []}
+    else:
+        marker = (Path(root) / "tables" / DIR_MTIMES_MARKER).exists()
+        untouched = entry["dir_mtime_ns"] is not None and (
+            _dir_mtime(root, table) == entry["dir_mtime_ns"]
+        )
+        if manifest.get("dir_mtimes") and marker and untouched and entry["parts"]:
+            return _parts_select(table, manifest["version"], entry["parts"], []), True
+        current, record = scan_shards(root, table), load_table_shards(root, manifest, table)
+    compacted = {k: tuple(v) for k, v in record["shards"].items()}
     stale = sorted(k for k, v in compacted.items() if current.get(k) != v)
     fresh = sorted(k for k, v in current.items() if compacted.get(k) != v and k != EMPTY_SHARD)
     columns = _column_list(table)
     branches = []
-    if entry["parts"]:
-        files = ", ".join(
-            _path_expr(f"{COMPACTED}/{manifest['version']}/{p['file']}") for p in entry["parts"]
-        )
-        where = ""
-        if stale:
-            where = f" WHERE {SHARD_COLUMN} NOT IN ({', '.join(_quote(k) for k in stale)})"
-        branches.append(f"SELECT {columns} FROM read_parquet([{files}]){where}")
+    if record["parts"]:
+        branches.append(_parts_select(table, manifest["version"], record["parts"], stale))
     if fresh or not branches:
         keys = fresh or [EMPTY_SHARD]  # the zero-row shard gives an empty table its types
         files = ", ".join(_path_expr(f"tables/{table}/shard={k}/{SHARD_FILE}") for k in keys)
@@ -377,25 +499,41 @@ def table_view_select(root: Path, table: str, manifest: dict | None) -> str:
             if len(keys) > 1
             else f"SELECT {columns} FROM read_parquet([{files}])"
         )
-    return " UNION ALL ".join(branches)
+    return " UNION ALL ".join(branches), not stale and not fresh
 
 
 def create_views(con, root: Path, manifest: dict | None = None, prefix: str = "") -> None:
     """Define every table's view over the compacted layer (see ``table_view_select``), then
-    the derived views of ``sql/views_*.sql``. The connection needs the ``da2_root()`` macro
-    (``Warehouse.connect`` defines it). Without a compaction, each view reads the shards.
+    the derived views of ``sql/views_*.sql``; a derived view of ``MATERIALISED`` whose tables
+    are all unchanged since the compaction then reads its materialised files. The connection
+    needs the ``da2_root()`` macro (``Warehouse.connect`` defines it). Without a compaction,
+    each view reads the shards.
 
-    prefix : name the table views ``<prefix><table>`` instead (version_filter_views uses it).
+    prefix : name the table views ``<prefix><table>`` instead, and define nothing else
+        (version_filter_views uses it).
     """
     root = Path(root)
     if manifest is None:
         manifest = load_manifest(root)
+    current = set()
     for table in SCHEMAS:
-        select = table_view_select(root, table, manifest)
+        select, is_current = table_view_select(root, table, manifest)
         con.execute(f"CREATE OR REPLACE VIEW {prefix}{table} AS {select}")
-    if not prefix:
-        for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
-            con.execute(sql_file.read_text())
+        if is_current:
+            current.add(table)
+    if prefix:
+        return
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+        con.execute(sql_file.read_text())
+    materialised = (manifest or {}).get("materialised", {})
+    views_hash = _views_hash() if materialised else None
+    for name, depends in MATERIALISED.items():
+        done = materialised.get(name)
+        if done and done["views_hash"] == views_hash and current.issuperset(depends):
+            files = ", ".join(
+                _path_expr(f"{COMPACTED}/{manifest['version']}/{p['file']}") for p in done["parts"]
+            )
+            con.execute(f"CREATE OR REPLACE VIEW {name} AS SELECT * FROM read_parquet([{files}])")
 
 
 # ------------------------------------------------------------------------- dataset versions
@@ -461,3 +599,5 @@ def version_filter_views(con, root: Path, run_id: str) -> None:
         else:
             continue
         con.execute(f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM {base} WHERE {where}")
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):  # computed over the version's rows,
+        con.execute(sql_file.read_text())  # never from the (whole-warehouse) materialised files
