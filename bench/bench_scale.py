@@ -297,6 +297,8 @@ def main() -> int:
     if not args.resume:
         shutil.rmtree(root, ignore_errors=True)
     wh = Warehouse(root).init()
+    for table in SCHEMAS:
+        compact.note_write(root, table)  # the writers' hook is on (see compact.note_write)
     sizes = {"grasps": args.grasps, "pairs": args.pairs, "scene_pairs": args.pairs}
     run_keys = sorted(k for k in compact.scan_shards(source, "runs") if k != "_empty")
     runs_row = Warehouse(source).read("runs", run_keys[-1])
