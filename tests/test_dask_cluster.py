@@ -10,6 +10,7 @@ import psutil
 import pytest
 
 from da2_tasks.store.warehouse import Warehouse
+from tests.prefect_server import prefect_server
 from tests.test_flow import CONFIG, TABLES_BY_OBJECT, _good_meshes, _table_rows
 
 pytestmark = pytest.mark.slow
@@ -27,7 +28,17 @@ def _task_runs_of(flow_run_id: str) -> int:
     return len(runs)
 
 
-def test_local_cluster_of_two_processes(prefect_harness, tmp_path):
+def test_local_cluster_of_two_processes(tmp_path, monkeypatch):
+    """One real API server (as on a cluster: PREFECT_API_URL in every process's environment)."""
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with prefect_server(tmp_path) as (api, _env, _family):
+        monkeypatch.setenv("PREFECT_API_URL", api)  # for the worker processes
+        with temporary_settings(updates={PREFECT_API_URL: api}):  # for this process
+            _run_and_check(tmp_path)
+
+
+def _run_and_check(tmp_path):
     from distributed import Client, LocalCluster
     from prefect_dask import DaskTaskRunner
 
