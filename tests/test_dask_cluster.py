@@ -23,7 +23,7 @@ def _task_runs_of(flow_run_id: str) -> int:
     with get_client(sync_client=True) as client:
         runs = client.read_task_runs(
             flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[uuid.UUID(flow_run_id)])),
-            limit=1000,
+            limit=200,  # the API caps a page at 200 (the tiny run has far fewer)
         )
     return len(runs)
 
