@@ -75,6 +75,8 @@ def _run_and_check(tmp_path):
     for pid in worker_pids | during:
         try:
             process = psutil.Process(pid)
+            if any("multiprocessing.resource_tracker" in part for part in process.cmdline()):
+                continue  # Python's one tracker per parent: lives (and dies) with this process
             process.wait(timeout=15)
         except psutil.NoSuchProcess:
             continue

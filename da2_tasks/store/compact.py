@@ -295,7 +295,9 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
             n_kept += stats["kept"]
             if stats["written"] or stats["dropped"]:
                 rebuilt.append(table)
-        manifest["materialised"] = _materialise(root, manifest, out, version, config)
+        manifest["materialised"] = _materialise(
+            root, manifest, out, version, config, previous, set(rebuilt)
+        )
         atomic_write_bytes(json.dumps(manifest).encode(), out / MANIFEST)
         atomic_write_bytes(json.dumps({"version": version}).encode(), compacted_dir(root) / CURRENT)
     except BaseException:
@@ -313,18 +315,37 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
     )
 
 
-def _materialise(root: Path, manifest: dict, out: Path, version: str, config) -> dict:
+def _materialise(
+    root: Path, manifest: dict, out: Path, version: str, config, previous, rebuilt: set[str]
+) -> dict:
     """Compute each view of ``MATERIALISED`` once over the new version; its files + the hash
-    of the committed view SQL they were computed with."""
+    of the committed view SQL they were computed with. A view whose tables were not rebuilt
+    and whose SQL is unchanged keeps the previous version's files (hard links)."""
     import duckdb
 
+    done = {}
+    views_hash = _views_hash()
+    for name, depends in MATERIALISED.items():
+        old = (previous or {}).get("materialised", {}).get(name)
+        if old and old["views_hash"] == views_hash and not rebuilt.intersection(depends):
+            (out / name).mkdir(parents=True, exist_ok=True)
+            for part in old["parts"]:
+                source = compacted_dir(root) / previous["version"] / part["file"]
+                try:
+                    os.link(source, out / part["file"])
+                except OSError:
+                    shutil.copy2(source, out / part["file"])
+            done[name] = old
+    if len(done) == len(MATERIALISED):
+        return done
     con = duckdb.connect()
     try:
         con.execute("SET VARIABLE da2_root = ?", [str(root.resolve())])
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
         create_views(con, root, manifest)
-        done = {}
         for name in MATERIALISED:
+            if name in done:
+                continue
             folder = out / name
             folder.mkdir(parents=True, exist_ok=True)
             relative = f"{name}/part-{version}-00000.parquet"
@@ -334,7 +355,7 @@ def _materialise(root: Path, manifest: dict, out: Path, version: str, config) ->
                 f"ROW_GROUP_SIZE {int(config.row_group_rows)})"
             )
             rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
-            done[name] = {"parts": [{"file": relative, "rows": rows}], "views_hash": _views_hash()}
+            done[name] = {"parts": [{"file": relative, "rows": rows}], "views_hash": views_hash}
         return done
     finally:
         con.close()
