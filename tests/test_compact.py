@@ -173,3 +173,38 @@ def test_cli_compact_and_versions(wh, capsys):
     assert main(["versions", "--warehouse", str(wh.root)]) == 0
     assert "run-x" in capsys.readouterr().out
     assert main(["compact", "--warehouse", str(wh.root / "nowhere")]) == 2
+
+
+def test_cached_query_results_follow_the_version(wh):
+    """A committed query's result is stored per compacted version and reused only while no
+    shard is newer than that version; after a change it is computed from the views again."""
+    from da2_tasks.store.queries import query_text
+
+    sql = query_text("dataset_counts")
+    calls = []
+
+    def run(con):
+        def inner():
+            calls.append(1)
+            return con.sql(sql).to_arrow_table()
+
+        return inner
+
+    assert compact.cached_query(_con(wh.root, False), "dataset_counts", sql, {}, lambda: 1) == 1
+    compact.compact(wh)
+    con = _con(wh.root, False)
+    first = compact.cached_query(con, "dataset_counts", sql, {}, run(con))
+    again = compact.cached_query(_con(wh.root, False), "dataset_counts", sql, {}, run(con))
+    assert first.equals(again) and len(calls) == 1  # the second came from the stored result
+    key = sorted(k for k in compact.scan_shards(wh.root, "pairs") if k != "_empty")[0]
+    wh.write("pairs", key, wh.read("pairs", key).slice(0, 3))
+    con = _con(wh.root, False)
+    changed = compact.cached_query(con, "dataset_counts", sql, {}, run(con))
+    assert len(calls) == 2 and changed.column("n_pairs")[0].as_py() < (
+        first.column("n_pairs")[0].as_py()
+    )
+    filtered = _con(wh.root, False)
+    compact.record_dataset_version(wh, "v1", ["nope"])
+    filtered = _con(wh.root, False)
+    compact.version_filter_views(filtered, wh.root, "v1")
+    assert compact.cached_query(filtered, "dataset_counts", sql, {}, lambda: 2) == 2

@@ -246,10 +246,6 @@ def _read_shard(root: Path, table: str, key: str) -> pa.Table:
     return _with_shard(_conform(table, pq.read_table(path), path), key)
 
 
-def _part_schema(table: str) -> pa.Schema:
-    return SCHEMAS[table].append(pa.field(SHARD_COLUMN, pa.string(), nullable=False))
-
-
 def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> CompactionReport:
     """Build a new compacted version from the shards on disk and make it current.
 
@@ -544,6 +540,8 @@ def create_views(con, root: Path, manifest: dict | None = None, prefix: str = ""
             current.add(table)
     if prefix:
         return
+    whole = manifest is not None and current.issuperset(SCHEMAS)
+    con.execute("SET VARIABLE da2_compacted = ?", [manifest["version"] if whole else ""])
     for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
         con.execute(sql_file.read_text())
     materialised = (manifest or {}).get("materialised", {})
@@ -622,3 +620,47 @@ def version_filter_views(con, root: Path, run_id: str) -> None:
         con.execute(f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM {base} WHERE {where}")
     for sql_file in sorted(SQL_DIR.glob("views_*.sql")):  # computed over the version's rows,
         con.execute(sql_file.read_text())  # never from the (whole-warehouse) materialised files
+    con.execute("SET VARIABLE da2_compacted = ''")  # nor from cached query results
+
+
+# ------------------------------------------------------------------------- cached query results
+
+QUERY_CACHE = "queries"  # under a compacted version: results of committed queries
+
+
+def cached_query(con, name: str, sql: str, params: dict, run) -> pa.Table:
+    """A committed query's result, computed once per compacted version.
+
+    When the connection's views read a compacted version with no newer shard (create_views
+    records it), the result of ``run()`` is stored beside that version, keyed by the query's
+    text, its parameters and the derived views' SQL, and later calls read it back; a new
+    compaction starts afresh. Otherwise ``run()`` is simply called. ``run`` returns a pyarrow
+    Table (``run_query`` passes its own body).
+    """
+    import contextlib
+    import hashlib
+
+    import duckdb
+
+    try:
+        version = con.sql("SELECT getvariable('da2_compacted')").fetchall()[0][0]
+        root = Path(con.sql("SELECT da2_root()").fetchall()[0][0])
+    except duckdb.Error:  # a connection made without create_views
+        version = None
+    if not version:
+        return run()
+    blob = json.dumps([sql, sorted((k, str(v)) for k, v in params.items()), _views_hash()])
+    key = hashlib.sha256(blob.encode()).hexdigest()[:16]
+    path = compacted_dir(root) / version / QUERY_CACHE / f"{name}-{key}.parquet"
+    if path.exists():
+        try:
+            return pq.read_table(path)
+        except (OSError, pa.ArrowInvalid):
+            pass  # damaged: computed again below
+    result = run()
+    if (compacted_dir(root) / version).is_dir():  # not removed by a newer compaction meanwhile
+        from da2_tasks.store.warehouse import atomic_write_table
+
+        with contextlib.suppress(OSError):  # a read-only warehouse: the result still returns
+            atomic_write_table(result, path)
+    return result
