@@ -31,5 +31,26 @@ def finish_run(
         logger.info("%s", line)
     except (SchemaError, compact.CompactionError, OSError, ValueError) as error:
         logger.error("compaction failed, previous version kept: %s", error)
+    if line is not None:
+        warm_query_cache(wh)
     publish_run_artifact(summary)
     return line
+
+
+def warm_query_cache(wh: Warehouse) -> list[str]:
+    """Run every committed query without parameters once over the new compacted version, so
+    the first ``da2 stats`` / ``run_query`` after a run reads stored results."""
+    from da2_tasks.store.queries import query_names, query_parameters, query_text
+
+    con = compact.connect(wh.root)
+    warmed = []
+    try:
+        for name in query_names():
+            sql = query_text(name)
+            if query_parameters(sql):
+                continue  # cached at first use, per parameter set
+            compact.cached_query(con, name, sql, {}, lambda sql=sql: con.sql(sql).to_arrow_table())
+            warmed.append(name)
+    finally:
+        con.close()
+    return warmed

@@ -625,6 +625,18 @@ def version_filter_views(con, root: Path, run_id: str) -> None:
 
 # ------------------------------------------------------------------------- cached query results
 
+
+def connect(root: Path):
+    """An in-memory DuckDB connection with the ``da2_root()`` macro and ``create_views``."""
+    import duckdb
+
+    con = duckdb.connect()
+    con.execute("SET VARIABLE da2_root = ?", [str(Path(root).resolve())])
+    con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+    create_views(con, root)
+    return con
+
+
 QUERY_CACHE = "queries"  # under a compacted version: results of committed queries
 
 
