@@ -284,6 +284,12 @@ def main() -> int:
         "--resume", action="store_true", help="keep the objects already in --work's warehouse"
     )
     parser.add_argument(
+        "--baseline-up-to",
+        type=int,
+        default=3000,
+        help="beyond this size the per-shard baseline times only its connect and `select 1`",
+    )
+    parser.add_argument(
         "--all-baseline-up-to",
         type=int,
         default=1000,
@@ -339,6 +345,12 @@ def main() -> int:
             started = time.perf_counter()
             connect(root).close()
             row[f"{mode}_connect_s"] = time.perf_counter() - started
+            if mode == "per_shard" and n > args.baseline_up_to:
+                row["per_shard_queries"] = {}
+                row["per_shard_cli_select1_s"] = time_cli(
+                    ["sql", "select 1", "--warehouse", str(root)], False
+                )
+                continue
             subset = (
                 None if mode == "compacted" or n <= args.all_baseline_up_to else BASELINE_QUERIES
             )
@@ -386,8 +398,11 @@ def print_row(row: dict) -> None:
     lines += [("da2.duckdb: count(*) pairs", "duckdb_file_count_pairs_s")]
     lines += [("da2.duckdb: class_balance", "duckdb_file_class_balance_s")]
     for label, key in lines:
-        a, b = row[f"per_shard_{key}"], row[f"compacted_{key}"]
-        print(f"| {label} | {a:.2f} | {b:.2f} | {a / b:.1f}× |")
+        a, b = row.get(f"per_shard_{key}"), row[f"compacted_{key}"]
+        if a is None:
+            print(f"| {label} | – | {b:.2f} | |")
+        else:
+            print(f"| {label} | {a:.2f} | {b:.2f} | {a / b:.1f}× |")
     for name in row["compacted_queries"]:
         b = row["compacted_queries"][name]
         a = row["per_shard_queries"].get(name)
