@@ -12,6 +12,7 @@ STAMP := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha25
 
 export PREFECT_HOME := $(CURDIR)/.prefect
 export PREFECT_SERVER_ANALYTICS_ENABLED := false
+export PREFECT_SERVER_UI_SHOW_PROMOTIONAL_CONTENT := false
 export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: help setup dataset test test-fast stats bench ui lint format typecheck clean-warehouse train evaluate reach-figure
@@ -53,7 +54,7 @@ ui: setup  ## the Prefect UI on http://127.0.0.1:4200
 	$(BIN)/prefect server start --host 127.0.0.1
 
 clean-warehouse:  ## delete the built warehouse (tables, meshes, models, superseded shards, ...)
-	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/superseded warehouse/models warehouse/da2.duckdb
+	rm -rf warehouse/tables warehouse/meshes warehouse/sources warehouse/cache warehouse/clouds warehouse/reports warehouse/sweeps warehouse/exports warehouse/superseded warehouse/models warehouse/compacted warehouse/da2.duckdb
 
 # Static checks, all run by .ci/run before the tests: ruff (lint + format), mypy, import layering.
 lint: setup  ## ruff check, ruff format --check, mypy and lint-imports
@@ -91,3 +92,8 @@ lifts: setup  ## simulated dual-gripper lifts of a stratified sample (pair_lifts
 
 reach-figure: setup  ## the README's dual-arm layout figure
 	$(BIN)/python docs/figures/reach_layout.py
+
+# Pack changed shards into the compacted files the views read (docs/warehouse.md).
+.PHONY: compact
+compact: setup  ## compact the warehouse's shards into sorted per-table files
+	$(BIN)/da2 compact

@@ -216,6 +216,7 @@ class RunConfig:
     pairs: PairConfig = field(default_factory=PairConfig)
     score: ScoreConfig = field(default_factory=ScoreConfig)
     scenes: SceneConfig = field(default_factory=SceneConfig)
+    compaction: CompactionConfig = field(default_factory=lambda: CompactionConfig())
     select: SelectConfig = field(default_factory=lambda: SelectConfig())
     # by-object splits (SplitConfig is defined below, hence the lambda)
     splits: SplitConfig = field(default_factory=lambda: SplitConfig())
@@ -704,3 +705,22 @@ class ReachConfig:
     batch_checks: int = 20_000  # configuration pairs per vectorised arm–arm batch (memory:
     # ~100 capsule pairs × ~25 float64 temporaries ≈ 400 MB at this size); results do not
     # depend on it
+
+
+@dataclass(frozen=True)
+class CompactionConfig:
+    """The compacted query layer (``da2_tasks/store/compact.py``): how shards are packed."""
+
+    part_rows: int = 1_000_000  # rows per compacted Parquet file at most [rows]; few files keep
+    # a connection's setup cheap (one footer each), and one object's rows never span two files
+    row_group_rows: int = 122_880  # rows per Parquet row group [rows]: DuckDB's own vector-
+    # aligned row-group size, so its scans parallelise per group and prune by min/max stats
+    small_part_fraction: float = 0.5  # a part under this fraction of part_rows is re-packed at
+    # the next compaction [1], so incremental runs never leave a trail of tiny files
+    keep_versions: int = 2  # compacted versions kept on disk (current + previous) [count], so a
+    # reader that bound its views just before a compaction still finds its files
+    read_threads: int = 8  # threads reading changed shards during a compaction [count]: file
+    # opening is I/O-bound and pyarrow releases the GIL
+    racy_margin_s: float = 0.05  # a table folder's mtime is recorded once it is this old [s]:
+    # file-system timestamps tick coarsely (a jiffy, ≤ 10 ms), so a write just after the
+    # compaction read it must not get the same timestamp and go unnoticed by the views

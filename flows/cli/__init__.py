@@ -16,19 +16,14 @@ COMMAND_MODULES: tuple[str, ...] = (
     "flows.cli.core",
     "flows.cli.scenes",
     "flows.cli.stats",
-    "flows.cli.select",
-    "flows.cli.learning",
-)
-COMMAND_MODULES: tuple[str, ...] = (
-    "flows.cli.core",
-    "flows.cli.scenes",
-    "flows.cli.stats",
     "flows.cli.interop",
     "flows.cli.physics",
     "flows.cli.reach",
     "flows.cli.select",
     "flows.cli.learning",
+    "flows.cli.scale",
 )
+
 
 
 def build_parser() -> argparse.ArgumentParser:

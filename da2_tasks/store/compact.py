@@ -1,0 +1,678 @@
+"""The compacted query layer: few sorted Parquet files per table that the views read.
+
+Per-object shards (``tables/<table>/shard=<key>/data.parquet``) stay the unit of caching and
+of atomic writes. Reading them directly does not scale: at 10 k objects a table has 10 k
+files, and a view over a glob with ``union_by_name`` opens every footer each time a connection
+is made. A compaction packs each table's shards into a few row-group-sized files::
+
+    compacted/CURRENT                          {"version": "<v>"}: the version the views read
+    compacted/<v>/manifest.json                per table: every shard compacted (size, mtime)
+                                               and which part file holds its rows
+    compacted/<v>/<table>/part-<v>-<i>.parquet  rows sorted by shard key, with a ``_shard``
+                                               column naming the shard each row came from
+
+A version is built in its own folder and published by replacing ``CURRENT`` atomically: a
+compaction that crashes leaves the previous version current, and the views never see a
+half-built one. Compaction is incremental: a part whose shards are all unchanged (same size and
+mtime as recorded) is hard-linked into the new version; only the parts holding a changed or
+removed shard (and parts too small to keep) are re-packed, from their own rows plus the changed
+shards.
+
+``create_views`` defines each table's view as its compacted parts minus the rows of shards
+changed or removed since, plus those shards' current files: exactly the rows of the per-shard
+views, at the cost of one ``stat`` per shard and the footers of the changed shards only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from da2_tasks.config import CompactionConfig
+from da2_tasks.store.warehouse import (
+    EMPTY_SHARD,
+    SQL_DIR,
+    SchemaError,
+    Warehouse,
+    atomic_write_bytes,
+)
+from schemas import SCHEMAS
+
+COMPACTED = "compacted"
+CURRENT = "CURRENT"
+MANIFEST = "manifest.json"
+SHARD_COLUMN = "_shard"  # the shard key of each compacted row (hidden by the views)
+SHARD_FILE = "data.parquet"
+SHARDS_FILE = "shards.json"  # per table and version: every shard's (size, mtime), part keys
+MANIFEST_FORMAT = 2
+DIR_MTIMES_MARKER = ".dir-mtimes"  # under tables/: writers bump a table folder's mtime
+# The derived views materialised by a compaction, and the tables each depends on: when none of
+# those changed since, the view reads the materialised files (its dataset-wide max and
+# quantiles were computed once) instead of recomputing them on every query.
+MATERIALISED: dict[str, tuple[str, ...]] = {"pair_scores": ("pairs", "objects", "runs")}
+
+
+class CompactionError(RuntimeError):
+    """A compacted version that cannot be read (named, with the reason)."""
+
+
+@dataclass(frozen=True)
+class CompactionReport:
+    version: str
+    seconds: float
+    tables_rebuilt: tuple[str, ...]  # tables whose parts changed
+    shards_read: int  # changed shards read from their files
+    parts_written: int
+    parts_kept: int  # unchanged parts hard-linked from the previous version
+    rows: dict[str, int]  # rows per table in the new version
+
+    def line(self) -> str:
+        rebuilt = ", ".join(self.tables_rebuilt) or "none"
+        return (
+            f"compacted version {self.version} in {self.seconds:.1f} s: "
+            f"{self.shards_read} shards read, {self.parts_written} parts written, "
+            f"{self.parts_kept} kept; tables rebuilt: {rebuilt}"
+        )
+
+
+# ------------------------------------------------------------------------- shards on disk
+
+
+def scan_shards(root: Path, table: str) -> dict[str, tuple[int, int]]:
+    """Every shard of a table: key -> (size [bytes], mtime [ns]) of its data file."""
+    folder = Path(root) / "tables" / table
+    found: dict[str, tuple[int, int]] = {}
+    try:
+        entries = list(os.scandir(folder))
+    except FileNotFoundError:
+        return found
+    for entry in entries:
+        if not entry.name.startswith("shard="):
+            continue
+        try:
+            st = os.stat(os.path.join(entry.path, SHARD_FILE))
+        except FileNotFoundError:
+            continue  # a folder whose shard was moved away (supersede) or not yet written
+        found[entry.name[len("shard=") :]] = (st.st_size, st.st_mtime_ns)
+    return found
+
+
+def shard_file(root: Path, table: str, key: str) -> Path:
+    return Path(root) / "tables" / table / f"shard={key}" / SHARD_FILE
+
+
+def note_write(root: Path, table: str) -> None:
+    """Mark a table as written: bump its folder's mtime (the hook ``Warehouse.write`` calls
+    after each shard). With it, opening a connection costs one ``stat`` per table, not one per
+    shard: a table whose folder is as old as at the compaction has no newer shard. Creating or
+    removing a shard folder bumps it anyway; rewriting a shard in place needs this call."""
+    tables = Path(root) / "tables"
+    marker = tables / DIR_MTIMES_MARKER
+    if not marker.exists():
+        tables.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    os.utime(tables / table)
+
+
+def _dir_mtime(root: Path, table: str) -> int | None:
+    try:
+        return os.stat(Path(root) / "tables" / table).st_mtime_ns
+    except FileNotFoundError:
+        return None
+
+
+def _settled_dir_mtime(root: Path, table: str, margin_s: float) -> int | None:
+    """A table folder's mtime, once it is at least ``margin_s`` old: a write just after this
+    read then gets a later timestamp (file-system clocks tick coarsely), never the same one."""
+    while True:
+        mtime = _dir_mtime(root, table)
+        if mtime is None or time.time_ns() - mtime >= margin_s * 1e9:
+            return mtime
+        time.sleep(margin_s)
+
+
+# ------------------------------------------------------------------------- versions
+
+
+def compacted_dir(root: Path) -> Path:
+    return Path(root) / COMPACTED
+
+
+def current_version(root: Path) -> str | None:
+    """The version ``CURRENT`` names (None: never compacted)."""
+    try:
+        data = json.loads((compacted_dir(root) / CURRENT).read_text())
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError) as error:
+        raise CompactionError(f"{compacted_dir(root) / CURRENT}: unreadable ({error})") from error
+    return str(data["version"])
+
+
+def load_manifest(root: Path, version: str | None = None) -> dict | None:
+    """The manifest of a version (default: the current one); None when never compacted."""
+    version = version if version is not None else current_version(root)
+    if version is None:
+        return None
+    path = compacted_dir(root) / version / MANIFEST
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CompactionError(f"{path}: unreadable ({error})") from error
+    if manifest.get("format") != MANIFEST_FORMAT:
+        raise CompactionError(
+            f"{path}: format {manifest.get('format')!r}, expected {MANIFEST_FORMAT} "
+            "(run da2 compact)"
+        )
+    return manifest
+
+
+def load_table_shards(root: Path, manifest: dict, table: str) -> dict:
+    """A table's shard record in a version: {"shards": {key: [size, mtime]}, "parts": [...]}
+    with each part's keys (kept apart from the manifest, which stays small)."""
+    entry = manifest["tables"].get(table)
+    if entry is None:
+        return {"shards": {}, "parts": []}
+    path = compacted_dir(root) / manifest["version"] / table / SHARDS_FILE
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise CompactionError(f"{path}: unreadable ({error})") from error
+
+
+def _views_hash() -> str:
+    import hashlib
+
+    digest = hashlib.sha256()
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+        digest.update(sql_file.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _new_version() -> str:
+    """Sortable by time; carries the writer's PID so a crashed build can be told apart."""
+    return f"{time.time_ns():020d}-{os.getpid()}"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _conform(table: str, data: pa.Table, source: Path) -> pa.Table:
+    """A shard's rows as exactly the table's current schema (older shards lack new nullable
+    columns: those are filled with nulls, as ``union_by_name`` does)."""
+    schema = SCHEMAS[table]
+    if data.schema.remove_metadata().equals(schema.remove_metadata()):
+        return data.replace_schema_metadata(schema.metadata)  # the usual case: current schema
+    columns = []
+    for f in schema:
+        if f.name in data.column_names:
+            columns.append(data.column(f.name))
+        elif f.nullable:
+            columns.append(pa.nulls(data.num_rows, f.type))
+        else:
+            raise SchemaError(f"{source}: column {f.name!r} missing")
+    try:
+        return pa.Table.from_arrays(columns, schema=schema.remove_metadata()).cast(schema)
+    except (pa.ArrowInvalid, pa.ArrowTypeError) as error:
+        raise SchemaError(f"{source}: {error}") from error
+
+
+def _with_shard(data: pa.Table, key: str) -> pa.Table:
+    indices = pa.array(np.zeros(data.num_rows, dtype=np.int32))
+    column = pa.DictionaryArray.from_arrays(indices, pa.array([key], pa.string()))
+    return data.append_column(SHARD_COLUMN, column.cast(pa.string()))
+
+
+def _read_shard(root: Path, table: str, key: str) -> pa.Table:
+    path = shard_file(root, table, key)
+    return _with_shard(_conform(table, pq.read_table(path), path), key)
+
+
+def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> CompactionReport:
+    """Build a new compacted version from the shards on disk and make it current.
+
+    Incremental: parts whose shards are unchanged are reused (hard links); the rest are
+    re-packed. The derived views of ``MATERIALISED`` are computed once over the new version and
+    stored beside it. Old versions beyond ``keep_versions`` and abandoned builds are removed.
+    """
+    config = config or CompactionConfig()
+    root = Path(wh.root if isinstance(wh, Warehouse) else wh)
+    started = time.perf_counter()
+    previous_version = current_version(root)
+    previous = load_manifest(root, previous_version) if previous_version else None
+    version = _new_version()
+    out = compacted_dir(root) / version
+    out.mkdir(parents=True)
+    manifest: dict = {
+        "format": MANIFEST_FORMAT,
+        "version": version,
+        "dir_mtimes": (root / "tables" / DIR_MTIMES_MARKER).exists(),
+        "tables": {},
+        "materialised": {},
+    }
+    rebuilt, rows_per_table = [], {}
+    n_read = n_written = n_kept = 0
+    try:
+        for table in SCHEMAS:
+            old = (
+                load_table_shards(root, previous, table)
+                if previous
+                else {"shards": {}, "parts": []}
+            )
+            dir_mtime = _settled_dir_mtime(root, table, config.racy_margin_s)
+            entry, stats = _compact_table(root, table, old, previous_version, out, version, config)
+            atomic_write_bytes(json.dumps(entry).encode(), out / table / SHARDS_FILE)
+            manifest["tables"][table] = {
+                "parts": [{"file": p["file"], "rows": p["rows"]} for p in entry["parts"]],
+                "dir_mtime_ns": dir_mtime,
+                "n_shards": len(entry["shards"]),
+            }
+            rows_per_table[table] = sum(p["rows"] for p in entry["parts"])
+            n_read += stats["read"]
+            n_written += stats["written"]
+            n_kept += stats["kept"]
+            if stats["written"] or stats["dropped"]:
+                rebuilt.append(table)
+        manifest["materialised"] = _materialise(
+            root, manifest, out, version, config, previous, set(rebuilt)
+        )
+        atomic_write_bytes(json.dumps(manifest).encode(), out / MANIFEST)
+        atomic_write_bytes(json.dumps({"version": version}).encode(), compacted_dir(root) / CURRENT)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    _remove_old_versions(root, version, config.keep_versions)
+    return CompactionReport(
+        version=version,
+        seconds=time.perf_counter() - started,
+        tables_rebuilt=tuple(rebuilt),
+        shards_read=n_read,
+        parts_written=n_written,
+        parts_kept=n_kept,
+        rows=rows_per_table,
+    )
+
+
+def _materialise(
+    root: Path, manifest: dict, out: Path, version: str, config, previous, rebuilt: set[str]
+) -> dict:
+    """Compute each view of ``MATERIALISED`` once over the new version; its files + the hash
+    of the committed view SQL they were computed with. A view whose tables were not rebuilt
+    and whose SQL is unchanged keeps the previous version's files (hard links)."""
+    import duckdb
+
+    done = {}
+    views_hash = _views_hash()
+    for name, depends in MATERIALISED.items():
+        old = (previous or {}).get("materialised", {}).get(name)
+        if old and old["views_hash"] == views_hash and not rebuilt.intersection(depends):
+            (out / name).mkdir(parents=True, exist_ok=True)
+            for part in old["parts"]:
+                source = compacted_dir(root) / previous["version"] / part["file"]
+                try:
+                    os.link(source, out / part["file"])
+                except OSError:
+                    shutil.copy2(source, out / part["file"])
+            done[name] = old
+    if len(done) == len(MATERIALISED):
+        return done
+    con = duckdb.connect()
+    try:
+        con.execute("SET VARIABLE da2_root = ?", [str(root.resolve())])
+        con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+        create_views(con, root, manifest)
+        for name in MATERIALISED:
+            if name in done:
+                continue
+            folder = out / name
+            folder.mkdir(parents=True, exist_ok=True)
+            relative = f"{name}/part-{version}-00000.parquet"
+            target = _quote(str(out / relative))
+            con.execute(
+                f"COPY (SELECT * FROM {name}) TO {target} (FORMAT parquet, COMPRESSION zstd, "
+                f"ROW_GROUP_SIZE {int(config.row_group_rows)})"
+            )
+            rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
+            done[name] = {"parts": [{"file": relative, "rows": rows}], "views_hash": views_hash}
+        return done
+    finally:
+        con.close()
+
+
+def _compact_table(
+    root: Path,
+    table: str,
+    old: dict,
+    old_version: str | None,
+    out: Path,
+    version: str,
+    config: CompactionConfig,
+) -> tuple[dict, dict]:
+    current = scan_shards(root, table)
+    old_shards = {k: tuple(v) for k, v in old["shards"].items()}
+    changed = {k for k, stat in current.items() if old_shards.get(k) != stat}
+    removed = set(old_shards) - set(current)
+    stale = changed | removed
+    small = config.small_part_fraction * config.part_rows
+    keep, dirty = [], []
+    for part in old["parts"]:  # nothing changed: every part stays, whatever its size
+        if stale and (stale.intersection(part["keys"]) or part["rows"] < small):
+            dirty.append(part)
+        else:
+            keep.append(part)
+    folder = out / table
+    folder.mkdir(parents=True, exist_ok=True)
+    parts = []
+    for part in keep:  # unchanged: the same file, linked into the new version
+        source = compacted_dir(root) / old_version / part["file"]
+        target = out / part["file"]
+        try:
+            os.link(source, target)
+        except OSError:
+            shutil.copy2(source, target)
+        parts.append(part)
+    written = buffered = 0
+    buffer: list[pa.Table] = []
+
+    def flush() -> None:
+        nonlocal written, buffered
+        rows = pa.concat_tables(buffer).combine_chunks()
+        buffer.clear()
+        buffered = 0
+        order = pc.sort_indices(rows, sort_keys=[(SHARD_COLUMN, "ascending")])
+        rows = rows.take(order)  # stable: each shard's rows keep their order
+        name = f"{table}/part-{version}-{written:05d}.parquet"
+        pq.write_table(rows, out / name, compression="zstd", row_group_size=config.row_group_rows)
+        keys = pc.unique(rows.column(SHARD_COLUMN)).to_pylist()
+        parts.append({"file": name, "rows": rows.num_rows, "keys": sorted(keys)})
+        written += 1
+
+    to_read = sorted(k for k in changed if k != EMPTY_SHARD)
+    for piece in _pieces(root, table, dirty, old_version, stale, to_read, config):
+        if not piece.num_rows:
+            continue
+        if buffer and buffered + piece.num_rows > config.part_rows:
+            flush()  # parts hold whole shards: cut before the piece that would overflow
+        buffer.append(piece)
+        buffered += piece.num_rows
+    if buffer:
+        flush()
+    parts.sort(key=lambda p: p["keys"][0] if p["keys"] else "")
+    entry = {"shards": {k: list(v) for k, v in sorted(current.items())}, "parts": parts}
+    stats = {"read": len(to_read), "written": written, "kept": len(keep), "dropped": len(dirty)}
+    return entry, stats
+
+
+def _pieces(root, table, dirty, old_version, stale, to_read, config):
+    """The rows to re-pack, a whole shard at a time at most: the unchanged shards of dirty
+    parts (read from the part, cheaper than from the shards), then the changed shards in key
+    order, read by a thread pool a batch at a time (memory stays about one part's worth)."""
+    stale_keys = pa.array(sorted(stale), pa.string())
+    for part in dirty:
+        data = pq.read_table(compacted_dir(root) / old_version / part["file"])
+        yield data.filter(pc.invert(pc.is_in(data.column(SHARD_COLUMN), stale_keys)))
+    batch = max(1, config.read_threads) * 16
+    with ThreadPoolExecutor(max_workers=max(1, config.read_threads)) as pool:
+        for start in range(0, len(to_read), batch):
+            keys = to_read[start : start + batch]
+            yield from pool.map(lambda key: _read_shard(root, table, key), keys)
+
+
+def _remove_old_versions(root: Path, current: str, keep: int) -> list[Path]:
+    """Delete versions older than the ``keep`` newest published ones, and abandoned builds
+    (a folder newer than none of them whose builder is dead); a live build stays."""
+    folder = compacted_dir(root)
+    versions = sorted(p for p in folder.iterdir() if p.is_dir())
+    published = [p for p in versions if (p / MANIFEST).exists()]
+    kept = {p.name for p in published if p.name <= current}
+    kept = set(sorted(kept)[-max(1, keep) :]) | {current}
+    removed = []
+    for path in versions:
+        if path.name in kept:
+            continue
+        pid_text = path.name.rsplit("-", 1)[-1]
+        if not (path / MANIFEST).exists() and pid_text.isdigit() and _pid_alive(int(pid_text)):
+            continue  # another process is building this version now
+        if path.name > current and (path / MANIFEST).exists():
+            continue  # published by a concurrent compaction after ours
+        shutil.rmtree(path, ignore_errors=True)
+        removed.append(path)
+    return removed
+
+
+# ------------------------------------------------------------------------- views
+
+
+def _quote(text: str) -> str:
+    return "'" + text.replace("'", "''") + "'"
+
+
+def _path_expr(relative: str) -> str:
+    """A path under the warehouse as SQL: the root from the ``da2_root()`` macro."""
+    return "da2_root() || " + _quote("/" + relative)
+
+
+def _column_list(table: str) -> str:
+    return ", ".join('"' + f.name.replace('"', '""') + '"' for f in SCHEMAS[table])
+
+
+def _parts_select(table: str, version: str, parts: list[dict], stale: list[str]) -> str:
+    files = ", ".join(_path_expr(f"{COMPACTED}/{version}/{p['file']}") for p in parts)
+    where = ""
+    if stale:
+        where = f" WHERE {SHARD_COLUMN} NOT IN ({', '.join(_quote(k) for k in stale)})"
+    return f"SELECT {_column_list(table)} FROM read_parquet([{files}]){where}"
+
+
+def table_view_select(root: Path, table: str, manifest: dict | None) -> tuple[str, bool]:
+    """The SELECT of a table's view, and whether it reads the compacted files only.
+
+    Compacted parts minus the rows of shards changed or removed since, plus the current files
+    of shards not (or no longer) in the compaction; columns in the schema's order. With the
+    writers' folder-mtime hook (``note_write``) an untouched table costs one ``stat``;
+    otherwise every shard is ``stat``-ed (exact either way).
+    """
+    entry = (manifest or {}).get("tables", {}).get(table)
+    if entry is None:
+        current, record = scan_shards(root, table), {"shards": {}, "parts": []}
+    else:
+        marker = (Path(root) / "tables" / DIR_MTIMES_MARKER).exists()
+        untouched = entry["dir_mtime_ns"] is not None and (
+            _dir_mtime(root, table) == entry["dir_mtime_ns"]
+        )
+        if manifest.get("dir_mtimes") and marker and untouched and entry["parts"]:
+            return _parts_select(table, manifest["version"], entry["parts"], []), True
+        current, record = scan_shards(root, table), load_table_shards(root, manifest, table)
+    compacted = {k: tuple(v) for k, v in record["shards"].items()}
+    stale = sorted(k for k, v in compacted.items() if current.get(k) != v)
+    fresh = sorted(k for k, v in current.items() if compacted.get(k) != v and k != EMPTY_SHARD)
+    columns = _column_list(table)
+    branches = []
+    if record["parts"]:
+        branches.append(_parts_select(table, manifest["version"], record["parts"], stale))
+    if fresh or not branches:
+        keys = fresh or [EMPTY_SHARD]  # the zero-row shard gives an empty table its types
+        files = ", ".join(_path_expr(f"tables/{table}/shard={k}/{SHARD_FILE}") for k in keys)
+        branches.append(
+            f"SELECT {columns} FROM read_parquet([{files}], union_by_name = true)"
+            if len(keys) > 1
+            else f"SELECT {columns} FROM read_parquet([{files}])"
+        )
+    return " UNION ALL ".join(branches), not stale and not fresh
+
+
+def create_views(con, root: Path, manifest: dict | None = None, prefix: str = "") -> None:
+    """Define every table's view over the compacted layer (see ``table_view_select``), then
+    the derived views of ``sql/views_*.sql``; a derived view of ``MATERIALISED`` whose tables
+    are all unchanged since the compaction then reads its materialised files. The connection
+    needs the ``da2_root()`` macro (``Warehouse.connect`` defines it). Without a compaction,
+    each view reads the shards.
+
+    prefix : name the table views ``<prefix><table>`` instead, and define nothing else
+        (version_filter_views uses it).
+    """
+    root = Path(root)
+    if manifest is None:
+        manifest = load_manifest(root)
+    current = set()
+    for table in SCHEMAS:
+        select, is_current = table_view_select(root, table, manifest)
+        con.execute(f"CREATE OR REPLACE VIEW {prefix}{table} AS {select}")
+        if is_current:
+            current.add(table)
+    if prefix:
+        return
+    whole = manifest is not None and current.issuperset(SCHEMAS)
+    con.execute("SET VARIABLE da2_compacted = ?", [manifest["version"] if whole else ""])
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+        con.execute(sql_file.read_text())
+    materialised = (manifest or {}).get("materialised", {})
+    views_hash = _views_hash() if materialised else None
+    for name, depends in MATERIALISED.items():
+        done = materialised.get(name)
+        if done and done["views_hash"] == views_hash and current.issuperset(depends):
+            files = ", ".join(
+                _path_expr(f"{COMPACTED}/{manifest['version']}/{p['file']}") for p in done["parts"]
+            )
+            con.execute(f"CREATE OR REPLACE VIEW {name} AS SELECT * FROM read_parquet([{files}])")
+
+
+# ------------------------------------------------------------------------- dataset versions
+
+VERSION_PREFIX = "da2_all_"  # the unfiltered views under version_filter_views
+
+
+def record_dataset_version(
+    wh: Warehouse, run_id: str, object_ids: Iterable[str], fingerprint: str | None = None
+) -> Path:
+    """Write the ``dataset_versions`` shard of a run: the objects its sources produced.
+
+    The current dataset is the latest run's version; an object whose source file was removed
+    is simply absent from later versions, and its rows (and earlier versions) stay.
+    """
+    import datetime as dt
+
+    ids = sorted(set(object_ids))
+    now = dt.datetime.now(dt.UTC)
+    return wh.write(
+        "dataset_versions",
+        run_id,
+        {"run_id": [run_id] * len(ids), "object_id": ids, "recorded_at": [now] * len(ids)},
+        fingerprint,
+    )
+
+
+def dataset_version_ids(con) -> list[str]:
+    """Run ids with a recorded dataset version, oldest first."""
+    rows = con.sql(
+        "select run_id from dataset_versions group by run_id order by max(recorded_at)"
+    ).fetchall()
+    return [r[0] for r in rows]
+
+
+def version_filter_views(con, root: Path, run_id: str) -> None:
+    """Redefine the views of a connection so they show the dataset as of run ``run_id``.
+
+    Tables with an ``object_id`` column keep the objects of that run's version; ``runs`` and
+    ``dataset_versions`` keep that run and the earlier ones (so the score settings are that
+    run's). The unfiltered views stay available as ``da2_all_<table>``. Raises ValueError
+    naming the known versions when ``run_id`` has none.
+    """
+    known = dataset_version_ids(con)
+    if run_id not in known:
+        shown = ", ".join(known[-5:]) or "none recorded"
+        raise ValueError(f"no dataset version for run {run_id!r} (latest: {shown})")
+    create_views(con, root, prefix=VERSION_PREFIX)
+    run = _quote(run_id)
+    objects = f"SELECT object_id FROM {VERSION_PREFIX}dataset_versions WHERE run_id = {run}"
+    cutoff = f"(SELECT max(recorded_at) FROM {VERSION_PREFIX}dataset_versions WHERE run_id = {run})"
+    for table, schema in SCHEMAS.items():
+        base = f"{VERSION_PREFIX}{table}"
+        if table == "dataset_versions":
+            where = f"recorded_at <= {cutoff}"
+        elif table == "runs":
+            where = (
+                f"finished_at <= (SELECT finished_at FROM {VERSION_PREFIX}runs "
+                f"WHERE run_id = {run}) OR run_id = {run}"
+            )
+        elif "object_id" in schema.names:
+            where = f"object_id IN ({objects})"
+        else:
+            continue
+        con.execute(f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM {base} WHERE {where}")
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):  # computed over the version's rows,
+        con.execute(sql_file.read_text())  # never from the (whole-warehouse) materialised files
+    con.execute("SET VARIABLE da2_compacted = ''")  # nor from cached query results
+
+
+# ------------------------------------------------------------------------- cached query results
+
+
+def connect(root: Path):
+    """An in-memory DuckDB connection with the ``da2_root()`` macro and ``create_views``."""
+    import duckdb
+
+    con = duckdb.connect()
+    con.execute("SET VARIABLE da2_root = ?", [str(Path(root).resolve())])
+    con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
+    create_views(con, root)
+    return con
+
+
+QUERY_CACHE = "queries"  # under a compacted version: results of committed queries
+
+
+def cached_query(con, name: str, sql: str, params: dict, run) -> pa.Table:
+    """A committed query's result, computed once per compacted version.
+
+    When the connection's views read a compacted version with no newer shard (create_views
+    records it), the result of ``run()`` is stored beside that version, keyed by the query's
+    text, its parameters and the derived views' SQL, and later calls read it back; a new
+    compaction starts afresh. Otherwise ``run()`` is simply called. ``run`` returns a pyarrow
+    Table (``run_query`` passes its own body).
+    """
+    import contextlib
+    import hashlib
+
+    import duckdb
+
+    try:
+        version = con.sql("SELECT getvariable('da2_compacted')").fetchall()[0][0]
+        root = Path(con.sql("SELECT da2_root()").fetchall()[0][0])
+    except duckdb.Error:  # a connection made without create_views
+        version = None
+    if not version:
+        return run()
+    blob = json.dumps([sql, sorted((k, str(v)) for k, v in params.items()), _views_hash()])
+    key = hashlib.sha256(blob.encode()).hexdigest()[:16]
+    path = compacted_dir(root) / version / QUERY_CACHE / f"{name}-{key}.parquet"
+    if path.exists():
+        try:
+            return pq.read_table(path)
+        except (OSError, pa.ArrowInvalid):
+            pass  # damaged: computed again below
+    result = run()
+    if (compacted_dir(root) / version).is_dir():  # not removed by a newer compaction meanwhile
+        from da2_tasks.store.warehouse import atomic_write_table
+
+        with contextlib.suppress(OSError):  # a read-only warehouse: the result still returns
+            atomic_write_table(result, path)
+    return result
