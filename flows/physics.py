@@ -131,7 +131,7 @@ def payload_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         "n_pairs": n,
         "n_feasible": int(np.sum(rows["feasible"])),
         "n_payload_ok": int(np.sum(rows["payload_ok"])),
-        "shards": [str(shard)],
+        "shards": [wh.relative(shard)],
     }
 
 
@@ -306,7 +306,7 @@ def lift_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
         **obj,
         "n_lifts": len(rows["pair_id"]),
         "n_success": int(np.sum(rows["success"])),
-        "shards": [str(shard)],
+        "shards": [wh.relative(shard)],
     }
 
 

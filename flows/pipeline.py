@@ -41,6 +41,7 @@ from da2_tasks import __version__
 from da2_tasks.config import RunConfig
 from da2_tasks.objects import ingest
 from da2_tasks.scenes import placement
+from da2_tasks.store.compact import record_dataset_version
 from da2_tasks.store.refs import Artefact, LabelResult, ObjectRef, SceneResult
 from da2_tasks.store.warehouse import (
     Warehouse,
@@ -54,6 +55,7 @@ from flows import objects as object_tasks
 from flows import physics as physics_tasks
 from flows import reach as reach_tasks
 from flows import scenes as scene_tasks
+from flows.artifacts import publish_run_artifact
 from flows.keys import outputs_intact
 
 BUILTIN_SET = "builtin"
@@ -383,7 +385,7 @@ def _reach(run: _Run, scenes: list[SceneResult]) -> None:
         futures[future] = scene
     for done, future in enumerate(as_completed(list(futures)), 1):
         scene = futures[future]
-        out = run.account(future, f"reach {scene.scene_id}")
+        out = run.account(future, f"reach {scene.obj.name} ({scene.scene_id})")
         if out is None:
             continue
         run.summary.n_reachable += out["n_reachable"]
@@ -518,6 +520,8 @@ def _record_run(run: _Run, current: list[dict], preset: str, meshes: str | None)
         "config_json": [json.dumps(run.config.to_dict(), sort_keys=True)],
     }
     run.written.append(wh.artefact(wh.write("runs", summary.run_id, row)))
+    version = record_dataset_version(wh, summary.run_id, [r["object_id"] for r in current])
+    run.written.append(wh.artefact(version))  # which objects form the dataset as of this run
     run.save_manifest(removed)
     wh.write_duckdb_file()
 
@@ -569,6 +573,7 @@ def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages) -> dict:
         _splits(run)
     _record_run(run, current, preset, meshes)
     run.logger.info("%s", run.summary.line())
+    publish_run_artifact(run.summary.__dict__)  # the run's counts on its page in the Prefect UI
     return run.summary.__dict__
 
 

@@ -91,7 +91,7 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
             "status": row["status"],
             "n_pairs": 0,
             "n_reachable": 0,
-            "shards": [str(shard)],
+            "shards": [wh.relative(shard)],
         }
     with np.load(wh.root / row["points_path"]) as data:
         cloud = data["points"]
@@ -112,7 +112,7 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
         "status": "ok",
         "n_pairs": len(pair_id),
         "n_reachable": int(result.pairs.reachable.sum()),
-        "shards": [str(shard)],
+        "shards": [wh.relative(shard)],
     }
 
 

@@ -11,13 +11,20 @@ import pyarrow.parquet as pq
 import pytest
 
 from da2_tasks.store import compact
-from da2_tasks.store.warehouse import SQL_DIR, TABLE_VIEW_SQL, Warehouse
+from da2_tasks.store.warehouse import SQL_DIR, Warehouse
 from schemas import SCHEMAS
+
+# the reference: a glob over every shard of a table, union_by_name (the views before compaction)
+PER_SHARD_VIEW_SQL = (
+    "CREATE OR REPLACE VIEW {table} AS SELECT * EXCLUDE (shard) FROM read_parquet("
+    "da2_root() || '/tables/{table}/*/*.parquet', hive_partitioning = true, union_by_name = true)"
+)
 
 
 @pytest.fixture
 def wh(tiny_warehouse, tmp_path) -> Warehouse:
     shutil.copytree(tiny_warehouse, tmp_path / "wh", ignore=shutil.ignore_patterns("compacted"))
+    shutil.rmtree(tmp_path / "wh" / "tables" / "dataset_versions")  # the dataset run's own
     return Warehouse(tmp_path / "wh").init()
 
 
@@ -27,7 +34,7 @@ def _con(root, per_shard: bool):
     con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
     if per_shard:  # the reference: a glob over every shard, union_by_name
         for table in SCHEMAS:
-            con.execute(TABLE_VIEW_SQL.format(table=table))
+            con.execute(PER_SHARD_VIEW_SQL.format(table=table))
         for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
             con.execute(sql_file.read_text())
     else:

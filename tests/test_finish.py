@@ -18,6 +18,7 @@ def test_finish_run(tiny_warehouse, tmp_path, prefect_harness):
     from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey
 
     shutil.copytree(tiny_warehouse, tmp_path / "wh", ignore=shutil.ignore_patterns("compacted"))
+    shutil.rmtree(tmp_path / "wh" / "tables" / "dataset_versions")  # the dataset run's own
     wh = Warehouse(tmp_path / "wh").init()
     ids = sorted(k for k in compact.scan_shards(wh.root, "objects") if k != "_empty")
 

@@ -58,6 +58,7 @@ def test_pair_scores_thresholds_come_from_the_training_split(tiny_warehouse, tmp
 
     root = tmp_path / "wh"
     shutil.copytree(tiny_warehouse, root)
+    shutil.rmtree(root / "tables" / "splits")  # the dataset run's own split: start without one
     before = connect(root).sql("select distinct threshold_good from pair_scores").fetchall()
     result = update_splits(root, SplitConfig())
     assert result["written"] and sum(result["counts"].values()) == 6

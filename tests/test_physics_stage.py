@@ -21,6 +21,7 @@ from flows.physics import object_ref, run_physics
 def physics_warehouse(tiny_warehouse, tmp_path):
     root = tmp_path / "wh"
     shutil.copytree(tiny_warehouse, root)
+    shutil.rmtree(root / "tables" / "pair_physics")  # the dataset run's payloads: start afresh
     return root
 
 

@@ -126,7 +126,7 @@ def test_a_moved_warehouse_stays_cached(clean, tmp_path):
     moved = tmp_path / "elsewhere" / "copy"
     shutil.copytree(clean[0], moved)
     summary = run_dataset(moved, CONFIG, preset="tiny")
-    assert summary["n_executed"] == 0 and summary["n_tasks"] == 8, summary["task_states"]
+    assert summary["n_executed"] == 0 and summary["n_tasks"] == 12, summary["task_states"]
     assert str(clean[0]).encode() not in (moved / "da2.duckdb").read_bytes()
     con = duckdb.connect(str(moved / "da2.duckdb"), read_only=True)
     con.execute("SET file_search_path = ?", [str(moved)])

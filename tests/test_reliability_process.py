@@ -162,9 +162,10 @@ def test_concurrent_runs_on_one_warehouse_wait_for_each_other_or_exit_3(
         assert time.monotonic() - started < 60  # no server started, no task run
     codes = [run.finish() for run in runs]
     assert codes == [0, 0], [run.output for run in runs]
-    outputs = sorted((run.output for run in runs), key=lambda out: "8 executed" in out)
-    assert "8 tasks (0 executed, 8 cached, 0 failed)" in outputs[0]  # ran second, waited
-    assert "8 tasks (8 executed, 0 cached, 0 failed)" in outputs[1]
+    outputs = sorted((run.output for run in runs), key=lambda out: "(12 executed" in out)
+    # 2 objects × 6 stages (ingest, sample, label, payload, render, reach)
+    assert "12 tasks (0 executed, 12 cached, 0 failed)" in outputs[0]  # ran second, waited
+    assert "12 tasks (12 executed, 0 cached, 0 failed)" in outputs[1]
     assert not list(warehouse.rglob("*.tmp"))
     _verify(warehouse, isolated_prefect_env)
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from da2_tasks.config import IngestConfig
+from da2_tasks.objects.layout import category_from_layout
 from da2_tasks.rng import RngStream, object_rng
 
 KERNEL_VERSION = "ingest-3"  # bump when normalisation changes its output
@@ -119,7 +120,11 @@ def discover(folder: Path, default_up=(0.0, 0.0, 1.0), source_set: str | None = 
     def problem(rel: str, reason: str) -> None:
         stem = Path(rel).stem
         row = meta(stem)
-        category = (row.get("category") or "").split(",")[0].strip() or "unknown"
+        category = (
+            (row.get("category") or "").split(",")[0].strip()
+            or category_from_layout(folder, folder / rel)
+            or "unknown"
+        )
         problems.append(PathProblem(rel, reason, name_of_set, row.get("fullId") or stem, category))
 
     for rel, kind, detail in _walk(folder):
@@ -127,7 +132,11 @@ def discover(folder: Path, default_up=(0.0, 0.0, 1.0), source_set: str | None = 
         if kind == "file" and looks_like_mesh:
             path = folder / rel
             row = meta(path.stem)
-            category = (row.get("category") or "").split(",")[0].strip() or "unknown"
+            category = (  # metadata.csv first, then a meshes/<Category>/<file> layout
+                (row.get("category") or "").split(",")[0].strip()
+                or category_from_layout(folder, path)
+                or "unknown"
+            )
             sources.append(
                 SourceMesh(
                     path=str(path.absolute()),
