@@ -38,4 +38,5 @@ def test_finish_run(tiny_warehouse, tmp_path, prefect_harness):
         artifacts = client.read_artifacts(
             artifact_filter=ArtifactFilter(key=ArtifactFilterKey(any_=[ARTIFACT_KEY]))
         )
-    assert artifacts and "| grasp pairs | 123 |" in artifacts[0].data
+    # every dataset run of the session publishes one too: this flow's is the one with 123 pairs
+    assert any("| grasp pairs | 123 |" in artifact.data for artifact in artifacts), artifacts
