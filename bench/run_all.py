@@ -1,4 +1,8 @@
-"""Run every benchmark (bench/bench_*.py) and write their figures to bench/RESULTS.md.
+"""Run the benchmarks named in TARGETS and write their figures to bench/RESULTS.md.
+
+The long ones (``bench_scale.py``: synthetic warehouses of 1 k–10 k objects;
+``bench_flow_scale.py``: 500 objects through the real flow) are run by hand; their latest
+figures are kept in ``bench/results/*.md`` and copied into RESULTS.md by every run.
 
 Each benchmark prints a Markdown table comparing the pipeline against a simple baseline
 measured in the same run. This script adds the machine and the date, so RESULTS.md always
@@ -66,7 +70,7 @@ def commit() -> str:
 def main() -> int:
     sections = []
     failed = []
-    for script in sorted(BENCH_DIR.glob("bench_*.py")):
+    for script in (BENCH_DIR / f"{name}.py" for name in TARGETS):
         print(f"running {script.name} …", flush=True)
         result = subprocess.run(
             [sys.executable, str(script)], capture_output=True, text=True, cwd=BENCH_DIR.parent
@@ -88,6 +92,10 @@ def main() -> int:
         "Each table compares against a simple baseline measured in the same run "
         "(`make bench` regenerates this file).\n"
     )
+    # Long benchmarks (bench_scale, bench_flow_scale, training) are not run by `make bench`: their
+    # latest figures, each with its own machine and date, live in bench/results/*.md.
+    for recorded in sorted((BENCH_DIR / "results").glob("*.md")):
+        sections.append(recorded.read_text().strip())
     (BENCH_DIR / "RESULTS.md").write_text(header + "\n" + "\n\n".join(sections) + "\n")
     return 1 if failed else 0
 
