@@ -305,6 +305,8 @@ def _report_document(
     else:
         doc.paragraph("Not drawn (no object has pairs, or pictures were turned off).")
 
+    _beyond_the_paper(doc, Path(root), figures["fig3a"].parent, run_config)
+
     doc.heading("Queries")
     doc.paragraph(
         ", ".join(f"`{name}`" for name in [*stats.queries, "object_top_pairs"])
@@ -313,3 +315,67 @@ def _report_document(
         "(queries with `$` parameters need bound values)."
     )
     return doc
+
+
+def _beyond_the_paper(doc: Document, root: Path, out_dir: Path, run_config: dict) -> None:
+    """Physics labels, dual-arm reachability and the learned model, where the warehouse has them
+    (each section says how to make it when it does not)."""
+    from da2_tasks.reach.select import reach_report_figure, reachable_good_by_category
+    from da2_tasks.reports.physics import figure_payload_auc, lift_auc, payload_auc
+    from da2_tasks.store.queries import connect
+
+    con = connect(root)
+    try:
+        n_physics = con.sql("select count(*) from pair_physics").fetchall()[0][0]
+        n_lifts = con.sql("select count(*) from pair_lifts").fetchall()[0][0]
+        n_reach = con.sql("select count(*) from scene_reach").fetchall()[0][0]
+        reach_rows = reachable_good_by_category(con) if n_reach else []
+        reach_png = reach_report_figure(con, out_dir / "reach_by_category.png") if n_reach else None
+    finally:
+        con.close()
+    payload_kg = float(run_config.get("physics", {}).get("payload_kg", 6.0))
+
+    doc.heading("Physics labels — which measure predicts a payload, and a lift")
+    if n_physics:
+        rows = payload_auc(root)
+        doc.image(figure_payload_auc(rows, out_dir / "payload_auc.png", payload_kg), "payload AUC")
+        body = [[r.measure, r.auc, r.lo, r.hi, r.n_pos, r.n_neg, r.n_objects] for r in rows]
+        header = ["measure", "AUC (payload_ok)", "95 % lo", "95 % hi", "ok", "not ok", "objects"]
+        doc.table(header, body)
+        if n_lifts:
+            lifted = lift_auc(root)
+            doc.image(
+                figure_payload_auc(lifted, out_dir / "lift_auc.png", payload_kg, what="lifting"),
+                "lift AUC",
+            )
+            body = [[r.measure, r.auc, r.lo, r.hi, r.n_pos, r.n_neg] for r in lifted]
+            doc.table(["measure", "AUC (lift)", "95 % lo", "95 % hi", "lifted", "dropped"], body)
+        else:
+            doc.paragraph("No simulated lifts yet: `da2 lift` (MuJoCo) simulates a sample.")
+        doc.paragraph(
+            f"`pair_physics`: the minimum-peak-force payload of every pair (μ, 60 N per contact, "
+            f"{payload_kg:g} kg); intervals: bootstrap over objects (`da2 physics --report`)."
+        )
+    else:
+        doc.paragraph("No `pair_physics` rows: `da2 physics` (or `make dataset`) computes them.")
+
+    doc.heading("Dual-arm reachability — reachable and good, per category")
+    if reach_rows:
+        if reach_png is not None:
+            doc.image(reach_png, "reachable share per category")
+        keys = [k for k in reach_rows[0] if k != "category"]
+        doc.table(["category", *keys], [[r["category"], *(r[k] for k in keys)] for r in reach_rows])
+    else:
+        doc.paragraph("No `scene_reach` rows: `da2 reach` (or `make dataset`) labels the scenes.")
+
+    doc.heading("Dual-PointNetGPD — learning curve, confusion matrix, ranking")
+    learned = [out_dir / f"learning_{n}.png" for n in ("curve", "confusion", "ranking")]
+    if all(path.is_file() for path in learned):
+        for path in learned:
+            doc.image(path, path.stem.replace("_", " "))
+        doc.paragraph(
+            "Written by `da2 evaluate` for the latest model: the metrics and references are "
+            "printed by it and stored in `predictions` (committed queries `learning_*`)."
+        )
+    else:
+        doc.paragraph("No evaluated model yet: `da2 train` then `da2 evaluate`.")
