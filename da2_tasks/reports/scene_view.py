@@ -5,6 +5,7 @@ and the gripper boxes of chosen pairs, in two matplotlib 3-D views (Agg backend,
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,6 @@ def draw_scene(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     if len(points) > max_points:  # a random subset: a stride would draw the image's scanlines
         points = points[
@@ -70,19 +70,7 @@ def draw_scene(
             ]
         )
         axes.plot(corners[:, 0], corners[:, 1], 0.0, color="0.6", lw=0.8)
-        for _label, poses, colour in pairs:
-            for pose in poses:
-                for box in gripper.box_meshes():
-                    box.apply_transform(pose)
-                    axes.add_collection3d(
-                        Poly3DCollection(
-                            box.vertices[box.faces],
-                            facecolor=colour,
-                            edgecolor="k",
-                            linewidths=0.2,
-                            alpha=0.45,
-                        )
-                    )
+        draw_grippers(axes, gripper, pairs, alpha=0.45)
         axes.set_xlim(centre[0] - span, centre[0] + span)
         axes.set_ylim(centre[1] - span, centre[1] + span)
         axes.set_zlim(max(centre[2] - span, -table_size_m[2]), centre[2] + span)
@@ -104,3 +92,25 @@ def draw_scene(
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, dpi=FIGURE_DPI)
     plt.close(figure)
+
+
+def draw_grippers(axes: Any, gripper: Gripper, pairs: list, alpha: float = 0.45) -> None:
+    """Each pair's two grippers as their collision boxes on a 3-D matplotlib axes.
+
+    pairs : [(label, (pose_a, pose_b) — (4, 4) T_frame_tcp each, colour)]
+    """
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    for _label, poses, colour in pairs:
+        for pose in poses:
+            for box in gripper.box_meshes():
+                box.apply_transform(pose)
+                axes.add_collection3d(
+                    Poly3DCollection(
+                        box.vertices[box.faces],
+                        facecolor=colour,
+                        edgecolor="k",
+                        linewidths=0.2,
+                        alpha=alpha,
+                    )
+                )

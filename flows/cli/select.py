@@ -291,8 +291,8 @@ def draw_selection(points, selection, gripper, args, max_points: int = 30000) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+    from da2_tasks.reports.scene_view import draw_grippers
     from da2_tasks.scenes.canonical import invert_rigid
 
     to_canonical = invert_rigid(selection.pose_camera_canonical)
@@ -318,19 +318,7 @@ def draw_selection(points, selection, gripper, args, max_points: int = 30000) ->
     ):
         axes = figure.add_subplot(1, 2, panel + 1, projection="3d")
         axes.scatter(*shown.T, c=shown[:, 2], cmap="viridis", s=0.3, alpha=0.5, linewidths=0)
-        for _, poses, colour in pairs:
-            for pose in poses:
-                for box in gripper.box_meshes():
-                    box.apply_transform(pose)
-                    axes.add_collection3d(
-                        Poly3DCollection(
-                            box.vertices[box.faces],
-                            facecolor=colour,
-                            edgecolor="k",
-                            linewidths=0.2,
-                            alpha=0.5,
-                        )
-                    )
+        draw_grippers(axes, gripper, pairs, alpha=0.5)
         axes.set_xlim(centre[0] - span, centre[0] + span)
         axes.set_ylim(centre[1] - span, centre[1] + span)
         axes.set_zlim(centre[2] - span, centre[2] + span)
