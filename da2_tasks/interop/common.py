@@ -10,7 +10,6 @@ training repository uses the same split and the same classes.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -69,11 +68,21 @@ class ExportMetadata:
         }
 
 
-def has_table(name: str) -> bool:
-    """Whether the schemas know table ``name`` (tables other stages add, e.g. splits)."""
-    from schemas import SCHEMAS
+def exportable_objects(con, root: Path, metadata: ExportMetadata, summary: ExportSummary):
+    """The 'ok' objects with pairs of the export's split whose normalised mesh is in the
+    warehouse, each with its simulated lifts (None unless the physics stage simulated some of
+    its pairs: only then does an export carry simulated-lift datasets); objects without a
+    mesh are noted in ``summary.skipped``. Yields (export_objects row, lift rows | None)."""
+    from da2_tasks.store.queries import rows
 
-    return name in SCHEMAS
+    for obj in rows(con, "export_objects"):
+        object_id = obj["object_id"]
+        if not in_split(metadata, object_id):
+            continue
+        if obj["mesh_path"] is None or not (Path(root) / obj["mesh_path"]).is_file():
+            summary.skipped.append(f"{object_id}: no normalised mesh in the warehouse")
+            continue
+        yield obj, rows(con, "pair_lift_results", object_id=object_id) or None
 
 
 def export_metadata(con, split: str | None) -> ExportMetadata:
@@ -85,7 +94,7 @@ def export_metadata(con, split: str | None) -> ExportMetadata:
     if split is not None:
         if split not in SPLITS:
             raise InteropError(f"unknown split {split!r}; choose one of {SPLITS}")
-        counts = rows(con, "split_counts") if has_table("splits") else []
+        counts = rows(con, "split_counts")
         if not counts:
             raise InteropError(
                 f"--split {split}: the warehouse has no splits table (or it is empty); "
@@ -132,14 +141,6 @@ def write_h5(path: Path, fill) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
-
-
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(chunk), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def gripper_model(config: InteropConfig):

@@ -76,9 +76,8 @@ from da2_tasks.interop.common import (
     ExportSummary,
     InteropError,
     array,
+    exportable_objects,
     gripper_model,
-    has_table,
-    in_split,
     write_h5,
     write_text,
 )
@@ -110,17 +109,8 @@ def export_da2(
     con = connect(root)
     summary = ExportSummary(format=DA2_FORMAT, out_dir=out_dir, split=metadata.split)
     gripper = gripper_model(config)
-    lifts = has_table("pair_lifts")
-    for obj in rows(con, "export_objects"):
-        object_id = obj["object_id"]
-        if not in_split(metadata, object_id):
-            continue
-        if obj["mesh_path"] is None or not (root / obj["mesh_path"]).is_file():
-            summary.skipped.append(f"{object_id}: no normalised mesh in the warehouse")
-            continue
-        arms = rows(con, "export_pair_arms", object_id=object_id)
-        # only objects whose pairs were simulated get the simulated-lift datasets
-        lift = (rows(con, "pair_lift_results", object_id=object_id) or None) if lifts else None
+    for obj, lift in exportable_objects(con, root, metadata, summary):
+        arms = rows(con, "export_pair_arms", object_id=obj["object_id"])
         path = _export_da2_object(root, out_dir, obj, arms, lift, gripper, metadata, config)
         summary.files.append(path)
         summary.n_rows += len(arms)

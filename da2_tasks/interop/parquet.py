@@ -47,10 +47,14 @@ from da2_tasks.interop.common import (
     ExportMetadata,
     ExportSummary,
     InteropError,
-    sha256_file,
 )
 from da2_tasks.interop.da2_h5 import ImportSummary, present_objects
-from da2_tasks.store.warehouse import Warehouse, atomic_write_table, write_public
+from da2_tasks.store.warehouse import (
+    Warehouse,
+    atomic_write_table,
+    write_public,
+)
+from da2_tasks.store.warehouse import file_sha256 as sha256_file
 
 PARQUET_FORMAT = "parquet"
 LAYOUT = "da2-parquet"

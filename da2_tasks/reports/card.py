@@ -6,7 +6,6 @@ shards and meshes listed in path order with their SHA-256).
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -16,16 +15,9 @@ from da2_tasks.reports.collect import paper_thresholds
 from da2_tasks.reports.document import format_cell
 from da2_tasks.reports.report import REPORT_DIR
 from da2_tasks.store.queries import connect, rows
+from da2_tasks.store.warehouse import file_sha256 as sha256_file
 from da2_tasks.store.warehouse import write_public
 from da2_tasks.versions import kernel_versions
-
-
-def sha256_file(path: Path, chunk: int = 1 << 20) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(chunk), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def licence_of(source_set: str, runs: list[dict], config: StatsConfig) -> str:
