@@ -18,9 +18,22 @@ mtime as recorded) is hard-linked into the new version; only the parts holding a
 removed shard (and parts too small to keep) are re-packed, from their own rows plus the changed
 shards.
 
-``create_views`` defines each table's view as its compacted parts minus the rows of shards
-changed or removed since, plus those shards' current files: exactly the rows of the per-shard
-views, at the cost of one ``stat`` per shard and the footers of the changed shards only.
+``create_views`` (what ``Warehouse.connect``, ``da2 sql`` and ``da2.duckdb`` read) defines
+each table's view as its compacted parts minus the rows of shards changed or removed since,
+plus those shards' current files: exactly the rows of the per-shard views. Its cost: one
+``stat`` per table whose folder is untouched since the compaction (every writer bumps the
+folder's mtime, ``warehouse.note_write``); for a touched table one ``stat`` per shard and the
+footers of the changed shards only.
+
+Damage (the reliability contract of ``warehouse.py``): a changed or new shard whose footer
+cannot be read is left out of its view and named through ``on_damage``; a shard whose rows are
+in the compacted version but whose file is now unreadable or missing (its folder still there)
+keeps its compacted rows — as they were when compacted, read intact then — and is named too.
+An untouched table folder is not looked into, so a file damaged in place without its folder
+changing is served from its compacted copy unnamed: ``da2 verify`` and the start-of-run check
+of ``da2 dataset`` find it against ``manifest.json``, and that run rewrites it. Both paths
+therefore serve the same rows for a damaged shard. A compaction refuses a damaged changed
+shard (the previous version stays current) until a run has repaired it.
 """
 
 from __future__ import annotations
@@ -29,7 +42,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,11 +54,17 @@ import pyarrow.parquet as pq
 
 from da2_tasks.config import CompactionConfig
 from da2_tasks.store.warehouse import (
+    DIR_MTIMES_MARKER,
     EMPTY_SHARD,
     SQL_DIR,
     SchemaError,
     Warehouse,
+    _cheap_problem,
+    _check_identifier,
     atomic_write_bytes,
+)
+from da2_tasks.store.warehouse import (
+    note_write as note_write,  # re-exported: the writers' hook the views rely on
 )
 from schemas import SCHEMAS
 
@@ -56,7 +75,6 @@ SHARD_COLUMN = "_shard"  # the shard key of each compacted row (hidden by the vi
 SHARD_FILE = "data.parquet"
 SHARDS_FILE = "shards.json"  # per table and version: every shard's (size, mtime), part keys
 MANIFEST_FORMAT = 2
-DIR_MTIMES_MARKER = ".dir-mtimes"  # under tables/: writers bump a table folder's mtime
 # The derived views materialised by a compaction, and the tables each depends on: when none of
 # those changed since, the view reads the materialised files (its dataset-wide max and
 # quantiles were computed once) instead of recomputing them on every query.
@@ -110,19 +128,6 @@ def scan_shards(root: Path, table: str) -> dict[str, tuple[int, int]]:
 
 def shard_file(root: Path, table: str, key: str) -> Path:
     return Path(root) / "tables" / table / f"shard={key}" / SHARD_FILE
-
-
-def note_write(root: Path, table: str) -> None:
-    """Mark a table as written: bump its folder's mtime (the hook ``Warehouse.write`` calls
-    after each shard). With it, opening a connection costs one ``stat`` per table, not one per
-    shard: a table whose folder is as old as at the compaction has no newer shard. Creating or
-    removing a shard folder bumps it anyway; rewriting a shard in place needs this call."""
-    tables = Path(root) / "tables"
-    marker = tables / DIR_MTIMES_MARKER
-    if not marker.exists():
-        tables.mkdir(parents=True, exist_ok=True)
-        marker.touch()
-    os.utime(tables / table)
 
 
 def _dir_mtime(root: Path, table: str) -> int | None:
@@ -482,16 +487,23 @@ def _parts_select(table: str, version: str, parts: list[dict], stale: list[str])
     return f"SELECT {_column_list(table)} FROM read_parquet([{files}]){where}"
 
 
-def table_view_select(root: Path, table: str, manifest: dict | None) -> tuple[str, bool]:
+def table_view_select(
+    root: Path,
+    table: str,
+    manifest: dict | None,
+    on_damage: Callable[[str], None] | None = None,
+) -> tuple[str, bool]:
     """The SELECT of a table's view, and whether it reads the compacted files only.
 
     Compacted parts minus the rows of shards changed or removed since, plus the current files
     of shards not (or no longer) in the compaction; columns in the schema's order. With the
     writers' folder-mtime hook (``note_write``) an untouched table costs one ``stat``;
-    otherwise every shard is ``stat``-ed (exact either way).
+    otherwise every shard is ``stat``-ed (exact either way) and the changed ones' footers
+    read: a damaged one is named through ``on_damage`` and left out, or, when the compacted
+    version holds its rows, served from there (module docstring).
     """
     entry = (manifest or {}).get("tables", {}).get(table)
-    if entry is None:
+    if manifest is None or entry is None:
         current, record = scan_shards(root, table), {"shards": {}, "parts": []}
     else:
         marker = (Path(root) / "tables" / DIR_MTIMES_MARKER).exists()
@@ -504,12 +516,32 @@ def table_view_select(root: Path, table: str, manifest: dict | None) -> tuple[st
     compacted = {k: tuple(v) for k, v in record["shards"].items()}
     stale = sorted(k for k, v in compacted.items() if current.get(k) != v)
     fresh = sorted(k for k, v in current.items() if compacted.get(k) != v and k != EMPTY_SHARD)
+    damaged = {}
+    for key in fresh:
+        problem = _cheap_problem(shard_file(root, table, key), None)
+        if problem is not None:
+            damaged[key] = problem
+    for key in stale:
+        if key not in current and shard_file(root, table, key).parent.is_dir():
+            damaged[key] = "missing"  # deleted from its folder (a moved shard takes its folder)
+    for key, problem in sorted(damaged.items()):
+        if on_damage is None:
+            continue
+        where = f"tables/{table}/shard={key}/{SHARD_FILE}: {problem}; "
+        if key in compacted:
+            on_damage(where + f"the {table} view serves its rows as compacted")
+        else:
+            on_damage(where + f"left out of the {table} view")
+    stale = [k for k in stale if k not in damaged]  # damaged and compacted: the parts' rows
+    fresh = [k for k in fresh if k not in damaged]  # damaged and new: left out
     columns = _column_list(table)
     branches = []
     if record["parts"]:
         branches.append(_parts_select(table, manifest["version"], record["parts"], stale))
     if fresh or not branches:
         keys = fresh or [EMPTY_SHARD]  # the zero-row shard gives an empty table its types
+        if not fresh and _cheap_problem(shard_file(root, table, EMPTY_SHARD), None):
+            return "", not stale  # no readable file at all: create_views makes it empty
         files = ", ".join(_path_expr(f"tables/{table}/shard={k}/{SHARD_FILE}") for k in keys)
         branches.append(
             f"SELECT {columns} FROM read_parquet([{files}], union_by_name = true)"
@@ -519,22 +551,39 @@ def table_view_select(root: Path, table: str, manifest: dict | None) -> tuple[st
     return " UNION ALL ".join(branches), not stale and not fresh
 
 
-def create_views(con, root: Path, manifest: dict | None = None, prefix: str = "") -> None:
+_LOAD = object()  # create_views' default: read the current compacted version's manifest
+
+
+def create_views(
+    con,
+    root: Path,
+    manifest=_LOAD,
+    prefix: str = "",
+    on_damage: Callable[[str], None] | None = None,
+) -> None:
     """Define every table's view over the compacted layer (see ``table_view_select``), then
     the derived views of ``sql/views_*.sql``; a derived view of ``MATERIALISED`` whose tables
     are all unchanged since the compaction then reads its materialised files. The connection
-    needs the ``da2_root()`` macro (``Warehouse.connect`` defines it). Without a compaction,
-    each view reads the shards.
+    needs the ``da2_root()`` macro (``Warehouse.connect`` defines it).
 
+    manifest : a compacted version's manifest; None: no compaction (each view reads the
+        shards); default: the current version's (``load_manifest``).
     prefix : name the table views ``<prefix><table>`` instead, and define nothing else
         (version_filter_views uses it).
+    on_damage : gets one line per damaged shard the views see (left out, or served from the
+        compacted version).
     """
     root = Path(root)
-    if manifest is None:
+    if manifest is _LOAD:
         manifest = load_manifest(root)
+    assert manifest is None or isinstance(manifest, dict)
     current = set()
     for table in SCHEMAS:
-        select, is_current = table_view_select(root, table, manifest)
+        _check_identifier(table)
+        select, is_current = table_view_select(root, table, manifest, on_damage)
+        if not select:  # not even the zero-row shard reads: an empty view of the right types
+            con.register(f"_da2_empty_{table}", SCHEMAS[table].empty_table())
+            select = f"SELECT * FROM _da2_empty_{table}"
         con.execute(f"CREATE OR REPLACE VIEW {prefix}{table} AS {select}")
         if is_current:
             current.add(table)
@@ -588,19 +637,22 @@ def dataset_version_ids(con) -> list[str]:
     return [r[0] for r in rows]
 
 
-def version_filter_views(con, root: Path, run_id: str) -> None:
+def version_filter_views(
+    con, root: Path, run_id: str, on_damage: Callable[[str], None] | None = None
+) -> None:
     """Redefine the views of a connection so they show the dataset as of run ``run_id``.
 
     Tables with an ``object_id`` column keep the objects of that run's version; ``runs`` and
     ``dataset_versions`` keep that run and the earlier ones (so the score settings are that
     run's). The unfiltered views stay available as ``da2_all_<table>``. Raises ValueError
-    naming the known versions when ``run_id`` has none.
+    naming the known versions when ``run_id`` has none. A damaged shard is handled (and
+    named through ``on_damage``) as by ``create_views``.
     """
     known = dataset_version_ids(con)
     if run_id not in known:
         shown = ", ".join(known[-5:]) or "none recorded"
         raise ValueError(f"no dataset version for run {run_id!r} (latest: {shown})")
-    create_views(con, root, prefix=VERSION_PREFIX)
+    create_views(con, root, prefix=VERSION_PREFIX, on_damage=on_damage)
     run = _quote(run_id)
     objects = f"SELECT object_id FROM {VERSION_PREFIX}dataset_versions WHERE run_id = {run}"
     cutoff = f"(SELECT max(recorded_at) FROM {VERSION_PREFIX}dataset_versions WHERE run_id = {run})"
@@ -626,15 +678,10 @@ def version_filter_views(con, root: Path, run_id: str) -> None:
 # ------------------------------------------------------------------------- cached query results
 
 
-def connect(root: Path):
-    """An in-memory DuckDB connection with the ``da2_root()`` macro and ``create_views``."""
-    import duckdb
-
-    con = duckdb.connect()
-    con.execute("SET VARIABLE da2_root = ?", [str(Path(root).resolve())])
-    con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
-    create_views(con, root)
-    return con
+def connect(root: Path, on_damage: Callable[[str], None] | None = None):
+    """An in-memory DuckDB connection with the ``da2_root()`` macro and ``create_views``
+    (``Warehouse.connect`` without its sandbox and version options)."""
+    return Warehouse(Path(root)).connect(on_damage=on_damage)
 
 
 QUERY_CACHE = "queries"  # under a compacted version: results of committed queries

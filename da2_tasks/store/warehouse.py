@@ -22,8 +22,16 @@ folder, so a warehouse can be moved, copied or mounted elsewhere and stay cached
 
 Damage (a shard truncated or deleted by hand, a disk error) is found by comparing the files
 with ``manifest.json`` (``check_manifest``: cheap, sizes and Parquet footers; ``verify`` in
-``da2_tasks/store/verify.py``: every byte). The views of ``connect()`` skip a shard whose
-footer cannot be read, so queries over intact tables keep working while one shard is damaged.
+``da2_tasks/store/verify.py``: every byte). Opening the views never fails on a damaged shard:
+
+- a shard not in the compacted version (new or rewritten since, or never compacted) whose
+  footer cannot be read is left out of its view and named through ``on_damage``;
+- a shard whose rows are in the compacted version and whose file was damaged afterwards keeps
+  its compacted rows (as recorded, read intact when compacted). When the table folder is
+  untouched since the compaction the views do not even look at the file (one ``stat`` per
+  table), so nothing is named; when they do look (the table changed otherwise), it is named.
+  Either way ``da2 verify`` and the start-of-run check of ``da2 dataset`` find the file, and
+  the next run rewrites it.
 """
 
 from __future__ import annotations
@@ -54,6 +62,7 @@ FINGERPRINT_KEY = b"da2.fingerprint"  # Parquet metadata: the cache key of the t
 MANIFEST_FILE = "manifest.json"
 LOCK_FILE = ".da2.lock"
 DUCKDB_FILE = "da2.duckdb"
+DIR_MTIMES_MARKER = ".dir-mtimes"  # under tables/: its presence says writers call note_write
 HASH_CHUNK = 1 << 20  # bytes read at a time when hashing a file
 LOCK_POLL_S = 0.2  # how often a waiting run retries the warehouse lock [s]
 
@@ -143,6 +152,9 @@ class Warehouse:
             path = self.shard_path(table, EMPTY_SHARD)
             if not path.exists():
                 atomic_write_table(schema.empty_table(), path)
+        marker = self.tables_dir / DIR_MTIMES_MARKER
+        if not marker.exists():
+            marker.touch()  # every shard of this warehouse is written through note_write
         self.meshes_dir.mkdir(parents=True, exist_ok=True)
         self.cache_dir.mkdir(parents=True, exist_ok=True)
         return self
@@ -162,13 +174,15 @@ class Warehouse:
             )
         path = self.shard_path(table, key)
         atomic_write_table(data, path)
+        note_write(self.root, table)
         return path
 
     def supersede(self, object_ids: set[str], label: str) -> list[Path]:
         """Move every shard and cloud of these objects to ``superseded/<label>/``.
 
         For objects replaced by a newer version of the same source (another seed, config or
-        normalisation): the views stop seeing them, and nothing is deleted.
+        normalisation): the views stop seeing them, and nothing is deleted. Moving a shard
+        folder out changes its table folder's mtime, which is all the views' check needs.
         """
         if not object_ids:
             return []
@@ -231,63 +245,77 @@ class Warehouse:
         except WarehouseError:
             return {}
 
-    def connect(self, read_only: bool = False, on_damage: Callable[[str], None] | None = None):
+    def connect(
+        self,
+        read_only: bool = False,
+        on_damage: Callable[[str], None] | None = None,
+        version: str | None = None,
+    ):
         """An in-memory DuckDB connection with every table as a view. Writes nothing.
 
-        Each view reads the table's readable shards only (``readable_shards``): a damaged
-        shard is left out, named through ``on_damage``, and every other query keeps working.
-        A table with no shard (a warehouse built before the table existed) is an empty view.
+        The views read the compacted layer when the warehouse has one, the shards otherwise
+        (``compact.create_views``; the same rows either way). A damaged shard never fails the
+        connection: one not in the compacted version is left out of its view, one whose rows
+        are is served from its compacted copy; each one the views see is named through
+        ``on_damage`` (module docstring). A table with no shard is an empty view.
 
         read_only : sandbox the connection for user SQL (``da2 sql``): no file access outside
             the warehouse, no extension installs, settings locked. Statements that write are
             refused by ``run_read_only`` before they reach DuckDB.
+        version : a run id: the views show the dataset as of that run
+            (``compact.version_filter_views``); ValueError names the known ones.
         """
         import duckdb
 
+        from da2_tasks.store import compact  # compact builds on this module: imported here
+
         root = self.root.resolve()
-        manifest = self._manifest_or_empty() if root.is_dir() else {}
         con = duckdb.connect()
         con.execute("SET VARIABLE da2_root = ?", [str(root)])
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
-        for table, schema in SCHEMAS.items():
-            _check_identifier(table)
-            good, bad = self.readable_shards(table, manifest) if root.is_dir() else ([], [])
-            for path, why in bad:
-                if on_damage is not None:
-                    on_damage(f"{self.relative(path)}: {why}; left out of the {table} view")
-            if good:
-                files = ", ".join(_sql_literal(str(p.resolve())) for p in good)
-                con.execute(TABLE_FILES_VIEW_SQL.format(table=table, files=files))
-            else:
-                con.register(f"_da2_empty_{table}", schema.empty_table())
-                con.execute(f"CREATE OR REPLACE VIEW {table} AS SELECT * FROM _da2_empty_{table}")
-        _create_derived_views(con)
+        compact.create_views(con, root, self._compaction(on_damage), on_damage=on_damage)
+        if version is not None:
+            compact.version_filter_views(con, root, version, on_damage=on_damage)
         if read_only:
             sandbox(con, root)
         return con
 
-    def write_duckdb_file(self) -> Path:
+    def _compaction(self, on_damage: Callable[[str], None] | None) -> dict | None:
+        """The current compacted version's manifest; None when there is none or it cannot be
+        read (named through ``on_damage``: the views then read the shards)."""
+        from da2_tasks.store import compact
+
+        try:
+            return compact.load_manifest(self.root)
+        except compact.CompactionError as error:
+            if on_damage is not None:
+                on_damage(f"{error}; the views read the shards (run da2 compact)")
+            return None
+
+    def write_duckdb_file(self, on_damage: Callable[[str], None] | None = None) -> Path:
         """(Re)write ``da2.duckdb`` holding the same views, for users of the DuckDB CLI.
 
-        The views read ``tables/<table>/*/*.parquet`` relative to the warehouse folder, so the
-        file works wherever the warehouse is: open it from inside the folder
-        (``cd warehouse && duckdb da2.duckdb``) or ``SET file_search_path = '<warehouse>'``.
+        The views are those of ``connect()`` as of now — over the current compacted version
+        and the shards changed since — with every path relative to the warehouse folder
+        (``da2_root()`` is '.'), so the file works wherever the warehouse is: open it from
+        inside the folder (``cd warehouse && duckdb da2.duckdb``) or ``SET file_search_path =
+        '<warehouse>'``. A snapshot: every command that writes shards rewrites it at its end.
         Written under a unique temporary name, so two writers never collide.
         """
         import duckdb
 
-        fd, tmp = tempfile.mkstemp(dir=self.root, prefix=_temp_prefix(), suffix=".duckdb.tmp")
+        from da2_tasks.store import compact
+
+        root = self.root.resolve()
+        fd, tmp = tempfile.mkstemp(dir=root, prefix=_temp_prefix(), suffix=".duckdb.tmp")
         os.close(fd)
         os.unlink(tmp)  # DuckDB creates the file itself
         try:
             con = duckdb.connect(tmp)
             try:
-                con.execute("SET file_search_path = ?", [str(self.root.resolve())])
+                con.execute("SET file_search_path = ?", [str(root)])
                 con.execute("CREATE OR REPLACE MACRO da2_root() AS '.'")
-                for table in SCHEMAS:
-                    _check_identifier(table)
-                    con.execute(TABLE_VIEW_SQL.format(table=table))
-                _create_derived_views(con)
+                compact.create_views(con, root, self._compaction(on_damage), on_damage=on_damage)
             finally:
                 con.close()
             os.replace(tmp, self.duckdb_path)
@@ -302,11 +330,7 @@ _TABLE_NAME = re.compile(r"[a-z][a-z0-9_]*")
 TABLE_VIEW_SQL = (
     "CREATE OR REPLACE VIEW {table} AS SELECT * EXCLUDE (shard) FROM read_parquet("
     "'tables/{table}/*/*.parquet', hive_partitioning = true, union_by_name = true)"
-)  # da2.duckdb: relative to the warehouse; the zero-row shard=_empty keeps each view valid
-TABLE_FILES_VIEW_SQL = (
-    "CREATE OR REPLACE VIEW {table} AS SELECT * EXCLUDE (shard) FROM read_parquet("
-    "[{files}], hive_partitioning = true, union_by_name = true)"
-)  # connect(): the table's readable shards, listed
+)  # the per-shard view (a glob over every shard's footer): bench_scale's reference, no reader's
 
 
 class WarehouseError(RuntimeError):
@@ -323,14 +347,17 @@ def _check_identifier(table: str) -> None:
         raise SchemaError(f"table name {table!r} is not a plain identifier")
 
 
-def _sql_literal(text: str) -> str:
-    return "'" + text.replace("'", "''") + "'"
-
-
-def _create_derived_views(con) -> None:
-    """The derived views of ``sql/views_*.sql`` (over the per-table views)."""
-    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
-        con.execute(sql_file.read_text())
+def note_write(root: Path, table: str) -> None:
+    """Mark a table as written: bump its folder's mtime (``Warehouse.write`` calls it after
+    each shard). With it, opening a connection costs one ``stat`` per table, not one per shard:
+    a table whose folder is as old as at the compaction has no newer shard. Creating or
+    removing a shard folder bumps it anyway; rewriting a shard in place needs this call."""
+    tables = Path(root) / "tables"
+    marker = tables / DIR_MTIMES_MARKER
+    if not marker.exists():
+        tables.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    os.utime(tables / table)
 
 
 def sandbox(con, root: Path) -> None:
