@@ -41,7 +41,6 @@ from da2_tasks import __version__
 from da2_tasks.config import RunConfig
 from da2_tasks.objects import ingest
 from da2_tasks.scenes import placement
-from da2_tasks.store.compact import record_dataset_version
 from da2_tasks.store.refs import Artefact, LabelResult, ObjectRef, SceneResult
 from da2_tasks.store.warehouse import (
     Warehouse,
@@ -55,7 +54,7 @@ from flows import objects as object_tasks
 from flows import physics as physics_tasks
 from flows import reach as reach_tasks
 from flows import scenes as scene_tasks
-from flows.artifacts import publish_run_artifact
+from flows.finish import finish_run
 from flows.keys import outputs_intact
 
 BUILTIN_SET = "builtin"
@@ -495,7 +494,7 @@ def _supersede_older_versions(run: _Run, current: list[dict]) -> list[str]:
 
 
 def _record_run(run: _Run, current: list[dict], preset: str, meshes: str | None) -> None:
-    """Supersede older versions, write the ``runs`` row, the manifest and ``da2.duckdb``."""
+    """Supersede older versions, write the ``runs`` row and the manifest."""
     summary, wh = run.summary, run.wh
     moved = _supersede_older_versions(run, current)
     removed = [
@@ -520,10 +519,7 @@ def _record_run(run: _Run, current: list[dict], preset: str, meshes: str | None)
         "config_json": [json.dumps(run.config.to_dict(), sort_keys=True)],
     }
     run.written.append(wh.artefact(wh.write("runs", summary.run_id, row)))
-    version = record_dataset_version(wh, summary.run_id, [r["object_id"] for r in current])
-    run.written.append(wh.artefact(version))  # which objects form the dataset as of this run
-    run.save_manifest(removed)
-    wh.write_duckdb_file()
+    run.save_manifest(removed)  # then finish_run: dataset version, compaction, da2.duckdb
 
 
 @flow(name="dataset")
@@ -573,7 +569,8 @@ def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages) -> dict:
         _splits(run)
     _record_run(run, current, preset, meshes)
     run.logger.info("%s", run.summary.line())
-    publish_run_artifact(run.summary.__dict__)  # the run's counts on its page in the Prefect UI
+    ids = [r["object_id"] for r in current]  # the dataset as of this run (dataset_versions)
+    finish_run(run.wh, run.summary.__dict__, ids, run.config, run.logger)  # + the UI artifact
     return run.summary.__dict__
 
 

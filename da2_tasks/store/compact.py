@@ -607,6 +607,7 @@ def create_views(
 # ------------------------------------------------------------------------- dataset versions
 
 VERSION_PREFIX = "da2_all_"  # the unfiltered views under version_filter_views
+LATEST = "latest"  # version_filter_views: the latest run's version (the current dataset)
 
 
 def record_dataset_version(
@@ -644,11 +645,15 @@ def version_filter_views(
 
     Tables with an ``object_id`` column keep the objects of that run's version; ``runs`` and
     ``dataset_versions`` keep that run and the earlier ones (so the score settings are that
-    run's). The unfiltered views stay available as ``da2_all_<table>``. Raises ValueError
+    run's); ``run_id`` "latest" is the latest run's version, the current dataset (the plain
+    views show every object the warehouse holds, also those whose source files were removed
+    since). The unfiltered views stay available as ``da2_all_<table>``. Raises ValueError
     naming the known versions when ``run_id`` has none. A damaged shard is handled (and
     named through ``on_damage``) as by ``create_views``.
     """
     known = dataset_version_ids(con)
+    if run_id == LATEST and known:
+        run_id = known[-1]
     if run_id not in known:
         shown = ", ".join(known[-5:]) or "none recorded"
         raise ValueError(f"no dataset version for run {run_id!r} (latest: {shown})")

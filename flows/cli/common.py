@@ -120,9 +120,11 @@ def summary_line(summary: dict) -> str:
     return RunSummary(**fields).line()
 
 
-def connect(warehouse: Path, read_only: bool = False):
-    """A connection to an existing warehouse's views (writes nothing). Damaged shards are left
-    out of the views, each named in one warning line on stderr."""
+def connect(warehouse: Path, read_only: bool = False, version: str | None = None):
+    """A connection to an existing warehouse's views (writes nothing). A damaged shard is
+    left out of its view (or served from the compacted layer), named in one warning line on
+    stderr. version : a run id, the dataset as of that run (an unknown one: one line, exit 2).
+    """
     from da2_tasks.store.warehouse import Warehouse
 
     if not (warehouse / "tables").is_dir():
@@ -131,7 +133,33 @@ def connect(warehouse: Path, read_only: bool = False):
     def warn(line: str) -> None:
         print(f"da2: warning: damaged shard {line} (`da2 verify` says more)", file=sys.stderr)
 
-    return Warehouse(warehouse).connect(read_only=read_only, on_damage=warn)
+    try:
+        return Warehouse(warehouse).connect(read_only=read_only, on_damage=warn, version=version)
+    except ValueError as error:  # version_filter_views: no such run; names the latest ones
+        fail(str(error))
+
+
+def stage_start() -> int:
+    """The timestamp ``finish_stage`` takes: call it before a stage command writes anything."""
+    import time
+
+    return time.time_ns()
+
+
+def finish_stage(command: str, warehouse: Path, since_ns: int, config: Any = None) -> None:
+    """The end of a command that wrote shards (``flows.finish.finish_stage``): what it wrote
+    recorded in the manifest, the warehouse compacted, ``da2.duckdb`` rewritten. A failed
+    compaction is one warning line on stderr, not an error of the command.
+
+    config : the command's RunConfig (its ``compaction`` section) or None (the defaults).
+    """
+    from flows.finish import finish_stage as finish
+
+    def warn(line: str) -> None:
+        print(f"da2 {command}: warning: {line}", file=sys.stderr)
+
+    compaction = getattr(config, "compaction", None)
+    finish(warehouse, since_ns, compaction, info=lambda line: print(f"  {line}"), error=warn)
 
 
 def format_duration(value: Any) -> str:

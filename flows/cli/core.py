@@ -5,6 +5,7 @@ da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper]
 da2 serve --cron "0 3 * * *" [--meshes DIR] ...
 da2 sql "QUERY"        read-only SQL over the warehouse's views, printed as a table
 da2 sql --query NAME [--param name=value ...]   a committed query, its $parameters bound
+da2 sql --version RUN_ID "QUERY"                  the dataset as of an earlier run
 da2 verify             every file intact (manifest: hash, rows), every object complete
 da2 info               what the warehouse holds
 da2 config             the resolved configuration (preset + file + flags) as JSON
@@ -110,6 +111,14 @@ def register(subparsers, show, formatter_class) -> None:
         help="bind $NAME of the query (repeatable; numbers are passed as numbers)",
     )
     common.warehouse_arg(p)
+    p.add_argument(
+        "--version",
+        dest="dataset_version",
+        default=None,
+        metavar="RUN_ID",
+        help="query the dataset as of a run (its objects only; `da2 versions` lists "
+        "the run ids; latest: the current dataset); default: every object the warehouse holds",
+    )
     p.add_argument("--max-rows", type=common.positive_int, default=100, help="rows printed at most")
     p.add_argument("--csv", action="store_true", help="print CSV instead of a table")
 
@@ -308,7 +317,7 @@ def cmd_sql(args) -> int:
             + (f"; missing --param {', '.join(missing)}" if missing else "")
             + (f"; unknown --param {', '.join(extra)}" if extra else "")
         )
-    con = common.connect(args.warehouse, read_only=True)
+    con = common.connect(args.warehouse, read_only=True, version=args.dataset_version)
     try:
         relation = run_read_only(con, sql, params)
     except PermissionError as error:

@@ -128,12 +128,16 @@ def cmd_import(args) -> int:
     from da2_tasks.interop.common import InteropError
     from da2_tasks.interop.exports import import_folder
 
+    since = common.stage_start()
     try:
         config = load_interop_config(args.config)
         summary = import_folder(args.warehouse, args.dir, args.fmt, args.meshes, config)
     except InteropError as error:
         print(f"da2 import: error: {error}", file=sys.stderr)
         return 2
+    finally:
+        if (args.warehouse / "tables").is_dir():  # a refused import may have written nothing
+            common.finish_stage("import", args.warehouse, since)
     for line in summary.skipped:
         print(f"  skipped {line}")
     for name in summary.without_mesh:

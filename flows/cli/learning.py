@@ -134,11 +134,13 @@ def cmd_train(args) -> int:
     from da2_tasks.learning.checkpoint import CheckpointError
     from flows.learning import LearningInputError, run_training
 
-    started = time.perf_counter()
+    started, since = time.perf_counter(), common.stage_start()
     try:
         result = run_training(args.warehouse, train_config, split_config)
     except (LearningInputError, CheckpointError) as error:
         return _fail("train", str(error))
+    finally:
+        common.finish_stage("train", args.warehouse, since)
     elapsed = time.perf_counter() - started
     print(
         f"da2 train: model {result['model_id']} ({result['kind']}, {result['widths']}) "
@@ -174,11 +176,13 @@ def cmd_evaluate(args) -> int:
 
     if args.checkpoint is None and latest_model(args.warehouse) is None:
         return _fail("evaluate", f"{args.warehouse}: no trained model (run `da2 train` first)")
-    started = time.perf_counter()
+    started, since = time.perf_counter(), common.stage_start()
     try:
         result = run_evaluation(args.warehouse, args.checkpoint, load_train_config("tiny"))
     except (LearningInputError, CheckpointError) as error:
         return _fail("evaluate", str(error))
+    finally:
+        common.finish_stage("evaluate", args.warehouse, since)
     report = evaluation_report(args.warehouse, result["model_id"])
     print(report["text"])
     if not result["analytic"].get("available"):

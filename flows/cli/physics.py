@@ -89,8 +89,9 @@ def cmd_lift(args) -> int:
         return 2
     from flows.physics import run_lifts
 
-    started = time.perf_counter()
+    started, since = time.perf_counter(), common.stage_start()
     summary = run_lifts(args.warehouse, config)
+    common.finish_stage("lift", args.warehouse, since, config)
     for line in summary["failures"]:
         print(f"  FAILED {line}")
     elapsed = time.perf_counter() - started
@@ -110,8 +111,9 @@ def cmd_physics(args) -> int:
         return 2
     from flows.physics import run_physics
 
-    started = time.perf_counter()
+    started, since = time.perf_counter(), common.stage_start()
     summary = run_physics(args.warehouse, config)
+    common.finish_stage("physics", args.warehouse, since, config)
     for line in summary["failures"]:
         print(f"  FAILED {line}")
     elapsed = time.perf_counter() - started

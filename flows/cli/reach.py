@@ -61,8 +61,9 @@ def cmd_reach(args) -> int:
     except (ValueError, FileNotFoundError) as error:
         print(f"da2 reach: error: {error}", file=sys.stderr)
         return 2
-    started = time.perf_counter()
+    started, since = time.perf_counter(), common.stage_start()
     summary = run_reach(args.warehouse, config, ThreadPoolTaskRunner(max_workers=args.workers))
+    common.finish_stage("reach", args.warehouse, since, config)
     for line in summary["failures"]:
         print(f"  FAILED {line}")
     share = summary["n_reachable"] / summary["n_pairs"] if summary["n_pairs"] else 0.0

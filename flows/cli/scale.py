@@ -31,18 +31,22 @@ def register(subparsers, show, formatter_class) -> None:
 
 def cmd_compact(args) -> int:
     from da2_tasks.store import compact
-    from da2_tasks.store.warehouse import SchemaError, Warehouse
+    from da2_tasks.store.warehouse import Warehouse, warehouse_lock
+    from flows.finish import warm_query_cache
 
     if not (args.warehouse / "tables").is_dir():
         print(f"da2 compact: error: no warehouse at {args.warehouse}", file=sys.stderr)
         return 2
     wh = Warehouse(args.warehouse.resolve()).init()
-    try:
-        report = compact.compact(wh)
-    except (SchemaError, compact.CompactionError, OSError, ValueError) as error:
-        print(f"da2 compact: error: {error}", file=sys.stderr)
-        return 2
-    wh.write_duckdb_file()
+    with warehouse_lock(wh.root, on_wait=lambda line: print(f"da2 compact: {line}")):
+        try:
+            report = compact.compact(wh)
+        except Exception as error:  # a damaged shard, a full disk: the previous version stays
+            first = str(error).splitlines()[0] if str(error) else type(error).__name__
+            print(f"da2 compact: error: {first} (previous version kept)", file=sys.stderr)
+            return 2
+        warm_query_cache(wh)
+        wh.write_duckdb_file()
     print(f"da2 compact: {report.line()}")
     return 0
 

@@ -267,11 +267,13 @@ def cmd_closed_loop(args) -> int:
             ModelScorer(args.checkpoint, load_gripper(config.sampling.gripper), config.select)
         except CheckpointError as error:
             return _error("closed-loop", str(error))
-    started = time.perf_counter()
+    started, since = time.perf_counter(), common.stage_start()
     try:
         summary = run_closed_loop(args.warehouse, config, args.checkpoint, args.split)
     except SceneUnavailable as error:
         return _error("closed-loop", str(error))
+    finally:
+        common.finish_stage("closed-loop", args.warehouse, since, config)
     report = run_query(wh.connect(), "selection_report", scene_ids=summary["scenes"])
     print(common.format_table(report))
     print(
