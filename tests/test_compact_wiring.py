@@ -1,0 +1,211 @@
+"""Every reader uses the compacted layer: ``Warehouse.connect``, ``da2 sql`` and ``da2.duckdb``
+read the version a run compacted, equal the per-shard views row for row, see every writer's
+shards at once, and never fail on a damaged shard (named, and served or left out as
+``compact.py``'s docstring says)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import duckdb
+import pytest
+
+from da2_tasks.store import compact
+from da2_tasks.store.verify import verify
+from da2_tasks.store.warehouse import Warehouse
+from schemas import SCHEMAS
+from tests.test_compact import _con, _rows
+
+
+@pytest.fixture
+def wh(tiny_warehouse, tmp_path) -> Warehouse:
+    """A copy of the session's tiny warehouse, as its dataset run left it (compacted)."""
+    shutil.copytree(tiny_warehouse, tmp_path / "wh")
+    return Warehouse(tmp_path / "wh")
+
+
+def _truncate(path) -> None:
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+def _count(con, table: str) -> int:
+    return con.sql(f"select count(*) from {table}").fetchall()[0][0]  # table names are ours
+
+
+def _view_sql(con, name: str) -> str:
+    return con.sql(f"select sql from duckdb_views() where view_name = '{name}'").fetchall()[0][0]
+
+
+def _keys(wh: Warehouse, table: str) -> list[str]:
+    return sorted(k for k in compact.scan_shards(wh.root, table) if k != "_empty")
+
+
+def assert_connect_equals_shards(wh: Warehouse) -> None:
+    reference, con = _con(wh.root, per_shard=True), wh.connect()
+    for table in (*SCHEMAS, "pair_scores"):
+        assert _rows(con, table) == _rows(reference, table), table
+        assert con.sql(f"describe {table}").fetchall() == (
+            reference.sql(f"describe {table}").fetchall()
+        ), table
+
+
+def test_a_run_compacts_and_connect_reads_only_the_compacted_files(wh):
+    version = compact.current_version(wh.root)
+    assert version is not None  # the dataset run compacted at its end
+    con = wh.connect()
+    for table in ("objects", "pairs", "scene_pairs"):
+        assert f"/compacted/{version}/" in _view_sql(con, table)
+        assert "/tables/" not in _view_sql(con, table), table  # no shard footer opened
+    assert f"/compacted/{version}/" in _view_sql(con, "pair_scores")  # materialised
+    assert_connect_equals_shards(wh)
+    # Warmed by the run's end: the committed queries without parameters are stored results.
+    stored = list((wh.root / "compacted" / version / compact.QUERY_CACHE).glob("*.parquet"))
+    assert any(p.name.startswith("dataset_counts-") for p in stored)
+    # The run recorded its dataset version in the manifest: verify knows the file.
+    manifest = wh.read_manifest()
+    assert any(p.startswith("tables/dataset_versions/shard=") for p in manifest)
+    assert verify(wh).ok
+
+
+def test_the_duckdb_file_equals_connect_opened_from_elsewhere(wh, tmp_path, monkeypatch):
+    """da2.duckdb holds the same views over the same compacted version, with relative paths:
+    opened from another working directory with ``SET file_search_path`` (as the README says),
+    and from inside the warehouse folder."""
+    version = compact.current_version(wh.root)
+    raw = (wh.root / "da2.duckdb").read_bytes()
+    assert str(wh.root).encode() not in raw and version.encode() in raw
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    file_con = duckdb.connect(str(wh.root / "da2.duckdb"), read_only=True)
+    file_con.execute("SET file_search_path = ?", [str(wh.root)])
+    con = wh.connect()
+    for table in (*SCHEMAS, "pair_scores"):
+        assert _rows(file_con, table) == _rows(con, table), table
+    assert "/tables/" not in _view_sql(file_con, "pairs")
+    file_con.close()
+    monkeypatch.chdir(wh.root)
+    inside = duckdb.connect("da2.duckdb", read_only=True)
+    assert _count(inside, "pair_scores") == _count(con, "pair_scores") > 0
+    inside.close()
+
+
+def test_every_writer_is_seen_by_the_next_connect(wh):
+    """The fast path (one stat per table) stays exact: a shard rewritten in place through
+    Warehouse.write, a new shard, a dataset version and a superseded object are all seen."""
+    con = wh.connect()
+    n_pairs = _count(con, "pairs")
+    ids = _keys(wh, "pairs")
+    # rewritten in place (same folder): only the note_write bump tells the views
+    wh.write("pairs", ids[0], wh.read("pairs", ids[0]).slice(0, 5))
+    con = wh.connect()
+    assert "/tables/pairs/shard=" in _view_sql(con, "pairs")
+    assert _rows(con, "pairs") == _rows(_con(wh.root, per_shard=True), "pairs")
+    assert _count(con, "pairs") < n_pairs
+    # a new shard, and a dataset version through compact.record_dataset_version
+    n_pairs = _count(con, "pairs")
+    wh.write("pairs", "feedfacefeedface", wh.read("pairs", ids[1]).slice(0, 3))
+    compact.record_dataset_version(wh, "run-w", ids[:2])
+    con = wh.connect()
+    assert _count(con, "pairs") == n_pairs + 3
+    assert "run-w" in compact.dataset_version_ids(con)
+    # an object superseded: its shard folders move out of tables/
+    moved = wh.supersede({ids[2]}, "run-s")
+    assert moved
+    con = wh.connect()
+    for table in ("objects", "grasps", "pairs", "scene_pairs"):
+        assert _count(con, f"{table} where object_id = '{ids[2]}'") == 0, table
+    assert_connect_equals_shards(wh)
+    # and once compacted again, the views read compacted files only
+    compact.compact(wh)
+    assert "/tables/" not in _view_sql(wh.connect(), "pairs")
+    assert_connect_equals_shards(wh)
+
+
+def test_damage_after_compaction_is_never_a_crash(wh):
+    """A compacted shard damaged in place: served from its compacted copy (the fast path does
+    not look; the slow path looks and names it); a new shard damaged: left out and named;
+    verify names both files."""
+    n_pairs = _count(wh.connect(), "pairs")
+    ids = _keys(wh, "pairs")
+    victim = wh.shard_path("pairs", ids[0])
+    _truncate(victim)
+    named: list[str] = []
+    con = wh.connect(on_damage=named.append)
+    assert _count(con, "pairs") == n_pairs and named == []  # fast path: the compacted rows
+    # Another write to the table: the views now stat its shards and read the damaged footer.
+    wh.write("pairs", ids[1], wh.read("pairs", ids[1]))
+    new = wh.write("pairs", "feedfacefeedface", wh.read("pairs", ids[2]).slice(0, 4))
+    _truncate(new)
+    con = wh.connect(on_damage=named.append)
+    assert _count(con, "pairs") == n_pairs  # the damaged new shard is left out
+    assert len(named) == 2, named
+    served = next(line for line in named if f"shard={ids[0]}" in line)
+    assert "serves its rows as compacted" in served
+    left = next(line for line in named if "feedfacefeedface" in line)
+    assert "left out of the pairs view" in left
+    assert _count(con, "pair_scores") == n_pairs  # derived views work too
+    # A file deleted from its folder: served from the compacted copy, named 'missing'.
+    wh.shard_path("grasps", ids[3]).unlink()
+    wh.write("grasps", ids[4], wh.read("grasps", ids[4]))
+    named.clear()
+    assert _count(wh.connect(on_damage=named.append), f"grasps where object_id = '{ids[3]}'")
+    assert any("missing" in line and f"shard={ids[3]}" in line for line in named), named
+    report = verify(wh, full=False)
+    damaged = {d.path for d in report.damage}
+    assert wh.relative(victim) in damaged
+    assert wh.relative(wh.shard_path("grasps", ids[3])) in damaged
+    assert wh.relative(new) in damaged  # an unrecorded shard whose footer does not read
+
+
+def test_an_unreadable_compaction_falls_back_to_the_shards(wh):
+    (wh.root / "compacted" / "CURRENT").write_text("{not json")
+    named: list[str] = []
+    con = wh.connect(on_damage=named.append)
+    assert len(named) == 1 and "the views read the shards" in named[0]
+    assert "/compacted/" not in _view_sql(con, "pairs")
+    assert _rows(con, "pairs") == _rows(_con(wh.root, per_shard=True), "pairs")
+
+
+def test_a_failed_compaction_does_not_fail_the_run_end(wh, prefect_harness):
+    """finish_run with a shard the compaction cannot read: logged, previous version kept, the
+    views (left without the damaged shard) and da2.duckdb still answer."""
+    from prefect import flow, get_run_logger
+
+    from da2_tasks.config import load_config
+    from flows.finish import finish_run
+
+    before = compact.current_version(wh.root)
+    bogus = wh.shard_path("pair_lifts", "feedfacefeedface")
+    bogus.parent.mkdir(parents=True)
+    bogus.write_bytes(b"not parquet")
+    os.utime(bogus.parent.parent)
+    ids = _keys(wh, "objects")
+
+    @flow(name="finish-damaged")
+    def finishing() -> str | None:
+        summary = {"run_id": "run-d", "n_objects": len(ids), "failures": []}
+        return finish_run(wh, summary, ids, load_config("tiny"), get_run_logger())
+
+    assert finishing() is None
+    assert compact.current_version(wh.root) == before
+    con = wh.connect()
+    assert compact.dataset_version_ids(con)[-1] == "run-d"  # recorded before compacting
+    file_con = duckdb.connect(str(wh.duckdb_path), read_only=True)
+    file_con.execute("SET file_search_path = ?", [str(wh.root)])
+    assert _count(file_con, "dataset_versions where run_id = 'run-d'") == len(ids)
+    assert _count(file_con, "pair_lifts") == _count(con, "pair_lifts")
+
+
+def test_sql_version_errors_are_one_line(wh, capsys):
+    from flows.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sql", "--warehouse", str(wh.root), "--version", "nope", "select 1"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no dataset version for run 'nope'" in err
+    assert main(["sql", "--warehouse", str(wh.root), "--version", "latest", "--csv",
+                 "select count(*) as n from objects"]) == 0  # fmt: skip
+    assert capsys.readouterr().out.split()[-1] == "6"
