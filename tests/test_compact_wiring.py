@@ -209,3 +209,35 @@ def test_sql_version_errors_are_one_line(wh, capsys):
     assert main(["sql", "--warehouse", str(wh.root), "--version", "latest", "--csv",
                  "select count(*) as n from objects"]) == 0  # fmt: skip
     assert capsys.readouterr().out.split()[-1] == "6"
+
+
+@pytest.mark.slow
+def test_a_removed_source_leaves_the_current_version_not_history(tmp_path, prefect_harness, capsys):
+    """Two runs over a meshes folder, one file removed in between: the latest version lacks
+    its object, `da2 sql --version <first run>` still shows it, the plain views keep it."""
+    from flows.cli import main
+    from flows.pipeline import run_dataset
+    from tests.test_flow import CONFIG, _good_meshes
+
+    folder, root = tmp_path / "meshes", tmp_path / "wh"
+    folder.mkdir()
+    _good_meshes(folder)
+    first = run_dataset(root, CONFIG, meshes=folder, preset="tiny")
+    assert first["n_ok"] == 2, first["failures"]
+    (folder / "plank.stl").unlink()
+    second = run_dataset(root, CONFIG, meshes=folder, preset="tiny")
+    assert second["n_objects"] == 1 and second["n_executed"] == 0
+    capsys.readouterr()  # the runs' progress lines
+
+    def sql(*flags: str) -> list[str]:
+        query = "select source_name from objects order by 1"
+        assert main(["sql", "--warehouse", str(root), "--csv", *flags, query]) == 0
+        return capsys.readouterr().out.split()[1:]
+
+    assert sql("--version", second["run_id"]) == sql("--version", "latest") == ['"stool"']
+    assert sql("--version", first["run_id"]) == ['"plank"', '"stool"']
+    assert sql() == ['"plank"', '"stool"']  # history stays: nothing is deleted
+    assert main(["versions", "--warehouse", str(root)]) == 0
+    listed = capsys.readouterr().out
+    assert first["run_id"] in listed and second["run_id"] in listed
+    assert verify(Warehouse(root)).ok

@@ -94,8 +94,10 @@ def test_every_artefact_kind_is_repaired_every_time_it_is_damaged(clean, tmp_pat
 
 
 def test_one_damaged_shard_leaves_every_other_query_working(clean, tmp_path):
+    """Without a compacted layer (a warehouse never compacted) the views read the shards: the
+    damaged one is left out and named. (With one, see the next test.)"""
     root = tmp_path / "wh"
-    shutil.copytree(clean[0], root)
+    shutil.copytree(clean[0], root, ignore=shutil.ignore_patterns("compacted"))
     wh = Warehouse(root)
     victim = next(p for p in (root / "tables" / "pairs").glob("shard=*") if "_empty" not in p.name)
     _truncate(victim / "data.parquet")
@@ -114,6 +116,68 @@ def test_one_damaged_shard_leaves_every_other_query_working(clean, tmp_path):
     # A deleted shard no longer lowers the counts silently: verify names it.
     (victim / "data.parquet").unlink()
     assert any(d.problem == "missing" for d in verify(wh, full=False).damage)
+
+
+def test_damage_after_compaction_keeps_queries_and_the_next_run_repairs_it(clean, tmp_path):
+    """A compacted shard truncated in place: the views serve its compacted rows (the table
+    folder is untouched, so they do not look at the file), verify names it, and the next run
+    re-executes its one task, compacts again and reads compacted files only."""
+    from da2_tasks.store import compact
+    from flows.pipeline import run_dataset
+
+    root = tmp_path / "wh"
+    shutil.copytree(clean[0], root)
+    wh = Warehouse(root)
+    before = compact.current_version(root)
+    assert before is not None
+    victim = next(p for p in (root / "tables" / "pairs").glob("shard=*") if "_empty" not in p.name)
+    _truncate(victim / "data.parquet")
+    named: list[str] = []
+    con = wh.connect(on_damage=named.append)
+    assert con.sql("select count(*) from pairs").fetchall()[0][0] == len(clean[1]["pairs"])
+    assert con.sql("select count(*) from pair_scores").fetchall()[0][0] == len(clean[1]["pairs"])
+    problems = verify(wh, full=False)
+    assert [d.path for d in problems.damage] == [wh.relative(victim / "data.parquet")]
+    summary = run_dataset(root, CONFIG, preset="tiny")
+    assert summary["n_failed"] == 0 and summary["n_repaired"] == 1, summary["task_states"]
+    assert "label" in _executed(summary)
+    assert verify(wh).ok
+    assert _tables(root) == clean[1]
+    after = compact.current_version(root)
+    assert after != before
+    views = wh.connect().sql("select sql from duckdb_views() where view_name = 'pairs'")
+    assert "/tables/" not in views.fetchall()[0][0]  # the repaired shard is compacted
+
+
+def test_a_stage_command_records_what_it_wrote(clean, tmp_path, capsys):
+    """`da2 physics` with another payload rewrites every pair_physics shard: they are recorded
+    in the manifest (verify stays clean, the next run repairs nothing), compacted, and
+    da2.duckdb shows them."""
+    import duckdb
+
+    from da2_tasks.store import compact
+    from flows.cli import main
+    from flows.pipeline import run_dataset
+
+    root = tmp_path / "wh"
+    shutil.copytree(clean[0], root)
+    wh = Warehouse(root)
+    before = compact.current_version(root)
+    held = "select count(*) filter (where payload_ok) from pair_physics"
+    assert main(["physics", "--warehouse", str(root), "--preset", "tiny", "--limit", "2",
+                 "--payload-kg", "0.5"]) == 0  # fmt: skip
+    assert "compacted version" in capsys.readouterr().out
+    assert compact.current_version(root) != before
+    report = verify(wh)
+    assert report.ok, report.lines()
+    light = wh.connect().sql(held).fetchall()[0][0]
+    file_con = duckdb.connect(str(wh.duckdb_path), read_only=True)
+    file_con.execute("SET file_search_path = ?", [str(root)])
+    assert file_con.sql(held).fetchall()[0][0] == light
+    file_con.close()
+    summary = run_dataset(root, CONFIG, preset="tiny")  # back to the run's own payload
+    assert summary["n_repaired"] == 0, summary["task_states"]
+    assert wh.connect().sql(held).fetchall()[0][0] < light
 
 
 def test_a_moved_warehouse_stays_cached(clean, tmp_path):
