@@ -168,6 +168,24 @@ def test_an_unreadable_compaction_falls_back_to_the_shards(wh):
     assert _rows(con, "pairs") == _rows(_con(wh.root, per_shard=True), "pairs")
 
 
+def test_a_damaged_compacted_version_falls_back_to_each_tables_shards(wh):
+    """A part file or a table's shard record of the current version lost: that table's view
+    reads its shards (named), the others stay on the compacted files."""
+    version = compact.current_version(wh.root)
+    manifest = compact.load_manifest(wh.root)
+    part = manifest["tables"]["grasps"]["parts"][0]["file"]
+    (wh.root / "compacted" / version / part).unlink()
+    (wh.root / "compacted" / version / "scenes" / compact.SHARDS_FILE).unlink()
+    os.utime(wh.tables_dir / "scenes")  # touched: the views need the shard record
+    named: list[str] = []
+    con = wh.connect(on_damage=named.append)
+    assert len(named) == 2 and all("reads its shards" in line for line in named), named
+    reference = _con(wh.root, per_shard=True)
+    for table in ("grasps", "scenes", "pairs"):
+        assert _rows(con, table) == _rows(reference, table), table
+    assert "/tables/" in _view_sql(con, "grasps") and "/tables/" not in _view_sql(con, "pairs")
+
+
 def test_a_failed_compaction_does_not_fail_the_run_end(wh, prefect_harness):
     """finish_run with a shard the compaction cannot read: logged, previous version kept, the
     views (left without the damaged shard) and da2.duckdb still answer."""

@@ -512,7 +512,13 @@ def table_view_select(
         )
         if manifest.get("dir_mtimes") and marker and untouched and entry["parts"]:
             return _parts_select(table, manifest["version"], entry["parts"], []), True
-        current, record = scan_shards(root, table), load_table_shards(root, manifest, table)
+        try:
+            record = load_table_shards(root, manifest, table)
+        except CompactionError as error:  # the compacted version is damaged: the shards
+            if on_damage is not None:
+                on_damage(f"{error}; the {table} view reads its shards (run da2 compact)")
+            return table_view_select(root, table, None, on_damage)
+        current = scan_shards(root, table)
     compacted = {k: tuple(v) for k, v in record["shards"].items()}
     stale = sorted(k for k, v in compacted.items() if current.get(k) != v)
     fresh = sorted(k for k, v in current.items() if compacted.get(k) != v and k != EMPTY_SHARD)
@@ -551,6 +557,13 @@ def table_view_select(
     return " UNION ALL ".join(branches), not stale and not fresh
 
 
+def _create_table_view(con, name: str, table: str, select: str) -> None:
+    if not select:  # not even the zero-row shard reads: an empty view of the right types
+        con.register(f"_da2_empty_{table}", SCHEMAS[table].empty_table())
+        select = f"SELECT * FROM _da2_empty_{table}"
+    con.execute(f"CREATE OR REPLACE VIEW {name} AS {select}")
+
+
 _LOAD = object()  # create_views' default: read the current compacted version's manifest
 
 
@@ -573,6 +586,8 @@ def create_views(
     on_damage : gets one line per damaged shard the views see (left out, or served from the
         compacted version).
     """
+    import duckdb
+
     root = Path(root)
     if manifest is _LOAD:
         manifest = load_manifest(root)
@@ -581,10 +596,17 @@ def create_views(
     for table in SCHEMAS:
         _check_identifier(table)
         select, is_current = table_view_select(root, table, manifest, on_damage)
-        if not select:  # not even the zero-row shard reads: an empty view of the right types
-            con.register(f"_da2_empty_{table}", SCHEMAS[table].empty_table())
-            select = f"SELECT * FROM _da2_empty_{table}"
-        con.execute(f"CREATE OR REPLACE VIEW {prefix}{table} AS {select}")
+        try:
+            _create_table_view(con, f"{prefix}{table}", table, select)
+        except duckdb.Error as error:  # a compacted part that cannot be read: the shards
+            if manifest is None:
+                raise
+            if on_damage is not None:
+                first = str(error).splitlines()[0][:120]
+                on_damage(f"{COMPACTED}/{manifest['version']}/{table}: unreadable ({first}); "
+                          f"the {table} view reads its shards (run da2 compact)")  # fmt: skip
+            select, is_current = table_view_select(root, table, None, on_damage)
+            _create_table_view(con, f"{prefix}{table}", table, select)
         if is_current:
             current.add(table)
     if prefix:
