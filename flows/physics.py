@@ -190,7 +190,7 @@ def physics_flow(warehouse: str, config: dict) -> dict:
         )
         print(line, flush=True)
         logger.info("%s", line.strip())
-    wh.write_duckdb_file()
+    # manifest, compaction and da2.duckdb: the command's end (flows/finish.py finish_stage)
     return summary
 
 
@@ -351,7 +351,7 @@ def lift_flow(warehouse: str, config: dict) -> dict:
         )
         print(line, flush=True)
         logger.info("%s", line.strip())
-    wh.write_duckdb_file()
+    # manifest, compaction and da2.duckdb: the command's end (flows/finish.py finish_stage)
     return summary
 
 

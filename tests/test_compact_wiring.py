@@ -123,6 +123,31 @@ def test_every_writer_is_seen_by_the_next_connect(wh):
     assert_connect_equals_shards(wh)
 
 
+def test_an_import_into_a_compacted_warehouse_is_seen_recorded_and_compacted(
+    tiny_warehouse, tmp_path, capsys
+):
+    """`da2 import` writes through Warehouse.write and ends with finish_stage: the next connect
+    sees the objects, verify knows every imported file, the views read a new compaction."""
+    from flows.cli import main
+
+    out, target = tmp_path / "out", Warehouse(tmp_path / "target").init()
+    empty = compact.compact(target).version
+    export = ["export", "--format", "parquet", str(out), "--warehouse", str(tiny_warehouse)]
+    assert main(export) == 0
+    assert main(["import", "--format", "parquet", str(out), "--warehouse", str(target.root)]) == 0
+    assert "compacted version" in capsys.readouterr().out
+    assert compact.current_version(target.root) != empty
+    con = target.connect()
+    assert _count(con, "objects") == _count(Warehouse(tiny_warehouse).connect(), "objects") > 0
+    assert "/tables/" not in _view_sql(con, "pairs")
+    recorded = target.read_manifest()
+    assert all(
+        target.relative(target.shard_path("pairs", k)) in recorded for k in _keys(target, "pairs")
+    )
+    report = verify(target)
+    assert report.ok, report.lines()
+
+
 def test_damage_after_compaction_is_never_a_crash(wh):
     """A compacted shard damaged in place: served from its compacted copy (the fast path does
     not look; the slow path looks and names it); a new shard damaged: left out and named;

@@ -634,5 +634,5 @@ def import_da2_folder(
         summary.n_pairs += imported.n_pairs
         if imported.mesh_ply is None:
             summary.without_mesh.append(name)
-    wh.write_duckdb_file()
+    # manifest, compaction and da2.duckdb: the command's end (flows/finish.py finish_stage)
     return summary

@@ -344,7 +344,7 @@ def import_parquet(
     summary.n_files = len(manifest.get("files", []))
     summary.n_grasps = summary.n_rows.get("grasps", 0)
     summary.n_pairs = summary.n_rows.get("pairs", 0)
-    wh.write_duckdb_file()
+    # manifest, compaction and da2.duckdb: the command's end (flows/finish.py finish_stage)
     return summary
 
 

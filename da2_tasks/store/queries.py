@@ -69,6 +69,7 @@ def rows(con, name: str, **params: Any) -> list[dict]:
 
 
 def connect(root: Path):
-    """A connection with every view (writes nothing; a table without shards is an empty
-    view, a damaged shard is left out of its view)."""
+    """A connection with every view, over the compacted layer when there is one (writes
+    nothing; a table without shards is an empty view; a damaged shard never fails it, see
+    ``Warehouse.connect``)."""
     return Warehouse(Path(root)).connect()
