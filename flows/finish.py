@@ -49,12 +49,15 @@ def refresh_query_layer(
     wh: Warehouse, config: CompactionConfig | None, info: Say = print, error: Say = _stderr
 ) -> str | None:
     """Compact the warehouse, warm the committed queries' stored results, rewrite
-    ``da2.duckdb`` over the new version. Call with the warehouse lock held.
+    ``da2.duckdb`` over the new version. Call with the warehouse lock held. A current version
+    whose files are damaged (``verify.compacted_problems``) is dropped first, so the
+    compaction rebuilds it from the shards.
 
     Returns the compaction's one-line report, or None when it failed (``error`` got why; the
     previous version stays current and ``da2.duckdb`` is still rewritten, over it and the
     newer shards)."""
     line = None
+    drop_damaged_version(wh, error)
     try:
         line = compact.compact(wh, config).line()
         info(line)
@@ -68,6 +71,22 @@ def refresh_query_layer(
             error(f"warming the committed queries failed: {str(failure).splitlines()[0]}")
     wh.write_duckdb_file(on_damage=lambda text: error(f"damaged shard {text}"))
     return line
+
+
+def drop_damaged_version(wh: Warehouse, error: Say = _stderr) -> bool:
+    """Unpublish the current compacted version when its files are damaged
+    (``verify.compacted_problems``): an incremental compaction would keep a damaged part, so
+    the next one rebuilds every table from the shards (the views read the shards meanwhile).
+    Call with the warehouse lock held. Returns whether it did."""
+    from da2_tasks.store.verify import compacted_problems
+
+    damaged = compacted_problems(wh.root)
+    if not damaged:
+        return False
+    path, problem = sorted(damaged.items())[0]
+    error(f"compacted version damaged ({path}: {problem}): rebuilding it from the shards")
+    (compact.compacted_dir(wh.root) / compact.CURRENT).unlink(missing_ok=True)
+    return True
 
 
 def finish_run(

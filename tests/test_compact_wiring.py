@@ -209,6 +209,21 @@ def test_a_damaged_compacted_version_falls_back_to_each_tables_shards(wh):
     for table in ("grasps", "scenes", "pairs"):
         assert _rows(con, table) == _rows(reference, table), table
     assert "/tables/" in _view_sql(con, "grasps") and "/tables/" not in _view_sql(con, "pairs")
+    # verify names both files; da2 compact rebuilds the version from the shards
+    report = verify(wh, full=False)
+    assert {d.path for d in report.damage} == {
+        f"compacted/{version}/{part}",
+        f"compacted/{version}/scenes/{compact.SHARDS_FILE}",
+    }, report.lines()
+    assert report.lines()[0].startswith("compacted layer")
+    from flows.cli import main
+
+    assert main(["compact", "--warehouse", str(wh.root)]) == 0
+    assert verify(wh).ok
+    assert compact.current_version(wh.root) != version
+    con = wh.connect()
+    assert "/tables/" not in _view_sql(con, "grasps") + _view_sql(con, "scenes")
+    assert_connect_equals_shards(wh)
 
 
 def test_a_failed_compaction_does_not_fail_the_run_end(wh, prefect_harness):

@@ -7,7 +7,13 @@ Checks, against ``manifest.json`` (written atomically by each run from its tasks
 2. every Parquet shard on disk that the manifest does not know still has a readable footer;
 3. every 'ok' object is complete across its tables: its mesh, its ``grasps``,
    ``grasp_stats``, ``pairs`` and ``pair_stats`` shards; every rendered scene its cloud and its
-   ``scene_pairs`` shard.
+   ``scene_pairs`` shard;
+4. the current compacted version (``store/compact.py``, what the views read) is readable: its
+   record, and every part file present with the rows it recorded. A damaged one is rebuilt from
+   the shards by the next run's (or ``da2 compact``'s) compaction (``flows/finish.py``).
+
+Checks 1–3 read the shards themselves: a shard damaged after its rows were compacted is found
+here even though the views keep serving its compacted rows.
 
 Damage is reported per object, with the command that repairs it (the last run's command: a
 run re-executes exactly the tasks whose outputs are damaged).
@@ -26,6 +32,9 @@ from da2_tasks.store.warehouse import EMPTY_SHARD, Warehouse, _cheap_problem, fi
 from schemas import PARTITION_KEY, SCHEMAS
 
 OBJECT_TABLES = ("grasps", "grasp_stats", "pairs", "pair_stats")  # every 'ok' object has these
+
+
+COMPACTED_OWNER = "compacted"  # Damage.owner of a compacted version's files
 
 
 @dataclass(frozen=True)
@@ -57,6 +66,8 @@ class VerifyReport:
         for owner, items in sorted(by_owner.items()):
             name = self.names.get(owner)
             label = f"object {owner}" + (f" ({name})" if name else "")
+            if owner == COMPACTED_OWNER:
+                label = "compacted layer (rebuilt from the shards by the repair)"
             what = "; ".join(f"{d.path}: {d.problem}" for d in items)
             lines.append(f"{label}: {what}")
         if lines:
@@ -108,8 +119,44 @@ def verify(wh: Warehouse, full: bool = True) -> VerifyReport:
             if wh.relative(shard) not in damaged:
                 add(wh.relative(shard), problem)
     _check_complete(wh, report, damaged)
+    for path, problem in sorted(compacted_problems(wh.root).items()):
+        report.n_checked += 1
+        report.damage.append(Damage(path, problem, COMPACTED_OWNER))
     report.repair = _repair_command(wh)
     return report
+
+
+def compacted_problems(root: Path) -> dict[str, str]:
+    """{relative path: problem} of the current compacted version's files that cannot be read
+    as recorded (its record, a missing part, a part whose footer or row count is wrong).
+    Cheap: a few footers. {} for a warehouse never compacted."""
+    from da2_tasks.store import compact
+
+    root = Path(root)
+    try:
+        manifest = compact.load_manifest(root)
+    except compact.CompactionError as error:
+        return {compact.COMPACTED: str(error)}
+    if manifest is None:
+        return {}
+    version = manifest["version"]
+    base = f"{compact.COMPACTED}/{version}"
+    problems: dict[str, str] = {}
+    parts = [p for entry in manifest["tables"].values() for p in entry["parts"]]
+    parts += [p for entry in manifest.get("materialised", {}).values() for p in entry["parts"]]
+    for table in manifest["tables"]:
+        try:
+            compact.load_table_shards(root, manifest, table)
+        except compact.CompactionError as error:
+            problems[f"{base}/{table}/{compact.SHARDS_FILE}"] = str(error).rsplit(": ", 1)[-1]
+    for part in parts:
+        path = f"{base}/{part['file']}"
+        problem = _cheap_problem(root / path, None)
+        if problem is None and pq.read_metadata(root / path).num_rows != part["rows"]:
+            problem = f"{pq.read_metadata(root / path).num_rows} rows, recorded {part['rows']}"
+        if problem is not None:
+            problems[path] = problem
+    return problems
 
 
 def _check_complete(wh: Warehouse, report: VerifyReport, damaged: set[str]) -> None:

@@ -32,13 +32,14 @@ def register(subparsers, show, formatter_class) -> None:
 def cmd_compact(args) -> int:
     from da2_tasks.store import compact
     from da2_tasks.store.warehouse import Warehouse, warehouse_lock
-    from flows.finish import warm_query_cache
+    from flows.finish import drop_damaged_version, warm_query_cache
 
     if not (args.warehouse / "tables").is_dir():
         print(f"da2 compact: error: no warehouse at {args.warehouse}", file=sys.stderr)
         return 2
     wh = Warehouse(args.warehouse.resolve()).init()
     with warehouse_lock(wh.root, on_wait=lambda line: print(f"da2 compact: {line}")):
+        drop_damaged_version(wh, lambda line: print(f"da2 compact: {line}", file=sys.stderr))
         try:
             report = compact.compact(wh)
         except Exception as error:  # a damaged shard, a full disk: the previous version stays
