@@ -20,7 +20,7 @@ import pytest
 import trimesh
 
 from da2_tasks.config import load_config
-from da2_tasks.store.warehouse import Warehouse
+from da2_tasks.store.warehouse import DIR_MTIMES_MARKER, Warehouse
 from schemas import SCHEMAS
 from tests.conftest import write_mesh
 from tests.test_ingest import BAD_MESHES
@@ -202,7 +202,7 @@ def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_
     assert "6 objects (of 14 source meshes; limit 6): 6 ok" in output
     assert "0 failed" in output
     leftovers = [p for p in (warehouse / "tables").rglob("*") if p.name.startswith(".")]
-    assert not leftovers
+    assert [p.name for p in leftovers] == [DIR_MTIMES_MARKER]  # the writers' marker, no temp file
     for path in (warehouse / "tables").rglob("*.parquet"):
         table = path.parts[-3]
         assert pq.read_table(path).schema.equals(SCHEMAS[table], check_metadata=False)
