@@ -602,9 +602,9 @@ def create_views(
             if manifest is None:
                 raise
             if on_damage is not None:
-                first = str(error).splitlines()[0][:120]
-                on_damage(f"{COMPACTED}/{manifest['version']}/{table}: unreadable ({first}); "
-                          f"the {table} view reads its shards (run da2 compact)")  # fmt: skip
+                where = f"{COMPACTED}/{manifest['version']}/{table}"
+                why = str(error).splitlines()[0][:120]
+                on_damage(f"{where}: unreadable ({why}); the {table} view reads its shards")
             select, is_current = table_view_select(root, table, None, on_damage)
             _create_table_view(con, f"{prefix}{table}", table, select)
         if is_current:

@@ -275,7 +275,7 @@ class Warehouse:
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
         compact.create_views(con, root, self._compaction(on_damage), on_damage=on_damage)
         if version is not None:
-            compact.version_filter_views(con, root, version, on_damage=on_damage)
+            compact.version_filter_views(con, root, version)  # damage: named just above
         if read_only:
             sandbox(con, root)
         return con
