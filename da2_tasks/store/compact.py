@@ -139,10 +139,14 @@ def _dir_mtime(root: Path, table: str) -> int | None:
 
 def _settled_dir_mtime(root: Path, table: str, margin_s: float) -> int | None:
     """A table folder's mtime, once it is at least ``margin_s`` old: a write just after this
-    read then gets a later timestamp (file-system clocks tick coarsely), never the same one."""
+    read then gets a later timestamp (file-system clocks tick coarsely), never the same one.
+    A folder dated further ahead than that (a writer on a machine whose clock runs ahead, on
+    shared storage) is returned at once: waiting for it would never end, and a later write still
+    gets another timestamp, so the views still see it."""
     while True:
         mtime = _dir_mtime(root, table)
-        if mtime is None or time.time_ns() - mtime >= margin_s * 1e9:
+        age = None if mtime is None else time.time_ns() - mtime
+        if age is None or age >= margin_s * 1e9 or age < -margin_s * 1e9:
             return mtime
         time.sleep(margin_s)
 
