@@ -4,13 +4,17 @@ Target (issue 3): ≤ 5 s per object on this 2-core machine. The baseline, measu
 run on subsets and extrapolated to the same work, is the straightforward implementation: each
 grasp candidate checked alone with FCL in a Python loop (bench_sampling's naive loop) and each
 candidate pair labelled alone with an explicit 6×12 G and ``np.linalg.svd``
-(bench_measures' naive loop).
+(bench_measures' naive loop). A second baseline, also in the same run: the previous labelling
+kernel (``pairing._label_pairs(certify=False)``: λ_min of every ω-survivor by a 6×6
+``eigvalsh``, where ours certifies λ_min ≥ ε by a 3×3 Schur complement); the two tables must be
+equal bit for bit (checked).
 
 Run: .venv/bin/python bench/bench_object.py
 """
 
 from __future__ import annotations
 
+import copy
 import sys
 import time
 from pathlib import Path
@@ -23,6 +27,7 @@ from bench_measures import naive_eigen, naive_omega
 from bench_sampling import naive_grasps_per_second
 
 from da2_tasks.config import IngestConfig, PairConfig, SamplingConfig
+from da2_tasks.grasps import pairing
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.grasps.pairing import GraspSet, label_pairs
 from da2_tasks.grasps.sampling import sample_grasps
@@ -57,8 +62,16 @@ def main() -> str:
         grasp_set = GraspSet(
             grasps.poses, grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2
         )
+        rng_before = copy.deepcopy(rng)
         labelled = label_pairs(grasp_set, pairs, gripper, sampling.approach_distance_m, rng)
         finished = time.perf_counter()
+        previous = pairing._label_pairs(
+            grasp_set, pairs, gripper, sampling.approach_distance_m, rng_before, certify=False
+        )
+        previous_s = time.perf_counter() - finished
+        for column in ("grasp_a", "grasp_b", "omega", "msv", "lambda_min", "cos_theta_g"):
+            if not np.array_equal(getattr(previous, column), getattr(labelled, column)):
+                sys.exit(f"bench_object: {name}: {column} differs from the previous kernel's")
         n_candidates = labelled.stats["n_candidates"]
         naive = len(grasps) / naive_grasps_per_second(
             mesh, sampling, gripper, np.random.default_rng(1)
@@ -67,15 +80,16 @@ def main() -> str:
         rows.append(
             f"| {name} | {len(mesh.faces)} | {len(grasps)} | {n_candidates:,} | "
             f"{len(labelled.grasp_a)} | "
-            f"{sampled - started:.2f} | {finished - sampled:.2f} | **{total:.2f}** | {naive:,.0f} "
-            "| "
+            f"{sampled - started:.2f} | {finished - sampled:.2f} | {previous_s:.2f} "
+            f"({previous_s / (finished - sampled):.1f}×) | **{total:.2f}** | {naive:,.0f} | "
             f"{naive / total:,.0f}× |"
         )
     return "\n".join(
         [
             "| object | faces | grasps | candidate pairs | kept pairs | sampling [s] | labelling "
-            "[s] | total [s] | naive, extrapolated [s] | speed-up |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "[s] | labelling, previous kernel [s] (ours faster by) | total [s] | "
+            "naive, extrapolated [s] | speed-up |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
             *rows,
         ]
     )

@@ -591,3 +591,47 @@ def test_label_pairs_rejects_unknown_strategy(ring):
             APPROACH_M,
             np.random.default_rng(0),
         )
+
+
+# ---------------------------------------------------------------------------------------------
+# λ_min ≥ ε certified by the 3×3 Schur complement (the labelling's fast path)
+# ---------------------------------------------------------------------------------------------
+
+
+def test_lambda_certificate_never_certifies_a_pair_below_epsilon(ring):
+    gram = measures.grasp_gram(ring.contact1, ring.contact2)
+    a, b = np.triu_indices(len(ring), k=1)
+    lam = measures.pair_lambda_min(gram, a, b)
+    for epsilon in (1e-6, *np.quantile(lam, [0.1, 0.5, 0.9]), float(lam[17])):
+        certified = measures.lambda_min_certified(gram, a, b, float(epsilon))
+        assert certified is not None
+        assert np.all(lam[certified] >= epsilon)  # sound: every certified pair passes eigvalsh
+        # and useful: pairs clearly above ε are certified (not all sent to eigvalsh)
+        clear = lam > epsilon + 1e-6
+        assert certified[clear].mean() > 0.999
+    assert measures.lambda_min_certified(gram * 2.0, a, b, 1e-6) is None  # not of the pair form
+
+
+@pytest.mark.parametrize("quantile", [None, 0.3])
+@pytest.mark.parametrize("rank", ["random", "msv"])
+def test_label_pairs_certified_equals_eigvalsh_for_every_pair(ring, quantile, rank):
+    """The fast path's table equals the previous kernel's (λ_min of every ω-survivor by
+    eigvalsh) bit for bit, also with ε inside the λ distribution (many pairs near it)."""
+    from da2_tasks.grasps import pairing
+
+    config = dataclasses.replace(SMALL_PAIRS, prune_rank=rank)
+    if quantile is not None:
+        gram = measures.grasp_gram(ring.contact1, ring.contact2)
+        a, b = np.triu_indices(len(ring), k=1)
+        lam = measures.pair_lambda_min(gram, a, b)
+        config = dataclasses.replace(config, lambda_eps_m2=float(np.quantile(lam, quantile)))
+    gripper = load_gripper()
+    fast = label_pairs(ring, config, gripper, APPROACH_M, np.random.default_rng(5))
+    reference = pairing._label_pairs(
+        ring, config, gripper, APPROACH_M, np.random.default_rng(5), certify=False
+    )
+    for name in ("grasp_a", "grasp_b", "omega", "msv", "lambda_min", "cos_theta_g", "tercile"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(reference, name))
+    assert fast.stats == reference.stats
+    if quantile is not None:
+        assert fast.stats["n_lambda_fail"] > 0  # the threshold was exercised

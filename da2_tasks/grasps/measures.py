@@ -143,6 +143,55 @@ def pair_lambda_min(
     return _map_ranges(kernel, len(index_a), threads)[0]
 
 
+def lambda_min_certified(
+    grasp_grams: np.ndarray, index_a: np.ndarray, index_b: np.ndarray, epsilon: float
+) -> np.ndarray | None:
+    """Pairs whose ``λ_min(M_a + M_b) ≥ epsilon`` is certified without an eigenvalue problem.
+
+    A pair's matrix is ``[[4 I, B], [Bᵀ, Q]]`` (each grasp's force block is exactly 2 I), so
+    for t < 4: ``λ_min ≥ t`` ⟺ the 3×3 Schur complement ``S = Q − t I − BᵀB / (4 − t)`` is
+    positive semi-definite, with ``BᵀB = |s|² I − s sᵀ`` (``B = −[s]×``). The test is three
+    LDLᵀ pivots of S > 0 at ``t = epsilon + δ``, ``δ = 1e-9·(4 + max trace Q_g)``: a margin
+    ~10⁴ times the rounding of both this test and ``eigvalsh`` on these matrices, so every
+    certified pair also has ``eigvalsh``'s λ_min ≥ epsilon. Pairs not certified (near the
+    threshold or below it) must go through ``pair_lambda_min``: the decision is then exactly
+    the eigenvalue one. About 40 flops per pair instead of a 6×6 ``eigvalsh``.
+
+    grasp_grams : (g, 6, 6) ``grasp_gram``; index_a, index_b : (n,) the pairs' grasp indices
+    Returns (n,) bool, or None when the grams are not of the pair form (no certificate).
+    """
+    force = grasp_grams[:, :3, :3]
+    if not np.array_equal(force, np.broadcast_to(2.0 * np.eye(3), force.shape)):
+        return None
+    torque = grasp_grams[:, 3:, 3:]
+    delta = 1e-9 * (4.0 + float(np.trace(torque, axis1=1, axis2=2).max(initial=0.0)))
+    t = float(epsilon) + delta
+    if not t < 4.0:
+        return None
+    # s of B = −[s]×: the lower-left block is [s]× (rows 3..5, columns 0..2)
+    s_grasp = np.stack(
+        [grasp_grams[:, 5, 1], grasp_grams[:, 3, 2], grasp_grams[:, 4, 0]], axis=1
+    )  # (g, 3)
+    q_grasp = torque.reshape(-1, 9)[:, [0, 1, 2, 4, 5, 8]]  # (g, 6): Q00 Q01 Q02 Q11 Q12 Q22
+    s = s_grasp[index_a] + s_grasp[index_b]  # (n, 3)
+    q = q_grasp[index_a] + q_grasp[index_b]  # (n, 6)
+    inv = 1.0 / (4.0 - t)
+    s0, s1, s2 = s[:, 0], s[:, 1], s[:, 2]
+    sq0, sq1, sq2 = s0 * s0, s1 * s1, s2 * s2
+    a00 = q[:, 0] - t - (sq1 + sq2) * inv
+    a11 = q[:, 3] - t - (sq0 + sq2) * inv
+    a22 = q[:, 5] - t - (sq0 + sq1) * inv
+    a01 = q[:, 1] + s0 * s1 * inv
+    a02 = q[:, 2] + s0 * s2 * inv
+    a12 = q[:, 4] + s1 * s2 * inv
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        d1 = a00
+        d2 = a11 - a01 * a01 / d1
+        m = a12 - a02 * a01 / d1
+        d3 = a22 - a02 * a02 / d1 - m * m / d2
+        return (d1 > 0.0) & (d2 > 0.0) & (d3 > 0.0)
+
+
 def cos_theta_g(
     gram: np.ndarray, eigen_tol: float = PairConfig.eigen_tol, threads: int | None = None
 ) -> np.ndarray:

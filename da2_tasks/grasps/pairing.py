@@ -72,6 +72,12 @@ def label_pairs(
 ) -> PairSet:
     """Label and prune an object's grasp pairs (docs/spec.md §5).
 
+    λ_min ≥ ε of the ω-survivors is decided by ``measures.lambda_min_certified`` (a 3×3 Schur
+    complement test) and by ``eigvalsh`` only for the pairs it cannot certify; λ_min's value
+    is computed by ``eigvalsh`` for the kept pairs (all force-closure pairs when ranking by
+    σ_m). The table equals ``_label_pairs(..., certify=False)`` (every ω-survivor through
+    ``eigvalsh``) bit for bit (tests/test_measures.py).
+
     grasps : the object's single grasps (object frame)
     config : thresholds, pruning sizes and strategy, batch size
     gripper, approach_distance_m : collision model and its approach sweep [m]
@@ -84,6 +90,19 @@ def label_pairs(
     its tercile when one is left), n_kept. n_candidates = n_too_close + n_omega_fail +
     n_lambda_fail + n_force_closure.
     """
+    return _label_pairs(grasps, config, gripper, approach_distance_m, rng, certify=True)
+
+
+def _label_pairs(
+    grasps: GraspSet,
+    config: PairConfig,
+    gripper: Gripper,
+    approach_distance_m: float,
+    rng: np.random.Generator,
+    certify: bool,
+) -> PairSet:
+    """``label_pairs``; ``certify=False``: λ_min of every ω-survivor by ``eigvalsh`` (the
+    reference the certified path is compared with)."""
     if config.prune_rank not in PRUNE_RANKS:
         raise ValueError(
             f"unknown prune_rank {config.prune_rank!r}; choose one of {sorted(PRUNE_RANKS)}"
@@ -101,10 +120,19 @@ def label_pairs(
     if n_grasps < 2:
         return _empty(stats, f"fewer than 2 grasps ({n_grasps})")
 
-    closure = _force_closure_pairs(grasps, config, stats)
+    closure = _force_closure_pairs(grasps, config, stats, certify)
     if closure is None:
         return _empty(stats, "no force-closure pair")
     index_a, index_b, omega, lambda_min = closure
+    gram = measures.grasp_gram(grasps.contact1, grasps.contact2)
+
+    def fill_lambda(rows: np.ndarray) -> None:
+        """λ_min by ``eigvalsh`` where the certificate left it unknown (NaN)."""
+        rows = rows[np.isnan(lambda_min[rows])]
+        if len(rows):
+            lambda_min[rows] = measures.pair_lambda_min(
+                gram, index_a[rows], index_b[rows], _threads(config)
+            )
 
     order = np.argsort(omega, kind="stable")  # ω ascending, ties in (i, j) order
     terciles = np.array_split(order, N_TERCILES)
@@ -112,6 +140,8 @@ def label_pairs(
     shares = np.array_split(np.arange(config.max_pairs), N_TERCILES)
     quotas = [min(config.per_tercile, len(share)) for share in shares]
     rank = PRUNE_RANKS[config.prune_rank]
+    if config.prune_rank != "random":  # "random" needs only the count of each tercile
+        fill_lambda(np.arange(len(lambda_min)))
     msv_all = measures.msv(lambda_min)
     kept_parts, tercile_parts = [], []
     for tercile_id, (members, quota) in enumerate(zip(terciles, quotas, strict=True)):
@@ -131,7 +161,8 @@ def label_pairs(
     stats["n_kept"] = len(kept)
     if len(kept) == 0:
         return _empty(stats, "the grippers of every force-closure pair collide")
-    gram = measures.grasp_gram(grasps.contact1, grasps.contact2)
+    fill_lambda(kept)  # the same eigvalsh numbers the filter would have computed
+    msv_all[kept] = measures.msv(lambda_min[kept])
     # λ_min comes from the filter stage, so the kept pairs satisfy λ_min ≥ ε exactly as tested.
     _, cos = measures.pair_eigen_measures(
         gram, index_a[kept], index_b[kept], config.eigen_tol, _threads(config)
@@ -149,9 +180,13 @@ def label_pairs(
 
 
 def _force_closure_pairs(
-    grasps: GraspSet, config: PairConfig, stats: dict[str, Any]
+    grasps: GraspSet, config: PairConfig, stats: dict[str, Any], certify: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """Index pairs (i < j), ω and λ_min of all force-closure pairs, computed in batches."""
+    """Index pairs (i < j), ω and λ_min of all force-closure pairs, computed in batches.
+
+    certify : decide λ_min ≥ ε by ``measures.lambda_min_certified`` where it can; those pairs'
+        λ_min is NaN (not computed) in the result. Otherwise ``eigvalsh`` for every ω-survivor.
+    """
     centres = grasps.poses[:, :3, 3]
     wrench = measures.grasp_wrench(grasps.contact1, grasps.contact2, grasps.normal1, grasps.normal2)
     gram = measures.grasp_gram(grasps.contact1, grasps.contact2)  # (g, 6, 6)
@@ -166,8 +201,22 @@ def _force_closure_pairs(
         stable = omega < config.omega_max
         stats["n_omega_fail"] += int(np.count_nonzero(~stable))
         index_a, index_b, omega = index_a[stable], index_b[stable], omega[stable]
-        lambda_min = measures.pair_lambda_min(gram, index_a, index_b, _threads(config))
-        closure = lambda_min >= config.lambda_eps_m2
+        certified = (
+            measures.lambda_min_certified(gram, index_a, index_b, config.lambda_eps_m2)
+            if certify
+            else None
+        )
+        if certified is None:
+            lambda_min = measures.pair_lambda_min(gram, index_a, index_b, _threads(config))
+            closure = lambda_min >= config.lambda_eps_m2
+        else:
+            lambda_min = np.full(len(index_a), np.nan)
+            rest = np.flatnonzero(~certified)
+            if len(rest):
+                lambda_min[rest] = measures.pair_lambda_min(
+                    gram, index_a[rest], index_b[rest], _threads(config)
+                )
+            closure = certified | (lambda_min >= config.lambda_eps_m2)
         stats["n_lambda_fail"] += int(np.count_nonzero(~closure))
         found.append((index_a[closure], index_b[closure], omega[closure], lambda_min[closure]))
     index_a, index_b, omega, lambda_min = (
