@@ -10,6 +10,13 @@ in one object's task is recorded with the object's name and the run goes on.
     _render(run, labelled)                 scenes of the objects with pairs
     _record_run(run, ...)                  supersede old versions, the runs row, the manifest
 
+Memory: the flow process keeps a small record per task (its name and final state in
+``RunSummary.task_states``) and the small result records the later stages need (ObjectRef,
+LabelResult, SceneResult: ids, counts, shard paths). A future is dropped once its task is
+accounted (``_completed``), and so are Prefect's own per-task records in this process: the
+state copy ``FlowRunContext.run_results`` keeps per result (dependency tracking; released once
+the result has been passed to its last downstream task) and the thread runner's cancel event.
+
 Repair: before each task is submitted, ``flows.keys.outputs_intact`` checks the files it would
 write against the manifest and their fingerprints; a task whose outputs are damaged or missing
 runs again (``refresh_cache``), every time, and only that task.
@@ -24,16 +31,19 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import datetime as dt
 import io
 import json
 import os
+import queue
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from prefect import flow, get_run_logger
-from prefect.futures import as_completed
+from prefect.context import FlowRunContext
 from prefect.runtime import flow_run
 from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 
@@ -204,13 +214,54 @@ class _Run:
         else:
             self.summary.n_executed += 1
         result = future.result()
+        _drop_cancel_event(future)
         shards = result["shards"] if isinstance(result, dict) else result.shards
         self.written.extend(s if isinstance(s, Artefact) else self.wh.artefact(s) for s in shards)
         return result
 
+    def release(self, *results) -> None:
+        """Forget Prefect's per-result records of ``results`` in this process: the state copy
+        ``FlowRunContext.run_results`` holds for each result and its fields (for dependency
+        tracking) — call once a result has been passed to its last downstream task."""
+        context = FlowRunContext.get()
+        records = getattr(context, "run_results", None)
+        if records is None:
+            return
+        for result in results:
+            if result is None:
+                continue
+            parts: Any = ()
+            if dataclasses.is_dataclass(result):
+                parts = [getattr(result, f.name) for f in dataclasses.fields(result)]
+            elif isinstance(result, dict):
+                parts = list(result.values())
+            for part in (result, *parts):
+                records.pop(id(part), None)
+
     def save_manifest(self, removed=()) -> None:
         self.manifest = self.wh.update_manifest(self.written, removed)
         self.written = []
+
+
+def _completed(futures: dict) -> Iterator[tuple[Any, Any]]:
+    """(future, value) of ``futures`` (future → value) as each finishes, removing each from the
+    dict as it is yielded: once accounted, a future (its state, its result record) is freed.
+    Prefect's ``as_completed`` keeps every future it was given until the loop ends."""
+    done: queue.SimpleQueue = queue.SimpleQueue()
+    for future in list(futures):
+        future.add_done_callback(done.put)
+    for _ in range(len(futures)):
+        future = done.get()
+        yield future, futures.pop(future)
+
+
+def _drop_cancel_event(future) -> None:
+    """The thread runner keeps a cancel event per task run for the flow's life; drop it once
+    the task is done (a no-op for other runners)."""
+    context = FlowRunContext.get()
+    events = getattr(getattr(context, "task_runner", None), "_cancel_events", None)
+    if isinstance(events, dict):
+        events.pop(getattr(future, "task_run_id", None), None)
 
 
 def _in_manifest(run: _Run, path: str) -> list[str]:
@@ -292,8 +343,8 @@ def _ingest(run: _Run, sources: list[ingest.SourceMesh]) -> tuple[list[ObjectRef
         fingerprint = object_tasks.ingest_base_key(source, config)
         futures[run.submit(task, fingerprint, shards, files, source)] = source
     ok, current = [], []
-    for done, future in enumerate(as_completed(list(futures)), 1):
-        source = futures[future]
+    total = len(futures)
+    for done, (future, source) in enumerate(_completed(futures), 1):
         ref = run.account(future, f"ingest {source.rel_path}")
         if ref is None:
             continue
@@ -305,11 +356,12 @@ def _ingest(run: _Run, sources: list[ingest.SourceMesh]) -> tuple[list[ObjectRef
             }
         )
         verdict = "ok" if ref.status == "ok" else f"rejected: {ref.reason}"
-        run.progress(f"  ingest {done:>3}/{len(futures)}  {source.rel_path:<28} {verdict}")
+        run.progress(f"  ingest {done:>3}/{total}  {source.rel_path:<28} {verdict}")
         if ref.status == "ok":
-            ok.append(ref)
+            ok.append(ref)  # released once its sample task is submitted
         else:
             run.summary.rejected.append(f"{source.rel_path}: {ref.reason}")
+            run.release(ref)
     ok.sort(key=lambda r: r.name)
     return ok, current
 
@@ -325,33 +377,35 @@ def _sample_and_label(run: _Run, ok: list[ObjectRef], stages) -> list[LabelResul
         shards = [(t, ref.object_id) for t in grasp_tasks.SAMPLE_TABLES]
         fingerprint = grasp_tasks.sample_base_key(ref, config)
         samples[run.submit(sample, fingerprint, shards, [], ref)] = ref
+        run.release(ref)
     labels = {}
-    for done, future in enumerate(as_completed(list(samples)), 1):
-        ref = samples[future]
+    n_samples = len(samples)
+    for done, (future, ref) in enumerate(_completed(samples), 1):
         result = run.account(future, f"sample {ref.name} ({ref.object_id})")
         if result is None:
             continue
         run.summary.n_grasps += result.n_grasps
-        run.progress(
-            f"  sample {done:>3}/{len(samples)}  {ref.name:<28} {result.n_grasps:>5} grasps"
-        )
+        run.progress(f"  sample {done:>3}/{n_samples}  {ref.name:<28} {result.n_grasps:>5} grasps")
         if "label" in stages:
             shards = [(t, ref.object_id) for t in grasp_tasks.LABEL_TABLES]
             fingerprint = grasp_tasks.label_base_key(ref, config)
             labels[run.submit(label, fingerprint, shards, [], result)] = ref
+        run.release(result)
     labelled = []
-    for done, future in enumerate(as_completed(list(labels)), 1):
-        ref = labels[future]
+    n_labels = len(labels)
+    for done, (future, ref) in enumerate(_completed(labels), 1):
         result = run.account(future, f"label {ref.name} ({ref.object_id})")
         if result is None:
             continue
         run.summary.n_pairs += result.n_pairs
         why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
         run.progress(
-            f"  label  {done:>3}/{len(labels)}  {ref.name:<28} {result.n_grasps:>5} grasps "
+            f"  label  {done:>3}/{n_labels}  {ref.name:<28} {result.n_grasps:>5} grasps "
             f"{result.n_pairs:>5} pairs{why}"
         )
         labelled.append(result)
+        if "render" not in stages:  # the render tasks are its last users
+            run.release(result)
     return labelled
 
 
@@ -363,14 +417,15 @@ def _physics(run: _Run, labelled: list[LabelResult]) -> None:
             future = physics_tasks.submit_payload(result.obj, str(run.wh.root), run.config)
             futures[future] = result.obj
     payload_kg = run.config.physics.payload_kg
-    for done, future in enumerate(as_completed(list(futures)), 1):
-        ref = futures[future]
+    total = len(futures)
+    for done, (future, ref) in enumerate(_completed(futures), 1):
         out = run.account(future, f"payload {ref.name} ({ref.object_id})")
         if out is None:
             continue
+        run.release(out)
         run.summary.n_payload_ok += out["n_payload_ok"]
         run.progress(
-            f"  payload {done:>3}/{len(futures)} {ref.name:<28} {out['n_payload_ok']:>5} of "
+            f"  payload {done:>3}/{total} {ref.name:<28} {out['n_payload_ok']:>5} of "
             f"{out['n_pairs']} pairs hold {payload_kg:g} kg"
         )
 
@@ -383,14 +438,16 @@ def _reach(run: _Run, scenes: list[SceneResult]) -> None:
             {"scene_id": scene.scene_id}, str(run.wh.root), run.config
         )
         futures[future] = scene
-    for done, future in enumerate(as_completed(list(futures)), 1):
-        scene = futures[future]
+        run.release(scene)
+    total = len(futures)
+    for done, (future, scene) in enumerate(_completed(futures), 1):
         out = run.account(future, f"reach {scene.obj.name} ({scene.scene_id})")
         if out is None:
             continue
+        run.release(out)
         run.summary.n_reachable += out["n_reachable"]
         run.progress(
-            f"  reach  {done:>3}/{len(futures)}  {scene.scene_id:<28} {out['n_reachable']:>5} of "
+            f"  reach  {done:>3}/{total}  {scene.scene_id:<28} {out['n_reachable']:>5} of "
             f"{out['n_pairs']} pairs reachable ({run.config.reach.setup})"
         )
 
@@ -401,10 +458,12 @@ def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
     config = run.config
     rendered: list[SceneResult] = []
     if config.scenes.scenes_per_object <= 0 or not _render_available(run):
+        run.release(*labelled)
         return rendered
     futures = {}
     for result in sorted(labelled, key=lambda r: r.obj.name):
         if result.n_pairs == 0:
+            run.release(result)
             continue
         for index in range(config.scenes.scenes_per_object):
             scene_id = placement.scene_id_for(result.obj.object_id, index)
@@ -413,8 +472,9 @@ def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
             fingerprint = scene_tasks.render_base_key(result.obj, index, config)
             task = scene_tasks.render_scene
             futures[run.submit(task, fingerprint, shards, files, result, index)] = result.obj
-    for done, future in enumerate(as_completed(list(futures)), 1):
-        ref = futures[future]
+        run.release(result)
+    total = len(futures)
+    for done, (future, ref) in enumerate(_completed(futures), 1):
         scene: SceneResult | None = run.account(future, f"render {ref.name} ({ref.object_id})")
         if scene is None:
             continue
@@ -424,13 +484,14 @@ def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
             run.summary.n_visible += scene.n_visible
             run.summary.n_usable += scene.n_usable
             run.progress(
-                f"  render {done:>3}/{len(futures)}  {ref.name:<28} scene {scene.scene_index}: "
+                f"  render {done:>3}/{total}  {ref.name:<28} scene {scene.scene_index}: "
                 f"{scene.n_points:>7} points, {scene.n_visible:>4}/{scene.n_pairs} pairs "
                 f"visible, {scene.n_usable} usable"
             )
         else:
             run.summary.n_scenes_skipped += 1
             run.summary.rejected.append(f"scene {scene.scene_id}: {scene.reason}")
+            run.release(scene)
     return rendered
 
 
