@@ -101,15 +101,18 @@ class Sampler(threading.Thread):
         self.process = psutil.Process()
         self.warehouse = warehouse
         self.period_s = period_s
-        self.samples: list[tuple[float, int, int, float]] = []  # (t, own, children, objects)
+        self.samples: list[tuple] = []  # (t, own, children, objects done, per table done...)
         self.stop_event = threading.Event()
 
-    def objects_done(self) -> float:
-        done = 0
+    def shards_done(self) -> list[int]:
+        """Shards on disk of objects, grasps, pairs: the ingest, sample, label tasks done."""
+        done = []
         for table in ("objects", "grasps", "pairs"):
-            with contextlib.suppress(OSError):
-                done += len(os.listdir(self.warehouse / "tables" / table))
-        return done / 3.0
+            try:
+                done.append(len(os.listdir(self.warehouse / "tables" / table)))
+            except OSError:
+                done.append(0)
+        return done
 
     def run(self) -> None:
         import psutil
@@ -121,7 +124,9 @@ class Sampler(threading.Thread):
                 with contextlib.suppress(psutil.Error):
                     children += child.memory_info().rss
             rss = self.process.memory_info().rss
-            self.samples.append((time.perf_counter() - start, rss, children, self.objects_done()))
+            shards = self.shards_done()
+            now = time.perf_counter() - start
+            self.samples.append((now, rss, children, sum(shards) / 3.0, *shards))
             self.stop_event.wait(self.period_s)
 
 
@@ -180,6 +185,14 @@ def flow_phase(args) -> dict:
             checkpoints[k] = own[at[0]] / 1e6
     half = (done >= n / 2) & (done <= n)  # the second half of the run: past the warm-up
     slope_kb = float(np.polyfit(done[half], own[half], 1)[0] / 1e3) if half.sum() > 3 else None
+    # per stage (the stages run one after another): RSS against that stage's objects done,
+    # over the stage's second half — growth that scales with the object count, not warm-up
+    stage_slopes = {}
+    for column, stage in ((4, "ingest"), (5, "sample"), (6, "label")):
+        count = columns[:, column]
+        inside = (count >= n / 2) & (count < count.max())
+        if inside.sum() > 3 and np.ptp(count[inside]) > 0:
+            stage_slopes[stage] = float(np.polyfit(count[inside], own[inside], 1)[0] / 1e3)
     return {
         "code": str(CODE),
         "n_objects": n,
@@ -195,6 +208,8 @@ def flow_phase(args) -> dict:
         "rss_peak_mb": float(own.max()) / 1e6,
         "rss_at_objects_mb": checkpoints,
         "rss_slope_kb_per_object": slope_kb,
+        "rss_stage_slope_kb_per_object": stage_slopes,
+        "samples": columns[:: max(1, len(columns) // 400)].tolist(),
         "server_rss_peak_mb": float(children.max()) / 1e6,
         "prefect_db_mb": db_bytes / 1e6,
         "prefect_db_kb_per_task": (db_bytes - db_empty) / 1e3 / max(1, summary["n_tasks"]),
@@ -438,6 +453,15 @@ def print_results(r: dict) -> None:
             else "–"
         ),
     )
+    for stage in ("ingest", "sample", "label"):
+        row(
+            f"RSS slope within the {stage} stage (its second half)",
+            lambda x, stage=stage: (
+                f"{x['rss_stage_slope_kb_per_object'][stage]:.0f} kB/object"
+                if stage in x.get("rss_stage_slope_kb_per_object", {})
+                else "–"
+            ),
+        )
     row("server RSS peak", lambda x: f"{x['server_rss_peak_mb']:.0f} MB")
     row(
         "server database",

@@ -28,6 +28,14 @@ PREFECT_DEFAULTS: dict[str, str] = {
     # The UI's promotional pop-up covers the runs page.
     "PREFECT_SERVER_UI_SHOW_PROMOTIONAL_CONTENT": "false",
     "PYOPENGL_PLATFORM": "egl",
+    # The server records task-run states from events one database transaction per event by
+    # default: ~27 ms of server CPU per task while tasks run (bench/bench_flow_scale.py), a
+    # fifth of the 2 cores at DA² scale. Batches of up to 100, flushed every second, cut it to
+    # ~10 ms; the UI sees a task's state at most a second later, and stopping the server
+    # flushes what is pending (checked: every task run recorded).
+    "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE": "100",
+    "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_READ_BATCH_SIZE": "100",
+    "PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_FLUSH_INTERVAL": "1",
 }
 
 
