@@ -321,6 +321,57 @@ def kernel_profile(work: Path, n_objects: int) -> dict:
     }
 
 
+def _object_end_to_end(job: tuple[str, object, object]) -> int:
+    """Every stage's task function for one object at the default preset (a pool worker's job)."""
+    from flows import grasps, objects, physics, reach, scenes
+
+    root, source, config = job
+    ref = objects.ingest_object.fn(source, root, config)
+    if ref.status != "ok":
+        return 0
+    labelled = grasps.label_object.fn(grasps.sample_object.fn(ref, root, config), root, config)
+    if not labelled.n_pairs:
+        return 0
+    physics.payload_object.fn(physics.object_ref(ref), root, config)
+    for index in range(DA2_SCENES_PER_OBJECT):
+        scene = scenes.render_scene.fn(labelled, index, root, config)
+        if scene.status == "ok":
+            reach.reach_scene.fn({"scene_id": scene.scene_id}, root, config)
+    return 1
+
+
+def pool_efficiency(work: Path, n_objects: int) -> dict:
+    """2-core efficiency at the default preset, no Prefect: the objects of the profile run end
+    to end by a pool of 2 threads (as the flow's default runner) and of 2 processes (``--runner
+    process``); e = CPU seconds / (2 × wall)."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from da2_tasks.config import load_config
+    from da2_tasks.objects import ingest
+    from da2_tasks.store.warehouse import Warehouse
+    from flows.pipeline import BUILTIN_SET, materialise_builtin
+
+    config = load_config("default")
+    out = {}
+    for kind in ("threads", "processes"):
+        wh = Warehouse(work / f"efficiency-{kind}-wh").init()
+        folder = materialise_builtin(wh.root, 1, config.builtin_seed)
+        sources = ingest.discover_sources(folder, config.ingest.default_up, BUILTIN_SET)
+        jobs = [(str(wh.root), ingest.hashed(s), config) for s in sources[:n_objects]]
+        pool_type = ThreadPoolExecutor if kind == "threads" else ProcessPoolExecutor
+        before, started = os.times(), time.perf_counter()
+        with pool_type(max_workers=CORES) as pool:
+            done = sum(pool.map(_object_end_to_end, jobs))
+        wall = time.perf_counter() - started
+        after = os.times()
+        cpu = (after.user - before.user) + (after.system - before.system)
+        cpu += (after.children_user - before.children_user) + (
+            after.children_system - before.children_system
+        )
+        out[kind] = {"objects": done, "wall_s": wall, "cpu_s": cpu, "e": cpu / (CORES * wall)}
+    return out
+
+
 def projection(profile: dict, prefect_cpu_per_task: float, efficiency: float) -> dict:
     c = profile["mean_cpu_s"]
     per_object = c["ingest"] + c["sample"] + c["label"] + c["payload"]
@@ -339,7 +390,7 @@ def projection(profile: dict, prefect_cpu_per_task: float, efficiency: float) ->
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--phase", choices=("all", "flow"), default="all")
+    parser.add_argument("--phase", choices=("all", "flow", "kernels"), default="all")
     parser.add_argument("--per-category", type=int, default=36, help="14 categories × this")
     parser.add_argument("--grasps", type=int, default=50)
     parser.add_argument("--pairs", type=int, default=100)
@@ -358,6 +409,23 @@ def main() -> int:
         args.json.write_text(json.dumps(result, indent=2))
         return 0 if result["n_failed"] == 0 else 1
 
+    if args.phase == "kernels":  # the default-preset profile and pool efficiency only
+        shutil.rmtree(args.work, ignore_errors=True)
+        args.work.mkdir(parents=True)
+        os.environ["PREFECT_HOME"] = str(args.work / "prefect-home-kernels")
+        import flows
+
+        result = {
+            "uptime_start": subprocess.run(["uptime"], capture_output=True, text=True).stdout,
+            "profile": kernel_profile(args.work, args.profile_objects),
+            "efficiency": pool_efficiency(args.work, args.profile_objects),
+            "uptime_end": subprocess.run(["uptime"], capture_output=True, text=True).stdout,
+        }
+        print(json.dumps(result, indent=2))
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=2))
+        return 0
+
     shutil.rmtree(args.work, ignore_errors=True)
     args.work.mkdir(parents=True)
     started_at = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
@@ -372,6 +440,7 @@ def main() -> int:
     config = small_config(args.per_category, args.grasps, args.pairs, args.scenes)
     base = baseline(config, args.work, args.baseline_sample, args.workers)
     profile = kernel_profile(args.work, args.profile_objects) if args.profile_objects else None
+    pools = pool_efficiency(args.work, args.profile_objects) if args.profile_objects else None
     uptime_end = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
     n = after["n_objects"]
@@ -393,12 +462,17 @@ def main() -> int:
         "overhead_cpu_per_task_s": overhead_cpu / per_task,
         "measured_efficiency": efficiency,
         "profile": profile,
+        "efficiency": pools,
     }
-    if profile:
+    if profile and pools:
         results["projection_ideal"] = projection(profile, overhead_cpu / per_task, 1.0)
         results["projection_measured_e"] = projection(
             profile, overhead_cpu / per_task, min(1.0, efficiency)
         )
+        for kind in ("threads", "processes"):
+            results[f"projection_{kind}"] = projection(
+                profile, overhead_cpu / per_task, min(1.0, pools[kind]["e"])
+            )
     print_results(results)
     if args.json:
         args.json.write_text(json.dumps(results, indent=2))
@@ -488,7 +562,18 @@ def print_results(r: dict) -> None:
             f"| {stage} | {per} | {p['mean_cpu_s'][stage]:.3f} | {p['median_cpu_s'][stage]:.3f} "
             f"| {p['n'][stage]} |"
         )
-    for key, label in (("projection_ideal", "e = 1"), ("projection_measured_e", "measured e")):
+    for kind, q in r["efficiency"].items():
+        print(
+            f"\n2-core efficiency at the default preset, {q['objects']} objects end to end by 2 "
+            f"{kind} (no Prefect): wall {q['wall_s']:.1f} s, CPU {q['cpu_s']:.1f} s, "
+            f"e = {q['e']:.2f}"
+        )
+    for key, label in (
+        ("projection_ideal", "e = 1"),
+        ("projection_threads", "e of 2 threads at the default preset"),
+        ("projection_processes", "e of 2 processes at the default preset"),
+        ("projection_measured_e", "e of the small-preset flow run"),
+    ):
         q = r[key]
         print(
             f"\nprojection, {DA2_OBJECTS:,} objects × {DA2_SCENES_PER_OBJECT} scenes, default "
