@@ -340,11 +340,20 @@ def _object_end_to_end(job: tuple[str, object, object]) -> int:
     return 1
 
 
+def _warm(_: int) -> int:
+    import flows.pipeline  # noqa: F401  (imports, outside the timed part)
+
+    return os.getpid()
+
+
 def pool_efficiency(work: Path, n_objects: int) -> dict:
     """2-core efficiency at the default preset, no Prefect: the objects of the profile run end
     to end by a pool of 2 threads (as the flow's default runner) and of 2 processes (``--runner
-    process``); e = CPU seconds / (2 × wall)."""
+    process``; spawned, warmed up before timing); e = CPU seconds / (2 × wall)."""
+    import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+
+    import psutil
 
     from da2_tasks.config import load_config
     from da2_tasks.objects import ingest
@@ -358,16 +367,20 @@ def pool_efficiency(work: Path, n_objects: int) -> dict:
         folder = materialise_builtin(wh.root, 1, config.builtin_seed)
         sources = ingest.discover_sources(folder, config.ingest.default_up, BUILTIN_SET)
         jobs = [(str(wh.root), ingest.hashed(s), config) for s in sources[:n_objects]]
-        pool_type = ThreadPoolExecutor if kind == "threads" else ProcessPoolExecutor
-        before, started = os.times(), time.perf_counter()
-        with pool_type(max_workers=CORES) as pool:
-            done = sum(pool.map(_object_end_to_end, jobs))
+        if kind == "threads":
+            pool = ThreadPoolExecutor(max_workers=CORES)
+            processes = [psutil.Process()]
+        else:
+            spawn = multiprocessing.get_context("spawn")  # no GL context inherited by fork
+            pool = ProcessPoolExecutor(max_workers=CORES, mp_context=spawn)
+            list(pool.map(_warm, range(4 * CORES)))
+            processes = [psutil.Process(pid) for pid in pool._processes]  # the workers
+        before = sum(sum(p.cpu_times()[:2]) for p in processes)
+        started = time.perf_counter()
+        done = sum(pool.map(_object_end_to_end, jobs))
         wall = time.perf_counter() - started
-        after = os.times()
-        cpu = (after.user - before.user) + (after.system - before.system)
-        cpu += (after.children_user - before.children_user) + (
-            after.children_system - before.children_system
-        )
+        cpu = sum(sum(p.cpu_times()[:2]) for p in processes) - before
+        pool.shutdown()
         out[kind] = {"objects": done, "wall_s": wall, "cpu_s": cpu, "e": cpu / (CORES * wall)}
     return out
 
