@@ -13,6 +13,11 @@ STAMP := $(VENV)/.installed-$(shell cat requirements.lock pyproject.toml | sha25
 export PREFECT_HOME := $(CURDIR)/.prefect
 export PREFECT_SERVER_ANALYTICS_ENABLED := false
 export PREFECT_SERVER_UI_SHOW_PROMOTIONAL_CONTENT := false
+# `make ui`'s server records task-run states in batches, as the CLI's temporary server does
+# (flows/env.py says why: ~27 → ~10 ms of server CPU per task)
+export PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_BATCH_SIZE := 100
+export PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_READ_BATCH_SIZE := 100
+export PREFECT_SERVER_SERVICES_TASK_RUN_RECORDER_FLUSH_INTERVAL := 1
 export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: help setup dataset test test-fast stats bench ui lint format typecheck clean-warehouse train evaluate reach-figure
