@@ -43,14 +43,23 @@ from da2_tasks.store.queries import query_names, query_parameters, query_text  #
 from da2_tasks.store.warehouse import TABLE_VIEW_SQL, Warehouse  # noqa: E402
 from schemas import SCHEMAS  # noqa: E402
 
-OBJECT_TABLES = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats")
-SCENE_TABLES = ("scenes", "scene_pairs")
-TILED = {"grasps": "grasp_id", "pairs": "pair_id", "scene_pairs": "pair_id"}  # row id columns
+OBJECT_TABLES = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats", "pair_physics")
+OBJECT_TABLES_AS_IS = ("pair_lifts",)  # a sample of the object's pairs: not tiled
+SCENE_TABLES = ("scenes", "scene_pairs", "scene_reach")  # scene_reach last: the resume marker
+TILED = {  # row id columns: these tables are tiled to the default preset's sizes
+    "grasps": "grasp_id",
+    "pairs": "pair_id",
+    "scene_pairs": "pair_id",
+    "pair_physics": "pair_id",
+    "scene_reach": "pair_id",
+}
 JITTER = {  # float columns given a small random factor, so tiled rows are not identical
-    "grasps": ("width_m", "cone_tan"),
+    "grasps": ("width_m",),  # not cone_tan: the friction cone γ is one value per run
     "pairs": ("omega", "msv", "lambda_min", "cos_theta_g"),
+    "pair_physics": ("max_payload_kg", "peak_force_per_kg"),
     "scene_pairs": (),
 }
+RUN_TABLES = ("models", "train_epochs")  # copied as they are (one trained model)
 
 
 def synthetic_id(index: int) -> str:
@@ -65,35 +74,115 @@ class Replicator:
         objects = [k for k in compact.scan_shards(source, "objects") if k != "_empty"]
         if not objects:
             raise SystemExit(f"bench_scale: no objects in {source}")
+        splits = src.read("splits", "default")
+        split_of = dict(zip(splits["object_id"].to_pylist(), range(splits.num_rows), strict=True))
+        checks = set(compact.scan_shards(source, "selection_checks"))
         self.sources = []
         for oid in sorted(objects):
-            tables = {t: src.read(t, oid) for t in OBJECT_TABLES}
+            tables = {t: src.read(t, oid) for t in (*OBJECT_TABLES, *OBJECT_TABLES_AS_IS)}
             scene_keys = sorted(
                 k for k in compact.scan_shards(source, "scenes") if k.startswith(oid)
             )
             if not scene_keys:
                 continue
-            tables["scenes"] = src.read("scenes", scene_keys[0])
-            tables["scene_pairs"] = src.read("scene_pairs", scene_keys[0])
+            for table in SCENE_TABLES:
+                tables[table] = src.read(table, scene_keys[0])
+            if scene_keys[0] in checks:
+                tables["selection_checks"] = src.read("selection_checks", scene_keys[0])
+            tables["source_scene"] = scene_keys[0]
+            tables["n_source_pairs"] = tables["pairs"].num_rows
+            tables["splits"] = splits.slice(split_of[oid], 1) if oid in split_of else None
             for table, id_column in TILED.items():
                 tables[table] = _tile(tables[table], id_column, sizes[table])
             self.sources.append(tables)
         self.scenes = scenes
+        self.tiled_rows = sizes["pairs"]
+
+    def source(self, index: int) -> dict:
+        return self.sources[index % len(self.sources)]
 
     def write(self, root: Path, indices) -> None:
         wh = Warehouse(root)
         rng = np.random.default_rng(indices[0] if len(indices) else 0)
         for index in indices:
-            tables = self.sources[index % len(self.sources)]
+            tables = self.source(index)
             oid = synthetic_id(index)
-            for table in OBJECT_TABLES:
+            for table in (*OBJECT_TABLES, *OBJECT_TABLES_AS_IS):
                 wh.write(table, oid, _relabel(tables[table], table, oid, None, rng))
                 compact.note_write(root, table)  # the hook Warehouse.write calls once wired
             for s in range(self.scenes):
                 sid = f"{oid}-{s:03d}"
-                for table in SCENE_TABLES:
+                extra = ("selection_checks",) if "selection_checks" in tables else ()
+                for table in (*extra, *SCENE_TABLES):
                     wh.write(table, sid, _relabel(tables[table], table, oid, sid, rng))
                     compact.note_write(root, table)
+
+    def write_global(self, root: Path, source: Path, n: int) -> None:
+        """The tables with one shard for the whole dataset: splits, dataset_versions, and the
+        trained model's models / train_epochs / predictions (every val/test scene's pairs)."""
+        wh = Warehouse(root)
+        src = Warehouse(source)
+        ids = [synthetic_id(i) for i in range(n)]
+        rows = [(i, self.source(i)["splits"]) for i in range(n)]
+        split_rows = pa.concat_tables([r for _, r in rows if r is not None])
+        keep = np.array([r is not None for _, r in rows])
+        with_split = [oid for oid, k in zip(ids, keep, strict=True) if k]
+        i = split_rows.schema.get_field_index("object_id")
+        wh.write("splits", "default", split_rows.set_column(i, "object_id", pa.array(with_split)))
+        now = pa.array([time.time_ns() // 1000] * n, pa.timestamp("us", tz="UTC"))
+        wh.write(
+            "dataset_versions",
+            "bench-scale",
+            {"run_id": ["bench-scale"] * n, "object_id": ids, "recorded_at": now},
+        )
+        for table in RUN_TABLES:
+            for key in compact.scan_shards(source, table):
+                if key != "_empty":
+                    wh.write(table, key, src.read(table, key))
+        for key in compact.scan_shards(source, "predictions"):
+            if key == "_empty":
+                continue
+            data = src.read("predictions", key)
+            by_scene = {}
+            for j, sid in enumerate(data["scene_id"].to_pylist()):
+                by_scene.setdefault(sid, []).append(j)
+            pieces = []
+            for index in range(n):
+                tables = self.source(index)
+                rows_of = by_scene.get(tables["source_scene"])
+                if not rows_of:
+                    continue
+                pieces.append((index, data.take(pa.array(rows_of)), tables["n_source_pairs"]))
+            if pieces:
+                wh.write(
+                    "predictions", key, _tile_predictions(pieces, self.scenes, self.tiled_rows)
+                )
+            compact.note_write(root, "predictions")
+        for table in ("splits", "dataset_versions", *RUN_TABLES):
+            compact.note_write(root, table)
+
+
+def _tile_predictions(pieces, scenes: int, rows: int) -> pa.Table:
+    """Each synthetic val/test scene gets its source scene's predictions, tiled like its pairs
+    (source pair p -> p + period · j below ``rows``), under the synthetic ids."""
+    out = []
+    for index, part, period in pieces:
+        reps = -(-rows // period)
+        tiled = pa.concat_tables([part] * reps).combine_chunks()
+        shift = np.repeat(np.arange(reps, dtype=np.int32) * period, part.num_rows)
+        pair_id = tiled["pair_id"].to_numpy() + shift
+        i = tiled.schema.get_field_index("pair_id")
+        tiled = tiled.set_column(i, "pair_id", pa.array(pair_id))
+        tiled = tiled.filter(pa.array(pair_id < rows))
+        oid = synthetic_id(index)
+        for s in range(scenes):
+            n = tiled.num_rows
+            t = tiled
+            for column, value in (("object_id", oid), ("scene_id", f"{oid}-{s:03d}")):
+                i = t.schema.get_field_index(column)
+                t = t.set_column(i, column, pa.array(np.full(n, value, dtype=object), pa.string()))
+            out.append(t)
+    return pa.concat_tables(out).combine_chunks()
 
 
 def _tile(data: pa.Table, id_column: str, rows: int) -> pa.Table:
@@ -134,7 +223,7 @@ def _write_chunk(args) -> int:
 def complete_objects(root: Path, scenes: int) -> set[str]:
     """Objects whose last shard (the last scene's scene_pairs) is written (resume after kill)."""
     suffix = f"-{scenes - 1:03d}"
-    keys = compact.scan_shards(root, "scene_pairs" if scenes else "pair_stats")
+    keys = compact.scan_shards(root, SCENE_TABLES[-1] if scenes else OBJECT_TABLES[-1])
     return {k.removesuffix(suffix) for k in keys if not scenes or k.endswith(suffix)}
 
 
@@ -295,6 +384,9 @@ def main() -> int:
         default=1000,
         help="time every query on the per-shard views up to this size; beyond, a subset",
     )
+    parser.add_argument(
+        "--build-only", action="store_true", help="grow and compact the warehouse, time nothing"
+    )
     args = parser.parse_args()
 
     args.work.mkdir(parents=True, exist_ok=True)
@@ -305,7 +397,8 @@ def main() -> int:
     wh = Warehouse(root).init()
     for table in SCHEMAS:
         compact.note_write(root, table)  # the writers' hook is on (see compact.note_write)
-    sizes = {"grasps": args.grasps, "pairs": args.pairs, "scene_pairs": args.pairs}
+    sizes = {"grasps": args.grasps, "pairs": args.pairs}
+    sizes.update(scene_pairs=args.pairs, pair_physics=args.pairs, scene_reach=args.pairs)
     run_keys = sorted(k for k in compact.scan_shards(source, "runs") if k != "_empty")
     runs_row = Warehouse(source).read("runs", run_keys[-1])
     wh.write("runs", runs_row.column("run_id")[0].as_py(), runs_row)
@@ -318,9 +411,13 @@ def main() -> int:
     for n in sorted(args.sizes):
         started = time.perf_counter()
         grow(root, source, n, sizes, args.scenes, args.workers)
+        Replicator(source, sizes, args.scenes).write_global(root, source, n)
         write_s = time.perf_counter() - started
         report = compact.compact(wh)
         noop = compact.compact(wh)
+        print(f"N = {n}: written in {write_s:.0f} s; {report.line()}; no-op {noop.seconds:.1f} s")
+        if args.build_only:
+            continue
         object_id = synthetic_id(n // 2)
         con = compacted_connect(root)
         counts = {
