@@ -175,9 +175,11 @@ def _tile_predictions(pieces, scenes: int, rows: int) -> pa.Table:
         tiled = tiled.set_column(i, "pair_id", pa.array(pair_id))
         tiled = tiled.filter(pa.array(pair_id < rows))
         oid = synthetic_id(index)
+        rng = np.random.default_rng(index)
         for s in range(scenes):
             n = tiled.num_rows
-            t = tiled
+            i = tiled.schema.get_field_index("tie_break")  # seeded and distinct, as the real one
+            t = tiled.set_column(i, "tie_break", pa.array(rng.random(n)))
             for column, value in (("object_id", oid), ("scene_id", f"{oid}-{s:03d}")):
                 i = t.schema.get_field_index(column)
                 t = t.set_column(i, column, pa.array(np.full(n, value, dtype=object), pa.string()))
@@ -235,6 +237,7 @@ def grow(root: Path, source: Path, stop: int, sizes: dict, scenes: int, workers:
     with ctx.Pool(workers, initializer=_init_worker, initargs=(str(source), sizes, scenes)) as p:
         for _ in p.imap_unordered(_write_chunk, chunks):
             pass
+    return len(missing)
 
 
 # ----------------------------------------------------------------------------- timing
@@ -263,22 +266,52 @@ def compacted_connect(root: Path):
     return con
 
 
-def query_params(name: str, object_id: str) -> dict:
-    values = {"bins": 20, "k": 10, "object_id": object_id, "paper_medium": 0.85, "paper_good": 0.92}
+def query_params(name: str, values: dict) -> dict:
     return {p: values[p] for p in query_parameters(query_text(name))}
 
 
-BASELINE_QUERIES = ("dataset_counts", "class_balance", "object_top_pairs", "pairs_by_q_for")
-# the per-shard views take minutes per query at 10 k objects: beyond --all-baseline-up-to
-# objects the baseline runs these (a count, the heaviest score query, one object, a join)
+def default_params(root: Path, n: int) -> tuple[dict, dict]:
+    """The parameters the project's own callers pass (report, exporters, evaluation), and a
+    second, non-default set (other bins, object, split, thresholds, k)."""
+    con = compacted_connect(root)
+    model = con.sql("select model_id from models order by finished_at desc limit 1").fetchall()
+    scenes = con.sql(
+        "select distinct scene_id from selection_checks order by scene_id limit 50"
+    ).fetchall()
+    con.close()
+    default = {
+        "bins": 40,  # ReportConfig.bins_q_for / bins_score (bins_measures: 30, set per query)
+        "k": 10,  # flows.learning.TOP_K (object_top_pairs: ReportConfig.picture_top_k, 30)
+        "object_id": synthetic_id(n // 2),
+        "paper_medium": 0.85,
+        "paper_good": 0.92,
+        "model_id": model[0][0] if model else "none",
+        "split": "test",
+        "setup": "ur5e_pair",
+        "usable_only": False,
+        "n": 2001,  # objects_with_pair_count: an imported DA² file's pairs per object
+        "scene_ids": [r[0] for r in scenes],
+    }
+    other = dict(default, bins=25, k=5, object_id=synthetic_id(n // 3), paper_medium=0.8)
+    other.update(paper_good=0.9, split="val", usable_only=True, n=1500, scene_ids=[])
+    return default, other
 
 
-def time_queries(root: Path, connect, object_id: str, names=None) -> dict[str, float]:
+PER_QUERY_DEFAULTS = {  # where a caller passes another value than the shared default above
+    "measure_histograms": {"bins": 30},
+    "object_top_pairs": {"k": 30},
+    "payload_label_disagreement": {"n": 10},
+}
+PER_QUERY_OTHER = {"measure_histograms": {"bins": 100}, "payload_label_disagreement": {"n": 50}}
+
+
+def time_queries(root: Path, connect, values: dict, names=None) -> dict[str, float]:
+    """In this process: each query on a fresh connection (connect + run)."""
     out = {}
     for name in names or query_names():
         started = time.perf_counter()
         con = connect(root)
-        params = query_params(name, object_id)
+        params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
         sql = query_text(name)
         (con.sql(sql, params=params) if params else con.sql(sql)).to_arrow_table()
         out[name] = time.perf_counter() - started
@@ -286,12 +319,89 @@ def time_queries(root: Path, connect, object_id: str, names=None) -> dict[str, f
     return out
 
 
+def query_command(root: Path, name: str, params: dict) -> list[str] | None:
+    """`da2 sql --query NAME --param k=v ...` as a user runs it (None: a list parameter,
+    which the CLI cannot pass: then the Python API is timed)."""
+    argv = ["sql", "--query", name, "--warehouse", str(root)]
+    for key, value in params.items():
+        if isinstance(value, list):
+            return None
+        argv += ["--param", f"{key}={str(value).lower() if isinstance(value, bool) else value}"]
+    return argv
+
+
+API = (
+    "import sys, json; from pathlib import Path; from da2_tasks.store import compact; "
+    "from da2_tasks.store.queries import run_query; "
+    "run_query(compact.connect(Path(sys.argv[1])), sys.argv[2], **json.loads(sys.argv[3]))"
+)
+
+
+def time_query_process(root: Path, name: str, params: dict, wired: bool) -> float:
+    """One committed query in a fresh process, the CLI's start included."""
+    argv = query_command(root, name, params)
+    if argv is not None:
+        return time_cli(argv, wired)
+    started = time.perf_counter()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    subprocess.run(
+        [sys.executable, "-c", API, str(root), name, json.dumps(params)], env=env, check=True
+    )
+    return time.perf_counter() - started
+
+
+def time_every_query(root: Path, values: dict, other: dict, wired: bool, calls: int) -> dict:
+    """Per committed query: first and second call in fresh processes, and one call with the
+    non-default parameters (parameterised queries only)."""
+    out = {}
+    for name in query_names():
+        params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
+        row = {"first_s": time_query_process(root, name, params, wired)}
+        if calls > 1:
+            row["second_s"] = time_query_process(root, name, params, wired)
+            if params:
+                alt = query_params(name, dict(other, **PER_QUERY_OTHER.get(name, {})))
+                row["other_s"] = time_query_process(root, name, alt, wired)
+                row["other_params"] = {k: v for k, v in alt.items() if params[k] != v}
+        out[name] = row
+        print(
+            f"  {name:28s} "
+            + " ".join(f"{k} {v:.2f}" for k, v in row.items() if isinstance(v, float)),
+            flush=True,
+        )
+    return out
+
+
+def time_duckdb_queries(path: Path, values: dict) -> dict[str, float]:
+    """Every committed query through da2.duckdb in a fresh process (DuckDB's Python client:
+    the DuckDB CLI of the same version is not installed here)."""
+    out = {}
+    for name in query_names():
+        params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
+        code = (
+            "import duckdb, sys, json; con = duckdb.connect(sys.argv[1], read_only=True); "
+            "p = json.loads(sys.argv[3]); "
+            "(con.sql(sys.argv[2], params=p) if p else con.sql(sys.argv[2])).fetchall()"
+        )
+        started = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-c", code, str(path), query_text(name), json.dumps(params)],
+            check=True,
+        )
+        out[name] = time.perf_counter() - started
+    return out
+
+
 WIRED = (
-    "import sys; from da2_tasks.store import compact, warehouse; "
-    "warehouse._create_views = lambda con: compact.create_views(con, "
-    "__import__('pathlib').Path(con.sql('select da2_root()').fetchall()[0][0])); "
+    "import sys; from da2_tasks.store import compact, warehouse\n"
+    "def connect(self, read_only=False, on_damage=None):\n"
+    "    con = compact.connect(self.root)\n"
+    "    if read_only:\n"
+    "        warehouse.sandbox(con, self.root.resolve())\n"
+    "    return con\n"
+    "warehouse.Warehouse.connect = connect\n"
     "from flows.cli import main; sys.exit(main(sys.argv[1:]))"
-)  # the CLI with the hook the lead wires (Warehouse views from compact.create_views)
+)  # the CLI with the hook the lead wires (Warehouse.connect reads the compacted layer)
 PLAIN = "import sys; from flows.cli import main; sys.exit(main(sys.argv[1:]))"
 
 
@@ -410,15 +520,16 @@ def main() -> int:
     results = []
     for n in sorted(args.sizes):
         started = time.perf_counter()
-        grow(root, source, n, sizes, args.scenes, args.workers)
-        Replicator(source, sizes, args.scenes).write_global(root, source, n)
+        added = grow(root, source, n, sizes, args.scenes, args.workers)
+        splits = root / "tables" / "splits" / "shard=default"
+        if added or not splits.exists():  # else: reused as built (--resume)
+            Replicator(source, sizes, args.scenes).write_global(root, source, n)
         write_s = time.perf_counter() - started
         report = compact.compact(wh)
         noop = compact.compact(wh)
         print(f"N = {n}: written in {write_s:.0f} s; {report.line()}; no-op {noop.seconds:.1f} s")
         if args.build_only:
             continue
-        object_id = synthetic_id(n // 2)
         con = compacted_connect(root)
         counts = {
             t: con.sql(f"select count(*) from {t}").fetchall()[0][0]
@@ -438,35 +549,34 @@ def main() -> int:
             "noop_compaction_s": noop.seconds,
             "load": os.getloadavg()[0],
         }
+        values, other = default_params(root, n)
+        info = ["info", "--warehouse", str(root)]
+        select1 = ["sql", "select 1", "--warehouse", str(root)]
         for mode, connect in (("compacted", compacted_connect), ("per_shard", per_shard_connect)):
+            wired = mode == "compacted"
+            if not wired and n > args.baseline_up_to:
+                row["per_shard_cli_select1_s"] = time_cli(select1, False)
+                print(f"per-shard `da2 sql 'select 1'`: {row['per_shard_cli_select1_s']:.2f} s")
+                continue
             started = time.perf_counter()
             connect(root).close()
             row[f"{mode}_connect_s"] = time.perf_counter() - started
-            if mode == "per_shard" and n > args.baseline_up_to:
-                row["per_shard_queries"] = {}
-                row["per_shard_cli_select1_s"] = time_cli(
-                    ["sql", "select 1", "--warehouse", str(root)], False
-                )
-                continue
-            subset = (
-                None if mode == "compacted" or n <= args.all_baseline_up_to else BASELINE_QUERIES
+            print(f"\nN = {n:,}, {mode} views: connect {row[f'{mode}_connect_s']:.2f} s")
+            row[f"{mode}_cli_info_s"] = time_cli(info, wired)
+            row[f"{mode}_cli_select1_s"] = time_cli(select1, wired)
+            print(
+                f"  da2 info {row[f'{mode}_cli_info_s']:.2f} s, "
+                f"da2 sql 'select 1' {row[f'{mode}_cli_select1_s']:.2f} s",
+                flush=True,
             )
-            row[f"{mode}_queries"] = time_queries(root, connect, object_id, subset)
-            wired = mode == "compacted"
-            row[f"{mode}_cli_info_s"] = time_cli(["info", "--warehouse", str(root)], wired)
-            row[f"{mode}_cli_select1_s"] = time_cli(
-                ["sql", "select 1", "--warehouse", str(root)], wired
-            )
+            row[f"{mode}_queries"] = time_every_query(root, values, other, wired, 2 if wired else 1)
             path = write_duckdb(root, wired)
             row[f"{mode}_duckdb_file_count_pairs_s"] = time_duckdb_file(
                 path, "select count(*) from pairs"
             )
-            row[f"{mode}_duckdb_file_class_balance_s"] = time_duckdb_file(
-                path,
-                query_text("class_balance")
-                .replace("$paper_medium", "0.85")
-                .replace("$paper_good", "0.92"),
-            )
+            if wired or n <= args.all_baseline_up_to:
+                row[f"{mode}_duckdb_file_queries"] = time_duckdb_queries(path, values)
+        row["load_after"] = os.getloadavg()[0]
         results.append(row)
         print_row(row)
     if args.json:
@@ -479,34 +589,42 @@ def print_row(row: dict) -> None:
         f"\n## N = {row['n_objects']:,} objects: {row['pairs']:,} pairs, "
         f"{row['scene_pairs']:,} scene pairs, {row['shard_files']:,} shard files, "
         f"{row['tables_gb']:.2f} GB of shards, compacted {row['compacted_gb']:.2f} GB; "
-        f"load {row['load']:.1f}"
+        f"load {row['load']:.1f} → {row['load_after']:.1f}"
     )
     print(
         f"written in {row['write_s']:.0f} s; compaction {row['compaction_s']:.1f} s "
         f"({row['compaction_shards_read']:,} shards read), no-op compaction "
         f"{row['noop_compaction_s']:.2f} s"
     )
-    print("\n| what | per-shard views [s] | compacted [s] | speed-up |\n|---|---:|---:|---:|")
-    lines = [("connect (views defined)", "connect_s")]
-    lines += [
+    print("\n| what | per-shard views [s] | compacted [s] |\n|---|---:|---:|")
+    for label, key in (
+        ("connect (views defined, in process)", "connect_s"),
         ("`da2 info` (fresh process)", "cli_info_s"),
         ('`da2 sql "select 1"`', "cli_select1_s"),
-    ]
-    lines += [("da2.duckdb: count(*) pairs", "duckdb_file_count_pairs_s")]
-    lines += [("da2.duckdb: class_balance", "duckdb_file_class_balance_s")]
-    for label, key in lines:
-        a, b = row.get(f"per_shard_{key}"), row[f"compacted_{key}"]
-        if a is None:
-            print(f"| {label} | – | {b:.2f} | |")
-        else:
-            print(f"| {label} | {a:.2f} | {b:.2f} | {a / b:.1f}× |")
-    for name in row["compacted_queries"]:
-        b = row["compacted_queries"][name]
-        a = row["per_shard_queries"].get(name)
-        if a is None:
-            print(f"| query {name} (connect + run) | – | **{b:.2f}** | |")
-        else:
-            print(f"| query {name} (connect + run) | {a:.2f} | **{b:.2f}** | {a / b:.1f}× |")
+        ("da2.duckdb: count(*) pairs (fresh process)", "duckdb_file_count_pairs_s"),
+    ):
+        a, b = row.get(f"per_shard_{key}"), row.get(f"compacted_{key}")
+        print(f"| {label} | {'–' if a is None else f'{a:.2f}'} | {b:.2f} |")
+    compacted = row["compacted_queries"]
+    shards = row.get("per_shard_queries", {})
+    duck = row.get("compacted_duckdb_file_queries", {})
+    print(
+        "\n| committed query (fresh process, CLI start incl.) | per-shard 1st [s] "
+        "| compacted 1st [s] | 2nd [s] | other parameters [s] | da2.duckdb [s] |"
+        "\n|---|---:|---:|---:|---:|---:|"
+    )
+    for name, t in compacted.items():
+        base = shards.get(name, {}).get("first_s")
+        other = t.get("other_s")
+        changed = ", ".join(f"{k}={v}" for k, v in t.get("other_params", {}).items())
+        print(
+            f"| {name} | {'–' if base is None else f'{base:.2f}'} | **{t['first_s']:.2f}** "
+            f"| {t.get('second_s', float('nan')):.2f} "
+            f"| {'–' if other is None else f'{other:.2f} ({changed})'} "
+            f"| {duck.get(name, float('nan')):.2f} |"
+        )
+    under = [n for n, t in compacted.items() if t["first_s"] < 1.0]
+    print(f"\n{len(under)} of {len(compacted)} committed queries < 1 s on the first call")
     sys.stdout.flush()
 
 

@@ -42,13 +42,25 @@ def _con(root, per_shard: bool):
     return con
 
 
+def _normal(value):
+    """Floats to 12 significant digits: a sum or mean over other files (or other threads)
+    adds in another order, so its last bits differ; quantiles, counts and keys are exact."""
+    if isinstance(value, float):
+        return float(f"{value:.12g}")
+    if isinstance(value, list | tuple):
+        return type(value)(_normal(v) for v in value)
+    return value
+
+
 def _rows(con, table):
-    return sorted(map(repr, con.sql(f"select * from {table}").fetchall()))
+    return sorted(repr(_normal(r)) for r in con.sql(f"select * from {table}").fetchall())
 
 
 def assert_same_as_shards(root):
+    """Every table and every materialised view: the same rows and types as computed from the
+    shards (a materialised view is served from its files only while its tables are current)."""
     reference, compacted = _con(root, True), _con(root, False)
-    for table in (*SCHEMAS, "pair_scores"):
+    for table in (*SCHEMAS, *compact.MATERIALISED):
         assert _rows(compacted, table) == _rows(reference, table), table
         assert compacted.sql(f"describe {table}").fetchall() == (
             reference.sql(f"describe {table}").fetchall()
@@ -83,10 +95,22 @@ def test_views_equal_per_shard_views_through_changes(wh):
     assert_same_as_shards(wh.root)
 
 
-def _reads_materialised(root) -> bool:
+def _reads_materialised(root, name: str = "pair_scores") -> bool:
     con = _con(root, False)
-    sql = con.sql("select sql from duckdb_views() where view_name = 'pair_scores'").fetchall()
+    sql = con.sql("select sql from duckdb_views() where view_name = ?", params=[name]).fetchall()
     return "/compacted/" in sql[0][0]
+
+
+def test_materialised_views_dependencies():
+    """Each materialised view names every table it reads, through the views it reads (a
+    stale set would serve old rows): pair_scores depends on splits (the reference objects)
+    and runs (the score settings), the reach counts on the scene tables."""
+    deps = compact.MATERIALISED
+    assert set(deps["pair_scores"]) == {"pairs", "objects", "runs", "splits"}
+    assert set(deps["object_grasp_counts"]) == {"grasps"}
+    assert {"scene_reach", "scene_pairs", "pairs", "objects"} <= set(deps["reach_counts"])
+    assert {"predictions", "pairs", "splits"} <= set(deps["prediction_rankings"])
+    assert list(deps) == list(compact.MATERIALISED_VIEWS)
 
 
 def test_folder_mtimes_hook_and_materialised_scores(wh):
@@ -101,11 +125,47 @@ def test_folder_mtimes_hook_and_materialised_scores(wh):
     wh.write("pairs", key, wh.read("pairs", key).slice(0, 7))  # rewritten in place
     compact.note_write(wh.root, "pairs")  # what Warehouse.write does once wired
     assert not _reads_materialised(wh.root)
+    assert not _reads_materialised(wh.root, "pair_measure_stats")  # every view on pairs
+    assert _reads_materialised(wh.root, "object_grasp_counts")  # grasps did not change
     assert_same_as_shards(wh.root)
     report = compact.compact(wh)
     assert report.tables_rebuilt == ("pairs",) and report.shards_read == 1
-    assert _reads_materialised(wh.root)
+    assert all(_reads_materialised(wh.root, name) for name in compact.MATERIALISED)
     assert_same_as_shards(wh.root)
+    # A new splits shard changes the reference objects: the scores are computed again.
+    wh.write("splits", "other", wh.read("splits", "default"))
+    compact.note_write(wh.root, "splits")
+    assert not _reads_materialised(wh.root) and _reads_materialised(wh.root, "pair_gamma")
+    assert_same_as_shards(wh.root)
+
+
+# Parameters for every committed query over the tiny warehouse (the first object, split...).
+def _query_params(con) -> dict:
+    first = con.sql("select min(object_id), count(*) from pairs group by object_id order by 1")
+    object_id, n_pairs = first.fetchall()[0]
+    return {
+        "bins": 7, "k": 3, "object_id": object_id, "paper_medium": 0.8, "paper_good": 0.9,
+        "model_id": "m", "split": "test", "setup": "ur5e_pair", "usable_only": True,
+        "n": n_pairs, "scene_ids": ["x"],
+    }  # fmt: skip
+
+
+def test_committed_queries_equal_over_materialised_views(wh):
+    """Every committed query answers the same from the materialised views as from the shards,
+    with the parameters given (the statistics are computed once per compacted version)."""
+    from da2_tasks.store.queries import query_names, query_parameters, query_text
+
+    compact.compact(wh)
+    assert all(_reads_materialised(wh.root, name) for name in compact.MATERIALISED)
+    reference, compacted = _con(wh.root, True), _con(wh.root, False)
+    values = _query_params(reference)
+    for name in query_names():
+        sql = query_text(name)
+        params = {p: values[p] for p in query_parameters(sql)}
+        want = reference.sql(sql, params=params) if params else reference.sql(sql)
+        got = compacted.sql(sql, params=params) if params else compacted.sql(sql)
+        assert got.types == want.types and got.columns == want.columns, name
+        assert _normal(got.fetchall()) == _normal(want.fetchall()), name
 
 
 def test_failed_compaction_keeps_previous_version(wh):

@@ -36,7 +36,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from da2_tasks.config import CompactionConfig
@@ -57,10 +56,69 @@ SHARD_FILE = "data.parquet"
 SHARDS_FILE = "shards.json"  # per table and version: every shard's (size, mtime), part keys
 MANIFEST_FORMAT = 2
 DIR_MTIMES_MARKER = ".dir-mtimes"  # under tables/: writers bump a table folder's mtime
-# The derived views materialised by a compaction, and the tables each depends on: when none of
-# those changed since, the view reads the materialised files (its dataset-wide max and
-# quantiles were computed once) instead of recomputing them on every query.
-MATERIALISED: dict[str, tuple[str, ...]] = {"pair_scores": ("pairs", "objects", "runs")}
+# The derived views (sql/views_*.sql) a compaction materialises, in the order they are built
+# (a view built later reads the stored rows of those before it). The committed queries read
+# these instead of scanning, joining and sorting millions of rows: dataset-wide maxima and
+# quantiles, per-object and per-group aggregates, the joins the figures need.
+MATERIALISED_VIEWS = (
+    "score_normaliser",  # max σ_m of the reference pairs (1 row)
+    "score_terciles",  # the balanced class thresholds (1 row)
+    "pair_scores",  # every pair's scores and class (one row per pair)
+    "object_pair_counts",  # per object: pairs, score sum/mean/max, pairs per class
+    "object_grasp_counts",  # per object: grasps
+    "pair_measure_stats",  # per dexterity measure: count, min, quantiles, max, mean
+    "pair_gamma",  # every pair's Q_for with its grasp's friction cone γ (Fig. 3a)
+    "gamma_q_for_stats",  # per γ: objects, pairs, mean and quartiles of Q_for
+    "pair_payload",  # pair_scores joined with pair_physics (one row per pair)
+    "payload_label_stats",  # per class: payload shares and quartiles
+    "payload_tercile_stats",  # per ω-tercile: the same
+    "payload_measure_auc",  # per measure: ROC AUC for payload_ok
+    "lift_facts",  # every simulated lift with its pair's scores and payload
+    "reach_counts",  # scene pairs per (setup, category, usable, reachable, class)
+    "prediction_confusion",  # predictions per (model, split, true class, predicted class)
+    "prediction_rankings",  # per (model, split, method, scene): ranking metrics
+)
+
+
+def _view_statements() -> dict[str, str]:
+    """Each derived view's SQL (``CREATE OR REPLACE VIEW name AS ...``), comments removed."""
+    import re
+
+    views = {}
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+        code = "\n".join(line.split("--", 1)[0] for line in sql_file.read_text().splitlines())
+        for statement in code.split(";"):
+            found = re.match(r"\s*CREATE OR REPLACE VIEW (\w+) AS", statement, re.IGNORECASE)
+            if found:
+                views[found.group(1)] = statement
+    return views
+
+
+def view_tables(name: str, views: dict[str, str] | None = None) -> tuple[str, ...]:
+    """The tables a derived view reads, through the views it reads (every identifier of its
+    SQL that names a table or a view; a name in a string only adds a dependency: safe)."""
+    import re
+
+    views = views if views is not None else _view_statements()
+    seen, tables, todo = set(), set(), [name]
+    while todo:
+        view = todo.pop()
+        if view in seen:
+            continue
+        seen.add(view)
+        for word in set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", views[view])[5:]):
+            if word in SCHEMAS:
+                tables.add(word)
+            elif word in views and word != view:
+                todo.append(word)
+    return tuple(sorted(tables))
+
+
+# Each materialised view -> the tables it depends on: when none of those changed since the
+# compaction, the view reads its stored rows; otherwise it is computed from the tables.
+MATERIALISED: dict[str, tuple[str, ...]] = {
+    name: view_tables(name, _view_statements()) for name in MATERIALISED_VIEWS
+}
 
 
 class CompactionError(RuntimeError):
@@ -314,9 +372,10 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
 def _materialise(
     root: Path, manifest: dict, out: Path, version: str, config, previous, rebuilt: set[str]
 ) -> dict:
-    """Compute each view of ``MATERIALISED`` once over the new version; its files + the hash
-    of the committed view SQL they were computed with. A view whose tables were not rebuilt
-    and whose SQL is unchanged keeps the previous version's files (hard links)."""
+    """Compute each view of ``MATERIALISED`` once over the new version, in order; its files +
+    the hash of the committed view SQL they were computed with. A view whose tables were not
+    rebuilt and whose SQL is unchanged keeps the previous version's files (hard links). Each
+    view, once stored, is read from its files by the views built after it."""
     import duckdb
 
     done = {}
@@ -335,23 +394,29 @@ def _materialise(
     if len(done) == len(MATERIALISED):
         return done
     con = duckdb.connect()
+    con.execute("SET enable_progress_bar = false")
     try:
         con.execute("SET VARIABLE da2_root = ?", [str(root.resolve())])
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
         create_views(con, root, manifest)
         for name in MATERIALISED:
-            if name in done:
-                continue
-            folder = out / name
-            folder.mkdir(parents=True, exist_ok=True)
             relative = f"{name}/part-{version}-00000.parquet"
             target = _quote(str(out / relative))
-            con.execute(
-                f"COPY (SELECT * FROM {name}) TO {target} (FORMAT parquet, COMPRESSION zstd, "
-                f"ROW_GROUP_SIZE {int(config.row_group_rows)})"
-            )
-            rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
-            done[name] = {"parts": [{"file": relative, "rows": rows}], "views_hash": views_hash}
+            if name not in done:
+                started = time.perf_counter()
+                (out / name).mkdir(parents=True, exist_ok=True)
+                con.execute(
+                    f"COPY (SELECT * FROM {name}) TO {target} (FORMAT parquet, "
+                    f"COMPRESSION zstd, ROW_GROUP_SIZE {int(config.row_group_rows)})"
+                )
+                rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
+                done[name] = {
+                    "parts": [{"file": relative, "rows": rows}],
+                    "views_hash": views_hash,
+                    "seconds": round(time.perf_counter() - started, 3),
+                }
+            files = ", ".join(_quote(str(out / p["file"])) for p in done[name]["parts"])
+            con.execute(f"CREATE OR REPLACE VIEW {name} AS SELECT * FROM read_parquet([{files}])")
         return done
     finally:
         con.close()
@@ -366,6 +431,8 @@ def _compact_table(
     version: str,
     config: CompactionConfig,
 ) -> tuple[dict, dict]:
+    import pyarrow.compute as pc  # compaction only: not at every connection's import
+
     current = scan_shards(root, table)
     old_shards = {k: tuple(v) for k, v in old["shards"].items()}
     changed = {k for k, stat in current.items() if old_shards.get(k) != stat}
@@ -425,6 +492,8 @@ def _pieces(root, table, dirty, old_version, stale, to_read, config):
     """The rows to re-pack, a whole shard at a time at most: the unchanged shards of dirty
     parts (read from the part, cheaper than from the shards), then the changed shards in key
     order, read by a thread pool a batch at a time (memory stays about one part's worth)."""
+    import pyarrow.compute as pc
+
     stale_keys = pa.array(sorted(stale), pa.string())
     for part in dirty:
         data = pq.read_table(compacted_dir(root) / old_version / part["file"])

@@ -16,11 +16,14 @@ from pathlib import Path
 from flows.cli import common
 
 SPLIT_CHOICES = ("train", "val", "test")
+# da2_tasks.interop.exports' EXPORT_FORMATS / IMPORT_FORMATS, spelled out so that building the
+# parser (every `da2` command's start) does not import h5py and the exporters
+# (tests/test_cli_start.py checks they agree)
+EXPORT_FORMATS = ("da2-h5", "acronym-h5", "parquet")
+IMPORT_FORMATS = ("da2-h5", "parquet")
 
 
 def register(subparsers, show, formatter_class) -> None:
-    from da2_tasks.interop.exports import EXPORT_FORMATS, IMPORT_FORMATS
-
     p = subparsers.add_parser(
         "export",
         formatter_class=formatter_class,

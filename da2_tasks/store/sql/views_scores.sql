@@ -29,37 +29,44 @@ WHERE status = 'ok'
     )
   );
 
-CREATE OR REPLACE VIEW pair_scores AS
+-- The σ_m normaliser of Q_dex: the largest σ_m over the reference pairs (one row).
+CREATE OR REPLACE VIEW score_normaliser AS
+SELECT max(p.msv) AS max_msv FROM pairs p SEMI JOIN score_reference_objects r USING (object_id);
+
+-- Every pair with its normalised measures and combined score Q (pair_scores before the
+-- classes: the balanced thresholds below are quantiles of this score).
+CREATE OR REPLACE VIEW pair_combined_scores AS
 WITH settings AS (SELECT * FROM score_settings),
-reference AS (
-    SELECT p.* FROM pairs p SEMI JOIN score_reference_objects r USING (object_id)
-),
-normaliser AS (SELECT max(msv) AS max_msv FROM reference),
 scored AS (
     SELECT
         p.*,
         1.0 - p.omega AS q_for,
         p.msv / nullif(n.max_msv, 0) AS q_dex,
         p.cos_theta_g AS q_tor
-    FROM pairs p CROSS JOIN normaliser n
-),
-combined AS (
-    SELECT scored.*, s.alpha * q_for + s.beta * q_dex + s.gamma_w * q_tor AS score
-    FROM scored CROSS JOIN settings s
-),
+    FROM pairs p CROSS JOIN score_normaliser n
+)
+SELECT scored.*, s.alpha * q_for + s.beta * q_dex + s.gamma_w * q_tor AS score
+FROM scored CROSS JOIN settings s;
+
 -- Balanced thresholds: the terciles of Q over the reference pairs (the paper chose its
--- thresholds "to balance the number of grasps in each bin"); paper: (paper_medium, paper_good).
-reference_scores AS (
-    SELECT c.score FROM combined c SEMI JOIN score_reference_objects r USING (object_id)
-),
-thresholds AS (
+-- thresholds "to balance the number of grasps in each bin"); one row, NULLs without pairs.
+CREATE OR REPLACE VIEW score_terciles AS
+SELECT
+    quantile_cont(c.score, 1.0 / 3) AS tercile_medium,
+    quantile_cont(c.score, 2.0 / 3) AS tercile_good
+FROM pair_combined_scores c SEMI JOIN score_reference_objects r USING (object_id);
+
+-- The classes: thresholds of the run's preset, balanced (score_terciles) or paper's
+-- (paper_medium, paper_good).
+CREATE OR REPLACE VIEW pair_scores AS
+WITH thresholds AS (
     SELECT
         s.thresholds AS threshold_preset,
         CASE WHEN s.thresholds = 'paper' THEN s.paper_medium
-             ELSE (SELECT quantile_cont(score, 1.0 / 3) FROM reference_scores) END AS threshold_medium,
+             ELSE (SELECT tercile_medium FROM score_terciles) END AS threshold_medium,
         CASE WHEN s.thresholds = 'paper' THEN s.paper_good
-             ELSE (SELECT quantile_cont(score, 2.0 / 3) FROM reference_scores) END AS threshold_good
-    FROM settings s
+             ELSE (SELECT tercile_good FROM score_terciles) END AS threshold_good
+    FROM score_settings s
 )
 SELECT
     combined.*,
@@ -69,4 +76,4 @@ SELECT
     t.threshold_preset,
     t.threshold_medium,
     t.threshold_good
-FROM combined CROSS JOIN thresholds t;
+FROM pair_combined_scores combined CROSS JOIN thresholds t;

@@ -7,7 +7,7 @@ SELECT
     gb.pose AS pose_b, gb.contact1 AS contact1_b, gb.contact2 AS contact2_b,
     gb.normal1 AS normal1_b, gb.normal2 AS normal2_b
 FROM pairs p
-JOIN grasps ga ON ga.object_id = p.object_id AND ga.grasp_id = p.grasp_a
-JOIN grasps gb ON gb.object_id = p.object_id AND gb.grasp_id = p.grasp_b
+JOIN grasps ga ON ga.object_id = $object_id AND ga.grasp_id = p.grasp_a
+JOIN grasps gb ON gb.object_id = $object_id AND gb.grasp_id = p.grasp_b
 WHERE p.object_id = $object_id
 ORDER BY p.pair_id;

@@ -4,6 +4,5 @@ SELECT
     any_value(threshold_preset) AS threshold_preset,
     any_value(threshold_medium) AS threshold_medium,
     any_value(threshold_good) AS threshold_good,
-    (SELECT max(p.msv) FROM pairs p SEMI JOIN score_reference_objects r USING (object_id))
-        AS msv_max
+    (SELECT max_msv FROM score_normaliser) AS msv_max
 FROM pair_scores;

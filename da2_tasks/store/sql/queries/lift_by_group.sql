@@ -1,13 +1,7 @@
 -- Simulated lift success rate by ω-tercile, by the paper's class label and by payload_ok
 -- (one row per (grouping, value)): the lifts of `da2 lift` joined to pair_scores and
 -- pair_physics. rise and slip are medians [m].
-WITH d AS (
-    SELECT s.tercile, s.label, x.payload_ok, l.success, l.rise_m,
-           greatest(l.slip_a_m, l.slip_b_m) AS slip_m
-    FROM pair_lifts l
-    JOIN pair_scores s USING (object_id, pair_id)
-    JOIN pair_physics x USING (object_id, pair_id)
-),
+WITH d AS (SELECT tercile, label, payload_ok, success, rise_m, slip_m FROM lift_facts),
 long AS (
     SELECT 'tercile' AS grouping, CAST(tercile AS VARCHAR) AS value, success, rise_m, slip_m FROM d
     UNION ALL SELECT 'label', CAST(label AS VARCHAR), success, rise_m, slip_m FROM d

@@ -1,22 +1,44 @@
 -- Distributions of the dexterity measures over the kept pairs: ω, σ_m [m], log10 λ_min [log10 m²]
 -- (λ_min spans decades; the ε guard is at log10 ε) and cos θ_G. $bins equal bins per measure
 -- between its minimum and maximum; empty bins are listed with 0.
-WITH measure_values AS (
-    SELECT 'omega' AS measure, omega AS value FROM pairs
-    UNION ALL SELECT 'msv', msv FROM pairs
-    UNION ALL SELECT 'log10_lambda_min', log10(lambda_min) FROM pairs WHERE lambda_min > 0
-    UNION ALL SELECT 'cos_theta_g', cos_theta_g FROM pairs
+-- Each measure's range from pair_measure_stats (views_stats.sql), then one pass per measure.
+WITH ranges AS (
+    SELECT measure, min AS lo, max AS hi
+    FROM pair_measure_stats
+    WHERE measure IN ('omega', 'msv', 'log10_lambda_min', 'cos_theta_g') AND n_rows > 0
 ),
-ranges AS (
-    SELECT measure, min(value) AS lo, max(value) AS hi FROM measure_values GROUP BY measure
+r AS (
+    SELECT
+        any_value(lo) FILTER (WHERE measure = 'omega') AS omega_lo,
+        any_value(hi) FILTER (WHERE measure = 'omega') AS omega_hi,
+        any_value(lo) FILTER (WHERE measure = 'msv') AS msv_lo,
+        any_value(hi) FILTER (WHERE measure = 'msv') AS msv_hi,
+        any_value(lo) FILTER (WHERE measure = 'log10_lambda_min') AS lambda_lo,
+        any_value(hi) FILTER (WHERE measure = 'log10_lambda_min') AS lambda_hi,
+        any_value(lo) FILTER (WHERE measure = 'cos_theta_g') AS cos_lo,
+        any_value(hi) FILTER (WHERE measure = 'cos_theta_g') AS cos_hi
+    FROM ranges
+),
+binned AS (
+    SELECT
+        coalesce(least(CAST(floor((p.omega - r.omega_lo) / nullif(r.omega_hi - r.omega_lo, 0)
+                                  * $bins) AS BIGINT), $bins - 1), 0) AS omega_bin,
+        coalesce(least(CAST(floor((p.msv - r.msv_lo) / nullif(r.msv_hi - r.msv_lo, 0)
+                                  * $bins) AS BIGINT), $bins - 1), 0) AS msv_bin,
+        CASE WHEN p.lambda_min > 0 THEN
+            coalesce(least(CAST(floor((log10(p.lambda_min) - r.lambda_lo)
+                                      / nullif(r.lambda_hi - r.lambda_lo, 0) * $bins) AS BIGINT),
+                           $bins - 1), 0) END AS lambda_bin,
+        coalesce(least(CAST(floor((p.cos_theta_g - r.cos_lo) / nullif(r.cos_hi - r.cos_lo, 0)
+                                  * $bins) AS BIGINT), $bins - 1), 0) AS cos_bin
+    FROM pairs p CROSS JOIN r
 ),
 counts AS (
-    SELECT v.measure,
-           coalesce(least(CAST(floor((v.value - r.lo) / nullif(r.hi - r.lo, 0) * $bins) AS BIGINT),
-                          $bins - 1), 0) AS bin,
-           count(*) AS n_pairs
-    FROM measure_values v JOIN ranges r USING (measure)
-    GROUP BY ALL
+    SELECT 'omega' AS measure, omega_bin AS bin, count(*) AS n_pairs FROM binned GROUP BY ALL
+    UNION ALL SELECT 'msv', msv_bin, count(*) FROM binned GROUP BY ALL
+    UNION ALL SELECT 'log10_lambda_min', lambda_bin, count(*) FROM binned
+        WHERE lambda_bin IS NOT NULL GROUP BY ALL
+    UNION ALL SELECT 'cos_theta_g', cos_bin, count(*) FROM binned GROUP BY ALL
 ),
 bins AS (SELECT range AS bin FROM range(0, $bins))
 SELECT

@@ -1,14 +1,8 @@
 -- One row per object: name, category, status, single grasps, kept pairs, mean / best combined
 -- score and good pairs; most pairs first (the report draws the first object's picture).
-WITH grasp_counts AS (
-    SELECT object_id, count(*) AS n_grasps FROM grasps GROUP BY object_id
-),
-pair_counts AS (
-    SELECT object_id, count(*) AS n_pairs, avg(score) AS mean_score, max(score) AS max_score,
-           count(*) FILTER (WHERE label = 2) AS n_good
-    FROM pair_scores
-    GROUP BY object_id
-)
+-- (object_grasp_counts, object_pair_counts: views_stats.sql)
+WITH grasp_counts AS (SELECT object_id, n_grasps FROM object_grasp_counts),
+pair_counts AS (SELECT object_id, n_pairs, mean_score, max_score, n_good FROM object_pair_counts)
 SELECT
     o.object_id,
     o.source_name,

@@ -1,20 +1,16 @@
 -- Fig. 3a: number of kept pairs against Q_for = 1 − ω, one curve per friction-cone γ
 -- (grasps.cone_tan of the pair's grasps). $bins equal bins over Q_for ∈ [0, 1]; empty bins are
 -- listed with 0. A γ-sweep runs this on each sweep warehouse and overlays the curves.
-WITH pair_gamma AS (
-    SELECT 1.0 - p.omega AS q_for, g.cone_tan
-    FROM pairs p
-    JOIN grasps g ON g.object_id = p.object_id AND g.grasp_id = p.grasp_a
-),
-gammas AS (SELECT DISTINCT cone_tan FROM pair_gamma),
-bins AS (SELECT range AS bin FROM range(0, $bins)),
+-- (pair_gamma: views_stats.sql)
+WITH bins AS (SELECT range AS bin FROM range(0, $bins)),
 counts AS (
     SELECT cone_tan,
            least(CAST(floor(q_for * $bins) AS BIGINT), $bins - 1) AS bin,
            count(*) AS n_pairs
     FROM pair_gamma
     GROUP BY ALL
-)
+),
+gammas AS (SELECT DISTINCT cone_tan FROM counts)
 SELECT
     g.cone_tan,
     b.bin,

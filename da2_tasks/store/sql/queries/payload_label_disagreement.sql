@@ -1,11 +1,9 @@
 -- The pairs where the paper's label and the force-optimised payload disagree most: 'good'
 -- pairs (label 2) holding the least, and 'bad' pairs (label 0) holding the most, $n of each,
 -- with what `da2 show pair` needs to draw them (object_id, pair_id).
-WITH d AS (
-    SELECT s.object_id, s.pair_id, s.label, s.score, s.omega, s.msv, s.cos_theta_g,
-           x.max_payload_kg, x.payload_ok
-    FROM pair_scores s
-    JOIN pair_physics x USING (object_id, pair_id)
+WITH d AS (  -- pair_payload: views_stats.sql
+    SELECT object_id, pair_id, label, score, omega, msv, cos_theta_g, max_payload_kg, payload_ok
+    FROM pair_payload
 ),
 good_but_weak AS (
     SELECT 'good label, low payload' AS disagreement, *

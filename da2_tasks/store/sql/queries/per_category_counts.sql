@@ -1,17 +1,9 @@
 -- Per object category: objects (ok / rejected), single grasps, kept pairs, pairs per object,
 -- the mean combined score and the pairs in each class (pair_scores.label).
-WITH grasp_counts AS (
-    SELECT object_id, count(*) AS n_grasps FROM grasps GROUP BY object_id
-),
+-- (object_grasp_counts, object_pair_counts: views_stats.sql)
+WITH grasp_counts AS (SELECT object_id, n_grasps FROM object_grasp_counts),
 pair_counts AS (
-    SELECT object_id,
-           count(*) AS n_pairs,
-           sum(score) AS sum_score,
-           count(*) FILTER (WHERE label = 0) AS n_bad,
-           count(*) FILTER (WHERE label = 1) AS n_medium,
-           count(*) FILTER (WHERE label = 2) AS n_good
-    FROM pair_scores
-    GROUP BY object_id
+    SELECT object_id, n_pairs, sum_score, n_bad, n_medium, n_good FROM object_pair_counts
 )
 SELECT
     o.category,

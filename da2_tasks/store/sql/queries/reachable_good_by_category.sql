@@ -3,25 +3,25 @@
 -- (pair_scores.label = 2) it can. $usable_only = true counts only usable scene pairs
 -- (visible in both closing volumes and free of the table: the training samples). The last
 -- row, category '(all)', is the whole warehouse.
+-- (reach_counts: views_stats.sql, the scene pairs counted per setup, category and class)
 WITH rows AS (
-    SELECT o.category, r.reachable, s.label
-    FROM scene_reach r
-    JOIN scene_pairs sp ON sp.scene_id = r.scene_id AND sp.pair_id = r.pair_id
-    JOIN pair_scores s ON s.object_id = r.object_id AND s.pair_id = r.pair_id
-    JOIN objects o ON o.object_id = r.object_id
-    WHERE r.setup = $setup AND (sp.usable OR NOT $usable_only)
+    SELECT category, reachable, label, n_pairs
+    FROM reach_counts
+    WHERE setup = $setup AND (usable OR NOT $usable_only)
 )
 SELECT
     coalesce(category, '(all)') AS category,
-    count(*) AS n_pairs,
-    count(*) FILTER (WHERE reachable) AS n_reachable,
-    avg(reachable::INTEGER) AS share_reachable,
-    count(*) FILTER (WHERE label = 2) AS n_good,
-    count(*) FILTER (WHERE label = 2 AND reachable) AS n_good_reachable,
-    (count(*) FILTER (WHERE label = 2 AND reachable))::DOUBLE
-        / nullif(count(*) FILTER (WHERE label = 2), 0) AS share_good_reachable,
-    (count(*) FILTER (WHERE label = 2 AND reachable))::DOUBLE
-        / nullif(count(*), 0) AS share_reachable_and_good
+    CAST(coalesce(sum(n_pairs), 0) AS BIGINT) AS n_pairs,
+    CAST(coalesce(sum(n_pairs) FILTER (WHERE reachable), 0) AS BIGINT) AS n_reachable,
+    CAST(sum(n_pairs * reachable::INTEGER) AS DOUBLE)
+        / CAST(sum(n_pairs) FILTER (WHERE reachable IS NOT NULL) AS DOUBLE) AS share_reachable,
+    CAST(coalesce(sum(n_pairs) FILTER (WHERE label = 2), 0) AS BIGINT) AS n_good,
+    CAST(coalesce(sum(n_pairs) FILTER (WHERE label = 2 AND reachable), 0) AS BIGINT)
+        AS n_good_reachable,
+    (coalesce(sum(n_pairs) FILTER (WHERE label = 2 AND reachable), 0))::DOUBLE
+        / nullif(coalesce(sum(n_pairs) FILTER (WHERE label = 2), 0), 0) AS share_good_reachable,
+    (coalesce(sum(n_pairs) FILTER (WHERE label = 2 AND reachable), 0))::DOUBLE
+        / nullif(coalesce(sum(n_pairs), 0), 0) AS share_reachable_and_good
 FROM rows
 GROUP BY ROLLUP (category)
 ORDER BY category IS NULL, category;
