@@ -511,7 +511,9 @@ def main() -> int:
     sizes.update(scene_pairs=args.pairs, pair_physics=args.pairs, scene_reach=args.pairs)
     run_keys = sorted(k for k in compact.scan_shards(source, "runs") if k != "_empty")
     runs_row = Warehouse(source).read("runs", run_keys[-1])
-    wh.write("runs", runs_row.column("run_id")[0].as_py(), runs_row)
+    run_id = runs_row.column("run_id")[0].as_py()
+    if run_id not in compact.scan_shards(root, "runs"):  # else kept: the views stay current
+        wh.write("runs", run_id, runs_row)
 
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}; "
