@@ -247,6 +247,7 @@ def per_shard_connect(root: Path):
     import duckdb
 
     con = duckdb.connect()
+    con.execute("SET file_search_path = ?", [str(root)])  # TABLE_VIEW_SQL: relative globs
     con.execute("SET VARIABLE da2_root = ?", [str(root)])
     con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
     for table in SCHEMAS:
@@ -380,13 +381,14 @@ def time_duckdb_queries(path: Path, values: dict) -> dict[str, float]:
         params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
         code = (
             "import duckdb, sys, json; con = duckdb.connect(sys.argv[1], read_only=True); "
-            "p = json.loads(sys.argv[3]); "
+            "con.execute('SET enable_progress_bar = false'); p = json.loads(sys.argv[3]); "
             "(con.sql(sys.argv[2], params=p) if p else con.sql(sys.argv[2])).fetchall()"
         )
         started = time.perf_counter()
         subprocess.run(
             [sys.executable, "-c", code, str(path), query_text(name), json.dumps(params)],
             check=True,
+            cwd=path.parent,  # the per-shard views' globs are relative to the warehouse
         )
         out[name] = time.perf_counter() - started
     return out
@@ -428,6 +430,7 @@ def write_duckdb(root: Path, wired: bool) -> Path:
     path.unlink(missing_ok=True)
     con = duckdb.connect(str(path))
     literal = "'" + str(root).replace("'", "''") + "'"
+    con.execute("SET file_search_path = ?", [str(root)])  # relative globs (per-shard views)
     con.execute("CREATE OR REPLACE MACRO da2_root() AS " + literal)
     if wired:
         compact.create_views(con, root)
@@ -443,10 +446,10 @@ def write_duckdb(root: Path, wired: bool) -> Path:
 def time_duckdb_file(path: Path, sql: str) -> float:
     code = (
         "import duckdb,sys; con = duckdb.connect(sys.argv[1], read_only=True); "
-        "con.sql(sys.argv[2]).fetchall()"
+        "con.execute('SET enable_progress_bar = false'); con.sql(sys.argv[2]).fetchall()"
     )
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code, str(path), sql], check=True)
+    subprocess.run([sys.executable, "-c", code, str(path), sql], check=True, cwd=path.parent)
     return time.perf_counter() - started
 
 
