@@ -280,10 +280,16 @@ def default_params(root: Path, n: int) -> tuple[dict, dict]:
         "select distinct scene_id from selection_checks order by scene_id limit 50"
     ).fetchall()
     con.close()
+
+    def object_near(index: int) -> str:  # an id with a hex letter: `--param` would read
+        while synthetic_id(index).isdigit():  # 0000000000001388 as the integer 1388
+            index += 1
+        return synthetic_id(index)
+
     default = {
         "bins": 40,  # ReportConfig.bins_q_for / bins_score (bins_measures: 30, set per query)
         "k": 10,  # flows.learning.TOP_K (object_top_pairs: ReportConfig.picture_top_k, 30)
-        "object_id": synthetic_id(n // 2),
+        "object_id": object_near(n // 2),
         "paper_medium": 0.85,
         "paper_good": 0.92,
         "model_id": model[0][0] if model else "none",
@@ -293,7 +299,7 @@ def default_params(root: Path, n: int) -> tuple[dict, dict]:
         "n": 2001,  # objects_with_pair_count: an imported DA² file's pairs per object
         "scene_ids": [r[0] for r in scenes],
     }
-    other = dict(default, bins=25, k=5, object_id=synthetic_id(n // 3), paper_medium=0.8)
+    other = dict(default, bins=25, k=5, object_id=object_near(n // 3), paper_medium=0.8)
     other.update(paper_good=0.9, split="val", usable_only=True, n=1500, scene_ids=[])
     return default, other
 
