@@ -66,6 +66,7 @@ MATERIALISED_VIEWS = (
     "pair_scores",  # every pair's scores and class (one row per pair)
     "object_pair_counts",  # per object: pairs, score sum/mean/max, pairs per class
     "object_grasp_counts",  # per object: grasps
+    "pair_measures",  # the four dexterity measures of every pair (a narrow file)
     "pair_measure_stats",  # per dexterity measure: count, min, quantiles, max, mean
     "pair_gamma",  # every pair's Q_for with its grasp's friction cone γ (Fig. 3a)
     "gamma_q_for_stats",  # per γ: objects, pairs, mean and quartiles of Q_for
@@ -114,6 +115,12 @@ def view_tables(name: str, views: dict[str, str] | None = None) -> tuple[str, ..
     return tuple(sorted(tables))
 
 
+# Materialised rows are written in this order where a query prunes by it: the top-n pairs of a
+# class by payload read the first row groups of their class only (DuckDB's top-n filter).
+MATERIALISED_ORDER = {"pair_payload": "label, max_payload_kg"}
+# Snappy, not zstd: the materialised files are read whole by the full-scan queries, and
+# decoding zstd costs ~4× more CPU than the scan itself (20 M doubles: 0.3 s vs 1.2 s).
+MATERIALISED_COMPRESSION = "snappy"
 # Each materialised view -> the tables it depends on: when none of those changed since the
 # compaction, the view reads its stored rows; otherwise it is computed from the tables.
 MATERIALISED: dict[str, tuple[str, ...]] = {
@@ -405,9 +412,11 @@ def _materialise(
             if name not in done:
                 started = time.perf_counter()
                 (out / name).mkdir(parents=True, exist_ok=True)
+                order = MATERIALISED_ORDER.get(name)
+                select = f"SELECT * FROM {name}" + (f" ORDER BY {order}" if order else "")
                 con.execute(
-                    f"COPY (SELECT * FROM {name}) TO {target} (FORMAT parquet, "
-                    f"COMPRESSION zstd, ROW_GROUP_SIZE {int(config.row_group_rows)})"
+                    f"COPY ({select}) TO {target} (FORMAT parquet, COMPRESSION "
+                    f"{MATERIALISED_COMPRESSION}, ROW_GROUP_SIZE {int(config.row_group_rows)})"
                 )
                 rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
                 done[name] = {
@@ -611,17 +620,22 @@ def create_views(con, root: Path, manifest: dict | None = None, prefix: str = ""
         return
     whole = manifest is not None and current.issuperset(SCHEMAS)
     con.execute("SET VARIABLE da2_compacted = ?", [manifest["version"] if whole else ""])
-    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
-        con.execute(sql_file.read_text())
     materialised = (manifest or {}).get("materialised", {})
     views_hash = _views_hash() if materialised else None
+    served = {}  # the materialised views whose tables are current: read from their files
     for name, depends in MATERIALISED.items():
         done = materialised.get(name)
         if done and done["views_hash"] == views_hash and current.issuperset(depends):
-            files = ", ".join(
+            served[name] = ", ".join(
                 _path_expr(f"{COMPACTED}/{manifest['version']}/{p['file']}") for p in done["parts"]
             )
+    con.execute("SET parquet_metadata_cache = true")  # each footer read once per connection
+    for name, statement in _view_statements().items():  # in file order; binding a served
+        if name in served:  # view's SQL would read every footer it depends on, for nothing
+            files = served[name]
             con.execute(f"CREATE OR REPLACE VIEW {name} AS SELECT * FROM read_parquet([{files}])")
+        else:
+            con.execute(statement)
 
 
 # ------------------------------------------------------------------------- dataset versions

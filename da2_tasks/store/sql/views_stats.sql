@@ -21,14 +21,19 @@ GROUP BY object_id;
 CREATE OR REPLACE VIEW object_grasp_counts AS
 SELECT object_id, count(*) AS n_grasps FROM grasps GROUP BY object_id;
 
--- The dexterity measures of every kept pair, one row per (measure, pair): λ_min as is and as
--- log10 (positive values only, for the histogram).
+-- The four dexterity measures of every kept pair, and nothing else: materialised, a scan of
+-- all four reads 20 M × 4 doubles, not the wide pairs files.
+CREATE OR REPLACE VIEW pair_measures AS
+SELECT omega, msv, lambda_min, cos_theta_g FROM pairs;
+
+-- The dexterity measures, one row per (measure, pair): λ_min as is and as log10 (positive
+-- values only, for the histogram).
 CREATE OR REPLACE VIEW pair_measure_values AS
-SELECT 'omega' AS measure, omega AS value FROM pairs
-UNION ALL SELECT 'msv', msv FROM pairs
-UNION ALL SELECT 'lambda_min', lambda_min FROM pairs
-UNION ALL SELECT 'log10_lambda_min', log10(lambda_min) FROM pairs WHERE lambda_min > 0
-UNION ALL SELECT 'cos_theta_g', cos_theta_g FROM pairs;
+SELECT 'omega' AS measure, omega AS value FROM pair_measures
+UNION ALL SELECT 'msv', msv FROM pair_measures
+UNION ALL SELECT 'lambda_min', lambda_min FROM pair_measures
+UNION ALL SELECT 'log10_lambda_min', log10(lambda_min) FROM pair_measures WHERE lambda_min > 0
+UNION ALL SELECT 'cos_theta_g', cos_theta_g FROM pair_measures;
 
 -- Per measure: count, min, quantiles, max, mean (measure_summary, measure_histograms' ranges).
 CREATE OR REPLACE VIEW pair_measure_stats AS

@@ -31,7 +31,7 @@ binned AS (
                            $bins - 1), 0) END AS lambda_bin,
         coalesce(least(CAST(floor((p.cos_theta_g - r.cos_lo) / nullif(r.cos_hi - r.cos_lo, 0)
                                   * $bins) AS BIGINT), $bins - 1), 0) AS cos_bin
-    FROM pairs p CROSS JOIN r
+    FROM pair_measures p CROSS JOIN r
 ),
 counts AS (
     SELECT 'omega' AS measure, omega_bin AS bin, count(*) AS n_pairs FROM binned GROUP BY ALL
