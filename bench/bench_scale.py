@@ -143,7 +143,7 @@ class Replicator:
             if key == "_empty":
                 continue
             data = src.read("predictions", key)
-            by_scene = {}
+            by_scene: dict[str, list[int]] = {}
             for j, sid in enumerate(data["scene_id"].to_pylist()):
                 by_scene.setdefault(sid, []).append(j)
             pieces = []
@@ -218,6 +218,7 @@ def _init_worker(source: str, sizes: dict, scenes: int) -> None:
 
 def _write_chunk(args) -> int:
     root, indices = args
+    assert _REPLICATOR is not None  # set by _init_worker in each pool process
     _REPLICATOR.write(Path(root), indices)
     return len(indices)
 
@@ -363,7 +364,7 @@ def time_every_query(root: Path, values: dict, other: dict, wired: bool, calls: 
     out = {}
     for name in query_names():
         params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
-        row = {"first_s": time_query_process(root, name, params, wired)}
+        row: dict = {"first_s": time_query_process(root, name, params, wired)}
         if calls > 1:
             row["second_s"] = time_query_process(root, name, params, wired)
             if params:
