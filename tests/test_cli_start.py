@@ -7,7 +7,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-HEAVY = ("h5py", "torch", "prefect", "trimesh", "matplotlib", "mujoco", "scipy", "dask")
+HEAVY = ("h5py", "torch", "prefect", "trimesh", "matplotlib", "mujoco", "scipy", "dask", "pandas")
 PROBE = (
     "import sys; from flows.cli import main; main(sys.argv[1:]); "
     "print(' '.join(m for m in {heavy!r} if m in sys.modules))"
@@ -31,6 +31,7 @@ def test_parser_formats_match_the_exporters():
 
 
 def test_sql_start_imports_only_what_it_needs(tiny_warehouse):
-    loaded = _loaded(["sql", "select 42", "--warehouse", str(tiny_warehouse)])
+    # a time-zone-aware timestamp: pyarrow's to_pylist would import pandas for it
+    loaded = _loaded(["sql", "select 42, now() as t", "--warehouse", str(tiny_warehouse)])
     assert "duckdb" in loaded  # the probe sees imports
     assert not loaded & {*HEAVY, "pyarrow.compute", "da2_tasks.interop.exports"}

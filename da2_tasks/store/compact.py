@@ -115,9 +115,10 @@ def view_tables(name: str, views: dict[str, str] | None = None) -> tuple[str, ..
     return tuple(sorted(tables))
 
 
-# Materialised rows are written in this order where a query prunes by it: the top-n pairs of a
-# class by payload read the first row groups of their class only (DuckDB's top-n filter).
-MATERIALISED_ORDER = {"pair_payload": "label, max_payload_kg"}
+# Materialised rows are written in this order where a query prunes by it (none now: pair_payload
+# sorted by (label, max_payload_kg) made payload_label_disagreement 1.5 s instead of 1.7 s at
+# 10 k objects but payload_measures, which sorts by object, 16–28 s instead of 3.5 s).
+MATERIALISED_ORDER: dict[str, str] = {}
 # Snappy, not zstd: the materialised files are read whole by the full-scan queries, and
 # decoding zstd costs ~4× more CPU than the scan itself (20 M doubles: 0.3 s vs 1.2 s).
 MATERIALISED_COMPRESSION = "snappy"

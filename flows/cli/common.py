@@ -155,10 +155,31 @@ def _is_duration(value: Any) -> bool:
     )
 
 
+def _pylist(table) -> list[dict]:
+    """``table.to_pylist()`` without pandas: pyarrow converts a time-zone-aware timestamp
+    through pandas (0.7 s of imports in a fresh `da2 sql`); here the UTC instants are read
+    naive and given their zone with zoneinfo (the same datetimes)."""
+    import pyarrow as pa
+
+    zoned = [f for f in table.schema if pa.types.is_timestamp(f.type) and f.type.tz]
+    if not zoned:
+        return table.to_pylist()
+    import zoneinfo
+
+    rows = table.drop_columns([f.name for f in zoned]).to_pylist()
+    for f in zoned:
+        zone = zoneinfo.ZoneInfo(f.type.tz)
+        chunks = table.column(f.name).chunks  # the same int64 instants, viewed zone-free
+        naive = [v for c in chunks for v in c.view(pa.timestamp(f.type.unit)).to_pylist()]
+        for row, v in zip(rows, naive, strict=True):
+            row[f.name] = None if v is None else v.replace(tzinfo=dt.UTC).astimezone(zone)
+    return rows
+
+
 def format_table(table, max_rows: int = 100) -> str:
     """A plain-text table of a pyarrow Table (lists shown compactly, intervals as durations)."""
     columns = table.column_names
-    rows = table.slice(0, max_rows).to_pylist()
+    rows = _pylist(table.slice(0, max_rows))
 
     def show(value) -> str:
         if isinstance(value, float):
