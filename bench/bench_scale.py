@@ -305,6 +305,10 @@ def default_params(root: Path, n: int) -> tuple[dict, dict]:
     return default, other
 
 
+BASELINE_QUERIES = ("class_balance", "dataset_counts", "object_top_pairs", "pairs_by_q_for")
+# the per-shard views take tens of seconds per query at 1 k objects: beyond
+# --all-baseline-up-to objects the baseline runs these (scores, counts, one object, a join)
+
 PER_QUERY_DEFAULTS = {  # where a caller passes another value than the shared default above
     "measure_histograms": {"bins": 30},
     "object_top_pairs": {"k": 30},
@@ -358,11 +362,13 @@ def time_query_process(root: Path, name: str, params: dict, wired: bool) -> floa
     return time.perf_counter() - started
 
 
-def time_every_query(root: Path, values: dict, other: dict, wired: bool, calls: int) -> dict:
+def time_every_query(
+    root: Path, values: dict, other: dict, wired: bool, calls: int, names=None
+) -> dict:
     """Per committed query: first and second call in fresh processes, and one call with the
     non-default parameters (parameterised queries only)."""
     out = {}
-    for name in query_names():
+    for name in names or query_names():
         params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
         row: dict = {"first_s": time_query_process(root, name, params, wired)}
         if calls > 1:
@@ -401,24 +407,32 @@ def time_duckdb_queries(path: Path, values: dict) -> dict[str, float]:
     return out
 
 
-WIRED = (
-    "import sys; from da2_tasks.store import compact, warehouse\n"
+PER_SHARD = (
+    "import sys, pathlib; from da2_tasks.store import warehouse; from schemas import SCHEMAS\n"
     "def connect(self, read_only=False, on_damage=None):\n"
-    "    con = compact.connect(self.root)\n"
+    "    import duckdb\n"
+    "    root = self.root.resolve(); con = duckdb.connect()\n"
+    "    con.execute('SET file_search_path = ?', [str(root)])\n"
+    "    con.execute('SET VARIABLE da2_root = ?', [str(root)])\n"
+    "    con.execute(\"CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')\")\n"
+    "    for table in SCHEMAS:\n"
+    "        con.execute(warehouse.TABLE_VIEW_SQL.format(table=table))\n"
+    "    for f in sorted(warehouse.SQL_DIR.glob('views_*.sql')):\n"
+    "        con.execute(f.read_text())\n"
     "    if read_only:\n"
-    "        warehouse.sandbox(con, self.root.resolve())\n"
+    "        warehouse.sandbox(con, root)\n"
     "    return con\n"
     "warehouse.Warehouse.connect = connect\n"
     "from flows.cli import main; sys.exit(main(sys.argv[1:]))"
-)  # the CLI with the hook the lead wires (Warehouse.connect reads the compacted layer)
-PLAIN = "import sys; from flows.cli import main; sys.exit(main(sys.argv[1:]))"
+)  # the baseline: every view a glob over its table's shards (union_by_name), as before
+PLAIN = "import sys; from flows.cli import main; sys.exit(main(sys.argv[1:]))"  # as shipped
 
 
 def time_cli(argv: list[str], wired: bool) -> float:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     started = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-c", WIRED if wired else PLAIN, *argv],
+        [sys.executable, "-c", PLAIN if wired else PER_SHARD, *argv],
         env=env,
         capture_output=True,
         text=True,
@@ -581,7 +595,10 @@ def main() -> int:
                 f"da2 sql 'select 1' {row[f'{mode}_cli_select1_s']:.2f} s",
                 flush=True,
             )
-            row[f"{mode}_queries"] = time_every_query(root, values, other, wired, 2 if wired else 1)
+            subset = None if wired or n <= args.all_baseline_up_to else BASELINE_QUERIES
+            row[f"{mode}_queries"] = time_every_query(
+                root, values, other, wired, 2 if wired else 1, subset
+            )
             path = write_duckdb(root, wired)
             row[f"{mode}_duckdb_file_count_pairs_s"] = time_duckdb_file(
                 path, "select count(*) from pairs"
