@@ -518,6 +518,7 @@ def main() -> int:
         default=1000,
         help="time every query on the per-shard views up to this size; beyond, a subset",
     )
+    parser.add_argument("--no-baseline", action="store_true", help="time the compacted views only")
     parser.add_argument(
         "--build-only", action="store_true", help="grow and compact the warehouse, time nothing"
     )
@@ -580,6 +581,8 @@ def main() -> int:
         select1 = ["sql", "select 1", "--warehouse", str(root)]
         for mode, connect in (("compacted", compacted_connect), ("per_shard", per_shard_connect)):
             wired = mode == "compacted"
+            if not wired and args.no_baseline:
+                continue
             if not wired and n > args.baseline_up_to:
                 row["per_shard_cli_select1_s"] = time_cli(select1, False)
                 print(f"per-shard `da2 sql 'select 1'`: {row['per_shard_cli_select1_s']:.2f} s")
