@@ -409,7 +409,7 @@ def time_duckdb_queries(path: Path, values: dict) -> dict[str, float]:
 
 PER_SHARD = (
     "import sys, pathlib; from da2_tasks.store import warehouse; from schemas import SCHEMAS\n"
-    "def connect(self, read_only=False, on_damage=None):\n"
+    "def connect(self, read_only=False, on_damage=None, **_):\n"
     "    import duckdb\n"
     "    root = self.root.resolve(); con = duckdb.connect()\n"
     "    con.execute('SET file_search_path = ?', [str(root)])\n"
