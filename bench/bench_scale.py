@@ -43,14 +43,23 @@ from da2_tasks.store.queries import query_names, query_parameters, query_text  #
 from da2_tasks.store.warehouse import TABLE_VIEW_SQL, Warehouse  # noqa: E402
 from schemas import SCHEMAS  # noqa: E402
 
-OBJECT_TABLES = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats")
-SCENE_TABLES = ("scenes", "scene_pairs")
-TILED = {"grasps": "grasp_id", "pairs": "pair_id", "scene_pairs": "pair_id"}  # row id columns
+OBJECT_TABLES = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats", "pair_physics")
+OBJECT_TABLES_AS_IS = ("pair_lifts",)  # a sample of the object's pairs: not tiled
+SCENE_TABLES = ("scenes", "scene_pairs", "scene_reach")  # scene_reach last: the resume marker
+TILED = {  # row id columns: these tables are tiled to the default preset's sizes
+    "grasps": "grasp_id",
+    "pairs": "pair_id",
+    "scene_pairs": "pair_id",
+    "pair_physics": "pair_id",
+    "scene_reach": "pair_id",
+}
 JITTER = {  # float columns given a small random factor, so tiled rows are not identical
-    "grasps": ("width_m", "cone_tan"),
+    "grasps": ("width_m",),  # not cone_tan: the friction cone γ is one value per run
     "pairs": ("omega", "msv", "lambda_min", "cos_theta_g"),
+    "pair_physics": ("max_payload_kg", "peak_force_per_kg"),
     "scene_pairs": (),
 }
+RUN_TABLES = ("models", "train_epochs")  # copied as they are (one trained model)
 
 
 def synthetic_id(index: int) -> str:
@@ -65,35 +74,117 @@ class Replicator:
         objects = [k for k in compact.scan_shards(source, "objects") if k != "_empty"]
         if not objects:
             raise SystemExit(f"bench_scale: no objects in {source}")
+        splits = src.read("splits", "default")
+        split_of = dict(zip(splits["object_id"].to_pylist(), range(splits.num_rows), strict=True))
+        checks = set(compact.scan_shards(source, "selection_checks"))
         self.sources = []
         for oid in sorted(objects):
-            tables = {t: src.read(t, oid) for t in OBJECT_TABLES}
+            tables = {t: src.read(t, oid) for t in (*OBJECT_TABLES, *OBJECT_TABLES_AS_IS)}
             scene_keys = sorted(
                 k for k in compact.scan_shards(source, "scenes") if k.startswith(oid)
             )
             if not scene_keys:
                 continue
-            tables["scenes"] = src.read("scenes", scene_keys[0])
-            tables["scene_pairs"] = src.read("scene_pairs", scene_keys[0])
+            for table in SCENE_TABLES:
+                tables[table] = src.read(table, scene_keys[0])
+            if scene_keys[0] in checks:
+                tables["selection_checks"] = src.read("selection_checks", scene_keys[0])
+            tables["source_scene"] = scene_keys[0]
+            tables["n_source_pairs"] = tables["pairs"].num_rows
+            tables["splits"] = splits.slice(split_of[oid], 1) if oid in split_of else None
             for table, id_column in TILED.items():
                 tables[table] = _tile(tables[table], id_column, sizes[table])
             self.sources.append(tables)
         self.scenes = scenes
+        self.tiled_rows = sizes["pairs"]
+
+    def source(self, index: int) -> dict:
+        return self.sources[index % len(self.sources)]
 
     def write(self, root: Path, indices) -> None:
         wh = Warehouse(root)
         rng = np.random.default_rng(indices[0] if len(indices) else 0)
         for index in indices:
-            tables = self.sources[index % len(self.sources)]
+            tables = self.source(index)
             oid = synthetic_id(index)
-            for table in OBJECT_TABLES:
+            for table in (*OBJECT_TABLES, *OBJECT_TABLES_AS_IS):
                 wh.write(table, oid, _relabel(tables[table], table, oid, None, rng))
                 compact.note_write(root, table)  # the hook Warehouse.write calls once wired
             for s in range(self.scenes):
                 sid = f"{oid}-{s:03d}"
-                for table in SCENE_TABLES:
+                extra = ("selection_checks",) if "selection_checks" in tables else ()
+                for table in (*extra, *SCENE_TABLES):
                     wh.write(table, sid, _relabel(tables[table], table, oid, sid, rng))
                     compact.note_write(root, table)
+
+    def write_global(self, root: Path, source: Path, n: int) -> None:
+        """The tables with one shard for the whole dataset: splits, dataset_versions, and the
+        trained model's models / train_epochs / predictions (every val/test scene's pairs)."""
+        wh = Warehouse(root)
+        src = Warehouse(source)
+        ids = [synthetic_id(i) for i in range(n)]
+        rows = [(i, self.source(i)["splits"]) for i in range(n)]
+        split_rows = pa.concat_tables([r for _, r in rows if r is not None])
+        keep = np.array([r is not None for _, r in rows])
+        with_split = [oid for oid, k in zip(ids, keep, strict=True) if k]
+        i = split_rows.schema.get_field_index("object_id")
+        wh.write("splits", "default", split_rows.set_column(i, "object_id", pa.array(with_split)))
+        now = pa.array([time.time_ns() // 1000] * n, pa.timestamp("us", tz="UTC"))
+        wh.write(
+            "dataset_versions",
+            "bench-scale",
+            {"run_id": ["bench-scale"] * n, "object_id": ids, "recorded_at": now},
+        )
+        for table in RUN_TABLES:
+            for key in compact.scan_shards(source, table):
+                if key != "_empty":
+                    wh.write(table, key, src.read(table, key))
+        for key in compact.scan_shards(source, "predictions"):
+            if key == "_empty":
+                continue
+            data = src.read("predictions", key)
+            by_scene: dict[str, list[int]] = {}
+            for j, sid in enumerate(data["scene_id"].to_pylist()):
+                by_scene.setdefault(sid, []).append(j)
+            pieces = []
+            for index in range(n):
+                tables = self.source(index)
+                rows_of = by_scene.get(tables["source_scene"])
+                if not rows_of:
+                    continue
+                pieces.append((index, data.take(pa.array(rows_of)), tables["n_source_pairs"]))
+            if pieces:
+                wh.write(
+                    "predictions", key, _tile_predictions(pieces, self.scenes, self.tiled_rows)
+                )
+            compact.note_write(root, "predictions")
+        for table in ("splits", "dataset_versions", *RUN_TABLES):
+            compact.note_write(root, table)
+
+
+def _tile_predictions(pieces, scenes: int, rows: int) -> pa.Table:
+    """Each synthetic val/test scene gets its source scene's predictions, tiled like its pairs
+    (source pair p -> p + period · j below ``rows``), under the synthetic ids."""
+    out = []
+    for index, part, period in pieces:
+        reps = -(-rows // period)
+        tiled = pa.concat_tables([part] * reps).combine_chunks()
+        shift = np.repeat(np.arange(reps, dtype=np.int32) * period, part.num_rows)
+        pair_id = tiled["pair_id"].to_numpy() + shift
+        i = tiled.schema.get_field_index("pair_id")
+        tiled = tiled.set_column(i, "pair_id", pa.array(pair_id))
+        tiled = tiled.filter(pa.array(pair_id < rows))
+        oid = synthetic_id(index)
+        rng = np.random.default_rng(index)
+        for s in range(scenes):
+            n = tiled.num_rows
+            i = tiled.schema.get_field_index("tie_break")  # seeded and distinct, as the real one
+            t = tiled.set_column(i, "tie_break", pa.array(rng.random(n)))
+            for column, value in (("object_id", oid), ("scene_id", f"{oid}-{s:03d}")):
+                i = t.schema.get_field_index(column)
+                t = t.set_column(i, column, pa.array(np.full(n, value, dtype=object), pa.string()))
+            out.append(t)
+    return pa.concat_tables(out).combine_chunks()
 
 
 def _tile(data: pa.Table, id_column: str, rows: int) -> pa.Table:
@@ -127,6 +218,7 @@ def _init_worker(source: str, sizes: dict, scenes: int) -> None:
 
 def _write_chunk(args) -> int:
     root, indices = args
+    assert _REPLICATOR is not None  # set by _init_worker in each pool process
     _REPLICATOR.write(Path(root), indices)
     return len(indices)
 
@@ -134,7 +226,7 @@ def _write_chunk(args) -> int:
 def complete_objects(root: Path, scenes: int) -> set[str]:
     """Objects whose last shard (the last scene's scene_pairs) is written (resume after kill)."""
     suffix = f"-{scenes - 1:03d}"
-    keys = compact.scan_shards(root, "scene_pairs" if scenes else "pair_stats")
+    keys = compact.scan_shards(root, SCENE_TABLES[-1] if scenes else OBJECT_TABLES[-1])
     return {k.removesuffix(suffix) for k in keys if not scenes or k.endswith(suffix)}
 
 
@@ -146,6 +238,7 @@ def grow(root: Path, source: Path, stop: int, sizes: dict, scenes: int, workers:
     with ctx.Pool(workers, initializer=_init_worker, initargs=(str(source), sizes, scenes)) as p:
         for _ in p.imap_unordered(_write_chunk, chunks):
             pass
+    return len(missing)
 
 
 # ----------------------------------------------------------------------------- timing
@@ -155,6 +248,7 @@ def per_shard_connect(root: Path):
     import duckdb
 
     con = duckdb.connect()
+    con.execute("SET file_search_path = ?", [str(root)])  # TABLE_VIEW_SQL: relative globs
     con.execute("SET VARIABLE da2_root = ?", [str(root)])
     con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
     for table in SCHEMAS:
@@ -174,22 +268,62 @@ def compacted_connect(root: Path):
     return con
 
 
-def query_params(name: str, object_id: str) -> dict:
-    values = {"bins": 20, "k": 10, "object_id": object_id, "paper_medium": 0.85, "paper_good": 0.92}
+def query_params(name: str, values: dict) -> dict:
     return {p: values[p] for p in query_parameters(query_text(name))}
 
 
-BASELINE_QUERIES = ("dataset_counts", "class_balance", "object_top_pairs", "pairs_by_q_for")
-# the per-shard views take minutes per query at 10 k objects: beyond --all-baseline-up-to
-# objects the baseline runs these (a count, the heaviest score query, one object, a join)
+def default_params(root: Path, n: int) -> tuple[dict, dict]:
+    """The parameters the project's own callers pass (report, exporters, evaluation), and a
+    second, non-default set (other bins, object, split, thresholds, k)."""
+    con = compacted_connect(root)
+    model = con.sql("select model_id from models order by finished_at desc limit 1").fetchall()
+    scenes = con.sql(
+        "select distinct scene_id from selection_checks order by scene_id limit 50"
+    ).fetchall()
+    con.close()
+
+    def object_near(index: int) -> str:  # an id with a hex letter: `--param` would read
+        while synthetic_id(index).isdigit():  # 0000000000001388 as the integer 1388
+            index += 1
+        return synthetic_id(index)
+
+    default = {
+        "bins": 40,  # ReportConfig.bins_q_for / bins_score (bins_measures: 30, set per query)
+        "k": 10,  # flows.learning.TOP_K (object_top_pairs: ReportConfig.picture_top_k, 30)
+        "object_id": object_near(n // 2),
+        "paper_medium": 0.85,
+        "paper_good": 0.92,
+        "model_id": model[0][0] if model else "none",
+        "split": "test",
+        "setup": "ur5e_pair",
+        "usable_only": False,
+        "n": 2001,  # objects_with_pair_count: an imported DA² file's pairs per object
+        "scene_ids": [r[0] for r in scenes],
+    }
+    other = dict(default, bins=25, k=5, object_id=object_near(n // 3), paper_medium=0.8)
+    other.update(paper_good=0.9, split="val", usable_only=True, n=1500, scene_ids=[])
+    return default, other
 
 
-def time_queries(root: Path, connect, object_id: str, names=None) -> dict[str, float]:
+BASELINE_QUERIES = ("class_balance", "dataset_counts", "object_top_pairs", "pairs_by_q_for")
+# the per-shard views take tens of seconds per query at 1 k objects: beyond
+# --all-baseline-up-to objects the baseline runs these (scores, counts, one object, a join)
+
+PER_QUERY_DEFAULTS = {  # where a caller passes another value than the shared default above
+    "measure_histograms": {"bins": 30},
+    "object_top_pairs": {"k": 30},
+    "payload_label_disagreement": {"n": 10},
+}
+PER_QUERY_OTHER = {"measure_histograms": {"bins": 100}, "payload_label_disagreement": {"n": 50}}
+
+
+def time_queries(root: Path, connect, values: dict, names=None) -> dict[str, float]:
+    """In this process: each query on a fresh connection (connect + run)."""
     out = {}
     for name in names or query_names():
         started = time.perf_counter()
         con = connect(root)
-        params = query_params(name, object_id)
+        params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
         sql = query_text(name)
         (con.sql(sql, params=params) if params else con.sql(sql)).to_arrow_table()
         out[name] = time.perf_counter() - started
@@ -197,20 +331,107 @@ def time_queries(root: Path, connect, object_id: str, names=None) -> dict[str, f
     return out
 
 
-WIRED = (
-    "import sys; from da2_tasks.store import compact, warehouse; "
-    "warehouse._create_views = lambda con: compact.create_views(con, "
-    "__import__('pathlib').Path(con.sql('select da2_root()').fetchall()[0][0])); "
+def query_command(root: Path, name: str, params: dict) -> list[str] | None:
+    """`da2 sql --query NAME --param k=v ...` as a user runs it (None: a list parameter,
+    which the CLI cannot pass: then the Python API is timed)."""
+    argv = ["sql", "--query", name, "--warehouse", str(root)]
+    for key, value in params.items():
+        if isinstance(value, list):
+            return None
+        argv += ["--param", f"{key}={str(value).lower() if isinstance(value, bool) else value}"]
+    return argv
+
+
+API = (
+    "import sys, json; from pathlib import Path; from da2_tasks.store import compact; "
+    "from da2_tasks.store.queries import run_query; "
+    "run_query(compact.connect(Path(sys.argv[1])), sys.argv[2], **json.loads(sys.argv[3]))"
+)
+
+
+def time_query_process(root: Path, name: str, params: dict, wired: bool) -> float:
+    """One committed query in a fresh process, the CLI's start included."""
+    argv = query_command(root, name, params)
+    if argv is not None:
+        return time_cli(argv, wired)
+    started = time.perf_counter()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    subprocess.run(
+        [sys.executable, "-c", API, str(root), name, json.dumps(params)], env=env, check=True
+    )
+    return time.perf_counter() - started
+
+
+def time_every_query(
+    root: Path, values: dict, other: dict, wired: bool, calls: int, names=None
+) -> dict:
+    """Per committed query: first and second call in fresh processes, and one call with the
+    non-default parameters (parameterised queries only)."""
+    out = {}
+    for name in names or query_names():
+        params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
+        row: dict = {"first_s": time_query_process(root, name, params, wired)}
+        if calls > 1:
+            row["second_s"] = time_query_process(root, name, params, wired)
+            if params:
+                alt = query_params(name, dict(other, **PER_QUERY_OTHER.get(name, {})))
+                row["other_s"] = time_query_process(root, name, alt, wired)
+                row["other_params"] = {k: v for k, v in alt.items() if params[k] != v}
+        out[name] = row
+        print(
+            f"  {name:28s} "
+            + " ".join(f"{k} {v:.2f}" for k, v in row.items() if isinstance(v, float)),
+            flush=True,
+        )
+    return out
+
+
+def time_duckdb_queries(path: Path, values: dict) -> dict[str, float]:
+    """Every committed query through da2.duckdb in a fresh process (DuckDB's Python client:
+    the DuckDB CLI of the same version is not installed here)."""
+    out = {}
+    for name in query_names():
+        params = query_params(name, dict(values, **PER_QUERY_DEFAULTS.get(name, {})))
+        code = (
+            "import duckdb, sys, json; con = duckdb.connect(sys.argv[1], read_only=True); "
+            "con.execute('SET enable_progress_bar = false'); p = json.loads(sys.argv[3]); "
+            "(con.sql(sys.argv[2], params=p) if p else con.sql(sys.argv[2])).fetchall()"
+        )
+        started = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-c", code, str(path), query_text(name), json.dumps(params)],
+            check=True,
+            cwd=path.parent,  # the per-shard views' globs are relative to the warehouse
+        )
+        out[name] = time.perf_counter() - started
+    return out
+
+
+PER_SHARD = (
+    "import sys, pathlib; from da2_tasks.store import warehouse; from schemas import SCHEMAS\n"
+    "def connect(self, read_only=False, on_damage=None, **_):\n"
+    "    import duckdb\n"
+    "    root = self.root.resolve(); con = duckdb.connect()\n"
+    "    con.execute('SET file_search_path = ?', [str(root)])\n"
+    "    con.execute('SET VARIABLE da2_root = ?', [str(root)])\n"
+    "    con.execute(\"CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')\")\n"
+    "    for table in SCHEMAS:\n"
+    "        con.execute(warehouse.TABLE_VIEW_SQL.format(table=table))\n"
+    "    for f in sorted(warehouse.SQL_DIR.glob('views_*.sql')):\n"
+    "        con.execute(f.read_text())\n"
+    "    return con\n"
+    "warehouse.Warehouse.connect = connect\n"
     "from flows.cli import main; sys.exit(main(sys.argv[1:]))"
-)  # the CLI with the hook the lead wires (Warehouse views from compact.create_views)
-PLAIN = "import sys; from flows.cli import main; sys.exit(main(sys.argv[1:]))"
+)  # the baseline: every view a glob over its table's shards (union_by_name), as before; not
+# sandboxed (the sandbox refuses the relative globs)
+PLAIN = "import sys; from flows.cli import main; sys.exit(main(sys.argv[1:]))"  # as shipped
 
 
 def time_cli(argv: list[str], wired: bool) -> float:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     started = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-c", WIRED if wired else PLAIN, *argv],
+        [sys.executable, "-c", PLAIN if wired else PER_SHARD, *argv],
         env=env,
         capture_output=True,
         text=True,
@@ -229,6 +450,7 @@ def write_duckdb(root: Path, wired: bool) -> Path:
     path.unlink(missing_ok=True)
     con = duckdb.connect(str(path))
     literal = "'" + str(root).replace("'", "''") + "'"
+    con.execute("SET file_search_path = ?", [str(root)])  # relative globs (per-shard views)
     con.execute("CREATE OR REPLACE MACRO da2_root() AS " + literal)
     if wired:
         compact.create_views(con, root)
@@ -244,10 +466,10 @@ def write_duckdb(root: Path, wired: bool) -> Path:
 def time_duckdb_file(path: Path, sql: str) -> float:
     code = (
         "import duckdb,sys; con = duckdb.connect(sys.argv[1], read_only=True); "
-        "con.sql(sys.argv[2]).fetchall()"
+        "con.execute('SET enable_progress_bar = false'); con.sql(sys.argv[2]).fetchall()"
     )
     started = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code, str(path), sql], check=True)
+    subprocess.run([sys.executable, "-c", code, str(path), sql], check=True, cwd=path.parent)
     return time.perf_counter() - started
 
 
@@ -295,6 +517,10 @@ def main() -> int:
         default=1000,
         help="time every query on the per-shard views up to this size; beyond, a subset",
     )
+    parser.add_argument("--no-baseline", action="store_true", help="time the compacted views only")
+    parser.add_argument(
+        "--build-only", action="store_true", help="grow and compact the warehouse, time nothing"
+    )
     args = parser.parse_args()
 
     args.work.mkdir(parents=True, exist_ok=True)
@@ -305,10 +531,13 @@ def main() -> int:
     wh = Warehouse(root).init()
     for table in SCHEMAS:
         compact.note_write(root, table)  # the writers' hook is on (see compact.note_write)
-    sizes = {"grasps": args.grasps, "pairs": args.pairs, "scene_pairs": args.pairs}
+    sizes = {"grasps": args.grasps, "pairs": args.pairs}
+    sizes.update(scene_pairs=args.pairs, pair_physics=args.pairs, scene_reach=args.pairs)
     run_keys = sorted(k for k in compact.scan_shards(source, "runs") if k != "_empty")
     runs_row = Warehouse(source).read("runs", run_keys[-1])
-    wh.write("runs", runs_row.column("run_id")[0].as_py(), runs_row)
+    run_id = runs_row.column("run_id")[0].as_py()
+    if run_id not in compact.scan_shards(root, "runs"):  # else kept: the views stay current
+        wh.write("runs", run_id, runs_row)
 
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}; "
@@ -317,11 +546,16 @@ def main() -> int:
     results = []
     for n in sorted(args.sizes):
         started = time.perf_counter()
-        grow(root, source, n, sizes, args.scenes, args.workers)
+        added = grow(root, source, n, sizes, args.scenes, args.workers)
+        splits = root / "tables" / "splits" / "shard=default"
+        if added or not splits.exists():  # else: reused as built (--resume)
+            Replicator(source, sizes, args.scenes).write_global(root, source, n)
         write_s = time.perf_counter() - started
         report = compact.compact(wh)
         noop = compact.compact(wh)
-        object_id = synthetic_id(n // 2)
+        print(f"N = {n}: written in {write_s:.0f} s; {report.line()}; no-op {noop.seconds:.1f} s")
+        if args.build_only:
+            continue
         con = compacted_connect(root)
         counts = {
             t: con.sql(f"select count(*) from {t}").fetchall()[0][0]
@@ -341,35 +575,39 @@ def main() -> int:
             "noop_compaction_s": noop.seconds,
             "load": os.getloadavg()[0],
         }
+        values, other = default_params(root, n)
+        info = ["info", "--warehouse", str(root)]
+        select1 = ["sql", "select 1", "--warehouse", str(root)]
         for mode, connect in (("compacted", compacted_connect), ("per_shard", per_shard_connect)):
+            wired = mode == "compacted"
+            if not wired and args.no_baseline:
+                continue
+            if not wired and n > args.baseline_up_to:
+                row["per_shard_cli_select1_s"] = time_cli(select1, False)
+                print(f"per-shard `da2 sql 'select 1'`: {row['per_shard_cli_select1_s']:.2f} s")
+                continue
             started = time.perf_counter()
             connect(root).close()
             row[f"{mode}_connect_s"] = time.perf_counter() - started
-            if mode == "per_shard" and n > args.baseline_up_to:
-                row["per_shard_queries"] = {}
-                row["per_shard_cli_select1_s"] = time_cli(
-                    ["sql", "select 1", "--warehouse", str(root)], False
-                )
-                continue
-            subset = (
-                None if mode == "compacted" or n <= args.all_baseline_up_to else BASELINE_QUERIES
+            print(f"\nN = {n:,}, {mode} views: connect {row[f'{mode}_connect_s']:.2f} s")
+            row[f"{mode}_cli_info_s"] = time_cli(info, wired)
+            row[f"{mode}_cli_select1_s"] = time_cli(select1, wired)
+            print(
+                f"  da2 info {row[f'{mode}_cli_info_s']:.2f} s, "
+                f"da2 sql 'select 1' {row[f'{mode}_cli_select1_s']:.2f} s",
+                flush=True,
             )
-            row[f"{mode}_queries"] = time_queries(root, connect, object_id, subset)
-            wired = mode == "compacted"
-            row[f"{mode}_cli_info_s"] = time_cli(["info", "--warehouse", str(root)], wired)
-            row[f"{mode}_cli_select1_s"] = time_cli(
-                ["sql", "select 1", "--warehouse", str(root)], wired
+            subset = None if wired or n <= args.all_baseline_up_to else BASELINE_QUERIES
+            row[f"{mode}_queries"] = time_every_query(
+                root, values, other, wired, 2 if wired else 1, subset
             )
             path = write_duckdb(root, wired)
             row[f"{mode}_duckdb_file_count_pairs_s"] = time_duckdb_file(
                 path, "select count(*) from pairs"
             )
-            row[f"{mode}_duckdb_file_class_balance_s"] = time_duckdb_file(
-                path,
-                query_text("class_balance")
-                .replace("$paper_medium", "0.85")
-                .replace("$paper_good", "0.92"),
-            )
+            if wired or n <= args.all_baseline_up_to:
+                row[f"{mode}_duckdb_file_queries"] = time_duckdb_queries(path, values)
+        row["load_after"] = os.getloadavg()[0]
         results.append(row)
         print_row(row)
     if args.json:
@@ -382,34 +620,42 @@ def print_row(row: dict) -> None:
         f"\n## N = {row['n_objects']:,} objects: {row['pairs']:,} pairs, "
         f"{row['scene_pairs']:,} scene pairs, {row['shard_files']:,} shard files, "
         f"{row['tables_gb']:.2f} GB of shards, compacted {row['compacted_gb']:.2f} GB; "
-        f"load {row['load']:.1f}"
+        f"load {row['load']:.1f} → {row['load_after']:.1f}"
     )
     print(
         f"written in {row['write_s']:.0f} s; compaction {row['compaction_s']:.1f} s "
         f"({row['compaction_shards_read']:,} shards read), no-op compaction "
         f"{row['noop_compaction_s']:.2f} s"
     )
-    print("\n| what | per-shard views [s] | compacted [s] | speed-up |\n|---|---:|---:|---:|")
-    lines = [("connect (views defined)", "connect_s")]
-    lines += [
+    print("\n| what | per-shard views [s] | compacted [s] |\n|---|---:|---:|")
+    for label, key in (
+        ("connect (views defined, in process)", "connect_s"),
         ("`da2 info` (fresh process)", "cli_info_s"),
         ('`da2 sql "select 1"`', "cli_select1_s"),
-    ]
-    lines += [("da2.duckdb: count(*) pairs", "duckdb_file_count_pairs_s")]
-    lines += [("da2.duckdb: class_balance", "duckdb_file_class_balance_s")]
-    for label, key in lines:
-        a, b = row.get(f"per_shard_{key}"), row[f"compacted_{key}"]
-        if a is None:
-            print(f"| {label} | – | {b:.2f} | |")
-        else:
-            print(f"| {label} | {a:.2f} | {b:.2f} | {a / b:.1f}× |")
-    for name in row["compacted_queries"]:
-        b = row["compacted_queries"][name]
-        a = row["per_shard_queries"].get(name)
-        if a is None:
-            print(f"| query {name} (connect + run) | – | **{b:.2f}** | |")
-        else:
-            print(f"| query {name} (connect + run) | {a:.2f} | **{b:.2f}** | {a / b:.1f}× |")
+        ("da2.duckdb: count(*) pairs (fresh process)", "duckdb_file_count_pairs_s"),
+    ):
+        a, b = row.get(f"per_shard_{key}"), row.get(f"compacted_{key}")
+        print(f"| {label} | {'–' if a is None else f'{a:.2f}'} | {b:.2f} |")
+    compacted = row["compacted_queries"]
+    shards = row.get("per_shard_queries", {})
+    duck = row.get("compacted_duckdb_file_queries", {})
+    print(
+        "\n| committed query (fresh process, CLI start incl.) | per-shard 1st [s] "
+        "| compacted 1st [s] | 2nd [s] | other parameters [s] | da2.duckdb [s] |"
+        "\n|---|---:|---:|---:|---:|---:|"
+    )
+    for name, t in compacted.items():
+        base = shards.get(name, {}).get("first_s")
+        other = t.get("other_s")
+        changed = ", ".join(f"{k}={v}" for k, v in t.get("other_params", {}).items())
+        print(
+            f"| {name} | {'–' if base is None else f'{base:.2f}'} | **{t['first_s']:.2f}** "
+            f"| {t.get('second_s', float('nan')):.2f} "
+            f"| {'–' if other is None else f'{other:.2f} ({changed})'} "
+            f"| {duck.get(name, float('nan')):.2f} |"
+        )
+    under = [n for n, t in compacted.items() if t["first_s"] < 1.0]
+    print(f"\n{len(under)} of {len(compacted)} committed queries < 1 s on the first call")
     sys.stdout.flush()
 
 

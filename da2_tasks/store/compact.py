@@ -49,7 +49,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from da2_tasks.config import CompactionConfig
@@ -75,10 +74,77 @@ SHARD_COLUMN = "_shard"  # the shard key of each compacted row (hidden by the vi
 SHARD_FILE = "data.parquet"
 SHARDS_FILE = "shards.json"  # per table and version: every shard's (size, mtime), part keys
 MANIFEST_FORMAT = 2
-# The derived views materialised by a compaction, and the tables each depends on: when none of
-# those changed since, the view reads the materialised files (its dataset-wide max and
-# quantiles were computed once) instead of recomputing them on every query.
-MATERIALISED: dict[str, tuple[str, ...]] = {"pair_scores": ("pairs", "objects", "runs")}
+# The derived views (sql/views_*.sql) a compaction materialises, in the order they are built
+# (a view built later reads the stored rows of those before it). The committed queries read
+# these instead of scanning, joining and sorting millions of rows: dataset-wide maxima and
+# quantiles, per-object and per-group aggregates, the joins the figures need.
+MATERIALISED_VIEWS = (
+    "score_normaliser",  # max σ_m of the reference pairs (1 row)
+    "score_terciles",  # the balanced class thresholds (1 row)
+    "pair_scores",  # every pair's scores and class (one row per pair)
+    "object_pair_counts",  # per object: pairs, score sum/mean/max, pairs per class
+    "object_grasp_counts",  # per object: grasps
+    "pair_measures",  # the four dexterity measures of every pair (a narrow file)
+    "pair_measure_stats",  # per dexterity measure: count, min, quantiles, max, mean
+    "pair_gamma",  # every pair's Q_for with its grasp's friction cone γ (Fig. 3a)
+    "gamma_q_for_stats",  # per γ: objects, pairs, mean and quartiles of Q_for
+    "pair_payload",  # pair_scores joined with pair_physics (one row per pair)
+    "payload_label_stats",  # per class: payload shares and quartiles
+    "payload_tercile_stats",  # per ω-tercile: the same
+    "payload_measure_auc",  # per measure: ROC AUC for payload_ok
+    "lift_facts",  # every simulated lift with its pair's scores and payload
+    "reach_counts",  # scene pairs per (setup, category, usable, reachable, class)
+    "prediction_confusion",  # predictions per (model, split, true class, predicted class)
+    "prediction_rankings",  # per (model, split, method, scene): ranking metrics
+)
+
+
+def _view_statements() -> dict[str, str]:
+    """Each derived view's SQL (``CREATE OR REPLACE VIEW name AS ...``), comments removed."""
+    import re
+
+    views = {}
+    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
+        code = "\n".join(line.split("--", 1)[0] for line in sql_file.read_text().splitlines())
+        for statement in code.split(";"):
+            found = re.match(r"\s*CREATE OR REPLACE VIEW (\w+) AS", statement, re.IGNORECASE)
+            if found:
+                views[found.group(1)] = statement
+    return views
+
+
+def view_tables(name: str, views: dict[str, str] | None = None) -> tuple[str, ...]:
+    """The tables a derived view reads, through the views it reads (every identifier of its
+    SQL that names a table or a view; a name in a string only adds a dependency: safe)."""
+    import re
+
+    views = views if views is not None else _view_statements()
+    seen, tables, todo = set(), set(), [name]
+    while todo:
+        view = todo.pop()
+        if view in seen:
+            continue
+        seen.add(view)
+        for word in set(re.findall(r"[A-Za-z_][A-Za-z0-9_]*", views[view])[5:]):
+            if word in SCHEMAS:
+                tables.add(word)
+            elif word in views and word != view:
+                todo.append(word)
+    return tuple(sorted(tables))
+
+
+# Materialised rows are written in this order where a query prunes by it (none now: pair_payload
+# sorted by (label, max_payload_kg) made payload_label_disagreement 1.5 s instead of 1.7 s at
+# 10 k objects but payload_measures, which sorts by object, 16–28 s instead of 3.5 s).
+MATERIALISED_ORDER: dict[str, str] = {}
+# Snappy, not zstd: the materialised files are read whole by the full-scan queries, and
+# decoding zstd costs ~4× more CPU than the scan itself (20 M doubles: 0.3 s vs 1.2 s).
+MATERIALISED_COMPRESSION = "snappy"
+# Each materialised view -> the tables it depends on: when none of those changed since the
+# compaction, the view reads its stored rows; otherwise it is computed from the tables.
+MATERIALISED: dict[str, tuple[str, ...]] = {
+    name: view_tables(name, _view_statements()) for name in MATERIALISED_VIEWS
+}
 
 
 class CompactionError(RuntimeError):
@@ -323,9 +389,10 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
 def _materialise(
     root: Path, manifest: dict, out: Path, version: str, config, previous, rebuilt: set[str]
 ) -> dict:
-    """Compute each view of ``MATERIALISED`` once over the new version; its files + the hash
-    of the committed view SQL they were computed with. A view whose tables were not rebuilt
-    and whose SQL is unchanged keeps the previous version's files (hard links)."""
+    """Compute each view of ``MATERIALISED`` once over the new version, in order; its files +
+    the hash of the committed view SQL they were computed with. A view whose tables were not
+    rebuilt and whose SQL is unchanged keeps the previous version's files (hard links). Each
+    view, once stored, is read from its files by the views built after it."""
     import duckdb
 
     done = {}
@@ -344,23 +411,31 @@ def _materialise(
     if len(done) == len(MATERIALISED):
         return done
     con = duckdb.connect()
+    con.execute("SET enable_progress_bar = false")
     try:
         con.execute("SET VARIABLE da2_root = ?", [str(root.resolve())])
         con.execute("CREATE OR REPLACE MACRO da2_root() AS getvariable('da2_root')")
         create_views(con, root, manifest)
         for name in MATERIALISED:
-            if name in done:
-                continue
-            folder = out / name
-            folder.mkdir(parents=True, exist_ok=True)
             relative = f"{name}/part-{version}-00000.parquet"
             target = _quote(str(out / relative))
-            con.execute(
-                f"COPY (SELECT * FROM {name}) TO {target} (FORMAT parquet, COMPRESSION zstd, "
-                f"ROW_GROUP_SIZE {int(config.row_group_rows)})"
-            )
-            rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
-            done[name] = {"parts": [{"file": relative, "rows": rows}], "views_hash": views_hash}
+            if name not in done:
+                started = time.perf_counter()
+                (out / name).mkdir(parents=True, exist_ok=True)
+                order = MATERIALISED_ORDER.get(name)
+                select = f"SELECT * FROM {name}" + (f" ORDER BY {order}" if order else "")
+                con.execute(
+                    f"COPY ({select}) TO {target} (FORMAT parquet, COMPRESSION "
+                    f"{MATERIALISED_COMPRESSION}, ROW_GROUP_SIZE {int(config.row_group_rows)})"
+                )
+                rows = con.sql(f"SELECT count(*) FROM read_parquet({target})").fetchall()[0][0]
+                done[name] = {
+                    "parts": [{"file": relative, "rows": rows}],
+                    "views_hash": views_hash,
+                    "seconds": round(time.perf_counter() - started, 3),
+                }
+            files = ", ".join(_quote(str(out / p["file"])) for p in done[name]["parts"])
+            con.execute(f"CREATE OR REPLACE VIEW {name} AS SELECT * FROM read_parquet([{files}])")
         return done
     finally:
         con.close()
@@ -375,6 +450,8 @@ def _compact_table(
     version: str,
     config: CompactionConfig,
 ) -> tuple[dict, dict]:
+    import pyarrow.compute as pc  # compaction only: not at every connection's import
+
     current = scan_shards(root, table)
     old_shards = {k: tuple(v) for k, v in old["shards"].items()}
     changed = {k for k, stat in current.items() if old_shards.get(k) != stat}
@@ -434,6 +511,8 @@ def _pieces(root, table, dirty, old_version, stale, to_read, config):
     """The rows to re-pack, a whole shard at a time at most: the unchanged shards of dirty
     parts (read from the part, cheaper than from the shards), then the changed shards in key
     order, read by a thread pool a batch at a time (memory stays about one part's worth)."""
+    import pyarrow.compute as pc
+
     stale_keys = pa.array(sorted(stale), pa.string())
     for part in dirty:
         data = pq.read_table(compacted_dir(root) / old_version / part["file"])
@@ -617,17 +696,22 @@ def create_views(
         return
     whole = manifest is not None and current.issuperset(SCHEMAS)
     con.execute("SET VARIABLE da2_compacted = ?", [manifest["version"] if whole else ""])
-    for sql_file in sorted(SQL_DIR.glob("views_*.sql")):
-        con.execute(sql_file.read_text())
     materialised = (manifest or {}).get("materialised", {})
     views_hash = _views_hash() if materialised else None
+    served = {}  # the materialised views whose tables are current: read from their files
     for name, depends in MATERIALISED.items():
         done = materialised.get(name)
         if done and done["views_hash"] == views_hash and current.issuperset(depends):
-            files = ", ".join(
+            served[name] = ", ".join(
                 _path_expr(f"{COMPACTED}/{manifest['version']}/{p['file']}") for p in done["parts"]
             )
+    con.execute("SET parquet_metadata_cache = true")  # each footer read once per connection
+    for name, statement in _view_statements().items():  # in file order; binding a served
+        if name in served:  # view's SQL would read every footer it depends on, for nothing
+            files = served[name]
             con.execute(f"CREATE OR REPLACE VIEW {name} AS SELECT * FROM read_parquet([{files}])")
+        else:
+            con.execute(statement)
 
 
 # ------------------------------------------------------------------------- dataset versions
