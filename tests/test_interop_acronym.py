@@ -161,20 +161,9 @@ def test_the_mesh_is_found_and_holds_the_contacts(exported):
         assert density == InteropConfig().density_kg_m3 and friction == pytest.approx(0.4)
 
 
-def test_simulated_pair_lifts_go_beside_the_flags(tiny_warehouse, tmp_path, monkeypatch):
-    """Where a pair_lifts table exists (the physics stage's), its results are exported under
-    clearly named keys, and flex/object_in_gripper stays the analytic flag."""
-    import schemas
-
-    schema = pa.schema(
-        [
-            pa.field("object_id", pa.string(), nullable=False),
-            pa.field("pair_id", pa.int32(), nullable=False),
-            pa.field("success", pa.bool_(), nullable=False),
-        ]
-    )
-    monkeypatch.setitem(schemas.SCHEMAS, "pair_lifts", schema)
-    monkeypatch.setitem(schemas.PARTITION_KEY, "pair_lifts", "object_id")
+def test_simulated_pair_lifts_go_beside_the_flags(tiny_warehouse, tmp_path):
+    """Where the physics stage wrote pair_lifts, its results are exported under clearly named
+    keys, and flex/object_in_gripper stays the analytic flag."""
     root = tmp_path / "wh"
     shutil.copytree(tiny_warehouse, root)
     con = connect(root)
@@ -184,13 +173,24 @@ def test_simulated_pair_lifts_go_beside_the_flags(tiny_warehouse, tmp_path, monk
         "limit 4",
         params={"id": object_id},
     ).fetchall()
+    n = len(pairs)
     Warehouse(root).write(
         "pair_lifts",
         object_id,
-        {
-            "object_id": [object_id] * 4,
+        {  # four lifts as the physics stage records them (values: any plausible ones)
+            "object_id": [object_id] * n,
             "pair_id": [p[0] for p in pairs],
             "success": [True, False, True, True],
+            "rise_m": [0.1, 0.0, 0.1, 0.1],
+            "slip_a_m": [0.001] * n,
+            "slip_b_m": [0.001] * n,
+            "slip_a_deg": [0.5] * n,
+            "slip_b_deg": [0.5] * n,
+            "pads_touching": [4, 2, 4, 4],
+            "payload_kg": [6.0] * n,
+            "grip_force_n": [100.0] * n,
+            "mu": [0.4] * n,
+            "collision": ["patches"] * n,
         },
     )
     summary = export_warehouse(root, tmp_path / "out", acronym_h5.ACRONYM_FORMAT)

@@ -201,6 +201,22 @@ def test_committed_queries_run_by_name_with_params(small_warehouse, capsys):
     assert code == 2 and "no committed query" in err
     code, _, err = _run(["sql", "select 1", "--param", "x", *args], capsys)
     assert code == 2 and "NAME=VALUE" in err
+    # ids stay text, even when all digits with leading zeros (hex digests can be)
+    code, out, err = _run(
+        [
+            "sql",
+            "select typeof($object_id) as t, $object_id as v",
+            "--param",
+            "object_id=0000000000001388",
+            *args,
+        ],
+        capsys,
+    )
+    assert code == 0 and "VARCHAR" in out and "0000000000001388" in out, err
+    code, out, err = _run(["sql", "select typeof($k) as t", "--param", "k=007", *args], capsys)
+    assert code == 0 and "VARCHAR" in out, err
+    code, out, err = _run(["sql", "select $x * 2 as y", "--param", "x=0.25", *args], capsys)
+    assert code == 0 and "0.5" in out, err
 
 
 def test_da2_sql_does_not_create_a_warehouse(tmp_path, capsys):

@@ -254,8 +254,15 @@ def cmd_serve(args) -> int:
     return 0
 
 
-def _param_value(text: str):
-    """A --param value: an int or float when it reads as one, else the string."""
+def _param_value(name: str, text: str):
+    """A --param value: an int or float when it reads as one, else the string.
+
+    Ids stay text: a parameter named ``*_id`` is always a string (object ids are hex digests,
+    and ``0000000000001388`` is an id, not 1388), and so is a number written with a leading
+    zero, which int() would silently change.
+    """
+    if name.endswith("_id") or (len(text) > 1 and text.startswith("0") and text[1] != "."):
+        return text
     for kind in (int, float):
         try:
             return kind(text)
@@ -270,7 +277,7 @@ def _parse_params(items: list[str]) -> dict:
         name, sep, value = item.partition("=")
         if not sep or not name.isidentifier():
             common.fail(f"--param {item!r}: expected NAME=VALUE")
-        params[name] = _param_value(value)
+        params[name] = _param_value(name, value)
     return params
 
 
