@@ -1,7 +1,8 @@
 -- Distributions of the dexterity measures over the kept pairs: ω, σ_m [m], log10 λ_min [log10 m²]
 -- (λ_min spans decades; the ε guard is at log10 ε) and cos θ_G. $bins equal bins per measure
 -- between its minimum and maximum; empty bins are listed with 0.
--- Each measure's range from pair_measure_stats (views_stats.sql), then one pass per measure.
+-- Each measure's range from pair_measure_stats (views_stats.sql), then one pass over the pairs
+-- (GROUPING SETS: the four measures' counts in one scan, not four).
 WITH ranges AS (
     SELECT measure, min AS lo, max AS hi
     FROM pair_measure_stats
@@ -34,11 +35,15 @@ binned AS (
     FROM pair_measures p CROSS JOIN r
 ),
 counts AS (
-    SELECT 'omega' AS measure, omega_bin AS bin, count(*) AS n_pairs FROM binned GROUP BY ALL
-    UNION ALL SELECT 'msv', msv_bin, count(*) FROM binned GROUP BY ALL
-    UNION ALL SELECT 'log10_lambda_min', lambda_bin, count(*) FROM binned
-        WHERE lambda_bin IS NOT NULL GROUP BY ALL
-    UNION ALL SELECT 'cos_theta_g', cos_bin, count(*) FROM binned GROUP BY ALL
+    SELECT CASE WHEN GROUPING(omega_bin) = 0 THEN 'omega'
+                WHEN GROUPING(msv_bin) = 0 THEN 'msv'
+                WHEN GROUPING(lambda_bin) = 0 THEN 'log10_lambda_min'
+                ELSE 'cos_theta_g' END AS measure,
+           coalesce(omega_bin, msv_bin, lambda_bin, cos_bin) AS bin,
+           count(*) AS n_pairs
+    FROM binned
+    GROUP BY GROUPING SETS ((omega_bin), (msv_bin), (lambda_bin), (cos_bin))
+    HAVING GROUPING(lambda_bin) = 1 OR lambda_bin IS NOT NULL
 ),
 bins AS (SELECT range AS bin FROM range(0, $bins))
 SELECT
