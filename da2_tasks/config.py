@@ -724,3 +724,6 @@ class CompactionConfig:
     racy_margin_s: float = 0.05  # a table folder's mtime is recorded once it is this old [s]:
     # file-system timestamps tick coarsely (a jiffy, ≤ 10 ms), so a write just after the
     # compaction read it must not get the same timestamp and go unnoticed by the views
+    cache_max_rows: int = 100_000  # a committed query's result is stored with the compacted
+    # version (read back by the next call) only up to this many rows [rows]: the report's
+    # aggregates are small; a bulk answer (a training loader's 25 M rows) would copy the dataset

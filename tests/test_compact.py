@@ -275,3 +275,29 @@ def test_cached_query_results_follow_the_version(wh):
     filtered = _con(wh.root, False)
     compact.version_filter_views(filtered, wh.root, "v1")
     assert compact.cached_query(filtered, "dataset_counts", sql, {}, lambda: 2) == 2
+
+
+def test_run_query_and_da2_sql_read_the_stored_result(wh, capsys):
+    """run_query and ``da2 sql --query`` go through cached_query: after a compaction the first
+    call stores its (small) result beside the version, the next reads it; a change to a shard
+    makes the next call compute again; an answer above cache_max_rows is never stored."""
+    from da2_tasks.store.queries import run_query
+    from flows.cli import main
+
+    compact.compact(wh)
+    cache = compact.compacted_dir(wh.root) / compact.current_version(wh.root) / compact.QUERY_CACHE
+    first = run_query(wh.connect(), "dataset_counts")
+    stored = sorted(cache.glob("dataset_counts-*.parquet"))
+    assert len(stored) == 1 and pq.read_table(stored[0]).equals(first)
+    assert run_query(wh.connect(), "dataset_counts").equals(first)
+    assert main(["sql", "--query", "source_sets", "--warehouse", str(wh.root)]) == 0
+    capsys.readouterr()
+    assert len(list(cache.glob("source_sets-*.parquet"))) == 1
+    bulk = run_query(wh.connect(), "export_objects")  # one row per object: above a cap of 1
+    stored_bulk = compact.cached_query(wh.connect(), "x", "select 1", {}, lambda: bulk, max_rows=0)
+    assert stored_bulk.num_rows == bulk.num_rows > 0
+    assert not list(cache.glob("x-*.parquet"))
+    key = sorted(k for k in compact.scan_shards(wh.root, "pairs") if k != "_empty")[0]
+    wh.write("pairs", key, wh.read("pairs", key).slice(0, 3))
+    changed = run_query(wh.connect(), "dataset_counts")
+    assert changed.column("n_pairs")[0].as_py() < first.column("n_pairs")[0].as_py()

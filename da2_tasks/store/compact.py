@@ -802,14 +802,17 @@ def connect(root: Path, on_damage: Callable[[str], None] | None = None):
 QUERY_CACHE = "queries"  # under a compacted version: results of committed queries
 
 
-def cached_query(con, name: str, sql: str, params: dict, run) -> pa.Table:
+def cached_query(
+    con, name: str, sql: str, params: dict, run, max_rows: int | None = None
+) -> pa.Table:
     """A committed query's result, computed once per compacted version.
 
     When the connection's views read a compacted version with no newer shard (create_views
     records it), the result of ``run()`` is stored beside that version, keyed by the query's
     text, its parameters and the derived views' SQL, and later calls read it back; a new
     compaction starts afresh. Otherwise ``run()`` is simply called. ``run`` returns a pyarrow
-    Table (``run_query`` passes its own body).
+    Table (``run_query`` passes its own body). A result of more than ``max_rows`` rows
+    (default ``CompactionConfig.cache_max_rows``) is returned and not stored.
     """
     import contextlib
     import hashlib
@@ -832,6 +835,9 @@ def cached_query(con, name: str, sql: str, params: dict, run) -> pa.Table:
         except (OSError, pa.ArrowInvalid):
             pass  # damaged: computed again below
     result = run()
+    limit = CompactionConfig().cache_max_rows if max_rows is None else max_rows
+    if result.num_rows > limit:
+        return result  # a bulk answer: computed each time, never copied beside the version
     if (compacted_dir(root) / version).is_dir():  # not removed by a newer compaction meanwhile
         from da2_tasks.store.warehouse import atomic_write_table
 

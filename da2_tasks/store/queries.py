@@ -49,13 +49,22 @@ def run_query(con, name: str, **params: Any) -> pa.Table:
     """Run ``da2_tasks/store/sql/queries/<name>.sql`` with bound parameters (a pyarrow Table).
 
     Raises QueryError when a parameter the query binds is missing or an unknown one is given.
+    A result over a compacted version with no newer shard comes from ``compact.cached_query``
+    (computed once per version and parameter set).
     """
     sql = query_text(name)
     wanted = query_parameters(sql)
     if wanted != set(params):
         raise QueryError(f"query {name!r} binds {sorted(wanted)}, got {sorted(params)}")
-    relation = con.sql(sql, params=params) if params else con.sql(sql)
-    table = relation.to_arrow_table()
+    from da2_tasks.store import compact  # compact builds on the warehouse, as this module does
+
+    def compute() -> pa.Table:
+        relation = con.sql(sql, params=params) if params else con.sql(sql)
+        return relation.to_arrow_table()
+
+    # Over a compacted version with no newer shard the result is stored beside the version
+    # and read back by the next call (the run's end warms the parameterless ones).
+    table = compact.cached_query(con, name, sql, params, compute)
     log = os.environ.get(QUERY_LOG_ENV)
     if log:
         with open(log, "a", encoding="utf-8") as handle:

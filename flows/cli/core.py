@@ -326,16 +326,27 @@ def cmd_sql(args) -> int:
         )
     con = common.connect(args.warehouse, read_only=True, version=args.dataset_version)
     try:
-        relation = run_read_only(con, sql, params)
+        if args.query_name is not None:  # a committed query: its result stored per version
+            from da2_tasks.store import compact
+
+            table = compact.cached_query(
+                con,
+                args.query_name,
+                sql,
+                params,
+                lambda: run_read_only(con, sql, params).to_arrow_table(),
+            )
+        else:
+            relation = run_read_only(con, sql, params)
+            if relation is None:
+                return 0
+            table = relation.to_arrow_table()
     except PermissionError as error:
         print(f"da2 sql: {error}", file=sys.stderr)
         return common.EXIT_BAD_INPUT
     except duckdb.Error as error:
         print(f"da2 sql: {str(error).splitlines()[0]}", file=sys.stderr)
         return 1
-    if relation is None:
-        return 0
-    table = relation.to_arrow_table()
     if args.csv:
         import pyarrow.csv as pacsv
 
