@@ -304,7 +304,7 @@ def run_read_only(con, sql: str, params: dict | None = None):
 def cmd_sql(args) -> int:
     import duckdb
 
-    from da2_tasks.store.queries import QueryError, query_parameters, query_text
+    from da2_tasks.store.queries import QueryError, query_parameters, query_text, run_query
 
     params = _parse_params(args.param)
     if (args.query is None) == (args.query_name is None):
@@ -326,16 +326,8 @@ def cmd_sql(args) -> int:
         )
     con = common.connect(args.warehouse, read_only=True, version=args.dataset_version)
     try:
-        if args.query_name is not None:  # a committed query: its result stored per version
-            from da2_tasks.store import compact
-
-            table = compact.cached_query(
-                con,
-                args.query_name,
-                sql,
-                params,
-                lambda: run_read_only(con, sql, params).to_arrow_table(),
-            )
+        if args.query_name is not None:  # committed SQL: through run_query, so its result is
+            table = run_query(con, args.query_name, **params)  # stored per compacted version
         else:
             relation = run_read_only(con, sql, params)
             if relation is None:
