@@ -199,6 +199,16 @@ class _Run:
             task = task.with_options(refresh_cache=True)
         return task.submit(*args, warehouse=str(self.wh.root), config=self.config)
 
+    def finished(self, futures: dict, what: Callable[[Any], str]) -> Iterator[tuple[str, Any, Any]]:
+        """("done/total", key, result) of each task of ``futures`` (future → key) that
+        succeeded, as each finishes; ``what(key)`` names a task in the run's accounts (a failed
+        one is accounted there and skipped)."""
+        total = len(futures)
+        for done, (future, key) in enumerate(_completed(futures), 1):
+            result = self.account(future, what(key))
+            if result is not None:
+                yield f"{done:>3}/{total}", key, result
+
     def account(self, future, what: str):
         """Record a finished task's state; return its result, or None if it failed."""
         future.wait()  # as_completed can yield before the future's state is final
@@ -342,11 +352,7 @@ def _ingest(run: _Run, sources: list[ingest.SourceMesh]) -> tuple[list[ObjectRef
         fingerprint = object_tasks.ingest_base_key(source, config)
         futures[run.submit(task, fingerprint, shards, files, source)] = source
     ok, current = [], []
-    total = len(futures)
-    for done, (future, source) in enumerate(_completed(futures), 1):
-        ref = run.account(future, f"ingest {source.rel_path}")
-        if ref is None:
-            continue
+    for count, source, ref in run.finished(futures, lambda s: f"ingest {s.rel_path}"):
         current.append(
             {
                 "source_set": source.source_set,
@@ -355,7 +361,7 @@ def _ingest(run: _Run, sources: list[ingest.SourceMesh]) -> tuple[list[ObjectRef
             }
         )
         verdict = "ok" if ref.status == "ok" else f"rejected: {ref.reason}"
-        run.progress(f"  ingest {done:>3}/{total}  {source.rel_path:<28} {verdict}")
+        run.progress(f"  ingest {count}  {source.rel_path:<28} {verdict}")
         if ref.status == "ok":
             ok.append(ref)  # released once its sample task is submitted
         else:
@@ -378,28 +384,20 @@ def _sample_and_label(run: _Run, ok: list[ObjectRef], stages) -> list[LabelResul
         samples[run.submit(sample, fingerprint, shards, [], ref)] = ref
         run.release(ref)
     labels = {}
-    n_samples = len(samples)
-    for done, (future, ref) in enumerate(_completed(samples), 1):
-        result = run.account(future, f"sample {ref.name} ({ref.object_id})")
-        if result is None:
-            continue
+    for count, ref, result in run.finished(samples, lambda r: f"sample {r.name} ({r.object_id})"):
         run.summary.n_grasps += result.n_grasps
-        run.progress(f"  sample {done:>3}/{n_samples}  {ref.name:<28} {result.n_grasps:>5} grasps")
+        run.progress(f"  sample {count}  {ref.name:<28} {result.n_grasps:>5} grasps")
         if "label" in stages:
             shards = [(t, ref.object_id) for t in grasp_tasks.LABEL_TABLES]
             fingerprint = grasp_tasks.label_base_key(ref, config)
             labels[run.submit(label, fingerprint, shards, [], result)] = ref
         run.release(result)
     labelled = []
-    n_labels = len(labels)
-    for done, (future, ref) in enumerate(_completed(labels), 1):
-        result = run.account(future, f"label {ref.name} ({ref.object_id})")
-        if result is None:
-            continue
+    for count, ref, result in run.finished(labels, lambda r: f"label {r.name} ({r.object_id})"):
         run.summary.n_pairs += result.n_pairs
         why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
         run.progress(
-            f"  label  {done:>3}/{n_labels}  {ref.name:<28} {result.n_grasps:>5} grasps "
+            f"  label  {count}  {ref.name:<28} {result.n_grasps:>5} grasps "
             f"{result.n_pairs:>5} pairs{why}"
         )
         labelled.append(result)
@@ -416,15 +414,11 @@ def _physics(run: _Run, labelled: list[LabelResult]) -> None:
             future = physics_tasks.submit_payload(result.obj, str(run.wh.root), run.config)
             futures[future] = result.obj
     payload_kg = run.config.physics.payload_kg
-    total = len(futures)
-    for done, (future, ref) in enumerate(_completed(futures), 1):
-        out = run.account(future, f"payload {ref.name} ({ref.object_id})")
-        if out is None:
-            continue
+    for count, ref, out in run.finished(futures, lambda r: f"payload {r.name} ({r.object_id})"):
         run.release(out)
         run.summary.n_payload_ok += out["n_payload_ok"]
         run.progress(
-            f"  payload {done:>3}/{total} {ref.name:<28} {out['n_payload_ok']:>5} of "
+            f"  payload {count} {ref.name:<28} {out['n_payload_ok']:>5} of "
             f"{out['n_pairs']} pairs hold {payload_kg:g} kg"
         )
 
@@ -438,15 +432,11 @@ def _reach(run: _Run, scenes: list[SceneResult]) -> None:
         )
         futures[future] = scene
         run.release(scene)
-    total = len(futures)
-    for done, (future, scene) in enumerate(_completed(futures), 1):
-        out = run.account(future, f"reach {scene.obj.name} ({scene.scene_id})")
-        if out is None:
-            continue
+    for count, scene, out in run.finished(futures, lambda s: f"reach {s.obj.name} ({s.scene_id})"):
         run.release(out)
         run.summary.n_reachable += out["n_reachable"]
         run.progress(
-            f"  reach  {done:>3}/{total}  {scene.scene_id:<28} {out['n_reachable']:>5} of "
+            f"  reach  {count}  {scene.scene_id:<28} {out['n_reachable']:>5} of "
             f"{out['n_pairs']} pairs reachable ({run.config.reach.setup})"
         )
 
@@ -472,18 +462,14 @@ def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
             task = scene_tasks.render_scene
             futures[run.submit(task, fingerprint, shards, files, result, index)] = result.obj
         run.release(result)
-    total = len(futures)
-    for done, (future, ref) in enumerate(_completed(futures), 1):
-        scene: SceneResult | None = run.account(future, f"render {ref.name} ({ref.object_id})")
-        if scene is None:
-            continue
+    for count, ref, scene in run.finished(futures, lambda r: f"render {r.name} ({r.object_id})"):
         if scene.status == "ok":
             rendered.append(scene)
             run.summary.n_scenes += 1
             run.summary.n_visible += scene.n_visible
             run.summary.n_usable += scene.n_usable
             run.progress(
-                f"  render {done:>3}/{total}  {ref.name:<28} scene {scene.scene_index}: "
+                f"  render {count}  {ref.name:<28} scene {scene.scene_index}: "
                 f"{scene.n_points:>7} points, {scene.n_visible:>4}/{scene.n_pairs} pairs "
                 f"visible, {scene.n_usable} usable"
             )
