@@ -21,6 +21,12 @@ Three measurements, each against a baseline in the same run:
    stage's task function (ingest, sample, label, payload, then per scene render and reach) in
    one process, one object after another, CPU seconds (``time.process_time``, all threads) per
    object or scene.
+4. **End to end** (``--phase end-to-end``): ``da2 dataset`` as a user runs it, at the default
+   preset, for two sizes of the embedded set (``--e2e-per-category 2 6``: 28 and 84 objects)
+   and each runner (``--e2e-runners thread process``). The slope between the two sizes is the
+   marginal wall time per object (fixed costs — server start, imports, the last tasks of each
+   stage, splits, compaction — excluded), and fixed + 6,327 × slope the projection in wall
+   time, on this machine as it is.
 
 Projection for 6,327 objects × 2 scenes at the default preset, on 2 cores:
 
@@ -401,9 +407,79 @@ def projection(profile: dict, prefect_cpu_per_task: float, efficiency: float) ->
     }
 
 
+def end_to_end(args) -> dict:
+    """``da2 dataset`` as a user runs it (the CLI in a fresh process, its own temporary Prefect
+    server in a fresh PREFECT_HOME, a fresh warehouse, the default preset) at two sizes of the
+    embedded set, per runner. The marginal cost of an object is the slope between the sizes:
+    T(N) = fixed + N · per_object, so the fixed part (server start, imports, splits,
+    compaction, the last tasks of each stage) is not charged to every object of a large run.
+    Projection for DA² scale: fixed + 6,327 · per_object."""
+    sizes = sorted(args.e2e_per_category)
+    runners = args.e2e_runners
+    da2 = Path(sys.executable).parent / "da2"
+    out: dict = {"sizes": sizes, "runs": []}
+    for runner in runners:
+        for per_category in sizes:
+            work = args.work / f"e2e-{runner}-{per_category}"
+            shutil.rmtree(work, ignore_errors=True)
+            work.mkdir(parents=True)
+            (work / "config.toml").write_text(f"builtin_per_category = {per_category}\n")
+            env = {**os.environ, "PREFECT_HOME": str(work / "prefect-home")}
+            env.pop("PREFECT_API_URL", None)
+            env.setdefault("PYOPENGL_PLATFORM", "egl")
+            command = [str(da2), "dataset", "--warehouse", str(work / "wh"), "--config"]
+            command += [str(work / "config.toml"), "--runner", runner, "--workers", str(CORES)]
+            command += ["--preset", args.e2e_preset]
+            load = os.getloadavg()[0]
+            started = time.perf_counter()
+            done = subprocess.run(command, env=env, capture_output=True, text=True)
+            wall = time.perf_counter() - started
+            if done.returncode != 0:
+                raise SystemExit(f"da2 dataset failed ({runner}, {per_category}): {done.stderr}")
+            last = done.stdout.strip().splitlines()[-1]
+            n_objects = int(last.split("da2 dataset: ", 1)[1].split(" objects", 1)[0])
+            run = {
+                "runner": runner,
+                "per_category": per_category,
+                "n_objects": n_objects,
+                "wall_s": wall,
+                "load_before": load,
+                "load_after": os.getloadavg()[0],
+                "summary": last,
+            }
+            print(json.dumps(run), flush=True)
+            out["runs"].append(run)
+    for runner in runners:
+        runs = sorted(
+            (r for r in out["runs"] if r["runner"] == runner), key=lambda r: r["n_objects"]
+        )
+        if len(runs) < 2 or runs[0]["n_objects"] == runs[-1]["n_objects"]:
+            continue
+        small, large = runs[0], runs[-1]
+        per_object = (large["wall_s"] - small["wall_s"]) / (large["n_objects"] - small["n_objects"])
+        fixed = small["wall_s"] - small["n_objects"] * per_object
+        out[runner] = {
+            "per_object_s": per_object,
+            "fixed_s": fixed,
+            "projection_h": (fixed + DA2_OBJECTS * per_object) / 3600,
+        }
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--phase", choices=("all", "flow", "kernels"), default="all")
+    parser.add_argument("--phase", choices=("all", "flow", "kernels", "end-to-end"), default="all")
+    parser.add_argument(
+        "--e2e-per-category",
+        type=int,
+        nargs=2,
+        default=[2, 6],
+        help="end-to-end phase: the two sizes of the embedded set (objects per category)",
+    )
+    parser.add_argument("--e2e-preset", default="default", help="end-to-end phase: the preset")
+    parser.add_argument(
+        "--e2e-runners", nargs="+", default=["thread", "process"], help="end-to-end phase"
+    )
     parser.add_argument("--per-category", type=int, default=36, help="14 categories × this")
     parser.add_argument("--grasps", type=int, default=50)
     parser.add_argument("--pairs", type=int, default=100)
@@ -421,6 +497,20 @@ def main() -> int:
         result = flow_phase(args)
         args.json.write_text(json.dumps(result, indent=2))
         return 0 if result["n_failed"] == 0 else 1
+
+    if args.phase == "end-to-end":  # `da2 dataset` at two sizes: the marginal cost per object
+        args.work.mkdir(parents=True, exist_ok=True)
+        result = {
+            "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {_cpu_name()}",
+            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "uptime_start": subprocess.run(["uptime"], capture_output=True, text=True).stdout,
+            **end_to_end(args),
+            "uptime_end": subprocess.run(["uptime"], capture_output=True, text=True).stdout,
+        }
+        print(json.dumps(result, indent=2))
+        if args.json:
+            args.json.write_text(json.dumps(result, indent=2))
+        return 0
 
     if args.phase == "kernels":  # the default-preset profile and pool efficiency only
         shutil.rmtree(args.work, ignore_errors=True)
