@@ -244,7 +244,7 @@ class RunConfig:
 # running with other settings reuses the cache.
 EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {
     "pairs": frozenset({"threads"}),
-    "reach": frozenset({"batch_checks"}),
+    "reach": frozenset({"batch_checks", "bound_rounding_m"}),
 }
 
 
@@ -702,6 +702,9 @@ class ReachConfig:
     # proves farther than the decision distance skip the exact k-d tree (speed only)
     cull_voxel_m: float = 0.02  # voxel of the coarse distance grid that skips whole capsules
     # certainly far from the cloud [m] (speed only)
+    bound_rounding_m: float = 1e-9  # floating-point slack of the distance-grid bounds that
+    # let the cloud check skip k-d tree queries [m]: rounding at 1 m coordinates is ~1e-16 m and
+    # a voxel 1e-2 m, so any value between gives the same results (speed only)
     batch_checks: int = 20_000  # configuration pairs per vectorised arm–arm batch (memory:
     # ~100 capsule pairs × ~25 float64 temporaries ≈ 400 MB at this size); results do not
     # depend on it

@@ -212,9 +212,10 @@ def test_capsule_box_clearance_is_a_close_lower_bound(rng):
     p0 = rng.uniform([-0.8, -0.8, -0.2], [0.8, 0.8, 0.5], (n, 1, 3))
     p1 = p0 + rng.normal(scale=0.25, size=(n, 1, 3))
     radius = np.array([0.05])
-    to_box = kernel._box_distance(box_min[None], box_max[None])
     horizon = 0.3
-    sampled = kernel._sampled_clearance(p0, p1, radius, to_box, 0.02, horizon)
+    sampled = kernel._box_clearance(
+        [(p0, p1)], radius, box_min[None], box_max[None], 0.02, horizon, 1e-9
+    )
     t = np.linspace(0, 1, 2001)
     dense = p0[:, 0, None] + t[:, None] * (p1 - p0)[:, 0, None]
     truth = np.minimum(

@@ -51,14 +51,21 @@ def segment_distance(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndar
     return np.sqrt(x * x + y * y + z * z)
 
 
-def segment_samples(p0: np.ndarray, p1: np.ndarray, spacing_m: float) -> np.ndarray:
+def sample_count(p0: np.ndarray, p1: np.ndarray, spacing_m: float) -> int:
+    """Samples per segment that keep the batch's longest segment at most ``spacing_m`` apart."""
+    length = np.linalg.norm(p1 - p0, axis=-1)
+    return max(2, int(np.ceil(length.max(initial=0.0) / spacing_m)) + 1)
+
+
+def segment_samples(
+    p0: np.ndarray, p1: np.ndarray, spacing_m: float, count: int | None = None
+) -> np.ndarray:
     """Points along each segment, at most ``spacing_m`` apart, ends included.
 
-    p0, p1 : (..., 3). One count for the batch, set by its longest segment, so the result is
-    rectangular: (..., k, 3).
+    p0, p1 : (..., 3). One count for the batch, set by its longest segment (or ``count``, that
+    of a larger batch these rows belong to), so the result is rectangular: (..., k, 3).
     """
-    length = np.linalg.norm(p1 - p0, axis=-1)
-    k = max(2, int(np.ceil(length.max(initial=0.0) / spacing_m)) + 1)
+    k = sample_count(p0, p1, spacing_m) if count is None else count
     t = np.linspace(0.0, 1.0, k)
     return p0[..., None, :] + t[:, None] * (p1 - p0)[..., None, :]
 

@@ -25,7 +25,12 @@ import numpy as np
 
 from da2_tasks.config import ReachConfig
 from da2_tasks.reach.arms import ArmModel, ArmSetup
-from da2_tasks.reach.capsules import point_box_distance, segment_distance, segment_samples
+from da2_tasks.reach.capsules import (
+    point_box_distance,
+    sample_count,
+    segment_distance,
+    segment_samples,
+)
 
 KERNEL_VERSION = "1"
 MAX_SOLUTIONS = 8  # a 6R arm with a spherical-free UR wrist has at most 8 IK solutions
@@ -114,52 +119,79 @@ class ArmSolutions:
         return np.isfinite(self.q[..., 0]).sum(axis=1)
 
 
-def _sampled_clearance(
-    p0: np.ndarray,
-    p1: np.ndarray,
+def _box_clearance(
+    segments: list[tuple[np.ndarray, np.ndarray]],
     radius: np.ndarray,
-    distance_to,
+    box_min: np.ndarray,
+    box_max: np.ndarray,
     spacing: float,
     horizon: float,
-    lower_bound=None,
+    rounding: float,
 ) -> np.ndarray:
-    """Smallest capsule clearance to an obstacle set, a lower bound capped at ``horizon``.
+    """Smallest capsule clearance to boxes over several configurations, a lower bound capped
+    at ``horizon`` [m].
 
-    p0, p1 : (m, e, 3) capsule segments; radius : (e,) [m]
-    distance_to : (points (N, 3), margin) → (N,) distance to the obstacles (signed inside
-        boxes) [m]; it may return lower bounds for points farther than a decision distance
-        that includes ``margin`` (the capsule's radius + half a sample step)
-    lower_bound : points → a cheap lower bound of that distance for the midpoint cull
-        (default: ``distance_to`` itself)
-    A capsule whose midpoint is farther than half its length + radius + horizon is skipped
-    (every point of it is beyond the horizon: triangle inequality); the others are sampled every
-    ``spacing`` along the axis, and half a sample step is subtracted, so the result never
-    exceeds the true clearance. Returns (m,) [m].
+    segments : [(p0, p1) (m, e, 3)] one per configuration of the same m solutions [m]
+    radius : (e,) [m]; box_min, box_max : (b, 3) [m]; rounding : slack for floating-point
+        rounding in the bounds [m]
+    A capsule whose midpoint is farther from every box than half its length + radius +
+    horizon is skipped (triangle inequality); the others are sampled every ``spacing`` along
+    the axis (one count per capsule, set by the longest of those rows), and each sample's
+    signed box distance − radius − half a step is the clearance (never more than the true one).
+    The minimum over samples, capsules and configurations is returned (m,).
+
+    Each (capsule row, box) whose lower bound — midpoint distance − half the length, or the gap
+    between the segment's bounding box and the box — keeps every sample's term beyond the
+    horizon (by more than ``rounding``) is not evaluated: it could only give the horizon.
     """
-    m, e = p0.shape[:2]
-    half = np.sqrt(((p1 - p0) ** 2).sum(axis=-1)) / 2.0  # (m, e)
-    midpoints = ((p0 + p1) / 2.0).reshape(-1, 3)
-    d_mid = (lower_bound(midpoints) if lower_bound else distance_to(midpoints, 0.0)).reshape(m, e)
-    clearance = np.full((m, e), horizon)
-    near = d_mid - half - radius <= horizon
-    for c in range(e):  # per capsule (a handful), so each is sampled by its own length
-        rows = np.nonzero(near[:, c])[0]
-        if not len(rows):
-            continue
-        samples = segment_samples(p0[rows, c], p1[rows, c], spacing)  # (r, k, 3)
-        k = samples.shape[1]
-        step = 2.0 * half[rows, c] / (k - 1)
-        distance = distance_to(samples.reshape(-1, 3), radius[c] + float(step.max()) / 2.0)
-        distance = distance.reshape(-1, k).min(axis=1)
-        clearance[rows, c] = np.minimum(distance - radius[c] - step / 2.0, horizon)
-    return clearance.min(axis=1)
-
-
-def _box_distance(box_min: np.ndarray, box_max: np.ndarray):
-    def distance_to(points: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        return point_box_distance(points, box_min, box_max)
-
-    return distance_to
+    box_min, box_max = np.reshape(box_min, (-1, 3)), np.reshape(box_max, (-1, 3))
+    m = len(segments[0][0])
+    result = np.full(m, horizon)
+    for p0, p1 in segments:
+        half = np.sqrt(((p1 - p0) ** 2).sum(axis=-1)) / 2.0  # (m, e)
+        mid = (p0 + p1) / 2.0
+        each = np.stack(
+            [
+                point_box_distance(mid, lo[None], hi[None])
+                for lo, hi in zip(box_min, box_max, strict=True)
+            ]
+        )  # (b, m, e) signed distance of each midpoint to each box
+        near = each.min(axis=0) - half - radius <= horizon
+        seg_lo, seg_hi = np.minimum(p0, p1), np.maximum(p0, p1)
+        gap = np.sqrt(
+            (
+                np.maximum(
+                    np.maximum(box_min[:, None, None] - seg_hi, seg_lo - box_max[:, None, None]),
+                    0.0,
+                )
+                ** 2
+            ).sum(axis=-1)
+        )  # (b, m, e): > 0 only where the segment's bounding box is clear of the box
+        floor = np.where(gap > 0.0, np.maximum(each - half, gap), each - half)
+        needed = near & (floor - radius - spacing / 2.0 <= horizon + rounding)  # (b, m, e)
+        for c in range(
+            p0.shape[1]
+        ):  # per capsule (a handful), so each is sampled by its own length
+            rows = np.nonzero(near[:, c])[0]
+            if not len(rows):
+                continue
+            k = sample_count(p0[rows, c], p1[rows, c], spacing)
+            rows = rows[needed[:, rows, c].any(axis=0)]
+            if not len(rows):
+                continue
+            samples = segment_samples(p0[rows, c], p1[rows, c], spacing, k)  # (r, k, 3)
+            distance = np.full((len(rows), k), np.inf)
+            for b in range(len(box_min)):  # a handful of boxes (table, pedestals)
+                use = np.nonzero(needed[b, rows, c])[0]
+                if len(use):
+                    distance[use] = np.minimum(
+                        distance[use],
+                        point_box_distance(samples[use], box_min[b : b + 1], box_max[b : b + 1]),
+                    )
+            step = 2.0 * half[rows, c] / (k - 1)
+            term = np.minimum(distance.min(axis=1) - radius[c] - step / 2.0, horizon)
+            result[rows] = np.minimum(result[rows], term)
+    return result
 
 
 class _DistanceGrid:
@@ -168,6 +200,12 @@ class _DistanceGrid:
     The Euclidean distance transform of the occupied voxels (edge ``voxel_m``) minus √3·voxel
     (a point and its cloud neighbour each lie within half a voxel diagonal of their centres)
     never exceeds the true distance. Points off the grid are farther than ``bound``.
+
+    Only the feature transform (each voxel's nearest occupied voxel) is computed for the whole
+    grid; a distance is evaluated when a point asks for it, with scipy's own arithmetic
+    (per axis (offset·voxel)², summed in axis order, square root), so every value is bit for bit
+    ``ndimage.distance_transform_edt(free, sampling=voxel_m) − √3·voxel`` at a fraction of its
+    cost: the queries touch far fewer voxels than the grid has.
     """
 
     def __init__(self, points: np.ndarray, bound: float, voxel_m: float):
@@ -175,30 +213,69 @@ class _DistanceGrid:
 
         self.bound = bound
         self.voxel = voxel_m
-        slack = np.sqrt(3.0) * voxel_m
-        pad = bound + 2 * slack
+        self.slack = np.sqrt(3.0) * voxel_m
+        pad = bound + 2 * self.slack
         self.origin = points.min(axis=0) - pad
         shape = np.ceil((points.max(axis=0) + pad - self.origin) / voxel_m).astype(np.int64) + 1
-        free = np.ones(shape, dtype=bool)
+        self.shape = tuple(int(n) for n in shape)
+        free = np.ones(self.shape, dtype=bool)
         free[tuple(np.floor((points - self.origin) / voxel_m).astype(np.int64).T)] = False
-        self.grid = ndimage.distance_transform_edt(free, sampling=voxel_m) - slack
+        features = ndimage.distance_transform_edt(
+            free, sampling=voxel_m, return_distances=False, return_indices=True
+        )
+        self.features = features.reshape(3, -1)  # (3, voxels) int32
+        reach = max(self.shape)
+        steps = np.arange(-reach, reach + 1).astype(np.float64) * voxel_m
+        self.squares = steps * steps  # (offset·voxel)² by offset + reach, as scipy computes it
+        self.reach = reach
+
+    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cell = np.floor((points - self.origin) / self.voxel).astype(np.int64)
+        inside = np.all((cell >= 0) & (cell < self.shape), axis=1)
+        return cell[inside], inside
+
+    def _values(self, cell: np.ndarray) -> np.ndarray:
+        """Transform value − √3·voxel at cells (n, 3) on the grid [m]."""
+        nearest = self.features[:, np.ravel_multi_index(cell.T, self.shape)]  # (3, n)
+        offset = nearest - cell.T + self.reach
+        total = self.squares[offset[0]] + self.squares[offset[1]]
+        total += self.squares[offset[2]]
+        return np.sqrt(total) - self.slack
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        cell = np.floor((points - self.origin) / self.voxel).astype(np.int64)
-        inside = np.all((cell >= 0) & (cell < self.grid.shape), axis=1)
+        cell, inside = self._cells(points)
         out = np.full(len(points), self.bound)
-        out[inside] = np.minimum(self.grid[tuple(cell[inside].T)], self.bound)
+        out[inside] = np.minimum(self._values(cell), self.bound)
         return out
+
+    def bounds(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N, 3) → the bound of ``__call__`` and tighter lower and upper bounds, all capped at
+        ``bound`` [m] (N,) each.
+
+        With the point's own offset ``o`` from its voxel centre instead of the half diagonal:
+        the transform value ± (o + √3/2·voxel) (only the cloud point's offset is unknown).
+        """
+        cell, inside = self._cells(points)
+        lower = np.full(len(points), self.bound)
+        tight_lower, tight_upper = lower.copy(), lower.copy()
+        value = self._values(cell)
+        centre = (cell + 0.5) * self.voxel + self.origin
+        offset = np.sqrt(((centre - points[inside]) ** 2).sum(axis=1))
+        half = self.slack / 2.0
+        lower[inside] = np.minimum(value, self.bound)
+        tight_lower[inside] = np.minimum(value + half - offset, self.bound)
+        tight_upper[inside] = np.minimum(value + 3.0 * half + offset, self.bound)
+        return lower, tight_lower, tight_upper
 
 
 class CloudDistance:
-    """Distances of query points to a cloud, for capsule clearances.
+    """Capsule clearances to a cloud: distance grids bound them, a k-d tree makes them exact.
 
     ``lower(points)``: a lower bound from a coarse grid (``cull_voxel_m``), up to
-    ``cull_bound`` — culls whole capsules by their midpoints. ``__call__(points)``: a lower
-    bound from a fine grid (``voxel_m``), up to ``bound``, replaced by the exact k-d tree
-    distance wherever it falls below ``clearance_m`` + ``margin`` (where the clearance decision
-    is made), so decisions are exact and only the points near the cloud reach the tree.
+    ``cull_bound`` — culls whole capsules by their midpoints. ``fine``: a lower bound from a
+    fine grid (``voxel_m``), up to ``bound``, which ``capsule_clearance`` replaces by the exact
+    k-d tree distance wherever it falls below ``clearance_m`` + the capsule's margin (where the
+    clearance decision is made), so decisions are exact.
     """
 
     def __init__(
@@ -221,13 +298,90 @@ class CloudDistance:
     def lower(self, points: np.ndarray) -> np.ndarray:
         return self.coarse(points)
 
-    def __call__(self, points: np.ndarray, margin: float) -> np.ndarray:
-        distance = self.fine(points)
-        close = np.nonzero(distance < self.clearance + margin)[0]
-        if len(close):
-            found, _ = self.tree.query(points[close], distance_upper_bound=self.bound)
-            distance[close] = np.minimum(found, self.bound)
-        return distance
+    def capsule_clearance(
+        self,
+        segments: list[tuple[np.ndarray, np.ndarray]],
+        radius: np.ndarray,
+        spacing: float,
+        horizon: float,
+        rounding: float,
+    ) -> np.ndarray:
+        """Smallest capsule clearance to the cloud over several configurations, a lower bound
+        capped at ``horizon`` [m].
+
+        segments : [(p0, p1) (m, e, 3)] one per configuration of the same m solutions [m]
+        radius : (e,) [m]; rounding : slack for floating-point rounding in the bounds [m]
+
+        The rule: a capsule whose midpoint is farther (coarse grid) than half its length +
+        radius + horizon is skipped (triangle inequality); the others are sampled every
+        ``spacing`` along the axis (one count per capsule and configuration, set by the longest
+        of those rows). A sample's distance is its fine-grid bound, or the exact k-d tree
+        distance (capped at ``bound``) where that bound is below ``clearance_m`` + radius + half
+        the largest step; its term is distance − radius − half its row's step (never more than
+        the true clearance), capped at the horizon. The result is the minimum over samples,
+        capsules and configurations (m,).
+
+        Only samples that may be that minimum reach the tree. Each sample's term is bounded
+        from below and, where it would be exact, from above by the grid (``bounds``); a
+        solution's result is at most its smallest upper bound, tightened by the exact term of
+        the sample with the smallest lower bound; a sample whose lower bound exceeds that (by
+        more than ``rounding``) cannot be the minimum and is not queried. The result is bit
+        for bit that of the rule (tests/test_reach_pruned.py computes the rule directly).
+        """
+        m = len(segments[0][0])
+        upper = np.full(m, horizon)  # skipped capsules contribute the horizon
+        batches = []
+        for p0, p1 in segments:
+            e = p0.shape[1]
+            half = np.sqrt(((p1 - p0) ** 2).sum(axis=-1)) / 2.0  # (m, e)
+            d_mid = self.lower(((p0 + p1) / 2.0).reshape(-1, 3)).reshape(m, e)
+            near = d_mid - half - radius <= horizon
+            for c in range(e):  # per capsule (a handful), so each is sampled by its own length
+                rows = np.nonzero(near[:, c])[0]
+                if not len(rows):
+                    continue
+                samples = segment_samples(p0[rows, c], p1[rows, c], spacing)  # (r, k, 3)
+                k = samples.shape[1]
+                step = 2.0 * half[rows, c] / (k - 1)
+                decide = self.clearance + (radius[c] + float(step.max()) / 2.0)
+                low, tight_low, tight_high = (
+                    b.reshape(-1, k) for b in self.fine.bounds(samples.reshape(-1, 3))
+                )
+                close = low < decide  # these take the exact distance; the others keep low
+                low_term = np.minimum(tight_low - radius[c] - step[:, None] / 2.0, horizon)
+                high = np.where(close, tight_high, low)
+                high_term = np.minimum(high.min(axis=1) - radius[c] - step / 2.0, horizon)
+                upper[rows] = np.minimum(upper[rows], high_term)
+                batches.append((rows, c, samples, step, low, close, low_term))
+        # tighten each solution's bound with the exact term of its most promising sample
+        best = np.full(m, np.inf)
+        best_point = np.zeros((m, 3))
+        best_offset = np.zeros(m)
+        for rows, c, samples, step, _low, close, low_term in batches:
+            masked = np.where(close, low_term, np.inf)
+            pick = masked.argmin(axis=1)
+            value = masked[np.arange(len(rows)), pick]
+            better = value < best[rows]
+            chosen = rows[better]
+            best[chosen] = value[better]
+            best_point[chosen] = samples[np.nonzero(better)[0], pick[better]]
+            best_offset[chosen] = radius[c] + step[better] / 2.0
+        probe = np.nonzero(np.isfinite(best))[0]
+        if len(probe):
+            found, _ = self.tree.query(best_point[probe], distance_upper_bound=self.bound)
+            exact_term = np.minimum(np.minimum(found, self.bound) - best_offset[probe], horizon)
+            upper[probe] = np.minimum(upper[probe], exact_term)
+        result = np.full(m, horizon)
+        for rows, c, samples, step, low, close, low_term in batches:
+            query = close & (low_term <= upper[rows, None] + rounding)
+            distance = np.where(close, np.inf, low)  # a skipped close sample is not the minimum
+            where = np.nonzero(query)
+            if len(where[0]):
+                found, _ = self.tree.query(samples[where], distance_upper_bound=self.bound)
+                distance[where] = np.minimum(found, self.bound)
+            term = np.minimum(distance.min(axis=1) - radius[c] - step / 2.0, horizon)
+            result[rows] = np.minimum(result[rows], term)
+        return result
 
 
 def solve_arm(
@@ -251,9 +405,13 @@ def solve_arm(
     back_off[2, 3] = -config.pregrasp_distance_m
     T_base_tcp = T_base_world @ T_world_tcp
     q_raw = analytic_ik(model, T_base_tcp @ T_tcp_flange)
-    q_pre_raw = analytic_ik(model, T_base_tcp @ back_off @ T_tcp_flange)
-
     q = _best_representative(model, q_raw)  # (n, s, 6)
+    # the pre-grasp only where some joint of some solution is in its limits: elsewhere q is
+    # all NaN, and so is every q_pre derived from it
+    q_pre_raw = np.full_like(q_raw, np.nan)
+    solved = np.isfinite(q).any(axis=(1, 2))
+    q_pre_raw[solved] = analytic_ik(model, (T_base_tcp @ back_off @ T_tcp_flange)[solved])
+
     # the pre-grasp on the same branch: same elbow and wrist signs, every joint close
     delta = _wrap(q_pre_raw[:, None, :, :] - q_raw[:, :, None, :])  # (n, s, s', 6)
     step = np.abs(delta).max(axis=-1)
@@ -291,12 +449,13 @@ def solve_arm(
     spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
     if len(rows[0]):
         p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(q_pre[rows]))
-        to_boxes = _box_distance(*obstacles)
-        environment[rows] = np.minimum(
-            _sampled_clearance(
-                p0[rows][:, env], p1[rows][:, env], radius, to_boxes, spacing, horizon
-            ),
-            _sampled_clearance(p0_pre[:, env], p1_pre[:, env], radius, to_boxes, spacing, horizon),
+        environment[rows] = _box_clearance(
+            [(p0[rows][:, env], p1[rows][:, env]), (p0_pre[:, env], p1_pre[:, env])],
+            radius,
+            *obstacles,
+            spacing,
+            horizon,
+            config.bound_rounding_m,
         )
         valid[rows] &= environment[rows] > config.table_clearance_m
 
@@ -342,19 +501,16 @@ def check_object(
     radius = model.capsule_radius[env]
     spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
     p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(solutions.q_pre[rows]))
-    at_grasp = _sampled_clearance(
-        solutions.p0[rows][:, env],
-        solutions.p1[rows][:, env],
+    object_clearance[rows] = cloud_tree.capsule_clearance(
+        [
+            (solutions.p0[rows][:, env], solutions.p1[rows][:, env]),
+            (p0_pre[:, env], p1_pre[:, env]),
+        ],
         radius,
-        cloud_tree,
         spacing,
         horizon,
-        cloud_tree.lower,
+        config.bound_rounding_m,
     )
-    at_pre = _sampled_clearance(
-        p0_pre[:, env], p1_pre[:, env], radius, cloud_tree, spacing, horizon, cloud_tree.lower
-    )
-    object_clearance[rows] = np.minimum(at_grasp, at_pre)
     valid[rows] &= object_clearance[rows] > config.object_clearance_m
     return dataclasses.replace(
         solutions,
