@@ -98,6 +98,8 @@ class ArmSolutions:
     joint_margin : (n, s) smallest distance to a joint limit at grasp and pre-grasp [rad]
     environment_clearance, object_clearance : (n, s) [m] (lower bounds; NaN where not computed)
     p0, p1 : (n, s, c, 3) capsule segments at the grasp, world frame [m]
+    p0_pre, p1_pre : (n, s, c, 3) the same at the pre-grasp (zeros where not valid after the
+        joint limits and the branch match)
     box_min, box_max : (n, s, 3) bounding box of all capsules at the grasp, world frame [m]
     """
 
@@ -110,6 +112,8 @@ class ArmSolutions:
     object_clearance: np.ndarray
     p0: np.ndarray
     p1: np.ndarray
+    p0_pre: np.ndarray
+    p1_pre: np.ndarray
     box_min: np.ndarray
     box_max: np.ndarray
 
@@ -229,23 +233,29 @@ class _DistanceGrid:
         self.squares = steps * steps  # (offset·voxel)² by offset + reach, as scipy computes it
         self.reach = reach
 
-    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        cell = np.floor((points - self.origin) / self.voxel).astype(np.int64)
-        inside = np.all((cell >= 0) & (cell < self.shape), axis=1)
-        return cell[inside], inside
+    def _cells(self, points: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """Voxel indices (x, y, z arrays) of the points on the grid, and which those are."""
+        cells = [
+            np.floor((points[:, i] - self.origin[i]) / self.voxel).astype(np.int64)
+            for i in range(3)
+        ]
+        inside = (cells[0] >= 0) & (cells[0] < self.shape[0])
+        for i in (1, 2):
+            inside &= (cells[i] >= 0) & (cells[i] < self.shape[i])
+        return [c[inside] for c in cells], inside
 
-    def _values(self, cell: np.ndarray) -> np.ndarray:
-        """Transform value − √3·voxel at cells (n, 3) on the grid [m]."""
-        nearest = self.features[:, np.ravel_multi_index(cell.T, self.shape)]  # (3, n)
-        offset = nearest - cell.T + self.reach
-        total = self.squares[offset[0]] + self.squares[offset[1]]
-        total += self.squares[offset[2]]
+    def _values(self, cells: list[np.ndarray]) -> np.ndarray:
+        """Transform value − √3·voxel at cells (x, y, z index arrays) on the grid [m]."""
+        flat = (cells[0] * self.shape[1] + cells[1]) * self.shape[2] + cells[2]
+        squares = [self.squares[self.features[i, flat] - cells[i] + self.reach] for i in range(3)]
+        total = squares[0] + squares[1]
+        total += squares[2]
         return np.sqrt(total) - self.slack
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        cell, inside = self._cells(points)
+        cells, inside = self._cells(points)
         out = np.full(len(points), self.bound)
-        out[inside] = np.minimum(self._values(cell), self.bound)
+        out[inside] = np.minimum(self._values(cells), self.bound)
         return out
 
     def bounds(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -255,12 +265,14 @@ class _DistanceGrid:
         With the point's own offset ``o`` from its voxel centre instead of the half diagonal:
         the transform value ± (o + √3/2·voxel) (only the cloud point's offset is unknown).
         """
-        cell, inside = self._cells(points)
+        cells, inside = self._cells(points)
         lower = np.full(len(points), self.bound)
         tight_lower, tight_upper = lower.copy(), lower.copy()
-        value = self._values(cell)
-        centre = (cell + 0.5) * self.voxel + self.origin
-        offset = np.sqrt(((centre - points[inside]) ** 2).sum(axis=1))
+        value = self._values(cells)
+        gaps = [
+            (cells[i] + 0.5) * self.voxel + self.origin[i] - points[inside, i] for i in range(3)
+        ]
+        offset = np.sqrt(gaps[0] * gaps[0] + gaps[1] * gaps[1] + gaps[2] * gaps[2])
         half = self.slack / 2.0
         lower[inside] = np.minimum(value, self.bound)
         tight_lower[inside] = np.minimum(value + half - offset, self.bound)
@@ -407,24 +419,25 @@ def solve_arm(
     q_raw = analytic_ik(model, T_base_tcp @ T_tcp_flange)
     q = _best_representative(model, q_raw)  # (n, s, 6)
     # the pre-grasp only where some joint of some solution is in its limits: elsewhere q is
-    # all NaN, and so is every q_pre derived from it
-    q_pre_raw = np.full_like(q_raw, np.nan)
-    solved = np.isfinite(q).any(axis=(1, 2))
-    q_pre_raw[solved] = analytic_ik(model, (T_base_tcp @ back_off @ T_tcp_flange)[solved])
+    # all NaN, and so is every q_pre derived from it (NaN, and pre_ok False)
+    solved = np.nonzero(np.isfinite(q).any(axis=(1, 2)))[0]
+    q_pre_raw = analytic_ik(model, (T_base_tcp @ back_off @ T_tcp_flange)[solved])
 
     # the pre-grasp on the same branch: same elbow and wrist signs, every joint close
-    delta = _wrap(q_pre_raw[:, None, :, :] - q_raw[:, :, None, :])  # (n, s, s', 6)
+    q_solved = q_raw[solved]
+    delta = _wrap(q_pre_raw[:, None, :, :] - q_solved[:, :, None, :])  # (n', s, s', 6)
     step = np.abs(delta).max(axis=-1)
-    same_flags = (np.sign(q_pre_raw[:, None, :, 2]) == np.sign(q_raw[:, :, None, 2])) & (
-        np.sign(q_pre_raw[:, None, :, 4]) == np.sign(q_raw[:, :, None, 4])
+    same_flags = (np.sign(q_pre_raw[:, None, :, 2]) == np.sign(q_solved[:, :, None, 2])) & (
+        np.sign(q_pre_raw[:, None, :, 4]) == np.sign(q_solved[:, :, None, 4])
     )
     step = np.where(same_flags & np.isfinite(step), step, np.inf)
-    match = np.argmin(step, axis=-1)  # (n, s)
+    match = np.argmin(step, axis=-1)  # (n', s)
     matched_step = np.take_along_axis(step, match[..., None], axis=-1)[..., 0]
     matched_delta = np.take_along_axis(delta, match[..., None, None], axis=2)[:, :, 0]
-    q_pre = q + matched_delta
-    pre_ok = matched_step <= config.pregrasp_max_joint_step_rad
-    q_pre = np.where(pre_ok[..., None], q_pre, np.nan)
+    pre_ok = np.zeros((n, MAX_SOLUTIONS), dtype=bool)
+    pre_ok[solved] = matched_step <= config.pregrasp_max_joint_step_rad
+    q_pre = np.full_like(q, np.nan)
+    q_pre[solved] = np.where(pre_ok[solved][..., None], q[solved] + matched_delta, np.nan)
 
     margin = np.minimum(model.joint_margin(q), model.joint_margin(q_pre))
     valid = np.isfinite(q).all(axis=-1) & pre_ok & (margin >= 0)
@@ -447,10 +460,12 @@ def solve_arm(
     env = model.capsule_environment
     radius = model.capsule_radius[env]
     spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
+    p0_pre = np.zeros((n, MAX_SOLUTIONS, c, 3))
+    p1_pre = np.zeros((n, MAX_SOLUTIONS, c, 3))
     if len(rows[0]):
-        p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(q_pre[rows]))
+        p0_pre[rows], p1_pre[rows] = model.capsules(T_world_base @ model.frames(q_pre[rows]))
         environment[rows] = _box_clearance(
-            [(p0[rows][:, env], p1[rows][:, env]), (p0_pre[:, env], p1_pre[:, env])],
+            [(p0[rows][:, env], p1[rows][:, env]), (p0_pre[rows][:, env], p1_pre[rows][:, env])],
             radius,
             *obstacles,
             spacing,
@@ -472,17 +487,18 @@ def solve_arm(
         object_clearance=object_clearance,
         p0=p0,
         p1=p1,
+        p0_pre=p0_pre,
+        p1_pre=p1_pre,
         box_min=box_min.min(axis=-2),
         box_max=box_max.max(axis=-2),
     )
     if cloud_tree is None:
         return solutions
-    return check_object(model, T_world_base, solutions, np.ones(n, dtype=bool), cloud_tree, config)
+    return check_object(model, solutions, np.ones(n, dtype=bool), cloud_tree, config)
 
 
 def check_object(
     model: ArmModel,
-    T_world_base: np.ndarray,
     solutions: ArmSolutions,
     needed: np.ndarray,
     cloud_tree,
@@ -500,11 +516,10 @@ def check_object(
     env = model.capsule_environment
     radius = model.capsule_radius[env]
     spacing, horizon = config.sample_spacing_m, config.clearance_horizon_m
-    p0_pre, p1_pre = model.capsules(T_world_base @ model.frames(solutions.q_pre[rows]))
     object_clearance[rows] = cloud_tree.capsule_clearance(
         [
             (solutions.p0[rows][:, env], solutions.p1[rows][:, env]),
-            (p0_pre[:, env], p1_pre[:, env]),
+            (solutions.p0_pre[rows][:, env], solutions.p1_pre[rows][:, env]),
         ],
         radius,
         spacing,
@@ -769,8 +784,8 @@ def scene_reach(
             both = has_left[on_left] & has_right[on_right]
             need_left[on_left[both]] = True
             need_right[on_right[both]] = True
-        left = check_object(setup.model, setup.T_world_base[0], left, need_left, tree, config)
-        right = check_object(setup.model, setup.T_world_base[1], right, need_right, tree, config)
+        left = check_object(setup.model, left, need_left, tree, config)
+        right = check_object(setup.model, right, need_right, tree, config)
     pairs = evaluate_pairs(left, right, rows_a, rows_b, setup.model.capsule_radius, config)
     return SceneReach(pairs=pairs, left=left, right=right, grasp_ids=grasp_ids)
 
