@@ -161,15 +161,18 @@ def _box_clearance(
             ]
         )  # (b, m, e) signed distance of each midpoint to each box
         near = each.min(axis=0) - half - radius <= horizon
-        seg_lo, seg_hi = np.minimum(p0, p1), np.maximum(p0, p1)
-        gap = np.sqrt(
-            (
-                np.maximum(
-                    np.maximum(box_min[:, None, None] - seg_hi, seg_lo - box_max[:, None, None]),
-                    0.0,
+        seg_lo = [np.minimum(p0[..., i], p1[..., i]) for i in range(3)]
+        seg_hi = [np.maximum(p0[..., i], p1[..., i]) for i in range(3)]
+        gap = np.stack(
+            [
+                np.sqrt(
+                    sum(
+                        np.maximum(np.maximum(lo[i] - seg_hi[i], seg_lo[i] - hi[i]), 0.0) ** 2
+                        for i in range(3)
+                    )
                 )
-                ** 2
-            ).sum(axis=-1)
+                for lo, hi in zip(box_min, box_max, strict=True)
+            ]
         )  # (b, m, e): > 0 only where the segment's bounding box is clear of the box
         floor = np.where(gap > 0.0, np.maximum(each - half, gap), each - half)
         needed = near & (floor - radius - spacing / 2.0 <= horizon + rounding)  # (b, m, e)
@@ -474,9 +477,14 @@ def solve_arm(
         )
         valid[rows] &= environment[rows] > config.table_clearance_m
 
+    # bounding boxes of the capsules (rows without capsules: those of zero segments)
     radius = model.capsule_radius[:, None]
-    box_min = np.minimum(p0, p1) - radius
-    box_max = np.maximum(p0, p1) + radius
+    box_min = np.broadcast_to((np.zeros((c, 3)) - radius).min(axis=-2), (n, MAX_SOLUTIONS, 3))
+    box_max = np.broadcast_to((np.zeros((c, 3)) + radius).max(axis=-2), (n, MAX_SOLUTIONS, 3))
+    box_min, box_max = box_min.copy(), box_max.copy()
+    if len(first[0]):
+        box_min[first] = (np.minimum(p0[first], p1[first]) - radius).min(axis=-2)
+        box_max[first] = (np.maximum(p0[first], p1[first]) + radius).max(axis=-2)
     solutions = ArmSolutions(
         q=np.where(np.isfinite(q), q, np.nan),
         q_pre=q_pre,
@@ -489,8 +497,8 @@ def solve_arm(
         p1=p1,
         p0_pre=p0_pre,
         p1_pre=p1_pre,
-        box_min=box_min.min(axis=-2),
-        box_max=box_max.max(axis=-2),
+        box_min=box_min,
+        box_max=box_max,
     )
     if cloud_tree is None:
         return solutions
@@ -758,22 +766,11 @@ def scene_reach(
         np.vstack([table_min, setup.obstacle_min]),
         np.vstack([table_max, setup.obstacle_max]),
     )
-    tree = None
-    if cloud is not None and len(cloud):
-        exact, cull = cloud_bounds(setup.model, config)
-        tree = CloudDistance(
-            np.asarray(cloud, dtype=np.float64),
-            exact,
-            cull,
-            config.object_clearance_m,
-            config.cloud_voxel_m,
-            config.cull_voxel_m,
-        )
     left, right = (
         solve_arm(setup.model, setup.T_world_base[k], T_world_tcp, obstacles, None, config)
         for k in range(2)
     )
-    if tree is not None:
+    if cloud is not None and len(cloud):
         # the object check (the costliest) only for grasps whose pair partner the other arm
         # reaches in some assignment: the other grasps' pairs are decided without it
         has_left = np.asarray(left.valid.any(axis=1))
@@ -784,6 +781,19 @@ def scene_reach(
             both = has_left[on_left] & has_right[on_right]
             need_left[on_left[both]] = True
             need_right[on_right[both]] = True
+        exact, cull = cloud_bounds(setup.model, config)
+        tree = (
+            CloudDistance(  # built only now: a scene that needs no object check skips it
+                np.asarray(cloud, dtype=np.float64),
+                exact,
+                cull,
+                config.object_clearance_m,
+                config.cloud_voxel_m,
+                config.cull_voxel_m,
+            )
+            if need_left.any() or need_right.any()
+            else None
+        )
         left = check_object(setup.model, left, need_left, tree, config)
         right = check_object(setup.model, right, need_right, tree, config)
     pairs = evaluate_pairs(left, right, rows_a, rows_b, setup.model.capsule_radius, config)
