@@ -4,10 +4,17 @@ Per arm and grasp (``solve_arm``): every analytic IK solution of the TCP pose (`
 one C++ call per pose, up to 8 solutions), each joint moved by ±2π to the representative with
 the largest margin inside the limits; the 5 cm pre-grasp (TCP backed off along its −z) solved
 too and matched to the grasp's solution on the same branch (equal elbow and wrist signs, no
-joint more than ``pregrasp_max_joint_step_rad`` away); the link capsules at both
-configurations kept ``table_clearance_m`` off the table box and the pedestals, and
-``object_clearance_m`` off the object's cloud. Everything after the IK calls is numpy over all
-(grasp, solution) rows at once.
+joint more than ``pregrasp_max_joint_step_rad`` away; solved only for grasps with a solution in
+the limits); the link capsules at both configurations kept ``table_clearance_m`` off the table
+box and the pedestals, and ``object_clearance_m`` off the object's cloud. Everything after the
+IK calls is numpy over all (grasp, solution) rows at once.
+
+Clearances (``_box_clearance``, ``CloudDistance.capsule_clearance``) are sampled along each
+capsule's axis and made lower bounds; only a solution's minimum over its capsules, grasp and
+pre-grasp is kept, so work that cannot change that minimum is skipped: (capsule, box) pairs
+whose bounds keep every sample beyond the horizon, and k-d tree queries of cloud samples whose
+distance-grid lower bound exceeds the solution's upper bound. The results are bit for bit those
+of evaluating every sample (tests/test_reach_pruned.py).
 
 Per pair (``evaluate_pairs``): both assignments (``ab``: grasp a → left arm, grasp b → right;
 ``ba``: the swap) × every valid left solution × every valid right solution is one arm–arm
