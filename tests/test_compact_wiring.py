@@ -5,6 +5,7 @@ shards at once, and never fail on a damaged shard (named, and served or left out
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 
@@ -298,4 +299,20 @@ def test_a_removed_source_leaves_the_current_version_not_history(tmp_path, prefe
     assert main(["versions", "--warehouse", str(root)]) == 0
     listed = capsys.readouterr().out
     assert first["run_id"] in listed and second["run_id"] in listed
-    assert verify(Warehouse(root)).ok
+
+    def stats(version: str) -> tuple[int, int, str]:  # `da2 stats --version`: the manifest
+        out = tmp_path / f"stats-{version}"
+        argv = ["stats", "--no-sweep", "--no-picture", "--warehouse", str(root), "--out", str(out)]
+        assert main([*argv, "--version", version]) == 0
+        manifest = json.loads((out / "manifest.json").read_text())
+        objects = [s for s in manifest["shards"] if s["table"] == "objects"]
+        card = (out / "DATASET_CARD.md").read_text()
+        return (
+            manifest["counts"]["n_ok"],
+            len(objects),
+            card.split("| objects (ok / rejected) |")[1],
+        )
+
+    earlier, current = stats(first["run_id"]), stats("latest")
+    assert earlier[:2] == (2, 2) and earlier[2].startswith(" 2 / 0 |")  # the plank counted
+    assert current[:2] == (1, 1) and current[2].startswith(" 1 / 0 |")

@@ -664,3 +664,66 @@ def test_every_command_parses_and_show_holds_both_pictures():
     assert parser.parse_args(["show", "scene", "x-000"]).scene_id == "x-000"
     for command in ("dataset", "render", "stats", "card", "info", "config"):
         assert callable(parser.parse_args([command]).func), command
+
+
+def test_da2_stats_version_reports_that_versions_objects_only(tmp_path, capsys):
+    """Two runs, the source of object b1 removed between them: `da2 stats --version <first>`
+    counts b1 in the report, card and manifest; `--version latest` does not; the plain report
+    (every object the warehouse holds) still does; an unknown run id is one line, exit 2."""
+    import datetime as dt
+
+    from da2_tasks.store import compact
+    from flows import cli
+
+    root = build_known(tmp_path / "warehouse")
+    wh = Warehouse(root)
+    later = run_row("run-2")
+    later["started_at"] = later["finished_at"] = [dt.datetime(2024, 1, 2, tzinfo=dt.UTC)]
+    wh.write("runs", "run-2", later)
+    compact.record_dataset_version(wh, "run-1", KNOWN)
+    compact.record_dataset_version(wh, "run-2", [k for k in KNOWN if k != "b1"])
+
+    def stats(*flags: str) -> dict:
+        out = tmp_path / "_".join(flags or ("all",))
+        argv = ["stats", "--no-sweep", "--no-picture", "--warehouse", str(root), "--out", str(out)]
+        assert cli.main([*argv, *flags]) == 0
+        manifest = json.loads((out / "manifest.json").read_text())
+        shard_keys = {s["key"] for s in manifest["shards"] if s["table"] == "pairs"}
+        card_text, report_text = (
+            (out / "DATASET_CARD.md").read_text(),
+            (out / "report.md").read_text(),
+        )
+        return {
+            "counts": (manifest["counts"]["n_ok"], manifest["counts"]["n_pairs"]),
+            "runs": [r["run_id"] for r in manifest["runs"]],
+            "pairs shards": shard_keys,
+            "card": "| table | 1 | 3 | 3 |" in card_text,  # b1: 3 grasps, 3 pairs
+            "report names the version": "Dataset version `" in report_text,
+            "version": manifest["dataset_version"],
+        }
+
+    first, latest, everything = stats("--version", "run-1"), stats("--version", "latest"), stats()
+    assert first == {
+        "counts": (3, 9),
+        "runs": ["run-1"],
+        "pairs shards": {"a1", "a2", "b1"},
+        "card": True,
+        "report names the version": True,
+        "version": "run-1",
+    }
+    assert latest == {
+        "counts": (2, 6),
+        "runs": ["run-2", "run-1"],
+        "pairs shards": {"a1", "a2"},
+        "card": False,
+        "report names the version": True,
+        "version": "latest",
+    }
+    assert everything["counts"] == (3, 9) and everything["version"] is None
+    assert not everything["report names the version"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["stats", "--no-sweep", "--warehouse", str(root), "--version", "nope"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no dataset version for run 'nope'" in err

@@ -8,16 +8,19 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from da2_tasks.config import StatsConfig
-from da2_tasks.reports.collect import paper_thresholds
+from da2_tasks.reports.collect import dataset_connection, paper_thresholds
 from da2_tasks.reports.document import format_cell
 from da2_tasks.reports.report import REPORT_DIR
-from da2_tasks.store.queries import connect, rows
+from da2_tasks.store.queries import rows
 from da2_tasks.store.warehouse import file_sha256 as sha256_file
 from da2_tasks.store.warehouse import write_public
 from da2_tasks.versions import kernel_versions
+
+if TYPE_CHECKING:
+    import duckdb
 
 
 def licence_of(source_set: str, runs: list[dict], config: StatsConfig) -> str:
@@ -48,8 +51,12 @@ def licence_of(source_set: str, runs: list[dict], config: StatsConfig) -> str:
     return "unknown: not recorded (put a LICENSE file in the meshes folder)"
 
 
-def shard_entries(root: Path) -> list[dict]:
-    """Every Parquet shard and normalised mesh of the warehouse, with size and SHA-256."""
+def shard_entries(root: Path, keep: dict[str, set[str]] | None = None) -> list[dict]:
+    """Every Parquet shard and normalised mesh of the warehouse, with size and SHA-256.
+
+    keep : only these shard keys per table ("meshes": mesh file stems), e.g. a dataset
+        version's (``version_keys``); None: every file.
+    """
     import pyarrow.parquet as pq
 
     root = Path(root)
@@ -57,6 +64,8 @@ def shard_entries(root: Path) -> list[dict]:
     for path in sorted((root / "tables").glob("*/shard=*/*.parquet")):
         table = path.parent.parent.name
         key = path.parent.name.split("=", 1)[1]
+        if keep is not None and key not in keep.get(table, set()):
+            continue
         entries.append(
             {
                 "table": table,
@@ -68,6 +77,8 @@ def shard_entries(root: Path) -> list[dict]:
             }
         )
     for path in sorted((root / "meshes").glob("*.ply")):
+        if keep is not None and path.stem not in keep["meshes"]:
+            continue
         entries.append(
             {
                 "table": "meshes",
@@ -81,12 +92,46 @@ def shard_entries(root: Path) -> list[dict]:
     return entries
 
 
-def build_manifest(root: Path, config: StatsConfig = StatsConfig()) -> dict:
+def version_keys(con: duckdb.DuckDBPyConnection) -> dict[str, set[str]]:
+    """The shards and meshes of the dataset a connection shows: per table the shard keys
+    (``PARTITION_KEY``) of its rows, plus, for a table keyed by object or scene, the keys of
+    every object or scene shown (their zero-row shards); "meshes": the objects' mesh stems."""
+    from schemas import PARTITION_KEY
+
+    def keys(sql: str) -> set[str]:
+        return {str(row[0]) for row in con.sql(sql).fetchall() if row[0] is not None}
+
+    objects, scenes = keys("select object_id from objects"), keys("select scene_id from scenes")
+    keep = {}
+    for table, column in PARTITION_KEY.items():  # names are ours (schemas.tables)
+        keep[table] = keys(f"select distinct {column} from {table}")
+        keep[table] |= {"object_id": objects, "scene_id": scenes}.get(column, set())
+    keep["meshes"] = {Path(p).stem for p in keys("select mesh_path from objects")}
+    return keep
+
+
+def build_manifest(
+    root: Path,
+    config: StatsConfig = StatsConfig(),
+    con: duckdb.DuckDBPyConnection | None = None,
+    version: str | None = None,
+) -> dict:
     """The manifest: counts, runs (config, seed, code version), class thresholds and counts under
-    both presets, sources and licences, kernel versions, and a SHA-256 per shard and mesh."""
+    both presets, sources and licences, kernel versions, and a SHA-256 per shard and mesh.
+
+    con, version : the connection to read and the dataset version (run id) it shows
+        (``collect.dataset_connection``); with a version, the shards and meshes listed are that
+        version's (``version_keys``).
+    """
+    with dataset_connection(root, con, version) as con:
+        return _build_manifest(con, Path(root), config, version)
+
+
+def _build_manifest(
+    con: duckdb.DuckDBPyConnection, root: Path, config: StatsConfig, version: str | None
+) -> dict:
     from da2_tasks import __version__
 
-    con = connect(root)
     medium, good = paper_thresholds(con)
     runs = rows(con, "runs_summary")
     balance = rows(con, "class_balance", paper_medium=medium, paper_good=good)
@@ -104,6 +149,7 @@ def build_manifest(root: Path, config: StatsConfig = StatsConfig()) -> dict:
         preset["counts"][row["label_name"]] = row["n_pairs"]
     return {
         "format": "da2-manifest-1",
+        "dataset_version": version,
         "code_version": {"package": __version__, "kernels": kernel_versions()},
         "counts": rows(con, "dataset_counts")[0],
         "table1": rows(con, "table1_dataset_row")[0],
@@ -121,7 +167,7 @@ def build_manifest(root: Path, config: StatsConfig = StatsConfig()) -> dict:
             {**source, "licence": licence_of(source["source_set"], runs, config)}
             for source in rows(con, "source_sets")
         ],
-        "shards": shard_entries(root),
+        "shards": shard_entries(root, version_keys(con) if version is not None else None),
     }
 
 
@@ -130,6 +176,12 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
     counts = manifest["counts"]
     latest = manifest["runs"][0] if manifest["runs"] else None
     lines = ["# Dataset card — DA² dual-arm grasp pairs", ""]
+    if manifest.get("dataset_version"):
+        lines += [
+            f"Dataset version `{manifest['dataset_version']}`: that run's objects only "
+            "(`da2 stats --version`).",
+            "",
+        ]
     lines += [
         "Dual-arm (two parallel-jaw grippers, Robotiq 2F-85) grasp pairs on large objects rescaled "
         "to "
@@ -248,13 +300,19 @@ def build_card(manifest: dict, per_category: list[dict]) -> str:
 
 
 def write_card(
-    root: Path, out_dir: Path | None = None, config: StatsConfig = StatsConfig()
+    root: Path,
+    out_dir: Path | None = None,
+    config: StatsConfig = StatsConfig(),
+    con: duckdb.DuckDBPyConnection | None = None,
+    version: str | None = None,
 ) -> tuple[Path, Path]:
-    """Write ``DATASET_CARD.md`` and ``manifest.json``; returns their paths."""
+    """Write ``DATASET_CARD.md`` and ``manifest.json``; returns their paths (con, version: as
+    for ``build_manifest``)."""
     root = Path(root)
     out_dir = Path(out_dir) if out_dir is not None else root / REPORT_DIR
-    manifest = build_manifest(root, config)
-    per_category = rows(connect(root), "per_category_counts")
+    with dataset_connection(root, con, version) as con:
+        manifest = _build_manifest(con, root, config, version)
+        per_category = rows(con, "per_category_counts")
     card_path, manifest_path = out_dir / "DATASET_CARD.md", out_dir / "manifest.json"
     write_public(
         json.dumps(manifest, indent=1, sort_keys=True, default=str).encode(), manifest_path

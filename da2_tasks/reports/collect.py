@@ -1,7 +1,9 @@
 """Collected statistics: every number of the report, each from a committed query.
 
 Every number comes from a query in ``da2_tasks/store/sql/queries/<name>.sql`` (one query per
-file, named for what it answers, parameters bound), run through ``store.queries.connect``.
+file, named for what it answers, parameters bound), run on the connection of
+``dataset_connection``: the caller's (``da2 stats`` opens one, ``--version`` honoured), else the
+warehouse's views, of one dataset version when ``version`` is given.
 
 Fig. 3a and the γ-sweep. The paper compares the distribution of Q_for = 1 − ω for cone
 γ ∈ {0.2, 0.3, 0.4}. ``da2 stats gamma-sweep`` (``flows/cli/stats.py``) builds one warehouse
@@ -14,6 +16,8 @@ sweep, Fig. 3a shows the warehouse's own γ.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -21,7 +25,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from da2_tasks.config import StatsConfig
-from da2_tasks.store.queries import connect, rows
+from da2_tasks.store.queries import rows
+from da2_tasks.store.warehouse import Warehouse
 
 if TYPE_CHECKING:
     import duckdb
@@ -62,6 +67,25 @@ class Statistics:
     sources: list[dict]
     lambda_eps_m2: float | None = None
     queries: list[str] = field(default_factory=list)
+
+
+@contextmanager
+def dataset_connection(
+    root: Path, con: duckdb.DuckDBPyConnection | None = None, version: str | None = None
+) -> Iterator[duckdb.DuckDBPyConnection]:
+    """The connection every report function reads: ``con`` when the caller has one (left open),
+    else the views of the warehouse at ``root`` as of dataset ``version`` (a run id or
+    "latest", ``Warehouse.connect``; None: every object the warehouse holds), closed after.
+    An unknown version: ValueError naming the known ones (``compact.version_filter_views``).
+    """
+    if con is not None:
+        yield con
+        return
+    opened = Warehouse(Path(root)).connect(version=version)
+    try:
+        yield opened
+    finally:
+        opened.close()
 
 
 def q_for_curves(con: duckdb.DuckDBPyConnection, bins: int, source: str) -> list[SweepCurve]:
@@ -106,7 +130,8 @@ def sweep_curves(root: Path, bins: int) -> list[SweepCurve]:
     """Fig. 3a curves of every sweep warehouse under ``root``, ordered by γ."""
     curves = []
     for path in sweep_warehouses(root):
-        curves += q_for_curves(connect(path), bins, str(path.relative_to(root)))
+        with dataset_connection(path) as con:
+            curves += q_for_curves(con, bins, str(path.relative_to(root)))
     return sorted(curves, key=lambda c: c.cone_tan)
 
 
@@ -116,10 +141,26 @@ def paper_thresholds(con: duckdb.DuckDBPyConnection) -> tuple[float, float]:
     return float(medium), float(good)
 
 
-def collect(root: Path, config: StatsConfig = StatsConfig()) -> Statistics:
-    """Run every statistics query over the warehouse at ``root`` (and its γ-sweep, if any)."""
-    con = connect(root)
-    curves = sweep_curves(root, config.bins_q_for)
+def collect(
+    root: Path,
+    config: StatsConfig = StatsConfig(),
+    con: duckdb.DuckDBPyConnection | None = None,
+    version: str | None = None,
+) -> Statistics:
+    """Run every statistics query over the warehouse at ``root`` (and its γ-sweep, if any).
+
+    con, version : the connection to read and the dataset version it shows
+        (``dataset_connection``). With a version, Fig. 3a comes from that version's own pairs:
+        the γ-sweep warehouses hold the first objects of the current meshes, not the version's.
+    """
+    with dataset_connection(root, con, version) as con:
+        return _collect(con, root, config, sweeps=version is None)
+
+
+def _collect(
+    con: duckdb.DuckDBPyConnection, root: Path, config: StatsConfig, sweeps: bool
+) -> Statistics:
+    curves = sweep_curves(root, config.bins_q_for) if sweeps else []
     from_sweep = bool(curves)
     if not curves:
         curves = q_for_curves(con, config.bins_q_for, ".")

@@ -11,11 +11,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from da2_tasks.store.queries import connect, rows
+from da2_tasks.reports.collect import dataset_connection
+from da2_tasks.store.queries import rows
 from da2_tasks.store.warehouse import write_public
+
+if TYPE_CHECKING:
+    import duckdb
 
 MEASURES = ("q_for", "msv", "q_tor", "score")
 LIFT_MEASURES = (*MEASURES, "max_payload_kg")
@@ -110,22 +115,22 @@ def bootstrap_auc(
     return result
 
 
-def payload_auc(root: Path, n_boot: int = 1000, seed: int = 0) -> list[AucRow]:
-    """``bootstrap_auc`` over a warehouse's ``pair_physics`` ⋈ ``pair_scores``."""
-    con = connect(Path(root))
-    try:
+def payload_auc(
+    root: Path, n_boot: int = 1000, seed: int = 0, con: duckdb.DuckDBPyConnection | None = None
+) -> list[AucRow]:
+    """``bootstrap_auc`` over a warehouse's ``pair_physics`` ⋈ ``pair_scores`` (con: the
+    connection to read, e.g. of one dataset version; default: the warehouse's views)."""
+    with dataset_connection(root, con) as con:
         return bootstrap_auc(rows(con, "payload_measures"), n_boot, seed)
-    finally:
-        con.close()
 
 
-def lift_auc(root: Path, n_boot: int = 1000, seed: int = 0) -> list[AucRow]:
-    """``bootstrap_auc`` of the measures and max_payload_kg for simulated lift success."""
-    con = connect(Path(root))
-    try:
+def lift_auc(
+    root: Path, n_boot: int = 1000, seed: int = 0, con: duckdb.DuckDBPyConnection | None = None
+) -> list[AucRow]:
+    """``bootstrap_auc`` of the measures and max_payload_kg for simulated lift success (con:
+    as for ``payload_auc``)."""
+    with dataset_connection(root, con) as con:
         table = rows(con, "lift_measures")
-    finally:
-        con.close()
     return bootstrap_auc(table, n_boot, seed, outcome="success", measures=LIFT_MEASURES)
 
 

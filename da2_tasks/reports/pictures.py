@@ -293,17 +293,33 @@ def write_object_picture(
     out: Path,
     config: PictureConfig = PictureConfig(),
     gripper_name: str | None = None,
+    con: duckdb.DuckDBPyConnection | None = None,
 ) -> Path:
     """Draw object ``object_id`` of the warehouse at ``root`` with its ``top_k`` best pairs.
 
+    con : the connection to read (e.g. of one dataset version, ``collect.dataset_connection``);
+        default: the warehouse's views.
     Raises PictureError for an unknown object, one without a mesh or pairs, or no offscreen GL.
     """
-    from da2_tasks.grasps.gripper import load_gripper
-    from da2_tasks.objects.ingest import load_normalised
-    from da2_tasks.store.queries import connect, rows
+    from da2_tasks.reports.collect import dataset_connection
 
     root = Path(root)
-    con = connect(root)
+    with dataset_connection(root, con) as con:
+        return _write_object_picture(con, root, object_id, out, config, gripper_name)
+
+
+def _write_object_picture(
+    con: duckdb.DuckDBPyConnection,
+    root: Path,
+    object_id: str,
+    out: Path,
+    config: PictureConfig,
+    gripper_name: str | None,
+) -> Path:
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.objects.ingest import load_normalised
+    from da2_tasks.store.queries import rows
+
     found = con.execute(
         "select source_name, category, mesh_path from objects where object_id = ?", [object_id]
     ).fetchall()

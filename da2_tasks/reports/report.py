@@ -14,10 +14,10 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from da2_tasks.config import ScoreConfig, StatsConfig
-from da2_tasks.reports.collect import Statistics, collect
+from da2_tasks.reports.collect import Statistics, collect, dataset_connection
 from da2_tasks.reports.document import Document
 from da2_tasks.reports.figures import (
     figure_class_balance,
@@ -28,6 +28,9 @@ from da2_tasks.reports.figures import (
     gamma_label,
 )
 from da2_tasks.store.warehouse import write_public
+
+if TYPE_CHECKING:
+    import duckdb
 
 logger = logging.getLogger(__name__)
 
@@ -81,16 +84,32 @@ def write_report(
     out_dir: Path | None = None,
     config: StatsConfig = StatsConfig(),
     picture: bool = True,
+    con: duckdb.DuckDBPyConnection | None = None,
+    version: str | None = None,
 ) -> ReportFiles:
     """Run the statistics queries, draw the figures, write ``report.md`` and ``report.html``.
 
     picture : also render the Fig. 1-style picture of the object with the most pairs (needs
         offscreen OpenGL; when it fails, the report says why and goes on)
+    con, version : the connection every number is read from and the dataset version (run id)
+        it shows (``collect.dataset_connection``; default: every object the warehouse holds)
     """
     root = Path(root)
     out_dir = Path(out_dir) if out_dir is not None else root / REPORT_DIR
     out_dir.mkdir(parents=True, exist_ok=True)
-    stats = collect(root, config)
+    with dataset_connection(root, con, version) as con:
+        return _write_report(con, root, out_dir, config, picture, version)
+
+
+def _write_report(
+    con: duckdb.DuckDBPyConnection,
+    root: Path,
+    out_dir: Path,
+    config: StatsConfig,
+    picture: bool,
+    version: str | None,
+) -> ReportFiles:
+    stats = collect(root, config, con, version)
     figures = {
         "fig3a": figure_pairs_by_q_for(
             stats.curves, out_dir / "fig3a_pairs_by_q_for.png", config, stats.curves_from_sweep
@@ -120,13 +139,14 @@ def write_report(
                 picture_object["object_id"],
                 out_dir / "fig1_object.png",
                 pictures.PictureConfig(top_k=config.picture_top_k),
+                con=con,
             )
         except (pictures.PictureError, RuntimeError) as error:
             picture_error = f"{type(error).__name__}: {error}"
             logger.warning("report picture skipped: %s", picture_error)
 
     doc = _report_document(
-        root, stats, figures, picture_path, picture_error, picture_object, config
+        con, root, stats, figures, picture_path, picture_error, picture_object, config, version
     )
     report_md = out_dir / "report.md"
     report_html = out_dir / "report.html"
@@ -140,6 +160,7 @@ def _latest_config(stats: Statistics) -> dict:
 
 
 def _report_document(
+    con: duckdb.DuckDBPyConnection,
     root: Path,
     stats: Statistics,
     figures: dict[str, Path],
@@ -147,11 +168,17 @@ def _report_document(
     picture_error: str | None,
     picture_object: dict[str, Any] | None,
     config: StatsConfig,
+    version: str | None,
 ) -> Document:
     doc = Document()
     latest = stats.runs[0] if stats.runs else None
     run_config = _latest_config(stats)
     doc.heading("DA² warehouse statistics", 1)
+    if version is not None:
+        doc.paragraph(
+            f"Dataset version `{version}`: the objects of that run's version only, and the runs "
+            "up to it (`da2 stats --version`; `da2 versions` lists them)."
+        )
     if latest:
         doc.paragraph(
             f"Warehouse `{Path(root).resolve()}`; latest run `{latest['run_id']}` (preset "
@@ -305,7 +332,7 @@ def _report_document(
     else:
         doc.paragraph("Not drawn (no object has pairs, or pictures were turned off).")
 
-    _beyond_the_paper(doc, Path(root), figures["fig3a"].parent, run_config)
+    _beyond_the_paper(doc, con, root, figures["fig3a"].parent, run_config)
 
     doc.heading("Queries")
     doc.paragraph(
@@ -317,33 +344,30 @@ def _report_document(
     return doc
 
 
-def _beyond_the_paper(doc: Document, root: Path, out_dir: Path, run_config: dict) -> None:
+def _beyond_the_paper(
+    doc: Document, con: duckdb.DuckDBPyConnection, root: Path, out_dir: Path, run_config: dict
+) -> None:
     """Physics labels, dual-arm reachability and the learned model, where the warehouse has them
     (each section says how to make it when it does not)."""
     from da2_tasks.reach.select import reach_report_figure, reachable_good_by_category
     from da2_tasks.reports.physics import figure_payload_auc, lift_auc, payload_auc
-    from da2_tasks.store.queries import connect
 
-    con = connect(root)
-    try:
-        n_physics = con.sql("select count(*) from pair_physics").fetchall()[0][0]
-        n_lifts = con.sql("select count(*) from pair_lifts").fetchall()[0][0]
-        n_reach = con.sql("select count(*) from scene_reach").fetchall()[0][0]
-        reach_rows = reachable_good_by_category(con) if n_reach else []
-        reach_png = reach_report_figure(con, out_dir / "reach_by_category.png") if n_reach else None
-    finally:
-        con.close()
+    n_physics = con.sql("select count(*) from pair_physics").fetchall()[0][0]
+    n_lifts = con.sql("select count(*) from pair_lifts").fetchall()[0][0]
+    n_reach = con.sql("select count(*) from scene_reach").fetchall()[0][0]
+    reach_rows = reachable_good_by_category(con) if n_reach else []
+    reach_png = reach_report_figure(con, out_dir / "reach_by_category.png") if n_reach else None
     payload_kg = float(run_config.get("physics", {}).get("payload_kg", 6.0))
 
     doc.heading("Physics labels — which measure predicts a payload, and a lift")
     if n_physics:
-        rows = payload_auc(root)
+        rows = payload_auc(root, con=con)
         doc.image(figure_payload_auc(rows, out_dir / "payload_auc.png", payload_kg), "payload AUC")
         body = [[r.measure, r.auc, r.lo, r.hi, r.n_pos, r.n_neg, r.n_objects] for r in rows]
         header = ["measure", "AUC (payload_ok)", "95 % lo", "95 % hi", "ok", "not ok", "objects"]
         doc.table(header, body)
         if n_lifts:
-            lifted = lift_auc(root)
+            lifted = lift_auc(root, con=con)
             doc.image(
                 figure_payload_auc(lifted, out_dir / "lift_auc.png", payload_kg, what="lifting"),
                 "lift AUC",

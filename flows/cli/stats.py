@@ -1,6 +1,6 @@
 """``da2 stats``, ``da2 show object`` and ``da2 card`` (``da2 export`` / ``import``: ``interop``).
 
-    da2 stats [--warehouse DIR] [--out DIR] [--no-sweep] [--no-picture]
+    da2 stats [--warehouse DIR] [--out DIR] [--no-sweep] [--no-picture] [--version RUN_ID]
     da2 stats gamma-sweep [--warehouse DIR] [--gammas 0.2 0.3 0.4] [--sweep-limit N] [--preset ...]
     da2 show object OBJECT_ID [--out object.png] [--top-k K] [--style sticks|boxes]
     da2 card [--warehouse DIR] [--out DIR]
@@ -12,7 +12,10 @@ category, a Fig. 1-style picture), ``report.md`` / ``report.html``, ``DATASET_CA
 objects once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``)
 and compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
 ``--no-sweep`` (the sweep reuses the warehouse's latest run configuration, so a ``tiny`` warehouse
-gets a ``tiny`` sweep).
+gets a ``tiny`` sweep). ``stats --version RUN_ID`` (or ``latest``) reports the dataset as of that
+run: every number, figure, the card and the manifest from one connection whose views show that
+version's objects (``common.connect``, as ``da2 sql --version``); no sweep is run or drawn (the
+sweep samples the current meshes), Fig. 3a shows the version's own pairs.
 
 ``show object`` is registered on the ``show`` parser that ``flows.cli.build_parser`` creates.
 """
@@ -61,6 +64,15 @@ def register(subparsers, show, formatter_class) -> None:
         "--no-picture",
         action="store_true",
         help="skip the Fig. 1-style picture (needs offscreen GL)",
+    )
+    p.add_argument(
+        "--version",
+        dest="dataset_version",
+        default=None,
+        metavar="RUN_ID",
+        help="report the dataset as of a run (its objects only; `da2 versions` lists the run "
+        "ids; latest: the current dataset; no γ-sweep); default: every object the warehouse "
+        "holds",
     )
     p.add_argument(
         "--gammas",
@@ -155,8 +167,12 @@ def _stats_config(args):
 def cmd_stats(args) -> int:
     if not _require_warehouse(args.warehouse):
         return 2
+    version = args.dataset_version
+    if version is not None and args.mode == "gamma-sweep":
+        common.fail("--version reports an earlier dataset; gamma-sweep samples the current meshes")
+    con = common.connect(args.warehouse, version=version)  # an unknown version: exit 2 here
     sweep_code = 0
-    if args.mode == "gamma-sweep" or not args.no_sweep:
+    if version is None and (args.mode == "gamma-sweep" or not args.no_sweep):
         sweep_code = run_gamma_sweep(args)
         if args.mode == "gamma-sweep":
             return sweep_code
@@ -164,8 +180,11 @@ def cmd_stats(args) -> int:
 
     config = _stats_config(args)
     started = time.perf_counter()
-    files = report.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
-    card, manifest = card.write_card(args.warehouse, args.out, config)
+    files = report.write_report(
+        args.warehouse, args.out, config, not args.no_picture, con=con, version=version
+    )
+    card, manifest = card.write_card(args.warehouse, args.out, config, con=con, version=version)
+    con.close()
     print(
         f"da2 stats: wrote {files.report_md} and {files.report_html}, {len(files.figures)} figures"
         + (f", {files.picture.name}" if files.picture else "")
