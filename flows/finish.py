@@ -57,9 +57,13 @@ def refresh_query_layer(
     previous version stays current and ``da2.duckdb`` is still rewritten, over it and the
     newer shards)."""
     line = None
+
+    def damaged(text: str) -> None:  # a shard the compaction or the views cannot read
+        error(f"damaged shard {text}")
+
     drop_damaged_version(wh, error)
     try:
-        line = compact.compact(wh, config).line()
+        line = compact.compact(wh, config, on_damage=damaged).line()
         info(line)
     except Exception as failure:  # whatever went wrong, the previous version stands
         first = str(failure).splitlines()[0] if str(failure) else type(failure).__name__
@@ -69,7 +73,7 @@ def refresh_query_layer(
             warm_query_cache(wh)
         except Exception as failure:  # a cache only: the queries still answer without it
             error(f"warming the committed queries failed: {str(failure).splitlines()[0]}")
-    wh.write_duckdb_file(on_damage=lambda text: error(f"damaged shard {text}"))
+    wh.write_duckdb_file(on_damage=damaged)
     return line
 
 

@@ -169,11 +169,14 @@ def test_committed_queries_equal_over_materialised_views(wh):
 
 
 def test_failed_compaction_keeps_previous_version(wh):
+    import pyarrow as pa
+
     first = compact.compact(wh)
     before = _rows(_con(wh.root, False), "grasps")
     victim = sorted(wh.tables_dir.joinpath("grasps").glob("shard=[0-9a-f]*"))[0]
-    (victim / "data.parquet").write_bytes(b"not parquet")  # a damaged shard: compaction fails
-    with pytest.raises((OSError, ValueError)):  # pyarrow: ArrowInvalid
+    # rows that do not fit the schema (a required column missing): the compaction fails
+    pq.write_table(pa.table({"object_id": ["x"]}), victim / "data.parquet")
+    with pytest.raises(ValueError, match="column 'grasp_id' missing"):  # SchemaError
         compact.compact(wh)
     assert compact.current_version(wh.root) == first.version
     versions = [p.name for p in (wh.root / "compacted").iterdir() if p.is_dir()]
@@ -185,6 +188,85 @@ def test_failed_compaction_keeps_previous_version(wh):
     for part in manifest["tables"]["grasps"]["parts"]:
         assert pq.read_metadata(wh.root / "compacted" / first.version / part["file"]).num_rows
     assert len(before) == manifest["tables"]["grasps"]["parts"][0]["rows"]
+
+
+def _compacted_rows(root, table: str) -> dict[str, int]:
+    """Rows per shard in the current compacted version's parts of ``table``."""
+    manifest = compact.load_manifest(root)
+    files = [
+        root / "compacted" / manifest["version"] / p["file"]
+        for p in manifest["tables"][table]["parts"]
+    ]
+    column = (
+        pq.read_table(files[0]).column(compact.SHARD_COLUMN).to_pylist()
+        if len(files) == 1
+        else [k for f in files for k in pq.read_table(f).column(compact.SHARD_COLUMN).to_pylist()]
+    )
+    return {k: column.count(k) for k in set(column)}
+
+
+def test_a_damaged_changed_shard_does_not_fail_the_compaction(wh):
+    """Three grasps shards change after a compaction: one rewritten (intact), one compacted
+    shard overwritten with garbage, one new shard truncated. The compaction names the two
+    damaged ones (kept as compacted / left out: what the views serve), compacts the rest, and
+    the views answer as before it; once the files are repaired, the next compaction reads them."""
+    compact.compact(wh)
+    ids = sorted(k for k in compact.scan_shards(wh.root, "grasps") if k != "_empty")
+    garbage, rewritten, new = ids[0], ids[1], "feedfacefeedface"
+    original = wh.read("grasps", garbage)
+    wh.write("grasps", rewritten, wh.read("grasps", rewritten).slice(0, 2))
+    wh.shard_path("grasps", garbage).write_bytes(b"not parquet")
+    path = wh.write("grasps", new, wh.read("grasps", ids[2]).slice(0, 3))
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    served: list[str] = []
+    before = _rows(wh.connect(on_damage=served.append), "grasps")
+
+    named: list[str] = []
+    report = compact.compact(wh, on_damage=named.append)
+    assert compact.current_version(wh.root) == report.version
+    assert report.damaged == tuple(named) and len(named) == 2, named
+    assert "2 damaged shards not read" in report.line()
+    line = {key: next(n for n in named if f"shard={key}/" in n) for key in (garbage, new)}
+    assert "not a readable Parquet file" in line[garbage] and "compacted rows kept" in line[garbage]
+    assert "not a readable Parquet file" in line[new] and "left out" in line[new]
+    counts = _compacted_rows(wh.root, "grasps")
+    assert counts[rewritten] == 2 and counts[garbage] == original.num_rows and new not in counts
+    assert set(ids) <= set(counts)  # every other object's rows are in the new version
+    assert len(served) == 2  # the views named both before the compaction
+    again: list[str] = []
+    assert _rows(wh.connect(on_damage=again.append), "grasps") == before  # readers agree
+    assert again == []  # the folder is as compacted: the fast path does not look (verify does)
+    wh.write("grasps", ids[3], wh.read("grasps", ids[3]))  # touched: the views look, and name
+    assert _rows(wh.connect(on_damage=again.append), "grasps") == before and len(again) == 2
+
+    # Repaired (a run rewrites them): still changed since the version, so the next one reads them.
+    wh.write("grasps", garbage, original)
+    wh.write("grasps", new, wh.read("grasps", ids[2]).slice(0, 3))
+    named.clear()
+    report = compact.compact(wh, on_damage=named.append)
+    assert named == [] and report.damaged == ()
+    counts = _compacted_rows(wh.root, "grasps")
+    assert counts[garbage] == original.num_rows and counts[new] == 3
+    assert_same_as_shards(wh.root)
+
+
+def test_a_compacted_shard_deleted_from_its_folder_keeps_its_rows(wh):
+    """A file gone from its shard folder is damage, not a removal: the compaction keeps its
+    compacted rows (as the views serve them) and names it; a removed folder drops its rows."""
+    import shutil as sh
+
+    compact.compact(wh)
+    ids = sorted(k for k in compact.scan_shards(wh.root, "pairs") if k != "_empty")
+    n = wh.read("pairs", ids[0]).num_rows
+    wh.shard_path("pairs", ids[0]).unlink()
+    sh.rmtree(wh.shard_path("pairs", ids[1]).parent)
+    named: list[str] = []
+    compact.compact(wh, on_damage=named.append)
+    assert len(named) == 1 and f"shard={ids[0]}/" in named[0] and "missing" in named[0], named
+    counts = _compacted_rows(wh.root, "pairs")
+    assert counts[ids[0]] == n and ids[1] not in counts
+    con = wh.connect()
+    assert con.sql(f"select count(*) from pairs where object_id = '{ids[0]}'").fetchall()[0][0] == n
 
 
 def test_parts_split_at_shard_boundaries(wh):

@@ -227,15 +227,17 @@ def test_a_damaged_compacted_version_falls_back_to_each_tables_shards(wh):
     assert_connect_equals_shards(wh)
 
 
-def test_a_failed_compaction_does_not_fail_the_run_end(wh, prefect_harness):
-    """finish_run with a shard the compaction cannot read: logged, previous version kept, the
-    views (left without the damaged shard) and da2.duckdb still answer."""
+def test_a_damaged_new_shard_does_not_fail_the_run_end(wh, prefect_harness, caplog):
+    """finish_run with a new shard the compaction cannot read: named in one line, left out of
+    the new version (as the views leave it out), the rest compacted; the views and da2.duckdb
+    answer the same."""
     from prefect import flow, get_run_logger
 
     from da2_tasks.config import load_config
     from flows.finish import finish_run
 
     before = compact.current_version(wh.root)
+    n_lifts = _count(wh.connect(), "pair_lifts")
     bogus = wh.shard_path("pair_lifts", "feedfacefeedface")
     bogus.parent.mkdir(parents=True)
     bogus.write_bytes(b"not parquet")
@@ -247,14 +249,19 @@ def test_a_failed_compaction_does_not_fail_the_run_end(wh, prefect_harness):
         summary = {"run_id": "run-d", "n_objects": len(ids), "failures": []}
         return finish_run(wh, summary, ids, load_config("tiny"), get_run_logger())
 
-    assert finishing() is None
-    assert compact.current_version(wh.root) == before
+    line = finishing()
+    assert line is not None and "1 damaged shards not read" in line
+    assert compact.current_version(wh.root) not in (before, None)
+    named = [r.getMessage() for r in caplog.records if "feedfacefeedface" in r.getMessage()]
+    assert any("not a readable Parquet file" in m and "left out in" in m for m in named), named
     con = wh.connect()
-    assert compact.dataset_version_ids(con)[-1] == "run-d"  # recorded before compacting
+    assert compact.dataset_version_ids(con)[-1] == "run-d"
     file_con = duckdb.connect(str(wh.duckdb_path), read_only=True)
     file_con.execute("SET file_search_path = ?", [str(wh.root)])
     assert _count(file_con, "dataset_versions where run_id = 'run-d'") == len(ids)
     assert _count(file_con, "pair_lifts") == _count(con, "pair_lifts")
+    assert _count(con, "pair_lifts") == n_lifts  # the damaged shard left out, as before
+    assert "/tables/" not in _view_sql(con, "pairs")  # the rest is compacted and read from there
 
 
 def test_sql_version_errors_are_one_line(wh, capsys):

@@ -149,6 +149,61 @@ def test_damage_after_compaction_keeps_queries_and_the_next_run_repairs_it(clean
     assert "/tables/" not in views.fetchall()[0][0]  # the repaired shard is compacted
 
 
+def test_da2_compact_over_a_damaged_shard_compacts_the_rest_and_a_run_repairs_it(
+    clean, tmp_path, capsys
+):
+    """The way a user hits it: after a run, one object's pairs shard is overwritten with
+    garbage; `da2 compact` exits 0, names it in one line and publishes a version holding the
+    other object's pairs (re-packed) and the damaged shard's rows as compacted before (what
+    the views serve); the next run repairs the shard and compacts it again."""
+    import pyarrow.parquet as pq
+
+    from da2_tasks.store import compact
+    from flows.cli import main
+    from flows.pipeline import run_dataset
+
+    root = tmp_path / "wh"
+    shutil.copytree(clean[0], root)
+    wh = Warehouse(root)
+    before = compact.current_version(root)
+    keys = sorted(k for k in compact.scan_shards(root, "pairs") if k != "_empty")
+    victim, other = wh.shard_path("pairs", keys[0]), keys[1]
+    victim.write_bytes(b"garbage, not parquet")
+
+    def compacted_pairs() -> dict[str, int]:
+        manifest = compact.load_manifest(root)
+        parts = manifest["tables"]["pairs"]["parts"]
+        column = [
+            k
+            for p in parts
+            for k in pq.read_table(root / "compacted" / manifest["version"] / p["file"])
+            .column(compact.SHARD_COLUMN)
+            .to_pylist()
+        ]
+        return {k: column.count(k) for k in set(column)}
+
+    counts = compacted_pairs()
+    capsys.readouterr()
+    assert main(["compact", "--warehouse", str(root)]) == 0
+    out, err = capsys.readouterr()
+    assert compact.current_version(root) != before and "1 damaged shards not read" in out
+    assert len(err.splitlines()) == 1 and f"shard={keys[0]}/" in err, err
+    assert "not a readable Parquet file" in err and "compacted rows kept" in err
+    assert compacted_pairs() == counts  # the other object's rows re-packed, the victim's kept
+    assert other in counts
+    con = wh.connect()
+    assert con.sql("select count(*) from pairs").fetchall()[0][0] == len(clean[1]["pairs"])
+
+    summary = run_dataset(root, CONFIG, preset="tiny")  # the start-of-run check finds it
+    assert summary["n_failed"] == 0 and summary["n_repaired"] == 1, summary["task_states"]
+    assert verify(wh).ok and _tables(root) == clean[1]
+    capsys.readouterr()
+    assert main(["compact", "--warehouse", str(root)]) == 0
+    out, err = capsys.readouterr()
+    assert err == "" and "damaged" not in out  # repaired and compacted: nothing to name
+    assert compacted_pairs() == counts
+
+
 def test_a_stage_command_records_what_it_wrote(clean, tmp_path, capsys):
     """`da2 physics` with another payload rewrites every pair_physics shard: they are recorded
     in the manifest (verify stays clean, the next run repairs nothing), compacted, and

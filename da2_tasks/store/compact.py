@@ -32,8 +32,12 @@ keeps its compacted rows — as they were when compacted, read intact then — a
 An untouched table folder is not looked into, so a file damaged in place without its folder
 changing is served from its compacted copy unnamed: ``da2 verify`` and the start-of-run check
 of ``da2 dataset`` find it against ``manifest.json``, and that run rewrites it. Both paths
-therefore serve the same rows for a damaged shard. A compaction refuses a damaged changed
-shard (the previous version stays current) until a run has repaired it.
+therefore serve the same rows for a damaged shard. A compaction agrees with them: a changed or
+new shard it cannot read is named (``on_damage``, ``CompactionReport.damaged``) and left out of
+the new version — or, when the previous version held its rows, those rows are kept — and its
+record stays unlike its file, so it still counts as changed: the views go on treating it as
+above, and the next compaction reads it again (once a run has repaired it, its new rows). The
+rest of the warehouse compacts.
 """
 
 from __future__ import annotations
@@ -160,13 +164,15 @@ class CompactionReport:
     parts_written: int
     parts_kept: int  # unchanged parts hard-linked from the previous version
     rows: dict[str, int]  # rows per table in the new version
+    damaged: tuple[str, ...] = ()  # one line per changed shard that could not be read
 
     def line(self) -> str:
         rebuilt = ", ".join(self.tables_rebuilt) or "none"
+        damaged = f"; {len(self.damaged)} damaged shards not read" if self.damaged else ""
         return (
             f"compacted version {self.version} in {self.seconds:.1f} s: "
             f"{self.shards_read} shards read, {self.parts_written} parts written, "
-            f"{self.parts_kept} kept; tables rebuilt: {rebuilt}"
+            f"{self.parts_kept} kept; tables rebuilt: {rebuilt}{damaged}"
         )
 
 
@@ -321,12 +327,31 @@ def _read_shard(root: Path, table: str, key: str) -> pa.Table:
     return _with_shard(_conform(table, pq.read_table(path), path), key)
 
 
-def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> CompactionReport:
+def _read_shard_or_problem(root: Path, table: str, key: str) -> pa.Table | str:
+    """A changed shard's rows, or why its file cannot be read (worded as ``_cheap_problem``,
+    the views' check). Rows that do not fit the schema still raise SchemaError."""
+    try:
+        return _read_shard(root, table, key)
+    except FileNotFoundError:
+        return "missing"
+    except (OSError, pa.ArrowException) as error:  # pyarrow's ArrowInvalid: not Parquet
+        return f"not a readable Parquet file ({str(error).splitlines()[0][:80]})"
+
+
+def compact(
+    wh: Warehouse | Path,
+    config: CompactionConfig | None = None,
+    on_damage: Callable[[str], None] | None = None,
+) -> CompactionReport:
     """Build a new compacted version from the shards on disk and make it current.
 
     Incremental: parts whose shards are unchanged are reused (hard links); the rest are
     re-packed. The derived views of ``MATERIALISED`` are computed once over the new version and
     stored beside it. Old versions beyond ``keep_versions`` and abandoned builds are removed.
+
+    on_damage : gets one line per changed shard that cannot be read (path, reason, and whether
+        it was left out or its previous compacted rows kept; module docstring); the lines are in
+        the report's ``damaged`` too.
     """
     config = config or CompactionConfig()
     root = Path(wh.root if isinstance(wh, Warehouse) else wh)
@@ -343,7 +368,7 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
         "tables": {},
         "materialised": {},
     }
-    rebuilt, rows_per_table = [], {}
+    rebuilt, rows_per_table, damaged = [], {}, []
     n_read = n_written = n_kept = 0
     try:
         for table in SCHEMAS:
@@ -354,6 +379,12 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
             )
             dir_mtime = _settled_dir_mtime(root, table, config.racy_margin_s)
             entry, stats = _compact_table(root, table, old, previous_version, out, version, config)
+            for key, problem in sorted(stats["damaged"].items()):
+                fate = "its compacted rows kept" if key in old["shards"] else "left out"
+                line = f"tables/{table}/shard={key}/{SHARD_FILE}: {problem}; {fate} in {version}"
+                damaged.append(line)
+                if on_damage is not None:
+                    on_damage(line)
             atomic_write_bytes(json.dumps(entry).encode(), out / table / SHARDS_FILE)
             manifest["tables"][table] = {
                 "parts": [{"file": p["file"], "rows": p["rows"]} for p in entry["parts"]],
@@ -383,6 +414,7 @@ def compact(wh: Warehouse | Path, config: CompactionConfig | None = None) -> Com
         parts_written=n_written,
         parts_kept=n_kept,
         rows=rows_per_table,
+        damaged=tuple(damaged),
     )
 
 
@@ -456,6 +488,10 @@ def _compact_table(
     old_shards = {k: tuple(v) for k, v in old["shards"].items()}
     changed = {k for k, stat in current.items() if old_shards.get(k) != stat}
     removed = set(old_shards) - set(current)
+    # A compacted shard whose file is gone from its folder is damage, not a removal (a removed
+    # or superseded shard takes its folder): its compacted rows stay, as the views serve them.
+    damaged = {k: "missing" for k in removed if shard_file(root, table, k).parent.is_dir()}
+    removed -= set(damaged)
     stale = changed | removed
     small = config.small_part_fraction * config.part_rows
     keep, dirty = [], []
@@ -492,7 +528,7 @@ def _compact_table(
         written += 1
 
     to_read = sorted(k for k in changed if k != EMPTY_SHARD)
-    for piece in _pieces(root, table, dirty, old_version, stale, to_read, config):
+    for piece in _pieces(root, table, dirty, old_version, stale, to_read, config, damaged):
         if not piece.num_rows:
             continue
         if buffer and buffered + piece.num_rows > config.part_rows:
@@ -502,15 +538,30 @@ def _compact_table(
     if buffer:
         flush()
     parts.sort(key=lambda p: p["keys"][0] if p["keys"] else "")
-    entry = {"shards": {k: list(v) for k, v in sorted(current.items())}, "parts": parts}
-    stats = {"read": len(to_read), "written": written, "kept": len(keep), "dropped": len(dirty)}
+    # A damaged shard's record is its previous one (its rows kept) or none (left out): never
+    # its file's stat, so it stays changed for the views and the next compaction.
+    record = {k: v for k, v in current.items() if k not in damaged}
+    record |= {k: old_shards[k] for k in damaged if k in old_shards}
+    entry = {"shards": {k: list(v) for k, v in sorted(record.items())}, "parts": parts}
+    stats = {
+        "read": len(to_read) - len(set(damaged).intersection(to_read)),
+        "written": written,
+        "kept": len(keep),
+        "dropped": len(dirty),
+        "damaged": damaged,
+    }
     return entry, stats
 
 
-def _pieces(root, table, dirty, old_version, stale, to_read, config):
+def _pieces(root, table, dirty, old_version, stale, to_read, config, damaged: dict[str, str]):
     """The rows to re-pack, a whole shard at a time at most: the unchanged shards of dirty
     parts (read from the part, cheaper than from the shards), then the changed shards in key
-    order, read by a thread pool a batch at a time (memory stays about one part's worth)."""
+    order, read by a thread pool a batch at a time (memory stays about one part's worth).
+
+    damaged : {key: problem}, filled in with each changed shard that cannot be read; at the
+        end, the rows the dirty parts hold of those previously compacted are re-packed as they
+        were (what the views serve for them).
+    """
     import pyarrow.compute as pc
 
     stale_keys = pa.array(sorted(stale), pa.string())
@@ -521,7 +572,18 @@ def _pieces(root, table, dirty, old_version, stale, to_read, config):
     with ThreadPoolExecutor(max_workers=max(1, config.read_threads)) as pool:
         for start in range(0, len(to_read), batch):
             keys = to_read[start : start + batch]
-            yield from pool.map(lambda key: _read_shard(root, table, key), keys)
+            for key, piece in zip(
+                keys, pool.map(lambda k: _read_shard_or_problem(root, table, k), keys), strict=True
+            ):
+                if isinstance(piece, str):
+                    damaged[key] = piece
+                else:
+                    yield piece
+    kept = pa.array(sorted(set(damaged).intersection(stale)), pa.string())
+    for part in dirty if len(kept) else []:  # the damaged shards' compacted rows, unchanged
+        if set(kept.to_pylist()).intersection(part["keys"]):
+            data = pq.read_table(compacted_dir(root) / old_version / part["file"])
+            yield data.filter(pc.is_in(data.column(SHARD_COLUMN), kept))
 
 
 def _remove_old_versions(root: Path, current: str, keep: int) -> list[Path]:

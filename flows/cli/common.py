@@ -102,6 +102,42 @@ def warehouse_arg(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def command(
+    subparsers,
+    name: str,
+    help: str,
+    formatter_class,
+    func=None,
+    *,
+    config: bool = False,
+) -> argparse.ArgumentParser:
+    """A sub-command's parser with the arguments most share: ``--warehouse``, the config flags
+    (``add_config_args``) when ``config``, and ``func`` as its ``args.func``."""
+    parser = subparsers.add_parser(name, help=help, formatter_class=formatter_class)
+    warehouse_arg(parser)
+    if config:
+        add_config_args(parser)
+    if func is not None:
+        parser.set_defaults(func=func)
+    return parser
+
+
+def missing_warehouse(warehouse: Path) -> str | None:
+    """Why ``warehouse`` is not a warehouse (it has no ``tables/``), or None."""
+    if (warehouse / "tables").is_dir():
+        return None
+    return f"no warehouse at {warehouse} (run `da2 dataset` first)"
+
+
+def require_warehouse(warehouse: Path, command: str | None = None) -> bool:
+    """Whether ``warehouse`` is a warehouse; when not, one line on stderr
+    (``da2 <command>: error: no warehouse at ...``) and the caller returns EXIT_BAD_INPUT."""
+    problem = missing_warehouse(warehouse)
+    if problem is not None:
+        print(f"da2{' ' + command if command else ''}: error: {problem}", file=sys.stderr)
+    return problem is None
+
+
 def load_config(args: argparse.Namespace) -> Any:
     """The RunConfig of a command's --preset, --config, --limit and --seed (validated: a bad
     value is one line and exit 2)."""

@@ -12,44 +12,40 @@ from flows.cli import common
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser(
+    common.command(
+        subparsers,
         "compact",
-        help="pack changed shards into the compacted files the views read (incremental)",
-        formatter_class=formatter_class,
+        "pack changed shards into the compacted files the views read (incremental)",
+        formatter_class,
+        cmd_compact,
     )
-    common.warehouse_arg(p)
-    p.set_defaults(func=cmd_compact)
-
-    p = subparsers.add_parser(
+    common.command(
+        subparsers,
         "versions",
-        help="the dataset versions recorded (objects per run)",
-        formatter_class=formatter_class,
+        "the dataset versions recorded (objects per run)",
+        formatter_class,
+        cmd_versions,
     )
-    common.warehouse_arg(p)
-    p.set_defaults(func=cmd_versions)
 
 
 def cmd_compact(args) -> int:
-    from da2_tasks.store import compact
+    """What the end of every run does (``flows.finish.refresh_query_layer``): a damaged
+    compacted version dropped, the warehouse compacted (a damaged changed shard named and
+    left out, the rest compacted), the query cache warmed, ``da2.duckdb`` rewritten."""
     from da2_tasks.store.warehouse import Warehouse, warehouse_lock
-    from flows.finish import drop_damaged_version, warm_query_cache
+    from flows.finish import refresh_query_layer
 
-    if not (args.warehouse / "tables").is_dir():
-        print(f"da2 compact: error: no warehouse at {args.warehouse}", file=sys.stderr)
-        return 2
+    if not common.require_warehouse(args.warehouse, "compact"):
+        return common.EXIT_BAD_INPUT
     wh = Warehouse(args.warehouse.resolve()).init()
     with warehouse_lock(wh.root, on_wait=lambda line: print(f"da2 compact: {line}")):
-        drop_damaged_version(wh, lambda line: print(f"da2 compact: {line}", file=sys.stderr))
-        try:
-            report = compact.compact(wh)
-        except Exception as error:  # a damaged shard, a full disk: the previous version stays
-            first = str(error).splitlines()[0] if str(error) else type(error).__name__
-            print(f"da2 compact: error: {first} (previous version kept)", file=sys.stderr)
-            return 2
-        warm_query_cache(wh)
-        wh.write_duckdb_file()
-    print(f"da2 compact: {report.line()}")
-    return 0
+        line = refresh_query_layer(
+            wh,
+            None,
+            info=lambda text: print(f"da2 compact: {text}"),
+            error=lambda text: print(f"da2 compact: {text}", file=sys.stderr),
+        )
+    return 0 if line is not None else 2  # None: failed, the previous version stays current
 
 
 def cmd_versions(args) -> int:
