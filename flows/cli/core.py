@@ -29,10 +29,12 @@ API_PROBE_TIMEOUT_S = 3.0  # a PREFECT_API_URL that does not answer /health in t
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "dataset",
-        help="build the dataset: ingest, sample, label, payload, render, reach, splits (cached)",
-        formatter_class=formatter_class,
+        "build the dataset: ingest, sample, label, payload, render, reach, splits (cached)",
+        formatter_class,
+        config=True,
     )
     common.one_line_errors(p)
     p.add_argument(
@@ -42,8 +44,6 @@ def register(subparsers, show, formatter_class) -> None:
         help="folder of OBJ/STL/PLY/OFF/GLB meshes (ShapeNetSem metadata.csv honoured); "
         "default: the embedded procedural set",
     )
-    common.warehouse_arg(p)
-    common.add_config_args(p)
     p.add_argument(
         "--runner",
         default="thread",
@@ -69,17 +69,17 @@ def register(subparsers, show, formatter_class) -> None:
         "free; 0: exit 3 at once)",
     )
 
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "serve",
-        help="re-generate the dataset on a cron schedule (Prefect deployment)",
-        formatter_class=formatter_class,
+        "re-generate the dataset on a cron schedule (Prefect deployment)",
+        formatter_class,
+        config=True,
     )
     p.add_argument("--cron", required=True, help='schedule, e.g. "0 3 * * *" (03:00 daily)')
     p.add_argument(
         "--meshes", type=Path, default=None, help="meshes folder (default: the embedded set)"
     )
-    common.warehouse_arg(p)
-    common.add_config_args(p)
     common.one_line_errors(p)
 
     p = subparsers.add_parser(
@@ -122,22 +122,20 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument("--max-rows", type=common.positive_int, default=100, help="rows printed at most")
     p.add_argument("--csv", action="store_true", help="print CSV instead of a table")
 
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "verify",
-        help="check every shard against the manifest and every object for completeness",
-        formatter_class=formatter_class,
+        "check every shard against the manifest and every object for completeness",
+        formatter_class,
     )
     common.one_line_errors(p)
-    common.warehouse_arg(p)
     p.add_argument(
         "--quick", action="store_true", help="sizes and footers only (no hashing), as runs do"
     )
 
-    p = subparsers.add_parser(
-        "info", help="what the warehouse holds", formatter_class=formatter_class
+    common.one_line_errors(
+        common.command(subparsers, "info", "what the warehouse holds", formatter_class)
     )
-    common.one_line_errors(p)
-    common.warehouse_arg(p)
 
     p = subparsers.add_parser(
         "config", help="print the resolved configuration", formatter_class=formatter_class
@@ -352,8 +350,8 @@ def cmd_verify(args) -> int:
     from da2_tasks.store.verify import verify
     from da2_tasks.store.warehouse import Warehouse, WarehouseError
 
-    if not (args.warehouse / "tables").is_dir():
-        common.fail(f"no warehouse at {args.warehouse} (run `da2 dataset` first)")
+    if not common.require_warehouse(args.warehouse):
+        return common.EXIT_BAD_INPUT
     try:
         report = verify(Warehouse(args.warehouse.resolve()), full=not args.quick)
     except WarehouseError as error:

@@ -108,9 +108,8 @@ def cmd_export(args) -> int:
     from da2_tasks.interop.common import InteropError
     from da2_tasks.interop.exports import export_warehouse
 
-    if not (args.warehouse / "tables").is_dir():
-        print(f"da2 export: error: no warehouse at {args.warehouse}", file=sys.stderr)
-        return 2
+    if not common.require_warehouse(args.warehouse, "export"):
+        return common.EXIT_BAD_INPUT
     try:
         config = load_interop_config(args.config)
         summary = export_warehouse(args.warehouse, args.dir, args.fmt, config, split=args.split)

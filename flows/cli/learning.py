@@ -17,12 +17,13 @@ from flows.cli import common
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "train",
-        help="train Dual-PointNetGPD on the rendered scenes (cached; resumes when killed)",
-        formatter_class=formatter_class,
+        "train Dual-PointNetGPD on the rendered scenes (cached; resumes when killed)",
+        formatter_class,
+        cmd_train,
     )
-    common.warehouse_arg(p)
     p.add_argument(
         "--preset",
         default="tiny",
@@ -41,14 +42,14 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument(
         "--evaluate", action="store_true", help="run `da2 evaluate` on the model afterwards"
     )
-    p.set_defaults(func=cmd_train)
 
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "evaluate",
-        help="predictions on the val/test scenes and every docs/spec.md §8 metric, with references",
-        formatter_class=formatter_class,
+        "predictions on the val/test scenes and every docs/spec.md §8 metric, with references",
+        formatter_class,
+        cmd_evaluate,
     )
-    common.warehouse_arg(p)
     p.add_argument(
         "--checkpoint",
         type=Path,
@@ -56,7 +57,6 @@ def register(subparsers, show, formatter_class) -> None:
         help="a checkpoint file (default: the warehouse's latest trained model)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs in reports/")
-    p.set_defaults(func=cmd_evaluate)
 
 
 def _fail(command: str, message: str) -> int:
@@ -64,18 +64,12 @@ def _fail(command: str, message: str) -> int:
     return 2
 
 
-def _check_warehouse(warehouse: Path) -> str | None:
-    if not (warehouse / "tables").is_dir():
-        return f"no warehouse at {warehouse} (run `da2 dataset` first)"
-    return None
-
-
 def precheck_training(warehouse: Path, split_config, train_config) -> str | None:
     """The reason training cannot start (before anything is written), or None."""
     from da2_tasks.learning.splits import SplitError, make_split
     from da2_tasks.store.warehouse import Warehouse
 
-    problem = _check_warehouse(warehouse)
+    problem = common.missing_warehouse(warehouse)
     if problem:
         return problem
     con = Warehouse(warehouse).connect()
@@ -122,9 +116,8 @@ def cmd_train(args) -> int:
         )
     except ValueError as error:
         return _fail("train", str(error))
-    problem = _check_warehouse(args.warehouse)
-    if problem:
-        return _fail("train", problem)
+    if not common.require_warehouse(args.warehouse, "train"):
+        return common.EXIT_BAD_INPUT
     from flows.learning import split_config_of
 
     split_config = split_config_of(args.warehouse)
@@ -155,9 +148,8 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    problem = _check_warehouse(args.warehouse)
-    if problem:
-        return _fail("evaluate", problem)
+    if not common.require_warehouse(args.warehouse, "evaluate"):
+        return common.EXIT_BAD_INPUT
     from da2_tasks.config import load_train_config
     from da2_tasks.learning.checkpoint import CheckpointError, load_checkpoint
 

@@ -14,13 +14,14 @@ from flows.cli import common
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "physics",
-        help="force-optimised payload of every pair (cached per object; table pair_physics)",
-        formatter_class=formatter_class,
+        "force-optimised payload of every pair (cached per object; table pair_physics)",
+        formatter_class,
+        cmd_physics,
+        config=True,
     )
-    common.warehouse_arg(p)
-    common.add_config_args(p)
     p.add_argument(
         "--payload-kg",
         type=float,
@@ -37,15 +38,15 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument(
         "--bootstrap", type=int, default=1000, help="bootstrap replicates (seeded by --seed)"
     )
-    p.set_defaults(func=cmd_physics)
 
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "lift",
-        help="simulate dual-gripper lifts of a stratified sample of pairs (MuJoCo; pair_lifts)",
-        formatter_class=formatter_class,
+        "simulate dual-gripper lifts of a stratified sample of pairs (MuJoCo; pair_lifts)",
+        formatter_class,
+        cmd_lift,
+        config=True,
     )
-    common.warehouse_arg(p)
-    common.add_config_args(p)
     p.add_argument(
         "--pairs-per-object",
         type=int,
@@ -53,18 +54,13 @@ def register(subparsers, show, formatter_class) -> None:
         help="pairs simulated per object (None: the config's lift_pairs_per_object, 20)",
     )
     p.add_argument("--payload-kg", type=float, default=None, help="simulated mass [kg] (None: 6)")
-    p.set_defaults(func=cmd_lift)
 
 
 def _config(args, **overrides):
     """The command's RunConfig with [physics] overrides, or None after a one-line error."""
     import dataclasses
 
-    if not (args.warehouse / "tables").is_dir():
-        print(
-            f"da2: error: no warehouse at {args.warehouse} (run `da2 dataset` first)",
-            file=sys.stderr,
-        )
+    if not common.require_warehouse(args.warehouse):
         return None
     try:
         config = common.load_config(args)

@@ -19,28 +19,28 @@ from flows.cli import common
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "reach",
-        help="label each scene's pairs reachable by the dual-arm setup (cached per scene)",
-        formatter_class=formatter_class,
+        "label each scene's pairs reachable by the dual-arm setup (cached per scene)",
+        formatter_class,
+        cmd_reach,
+        config=True,
     )
-    common.warehouse_arg(p)
-    common.add_config_args(p)
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks (threads)")
-    p.set_defaults(func=cmd_reach)
 
-    s = show.add_parser(
+    s = common.command(
+        show,
         "arms",
-        help="the two arms (capsules) executing one pair of a scene",
-        formatter_class=formatter_class,
+        "the two arms (capsules) executing one pair of a scene",
+        formatter_class,
+        cmd_show_arms,
+        config=True,
     )
     s.add_argument("scene_id", help="scenes.scene_id")
     s.add_argument("--pair", type=int, required=True, help="pairs.pair_id of the scene's object")
     s.add_argument("--out", type=Path, default=Path("arms.png"), help="PNG file to write")
     s.add_argument("--max-points", type=int, default=20000, help="cloud points drawn at most")
-    common.warehouse_arg(s)
-    common.add_config_args(s)
-    s.set_defaults(func=cmd_show_arms)
 
 
 def cmd_reach(args) -> int:
@@ -49,12 +49,8 @@ def cmd_reach(args) -> int:
     from da2_tasks.reach.arms import setup_path
     from flows.reach import run_reach
 
-    if not (args.warehouse / "tables").is_dir():
-        print(
-            f"da2 reach: error: no warehouse at {args.warehouse} (run `da2 dataset` first)",
-            file=sys.stderr,
-        )
-        return 2
+    if not common.require_warehouse(args.warehouse, "reach"):
+        return common.EXIT_BAD_INPUT
     try:
         config = common.load_config(args)
         setup_path(config.reach.setup)

@@ -24,10 +24,13 @@ from flows.cli import common
 
 
 def register(subparsers, show, formatter_class) -> None:
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "select",
-        help="best grasp pairs on a raw camera cloud (top-k T_cam_tcp + picture)",
-        formatter_class=formatter_class,
+        "best grasp pairs on a raw camera cloud (top-k T_cam_tcp + picture)",
+        formatter_class,
+        cmd_select,
+        config=True,
     )
     p.add_argument("--cloud", type=Path, required=True, help="N×3 cloud: .npy, .npz or .ply [m]")
     p.add_argument("--checkpoint", type=Path, default=None, help="trained model (da2 train)")
@@ -47,37 +50,30 @@ def register(subparsers, show, formatter_class) -> None:
         help="σ_m normaliser [m] for analytic scores (default: checkpoint, else the "
         "warehouse's pairs, else the built-in reference)",
     )
-    common.warehouse_arg(p)
-    common.add_config_args(p)
-    p.set_defaults(func=cmd_select)
 
-    e = subparsers.add_parser(
+    e = common.command(
+        subparsers,
         "export-cloud",
-        help="a scene's camera-1 depth cloud (object + table), camera frame",
-        formatter_class=formatter_class,
+        "a scene's camera-1 depth cloud (object + table), camera frame",
+        formatter_class,
+        cmd_export_cloud,
+        config=True,
     )
-    add_export_cloud_args(e)
-    e.set_defaults(func=cmd_export_cloud)
+    e.add_argument("scene_id", help="scenes.scene_id")
+    e.add_argument("--out", type=Path, required=True, help=".npy file to write (N×3, m)")
 
-    c = subparsers.add_parser(
+    c = common.command(
+        subparsers,
         "closed-loop",
-        help="select on each test scene's camera-1 cloud, check the pair on the mesh",
-        formatter_class=formatter_class,
+        "select on each test scene's camera-1 cloud, check the pair on the mesh",
+        formatter_class,
+        cmd_closed_loop,
+        config=True,
     )
     c.add_argument("--checkpoint", type=Path, default=None, help="trained model (da2 train)")
     c.add_argument(
         "--split", default="test", help="splits.split whose scenes are checked ('all': every scene)"
     )
-    common.warehouse_arg(c)
-    common.add_config_args(c)
-    c.set_defaults(func=cmd_closed_loop)
-
-
-def add_export_cloud_args(parser) -> None:
-    parser.add_argument("scene_id", help="scenes.scene_id")
-    parser.add_argument("--out", type=Path, required=True, help=".npy file to write (N×3, m)")
-    common.warehouse_arg(parser)
-    common.add_config_args(parser)
 
 
 FALLBACK_MSV_MAX = 0.048  # σ_m normaliser [m] when neither checkpoint nor warehouse gives one:
@@ -227,8 +223,8 @@ def cmd_export_cloud(args) -> int:
     from da2_tasks.store.warehouse import Warehouse, atomic_write_bytes
     from flows.select import SceneUnavailable, export_scene_cloud
 
-    if not (args.warehouse / "tables").is_dir():
-        return _error("export-cloud", f"no warehouse at {args.warehouse} (run `da2 dataset`)")
+    if not common.require_warehouse(args.warehouse, "export-cloud"):
+        return common.EXIT_BAD_INPUT
     if args.out.suffix.lower() != ".npy":
         return _error("export-cloud", f"{args.out}: write a .npy file")
     config = common.load_config(args)
@@ -251,8 +247,8 @@ def cmd_closed_loop(args) -> int:
     from da2_tasks.store.warehouse import Warehouse
     from flows.select import SceneUnavailable, run_closed_loop, test_scenes
 
-    if not (args.warehouse / "tables").is_dir():
-        return _error("closed-loop", f"no warehouse at {args.warehouse} (run `da2 dataset`)")
+    if not common.require_warehouse(args.warehouse, "closed-loop"):
+        return common.EXIT_BAD_INPUT
     config = common.load_config(args)
     wh = Warehouse(args.warehouse).init()
     scene_ids, note = test_scenes(wh, args.split)

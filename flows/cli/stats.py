@@ -36,11 +36,12 @@ def register(subparsers, show, formatter_class) -> None:
     from da2_tasks.config import StatsConfig
 
     defaults = StatsConfig()
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "stats",
-        formatter_class=formatter_class,
-        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) "
-        "from committed SQL",
+        "statistics report (Fig. 3a/3b, Table I, distributions, class balance) from committed SQL",
+        formatter_class,
+        cmd_stats,
     )
     p.add_argument(
         "mode",
@@ -50,7 +51,6 @@ def register(subparsers, show, formatter_class) -> None:
         help="report: figures + report + card + manifest; gamma-sweep: sample the first "
         "objects once per γ into <warehouse>/sweeps/ and compare them (Fig. 3a)",
     )
-    common.warehouse_arg(p)
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)"
     )
@@ -113,12 +113,13 @@ def register(subparsers, show, formatter_class) -> None:
         help="global seed of the sweep (default: the configuration's)",
     )
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks of the sweep (threads)")
-    p.set_defaults(func=cmd_stats)
 
-    s = show.add_parser(
+    s = common.command(
+        show,
         "object",
-        formatter_class=formatter_class,
-        help="an object with its best pairs as grippers coloured by score (the paper's Fig. 1)",
+        "an object with its best pairs as grippers coloured by score (the paper's Fig. 1)",
+        formatter_class,
+        cmd_show_object,
     )
     s.add_argument(
         "object_id",
@@ -134,26 +135,17 @@ def register(subparsers, show, formatter_class) -> None:
         choices=["sticks", "boxes"],
         help="grippers as the authors' stick figure, or as our collision boxes",
     )
-    common.warehouse_arg(s)
-    s.set_defaults(func=cmd_show_object)
 
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "card",
-        formatter_class=formatter_class,
-        help="write the dataset card and manifest (counts, config, seeds, sources, shard hashes)",
+        "write the dataset card and manifest (counts, config, seeds, sources, shard hashes)",
+        formatter_class,
+        cmd_card,
     )
-    common.warehouse_arg(p)
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)"
     )
-    p.set_defaults(func=cmd_card)
-
-
-def _require_warehouse(path: Path) -> bool:
-    if not (path / "tables").is_dir():
-        print(f"da2: error: no warehouse at {path} (run `da2 dataset` first)", file=sys.stderr)
-        return False
-    return True
 
 
 def _stats_config(args):
@@ -165,8 +157,8 @@ def _stats_config(args):
 
 
 def cmd_stats(args) -> int:
-    if not _require_warehouse(args.warehouse):
-        return 2
+    if not common.require_warehouse(args.warehouse):
+        return common.EXIT_BAD_INPUT
     version = args.dataset_version
     if version is not None and args.mode == "gamma-sweep":
         common.fail("--version reports an earlier dataset; gamma-sweep samples the current meshes")
@@ -316,8 +308,8 @@ def run_gamma_sweep(args) -> int:
 def cmd_show_object(args) -> int:
     from da2_tasks.reports import pictures
 
-    if not _require_warehouse(args.warehouse):
-        return 2
+    if not common.require_warehouse(args.warehouse):
+        return common.EXIT_BAD_INPUT
     config = dataclasses.replace(
         pictures.PictureConfig(), top_k=args.top_k, gripper_style=args.style
     )
@@ -333,8 +325,8 @@ def cmd_show_object(args) -> int:
 def cmd_card(args) -> int:
     from da2_tasks.reports import card
 
-    if not _require_warehouse(args.warehouse):
-        return 2
+    if not common.require_warehouse(args.warehouse):
+        return common.EXIT_BAD_INPUT
     card, manifest = card.write_card(args.warehouse, args.out)
     print(f"da2 card: wrote {card} and {manifest}")
     return 0
