@@ -125,20 +125,28 @@ def holdout_eligible(con, object_ids: list[str]) -> np.ndarray:
     return eligible if eligible.any() else np.ones(len(object_ids), dtype=bool)
 
 
-def split_config_of(warehouse: str | Path) -> SplitConfig:
-    """The SplitConfig of the warehouse's latest dataset run (``runs.config_json``), else the
-    default: ``da2 train`` then keeps the split the dataset run wrote."""
+def latest_run_setting(warehouse: str | Path, json_path: str) -> str | None:
+    """A setting of the warehouse's latest dataset run: its ``runs.config_json`` at
+    ``json_path`` (e.g. ``$.splits``), as text; None when no run or no such field."""
     con = Warehouse(Path(warehouse)).connect()
     try:
-        found = con.sql(
-            "select json_extract_string(config_json, '$.splits') from runs "
-            "order by finished_at desc limit 1"
+        found = con.execute(
+            "select json_extract_string(config_json, ?) from runs "
+            "order by finished_at desc limit 1",
+            [json_path],
         ).fetchall()
     finally:
         con.close()
-    if not found or not found[0][0]:
+    return found[0][0] if found and found[0][0] else None
+
+
+def split_config_of(warehouse: str | Path) -> SplitConfig:
+    """The SplitConfig of the warehouse's latest dataset run (``runs.config_json``), else the
+    default: ``da2 train`` then keeps the split the dataset run wrote."""
+    text = latest_run_setting(warehouse, "$.splits")
+    if text is None:
         return SplitConfig()
-    data = json.loads(found[0][0])
+    data = json.loads(text)
     known = {f.name for f in dataclasses.fields(SplitConfig)}
     return SplitConfig(**{k: v for k, v in data.items() if k in known})
 
@@ -565,15 +573,7 @@ def prepare_crops(warehouse: str, scenes: list[dict], config: TrainConfig, gripp
 
 def _gripper_of(warehouse: str | Path) -> str:
     """The gripper of the warehouse's latest dataset run (its RunConfig.sampling.gripper)."""
-    con = Warehouse(Path(warehouse)).connect()
-    try:
-        found = con.sql(
-            "select json_extract_string(config_json, '$.sampling.gripper') from runs "
-            "order by finished_at desc limit 1"
-        ).fetchall()
-    finally:
-        con.close()
-    return found[0][0] if found and found[0][0] else "robotiq_2f85"
+    return latest_run_setting(warehouse, "$.sampling.gripper") or "robotiq_2f85"
 
 
 @flow(name="train")
