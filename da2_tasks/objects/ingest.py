@@ -269,15 +269,40 @@ def problem_row(problem: PathProblem, seed: int) -> dict:
     object_id = hashlib.sha256(
         json.dumps(["path-problem", problem.source_set, problem.rel_path, problem.sha256]).encode()
     ).hexdigest()[:16]
+    return rejected_row(
+        object_id=object_id,
+        source_path=problem.rel_path,
+        source_sha256=problem.sha256,
+        source_name=problem.name,
+        source_set=problem.source_set,
+        category=problem.category,
+        reason=problem.reason,
+        seed=seed,
+    )
+
+
+def rejected_row(
+    *,
+    object_id: str,
+    source_path: str,
+    source_sha256: str | None,
+    source_name: str,
+    source_set: str,
+    category: str,
+    reason: str | None,
+    seed: int,
+) -> dict:
+    """An ``objects`` row of status 'rejected': the source's identity, no mesh (the geometry
+    columns empty). ``ingest_source`` fills it in when the mesh passes."""
     return {
         "object_id": object_id,
-        "source_path": problem.rel_path,
-        "source_sha256": problem.sha256,
-        "source_name": problem.name,
-        "source_set": problem.source_set,
-        "category": problem.category,
+        "source_path": source_path,
+        "source_sha256": source_sha256,
+        "source_name": source_name,
+        "source_set": source_set,
+        "category": category,
         "status": "rejected",
-        "reason": problem.reason,
+        "reason": reason,
         "scale": None,
         "extents_m": None,
         "n_vertices": 0,
@@ -407,25 +432,16 @@ def ingest_source(source: SourceMesh, config: IngestConfig, seed: int) -> tuple[
     data = Path(source.path).read_bytes()
     sha = sha256_bytes(data)
     object_id = object_id_for(sha, source.up, config, seed)
-    row = {
-        "object_id": object_id,
-        "source_path": source.rel_path,
-        "source_sha256": sha,
-        "source_name": source.name,
-        "source_set": source.source_set,
-        "category": source.category,
-        "status": "rejected",
-        "reason": None,
-        "scale": None,
-        "extents_m": None,
-        "n_vertices": 0,
-        "n_faces": 0,
-        "watertight": False,
-        "area_m2": None,
-        "volume_m3": None,
-        "mesh_path": None,
-        "seed": seed,
-    }
+    row = rejected_row(
+        object_id=object_id,
+        source_path=source.rel_path,
+        source_sha256=sha,
+        source_name=source.name,
+        source_set=source.source_set,
+        category=source.category,
+        reason=None,
+        seed=seed,
+    )
     try:
         mesh = load_mesh(data, Path(source.path).suffix)
         normalised = normalise(
