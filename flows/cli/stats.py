@@ -1,6 +1,6 @@
 """``da2 stats``, ``da2 show object`` and ``da2 card`` (``da2 export`` / ``import``: ``interop``).
 
-    da2 stats [--warehouse DIR] [--out DIR] [--no-sweep] [--no-picture]
+    da2 stats [--warehouse DIR] [--out DIR] [--no-sweep] [--no-picture] [--version RUN_ID]
     da2 stats gamma-sweep [--warehouse DIR] [--gammas 0.2 0.3 0.4] [--sweep-limit N] [--preset ...]
     da2 show object OBJECT_ID [--out object.png] [--top-k K] [--style sticks|boxes]
     da2 card [--warehouse DIR] [--out DIR]
@@ -12,7 +12,10 @@ category, a Fig. 1-style picture), ``report.md`` / ``report.html``, ``DATASET_CA
 objects once per γ into ``<warehouse>/sweeps/gamma-<γ>/`` (cached per object like ``da2 dataset``)
 and compares their Q_for distributions (Fig. 3a); plain ``stats`` runs it before the report unless
 ``--no-sweep`` (the sweep reuses the warehouse's latest run configuration, so a ``tiny`` warehouse
-gets a ``tiny`` sweep).
+gets a ``tiny`` sweep). ``stats --version RUN_ID`` (or ``latest``) reports the dataset as of that
+run: every number, figure, the card and the manifest from one connection whose views show that
+version's objects (``common.connect``, as ``da2 sql --version``); no sweep is run or drawn (the
+sweep samples the current meshes), Fig. 3a shows the version's own pairs.
 
 ``show object`` is registered on the ``show`` parser that ``flows.cli.build_parser`` creates.
 """
@@ -33,11 +36,12 @@ def register(subparsers, show, formatter_class) -> None:
     from da2_tasks.config import StatsConfig
 
     defaults = StatsConfig()
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "stats",
-        formatter_class=formatter_class,
-        help="statistics report (Fig. 3a/3b, Table I, distributions, class balance) "
-        "from committed SQL",
+        "statistics report (Fig. 3a/3b, Table I, distributions, class balance) from committed SQL",
+        formatter_class,
+        cmd_stats,
     )
     p.add_argument(
         "mode",
@@ -47,7 +51,6 @@ def register(subparsers, show, formatter_class) -> None:
         help="report: figures + report + card + manifest; gamma-sweep: sample the first "
         "objects once per γ into <warehouse>/sweeps/ and compare them (Fig. 3a)",
     )
-    common.warehouse_arg(p)
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)"
     )
@@ -61,6 +64,15 @@ def register(subparsers, show, formatter_class) -> None:
         "--no-picture",
         action="store_true",
         help="skip the Fig. 1-style picture (needs offscreen GL)",
+    )
+    p.add_argument(
+        "--version",
+        dest="dataset_version",
+        default=None,
+        metavar="RUN_ID",
+        help="report the dataset as of a run (its objects only; `da2 versions` lists the run "
+        "ids; latest: the current dataset; no γ-sweep); default: every object the warehouse "
+        "holds",
     )
     p.add_argument(
         "--gammas",
@@ -101,12 +113,13 @@ def register(subparsers, show, formatter_class) -> None:
         help="global seed of the sweep (default: the configuration's)",
     )
     p.add_argument("--workers", type=int, default=2, help="concurrent tasks of the sweep (threads)")
-    p.set_defaults(func=cmd_stats)
 
-    s = show.add_parser(
+    s = common.command(
+        show,
         "object",
-        formatter_class=formatter_class,
-        help="an object with its best pairs as grippers coloured by score (the paper's Fig. 1)",
+        "an object with its best pairs as grippers coloured by score (the paper's Fig. 1)",
+        formatter_class,
+        cmd_show_object,
     )
     s.add_argument(
         "object_id",
@@ -122,26 +135,17 @@ def register(subparsers, show, formatter_class) -> None:
         choices=["sticks", "boxes"],
         help="grippers as the authors' stick figure, or as our collision boxes",
     )
-    common.warehouse_arg(s)
-    s.set_defaults(func=cmd_show_object)
 
-    p = subparsers.add_parser(
+    p = common.command(
+        subparsers,
         "card",
-        formatter_class=formatter_class,
-        help="write the dataset card and manifest (counts, config, seeds, sources, shard hashes)",
+        "write the dataset card and manifest (counts, config, seeds, sources, shard hashes)",
+        formatter_class,
+        cmd_card,
     )
-    common.warehouse_arg(p)
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default: <warehouse>/reports)"
     )
-    p.set_defaults(func=cmd_card)
-
-
-def _require_warehouse(path: Path) -> bool:
-    if not (path / "tables").is_dir():
-        print(f"da2: error: no warehouse at {path} (run `da2 dataset` first)", file=sys.stderr)
-        return False
-    return True
 
 
 def _stats_config(args):
@@ -153,10 +157,14 @@ def _stats_config(args):
 
 
 def cmd_stats(args) -> int:
-    if not _require_warehouse(args.warehouse):
-        return 2
+    if not common.require_warehouse(args.warehouse):
+        return common.EXIT_BAD_INPUT
+    version = args.dataset_version
+    if version is not None and args.mode == "gamma-sweep":
+        common.fail("--version reports an earlier dataset; gamma-sweep samples the current meshes")
+    con = common.connect(args.warehouse, version=version)  # an unknown version: exit 2 here
     sweep_code = 0
-    if args.mode == "gamma-sweep" or not args.no_sweep:
+    if version is None and (args.mode == "gamma-sweep" or not args.no_sweep):
         sweep_code = run_gamma_sweep(args)
         if args.mode == "gamma-sweep":
             return sweep_code
@@ -164,8 +172,11 @@ def cmd_stats(args) -> int:
 
     config = _stats_config(args)
     started = time.perf_counter()
-    files = report.write_report(args.warehouse, args.out, config, picture=not args.no_picture)
-    card, manifest = card.write_card(args.warehouse, args.out, config)
+    files = report.write_report(
+        args.warehouse, args.out, config, not args.no_picture, con=con, version=version
+    )
+    card, manifest = card.write_card(args.warehouse, args.out, config, con=con, version=version)
+    con.close()
     print(
         f"da2 stats: wrote {files.report_md} and {files.report_html}, {len(files.figures)} figures"
         + (f", {files.picture.name}" if files.picture else "")
@@ -297,8 +308,8 @@ def run_gamma_sweep(args) -> int:
 def cmd_show_object(args) -> int:
     from da2_tasks.reports import pictures
 
-    if not _require_warehouse(args.warehouse):
-        return 2
+    if not common.require_warehouse(args.warehouse):
+        return common.EXIT_BAD_INPUT
     config = dataclasses.replace(
         pictures.PictureConfig(), top_k=args.top_k, gripper_style=args.style
     )
@@ -314,8 +325,8 @@ def cmd_show_object(args) -> int:
 def cmd_card(args) -> int:
     from da2_tasks.reports import card
 
-    if not _require_warehouse(args.warehouse):
-        return 2
+    if not common.require_warehouse(args.warehouse):
+        return common.EXIT_BAD_INPUT
     card, manifest = card.write_card(args.warehouse, args.out)
     print(f"da2 card: wrote {card} and {manifest}")
     return 0
