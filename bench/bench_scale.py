@@ -38,9 +38,11 @@ import pyarrow.compute as pc
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from da2_tasks.config import InteropConfig  # noqa: E402
 from da2_tasks.store import compact  # noqa: E402
 from da2_tasks.store.queries import query_names, query_parameters, query_text  # noqa: E402
 from da2_tasks.store.warehouse import TABLE_VIEW_SQL, Warehouse  # noqa: E402
+from flows.finish import warm_query_cache  # noqa: E402
 from schemas import SCHEMAS  # noqa: E402
 
 OBJECT_TABLES = ("objects", "grasps", "grasp_stats", "pairs", "pair_stats", "pair_physics")
@@ -208,17 +210,12 @@ def _relabel(data: pa.Table, table: str, oid: str, sid: str | None, rng) -> pa.T
     return out
 
 
-_REPLICATOR: Replicator | None = None
-
-
-def _init_worker(source: str, sizes: dict, scenes: int) -> None:
-    global _REPLICATOR
-    _REPLICATOR = Replicator(Path(source), sizes, scenes)
+_REPLICATOR: Replicator | None = None  # made once by grow(); the forked writers inherit it
 
 
 def _write_chunk(args) -> int:
     root, indices = args
-    assert _REPLICATOR is not None  # set by _init_worker in each pool process
+    assert _REPLICATOR is not None  # set by grow() before the pool forks
     _REPLICATOR.write(Path(root), indices)
     return len(indices)
 
@@ -234,8 +231,10 @@ def grow(root: Path, source: Path, stop: int, sizes: dict, scenes: int, workers:
     done = complete_objects(root, scenes)
     missing = [i for i in range(stop) if synthetic_id(i) not in done]
     chunks = [(str(root), missing[a : a + 250]) for a in range(0, len(missing), 250)]
-    ctx = get_context("fork")
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(str(source), sizes, scenes)) as p:
+    global _REPLICATOR
+    _REPLICATOR = Replicator(source, sizes, scenes)  # an incomplete source fails here, once
+    ctx = get_context("fork")  # (a pool initializer that raises is respawned without end)
+    with ctx.Pool(workers) as p:
         for _ in p.imap_unordered(_write_chunk, chunks):
             pass
     return len(missing)
@@ -280,6 +279,10 @@ def default_params(root: Path, n: int) -> tuple[dict, dict]:
     scenes = con.sql(
         "select distinct scene_id from selection_checks order by scene_id limit 50"
     ).fetchall()
+    ends = con.sql(  # objects_with_pair_count: a file holding this object's pairs is imported
+        "select min(omega), max(omega), min(msv), max(msv) from pairs where object_id = ?",
+        params=[synthetic_id(n // 2)],
+    ).fetchall()[0]
     con.close()
 
     def object_near(index: int) -> str:  # an id with a hex letter: `--param` would read
@@ -299,6 +302,11 @@ def default_params(root: Path, n: int) -> tuple[dict, dict]:
         "usable_only": False,
         "n": 2001,  # objects_with_pair_count: an imported DA² file's pairs per object
         "scene_ids": [r[0] for r in scenes],
+        "omega_min": ends[0],
+        "omega_max": ends[1],
+        "msv_min": ends[2],
+        "msv_max": ends[3],
+        "tol": InteropConfig().match_tol,
     }
     other = dict(default, bins=25, k=5, object_id=object_near(n // 3), paper_medium=0.8)
     other.update(paper_good=0.9, split="val", usable_only=True, n=1500, scene_ids=[])
@@ -349,11 +357,21 @@ API = (
 )
 
 
+BULK_QUERIES = ("learning_samples", "payload_measures")  # answers of 20–25 M rows at 10 k: read
+# whole by their callers (flows/learning.py, da2_tasks/reports/physics.py) through run_query
+
+
 def time_query_process(root: Path, name: str, params: dict, wired: bool) -> float:
     """One committed query in a fresh process, the CLI's start included."""
     argv = query_command(root, name, params)
     if argv is not None:
         return time_cli(argv, wired)
+    return time_api(root, name, params)
+
+
+def time_api(root: Path, name: str, params: dict) -> float:
+    """``run_query(compact.connect(root), name, **params)`` in a fresh Python process: the
+    whole answer as a pyarrow Table, as the project's callers fetch it (start included)."""
     started = time.perf_counter()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     subprocess.run(
@@ -474,17 +492,25 @@ def time_duckdb_file(path: Path, sql: str) -> float:
 
 
 def build_source(work: Path) -> Path:
+    """A real tiny warehouse with every table the replicator copies: `da2 dataset`, then a
+    trained model with its evaluation (models, train_epochs, predictions), simulated lifts
+    (pair_lifts) and the closed-loop checks (selection_checks). Each step runs once: a step
+    whose table already has shards is skipped (a source built by an earlier call is kept)."""
     source = work / "source"
-    if (source / "tables" / "runs").is_dir() and len(
-        compact.scan_shards(source, "runs")
-    ) > 1:  # a run beside _empty
-        return source
     env = dict(os.environ, PYTHONPATH=str(ROOT), PREFECT_HOME=str(work / "prefect"))
     env.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "180")
     da2 = [sys.executable, "-c", PLAIN]
-    subprocess.run(
-        [*da2, "dataset", "--preset", "tiny", "--warehouse", str(source)], env=env, check=True
+    where = ["--warehouse", str(source)]
+    steps = (
+        ("runs", ["dataset", "--preset", "tiny"]),
+        ("predictions", ["train", "--preset", "tiny", "--epochs", "2", "--evaluate"]),
+        ("pair_lifts", ["lift", "--preset", "tiny"]),
+        ("selection_checks", ["closed-loop", "--preset", "tiny"]),
     )
+    for table, argv in steps:
+        if set(compact.scan_shards(source, table)) - {"_empty"}:
+            continue  # built by an earlier call
+        subprocess.run([*da2, *argv, *where], env=env, check=True)
     return source
 
 
@@ -518,6 +544,11 @@ def main() -> int:
         help="time every query on the per-shard views up to this size; beyond, a subset",
     )
     parser.add_argument("--no-baseline", action="store_true", help="time the compacted views only")
+    parser.add_argument(
+        "--no-warm",
+        action="store_true",
+        help="skip what a run's end does after compacting (flows.finish.warm_query_cache)",
+    )
     parser.add_argument(
         "--build-only", action="store_true", help="grow and compact the warehouse, time nothing"
     )
@@ -554,6 +585,12 @@ def main() -> int:
         report = compact.compact(wh)
         noop = compact.compact(wh)
         print(f"N = {n}: written in {write_s:.0f} s; {report.line()}; no-op {noop.seconds:.1f} s")
+        warm_s = None
+        if not args.no_warm:  # what a run's end does after its compaction (finish_run)
+            started = time.perf_counter()
+            warmed = warm_query_cache(wh)
+            warm_s = time.perf_counter() - started
+            print(f"  warmed {len(warmed)} committed queries' stored results in {warm_s:.1f} s")
         if args.build_only:
             continue
         con = compacted_connect(root)
@@ -573,6 +610,7 @@ def main() -> int:
             "compaction_s": report.seconds,
             "compaction_shards_read": report.shards_read,
             "noop_compaction_s": noop.seconds,
+            "warm_s": warm_s,
             "load": os.getloadavg()[0],
         }
         values, other = default_params(root, n)
@@ -601,6 +639,14 @@ def main() -> int:
             row[f"{mode}_queries"] = time_every_query(
                 root, values, other, wired, 2 if wired else 1, subset
             )
+            if wired:  # computed over the views (no stored result), in this process
+                row["compacted_computed"] = time_queries(root, connect, values)
+                row["compacted_fetch"] = {q: time_api(root, q, {}) for q in BULK_QUERIES}
+                print(
+                    "  bulk, whole answer via run_query in a fresh process: "
+                    + ", ".join(f"{q} {t:.2f} s" for q, t in row["compacted_fetch"].items()),
+                    flush=True,
+                )
             path = write_duckdb(root, wired)
             row[f"{mode}_duckdb_file_count_pairs_s"] = time_duckdb_file(
                 path, "select count(*) from pairs"
@@ -615,6 +661,10 @@ def main() -> int:
     return 0
 
 
+def _short(value) -> str:
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
 def print_row(row: dict) -> None:
     print(
         f"\n## N = {row['n_objects']:,} objects: {row['pairs']:,} pairs, "
@@ -626,6 +676,7 @@ def print_row(row: dict) -> None:
         f"written in {row['write_s']:.0f} s; compaction {row['compaction_s']:.1f} s "
         f"({row['compaction_shards_read']:,} shards read), no-op compaction "
         f"{row['noop_compaction_s']:.2f} s"
+        + (f"; warm-up (run's end) {row['warm_s']:.1f} s" if row.get("warm_s") else "")
     )
     print("\n| what | per-shard views [s] | compacted [s] |\n|---|---:|---:|")
     for label, key in (
@@ -639,21 +690,26 @@ def print_row(row: dict) -> None:
     compacted = row["compacted_queries"]
     shards = row.get("per_shard_queries", {})
     duck = row.get("compacted_duckdb_file_queries", {})
+    computed = row.get("compacted_computed", {})
     print(
         "\n| committed query (fresh process, CLI start incl.) | per-shard 1st [s] "
-        "| compacted 1st [s] | 2nd [s] | other parameters [s] | da2.duckdb [s] |"
-        "\n|---|---:|---:|---:|---:|---:|"
+        "| compacted 1st [s] | 2nd [s] | other parameters [s] | da2.duckdb [s] "
+        "| computed, in process [s] |"
+        "\n|---|---:|---:|---:|---:|---:|---:|"
     )
     for name, t in compacted.items():
         base = shards.get(name, {}).get("first_s")
         other = t.get("other_s")
-        changed = ", ".join(f"{k}={v}" for k, v in t.get("other_params", {}).items())
+        changed = ", ".join(f"{k}={_short(v)}" for k, v in t.get("other_params", {}).items())
         print(
             f"| {name} | {'–' if base is None else f'{base:.2f}'} | **{t['first_s']:.2f}** "
             f"| {t.get('second_s', float('nan')):.2f} "
             f"| {'–' if other is None else f'{other:.2f} ({changed})'} "
-            f"| {duck.get(name, float('nan')):.2f} |"
+            f"| {duck.get(name, float('nan')):.2f} "
+            f"| {computed.get(name, float('nan')):.2f} |"
         )
+    for name, t in row.get("compacted_fetch", {}).items():
+        print(f"{name}: the whole answer through run_query (fresh process) {t:.2f} s")
     under = [n for n, t in compacted.items() if t["first_s"] < 1.0]
     print(f"\n{len(under)} of {len(compacted)} committed queries < 1 s on the first call")
     sys.stdout.flush()

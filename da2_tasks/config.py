@@ -727,3 +727,8 @@ class CompactionConfig:
     cache_max_rows: int = 100_000  # a committed query's result is stored with the compacted
     # version (read back by the next call) only up to this many rows [rows]: the report's
     # aggregates are small; a bulk answer (a training loader's 25 M rows) would copy the dataset
+    # at each call that asks for it
+    warm_max_rows: int = 50_000_000  # the run's end (flows.finish.warm_query_cache) stores the
+    # parameterless queries' results up to this many rows [rows]: the bulk answers too
+    # (learning_samples, 25 M rows at 10 k objects; payload_measures, 20 M), once per version,
+    # so a training run or the bootstrap reads them back instead of re-joining and re-sorting

@@ -66,7 +66,7 @@ def refresh_query_layer(
         error(f"compaction failed, previous version kept: {first}")
     if line is not None:
         try:
-            warm_query_cache(wh)
+            warm_query_cache(wh, config)
         except Exception as failure:  # a cache only: the queries still answer without it
             error(f"warming the committed queries failed: {str(failure).splitlines()[0]}")
     wh.write_duckdb_file(on_damage=lambda text: error(f"damaged shard {text}"))
@@ -182,19 +182,39 @@ def _compacted(wh: Warehouse) -> bool:
         return False  # unreadable: the compaction below reports why
 
 
-def warm_query_cache(wh: Warehouse) -> list[str]:
-    """Run every committed query without parameters once over the new compacted version, so
-    the first ``da2 stats`` / ``run_query`` after a run reads stored results."""
-    from da2_tasks.store.queries import query_names, query_parameters, query_text
+def warm_query_cache(wh: Warehouse, config: CompactionConfig | None = None) -> list[str]:
+    """Store the committed queries' results over the new compacted version, so the first
+    ``da2 stats`` / ``da2 sql --query`` / ``run_query`` after a run reads them back: every
+    query without parameters (bulk answers too, up to ``CompactionConfig.warm_max_rows``:
+    the training loader's and the bootstrap's inputs), and the parameterised ones with the
+    values ``da2 stats`` passes (``report_parameters``). Returns the names warmed."""
+    from da2_tasks.store.queries import (
+        query_names,
+        query_parameters,
+        query_text,
+        report_parameters,
+    )
 
+    limit = (config or CompactionConfig()).warm_max_rows
     con = compact.connect(wh.root)
     warmed = []
     try:
+        sets = report_parameters(con)
         for name in query_names():
             sql = query_text(name)
-            if query_parameters(sql):
+            params = {} if not query_parameters(sql) else sets.get(name)
+            if params is None:
                 continue  # cached at first use, per parameter set
-            compact.cached_query(con, name, sql, {}, lambda sql=sql: con.sql(sql).to_arrow_table())
+            compact.cached_query(
+                con,
+                name,
+                sql,
+                params,
+                lambda sql=sql, params=params: (
+                    con.sql(sql, params=params) if params else con.sql(sql)
+                ).to_arrow_table(),
+                max_rows=limit,
+            )
             warmed.append(name)
     finally:
         con.close()

@@ -141,12 +141,16 @@ def test_folder_mtimes_hook_and_materialised_scores(wh):
 
 # Parameters for every committed query over the tiny warehouse (the first object, split...).
 def _query_params(con) -> dict:
-    first = con.sql("select min(object_id), count(*) from pairs group by object_id order by 1")
-    object_id, n_pairs = first.fetchall()[0]
+    first = con.sql(
+        "select object_id, count(*), min(omega), max(omega), min(msv), max(msv) from pairs "
+        "group by object_id order by 1"
+    )
+    object_id, n_pairs, omega_min, omega_max, msv_min, msv_max = first.fetchall()[0]
     return {
         "bins": 7, "k": 3, "object_id": object_id, "paper_medium": 0.8, "paper_good": 0.9,
         "model_id": "m", "split": "test", "setup": "ur5e_pair", "usable_only": True,
-        "n": n_pairs, "scene_ids": ["x"],
+        "n": n_pairs, "scene_ids": ["x"], "omega_min": omega_min, "omega_max": omega_max,
+        "msv_min": msv_min, "msv_max": msv_max, "tol": 1e-9,
     }  # fmt: skip
 
 
@@ -301,3 +305,104 @@ def test_run_query_and_da2_sql_read_the_stored_result(wh, capsys):
     wh.write("pairs", key, wh.read("pairs", key).slice(0, 3))
     changed = run_query(wh.connect(), "dataset_counts")
     assert changed.column("n_pairs")[0].as_py() < first.column("n_pairs")[0].as_py()
+
+
+OBJECTS_WITH_PAIR_COUNT_BEFORE = """
+WITH wanted AS (SELECT object_id FROM object_pair_counts WHERE n_pairs = $n)
+SELECT p.object_id, list(p.omega ORDER BY p.omega) AS omega, list(p.msv ORDER BY p.msv) AS msv
+FROM pairs p
+SEMI JOIN wanted w USING (object_id)
+GROUP BY p.object_id
+ORDER BY p.object_id
+"""  # objects_with_pair_count before it took the lists' ends: every object with $n pairs
+
+
+def test_objects_with_pair_count_keeps_every_object_the_importer_would_match(wh):
+    """The candidates (count, and the sorted lists' ends within tol) hold every object whose
+    sorted ω and σ_m match within tol, with the same lists as the query without the ends; an
+    end moved by more than tol leaves the object out, by less keeps it."""
+    import numpy as np
+
+    from da2_tasks.interop.da2_h5 import Da2Import, same_pairs_object
+    from da2_tasks.store.queries import rows
+
+    compact.compact(wh)
+    con = wh.connect()
+    tol = 1e-9
+    everything = {
+        n: con.sql(OBJECTS_WITH_PAIR_COUNT_BEFORE, params={"n": n}).to_arrow_table().to_pylist()
+        for (n,) in con.sql("select distinct n_pairs from object_pair_counts").fetchall()
+    }
+    assert sum(len(v) for v in everything.values()) > 1
+    for n, before in everything.items():
+        for row in before:
+            omega, msv = np.array(row["omega"]), np.array(row["msv"])
+            ends = {"omega_min": omega[0], "omega_max": omega[-1]}
+            ends |= {"msv_min": msv[0], "msv_max": msv[-1]}
+            got = rows(con, "objects_with_pair_count", n=n, tol=tol, **ends)
+            matching = [
+                r
+                for r in before
+                if np.allclose(r["omega"], omega, rtol=0.0, atol=tol, equal_nan=True)
+                and np.allclose(r["msv"], msv, rtol=0.0, atol=tol, equal_nan=True)
+            ]
+            assert row in got and all(r in got for r in matching)
+            assert all(r in before for r in got)  # the same rows, fewer of them
+            far = rows(con, "objects_with_pair_count", n=n, tol=tol, **(ends | {
+                "msv_max": msv[-1] + 3 * tol}))  # fmt: skip
+            assert row not in far
+            near = rows(con, "objects_with_pair_count", n=n, tol=tol, **(ends | {
+                "msv_max": msv[-1] + tol / 2}))  # fmt: skip
+            assert row in near
+            imported = Da2Import(
+                object_id="x", source_sha256="x", exported_object_id=None,
+                exported_source_sha256=None, mesh_ply=None, n_grasps=0, n_pairs=n,
+                tables={"pairs": {"omega": omega[::-1].tolist(), "msv": msv.tolist()}},
+            )  # fmt: skip
+            assert same_pairs_object(con, imported, tol) == matching[0]["object_id"]
+
+
+def test_da2_sql_prints_a_stored_answer_without_duckdb(wh, capsys):
+    """After the run's end stores the answers (``warm_query_cache``, bulk ones too), ``da2 sql
+    --query`` prints a stored one as it prints a computed one (its first rows, the row count,
+    or all of it as CSV) without importing DuckDB; a shard written since makes it compute."""
+    import io
+    import subprocess
+    import sys
+
+    import pyarrow.csv as pacsv
+
+    from da2_tasks.store.queries import query_text, stored_result
+    from flows.cli import common, main
+    from flows.finish import warm_query_cache
+
+    compact.compact(wh)
+    warmed = warm_query_cache(wh)
+    assert {"learning_samples", "payload_measures", "measure_histograms"} <= set(warmed)
+    con = _con(wh.root, False)
+    for name, params in (("learning_samples", {}), ("measure_histograms", {"bins": 30})):
+        want = con.sql(query_text(name), params=params).to_arrow_table()
+        assert want.num_rows > 5
+        path = stored_result(wh.root, name, **params)
+        assert path is not None and pq.read_table(path).equals(want)
+        argv = ["sql", "--query", name, "--warehouse", str(wh.root), "--max-rows", "5"]
+        argv += [f"--param={k}={v}" for k, v in params.items()]
+        assert main(argv) == 0
+        assert capsys.readouterr().out == common.format_table(want, 5) + "\n"
+        csv = io.BytesIO()
+        pacsv.write_csv(want, csv)
+        cli = [sys.executable, "-m", "flows.cli", *argv, "--csv"]
+        done = subprocess.run(cli, capture_output=True)
+        assert done.returncode == 0 and done.stdout == csv.getvalue()
+    probe = (
+        "import sys; from flows.cli import main; main(sys.argv[1:]); "
+        "print('duckdb' in sys.modules, file=sys.stderr)"
+    )
+    argv = ["sql", "--query", "learning_samples", "--warehouse", str(wh.root)]
+    done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stderr.strip().splitlines()[-1] == "False"
+    key = sorted(k for k in compact.scan_shards(wh.root, "pairs") if k != "_empty")[0]
+    wh.write("pairs", key, wh.read("pairs", key).slice(0, 3))
+    assert stored_result(wh.root, "learning_samples") is None
+    done = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stderr.strip().splitlines()[-1] == "True"

@@ -572,7 +572,13 @@ def same_pairs_object(con, imported: Da2Import, tol: float) -> str | None:
         return None
     omega = np.sort(np.asarray(imported.tables["pairs"]["omega"], dtype=np.float64))
     msv = np.sort(np.asarray(imported.tables["pairs"]["msv"], dtype=np.float64))
-    for row in rows(con, "objects_with_pair_count", n=n):
+    ends = {  # the candidates: objects whose sorted lists' ends are within tol of these
+        "omega_min": float(omega[0]),
+        "omega_max": float(omega[-1]),
+        "msv_min": float(msv[0]),
+        "msv_max": float(msv[-1]),
+    }
+    for row in rows(con, "objects_with_pair_count", n=n, tol=float(tol), **ends):
         if np.allclose(row["omega"], omega, rtol=0.0, atol=tol, equal_nan=True) and np.allclose(
             row["msv"], msv, rtol=0.0, atol=tol, equal_nan=True
         ):

@@ -84,6 +84,7 @@ MATERIALISED_VIEWS = (
     "pair_scores",  # every pair's scores and class (one row per pair)
     "object_pair_counts",  # per object: pairs, score sum/mean/max, pairs per class
     "object_grasp_counts",  # per object: grasps
+    "object_pair_fingerprints",  # per object: pairs, min / max of ω and σ_m (imports' match)
     "pair_measures",  # the four dexterity measures of every pair (a narrow file)
     "pair_measure_stats",  # per dexterity measure: count, min, quantiles, max, mean
     "pair_gamma",  # every pair's Q_for with its grasp's friction cone γ (Fig. 3a)
@@ -802,6 +803,70 @@ def connect(root: Path, on_damage: Callable[[str], None] | None = None):
 QUERY_CACHE = "queries"  # under a compacted version: results of committed queries
 
 
+def whole_version(root: Path, manifest=_LOAD) -> str | None:
+    """The compacted version whose files alone hold every table's rows (no shard changed,
+    added or removed since; the check ``create_views`` makes, here without DuckDB: one
+    ``stat`` per untouched table); None otherwise (or never compacted, or unreadable)."""
+    root = Path(root)
+    try:
+        manifest = load_manifest(root) if manifest is _LOAD else manifest
+    except CompactionError:
+        return None
+    if not isinstance(manifest, dict):
+        return None
+    for table in SCHEMAS:
+        if not table_view_select(root, table, manifest, None)[1]:
+            return None
+    return str(manifest["version"])
+
+
+def query_result_path(root: Path, version: str, name: str, sql: str, params: dict) -> Path:
+    """Where a committed query's result over a compacted version is stored: keyed by the
+    query's text, its parameters and the derived views' SQL."""
+    import hashlib
+
+    blob = json.dumps([sql, sorted((k, str(v)) for k, v in params.items()), _views_hash()])
+    key = hashlib.sha256(blob.encode()).hexdigest()[:16]
+    return compacted_dir(root) / version / QUERY_CACHE / f"{name}-{key}.parquet"
+
+
+def stored_query_result(root: Path, name: str, sql: str, params: dict) -> Path | None:
+    """The stored result of a committed query (``cached_query``) that a connection to
+    ``root`` would read back now, or None: the file exists, and the current compacted
+    version holds every table's rows. For a reader that needs no connection (``da2 sql
+    --query`` prints a stored answer without opening DuckDB)."""
+    version = whole_version(root)
+    if version is None:
+        return None
+    path = query_result_path(root, version, name, sql, params)
+    return path if path.is_file() else None
+
+
+def _write_query_result(result: pa.Table, path: Path) -> None:
+    """Atomically (a temporary file, then ``os.replace``), snappy-compressed in DuckDB-sized
+    row groups: a stored result is read back whole (a bulk one in parallel by row group), or
+    by its first row group only (``da2 sql`` prints the first rows of a bulk answer)."""
+    import tempfile
+
+    from da2_tasks.store.warehouse import _temp_prefix, _umask_mode
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_temp_prefix(), suffix=".parquet.tmp")
+    os.close(fd)
+    try:
+        pq.write_table(
+            result,
+            tmp,
+            compression=MATERIALISED_COMPRESSION,
+            row_group_size=CompactionConfig().row_group_rows,
+        )
+        os.chmod(tmp, _umask_mode())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
 def cached_query(
     con, name: str, sql: str, params: dict, run, max_rows: int | None = None
 ) -> pa.Table:
@@ -809,13 +874,14 @@ def cached_query(
 
     When the connection's views read a compacted version with no newer shard (create_views
     records it), the result of ``run()`` is stored beside that version, keyed by the query's
-    text, its parameters and the derived views' SQL, and later calls read it back; a new
-    compaction starts afresh. Otherwise ``run()`` is simply called. ``run`` returns a pyarrow
-    Table (``run_query`` passes its own body). A result of more than ``max_rows`` rows
-    (default ``CompactionConfig.cache_max_rows``) is returned and not stored.
+    text, its parameters and the derived views' SQL (``query_result_path``), and later calls
+    read it back; a new compaction starts afresh. Otherwise ``run()`` is simply called.
+    ``run`` returns a pyarrow Table (``run_query`` passes its own body). A result of more
+    than ``max_rows`` rows (default ``CompactionConfig.cache_max_rows``) is returned and not
+    stored; the run's end (``flows.finish.warm_query_cache``) stores the parameterless
+    queries' results whatever their size.
     """
     import contextlib
-    import hashlib
 
     import duckdb
 
@@ -826,9 +892,7 @@ def cached_query(
         version = None
     if not version:
         return run()
-    blob = json.dumps([sql, sorted((k, str(v)) for k, v in params.items()), _views_hash()])
-    key = hashlib.sha256(blob.encode()).hexdigest()[:16]
-    path = compacted_dir(root) / version / QUERY_CACHE / f"{name}-{key}.parquet"
+    path = query_result_path(root, version, name, sql, params)
     if path.exists():
         try:
             return pq.read_table(path)
@@ -839,8 +903,6 @@ def cached_query(
     if result.num_rows > limit:
         return result  # a bulk answer: computed each time, never copied beside the version
     if (compacted_dir(root) / version).is_dir():  # not removed by a newer compaction meanwhile
-        from da2_tasks.store.warehouse import atomic_write_table
-
         with contextlib.suppress(OSError):  # a read-only warehouse: the result still returns
-            atomic_write_table(result, path)
+            _write_query_result(result, path)
     return result

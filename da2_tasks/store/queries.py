@@ -45,6 +45,19 @@ def query_parameters(sql: str) -> set[str]:
     return set(_PARAMETER.findall(code))
 
 
+def _check_parameters(name: str, sql: str, params: dict) -> None:
+    wanted = query_parameters(sql)
+    if wanted != set(params):
+        raise QueryError(f"query {name!r} binds {sorted(wanted)}, got {sorted(params)}")
+
+
+def _log_query(name: str) -> None:
+    log = os.environ.get(QUERY_LOG_ENV)
+    if log:
+        with open(log, "a", encoding="utf-8") as handle:
+            handle.write(name + "\n")
+
+
 def run_query(con, name: str, **params: Any) -> pa.Table:
     """Run ``da2_tasks/store/sql/queries/<name>.sql`` with bound parameters (a pyarrow Table).
 
@@ -53,9 +66,7 @@ def run_query(con, name: str, **params: Any) -> pa.Table:
     (computed once per version and parameter set).
     """
     sql = query_text(name)
-    wanted = query_parameters(sql)
-    if wanted != set(params):
-        raise QueryError(f"query {name!r} binds {sorted(wanted)}, got {sorted(params)}")
+    _check_parameters(name, sql, params)
     from da2_tasks.store import compact  # compact builds on the warehouse, as this module does
 
     def compute() -> pa.Table:
@@ -65,11 +76,42 @@ def run_query(con, name: str, **params: Any) -> pa.Table:
     # Over a compacted version with no newer shard the result is stored beside the version
     # and read back by the next call (the run's end warms the parameterless ones).
     table = compact.cached_query(con, name, sql, params, compute)
-    log = os.environ.get(QUERY_LOG_ENV)
-    if log:
-        with open(log, "a", encoding="utf-8") as handle:
-            handle.write(name + "\n")
+    _log_query(name)
     return table
+
+
+def stored_result(root: Path, name: str, **params: Any) -> Path | None:
+    """The Parquet file holding ``run_query(connect(root), name, **params)``'s answer when it
+    is stored and current (``compact.stored_query_result``), else None: a reader that wants
+    only part of a stored answer (``da2 sql --query`` prints its first rows and its row count)
+    reads it without opening a connection. QueryError as ``run_query``."""
+    from da2_tasks.store import compact
+
+    sql = query_text(name)
+    _check_parameters(name, sql, params)
+    path = compact.stored_query_result(Path(root), name, sql, params)
+    if path is not None:
+        _log_query(name)
+    return path
+
+
+def report_parameters(con) -> dict[str, dict[str, Any]]:
+    """The parameters ``da2 stats`` (``da2_tasks.reports.collect``) passes to the committed
+    queries that bind some, with ``StatsConfig``'s defaults and the paper thresholds of the
+    latest run (``score_settings``): the sets the run's end stores (``warm_query_cache``)."""
+    from da2_tasks.config import StatsConfig
+
+    config = StatsConfig()
+    sets: dict[str, dict[str, Any]] = {
+        "pairs_by_q_for": {"bins": config.bins_q_for},
+        "pairs_by_score": {"bins": config.bins_score},
+        "measure_histograms": {"bins": config.bins_measures},
+    }
+    found = con.sql("select paper_medium, paper_good from score_settings").fetchall()
+    if found and None not in found[0]:
+        medium, good = (float(v) for v in found[0])
+        sets["class_balance"] = {"paper_medium": medium, "paper_good": good}
+    return sets
 
 
 def rows(con, name: str, **params: Any) -> list[dict]:

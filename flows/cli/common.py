@@ -204,8 +204,11 @@ def _pylist(table) -> list[dict]:
     return rows
 
 
-def format_table(table, max_rows: int = 100) -> str:
-    """A plain-text table of a pyarrow Table (lists shown compactly, intervals as durations)."""
+def format_table(table, max_rows: int = 100, n_rows: int | None = None) -> str:
+    """A plain-text table of a pyarrow Table (lists shown compactly, intervals as durations).
+
+    n_rows : the whole answer's row count when ``table`` holds only its first rows (at least
+        ``max_rows`` of them, or all): what the "more rows" and count lines say."""
     columns = table.column_names
     rows = _pylist(table.slice(0, max_rows))
 
@@ -226,7 +229,8 @@ def format_table(table, max_rows: int = 100) -> str:
         "-+-".join("-" * w for w in widths),
     ]
     lines += [" | ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) for r in cells]
-    if table.num_rows > max_rows:
-        lines.append(f"… {table.num_rows - max_rows} more rows")
-    lines.append(f"({table.num_rows} row{'s' if table.num_rows != 1 else ''})")
+    total = table.num_rows if n_rows is None else n_rows
+    if total > max_rows:
+        lines.append(f"… {total - max_rows} more rows")
+    lines.append(f"({total} row{'s' if total != 1 else ''})")
     return "\n".join(lines)

@@ -301,10 +301,44 @@ def run_read_only(con, sql: str, params: dict | None = None):
     return relation
 
 
-def cmd_sql(args) -> int:
-    import duckdb
+def _print_stored(path: Path, args) -> bool:
+    """Print a committed query's stored answer (``queries.stored_result``) as ``cmd_sql``
+    prints a computed one: the table reads only the row groups holding the first
+    ``--max-rows`` rows, and the row count from the file's footer (a bulk answer of 25 M rows
+    prints in the time of one row group). False when the file cannot be read (then computed)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
-    from da2_tasks.store.queries import QueryError, query_parameters, query_text, run_query
+    try:
+        if args.csv:
+            import pyarrow.csv as pacsv
+
+            table = pq.read_table(path)
+            pacsv.write_csv(table, sys.stdout.buffer)
+            return True
+        file = pq.ParquetFile(path)
+        meta = file.metadata
+        groups, rows = [], 0
+        for i in range(meta.num_row_groups):
+            if rows >= args.max_rows:
+                break
+            groups.append(i)
+            rows += meta.row_group(i).num_rows
+        head = file.read_row_groups(groups) if groups else file.schema_arrow.empty_table()
+    except (OSError, pa.ArrowInvalid):
+        return False  # damaged: computed (and stored again) as if there were none
+    print(common.format_table(head, args.max_rows, n_rows=meta.num_rows))
+    return True
+
+
+def cmd_sql(args) -> int:
+    from da2_tasks.store.queries import (
+        QueryError,
+        query_parameters,
+        query_text,
+        run_query,
+        stored_result,
+    )
 
     params = _parse_params(args.param)
     if (args.query is None) == (args.query_name is None):
@@ -324,6 +358,16 @@ def cmd_sql(args) -> int:
             + (f"; missing --param {', '.join(missing)}" if missing else "")
             + (f"; unknown --param {', '.join(extra)}" if extra else "")
         )
+    if (
+        args.query_name is not None
+        and args.dataset_version is None
+        and (args.warehouse / "tables").is_dir()
+    ):  # a stored answer over the current compacted version: read without DuckDB or views
+        path = stored_result(args.warehouse.resolve(), args.query_name, **params)
+        if path is not None and _print_stored(path, args):
+            return 0
+    import duckdb
+
     con = common.connect(args.warehouse, read_only=True, version=args.dataset_version)
     try:
         if args.query_name is not None:  # committed SQL: through run_query, so its result is

@@ -21,6 +21,20 @@ GROUP BY object_id;
 CREATE OR REPLACE VIEW object_grasp_counts AS
 SELECT object_id, count(*) AS n_grasps FROM grasps GROUP BY object_id;
 
+-- Per object: its pairs' count and the ends of their sorted ω and σ_m (min and max; DuckDB
+-- orders NaN last, as numpy's sort does): an imported file's pairs can only equal an object's
+-- within a tolerance where these do (objects_with_pair_count reads the candidates only).
+CREATE OR REPLACE VIEW object_pair_fingerprints AS
+SELECT
+    object_id,
+    count(*) AS n_pairs,
+    min(omega) AS omega_min,
+    max(omega) AS omega_max,
+    min(msv) AS msv_min,
+    max(msv) AS msv_max
+FROM pairs
+GROUP BY object_id;
+
 -- The four dexterity measures of every kept pair, and nothing else: materialised, a scan of
 -- all four reads 20 M × 4 doubles, not the wide pairs files.
 CREATE OR REPLACE VIEW pair_measures AS
