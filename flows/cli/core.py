@@ -417,8 +417,10 @@ def cmd_info(args) -> int:
 
     con = common.connect(args.warehouse)
     print(f"warehouse {args.warehouse.resolve()}")
-    for table in SCHEMAS:
-        n = con.sql(f"select count(*) from {table}").fetchall()[0][0]  # table names are ours
+    counts = con.sql(  # one statement for every table (table names are ours): each count is
+        "select " + ", ".join(f"(select count(*) from {t})" for t in SCHEMAS)  # the footers'
+    ).fetchall()[0]  # row counts; one query's overhead instead of one per table
+    for table, n in zip(SCHEMAS, counts, strict=True):
         print(f"  {table:<18} {n:>9} rows  {TABLE_DOCS[table]}")
     row = con.sql(
         "select count(*) filter (where status = 'ok'), count(*) filter (where status = 'rejected'),"
