@@ -373,7 +373,7 @@ def time_api(root: Path, name: str, params: dict) -> float:
     """``run_query(compact.connect(root), name, **params)`` in a fresh Python process: the
     whole answer as a pyarrow Table, as the project's callers fetch it (start included)."""
     started = time.perf_counter()
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env = process_env()
     subprocess.run(
         [sys.executable, "-c", API, str(root), name, json.dumps(params)], env=env, check=True
     )
@@ -445,8 +445,17 @@ PER_SHARD = (
 PLAIN = "import sys; from flows.cli import main; sys.exit(main(sys.argv[1:]))"  # as shipped
 
 
-def time_cli(argv: list[str], wired: bool) -> float:
+def process_env() -> dict[str, str]:
+    """The environment of a timed fresh process: this checkout on the path, and bytecode
+    caching on as in a user's install (PYTHONDONTWRITEBYTECODE, set on the project's VM,
+    makes every start compile the project's modules again: 0.05–0.07 s)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    return env
+
+
+def time_cli(argv: list[str], wired: bool) -> float:
+    env = process_env()
     started = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-c", PLAIN if wired else PER_SHARD, *argv],

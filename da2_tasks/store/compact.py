@@ -894,8 +894,8 @@ def cached_query(
         return run()
     path = query_result_path(root, version, name, sql, params)
     if path.exists():
-        try:
-            return pq.read_table(path)
+        try:  # one file: ParquetFile, not read_table, whose pyarrow.dataset import alone
+            return pq.ParquetFile(path).read()  # costs a fresh process 0.3 s
         except (OSError, pa.ArrowInvalid):
             pass  # damaged: computed again below
     result = run()

@@ -313,7 +313,7 @@ def _print_stored(path: Path, args) -> bool:
         if args.csv:
             import pyarrow.csv as pacsv
 
-            table = pq.read_table(path)
+            table = pq.ParquetFile(path).read()  # (read_table would import pyarrow.dataset)
             pacsv.write_csv(table, sys.stdout.buffer)
             return True
         file = pq.ParquetFile(path)
