@@ -417,7 +417,7 @@ def end_to_end(args) -> dict:
     sizes = sorted(args.e2e_per_category)
     runners = args.e2e_runners
     da2 = Path(sys.executable).parent / "da2"
-    out: dict = {"sizes": sizes, "runs": []}
+    out: dict = {"sizes": sizes, "workers": args.e2e_workers, "runs": []}
     for runner in runners:
         for per_category in sizes:
             work = args.work / f"e2e-{runner}-{per_category}"
@@ -428,7 +428,13 @@ def end_to_end(args) -> dict:
             env.pop("PREFECT_API_URL", None)
             env.setdefault("PYOPENGL_PLATFORM", "egl")
             command = [str(da2), "dataset", "--warehouse", str(work / "wh"), "--config"]
-            command += [str(work / "config.toml"), "--runner", runner, "--workers", str(CORES)]
+            command += [
+                str(work / "config.toml"),
+                "--runner",
+                runner,
+                "--workers",
+                str(args.e2e_workers),
+            ]
             command += ["--preset", args.e2e_preset]
             load = os.getloadavg()[0]
             started = time.perf_counter()
@@ -477,6 +483,9 @@ def main() -> int:
         help="end-to-end phase: the two sizes of the embedded set (objects per category)",
     )
     parser.add_argument("--e2e-preset", default="default", help="end-to-end phase: the preset")
+    parser.add_argument(
+        "--e2e-workers", type=int, default=CORES, help="end-to-end phase: --workers of da2 dataset"
+    )
     parser.add_argument(
         "--e2e-runners", nargs="+", default=["thread", "process"], help="end-to-end phase"
     )

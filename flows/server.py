@@ -10,6 +10,14 @@ process-pool and Dask workers report to the same API instead of starting their o
 At the start of a run, flow runs of the same warehouse still marked 'Running' (their process
 was killed: the run holds the warehouse lock, so no live run can be writing) are set to
 'Crashed', so the UI shows what happened.
+
+The temporary server speaks plain HTTP on 127.0.0.1, so its clients never check a certificate;
+yet every Prefect API client loads a CA bundle when it is made (``PREFECT_API_SSL_CERT_FILE``,
+else certifi's ~150 certificates: ~23 ms), and a process-pool worker makes new clients for every
+task run — ~0.1 s of CPU per task, 0.9 s per object at the default preset (bench/RESULTS.md,
+"The flow at scale"). For the temporary server only, the setting names a one-certificate file
+(the first of certifi's; ~0.5 ms to load). A server of your own (``PREFECT_API_URL``, perhaps
+HTTPS) keeps your certificate settings.
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ import sys
 from collections.abc import Callable, Iterator
 
 from prefect.server.api.server import SubprocessASGIServer
-from prefect.settings import PREFECT_API_URL, temporary_settings
+from prefect.settings import PREFECT_API_SSL_CERT_FILE, PREFECT_API_URL, temporary_settings
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 SERVER_START_TIMEOUT_S = 60  # a cold start (database migrations) takes ~5-15 s
@@ -78,8 +86,40 @@ def prefect_api(on_start: Callable[[str], None] | None = None) -> Iterator[dict[
     # after the run's log and event workers have drained — or by the death signal.
     server = _OwnedServer(port=None)
     server.start(timeout=SERVER_START_TIMEOUT_S)
-    with temporary_settings(updates={PREFECT_API_URL: server.api_url}):
-        yield {"PREFECT_API_URL": server.api_url}
+    updates = {PREFECT_API_URL: server.api_url}
+    ca_file = _plain_http_ca_file()
+    if ca_file is not None:  # whatever SSL_CERT_FILE says: no TLS to this server
+        updates[PREFECT_API_SSL_CERT_FILE] = ca_file
+    with temporary_settings(updates=updates):
+        yield {setting.name: str(value) for setting, value in updates.items()}
+
+
+def _plain_http_ca_file() -> str | None:
+    """A CA file of one certificate for the clients of the temporary plain-HTTP server (the
+    module docstring says why), written once into ``PREFECT_HOME``; None if it cannot be."""
+    import os
+    import re
+    from pathlib import Path
+
+    import certifi
+
+    home = Path(os.environ.get("PREFECT_HOME", Path.cwd() / ".prefect"))
+    target = home / "plain-http-api-ca.pem"
+    try:
+        if not target.is_file():
+            bundle = Path(certifi.where()).read_text(encoding="ascii")
+            first = re.search(
+                r"-----BEGIN CERTIFICATE-----.+?-----END CERTIFICATE-----\n", bundle, re.S
+            )
+            if first is None:
+                return None
+            home.mkdir(parents=True, exist_ok=True)
+            temporary = target.with_suffix(f".{os.getpid()}.tmp")
+            temporary.write_text(first.group(0), encoding="ascii")
+            temporary.replace(target)
+    except OSError:
+        return None
+    return str(target)
 
 
 def mark_crashed_runs(warehouse: str) -> list[str]:

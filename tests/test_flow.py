@@ -274,6 +274,26 @@ def test_dask_cluster_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp
 
 
 @pytest.mark.render
+def test_the_process_runner_runs_the_same_flow_to_the_same_tables(prefect_harness, tmp_path):
+    """`--runner process` (flows/runners.py: Prefect's pool, the settings serialised once per
+    settings object) gives the tables of the thread runner, every task run recorded."""
+    from flows.pipeline import run_dataset
+    from flows.runners import ProcessRunner
+
+    folder = tmp_path / "meshes"
+    _good_meshes(folder)
+    run_dataset(tmp_path / "local", CONFIG, folder, preset="tiny")
+    runner = ProcessRunner(max_workers=2)
+    pooled = run_dataset(tmp_path / "pool", CONFIG, folder, preset="tiny", task_runner=runner)
+    assert pooled["n_failed"] == 0 and pooled["n_executed"] == pooled["n_tasks"] > 0
+    assert len(_task_run_states(pooled["run_id"], pooled["n_tasks"])) == pooled["n_tasks"]
+    for table in TABLES_BY_OBJECT:
+        assert _table_rows(Warehouse(tmp_path / "pool"), table, "all") == _table_rows(
+            Warehouse(tmp_path / "local"), table, "all"
+        ), table
+
+
+@pytest.mark.render
 def test_a_shard_rewritten_by_another_config_is_not_a_cache_hit(prefect_harness, tmp_path):
     """Shards are keyed by object, cache records by config: after A → B → A the tables must
     hold A's rows again, not B's left behind by a cache hit."""

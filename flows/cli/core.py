@@ -153,9 +153,9 @@ def _task_runner(args):
 
         return ThreadPoolTaskRunner(max_workers=args.workers)
     if args.runner == "process":
-        from prefect.task_runners import ProcessPoolTaskRunner
+        from flows.runners import ProcessRunner
 
-        return ProcessPoolTaskRunner(max_workers=args.workers)
+        return ProcessRunner(max_workers=args.workers)
     from prefect_dask import DaskTaskRunner
 
     if args.dask_address:
