@@ -192,12 +192,8 @@ def warm_query_cache(wh: Warehouse, config: CompactionConfig | None = None) -> l
     query without parameters (bulk answers too, up to ``CompactionConfig.warm_max_rows``:
     the training loader's and the bootstrap's inputs), and the parameterised ones with the
     values ``da2 stats`` passes (``report_parameters``). Returns the names warmed."""
-    from da2_tasks.store.queries import (
-        query_names,
-        query_parameters,
-        query_text,
-        report_parameters,
-    )
+    from da2_tasks.reports.collect import report_parameters
+    from da2_tasks.store.queries import query_names, query_parameters, query_text
 
     limit = (config or CompactionConfig()).warm_max_rows
     con = compact.connect(wh.root)

@@ -183,9 +183,8 @@ def _box_clearance(
         )  # (b, m, e): > 0 only where the segment's bounding box is clear of the box
         floor = np.where(gap > 0.0, np.maximum(each - half, gap), each - half)
         needed = near & (floor - radius - spacing / 2.0 <= horizon + rounding)  # (b, m, e)
-        for c in range(
-            p0.shape[1]
-        ):  # per capsule (a handful), so each is sampled by its own length
+        # per capsule (a handful), so each is sampled by its own length
+        for c in range(p0.shape[1]):
             rows = np.nonzero(near[:, c])[0]
             if not len(rows):
                 continue

@@ -141,6 +141,24 @@ def paper_thresholds(con: duckdb.DuckDBPyConnection) -> tuple[float, float]:
     return float(medium), float(good)
 
 
+def report_parameters(
+    con: duckdb.DuckDBPyConnection, config: StatsConfig = StatsConfig()
+) -> dict[str, dict[str, Any]]:
+    """The parameters the report passes to the committed queries that bind some (``_collect``
+    reads them from here): the sets the run's end stores (``flows.finish.warm_query_cache``).
+    Without a run (no ``score_settings`` row) ``class_balance`` is left out."""
+    sets: dict[str, dict[str, Any]] = {
+        "pairs_by_q_for": {"bins": config.bins_q_for},
+        "pairs_by_score": {"bins": config.bins_score},
+        "measure_histograms": {"bins": config.bins_measures},
+    }
+    found = con.sql("select paper_medium, paper_good from score_settings").fetchall()
+    if found and None not in found[0]:
+        medium, good = (float(v) for v in found[0])
+        sets["class_balance"] = {"paper_medium": medium, "paper_good": good}
+    return sets
+
+
 def collect(
     root: Path,
     config: StatsConfig = StatsConfig(),
@@ -165,15 +183,16 @@ def _collect(
     if not curves:
         curves = q_for_curves(con, config.bins_q_for, ".")
     medium, good = paper_thresholds(con)
+    params = report_parameters(con, config)
     runs = rows(con, "runs_summary")
     stats = Statistics(
         table1=rows(con, "table1_dataset_row")[0],
         curves=curves,
         curves_from_sweep=from_sweep,
-        score_histogram=rows(con, "pairs_by_score", bins=config.bins_score),
+        score_histogram=rows(con, "pairs_by_score", **params["pairs_by_score"]),
         class_balance=rows(con, "class_balance", paper_medium=medium, paper_good=good),
         per_category=rows(con, "per_category_counts"),
-        measure_histograms=rows(con, "measure_histograms", bins=config.bins_measures),
+        measure_histograms=rows(con, "measure_histograms", **params["measure_histograms"]),
         measure_summary=rows(con, "measure_summary"),
         pair_filters=rows(con, "pair_filters")[0],
         objects=rows(con, "object_summary"),

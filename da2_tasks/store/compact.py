@@ -65,6 +65,7 @@ from da2_tasks.store.warehouse import (
     _cheap_problem,
     _check_identifier,
     atomic_write_bytes,
+    atomic_write_table,
 )
 from da2_tasks.store.warehouse import (
     note_write as note_write,  # re-exported: the writers' hook the views rely on
@@ -905,28 +906,12 @@ def stored_query_result(root: Path, name: str, sql: str, params: dict) -> Path |
 
 
 def _write_query_result(result: pa.Table, path: Path) -> None:
-    """Atomically (a temporary file, then ``os.replace``), snappy-compressed in DuckDB-sized
-    row groups: a stored result is read back whole (a bulk one in parallel by row group), or
-    by its first row group only (``da2 sql`` prints the first rows of a bulk answer)."""
-    import tempfile
-
-    from da2_tasks.store.warehouse import _temp_prefix, _umask_mode
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_temp_prefix(), suffix=".parquet.tmp")
-    os.close(fd)
-    try:
-        pq.write_table(
-            result,
-            tmp,
-            compression=MATERIALISED_COMPRESSION,
-            row_group_size=CompactionConfig().row_group_rows,
-        )
-        os.chmod(tmp, _umask_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Atomically, snappy-compressed in DuckDB-sized row groups: a stored result is read back
+    whole (a bulk one in parallel by row group), or by its first row group only (``da2 sql``
+    prints the first rows of a bulk answer)."""
+    atomic_write_table(
+        result, path, MATERIALISED_COMPRESSION, row_group_size=CompactionConfig().row_group_rows
+    )
 
 
 def cached_query(

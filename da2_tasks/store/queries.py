@@ -95,25 +95,6 @@ def stored_result(root: Path, name: str, **params: Any) -> Path | None:
     return path
 
 
-def report_parameters(con) -> dict[str, dict[str, Any]]:
-    """The parameters ``da2 stats`` (``da2_tasks.reports.collect``) passes to the committed
-    queries that bind some, with ``StatsConfig``'s defaults and the paper thresholds of the
-    latest run (``score_settings``): the sets the run's end stores (``warm_query_cache``)."""
-    from da2_tasks.config import StatsConfig
-
-    config = StatsConfig()
-    sets: dict[str, dict[str, Any]] = {
-        "pairs_by_q_for": {"bins": config.bins_q_for},
-        "pairs_by_score": {"bins": config.bins_score},
-        "measure_histograms": {"bins": config.bins_measures},
-    }
-    found = con.sql("select paper_medium, paper_good from score_settings").fetchall()
-    if found and None not in found[0]:
-        medium, good = (float(v) for v in found[0])
-        sets["class_balance"] = {"paper_medium": medium, "paper_good": good}
-    return sets
-
-
 def rows(con, name: str, **params: Any) -> list[dict]:
     """``run_query`` as a list of row dicts."""
     return run_query(con, name, **params).to_pylist()

@@ -542,13 +542,16 @@ def _umask_mode() -> int:
     return 0o666 & ~mask
 
 
-def atomic_write_table(data: pa.Table, path: Path) -> None:
-    """Write a Parquet file via a temp file in the same folder and ``os.replace``."""
+def atomic_write_table(
+    data: pa.Table, path: Path, compression: str = "zstd", row_group_size: int | None = None
+) -> None:
+    """Write a Parquet file via a temp file in the same folder and ``os.replace``
+    (``compression`` and ``row_group_size`` as ``pq.write_table``'s)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_temp_prefix(), suffix=".parquet.tmp")
     os.close(fd)
     try:
-        pq.write_table(data, tmp, compression="zstd")
+        pq.write_table(data, tmp, compression=compression, row_group_size=row_group_size)
         os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
