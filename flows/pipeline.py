@@ -69,6 +69,7 @@ from flows.keys import outputs_intact
 
 BUILTIN_SET = "builtin"
 DEFAULT_STAGES = ("ingest", "sample", "label", "physics", "render", "reach")
+TASK_GRAINS = ("stage", "object")  # a Prefect task per (stage, object), or per object
 _LOCKED_HERE: set[str] = set()  # warehouses whose lock this process holds (run_dataset)
 
 
@@ -406,6 +407,114 @@ def _sample_and_label(run: _Run, ok: list[ObjectRef], stages) -> list[LabelResul
     return labelled
 
 
+def _per_object(run: _Run, sources: list[ingest.SourceMesh], stages) -> tuple[list[dict], int]:
+    """``--tasks object``: one task per source running all its stages (``flows.per_object``);
+    each stage is accounted as its own task would be. Returns the (source_set, path, id) rows
+    of the sources ingested and how many are 'ok'."""
+    from flows.per_object import ObjectPlan, build_object, object_paths
+
+    config, wh = run.config, run.wh
+    render = "render" in stages and config.scenes.scenes_per_object > 0 and _render_available(run)
+    futures = {}
+    for source in sources:
+        paths = object_paths(wh, source, config)
+        plan = ObjectPlan(
+            stages=tuple(stages),
+            render=render,
+            damaged=frozenset(p for p in paths if p in run.damaged),
+            recorded=frozenset(p for p in paths if p in run.manifest),
+        )
+        future = build_object.submit(source, str(wh.root), config, plan)
+        futures[future] = source
+    current, total, n_ok = [], len(futures), 0
+    for done, (future, source) in enumerate(_completed(futures), 1):
+        future.wait()
+        state = future.state
+        if state.is_failed() or state.is_crashed():  # the worker died: every stage is lost
+            run.summary.n_tasks += 1
+            run.summary.task_states.append((f"object {source.rel_path}", state.name))
+            run.fail(f"object {source.rel_path}: {state.message or state.name}")
+            continue
+        out = future.result()
+        _drop_cancel_event(future)
+        ref = _account_stages(run, out, f"{done:>3}/{total}")
+        if ref is not None:
+            n_ok += ref.status == "ok"
+            current.append(
+                {
+                    "source_set": source.source_set,
+                    "source_path": source.rel_path,
+                    "object_id": ref.object_id,
+                }
+            )
+        run.release(out)
+    return current, n_ok
+
+
+def _account_stages(run: _Run, out, count: str) -> ObjectRef | None:
+    """Account each stage of one object's task as the stage flow accounts a task run; returns
+    the object's ObjectRef (None: its ingest failed)."""
+    summary = run.summary
+    for stage in out.stages:
+        summary.n_tasks += 1
+        summary.task_states.append((stage.what, stage.state))
+        summary.n_repaired += stage.repaired
+        if stage.state == "Failed":
+            run.fail(f"{stage.what}: {stage.message}")
+            continue
+        summary.n_cached += stage.state == "Cached"
+        summary.n_executed += stage.state != "Cached"
+        result = stage.result
+        shards = result["shards"] if isinstance(result, dict) else result.shards
+        run.written.extend(s if isinstance(s, Artefact) else run.wh.artefact(s) for s in shards)
+        _stage_progress(run, stage.what.split(" ", 1)[0], result, count, out.source)
+    return out.result("ingest")
+
+
+def _stage_progress(run: _Run, stage: str, result, count: str, source) -> None:
+    """The summary counts and the progress line of one stage's result (``--tasks object``)."""
+    summary, config = run.summary, run.config
+    if stage == "ingest":
+        verdict = "ok" if result.status == "ok" else f"rejected: {result.reason}"
+        if result.status != "ok":
+            summary.rejected.append(f"{source.rel_path}: {result.reason}")
+        run.progress(f"  ingest {count}  {source.rel_path:<28} {verdict}")
+    elif stage == "sample":
+        summary.n_grasps += result.n_grasps
+        run.progress(f"  sample {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps")
+    elif stage == "label":
+        summary.n_pairs += result.n_pairs
+        why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
+        run.progress(
+            f"  label  {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps "
+            f"{result.n_pairs:>5} pairs{why}"
+        )
+    elif stage == "payload":
+        summary.n_payload_ok += result["n_payload_ok"]
+        run.progress(
+            f"  payload {count} {result['name']:<28} {result['n_payload_ok']:>5} of "
+            f"{result['n_pairs']} pairs hold {config.physics.payload_kg:g} kg"
+        )
+    elif stage == "render" and result.status == "ok":
+        summary.n_scenes += 1
+        summary.n_visible += result.n_visible
+        summary.n_usable += result.n_usable
+        run.progress(
+            f"  render {count}  {result.obj.name:<28} scene {result.scene_index}: "
+            f"{result.n_points:>7} points, {result.n_visible:>4}/{result.n_pairs} pairs "
+            f"visible, {result.n_usable} usable"
+        )
+    elif stage == "render":
+        summary.n_scenes_skipped += 1
+        summary.rejected.append(f"scene {result.scene_id}: {result.reason}")
+    elif stage == "reach":
+        summary.n_reachable += result["n_reachable"]
+        run.progress(
+            f"  reach  {count}  {result['scene_id']:<28} {result['n_reachable']:>5} of "
+            f"{result['n_pairs']} pairs reachable ({config.reach.setup})"
+        )
+
+
 def _physics(run: _Run, labelled: list[LabelResult]) -> None:
     """The force-optimised payload of every labelled object's pairs (``pair_physics``)."""
     futures = {}
@@ -576,13 +685,19 @@ def dataset_flow(
     meshes: str | None = None,
     preset: str = "default",
     stages: tuple[str, ...] = DEFAULT_STAGES,
+    tasks: str = "stage",
 ) -> dict:
     """Build (or refresh) the warehouse from a meshes folder, or the embedded set.
 
     warehouse : warehouse folder
     config : RunConfig as a dict (``RunConfig.to_dict()``); its hash goes into every cache key
     meshes : folder of OBJ/STL/PLY/OFF/GLB files (ShapeNetSem layout honoured); None = builtin
+    tasks : "stage" — a task per stage and object; "object" — a task per object running its
+        stages, each cached under its stage task's key (``flows.per_object``): same tables,
+        same cache records, about an eighth of Prefect's per-task cost
     """
+    if tasks not in TASK_GRAINS:
+        raise ValueError(f"tasks must be one of {', '.join(TASK_GRAINS)}, not {tasks!r}")
     from da2_tasks.config import load_config_dict
 
     run_config = load_config_dict(config)
@@ -590,28 +705,33 @@ def dataset_flow(
         root = str(Path(warehouse).resolve())
         if root not in _LOCKED_HERE:  # a scheduled run (da2 serve): take the lock here
             stack.enter_context(warehouse_lock(Path(root), on_wait=print))
-        return _dataset(warehouse, run_config, meshes, preset, stages)
+        return _dataset(warehouse, run_config, meshes, preset, stages, tasks)
 
 
-def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages) -> dict:
+def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages, tasks) -> dict:
     """The flow's body, with the warehouse lock held."""
     run = _start(warehouse, run_config)
     sources, problems = _discover(run, meshes)
     current = _record_problems(run, problems)
-    ok, ingested = _ingest(run, sources)
-    current += ingested
-    run.summary.n_ok = len(ok)
+    if tasks == "object":
+        ingested, run.summary.n_ok = _per_object(run, sources, stages)
+        current += ingested
+    else:
+        ok, ingested = _ingest(run, sources)
+        current += ingested
+        run.summary.n_ok = len(ok)
     run.summary.n_objects = len(current)
     run.summary.n_rejected = run.summary.n_objects - run.summary.n_ok
-    run.save_manifest()
-    labelled = _sample_and_label(run, ok, stages)
-    if "physics" in stages:
-        _physics(run, labelled)
-    run.save_manifest()
-    if "render" in stages:
-        scenes = _render(run, labelled)
-        if "reach" in stages:
-            _reach(run, scenes)
+    if tasks != "object":
+        run.save_manifest()
+        labelled = _sample_and_label(run, ok, stages)
+        if "physics" in stages:
+            _physics(run, labelled)
+        run.save_manifest()
+        if "render" in stages:
+            scenes = _render(run, labelled)
+            if "reach" in stages:
+                _reach(run, scenes)
     if run.summary.n_ok:
         _splits(run)
     _record_run(run, current, preset, meshes)
@@ -646,6 +766,7 @@ def run_dataset(
     stages: tuple[str, ...] = DEFAULT_STAGES,
     wait_s: float | None = None,
     notify: Callable[[str], None] | None = None,
+    tasks: str = "stage",
 ) -> dict:
     """Run the dataset flow with Prefect's result storage (the cache) inside the warehouse.
 
@@ -656,18 +777,19 @@ def run_dataset(
     (``PREFECT_API_URL``) a temporary server is started for the run and dies with this process
     (``flows.server``); runs of this warehouse left 'Running' by a killed process are marked
     crashed first. ``notify`` gets one-line messages (waiting for the lock, starting the
-    server, runs marked crashed).
+    server, runs marked crashed). ``tasks``: "stage" or "object", the task grain
+    (``dataset_flow``).
     """
     root = Path(warehouse).resolve()
     with warehouse_lock(root, wait_s, notify):
         _LOCKED_HERE.add(str(root))
         try:
-            return _run_locked(root, config, meshes, preset, task_runner, stages, notify)
+            return _run_locked(root, config, meshes, preset, task_runner, stages, notify, tasks)
         finally:
             _LOCKED_HERE.discard(str(root))
 
 
-def _run_locked(root: Path, config, meshes, preset, task_runner, stages, notify) -> dict:
+def _run_locked(root: Path, config, meshes, preset, task_runner, stages, notify, tasks) -> dict:
     """``run_dataset`` with the lock held: the Prefect API, the environment, the flow."""
     from flows.server import mark_crashed_runs, prefect_api
 
@@ -692,4 +814,5 @@ def _run_locked(root: Path, config, meshes, preset, task_runner, stages, notify)
             meshes=str(Path(meshes).resolve()) if meshes else None,
             preset=preset,
             stages=stages,
+            tasks=tasks,
         )

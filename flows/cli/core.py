@@ -1,7 +1,8 @@
 """``da2 dataset``, ``serve``, ``sql``, ``verify``, ``info`` and ``config``.
 
 da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper]
-            [--config FILE] [--limit N] [--seed S] [--runner thread|process|dask] [--wait S]
+            [--config FILE] [--limit N] [--seed S] [--runner thread|process|dask]
+            [--tasks stage|object] [--wait S]
 da2 serve --cron "0 3 * * *" [--meshes DIR] ...
 da2 sql "QUERY"        read-only SQL over the warehouse's views, printed as a table
 da2 sql --query NAME [--param name=value ...]   a committed query, its $parameters bound
@@ -55,6 +56,14 @@ def register(subparsers, show, formatter_class) -> None:
         type=common.positive_int,
         default=2,
         help="concurrent tasks, ≥ 1 (thread/process/local dask)",
+    )
+    p.add_argument(
+        "--tasks",
+        default="stage",
+        choices=["stage", "object"],
+        help="Prefect task grain: one task per stage and object (the UI shows every stage), or "
+        "one per object running its stages, each cached under its stage's key (same tables and "
+        "cache; ~1/8 of Prefect's per-task cost: use it at scale)",
     )
     p.add_argument(
         "--dask-address",
@@ -220,6 +229,7 @@ def cmd_dataset(args) -> int:
             _task_runner(args),
             wait_s=args.wait,
             notify=note,
+            tasks=args.tasks,
         )
     except WarehouseLocked as error:
         common.fail(f"{error}; try again later, or --wait SECONDS", common.EXIT_LOCKED)

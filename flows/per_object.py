@@ -1,0 +1,264 @@
+"""One Prefect task per object (``da2 dataset --tasks object``): its stages in order, each
+cached under the key its own task would use.
+
+A stage task costs Prefect ~0.3 CPU s end to end (the flow's submit, the worker's run context,
+the server's task-run records and events) whatever its kernel does; at eight stage tasks per
+object (ingest, sample, label, payload, two renders, two reaches) that was as much CPU as the
+kernels. Here the task per object runs each stage's own function (the stage task's ``.fn``)
+and decides its cache hit the way the stage task does (docs/spec.md §9):
+
+- the key is the stage task's key (``flows.keys``, ``*_base_key`` / ``*_cache_key``);
+- ingest, sample, label, render: a hit needs the shards on disk written by that key and
+  undamaged (``outputs_intact``, as the stage flow checks before it submits) *and* Prefect's
+  cache record under the key; payload and reach: the record under their guarded key, as their
+  tasks' ``cache_key_fn`` computes it;
+- a hit returns the record's result; a miss runs the stage and writes the record, in Prefect's
+  result store as the stage task would (``ResultStore.update_for_task``).
+
+So the records are the stage tasks' own: a warehouse built one way is all cache hits the other
+way, and both give the same tables (tested). What is lost is the UI's task run per stage: the
+UI shows one task run per object, and its log names each stage and whether it was cached.
+
+A stage that raises is recorded as failed with the object's name and the reason (one line),
+the object's later stages are not run, and the task itself completes: the flow accounts every
+stage as it would have accounted the stage's task (``RunSummary.task_states``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from prefect import get_run_logger, task
+from prefect.cache_policies import NO_CACHE
+from prefect.results import get_result_store
+
+from da2_tasks.config import RunConfig
+from da2_tasks.objects import ingest
+from da2_tasks.scenes import placement
+from da2_tasks.store.refs import LabelResult, ObjectRef, SceneResult
+from da2_tasks.store.warehouse import Warehouse
+from flows import grasps as grasp_tasks
+from flows import objects as object_tasks
+from flows import physics as physics_tasks
+from flows import reach as reach_tasks
+from flows import scenes as scene_tasks
+from flows.keys import outputs_intact
+
+
+@dataclass(frozen=True)
+class ObjectPlan:
+    """What the flow decided for one object before submitting it.
+
+    stages : the stages to run (``flows.pipeline.DEFAULT_STAGES`` or a prefix of them)
+    render : whether this machine renders (checked once by the flow) and scenes are asked for
+    damaged : the object's paths the run's cheap manifest check found damaged
+    recorded : the object's paths the manifest records (a recorded file that is gone was lost)
+    """
+
+    stages: tuple[str, ...]
+    render: bool
+    damaged: frozenset[str] = frozenset()
+    recorded: frozenset[str] = frozenset()
+
+
+@dataclass(frozen=True)
+class StageRun:
+    """One stage of one object, as the stage flow accounts a task run.
+
+    what : the name the accounts give the stage's task ("sample stool (ab12…)")
+    state : "Completed", "Cached" or "Failed"
+    message : why it failed ("ValueError: …"), else None
+    repaired : it ran because its outputs were damaged or lost (not just another config's)
+    result : the stage task's result (None when failed)
+    """
+
+    what: str
+    state: str
+    message: str | None = None
+    repaired: bool = False
+    result: Any = None
+
+
+@dataclass
+class ObjectRun:
+    """Every stage the object's task ran or found cached, in order."""
+
+    source: ingest.SourceMesh
+    stages: list[StageRun] = field(default_factory=list)
+
+    def result(self, stage: str) -> Any:
+        """The result of the first stage whose name starts with ``stage`` (None: not run)."""
+        for run in self.stages:
+            if run.what.startswith(stage + " ") and run.state != "Failed":
+                return run.result
+        return None
+
+
+class _StageFailed(Exception):
+    """A stage raised: recorded, and the object's later stages are not run."""
+
+
+class _Stages:
+    """Runs one object's stages, each cached under its own task's key."""
+
+    def __init__(self, wh: Warehouse, config: RunConfig, plan: ObjectPlan, out: ObjectRun):
+        self.wh, self.config, self.plan, self.out = wh, config, plan, out
+        self.store = get_result_store()
+        self.logger = get_run_logger()
+
+    def run(
+        self,
+        stage_task,
+        what: str,
+        key: str,
+        call: Callable[[], Any],
+        shards: list[tuple[str, str]] | None = None,
+        files: list[str] | None = None,
+    ) -> Any:
+        """The stage's result: from its cache record when that is a hit, else by ``call()``.
+
+        shards/files : the outputs to check as ``outputs_intact`` does (None: the key alone
+        decides, for payload and reach, whose keys already name their shards' fingerprints)
+        """
+        store = self.store.update_for_task(stage_task)
+        intact = True
+        if shards is not None:
+            intact = outputs_intact(self.wh, key, shards, files or [], self.plan.damaged)
+        if intact:
+            try:
+                result = store.read(key).result
+            except Exception:  # no record, or one cut short: a miss, as for Prefect
+                pass
+            else:
+                self.out.stages.append(StageRun(what, "Cached", result=result))
+                self.logger.info("%s: cached", what)
+                return result
+        repaired = not intact and self._lost(shards or [], files or [])
+        try:
+            result = call()
+        except Exception as error:
+            message = f"{type(error).__name__}: {error}".splitlines()[0]
+            self.out.stages.append(StageRun(what, "Failed", message, repaired))
+            self.logger.error("%s: %s", what, message)
+            raise _StageFailed from error
+        store.write(result, key=key)
+        self.out.stages.append(StageRun(what, "Completed", None, repaired, result))
+        self.logger.info("%s: %s", what, "repaired" if repaired else "done")
+        return result
+
+    def _lost(self, shards: list[tuple[str, str]], files: list[str]) -> bool:
+        """Whether a task's outputs were damaged or lost (the stage flow's ``n_repaired``)."""
+        wh = self.wh
+        paths = [wh.relative(wh.shard_path(t, k)) for t, k in shards] + files
+        return any(
+            p in self.plan.damaged or (p in self.plan.recorded and not (wh.root / p).exists())
+            for p in paths
+        )
+
+
+@task(name="object", cache_policy=NO_CACHE, task_run_name="object-{source.name}")
+def build_object(
+    source: ingest.SourceMesh, warehouse: str, config: RunConfig, plan: ObjectPlan
+) -> ObjectRun:
+    """Ingest → sample → label → payload → render k → reach k for one source mesh."""
+    out = ObjectRun(source)
+    stages = _Stages(Warehouse(Path(warehouse)), config, plan, out)
+    with contextlib.suppress(_StageFailed):  # recorded in ``out``; later stages skipped
+        _run_stages(stages, source, warehouse, config, plan)
+    return out
+
+
+def _run_stages(
+    s: _Stages, source: ingest.SourceMesh, warehouse: str, config: RunConfig, plan: ObjectPlan
+) -> None:
+    wh = s.wh
+    object_id = object_tasks.ingest_object_id(source, config)
+    mesh = wh.relative(wh.mesh_path(object_id))
+    ref: ObjectRef = s.run(
+        object_tasks.ingest_object,
+        f"ingest {source.rel_path}",
+        object_tasks.ingest_base_key(source, config),
+        lambda: object_tasks.ingest_object.fn(source, warehouse, config),
+        [("objects", object_id)],
+        [mesh] if mesh in plan.recorded else [],
+    )
+    if ref.status != "ok" or "sample" not in plan.stages:
+        return
+    name = f"{ref.name} ({ref.object_id})"
+    sample = s.run(
+        grasp_tasks.sample_object,
+        f"sample {name}",
+        grasp_tasks.sample_base_key(ref, config),
+        lambda: grasp_tasks.sample_object.fn(ref, warehouse, config),
+        [(t, object_id) for t in grasp_tasks.SAMPLE_TABLES],
+    )
+    if "label" not in plan.stages:
+        return
+    label: LabelResult = s.run(
+        grasp_tasks.label_object,
+        f"label {name}",
+        grasp_tasks.label_base_key(ref, config),
+        lambda: grasp_tasks.label_object.fn(sample, warehouse, config),
+        [(t, object_id) for t in grasp_tasks.LABEL_TABLES],
+    )
+    if not label.n_pairs:
+        return
+    if "physics" in plan.stages:
+        obj = physics_tasks.object_ref(ref)
+        parameters = {"obj": obj, "warehouse": warehouse, "config": config}
+        s.run(
+            physics_tasks.payload_object,
+            f"payload {name}",
+            physics_tasks.payload_cache_key(None, parameters),
+            lambda: physics_tasks.payload_object.fn(obj, warehouse, config),
+        )
+    if not plan.render:
+        return
+    scenes: list[SceneResult] = []
+    for index in range(config.scenes.scenes_per_object):
+        scene_id = placement.scene_id_for(object_id, index)
+        cloud = scene_tasks.cloud_relative(scene_id)
+        scenes.append(
+            s.run(
+                scene_tasks.render_scene,
+                f"render {name}",
+                scene_tasks.render_base_key(ref, index, config),
+                lambda index=index: scene_tasks.render_scene.fn(label, index, warehouse, config),
+                [(t, scene_id) for t in scene_tasks.SCENE_TABLES],
+                [cloud] if cloud in plan.recorded else [],
+            )
+        )
+    if "reach" not in plan.stages:
+        return
+    for scene in scenes:
+        if scene.status != "ok":
+            continue
+        parameters = {"scene": {"scene_id": scene.scene_id}, "warehouse": warehouse}
+        parameters["config"] = config
+        s.run(
+            reach_tasks.reach_scene,
+            f"reach {ref.name} ({scene.scene_id})",
+            reach_tasks.reach_cache_key(None, parameters),
+            lambda scene=scene: reach_tasks.reach_scene.fn(
+                {"scene_id": scene.scene_id}, warehouse, config
+            ),
+        )
+
+
+def object_paths(wh: Warehouse, source: ingest.SourceMesh, config: RunConfig) -> list[str]:
+    """Every path the object's stages write (relative): the flow's filter of the manifest and
+    the damage it found, so each task gets only its own object's entries."""
+    object_id = object_tasks.ingest_object_id(source, config)
+    tables = ("objects", *grasp_tasks.SAMPLE_TABLES, *grasp_tasks.LABEL_TABLES, "pair_physics")
+    paths = [wh.relative(wh.mesh_path(object_id))]
+    paths += [wh.relative(wh.shard_path(t, object_id)) for t in tables]
+    scene_tables = (*scene_tasks.SCENE_TABLES, "scene_reach")
+    for index in range(config.scenes.scenes_per_object):
+        scene_id = placement.scene_id_for(object_id, index)
+        paths.append(scene_tasks.cloud_relative(scene_id))
+        paths += [wh.relative(wh.shard_path(t, scene_id)) for t in scene_tables]
+    return paths
