@@ -23,7 +23,9 @@ Three measurements, each against a baseline in the same run:
    object or scene.
 4. **End to end** (``--phase end-to-end``): ``da2 dataset`` as a user runs it, at the default
    preset, for two sizes of the embedded set (``--e2e-per-category 2 6``: 28 and 84 objects)
-   and each runner (``--e2e-runners thread process``). The slope between the two sizes is the
+   and each runner and task grain (``--e2e-runners thread process``, ``--e2e-tasks stage
+   object``: a task per stage and object, or one per object). The slope between the two sizes
+   is the
    marginal wall time per object (fixed costs — server start, imports, the last tasks of each
    stage, splits, compaction — excluded), and fixed + 6,327 × slope the projection in wall
    time, on this machine as it is.
@@ -415,12 +417,12 @@ def end_to_end(args) -> dict:
     compaction, the last tasks of each stage) is not charged to every object of a large run.
     Projection for DA² scale: fixed + 6,327 · per_object."""
     sizes = sorted(args.e2e_per_category)
-    runners = args.e2e_runners
+    variants = [(r, t) for t in args.e2e_tasks for r in args.e2e_runners]
     da2 = Path(sys.executable).parent / "da2"
     out: dict = {"sizes": sizes, "workers": args.e2e_workers, "runs": []}
-    for runner in runners:
+    for runner, tasks in variants:
         for per_category in sizes:
-            work = args.work / f"e2e-{runner}-{per_category}"
+            work = args.work / f"e2e-{runner}-{tasks}-{per_category}"
             shutil.rmtree(work, ignore_errors=True)
             work.mkdir(parents=True)
             (work / "config.toml").write_text(f"builtin_per_category = {per_category}\n")
@@ -434,6 +436,8 @@ def end_to_end(args) -> dict:
                 runner,
                 "--workers",
                 str(args.e2e_workers),
+                "--tasks",
+                tasks,
             ]
             command += ["--preset", args.e2e_preset]
             load = os.getloadavg()[0]
@@ -441,11 +445,14 @@ def end_to_end(args) -> dict:
             done = subprocess.run(command, env=env, capture_output=True, text=True)
             wall = time.perf_counter() - started
             if done.returncode != 0:
-                raise SystemExit(f"da2 dataset failed ({runner}, {per_category}): {done.stderr}")
+                raise SystemExit(
+                    f"da2 dataset failed ({runner}, {tasks}, {per_category}): {done.stderr}"
+                )
             last = done.stdout.strip().splitlines()[-1]
             n_objects = int(last.split("da2 dataset: ", 1)[1].split(" objects", 1)[0])
             run = {
                 "runner": runner,
+                "tasks": tasks,
                 "per_category": per_category,
                 "n_objects": n_objects,
                 "wall_s": wall,
@@ -455,16 +462,17 @@ def end_to_end(args) -> dict:
             }
             print(json.dumps(run), flush=True)
             out["runs"].append(run)
-    for runner in runners:
+    for runner, tasks in variants:
         runs = sorted(
-            (r for r in out["runs"] if r["runner"] == runner), key=lambda r: r["n_objects"]
+            (r for r in out["runs"] if (r["runner"], r["tasks"]) == (runner, tasks)),
+            key=lambda r: r["n_objects"],
         )
         if len(runs) < 2 or runs[0]["n_objects"] == runs[-1]["n_objects"]:
             continue
         small, large = runs[0], runs[-1]
         per_object = (large["wall_s"] - small["wall_s"]) / (large["n_objects"] - small["n_objects"])
         fixed = small["wall_s"] - small["n_objects"] * per_object
-        out[runner] = {
+        out[f"{runner}/{tasks}"] = {
             "per_object_s": per_object,
             "fixed_s": fixed,
             "projection_h": (fixed + DA2_OBJECTS * per_object) / 3600,
@@ -488,6 +496,13 @@ def main() -> int:
     )
     parser.add_argument(
         "--e2e-runners", nargs="+", default=["thread", "process"], help="end-to-end phase"
+    )
+    parser.add_argument(
+        "--e2e-tasks",
+        nargs="+",
+        default=["stage", "object"],
+        choices=["stage", "object"],
+        help="end-to-end phase: da2 dataset --tasks (each with each runner)",
     )
     parser.add_argument("--per-category", type=int, default=36, help="14 categories × this")
     parser.add_argument("--grasps", type=int, default=50)

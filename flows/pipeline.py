@@ -361,12 +361,10 @@ def _ingest(run: _Run, sources: list[ingest.SourceMesh]) -> tuple[list[ObjectRef
                 "object_id": ref.object_id,
             }
         )
-        verdict = "ok" if ref.status == "ok" else f"rejected: {ref.reason}"
-        run.progress(f"  ingest {count}  {source.rel_path:<28} {verdict}")
+        _note_ingest(run, count, source, ref)
         if ref.status == "ok":
             ok.append(ref)  # released once its sample task is submitted
         else:
-            run.summary.rejected.append(f"{source.rel_path}: {ref.reason}")
             run.release(ref)
     ok.sort(key=lambda r: r.name)
     return ok, current
@@ -386,21 +384,15 @@ def _sample_and_label(run: _Run, ok: list[ObjectRef], stages) -> list[LabelResul
         run.release(ref)
     labels = {}
     for count, ref, result in run.finished(samples, lambda r: f"sample {r.name} ({r.object_id})"):
-        run.summary.n_grasps += result.n_grasps
-        run.progress(f"  sample {count}  {ref.name:<28} {result.n_grasps:>5} grasps")
+        _note_sample(run, count, result)
         if "label" in stages:
             shards = [(t, ref.object_id) for t in grasp_tasks.LABEL_TABLES]
             fingerprint = grasp_tasks.label_base_key(ref, config)
             labels[run.submit(label, fingerprint, shards, [], result)] = ref
         run.release(result)
     labelled = []
-    for count, ref, result in run.finished(labels, lambda r: f"label {r.name} ({r.object_id})"):
-        run.summary.n_pairs += result.n_pairs
-        why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
-        run.progress(
-            f"  label  {count}  {ref.name:<28} {result.n_grasps:>5} grasps "
-            f"{result.n_pairs:>5} pairs{why}"
-        )
+    for count, _, result in run.finished(labels, lambda r: f"label {r.name} ({r.object_id})"):
+        _note_label(run, count, result)
         labelled.append(result)
         if "render" not in stages:  # the render tasks are its last users
             run.release(result)
@@ -472,47 +464,76 @@ def _account_stages(run: _Run, out, count: str) -> ObjectRef | None:
 
 
 def _stage_progress(run: _Run, stage: str, result, count: str, source) -> None:
-    """The summary counts and the progress line of one stage's result (``--tasks object``)."""
-    summary, config = run.summary, run.config
+    """The summary counts and progress line of one stage's result (``--tasks object``)."""
     if stage == "ingest":
-        verdict = "ok" if result.status == "ok" else f"rejected: {result.reason}"
-        if result.status != "ok":
-            summary.rejected.append(f"{source.rel_path}: {result.reason}")
-        run.progress(f"  ingest {count}  {source.rel_path:<28} {verdict}")
-    elif stage == "sample":
-        summary.n_grasps += result.n_grasps
-        run.progress(f"  sample {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps")
-    elif stage == "label":
-        summary.n_pairs += result.n_pairs
-        why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
-        run.progress(
-            f"  label  {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps "
-            f"{result.n_pairs:>5} pairs{why}"
-        )
-    elif stage == "payload":
-        summary.n_payload_ok += result["n_payload_ok"]
-        run.progress(
-            f"  payload {count} {result['name']:<28} {result['n_payload_ok']:>5} of "
-            f"{result['n_pairs']} pairs hold {config.physics.payload_kg:g} kg"
-        )
-    elif stage == "render" and result.status == "ok":
-        summary.n_scenes += 1
-        summary.n_visible += result.n_visible
-        summary.n_usable += result.n_usable
-        run.progress(
-            f"  render {count}  {result.obj.name:<28} scene {result.scene_index}: "
-            f"{result.n_points:>7} points, {result.n_visible:>4}/{result.n_pairs} pairs "
-            f"visible, {result.n_usable} usable"
-        )
-    elif stage == "render":
+        _note_ingest(run, count, source, result)
+    else:
+        _NOTES[stage](run, count, result)
+
+
+# The summary counts and the progress line of each stage's result, whichever grain ran it.
+
+
+def _note_ingest(run: _Run, count: str, source: ingest.SourceMesh, ref: ObjectRef) -> None:
+    verdict = "ok" if ref.status == "ok" else f"rejected: {ref.reason}"
+    run.progress(f"  ingest {count}  {source.rel_path:<28} {verdict}")
+    if ref.status != "ok":
+        run.summary.rejected.append(f"{source.rel_path}: {ref.reason}")
+
+
+def _note_sample(run: _Run, count: str, result) -> None:
+    run.summary.n_grasps += result.n_grasps
+    run.progress(f"  sample {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps")
+
+
+def _note_label(run: _Run, count: str, result: LabelResult) -> None:
+    run.summary.n_pairs += result.n_pairs
+    why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
+    run.progress(
+        f"  label  {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps "
+        f"{result.n_pairs:>5} pairs{why}"
+    )
+
+
+def _note_payload(run: _Run, count: str, out: dict) -> None:
+    run.summary.n_payload_ok += out["n_payload_ok"]
+    run.progress(
+        f"  payload {count} {out['name']:<28} {out['n_payload_ok']:>5} of "
+        f"{out['n_pairs']} pairs hold {run.config.physics.payload_kg:g} kg"
+    )
+
+
+def _note_render(run: _Run, count: str, scene: SceneResult) -> None:
+    summary = run.summary
+    if scene.status != "ok":
         summary.n_scenes_skipped += 1
-        summary.rejected.append(f"scene {result.scene_id}: {result.reason}")
-    elif stage == "reach":
-        summary.n_reachable += result["n_reachable"]
-        run.progress(
-            f"  reach  {count}  {result['scene_id']:<28} {result['n_reachable']:>5} of "
-            f"{result['n_pairs']} pairs reachable ({config.reach.setup})"
-        )
+        summary.rejected.append(f"scene {scene.scene_id}: {scene.reason}")
+        return
+    summary.n_scenes += 1
+    summary.n_visible += scene.n_visible
+    summary.n_usable += scene.n_usable
+    run.progress(
+        f"  render {count}  {scene.obj.name:<28} scene {scene.scene_index}: "
+        f"{scene.n_points:>7} points, {scene.n_visible:>4}/{scene.n_pairs} pairs "
+        f"visible, {scene.n_usable} usable"
+    )
+
+
+def _note_reach(run: _Run, count: str, out: dict) -> None:
+    run.summary.n_reachable += out["n_reachable"]
+    run.progress(
+        f"  reach  {count}  {out['scene_id']:<28} {out['n_reachable']:>5} of "
+        f"{out['n_pairs']} pairs reachable ({run.config.reach.setup})"
+    )
+
+
+_NOTES = {
+    "sample": _note_sample,
+    "label": _note_label,
+    "payload": _note_payload,
+    "render": _note_render,
+    "reach": _note_reach,
+}
 
 
 def _physics(run: _Run, labelled: list[LabelResult]) -> None:
@@ -522,14 +543,9 @@ def _physics(run: _Run, labelled: list[LabelResult]) -> None:
         if result.n_pairs:
             future = physics_tasks.submit_payload(result.obj, str(run.wh.root), run.config)
             futures[future] = result.obj
-    payload_kg = run.config.physics.payload_kg
-    for count, ref, out in run.finished(futures, lambda r: f"payload {r.name} ({r.object_id})"):
+    for count, _, out in run.finished(futures, lambda r: f"payload {r.name} ({r.object_id})"):
         run.release(out)
-        run.summary.n_payload_ok += out["n_payload_ok"]
-        run.progress(
-            f"  payload {count} {ref.name:<28} {out['n_payload_ok']:>5} of "
-            f"{out['n_pairs']} pairs hold {payload_kg:g} kg"
-        )
+        _note_payload(run, count, out)
 
 
 def _reach(run: _Run, scenes: list[SceneResult]) -> None:
@@ -541,13 +557,9 @@ def _reach(run: _Run, scenes: list[SceneResult]) -> None:
         )
         futures[future] = scene
         run.release(scene)
-    for count, scene, out in run.finished(futures, lambda s: f"reach {s.obj.name} ({s.scene_id})"):
+    for count, _, out in run.finished(futures, lambda s: f"reach {s.obj.name} ({s.scene_id})"):
         run.release(out)
-        run.summary.n_reachable += out["n_reachable"]
-        run.progress(
-            f"  reach  {count}  {scene.scene_id:<28} {out['n_reachable']:>5} of "
-            f"{out['n_pairs']} pairs reachable ({run.config.reach.setup})"
-        )
+        _note_reach(run, count, out)
 
 
 def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
@@ -571,20 +583,11 @@ def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
             task = scene_tasks.render_scene
             futures[run.submit(task, fingerprint, shards, files, result, index)] = result.obj
         run.release(result)
-    for count, ref, scene in run.finished(futures, lambda r: f"render {r.name} ({r.object_id})"):
+    for count, _, scene in run.finished(futures, lambda r: f"render {r.name} ({r.object_id})"):
+        _note_render(run, count, scene)
         if scene.status == "ok":
             rendered.append(scene)
-            run.summary.n_scenes += 1
-            run.summary.n_visible += scene.n_visible
-            run.summary.n_usable += scene.n_usable
-            run.progress(
-                f"  render {count}  {ref.name:<28} scene {scene.scene_index}: "
-                f"{scene.n_points:>7} points, {scene.n_visible:>4}/{scene.n_pairs} pairs "
-                f"visible, {scene.n_usable} usable"
-            )
         else:
-            run.summary.n_scenes_skipped += 1
-            run.summary.rejected.append(f"scene {scene.scene_id}: {scene.reason}")
             run.release(scene)
     return rendered
 

@@ -8,6 +8,7 @@ same seed ⇒ identical tables; kill -9 mid-run, then a re-run completes with no
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -176,9 +177,13 @@ def _da2(args: list[str], env: dict, **kwargs):
 
 
 @pytest.mark.render
-def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_prefect_env):
+@pytest.mark.parametrize("grain", ["stage", "object"])
+def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_prefect_env, grain):
+    """Killed mid-run with either task grain: no partial shard, and the next run resumes from
+    the cache (what the killed run finished is a hit)."""
     warehouse = tmp_path / "wh"
     args = ["dataset", "--preset", "tiny", "--limit", "6", "--warehouse", str(warehouse)]
+    args += ["--tasks", grain]
     process = _da2(args, isolated_prefect_env)
     grasp_dir = warehouse / "tables" / "grasps"
     deadline = time.monotonic() + 120
@@ -201,6 +206,8 @@ def test_kill_minus_nine_then_resume_leaves_no_partial_shard(tmp_path, isolated_
     assert resumed.returncode == 0, output
     assert "6 objects (of 14 source meshes; limit 6): 6 ok" in output
     assert "0 failed" in output
+    cached = re.search(r"(\d+) cached, 0 failed", output)
+    assert cached and int(cached.group(1)) > 0, output
     leftovers = [p for p in (warehouse / "tables").rglob("*") if p.name.startswith(".")]
     assert [p.name for p in leftovers] == [DIR_MTIMES_MARKER]  # the writers' marker, no temp file
     for path in (warehouse / "tables").rglob("*.parquet"):
