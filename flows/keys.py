@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+from collections.abc import Collection
 from pathlib import Path
 
 from da2_tasks.grasps.gripper import GRIPPER_DIR
@@ -58,6 +59,20 @@ def outputs_intact(
         if wh.relative(path) in damaged or wh.shard_fingerprint(table, key) != fingerprint:
             return False
     return all(path not in damaged and (wh.root / path).is_file() for path in files)
+
+
+def outputs_lost(
+    wh: Warehouse,
+    shards: list[tuple[str, str]],
+    files: list[str],
+    damaged: Collection[str],
+    recorded: Collection[str],
+) -> bool:
+    """Whether a task's outputs that are not intact were damaged or lost — a repair — rather
+    than rewritten by another configuration: one of them is ``damaged`` (the cheap check), or
+    ``recorded`` in the manifest and gone from disk."""
+    paths = [wh.relative(wh.shard_path(t, k)) for t, k in shards] + files
+    return any(p in damaged or (p in recorded and not (wh.root / p).exists()) for p in paths)
 
 
 def guarded_key(base: str, warehouse: str, shards: list[tuple[str, str]]) -> str:

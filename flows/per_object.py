@@ -46,7 +46,7 @@ from flows import objects as object_tasks
 from flows import physics as physics_tasks
 from flows import reach as reach_tasks
 from flows import scenes as scene_tasks
-from flows.keys import outputs_intact
+from flows.keys import outputs_intact, outputs_lost
 
 
 @dataclass(frozen=True)
@@ -137,7 +137,10 @@ class _Stages:
                 self.out.stages.append(StageRun(what, "Cached", result=result))
                 self.logger.info("%s: cached", what)
                 return result
-        repaired = not intact and self._lost(shards or [], files or [])
+        plan = self.plan
+        repaired = not intact and outputs_lost(
+            self.wh, shards or [], files or [], plan.damaged, plan.recorded
+        )
         try:
             result = call()
         except Exception as error:
@@ -149,15 +152,6 @@ class _Stages:
         self.out.stages.append(StageRun(what, "Completed", None, repaired, result))
         self.logger.info("%s: %s", what, "repaired" if repaired else "done")
         return result
-
-    def _lost(self, shards: list[tuple[str, str]], files: list[str]) -> bool:
-        """Whether a task's outputs were damaged or lost (the stage flow's ``n_repaired``)."""
-        wh = self.wh
-        paths = [wh.relative(wh.shard_path(t, k)) for t, k in shards] + files
-        return any(
-            p in self.plan.damaged or (p in self.plan.recorded and not (wh.root / p).exists())
-            for p in paths
-        )
 
 
 @task(name="object", cache_policy=NO_CACHE, task_run_name="object-{source.name}")

@@ -65,7 +65,7 @@ from flows import physics as physics_tasks
 from flows import reach as reach_tasks
 from flows import scenes as scene_tasks
 from flows.finish import finish_run
-from flows.keys import outputs_intact
+from flows.keys import outputs_intact, outputs_lost
 
 BUILTIN_SET = "builtin"
 DEFAULT_STAGES = ("ingest", "sample", "label", "physics", "render", "reach")
@@ -191,11 +191,7 @@ class _Run:
     def submit(self, task, fingerprint: str, shards, files, *args):
         """Submit a task; with ``refresh_cache`` when its outputs on disk are not intact."""
         if not outputs_intact(self.wh, fingerprint, shards, files, self.damaged):
-            paths = [self.wh.relative(self.wh.shard_path(t, k)) for t, k in shards] + files
-            if any(
-                p in self.damaged or (p in self.manifest and not (self.wh.root / p).exists())
-                for p in paths
-            ):
+            if outputs_lost(self.wh, shards, files, self.damaged, self.manifest):
                 self.summary.n_repaired += 1  # damaged or lost, not just another config's
             task = task.with_options(refresh_cache=True)
         return task.submit(*args, warehouse=str(self.wh.root), config=self.config)
