@@ -1,11 +1,12 @@
 """One Prefect task per object (``da2 dataset --tasks object``): its stages in order, each
 cached under the key its own task would use.
 
-A stage task costs Prefect ~0.3 CPU s end to end (the flow's submit, the worker's run context,
-the server's task-run records and events) whatever its kernel does; at eight stage tasks per
-object (ingest, sample, label, payload, two renders, two reaches) that was as much CPU as the
-kernels. Here the task per object runs each stage's own function (the stage task's ``.fn``)
-and decides its cache hit the way the stage task does (docs/spec.md §9):
+Every task run costs Prefect CPU whatever its kernel does (the flow's submit, the worker's run
+context, client and result handling, the server's records): at eight stage tasks per object
+(ingest, sample, label, payload, two renders, two reaches) the seven saved here are ~0.7 CPU s
+per object with the process runner, a third of the kernels' ~2 CPU s (bench/RESULTS.md). The
+task per object runs each stage's own function (the stage task's ``.fn``) and decides its
+cache hit the way the stage task does (docs/spec.md §9):
 
 - the key is the stage task's key (``flows.keys``, ``*_base_key`` / ``*_cache_key``);
 - ingest, sample, label, render: a hit needs the shards on disk written by that key and

@@ -693,7 +693,7 @@ def dataset_flow(
     meshes : folder of OBJ/STL/PLY/OFF/GLB files (ShapeNetSem layout honoured); None = builtin
     tasks : "stage" — a task per stage and object; "object" — a task per object running its
         stages, each cached under its stage task's key (``flows.per_object``): same tables,
-        same cache records, about an eighth of Prefect's per-task cost
+        same cache records, an eighth of the task runs
     """
     if tasks not in TASK_GRAINS:
         raise ValueError(f"tasks must be one of {', '.join(TASK_GRAINS)}, not {tasks!r}")

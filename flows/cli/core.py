@@ -63,7 +63,7 @@ def register(subparsers, show, formatter_class) -> None:
         choices=["stage", "object"],
         help="Prefect task grain: one task per stage and object (the UI shows every stage), or "
         "one per object running its stages, each cached under its stage's key (same tables and "
-        "cache; ~1/8 of Prefect's per-task cost: use it at scale)",
+        "cache; an eighth of the task runs: use it at scale)",
     )
     p.add_argument(
         "--dask-address",
