@@ -26,8 +26,12 @@ def dataset_deployment(
     preset: str,
     cron: str,
     name: str = "da2-dataset",
+    tasks: str = "stage",
 ):
-    """A Prefect deployment of the dataset flow with fixed parameters and a cron schedule."""
+    """A Prefect deployment of the dataset flow with fixed parameters and a cron schedule.
+
+    tasks : the task grain of each scheduled run ("stage" or "object", ``dataset_flow``)
+    """
     wh = Warehouse(Path(warehouse).resolve()).init()
     os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)
     return dataset_flow.to_deployment(
@@ -38,6 +42,7 @@ def dataset_deployment(
             "config": config.to_dict(),
             "meshes": str(Path(meshes).resolve()) if meshes else None,
             "preset": preset,
+            "tasks": tasks,
         },
     )
 

@@ -12,13 +12,15 @@ from flows.schedule import dataset_deployment
 def test_deployment_runs_the_dataset_flow_on_the_schedule_into_the_warehouse(tmp_path, monkeypatch):
     monkeypatch.delenv("PREFECT_LOCAL_STORAGE_PATH", raising=False)
     config = load_config("tiny", seed=3)
-    deployment = dataset_deployment(tmp_path / "wh", config, tmp_path, "tiny", "0 3 * * *")
+    deployment = dataset_deployment(
+        tmp_path / "wh", config, tmp_path, "tiny", "0 3 * * *", tasks="object"
+    )
     assert deployment.flow_name == dataset_flow.name
     assert [s.schedule.cron for s in deployment.schedules] == ["0 3 * * *"]
     parameters = deployment.parameters
     assert parameters["warehouse"] == str((tmp_path / "wh").resolve())
     assert parameters["meshes"] == str(tmp_path.resolve()) and parameters["preset"] == "tiny"
-    assert parameters["config"] == config.to_dict()
+    assert parameters["config"] == config.to_dict() and parameters["tasks"] == "object"
     # Flow runs it starts inherit this: their task results land in the warehouse's cache.
     assert os.environ["PREFECT_LOCAL_STORAGE_PATH"] == str((tmp_path / "wh" / "cache").resolve())
 

@@ -3,7 +3,7 @@
 da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper]
             [--config FILE] [--limit N] [--seed S] [--runner thread|process|dask]
             [--tasks stage|object] [--wait S]
-da2 serve --cron "0 3 * * *" [--meshes DIR] ...
+da2 serve --cron "0 3 * * *" [--meshes DIR] [--tasks stage|object] ...
 da2 sql "QUERY"        read-only SQL over the warehouse's views, printed as a table
 da2 sql --query NAME [--param name=value ...]   a committed query, its $parameters bound
 da2 sql --version RUN_ID "QUERY"                  the dataset as of an earlier run
@@ -57,14 +57,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=2,
         help="concurrent tasks, ≥ 1 (thread/process/local dask)",
     )
-    p.add_argument(
-        "--tasks",
-        default="stage",
-        choices=["stage", "object"],
-        help="Prefect task grain: one task per stage and object (the UI shows every stage), or "
-        "one per object running its stages, each cached under its stage's key (same tables and "
-        "cache; an eighth of the task runs: use it at scale)",
-    )
+    _tasks_argument(p)
     p.add_argument(
         "--dask-address",
         default=None,
@@ -89,6 +82,7 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument(
         "--meshes", type=Path, default=None, help="meshes folder (default: the embedded set)"
     )
+    _tasks_argument(p)
     common.one_line_errors(p)
 
     p = subparsers.add_parser(
@@ -154,6 +148,17 @@ def register(subparsers, show, formatter_class) -> None:
 
     for name, func in COMMANDS.items():
         subparsers.choices[name].set_defaults(func=func)
+
+
+def _tasks_argument(p) -> None:
+    p.add_argument(
+        "--tasks",
+        default="stage",
+        choices=["stage", "object"],
+        help="Prefect task grain: one task per stage and object (the UI shows every stage), or "
+        "one per object running its stages, each cached under its stage's key (same tables and "
+        "cache; an eighth of the task runs: use it at scale)",
+    )
 
 
 def _task_runner(args):
@@ -255,7 +260,12 @@ def cmd_serve(args) -> int:
     from flows.schedule import dataset_deployment, serve
 
     deployment = dataset_deployment(
-        args.warehouse, common.load_config(args), args.meshes, args.preset, args.cron
+        args.warehouse,
+        common.load_config(args),
+        args.meshes,
+        args.preset,
+        args.cron,
+        tasks=args.tasks,
     )
     print(f"da2 serve: deployment {deployment.name!r} on {args.cron!r}; Ctrl-C stops it")
     serve(deployment)
