@@ -69,6 +69,24 @@ def test_payload_stage_covers_every_pair_and_caches_by_physics_config(physics_wa
         "where label = 2"
     ).fetchall()[0][0]
     assert min(good) == pytest.approx(all_good)
+    # ... exactly the first n of each order, ties broken by (object_id, pair_id): deterministic
+    every = con.sql(
+        "select label, max_payload_kg, score, object_id, pair_id from pair_payload"
+    ).fetchall()
+    weak = sorted((r for r in every if r[0] == 2), key=lambda r: (r[1], -r[2], r[3], r[4]))
+    strong = sorted((r for r in every if r[0] == 0), key=lambda r: (-r[1], r[2], r[3], r[4]))
+    for n in (3, 1000, 1001):  # the ranked view's first n (≤ its cap of 1000), then the scan
+        got = [(r["object_id"], r["pair_id"]) for r in rows(con, "payload_label_disagreement", n=n)]
+        want = {(r[3], r[4]) for r in weak[:n] + strong[:n]}
+        assert len(got) == len(want) and set(got) == want, n
+    # the cap is one number in both files
+    from da2_tasks.store.queries import query_text
+    from da2_tasks.store.warehouse import SQL_DIR
+
+    query = query_text("payload_label_disagreement")
+    assert "$n <= 1000" in query and "$n > 1000" in query
+    view = (SQL_DIR / "views_stats.sql").read_text().split("payload_disagreement_ranked AS", 1)[1]
+    assert view.split(";", 1)[0].count("LIMIT 1000") == 2
     counts = first["n_payload_ok"], first["n_pairs"]
     con.close()
 

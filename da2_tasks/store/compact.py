@@ -95,6 +95,7 @@ MATERIALISED_VIEWS = (
     "pair_gamma",  # every pair's Q_for with its grasp's friction cone γ (Fig. 3a)
     "gamma_q_for_stats",  # per γ: objects, pairs, mean and quartiles of Q_for
     "pair_payload",  # pair_scores joined with pair_physics (one row per pair)
+    "payload_disagreement_ranked",  # the 1000 pairs each way whose label and payload disagree
     "payload_label_stats",  # per class: payload shares and quartiles
     "payload_tercile_stats",  # per ω-tercile: the same
     "payload_measure_auc",  # per measure: ROC AUC for payload_ok

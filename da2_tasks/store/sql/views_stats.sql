@@ -91,6 +91,28 @@ SELECT
 FROM pair_scores s
 JOIN pair_physics x USING (object_id, pair_id);
 
+-- The pairs whose label and payload disagree most, ranked each way: 'good' pairs (label 2) by
+-- least payload, 'bad' pairs (label 0) by most, ties broken by score then (object_id, pair_id).
+-- Only the first 1000 of each (DISAGREEMENT_RANKED in payload_label_disagreement.sql, which reads
+-- these for $n ≤ 1000 instead of two top-n's over every pair: 4 ms instead of ~0.5 s at 10 k
+-- objects; the compaction materialises it).
+CREATE OR REPLACE VIEW payload_disagreement_ranked AS
+SELECT 'good label, low payload' AS disagreement,
+       row_number() OVER (ORDER BY max_payload_kg ASC, score DESC, object_id, pair_id) AS rank, *
+FROM (
+    SELECT object_id, pair_id, label, score, omega, msv, cos_theta_g, max_payload_kg, payload_ok
+    FROM pair_payload WHERE label = 2
+    ORDER BY max_payload_kg ASC, score DESC, object_id, pair_id LIMIT 1000
+)
+UNION ALL
+SELECT 'bad label, high payload' AS disagreement,
+       row_number() OVER (ORDER BY max_payload_kg DESC, score ASC, object_id, pair_id) AS rank, *
+FROM (
+    SELECT object_id, pair_id, label, score, omega, msv, cos_theta_g, max_payload_kg, payload_ok
+    FROM pair_payload WHERE label = 0
+    ORDER BY max_payload_kg DESC, score ASC, object_id, pair_id LIMIT 1000
+);
+
 -- Per class label (payload_by_label) and per ω-tercile (payload_by_tercile): the share of
 -- pairs holding the configured payload and the quartiles of max_payload_kg [kg].
 CREATE OR REPLACE VIEW payload_label_stats AS
