@@ -70,6 +70,7 @@ class ObjectPlan:
 class StageRun:
     """One stage of one object, as the stage flow accounts a task run.
 
+    stage : "ingest", "sample", "label", "payload", "render" or "reach"
     what : the name the accounts give the stage's task ("sample stool (ab12…)")
     state : "Completed", "Cached" or "Failed"
     message : why it failed ("ValueError: …"), else None
@@ -77,6 +78,7 @@ class StageRun:
     result : the stage task's result (None when failed)
     """
 
+    stage: str
     what: str
     state: str
     message: str | None = None
@@ -94,7 +96,7 @@ class ObjectRun:
     def result(self, stage: str) -> Any:
         """The result of the first stage whose name starts with ``stage`` (None: not run)."""
         for run in self.stages:
-            if run.what.startswith(stage + " ") and run.state != "Failed":
+            if run.stage == stage and run.state != "Failed":
                 return run.result
         return None
 
@@ -106,8 +108,8 @@ class _StageFailed(Exception):
 class _Stages:
     """Runs one object's stages, each cached under its own task's key."""
 
-    def __init__(self, wh: Warehouse, config: RunConfig, plan: ObjectPlan, out: ObjectRun):
-        self.wh, self.config, self.plan, self.out = wh, config, plan, out
+    def __init__(self, wh: Warehouse, plan: ObjectPlan, out: ObjectRun):
+        self.wh, self.plan, self.out = wh, plan, out
         self.store = get_result_store()
         self.logger = get_run_logger()
 
@@ -125,6 +127,7 @@ class _Stages:
         shards/files : the outputs to check as ``outputs_intact`` does (None: the key alone
         decides, for payload and reach, whose keys already name their shards' fingerprints)
         """
+        stage = what.split(" ", 1)[0]  # every name starts with its stage's ("sample stool (…)")
         store = self.store.update_for_task(stage_task)
         intact = True
         if shards is not None:
@@ -135,7 +138,7 @@ class _Stages:
             except Exception:  # no record, or one cut short: a miss, as for Prefect
                 pass
             else:
-                self.out.stages.append(StageRun(what, "Cached", result=result))
+                self.out.stages.append(StageRun(stage, what, "Cached", result=result))
                 self.logger.info("%s: cached", what)
                 return result
         plan = self.plan
@@ -146,11 +149,11 @@ class _Stages:
             result = call()
         except Exception as error:
             message = f"{type(error).__name__}: {error}".splitlines()[0]
-            self.out.stages.append(StageRun(what, "Failed", message, repaired))
+            self.out.stages.append(StageRun(stage, what, "Failed", message, repaired))
             self.logger.error("%s: %s", what, message)
             raise _StageFailed from error
         store.write(result, key=key)
-        self.out.stages.append(StageRun(what, "Completed", None, repaired, result))
+        self.out.stages.append(StageRun(stage, what, "Completed", None, repaired, result))
         self.logger.info("%s: %s", what, "repaired" if repaired else "done")
         return result
 
@@ -161,7 +164,7 @@ def build_object(
 ) -> ObjectRun:
     """Ingest → sample → label → payload → render k → reach k for one source mesh."""
     out = ObjectRun(source)
-    stages = _Stages(Warehouse(Path(warehouse)), config, plan, out)
+    stages = _Stages(Warehouse(Path(warehouse)), plan, out)
     with contextlib.suppress(_StageFailed):  # recorded in ``out``; later stages skipped
         _run_stages(stages, source, warehouse, config, plan)
     return out

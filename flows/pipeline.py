@@ -5,9 +5,12 @@ concurrent task runner (threads by default; processes or a Dask cluster on reque
 in one object's task is recorded with the object's name and the run goes on.
 
     run = _start(...)                      lock held; the cheap damage check of the manifest
-    refs = _ingest(run, sources)           one ObjectRef per source (ok or rejected)
-    labelled = _sample_and_label(run, ok)  grasps, then pairs, per object as each finishes
-    _render(run, labelled)                 scenes of the objects with pairs
+    _per_stage(run, sources, stages)       --tasks stage (default):
+        refs = _ingest(run, sources)           one ObjectRef per source (ok or rejected)
+        labelled = _sample_and_label(run, ok)  grasps, then pairs, per object as each finishes
+        _physics, _render, _reach              payload; scenes of the objects with pairs; reach
+    _per_object(run, sources, stages)      --tasks object: one task per source, every stage
+                                           in it, each cached under its own key (per_object.py)
     _record_run(run, ...)                  supersede old versions, the runs row, the manifest
 
 Memory: the flow process keeps a small record per task (its name and final state in
@@ -210,20 +213,28 @@ class _Run:
         """Record a finished task's state; return its result, or None if it failed."""
         future.wait()  # as_completed can yield before the future's state is final
         state = future.state
-        self.summary.n_tasks += 1
-        self.summary.task_states.append((what, state.name))
         if state.is_failed() or state.is_crashed():
-            self.fail(f"{what}: {state.message or state.name}")
+            self.record(what, state.name, state.message or state.name)
             return None
-        if state.name == "Cached":
+        result = future.result()
+        _drop_cancel_event(future)
+        self.record(what, state.name, None, result)
+        return result
+
+    def record(self, what: str, state: str, failure: str | None, result=None) -> None:
+        """Account one task run (or, with ``--tasks object``, one stage): its state, a failure
+        (``failure`` says why), else the files its result names."""
+        self.summary.n_tasks += 1
+        self.summary.task_states.append((what, state))
+        if failure is not None:
+            self.fail(f"{what}: {failure}")
+            return
+        if state == "Cached":
             self.summary.n_cached += 1
         else:
             self.summary.n_executed += 1
-        result = future.result()
-        _drop_cancel_event(future)
         shards = result["shards"] if isinstance(result, dict) else result.shards
         self.written.extend(s if isinstance(s, Artefact) else self.wh.artefact(s) for s in shards)
-        return result
 
     def release(self, *results) -> None:
         """Forget Prefect's per-result records of ``results`` in this process: the state copy
@@ -395,6 +406,22 @@ def _sample_and_label(run: _Run, ok: list[ObjectRef], stages) -> list[LabelResul
     return labelled
 
 
+def _per_stage(run: _Run, sources: list[ingest.SourceMesh], stages) -> tuple[list[dict], int]:
+    """``--tasks stage``: each stage's tasks, one per object (or scene), stage after stage.
+    Returns the (source_set, path, id) rows of the sources ingested and how many are 'ok'."""
+    ok, ingested = _ingest(run, sources)
+    run.save_manifest()
+    labelled = _sample_and_label(run, ok, stages)
+    if "physics" in stages:
+        _physics(run, labelled)
+    run.save_manifest()
+    if "render" in stages:
+        scenes = _render(run, labelled)
+        if "reach" in stages:
+            _reach(run, scenes)
+    return ingested, len(ok)
+
+
 def _per_object(run: _Run, sources: list[ingest.SourceMesh], stages) -> tuple[list[dict], int]:
     """``--tasks object``: one task per source running all its stages (``flows.per_object``);
     each stage is accounted as its own task would be. Returns the (source_set, path, id) rows
@@ -419,9 +446,7 @@ def _per_object(run: _Run, sources: list[ingest.SourceMesh], stages) -> tuple[li
         future.wait()
         state = future.state
         if state.is_failed() or state.is_crashed():  # the worker died: every stage is lost
-            run.summary.n_tasks += 1
-            run.summary.task_states.append((f"object {source.rel_path}", state.name))
-            run.fail(f"object {source.rel_path}: {state.message or state.name}")
+            run.record(f"object {source.rel_path}", state.name, state.message or state.name)
             continue
         out = future.result()
         _drop_cancel_event(future)
@@ -442,29 +467,16 @@ def _per_object(run: _Run, sources: list[ingest.SourceMesh], stages) -> tuple[li
 def _account_stages(run: _Run, out, count: str) -> ObjectRef | None:
     """Account each stage of one object's task as the stage flow accounts a task run; returns
     the object's ObjectRef (None: its ingest failed)."""
-    summary = run.summary
     for stage in out.stages:
-        summary.n_tasks += 1
-        summary.task_states.append((stage.what, stage.state))
-        summary.n_repaired += stage.repaired
+        run.summary.n_repaired += stage.repaired
+        run.record(stage.what, stage.state, stage.message, stage.result)
         if stage.state == "Failed":
-            run.fail(f"{stage.what}: {stage.message}")
             continue
-        summary.n_cached += stage.state == "Cached"
-        summary.n_executed += stage.state != "Cached"
-        result = stage.result
-        shards = result["shards"] if isinstance(result, dict) else result.shards
-        run.written.extend(s if isinstance(s, Artefact) else run.wh.artefact(s) for s in shards)
-        _stage_progress(run, stage.what.split(" ", 1)[0], result, count, out.source)
+        if stage.stage == "ingest":
+            _note_ingest(run, count, out.source, stage.result)
+        else:
+            _NOTES[stage.stage](run, count, stage.result)
     return out.result("ingest")
-
-
-def _stage_progress(run: _Run, stage: str, result, count: str, source) -> None:
-    """The summary counts and progress line of one stage's result (``--tasks object``)."""
-    if stage == "ingest":
-        _note_ingest(run, count, source, result)
-    else:
-        _NOTES[stage](run, count, result)
 
 
 # The summary counts and the progress line of each stage's result, whichever grain ran it.
@@ -712,25 +724,11 @@ def _dataset(warehouse, run_config: RunConfig, meshes, preset, stages, tasks) ->
     run = _start(warehouse, run_config)
     sources, problems = _discover(run, meshes)
     current = _record_problems(run, problems)
-    if tasks == "object":
-        ingested, run.summary.n_ok = _per_object(run, sources, stages)
-        current += ingested
-    else:
-        ok, ingested = _ingest(run, sources)
-        current += ingested
-        run.summary.n_ok = len(ok)
+    by_grain = _per_object if tasks == "object" else _per_stage
+    ingested, run.summary.n_ok = by_grain(run, sources, stages)
+    current += ingested
     run.summary.n_objects = len(current)
     run.summary.n_rejected = run.summary.n_objects - run.summary.n_ok
-    if tasks != "object":
-        run.save_manifest()
-        labelled = _sample_and_label(run, ok, stages)
-        if "physics" in stages:
-            _physics(run, labelled)
-        run.save_manifest()
-        if "render" in stages:
-            scenes = _render(run, labelled)
-            if "reach" in stages:
-                _reach(run, scenes)
     if run.summary.n_ok:
         _splits(run)
     _record_run(run, current, preset, meshes)
