@@ -12,7 +12,8 @@ parameters).
 Tasks write their key into each Parquet shard's metadata (the shard's *fingerprint*). A cached
 result is reused only when every output of its task is on disk as exactly this key wrote it
 (``outputs_intact``: each shard's fingerprint is the key, every file present, nothing the run's
-cheap check found damaged); otherwise the task runs again with ``refresh_cache`` and overwrites
+check of the manifest found damaged — ``flows.stage.Run.check_files``, every file hashed with
+``--repair``); otherwise the task runs again with ``refresh_cache`` and overwrites
 its record (``flows.stage.Run.fresh``, before a task is submitted; ``flows.per_object`` for its
 stages). So a configuration switched back and forth, a shard rewritten by another command, a
 file deleted by hand or a task killed between two writes never gives a stale hit: the tables
@@ -339,7 +340,7 @@ def outputs_intact(
 
     shards : [(table, shard key)] — every Parquet shard the task writes
     files : other files it writes (relative paths: meshes/<id>.ply, clouds/<id>.npz)
-    damaged : relative paths the run's cheap check (``check_manifest``) found damaged
+    damaged : relative paths the run's check of the manifest (``Run.check_files``) found damaged
     A task that never ran here has no outputs: not intact, and running it is what happens
     anyway.
     """
@@ -358,7 +359,7 @@ def outputs_lost(
     recorded: Collection[str],
 ) -> bool:
     """Whether a task's outputs that are not intact were damaged or lost — a repair — rather
-    than rewritten by another configuration: one of them is ``damaged`` (the cheap check), or
+    than rewritten by another configuration: one of them is ``damaged`` (the run's check), or
     ``recorded`` in the manifest and gone from disk."""
     paths = [wh.relative(wh.shard_path(t, k)) for t, k in shards] + files
     return any(p in damaged or (p in recorded and not (wh.root / p).exists()) for p in paths)

@@ -379,10 +379,13 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
 
 
 @flow(name="train")
-def train_flow(warehouse: str, train_config: dict, split_config: dict) -> dict:
-    """Splits (if missing or stale) → crops per scene → train (cached) → the models row."""
+def train_flow(
+    warehouse: str, train_config: dict, split_config: dict, repair: bool = False
+) -> dict:
+    """Splits (if missing or stale) → crops per scene → train (cached) → the models row
+    (``repair``: every recorded file hashed first, ``flows.stage.Run.check_files``)."""
     logger = get_run_logger()
-    run = start_run(warehouse, "train", logger)
+    run = start_run(warehouse, "train", logger, repair)
     config = TrainConfig(**train_config)
     split = update_splits(warehouse, SplitConfig(**split_config))
     _progress(
@@ -424,13 +427,16 @@ def train_flow(warehouse: str, train_config: dict, split_config: dict) -> dict:
     return run.summary.as_dict()
 
 
-def run_training(warehouse: Path, train_config: TrainConfig, split_config: SplitConfig) -> dict:
+def run_training(
+    warehouse: Path, train_config: TrainConfig, split_config: SplitConfig, repair: bool = False
+) -> dict:
     """``train_flow`` over a warehouse (``flows.stage.run_in_warehouse``)."""
     return run_in_warehouse(
         train_flow,
         warehouse,
         train_config=dataclasses.asdict(train_config),
         split_config=dataclasses.asdict(split_config),
+        repair=repair,
     )
 
 
@@ -547,13 +553,16 @@ def analytic_reference(
 
 
 @flow(name="evaluate")
-def evaluate_flow(warehouse: str, checkpoint: str | None, train_config: dict) -> dict:
+def evaluate_flow(
+    warehouse: str, checkpoint: str | None, train_config: dict, repair: bool = False
+) -> dict:
     """Predictions of a checkpoint (default: the latest model) and of the analytic-from-cloud
-    reference on the val and test scenes."""
+    reference on the val and test scenes (``repair``: every recorded file hashed first,
+    ``flows.stage.Run.check_files``)."""
     from da2_tasks.learning.checkpoint import read_checkpoint
 
     logger = get_run_logger()
-    run = start_run(warehouse, "evaluate", logger)
+    run = start_run(warehouse, "evaluate", logger, repair)
     config = TrainConfig(**train_config)
     if checkpoint is None:
         model = latest_model(warehouse)
@@ -592,11 +601,14 @@ def evaluate_flow(warehouse: str, checkpoint: str | None, train_config: dict) ->
     return run.summary.as_dict()
 
 
-def run_evaluation(warehouse: Path, checkpoint: Path | None, train_config: TrainConfig) -> dict:
+def run_evaluation(
+    warehouse: Path, checkpoint: Path | None, train_config: TrainConfig, repair: bool = False
+) -> dict:
     """``evaluate_flow`` over a warehouse (``flows.stage.run_in_warehouse``)."""
     return run_in_warehouse(
         evaluate_flow,
         warehouse,
         checkpoint=str(Path(checkpoint).resolve()) if checkpoint else None,
         train_config=dataclasses.asdict(train_config),
+        repair=repair,
     )

@@ -56,7 +56,7 @@ class ObjectPlan:
 
     stages : the stages to run (``flows.pipeline.DEFAULT_STAGES`` or a prefix of them)
     render : whether this machine renders (checked once by the flow) and scenes are asked for
-    damaged : the object's paths the run's cheap manifest check found damaged
+    damaged : the object's paths the run's check of the manifest found damaged
     recorded : the object's paths the manifest records (a recorded file that is gone was lost)
     """
 

@@ -126,12 +126,13 @@ def warehouse_objects(wh: Warehouse) -> list[dict]:
 
 
 @flow(name="physics")
-def physics_flow(warehouse: str, config: dict) -> dict:
-    """The payload stage over every object of a built warehouse."""
+def physics_flow(warehouse: str, config: dict, repair: bool = False) -> dict:
+    """The payload stage over every object of a built warehouse (``repair``: every recorded
+    file hashed first, ``flows.stage.Run.check_files``)."""
     from da2_tasks.config import load_config_dict
 
     run_config = load_config_dict(config)
-    run = start_run(warehouse, "physics", get_run_logger())
+    run = start_run(warehouse, "physics", get_run_logger(), repair)
     objects = warehouse_objects(run.wh)
     run.summary.n_objects = len(objects)
     futures = {submit_payload(run, o, run_config): o for o in objects}
@@ -157,9 +158,11 @@ def _payload_name(obj: dict) -> str:
     return f"payload {obj['name']} ({obj['object_id']})"
 
 
-def run_physics(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
+def run_physics(warehouse: Path, config: RunConfig, task_runner=None, repair: bool = False) -> dict:
     """``physics_flow`` over a warehouse (``flows.stage.run_in_warehouse``)."""
-    return run_in_warehouse(physics_flow, warehouse, task_runner, config=config.to_dict())
+    return run_in_warehouse(
+        physics_flow, warehouse, task_runner, config=config.to_dict(), repair=repair
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -232,12 +235,15 @@ def lift_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
 
 
 @flow(name="lift")
-def lift_flow(warehouse: str, config: dict, payload_kg: float | None = None) -> dict:
+def lift_flow(
+    warehouse: str, config: dict, payload_kg: float | None = None, repair: bool = False
+) -> dict:
     """The payload stage (cached) then the simulated lifts, per object.
 
     payload_kg : the simulated mass [kg] (None: ``[physics] payload_kg``). The lifts' own: it
         goes into the lifts' key and ``pair_lifts.payload_kg``, never into the payload stage,
         which runs with ``config`` as ``da2 physics`` would (``pair_physics`` stays as it is).
+    repair : every recorded file hashed first (``flows.stage.Run.check_files``)
     """
     from da2_tasks.config import load_config_dict
 
@@ -246,7 +252,7 @@ def lift_flow(warehouse: str, config: dict, payload_kg: float | None = None) -> 
     if payload_kg is not None:
         physics = dataclasses.replace(run_config.physics, payload_kg=float(payload_kg))
         lifting = dataclasses.replace(run_config, physics=physics)
-    run = start_run(warehouse, "lift", get_run_logger())
+    run = start_run(warehouse, "lift", get_run_logger(), repair)
     objects = warehouse_objects(run.wh)
     run.summary.n_objects = len(objects)
     payloads = {submit_payload(run, o, run_config): o for o in objects}
@@ -268,10 +274,19 @@ def lift_flow(warehouse: str, config: dict, payload_kg: float | None = None) -> 
 
 
 def run_lifts(
-    warehouse: Path, config: RunConfig, task_runner=None, payload_kg: float | None = None
+    warehouse: Path,
+    config: RunConfig,
+    task_runner=None,
+    payload_kg: float | None = None,
+    repair: bool = False,
 ) -> dict:
     """``lift_flow`` over a warehouse (``flows.stage.run_in_warehouse``); ``payload_kg``: the
     simulated mass (None: the config's)."""
     return run_in_warehouse(
-        lift_flow, warehouse, task_runner, config=config.to_dict(), payload_kg=payload_kg
+        lift_flow,
+        warehouse,
+        task_runner,
+        config=config.to_dict(),
+        payload_kg=payload_kg,
+        repair=repair,
     )

@@ -4,7 +4,7 @@ Reads like the paper's pipeline: each stage is one cached task per object, submi
 concurrent task runner (threads by default; processes or a Dask cluster on request). A failure
 in one object's task is recorded with the object's name and the run goes on.
 
-    run = _start(...)                      lock held; the cheap damage check of the manifest
+    run = _start(...)                      lock held; the damage check of the manifest
     _per_stage(run, sources, stages)       --tasks stage (default):
         refs = _ingest(run, sources)           one ObjectRef per source (ok or rejected)
         labelled = _sample_and_label(run, ok)  grasps, then pairs, per object as each finishes
@@ -51,7 +51,7 @@ from da2_tasks.objects import ingest
 from da2_tasks.scenes import placement
 from da2_tasks.store.files import atomic_write_bytes
 from da2_tasks.store.refs import Artefact, LabelResult, ObjectRef, SceneResult
-from da2_tasks.store.warehouse import Warehouse, check_manifest, warehouse_lock
+from da2_tasks.store.warehouse import Warehouse, warehouse_lock
 from flows import grasps as grasp_tasks
 from flows import keys
 from flows import objects as object_tasks
@@ -168,11 +168,8 @@ def _start(warehouse: str, config: RunConfig, repair: bool = False) -> _Run:
         config=config,
         summary=RunSummary(run_id=str(flow_run.id or "local"), stage="dataset", limit=config.limit),
         logger=get_run_logger(),
-        damaged=set(),
-        manifest=wh.read_manifest(),
     )
-    problems = check_manifest(wh, full=repair)
-    run.damaged = set(problems)
+    problems = run.check_files(repair)
     if problems:
         first = next(iter(sorted(problems.items())))
         run.progress(

@@ -92,12 +92,13 @@ def submit_reach(run: Run, scene_id: str, config: RunConfig):
 
 
 @flow(name="reach")
-def reach_flow(warehouse: str, config: dict) -> dict:
-    """Run the reach task over every scene of a warehouse (cached per scene)."""
+def reach_flow(warehouse: str, config: dict, repair: bool = False) -> dict:
+    """Run the reach task over every scene of a warehouse (cached per scene; ``repair``: every
+    recorded file hashed first, ``flows.stage.Run.check_files``)."""
     from da2_tasks.config import load_config_dict
 
     run_config = load_config_dict(config)
-    run = start_run(warehouse, "reach", get_run_logger())
+    run = start_run(warehouse, "reach", get_run_logger(), repair)
     with run.wh.connect() as con:
         scene_ids = [
             r[0] for r in con.execute("select scene_id from scenes order by scene_id").fetchall()
@@ -111,6 +112,8 @@ def reach_flow(warehouse: str, config: dict) -> dict:
     return run.summary.as_dict()
 
 
-def run_reach(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
+def run_reach(warehouse: Path, config: RunConfig, task_runner=None, repair: bool = False) -> dict:
     """``reach_flow`` over a warehouse (``flows.stage.run_in_warehouse``)."""
-    return run_in_warehouse(reach_flow, warehouse, task_runner, config=config.to_dict())
+    return run_in_warehouse(
+        reach_flow, warehouse, task_runner, config=config.to_dict(), repair=repair
+    )

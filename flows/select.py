@@ -186,14 +186,19 @@ def closed_loop_scene(
 
 @flow(name="closed-loop", log_prints=True)
 def closed_loop(
-    warehouse: str, config: RunConfig, checkpoint: str | None = None, split: str = "test"
+    warehouse: str,
+    config: RunConfig,
+    checkpoint: str | None = None,
+    split: str = "test",
+    repair: bool = False,
 ) -> dict:
-    """Every scene of the split: selection on its camera-1 cloud alone, checked on the mesh."""
+    """Every scene of the split: selection on its camera-1 cloud alone, checked on the mesh
+    (``repair``: every recorded file hashed first, ``flows.stage.Run.check_files``)."""
     from prefect import get_run_logger
 
     from flows.stage import start_run
 
-    run = start_run(warehouse, "closed-loop", get_run_logger())
+    run = start_run(warehouse, "closed-loop", get_run_logger(), repair)
     scene_ids, note = test_scenes(run.wh, split)
     reference = score_reference(run.wh)
     if checkpoint is not None:
@@ -213,7 +218,11 @@ def closed_loop(
 
 
 def run_closed_loop(
-    warehouse: Path, config: RunConfig, checkpoint: Path | None = None, split: str = "test"
+    warehouse: Path,
+    config: RunConfig,
+    checkpoint: Path | None = None,
+    split: str = "test",
+    repair: bool = False,
 ) -> dict:
     """``closed_loop`` over a warehouse (``flows.stage.run_in_warehouse``)."""
     from flows.stage import run_in_warehouse
@@ -224,4 +233,5 @@ def run_closed_loop(
         config=config,
         checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()),
         split=split,
+        repair=repair,
     )

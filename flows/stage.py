@@ -19,11 +19,14 @@ through ``run_in_warehouse``:
 
 Inside a flow, ``Run`` keeps the accounts (``RunSummary``, the one summary type of every stage
 flow): ``submit`` runs a task again (``refresh_cache``) unless every output it would write is on
-disk, written by exactly its key (the shard *fingerprint*, ``flows.keys.outputs_intact``) —
-so a cache hit is never stale — and ``finished`` accounts each task as it finishes: its state
-(executed, cached, failed), one line per failure; a task that failed because the disk is full
-stops the run (``stop_if_disk_full``). Memory: a future is dropped once accounted
-(``completed``), and so are Prefect's own per-task records in the flow process (``release``).
+disk, written by exactly its key (the shard *fingerprint*, ``flows.keys.outputs_intact``) and
+not found damaged by the run's check of the manifest at its start (``check_files``: sizes,
+footers and the hash of the files changed since the manifest was written; every file's hash
+with ``repair``, what ``da2 verify`` suggests) — so a cache hit is never stale — and
+``finished`` accounts each task as it finishes: its state (executed, cached, failed), one line
+per failure; a task that failed because the disk is full stops the run (``stop_if_disk_full``).
+Memory: a future is dropped once accounted (``completed``), and so are Prefect's own per-task
+records in the flow process (``release``).
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from prefect.context import FlowRunContext
 
 from da2_tasks.store.files import remove_abandoned_temp_files
 from da2_tasks.store.refs import Artefact
-from da2_tasks.store.warehouse import Warehouse
+from da2_tasks.store.warehouse import Warehouse, check_manifest
 from flows.keys import outputs_intact, outputs_lost
 
 Say = Callable[[str], None]
@@ -137,8 +140,9 @@ class StageFailed(RuntimeError):
 class Run:
     """The accounts of one flow run over a warehouse (see the module docstring).
 
-    damaged : relative paths the run's cheap check found damaged (the dataset flow's; a stage
-        command has none: a damaged shard has no fingerprint, so its task runs anyway)
+    damaged : relative paths the run's check of the manifest found damaged (``check_files``;
+        a task writing one runs again, even when the shard still carries its fingerprint: a
+        byte changed in place keeps the footer)
     manifest : the manifest's entries (a recorded file that is gone counts as a repair)
     """
 
@@ -147,6 +151,16 @@ class Run:
     logger: Any
     damaged: set[str] = field(default_factory=set)
     manifest: Mapping[str, Artefact] = field(default_factory=dict)
+
+    def check_files(self, repair: bool = False) -> dict[str, str]:
+        """Check the files the manifest records (``check_manifest``: present, its size, a
+        readable footer, and the hash of those changed since the manifest was written; with
+        ``repair`` the hash of every one — damage that kept a file's size and time) and keep
+        what it found as ``damaged``, so their tasks run again; {path: problem}."""
+        self.manifest = self.wh.read_manifest()
+        problems = check_manifest(self.wh, full=repair)
+        self.damaged = set(problems)
+        return problems
 
     def progress(self, line: str) -> None:
         """A progress line on the console (the CLI's) and in the run's log (the UI's)."""
@@ -335,12 +349,15 @@ def drop_cancel_event(future: Any) -> None:
         events.pop(getattr(future, "task_run_id", None), None)
 
 
-def start_run(warehouse: str, stage: str, logger: Any) -> Run:
-    """The accounts of a stage flow's run over ``warehouse`` (inside the flow run)."""
+def start_run(warehouse: str, stage: str, logger: Any, repair: bool = False) -> Run:
+    """The accounts of a stage flow's run over ``warehouse`` (inside the flow run), its files
+    checked first (``Run.check_files``; ``repair``: every file hashed)."""
     from prefect.runtime import flow_run
 
     summary = RunSummary(run_id=str(flow_run.id or "local"), stage=stage)
-    return Run(wh=Warehouse(Path(warehouse)), summary=summary, logger=logger)
+    run = Run(wh=Warehouse(Path(warehouse)), summary=summary, logger=logger)
+    run.check_files(repair)
+    return run
 
 
 def storage_of_this_run() -> Path | None:

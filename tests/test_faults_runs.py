@@ -118,29 +118,40 @@ def test_same_size_damage_is_repaired_by_the_command_verify_prints(
     assert _tables(warehouse) == clean
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="i21-glue: a stage command's guarded_key must take check_manifest(wh, full=True)'s "
-    "damaged paths as absent (today a same-size damaged pair_lifts shard keeps its fingerprint: "
-    "a cache hit)",
-)
 def test_same_size_damage_of_a_stage_table_is_repaired_by_its_command(
     built, tmp_path, isolated_prefect_env
 ):
     """The tables no dataset run writes (`pair_lifts` here) are repaired by the command that
-    writes them, which `da2 verify` names."""
+    writes them, which `da2 verify` names: with `--repair` (and the flags it was run with) it
+    hashes every file first, so a shard damaged in place with its size, time and fingerprint
+    kept is not taken for a cache hit; its task runs again, and only that one."""
     env = isolated_prefect_env
     warehouse = tmp_path / "wh"
     shutil.copytree(built, warehouse)
-    lift = ["lift", "--warehouse", str(warehouse), *_small(tmp_path), "--pairs-per-object", "2"]
-    assert da2(lift, env, timeout=900).returncode == 0
+    flags = [*_small(tmp_path)[:2], *_small(tmp_path)[4:], "--pairs-per-object", "2"]
+    lift = ["lift", "--warehouse", str(warehouse), *flags]  # (a stage command takes no --limit)
+    first = da2(lift, env, timeout=900)
+    assert first.returncode == 0, first.stdout + first.stderr
+    lifted = _lifts(warehouse)
     shards = (warehouse / "tables" / "pair_lifts").glob("shard=*")
     shard = next(p for p in shards if p.name != "shard=_empty")
     _flip_a_byte(shard / "data.parquet", keep_time=True)
     report = _verify(warehouse, env)
-    assert report.returncode == 1 and "repair: da2 lift --warehouse" in report.stdout
-    assert da2(lift, env, timeout=900).returncode == 0
+    assert report.returncode == 1, report.stdout
+    repair = [line for line in report.stdout.splitlines() if line.strip().startswith("repair:")]
+    assert len(repair) == 1, report.stdout
+    printed = shlex.split(repair[0].split("repair:", 1)[1].split("(", 1)[0])
+    assert printed == ["da2", "lift", "--warehouse", str(warehouse), "--repair"], printed
+    fixed = da2([*printed[1:], *flags], env, timeout=900)
+    assert fixed.returncode == 0, fixed.stdout + fixed.stderr
+    assert "; 1 executed, " in fixed.stdout, fixed.stdout  # the damaged object's lifts only
     assert _verify(warehouse, env).returncode == 0
+    assert _lifts(warehouse) == lifted
+
+
+def _lifts(warehouse: Path) -> list:
+    with Warehouse(warehouse).connect() as con:
+        return con.sql("select * from pair_lifts order by all").fetchall()
 
 
 # ------------------------------------------------------------------ signals

@@ -22,7 +22,9 @@ writes (meshes, clouds, the per-object and per-scene tables, the compacted layer
 ``last_run``), hashing every file first as this check does, re-executing exactly the tasks
 whose outputs are damaged (without ``--repair`` a run hashes only the files changed since the
 manifest was written: a bit flipped in place by the disk keeps the file's time); for the tables
-of the stage commands, that command (``STAGE_REPAIRS``).
+of the stage commands, that command with ``--repair`` and the flags it was run with
+(``STAGE_REPAIRS``): it hashes every file first the same way, so its damaged outputs are not
+taken for cache hits and their tasks run again (``flows.stage.Run.check_files``).
 """
 
 from __future__ import annotations
@@ -54,8 +56,10 @@ STAGE_REPAIRS = {  # tables no dataset run writes → the command that writes th
     "models": "da2 train",
     "train_epochs": "da2 train",
     "predictions": "da2 evaluate",
+    "selection_checks": "da2 closed-loop",
     "imported_qualities": "da2 import",
 }
+STAGE_COMMANDS = ("da2 lift", "da2 train", "da2 evaluate", "da2 closed-loop")  # take --repair
 KEPT_TABLES = ("runs",)  # one shard per past run: a record no command writes again
 
 
@@ -219,7 +223,11 @@ def _repair_commands(wh: Warehouse, damage: list[Damage]) -> list[str]:
     elif any(d.owner == COMPACTED_OWNER for d in damage):
         commands.append(f"da2 compact --warehouse {wh.root}")
     for command in sorted({STAGE_REPAIRS[t] for t in tables if t in STAGE_REPAIRS}):
-        commands.append(f"{command} --warehouse {wh.root} (as it was run: it writes it again)")
+        if command in STAGE_COMMANDS:  # its own files hashed first, the damaged ones rewritten
+            command += f" --warehouse {wh.root} --repair"
+            commands.append(f"{command} (with the flags it was run with: it writes them again)")
+        else:
+            commands.append(f"{command} --warehouse {wh.root} (as it was run: it writes it again)")
     if tables & set(KEPT_TABLES):
         commands.append(
             "a damaged runs shard is a past run's record, which no command writes again: "

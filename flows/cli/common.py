@@ -126,6 +126,18 @@ def cron_expression(text: str) -> str:
     return text
 
 
+def repair_arg(parser: argparse.ArgumentParser) -> None:
+    """``--repair`` of the stage commands (``flows.stage.Run.check_files``): what ``da2 verify``
+    suggests for a table only that command writes."""
+    parser.add_argument(
+        "--repair",
+        action="store_true",
+        help="hash every file the manifest records first (as `da2 verify`), not only those "
+        "changed since: what this command wrote that is damaged, even with its size and time "
+        "kept, is written again (give the flags it was run with)",
+    )
+
+
 def overwrite_arg(parser: argparse.ArgumentParser) -> None:
     """``--overwrite`` of every export (``da2_tasks.interop.staging``)."""
     parser.add_argument(

@@ -1,7 +1,11 @@
 """``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
-da2 train [--preset tiny|paper] [--model siamese|paper] [--epochs N] [--warehouse DIR]
-da2 evaluate [--checkpoint FILE|DIR] [--warehouse DIR]
+da2 train [--preset tiny|paper] [--model siamese|paper] [--epochs N] [--warehouse DIR] [--repair]
+da2 evaluate [--checkpoint FILE|DIR] [--warehouse DIR] [--repair]
+
+``--repair`` (every stage command): every file the manifest records is hashed first, so what
+this command wrote that was damaged in place is written again (``flows.stage.Run.check_files``;
+what ``da2 verify`` suggests for its tables).
 
 Bad input (no warehouse, no usable scene pairs, an empty split, a checkpoint whose weights do
 not fit its model config) is one line on stderr and exit status 2, with nothing written.
@@ -59,6 +63,7 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument(
         "--evaluate", action="store_true", help="run `da2 evaluate` on the model afterwards"
     )
+    common.repair_arg(p)
 
     p = common.command(
         subparsers,
@@ -75,6 +80,7 @@ def register(subparsers, show, formatter_class) -> None:
         "trained model)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs in reports/")
+    common.repair_arg(p)
 
 
 def _fail(command: str, message: str) -> int:
@@ -153,7 +159,7 @@ def cmd_train(args) -> int:
 
     started, since = time.perf_counter(), common.stage_start()
     try:
-        result = run_training(args.warehouse, train_config, split_config)
+        result = run_training(args.warehouse, train_config, split_config, args.repair)
     except (LearningInputError, CheckpointError, StageFailed) as error:
         return _fail("train", str(error))
     finally:
@@ -191,7 +197,8 @@ def cmd_evaluate(args) -> int:
         return _fail("evaluate", f"{args.warehouse}: no trained model (run `da2 train` first)")
     started, since = time.perf_counter(), common.stage_start()
     try:
-        result = run_evaluation(args.warehouse, args.checkpoint, load_train_config("tiny"))
+        train_config = load_train_config("tiny")
+        result = run_evaluation(args.warehouse, args.checkpoint, train_config, args.repair)
     except (LearningInputError, CheckpointError, StageFailed) as error:
         return _fail("evaluate", str(error))
     finally:

@@ -1,8 +1,8 @@
 """``da2 physics``: the force-optimised payload of every pair (table ``pair_physics``).
 
 da2 physics [--warehouse DIR] [--preset …] [--config FILE]   (μ, f_max, payload: [physics])
-            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]]
-da2 lift [--pairs-per-object N] [--payload-kg KG]   simulated lifts (MuJoCo), table pair_lifts
+            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]] [--repair]
+da2 lift [--pairs-per-object N] [--payload-kg KG] [--repair]   simulated lifts (MuJoCo), pair_lifts
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=1000,
         help="bootstrap replicates, ≥ 1 (seeded by --seed)",
     )
+    common.repair_arg(p)
 
     p = common.command(
         subparsers,
@@ -69,6 +70,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=None,
         help="simulated mass [kg] (None: the config's, 6)",
     )
+    common.repair_arg(p)
 
 
 def _config(args, **physics):
@@ -88,7 +90,7 @@ def cmd_lift(args) -> int:
     from flows.physics import run_lifts
 
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_lifts(args.warehouse, config, payload_kg=args.payload_kg)
+    summary = run_lifts(args.warehouse, config, payload_kg=args.payload_kg, repair=args.repair)
     mass = config.physics.payload_kg if args.payload_kg is None else args.payload_kg
     common.finish_stage("lift", args.warehouse, since, config)
     common.print_failures(summary["failures"])
@@ -110,7 +112,7 @@ def cmd_physics(args) -> int:
     from flows.physics import run_physics
 
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_physics(args.warehouse, config)
+    summary = run_physics(args.warehouse, config, repair=args.repair)
     common.finish_stage("physics", args.warehouse, since, config)
     common.print_failures(summary["failures"])
     elapsed = time.perf_counter() - started

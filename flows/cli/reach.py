@@ -1,6 +1,7 @@
 """``da2 reach`` and ``da2 show arms``.
 
     da2 reach [--warehouse DIR] [--preset ...] [--config FILE] [--arms NAME] [--workers N]
+              [--repair]
     da2 show arms SCENE_ID --pair PAIR_ID [--out arms.png] [--warehouse DIR]
 
 ``reach`` labels every scene's pairs of a built warehouse with the dual-arm reachability of
@@ -39,6 +40,7 @@ def register(subparsers, show, formatter_class) -> None:
         help="arm setup (da2_tasks/reach/arms/NAME.json: ur5e_pair, fr3_pair); overrides the "
         "config's reach.setup",
     )
+    common.repair_arg(p)
 
     s = common.command(
         show,
@@ -70,7 +72,9 @@ def cmd_reach(args) -> int:
     overrides = {} if args.arms is None else {"reach": {"setup": args.arms}}
     config = common.load_config(args, **overrides)  # reach.setup: one of the shipped setup files
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_reach(args.warehouse, config, ThreadPoolTaskRunner(max_workers=args.workers))
+    summary = run_reach(
+        args.warehouse, config, ThreadPoolTaskRunner(max_workers=args.workers), args.repair
+    )
     common.finish_stage("reach", args.warehouse, since, config)
     common.print_failures(summary["failures"])
     share = summary["n_reachable"] / summary["n_pairs"] if summary["n_pairs"] else 0.0

@@ -3,7 +3,7 @@
     da2 select --cloud FILE [--checkpoint CKPT] [--method model|analytic|random] [--top-k K]
                --out best.json [--png best.png] [--warehouse DIR]
     da2 export-cloud SCENE_ID --out cloud.npy [--warehouse DIR]
-    da2 closed-loop [--checkpoint CKPT] [--split test] [--warehouse DIR]
+    da2 closed-loop [--checkpoint CKPT] [--split test] [--warehouse DIR] [--repair]
 
 ``select`` takes a raw cloud in a camera frame (.npy, .npz with one N×3 array or ``points``,
 .ply; metres, OpenCV axes) and writes the top-k pairs as two ``T_cam_tcp`` each (JSON) and a
@@ -94,6 +94,7 @@ def register(subparsers, show, formatter_class) -> None:
     c.add_argument(
         "--split", default="test", help="splits.split whose scenes are checked ('all': every scene)"
     )
+    common.repair_arg(c)
 
 
 FALLBACK_MSV_MAX = 0.048  # σ_m normaliser [m] when neither checkpoint nor warehouse gives one:
@@ -305,7 +306,9 @@ def cmd_closed_loop(args) -> int:
             return _error("closed-loop", str(error))
     started, since = time.perf_counter(), common.stage_start()
     try:
-        summary = run_closed_loop(args.warehouse, config, args.checkpoint, args.split)
+        summary = run_closed_loop(
+            args.warehouse, config, args.checkpoint, args.split, repair=args.repair
+        )
     except SceneUnavailable as error:
         return _error("closed-loop", str(error))
     finally:
