@@ -164,6 +164,17 @@ def _recent_dirs(folder: Path, since_ns: int) -> list[Path]:
     return [Path(e.path) for e in entries if e.is_dir() and e.stat().st_mtime_ns >= since_ns]
 
 
+def record_written(wh: Warehouse, since_ns: int, config: CompactionConfig | None = None) -> None:
+    """Record in the manifest what a stage flow wrote since ``since_ns`` (``written_since``,
+    less ``config.racy_margin_s``), under the warehouse lock: the end of every stage flow run
+    through ``flows.stage.run_in_warehouse``, however it was called."""
+    config = config or CompactionConfig()
+    with warehouse_lock(wh.root):
+        written = written_since(wh, since_ns - int(config.racy_margin_s * 1e9))
+        if written:
+            wh.update_manifest(written)
+
+
 def finish_stage(
     wh: Warehouse | Path,
     since_ns: int,

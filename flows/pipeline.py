@@ -634,6 +634,7 @@ def run_dataset(
             task_runner,
             notify,
             on_api=mark_crashed,
+            record=False,  # the flow records its own files under the lock held here
             config=config.to_dict(),
             meshes=str(Path(meshes).resolve()) if meshes else None,
             preset=preset,

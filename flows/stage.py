@@ -392,6 +392,7 @@ def run_in_warehouse(
     task_runner: Any = None,
     notify: Say | None = None,
     on_api: Callable[[Warehouse], None] | None = None,
+    record: bool = True,
     **parameters: Any,
 ) -> Any:
     """Run ``flow(warehouse=<root>, **parameters)`` with its result storage in the warehouse's
@@ -401,7 +402,15 @@ def run_in_warehouse(
     notify : told (one line) when a temporary server is being started
     on_api : called with the warehouse once the API is up, before the flow starts (the dataset
         flow marks the runs a killed process left 'Running')
+    record : once the flow returns, record what it wrote in the manifest
+        (``flows.finish.record_written``), so the next run's check of the manifest
+        (``Run.check_files``) takes those files for what they are, not for damage — whoever
+        calls the flow (the CLI, Python, a deployment). False for the dataset flow, which
+        records its files itself while holding the warehouse lock.
     """
+    import time
+
+    from flows.finish import record_written
     from flows.server import prefect_api
 
     wh = Warehouse(Path(root).resolve()).init()
@@ -416,4 +425,8 @@ def run_in_warehouse(
     with prefect_api(on_start=notify) as api_env, environment(api_env):
         if on_api is not None:
             on_api(wh)
-        return flow_fn(warehouse=str(wh.root), **parameters)
+        since_ns = time.time_ns()
+        result = flow_fn(warehouse=str(wh.root), **parameters)
+    if record:
+        record_written(wh, since_ns)
+    return result
