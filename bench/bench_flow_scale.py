@@ -706,21 +706,30 @@ def memory(args) -> dict:
 
 
 def plot_memory(samples, run: dict, path: Path) -> None:
+    """Left: the flow process's RSS against objects done while objects run; right: RSS against
+    time over the whole run, the run's end (splits, compaction, stored answers) included."""
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axis = plt.subplots(figsize=(6.4, 3.6), dpi=120)
-    axis.plot(samples[:, 1], samples[:, 2] / 1e6, lw=1.0, color="C0")
-    axis.set_xlabel("objects done (all stages written)")
-    axis.set_ylabel("flow process RSS [MB]")
-    axis.set_title(
-        f"da2 dataset, {run['n_objects']} objects: RSS grows {run['rss_growth_mb']:.1f} MB "
-        f"from the first object to the last",
+    done, rss = samples[:, 1], samples[:, 2] / 1e6
+    last = int(np.nonzero(done >= done.max())[0][0])  # the sample the last object was seen
+    running = (done >= 1) & (np.arange(len(done)) <= last)
+    figure, (left, right) = plt.subplots(1, 2, figsize=(9.6, 3.6), dpi=120)
+    left.plot(done[running], rss[running], lw=1.0, color="C0")
+    left.set_xlabel("objects done (every stage written)")
+    left.set_ylabel("flow process RSS [MB]")
+    left.set_title(
+        f"{run['n_objects']} objects: +{run['rss_growth_mb']:.0f} MB from the first to the last",
         fontsize=9,
     )
-    axis.grid(alpha=0.3)
+    right.plot(samples[:, 0] / 60.0, rss, lw=1.0, color="C1")
+    right.set_xlabel("minutes since the command started")
+    right.set_title(f"whole run: peak {run['rss_peak_mb']:.0f} MB at the run's end", fontsize=9)
+    for axis in (left, right):
+        axis.grid(alpha=0.3)
     figure.tight_layout()
     figure.savefig(path)
 
