@@ -13,20 +13,20 @@ payload re-runs this stage only.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from prefect import flow, get_run_logger, task
-from prefect.futures import as_completed
-from prefect.settings import PREFECT_LOCAL_STORAGE_PATH, temporary_settings
 
 from da2_tasks.config import RunConfig
 from da2_tasks.physics import payload
-from da2_tasks.store.warehouse import Warehouse, fixed_width
-from da2_tasks.versions import stage_versions
-from flows.keys import guarded_key, hash_key
+from da2_tasks.store.warehouse import Warehouse
+from flows import keys
+from flows.stage import Run, run_in_warehouse, start_run
+from schemas.records import GraspSet, PairLifts, PairPhysics, PairSet
 
 OBJECT_FIELDS = ("object_id", "source_sha256", "name")
 
@@ -51,70 +51,37 @@ def object_ref(obj: Any) -> dict:
     }
 
 
-def payload_base_key(parameters) -> str:
-    obj, config = parameters["obj"], parameters["config"]
-    wh = Warehouse(Path(parameters["warehouse"]))
-    pairs_fingerprint = wh.shard_fingerprint("pairs", obj["object_id"]) or "no-fingerprint"
-    return hash_key(
-        "physics",
-        *stage_versions("physics"),
-        obj["object_id"],
-        pairs_fingerprint,
-        config.stage_hash("sampling", "pairs", "physics"),
-    )
-
-
-def payload_cache_key(context, parameters) -> str:
-    return guarded_key(
-        payload_base_key(parameters),
-        parameters["warehouse"],
-        [("pair_physics", parameters["obj"]["object_id"])],
-    )
-
-
-def payload_rows(wh: Warehouse, object_id: str, config: RunConfig) -> dict:
+def payload_rows(wh: Warehouse, object_id: str, config: RunConfig) -> PairPhysics:
     """The ``pair_physics`` rows of one object (pure function of its shards and the config)."""
-    grasps = wh.read("grasps", object_id)
-    pairs = wh.read("pairs", object_id)
+    grasps = GraspSet.from_table(wh.read("grasps", object_id))
+    pairs = PairSet.from_table(wh.read("pairs", object_id))
     objects = wh.read("objects", object_id)
     watertight = bool(objects.column("watertight")[0].as_py()) if len(objects) else False
-    points, normals = payload.pair_contacts(
-        fixed_width(grasps, "contact1", 3),
-        fixed_width(grasps, "contact2", 3),
-        fixed_width(grasps, "normal1", 3),
-        fixed_width(grasps, "normal2", 3),
-        pairs.column("grasp_a").to_numpy().astype(np.int64),
-        pairs.column("grasp_b").to_numpy().astype(np.int64),
-    )
+    points, normals = grasps.contacts_of(pairs.grasp_a, pairs.grasp_b)  # ids, not rows
     physics = config.physics
     result = payload.solve_payload(points, normals, physics)
-    m = len(result.feasible)
-    peak = [
-        None if not ok else float(v)
-        for ok, v in zip(result.feasible, result.peak_force_per_kg, strict=True)
-    ]
-    return {
-        "object_id": [object_id] * m,
-        "pair_id": pairs.column("pair_id").to_numpy(),
-        "feasible": result.feasible,
-        "peak_force_per_kg": peak,
-        "max_payload_kg": result.max_payload_kg,
-        "payload_ok": result.payload_ok(physics.payload_kg),
-        "forces": list(result.forces.reshape(m, 12)),
-        "status": [str(s) for s in result.status],
-        "iterations": result.iterations,
-        "com_source": ["volume" if watertight else "area"] * m,
-        "mu": np.full(m, physics.mu),
-        "f_max": np.full(m, physics.f_max_n),
-        "payload_kg": np.full(m, physics.payload_kg),
-        "torsion_m": np.full(m, physics.torsion_m),
-        "tilt_deg": np.full(m, physics.tilt_deg),
-    }
+    assert pairs.pair_id is not None
+    return PairPhysics(
+        pair_id=pairs.pair_id,
+        feasible=result.feasible,
+        peak_force_per_kg=np.where(result.feasible, result.peak_force_per_kg, np.nan),
+        max_payload_kg=result.max_payload_kg,
+        payload_ok=result.payload_ok(physics.payload_kg),
+        forces=result.forces.reshape(-1, 12),
+        status=[str(s) for s in result.status],
+        iterations=result.iterations,
+        com_source="volume" if watertight else "area",
+        mu=physics.mu,
+        f_max=physics.f_max_n,
+        payload_kg=physics.payload_kg,
+        torsion_m=physics.torsion_m,
+        tilt_deg=physics.tilt_deg,
+    )
 
 
 @task(
     name="payload",
-    cache_key_fn=payload_cache_key,
+    cache_key_fn=keys.payload_cache_key,
     persist_result=True,
     task_run_name="payload-{obj[name]}",
 )
@@ -123,88 +90,79 @@ def payload_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     wh = Warehouse(Path(warehouse))
     object_id = obj["object_id"]
     rows = payload_rows(wh, object_id, config)
-    fingerprint = payload_base_key({"obj": obj, "warehouse": warehouse, "config": config})
-    shard = wh.write("pair_physics", object_id, rows, fingerprint)
-    n = len(rows["pair_id"])
+    fingerprint = keys.payload_key(object_id, warehouse, config)
+    shard = wh.write(PAYLOAD_TABLE, object_id, rows.to_table(object_id), fingerprint)
     return {
         **obj,
-        "n_pairs": n,
-        "n_feasible": int(np.sum(rows["feasible"])),
-        "n_payload_ok": int(np.sum(rows["payload_ok"])),
+        "n_pairs": len(rows),
+        "n_feasible": int(np.sum(rows.feasible)),
+        "n_payload_ok": int(np.sum(rows.payload_ok)),
         "shards": [wh.relative(shard)],
     }
 
 
-def submit_payload(label_result: Any, warehouse: str, run_config: RunConfig):
-    """Submit the payload task of one labelled object (the dataset flow's hook).
+PAYLOAD_TABLE = "pair_physics"  # the shard (key: object_id) a payload task writes
 
-    label_result : the label task's result (a mapping with object_id, source_sha256, name, …,
-        or an object with those attributes); warehouse : its folder. Returns the future.
-    """
-    return payload_object.submit(object_ref(label_result), str(warehouse), run_config)
+
+def submit_payload(run: Run, obj: Any, config: RunConfig):
+    """Submit the payload task of one object (``object_ref`` of it), fresh (``Run.fresh``):
+    the dataset flow's and the stage flows' one way in. Returns the future."""
+    ref = object_ref(obj)
+    object_id = ref["object_id"]
+    key = keys.payload_key(object_id, run.wh.root, config)
+    return run.submit(payload_object, key, [(PAYLOAD_TABLE, object_id)], [], ref, config=config)
 
 
 def warehouse_objects(wh: Warehouse) -> list[dict]:
     """The 'ok' objects that have a pairs shard, as ``object_ref`` mappings."""
-    con = wh.connect()
-    try:
+    with wh.connect() as con:
         rows = con.sql(
             "select object_id, source_sha256, source_name from objects "
             "where status = 'ok' and object_id in (select distinct object_id from pairs) "
             "order by object_id"
         ).fetchall()
-    finally:
-        con.close()
     present = [r for r in rows if wh.shard_path("pairs", r[0]).exists()]
     return [{"object_id": r[0], "source_sha256": r[1], "name": r[2] or r[0]} for r in present]
 
 
 @flow(name="physics")
-def physics_flow(warehouse: str, config: dict) -> dict:
-    """The payload stage over every object of a built warehouse."""
+def physics_flow(warehouse: str, config: dict, repair: bool = False) -> dict:
+    """The payload stage over every object of a built warehouse (``repair``: every recorded
+    file hashed first, ``flows.stage.Run.check_files``)."""
     from da2_tasks.config import load_config_dict
 
-    logger = get_run_logger()
     run_config = load_config_dict(config)
-    wh = Warehouse(Path(warehouse))
-    objects = warehouse_objects(wh)
-    futures = {submit_payload(o, warehouse, run_config): o for o in objects}
-    summary = {"n_objects": len(objects), "n_pairs": 0, "n_payload_ok": 0, "n_feasible": 0}
-    summary.update({"n_executed": 0, "n_cached": 0, "failures": []})
-    for future in as_completed(list(futures)):
-        obj = futures[future]
-        future.wait()
-        state = future.state
-        if state.is_failed() or state.is_crashed():
-            message = f"payload {obj['name']} ({obj['object_id']}): {state.message or state.name}"
-            summary["failures"].append(message)
-            logger.error("%s", message)
-            continue
-        summary["n_cached" if state.name == "Cached" else "n_executed"] += 1
-        result = future.result()
-        for key in ("n_pairs", "n_payload_ok", "n_feasible"):
-            summary[key] += result[key]
-        line = (
-            f"  {obj['name']:<24} {result['n_pairs']:>5} pairs  "
-            f"{result['n_payload_ok']:>5} hold {run_config.physics.payload_kg:g} kg"
+    run = start_run(warehouse, "physics", get_run_logger(), repair)
+    objects = warehouse_objects(run.wh)
+    run.summary.n_objects = len(objects)
+    futures = {submit_payload(run, o, run_config): o for o in objects}
+    done = []
+    for count, obj, out in run.finished(futures, _payload_name):
+        run.progress(
+            f"  [{count}] {obj['name']:<24} {out['n_pairs']:>5} pairs  "
+            f"{out['n_payload_ok']:>5} hold {run_config.physics.payload_kg:g} kg"
         )
-        print(line, flush=True)
-        logger.info("%s", line.strip())
-    # manifest, compaction and da2.duckdb: the command's end (flows/finish.py finish_stage)
-    return summary
-
-
-def run_physics(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
-    """Run ``physics_flow`` with Prefect's result storage in the warehouse's cache."""
-    import os
-
-    wh = Warehouse(Path(warehouse).resolve()).init()
-    os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)
-    flow_fn = (
-        physics_flow if task_runner is None else physics_flow.with_options(task_runner=task_runner)
+        done.append(obj["object_id"])
+    run.count(
+        "pair_physics",
+        done,
+        n_pairs="count(*)",
+        n_feasible="count(*) filter (where feasible)",
+        n_payload_ok="count(*) filter (where payload_ok)",
     )
-    with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
-        return flow_fn(warehouse=str(wh.root), config=config.to_dict())
+    # manifest, compaction and da2.duckdb: the command's end (flows/finish.py finish_stage)
+    return run.summary.as_dict()
+
+
+def _payload_name(obj: dict) -> str:
+    return f"payload {obj['name']} ({obj['object_id']})"
+
+
+def run_physics(warehouse: Path, config: RunConfig, task_runner=None, repair: bool = False) -> dict:
+    """``physics_flow`` over a warehouse (``flows.stage.run_in_warehouse``)."""
+    return run_in_warehouse(
+        physics_flow, warehouse, task_runner, config=config.to_dict(), repair=repair
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -212,87 +170,53 @@ def run_physics(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
 # ---------------------------------------------------------------------------------------------
 
 
-def lift_base_key(parameters) -> str:
-    obj, config = parameters["obj"], parameters["config"]
-    wh = Warehouse(Path(parameters["warehouse"]))
-    physics_fingerprint = wh.shard_fingerprint("pair_physics", obj["object_id"]) or "no-fingerprint"
-    return hash_key(
-        "lift",
-        *stage_versions("lift"),
-        obj["object_id"],
-        obj["source_sha256"],
-        physics_fingerprint,
-        config.stage_hash("sampling", "pairs", "physics"),
-    )
+def lift_rows(wh: Warehouse, obj: dict, config: RunConfig) -> PairLifts:
+    """The ``pair_lifts`` rows of one object: a stratified, seeded sample of its pairs.
 
-
-def lift_cache_key(context, parameters) -> str:
-    return guarded_key(
-        lift_base_key(parameters),
-        parameters["warehouse"],
-        [("pair_lifts", parameters["obj"]["object_id"])],
-    )
-
-
-def lift_rows(wh: Warehouse, obj: dict, config: RunConfig) -> dict:
-    """The ``pair_lifts`` rows of one object: a stratified, seeded sample of its pairs."""
+    config : the lift's own (its [physics] payload_kg is the simulated mass)
+    """
     from da2_tasks.objects import ingest
     from da2_tasks.physics import lift
     from da2_tasks.rng import RngStream, object_rng
 
     object_id = obj["object_id"]
-    grasps = wh.read("grasps", object_id)
-    pairs = wh.read("pairs", object_id)
-    physics = wh.read("pair_physics", object_id)
-    payload_by_pair = dict(
-        zip(
-            physics.column("pair_id").to_pylist(),
-            physics.column("max_payload_kg").to_pylist(),
-            strict=True,
-        )
-    )
-    pair_id = pairs.column("pair_id").to_numpy()
-    max_payload = np.array([payload_by_pair.get(int(p), 0.0) for p in pair_id])
+    grasps = GraspSet.from_table(wh.read("grasps", object_id))
+    pairs = PairSet.from_table(wh.read("pairs", object_id))
+    physics = PairPhysics.from_table(wh.read(PAYLOAD_TABLE, object_id))
+    assert pairs.pair_id is not None
+    # each pair's max_payload_kg (0 for a pair the payload stage has no row of)
+    order = np.argsort(physics.pair_id, kind="stable")
+    known = physics.pair_id[order]
+    where = np.minimum(np.searchsorted(known, pairs.pair_id), max(len(known) - 1, 0))
+    found = known[where] == pairs.pair_id if len(known) else np.zeros(len(pairs), bool)
+    max_payload = np.where(found, physics.max_payload_kg[order][where] if len(known) else 0, 0.0)
     rng = object_rng(config.seed, obj["source_sha256"] or object_id, RngStream.LIFTS)
     chosen = lift.sample_pairs(
-        pairs.column("tercile").to_numpy(), max_payload, config.physics.lift_pairs_per_object, rng
+        pairs.tercile, max_payload, config.physics.lift_pairs_per_object, rng
     )
-    grasp_a = pairs.column("grasp_a").to_numpy().astype(np.int64)[chosen]
-    grasp_b = pairs.column("grasp_b").to_numpy().astype(np.int64)[chosen]
-    contacts, _ = payload.pair_contacts(
-        fixed_width(grasps, "contact1", 3),
-        fixed_width(grasps, "contact2", 3),
-        fixed_width(grasps, "normal1", 3),
-        fixed_width(grasps, "normal2", 3),
-        grasp_a,
-        grasp_b,
-    )
-    poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
-    pair_poses = np.stack([poses[grasp_a], poses[grasp_b]], axis=1)
+    grasp_a, grasp_b = pairs.grasp_a[chosen], pairs.grasp_b[chosen]
+    contacts, _ = grasps.contacts_of(grasp_a, grasp_b)  # ids, not rows
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
-    result = lift.simulate_pairs(mesh, contacts, pair_poses, config.physics)
-    n = len(chosen)
+    result = lift.simulate_pairs(
+        mesh, contacts, grasps.pair_poses(grasp_a, grasp_b), config.physics
+    )
     p = config.physics
-    return {
-        "object_id": [object_id] * n,
-        "pair_id": pair_id[chosen].astype(np.int32),
-        "success": result.success,
-        "rise_m": result.rise_m,
-        "slip_a_m": result.slip_m[:, 0],
-        "slip_b_m": result.slip_m[:, 1],
-        "slip_a_deg": result.slip_deg[:, 0],
-        "slip_b_deg": result.slip_deg[:, 1],
-        "pads_touching": result.pads_touching.astype(np.int8),
-        "payload_kg": np.full(n, p.payload_kg),
-        "grip_force_n": np.full(n, p.grip_force_n),
-        "mu": np.full(n, p.mu),
-        "collision": ["patches"] * n,
-    }
+    return PairLifts(
+        pair_id=pairs.pair_id[chosen].astype(np.int32),
+        success=result.success,
+        rise_m=result.rise_m,
+        slip_m=result.slip_m,
+        slip_deg=result.slip_deg,
+        pads_touching=result.pads_touching.astype(np.int8),
+        payload_kg=p.payload_kg,
+        grip_force_n=p.grip_force_n,
+        mu=p.mu,
+    )
 
 
 @task(
     name="lift",
-    cache_key_fn=lift_cache_key,
+    cache_key_fn=keys.lift_cache_key,
     persist_result=True,
     task_run_name="lift-{obj[name]}",
 )
@@ -300,67 +224,69 @@ def lift_object(obj: dict, warehouse: str, config: RunConfig) -> dict:
     """Simulated lifts of a stratified sample of one object's pairs; writes ``pair_lifts``."""
     wh = Warehouse(Path(warehouse))
     rows = lift_rows(wh, obj, config)
-    fingerprint = lift_base_key({"obj": obj, "warehouse": warehouse, "config": config})
-    shard = wh.write("pair_lifts", obj["object_id"], rows, fingerprint)
+    fingerprint = keys.lift_key(obj, warehouse, config)
+    shard = wh.write("pair_lifts", obj["object_id"], rows.to_table(obj["object_id"]), fingerprint)
     return {
         **obj,
-        "n_lifts": len(rows["pair_id"]),
-        "n_success": int(np.sum(rows["success"])),
+        "n_lifts": len(rows),
+        "n_success": int(np.sum(rows.success)),
         "shards": [wh.relative(shard)],
     }
 
 
 @flow(name="lift")
-def lift_flow(warehouse: str, config: dict) -> dict:
-    """The payload stage (cached) then the simulated lifts, per object."""
+def lift_flow(
+    warehouse: str, config: dict, payload_kg: float | None = None, repair: bool = False
+) -> dict:
+    """The payload stage (cached) then the simulated lifts, per object.
+
+    payload_kg : the simulated mass [kg] (None: ``[physics] payload_kg``). The lifts' own: it
+        goes into the lifts' key and ``pair_lifts.payload_kg``, never into the payload stage,
+        which runs with ``config`` as ``da2 physics`` would (``pair_physics`` stays as it is).
+    repair : every recorded file hashed first (``flows.stage.Run.check_files``)
+    """
     from da2_tasks.config import load_config_dict
 
-    logger = get_run_logger()
     run_config = load_config_dict(config)
-    wh = Warehouse(Path(warehouse))
-    objects = warehouse_objects(wh)
-    summary = {"n_objects": len(objects), "n_lifts": 0, "n_success": 0}
-    summary.update({"n_executed": 0, "n_cached": 0, "failures": []})
-    payload_futures = {submit_payload(o, warehouse, run_config): o for o in objects}
-    lift_futures = {}
-    for future in as_completed(list(payload_futures)):
-        obj = payload_futures[future]
-        future.wait()
-        if future.state.is_failed() or future.state.is_crashed():
-            summary["failures"].append(f"payload {obj['name']}: {future.state.message}")
-            continue
-        lift_futures[lift_object.submit(obj, warehouse, run_config)] = obj
-    done = 0
-    for future in as_completed(list(lift_futures)):
-        obj = lift_futures[future]
-        future.wait()
-        done += 1
-        state = future.state
-        if state.is_failed() or state.is_crashed():
-            message = f"lift {obj['name']} ({obj['object_id']}): {state.message or state.name}"
-            summary["failures"].append(message)
-            logger.error("%s", message)
-            continue
-        summary["n_cached" if state.name == "Cached" else "n_executed"] += 1
-        result = future.result()
-        summary["n_lifts"] += result["n_lifts"]
-        summary["n_success"] += result["n_success"]
-        line = (
-            f"  [{done}/{len(lift_futures)}] {obj['name']:<24} {result['n_lifts']:>3} lifts  "
-            f"{result['n_success']:>3} held {run_config.physics.payload_kg:g} kg"
+    lifting = run_config
+    if payload_kg is not None:
+        physics = dataclasses.replace(run_config.physics, payload_kg=float(payload_kg))
+        lifting = dataclasses.replace(run_config, physics=physics)
+    run = start_run(warehouse, "lift", get_run_logger(), repair)
+    objects = warehouse_objects(run.wh)
+    run.summary.n_objects = len(objects)
+    payloads = {submit_payload(run, o, run_config): o for o in objects}
+    lifts = {}
+    for _, obj, _ in run.finished(payloads, _payload_name):
+        key = keys.lift_key(obj, warehouse, lifting)
+        shards = [("pair_lifts", obj["object_id"])]
+        lifts[run.submit(lift_object, key, shards, [], obj, config=lifting)] = obj
+    done = []
+    for count, obj, out in run.finished(lifts, lambda o: f"lift {o['name']} ({o['object_id']})"):
+        run.progress(
+            f"  [{count}] {obj['name']:<24} {out['n_lifts']:>3} lifts  "
+            f"{out['n_success']:>3} held {lifting.physics.payload_kg:g} kg"
         )
-        print(line, flush=True)
-        logger.info("%s", line.strip())
+        done.append(obj["object_id"])
+    run.count("pair_lifts", done, n_lifts="count(*)", n_success="count(*) filter (where success)")
     # manifest, compaction and da2.duckdb: the command's end (flows/finish.py finish_stage)
-    return summary
+    return run.summary.as_dict()
 
 
-def run_lifts(warehouse: Path, config: RunConfig, task_runner=None) -> dict:
-    """Run ``lift_flow`` with Prefect's result storage in the warehouse's cache."""
-    import os
-
-    wh = Warehouse(Path(warehouse).resolve()).init()
-    os.environ["PREFECT_LOCAL_STORAGE_PATH"] = str(wh.cache_dir)
-    flow_fn = lift_flow if task_runner is None else lift_flow.with_options(task_runner=task_runner)
-    with temporary_settings(updates={PREFECT_LOCAL_STORAGE_PATH: str(wh.cache_dir)}):
-        return flow_fn(warehouse=str(wh.root), config=config.to_dict())
+def run_lifts(
+    warehouse: Path,
+    config: RunConfig,
+    task_runner=None,
+    payload_kg: float | None = None,
+    repair: bool = False,
+) -> dict:
+    """``lift_flow`` over a warehouse (``flows.stage.run_in_warehouse``); ``payload_kg``: the
+    simulated mass (None: the config's)."""
+    return run_in_warehouse(
+        lift_flow,
+        warehouse,
+        task_runner,
+        config=config.to_dict(),
+        payload_kg=payload_kg,
+        repair=repair,
+    )

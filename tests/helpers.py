@@ -4,13 +4,19 @@ and the `da2` command as a subprocess. Test modules import from here, never from
 
 from __future__ import annotations
 
+import os
+import shlex
+import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
 
 import duckdb
+import pytest
 
 from da2_tasks.config import RunConfig, load_config
 from da2_tasks.store.files import SQL_DIR
@@ -205,12 +211,140 @@ def task_run_tables(run_id: str) -> dict[str, list[dict]]:
 # ------------------------------------------------------------------ the `da2` command
 
 
-def run_da2(args: list[str], env: dict, timeout: float = 60) -> subprocess.CompletedProcess:
+def run_da2(
+    args: list[str], env: dict, timeout: float = 60, cwd: Path | None = None
+) -> subprocess.CompletedProcess:
     """``python -m flows.cli ARGS`` in a subprocess (its own Prefect home via ``env``)."""
     return subprocess.run(
         [sys.executable, "-m", "flows.cli", *args],
         env=env,
+        cwd=cwd,
         capture_output=True,
         text=True,
         timeout=timeout,
+    )
+
+
+def da2(
+    args: list[str], env: dict, cwd: Path | None = None, timeout: float = 120
+) -> subprocess.CompletedProcess:
+    """``run_da2`` with the fault tests' defaults (a working folder, two minutes)."""
+    return run_da2(args, env, timeout, cwd)
+
+
+def one_line(result: subprocess.CompletedProcess) -> str:
+    """The single stderr line of a refused command (no traceback, nothing else)."""
+    assert "Traceback" not in result.stderr, result.stderr
+    assert result.stderr.count("\n") == 1, result.stderr
+    return result.stderr
+
+
+# ------------------------------------------------------------------ faults: signals, a small disk
+
+INTERRUPTED = "interrupted; nothing half-written; re-run to resume"  # flows.cli.faults' line
+
+
+def descendants(pid: int) -> list[int]:
+    """Every live descendant process of ``pid`` (Linux /proc)."""
+    tree: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                parent = int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            tree.setdefault(parent, []).append(int(entry))
+    found, stack = [], [pid]
+    while stack:
+        children = tree.get(stack.pop(), [])
+        found += children
+        stack += children
+    return [p for p in found if _state(p) not in ("Z", "gone")]
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "gone"
+
+
+def start(args: list[str], env: dict) -> subprocess.Popen:
+    """`da2 ARGS` started, its stdout and stderr one text stream."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "flows.cli", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def interrupt(args: list[str], env: dict, ready, signum: int = signal.SIGINT, timeout=300):
+    """Start `da2 ARGS`, send ``signum`` once ``ready(output so far)`` holds; return (exit
+    status, seconds from the signal to the exit, output after the signal, the processes it had
+    started that are still alive 5 s after its exit)."""
+    process = start(args, env)
+    lines: list[tuple[float, str]] = []
+
+    def read() -> None:
+        assert process.stdout is not None
+        for line in process.stdout:
+            lines.append((time.monotonic(), line))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    deadline = time.monotonic() + timeout
+    while not ready("".join(line for _, line in lines)):
+        output = "".join(line for _, line in lines)
+        assert process.poll() is None, output
+        assert time.monotonic() < deadline, output
+        time.sleep(0.05)
+    children = descendants(process.pid)
+    sent = time.monotonic()
+    process.send_signal(signum)
+    code = process.wait(60)
+    elapsed = time.monotonic() - sent
+    reader.join(10)
+    gone = time.monotonic() + 5
+    while [p for p in children if _state(p) not in ("Z", "gone")] and time.monotonic() < gone:
+        time.sleep(0.1)
+    survivors = [p for p in children if _state(p) not in ("Z", "gone")]
+    return code, elapsed, "".join(line for at, line in lines if at >= sent), survivors
+
+
+DROP_DAC = "-dac_override,-dac_read_search"
+UNPRIVILEGED = (
+    ["setpriv", f"--bounding-set={DROP_DAC}", f"--inh-caps={DROP_DAC}", "--"]
+    if os.geteuid() == 0 and shutil.which("setpriv")
+    else []  # not root: file modes apply anyway
+)
+
+
+def _can_mount_tmpfs() -> bool:
+    if os.geteuid() != 0 or not shutil.which("unshare"):
+        return False
+    probe = "mount -t tmpfs -o size=1m tmpfs /mnt"
+    done = subprocess.run(["unshare", "-m", "--propagation", "private", "sh", "-c", probe])
+    return done.returncode == 0
+
+
+NEEDS_TMPFS = pytest.mark.skipif(
+    not _can_mount_tmpfs(), reason="needs root to mount a small tmpfs (unshare -m)"
+)
+
+
+def on_small_disk(size: str, folder: Path, script: str, env: dict) -> subprocess.CompletedProcess:
+    """Run the shell ``script`` with ``folder`` a tmpfs of ``size`` (a private mount namespace:
+    nothing outside the script sees it, and it is gone when the script ends). ``$DA2`` runs the
+    da2 command."""
+    folder.mkdir(parents=True, exist_ok=True)
+    da2_command = f"{shlex.quote(sys.executable)} -m flows.cli"
+    mount = f"mount -t tmpfs -o size={size} tmpfs {shlex.quote(str(folder))}"
+    return subprocess.run(
+        ["unshare", "-m", "--propagation", "private", "bash", "-c", f"{mount} && {script}"],
+        env={**env, "DA2": da2_command},
+        capture_output=True,
+        text=True,
+        timeout=600,
     )

@@ -167,11 +167,7 @@ def test_the_fig1_picture_fits(full, drawn):
 
 def test_the_report_carries_the_numbers_the_commands_print(full, drawn, tmp_path):
     from da2_tasks.reports import report
-
-    try:  # `da2 evaluate`'s report, moving from flows.learning to da2_tasks (branch i21-glue)
-        from da2_tasks.reports.learning import evaluation_report
-    except ImportError:
-        from flows.learning import evaluation_report
+    from da2_tasks.reports.learning import evaluation_report
 
     con, data, _ = drawn
     learning = data.learning

@@ -30,9 +30,9 @@ carries its unit and frame in its field metadata (``doc``), the card's column ta
 generated from the same docs.
 
 The folder is written into a temporary folder beside DIR and renamed at the end
-(``staging.staged_folder``): a failed export leaves nothing under DIR; a non-empty DIR is
-refused. Rows are sorted by their scalar columns and no time stamp is written, so the same
-warehouse exports to the same bytes.
+(``staging.staged_folder``, as every export): a failed export leaves nothing under DIR; a
+non-empty DIR is refused unless ``--overwrite``. Rows are sorted by their scalar columns and no
+time stamp is written, so the same warehouse exports to the same bytes.
 """
 
 from __future__ import annotations
@@ -190,15 +190,15 @@ def _object_splits(con) -> dict[str, str]:
 
 
 def export_hf(
+    con,
     root: Path,
     out_dir: Path,
     metadata: ExportMetadata,
     config: InteropConfig = InteropConfig(),
     layout: HubLayout = HubLayout(),
 ) -> ExportSummary:
-    """Write the Hugging Face dataset folder of warehouse ``root`` (module docstring)."""
-    from da2_tasks.interop.staging import FolderNotEmptyError, staged_folder
-
+    """Write the Hugging Face dataset folder of warehouse ``root`` (module docstring) into the
+    empty folder ``out_dir`` (``con``: the warehouse's views)."""
     if metadata.split != ALL_SPLITS:
         raise InteropError(
             f"--split {metadata.split}: an hf export holds every split (train, validation, "
@@ -206,23 +206,18 @@ def export_hf(
         )
     root, out_dir = Path(root), Path(out_dir)
     summary = ExportSummary(format=HF_FORMAT, out_dir=out_dir, split=metadata.split)
-    try:
-        with staged_folder(out_dir) as staging:
-            _fill(root, staging, summary, layout)
-    except FolderNotEmptyError as error:
-        raise InteropError(str(error)) from None
+    _fill(con, root, out_dir, summary, layout)
     summary.files = sorted(p for p in out_dir.rglob("*") if p.is_file())
     return summary
 
 
-def _fill(root: Path, out: Path, summary: ExportSummary, layout: HubLayout) -> None:
+def _fill(con, root: Path, out: Path, summary: ExportSummary, layout: HubLayout) -> None:
     from da2_tasks.interop.hf_card import CardFacts, ConfigFacts, dataset_card
     from da2_tasks.interop.parquet import read_view, sorted_rows, write_manifest
     from da2_tasks.reports.card import licence_of, write_card
     from da2_tasks.store.files import file_sha256, write_public
-    from da2_tasks.store.queries import connect, rows
+    from da2_tasks.store.queries import rows
 
-    con = connect(root)
     object_splits = _object_splits(con)
     configs = []
     for hub in CONFIGS:

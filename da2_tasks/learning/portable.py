@@ -160,14 +160,23 @@ def read_portable(path: Path, device: str = "cpu") -> dict[str, Any]:
     }
 
 
-def export_model(checkpoint: Path, out_dir: Path, evaluation: str | None = None) -> dict:
+def export_model(
+    checkpoint: Path,
+    out_dir: Path,
+    evaluation: str | None = None,
+    source: Path | None = None,
+    overwrite: bool = False,
+) -> dict:
     """Write the portable folder of ``checkpoint`` (a checkpoint file or a model folder) into
-    ``out_dir`` (module docstring); returns config.json's content.
+    ``out_dir`` (module docstring), whole or not at all as every export
+    (``interop.staging.staged_folder``); returns config.json's content.
 
-    evaluation : the evaluation summary for the card (``flows.learning.evaluation_report``'s
+    evaluation : the evaluation summary for the card (``reports.learning.evaluation_report``'s
         text), or None when the model has no predictions
-    Raises CheckpointError for an unusable checkpoint, staging.FolderNotEmptyError when
-    ``out_dir`` holds files (nothing is written then).
+    source : the warehouse the model comes from (never written into), or None
+    overwrite : replace ``out_dir`` when it holds files, once the new folder is complete
+    Raises CheckpointError for an unusable checkpoint, staging.FolderRefused when ``out_dir``
+    cannot take the export (nothing is written then).
     """
     from safetensors.torch import save_file
 
@@ -180,7 +189,7 @@ def export_model(checkpoint: Path, out_dir: Path, evaluation: str | None = None)
     model = build_model(meta.model_config)
     load_weights(model, payload["state_dict"], meta.model_config, checkpoint)  # checks shapes
     tensors = {k: v.detach().cpu().contiguous() for k, v in payload["state_dict"].items()}
-    with staged_folder(Path(out_dir)) as staging:
+    with staged_folder(Path(out_dir), source, overwrite) as staging:
         weights = staging / WEIGHTS_FILE
         save_file(tensors, str(weights), metadata={"format": "pt", "da2": PORTABLE_FORMAT})
         digest = hashlib.sha256(weights.read_bytes()).hexdigest()

@@ -20,13 +20,13 @@ from da2_tasks import plotting
 from da2_tasks.config import StatsConfig
 from da2_tasks.formats import counted, format_number
 from da2_tasks.learning.evaluate import METHOD_COLOURS, RANKING_METRICS, ranking_summary
+from da2_tasks.learning.samples import EVAL_SPLITS
 from da2_tasks.store.queries import rows
 
 if TYPE_CHECKING:
     import duckdb
     from matplotlib.figure import Figure
 
-EVAL_SPLITS = ("val", "test")  # the splits `da2 evaluate` predicts
 RANKING_K = 10  # docs/spec.md §8: precision of "good" among a scene's 10 best-ranked pairs
 BOOTSTRAP_SEED = 0  # the bootstrap's seed, as `da2 evaluate`'s (fixed: intervals reproducible)
 CLASS_NAMES = ("bad", "medium", "good")
@@ -109,9 +109,25 @@ def collect_learning(
         for m in rows(con, "learning_models")
         if m["n_val_predictions"] + m["n_test_predictions"] > 0
     ]
-    if not models:
-        return None
-    model = models[0]
+    return model_results(con, models[0], k, seed) if models else None
+
+
+def model_row(con: duckdb.DuckDBPyConnection, model_id: str) -> dict[str, Any]:
+    """``model_id``'s ``learning_models`` row; ``{"model_id": model_id}`` alone for predictions
+    filed under an id that is no trained model's (``da2 evaluate --checkpoint`` of another
+    checkpoint: ``<model_id>-<8 hex of its sha256>``), which has no learning curve."""
+    found = [m for m in rows(con, "learning_models") if m["model_id"] == model_id]
+    return found[0] if found else {"model_id": model_id}
+
+
+def model_results(
+    con: duckdb.DuckDBPyConnection,
+    model: dict[str, Any],
+    k: int = RANKING_K,
+    seed: int = BOOTSTRAP_SEED,
+) -> LearningResults:
+    """The numbers of the predictions filed under ``model["model_id"]`` (``model``: its
+    ``learning_models`` row, ``model_row``): what ``da2 evaluate`` prints and the report shows."""
     model_id = model["model_id"]
     classification, confusion, ranking = {}, {}, {}
     for split in EVAL_SPLITS:

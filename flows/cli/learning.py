@@ -1,7 +1,11 @@
 """``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
-da2 train [--preset tiny|paper] [--model siamese|paper] [--epochs N] [--warehouse DIR]
-da2 evaluate [--checkpoint FILE|DIR] [--warehouse DIR]
+da2 train [--preset tiny|paper] [--model siamese|paper] [--epochs N] [--warehouse DIR] [--repair]
+da2 evaluate [--checkpoint FILE|DIR] [--warehouse DIR] [--repair]
+
+``--repair`` (every stage command): every file the manifest records is hashed first, so what
+this command wrote that was damaged in place is written again (``flows.stage.Run.check_files``;
+what ``da2 verify`` suggests for its tables).
 
 Bad input (no warehouse, no usable scene pairs, an empty split, a checkpoint whose weights do
 not fit its model config) is one line on stderr and exit status 2, with nothing written.
@@ -59,6 +63,7 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument(
         "--evaluate", action="store_true", help="run `da2 evaluate` on the model afterwards"
     )
+    common.repair_arg(p)
 
     p = common.command(
         subparsers,
@@ -75,6 +80,7 @@ def register(subparsers, show, formatter_class) -> None:
         "trained model)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs in reports/")
+    common.repair_arg(p)
 
 
 def _fail(command: str, message: str) -> int:
@@ -149,11 +155,12 @@ def cmd_train(args) -> int:
         return _fail("train", problem)
     from da2_tasks.learning.checkpoint import CheckpointError
     from flows.learning import LearningInputError, run_training
+    from flows.stage import RunSummary, StageFailed
 
     started, since = time.perf_counter(), common.stage_start()
     try:
-        result = run_training(args.warehouse, train_config, split_config)
-    except (LearningInputError, CheckpointError) as error:
+        result = run_training(args.warehouse, train_config, split_config, args.repair)
+    except (LearningInputError, CheckpointError, StageFailed) as error:
         return _fail("train", str(error))
     finally:
         common.finish_stage("train", args.warehouse, since)
@@ -161,7 +168,8 @@ def cmd_train(args) -> int:
     print(
         f"da2 train: model {result['model_id']} ({result['kind']}, {result['widths']}) "
         f"{result['epochs']} epochs on {result['n_train_pairs']} train pairs, "
-        f"{result['device']}, in {elapsed:.1f} s -> {result['checkpoint']}"
+        f"{result['device']}; {RunSummary.from_dict(result).tasks_line()} in {elapsed:.1f} s "
+        f"-> {result['checkpoint']}"
     )
     if args.evaluate:
         args.checkpoint = Path(result["checkpoint"])
@@ -181,30 +189,26 @@ def cmd_evaluate(args) -> int:
             load_checkpoint(args.checkpoint)  # a bad file fails here, before anything is written
         except CheckpointError as error:
             return _fail("evaluate", str(error))
-    from flows.learning import (
-        LearningInputError,
-        evaluation_report,
-        latest_model,
-        learning_figures,
-        run_evaluation,
-    )
+    from da2_tasks.reports.learning import evaluation_report, learning_figures
+    from flows.learning import LearningInputError, latest_model, run_evaluation
+    from flows.stage import RunSummary, StageFailed
 
     if args.checkpoint is None and latest_model(args.warehouse) is None:
         return _fail("evaluate", f"{args.warehouse}: no trained model (run `da2 train` first)")
     started, since = time.perf_counter(), common.stage_start()
     try:
-        result = run_evaluation(args.warehouse, args.checkpoint, load_train_config("tiny"))
-    except (LearningInputError, CheckpointError) as error:
+        train_config = load_train_config("tiny")
+        result = run_evaluation(args.warehouse, args.checkpoint, train_config, args.repair)
+    except (LearningInputError, CheckpointError, StageFailed) as error:
         return _fail("evaluate", str(error))
     finally:
         common.finish_stage("evaluate", args.warehouse, since)
     report = evaluation_report(args.warehouse, result["model_id"])
     print(report["text"])
-    if not result["analytic"].get("available"):
-        print(f"(analytic-from-cloud reference skipped: {result['analytic'].get('reason')})")
     if not args.no_figures:
         for path in learning_figures(args.warehouse, result["model_id"], report):
             print(f"  figure {path}")
     elapsed = time.perf_counter() - started
-    print(f"da2 evaluate: {result['n_predictions']} predictions in {elapsed:.1f} s")
+    tasks = RunSummary.from_dict(result).tasks_line()
+    print(f"da2 evaluate: {result['n_predictions']} predictions; {tasks} in {elapsed:.1f} s")
     return 0

@@ -1,8 +1,8 @@
 """``da2 physics``: the force-optimised payload of every pair (table ``pair_physics``).
 
 da2 physics [--warehouse DIR] [--preset …] [--config FILE]   (μ, f_max, payload: [physics])
-            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]]
-da2 lift [--pairs-per-object N] [--payload-kg KG]   simulated lifts (MuJoCo), table pair_lifts
+            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]] [--repair]
+da2 lift [--pairs-per-object N] [--payload-kg KG] [--repair]   simulated lifts (MuJoCo), pair_lifts
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=1000,
         help="bootstrap replicates, ≥ 1 (seeded by --seed)",
     )
+    common.repair_arg(p)
 
     p = common.command(
         subparsers,
@@ -69,6 +70,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=None,
         help="simulated mass [kg] (None: the config's, 6)",
     )
+    common.repair_arg(p)
 
 
 def _config(args, **physics):
@@ -80,21 +82,23 @@ def _config(args, **physics):
 
 
 def cmd_lift(args) -> int:
-    config = _config(args, lift_pairs_per_object=args.pairs_per_object, payload_kg=args.payload_kg)
+    # --payload-kg is the simulated mass only (checked by its field's rule, as the config's):
+    # pair_physics keeps the config's payload
+    config = _config(args, lift_pairs_per_object=args.pairs_per_object)
     if config is None:
         return 2
     from flows.physics import run_lifts
 
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_lifts(args.warehouse, config)
+    summary = run_lifts(args.warehouse, config, payload_kg=args.payload_kg, repair=args.repair)
+    mass = config.physics.payload_kg if args.payload_kg is None else args.payload_kg
     common.finish_stage("lift", args.warehouse, since, config)
-    for line in summary["failures"]:
-        print(f"  FAILED {line}")
+    common.print_failures(summary["failures"])
     elapsed = time.perf_counter() - started
     share = summary["n_success"] / summary["n_lifts"] if summary["n_lifts"] else 0.0
     print(
         f"da2 lift: {summary['n_objects']} objects, {summary['n_lifts']} lifts, "
-        f"{summary['n_success']} held {config.physics.payload_kg:g} kg ({share:.1%}); "
+        f"{summary['n_success']} held {mass:g} kg ({share:.1%}); "
         f"{summary['n_executed']} executed, {summary['n_cached']} cached in {elapsed:.1f} s "
         f"-> {args.warehouse}"
     )
@@ -108,10 +112,9 @@ def cmd_physics(args) -> int:
     from flows.physics import run_physics
 
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_physics(args.warehouse, config)
+    summary = run_physics(args.warehouse, config, repair=args.repair)
     common.finish_stage("physics", args.warehouse, since, config)
-    for line in summary["failures"]:
-        print(f"  FAILED {line}")
+    common.print_failures(summary["failures"])
     elapsed = time.perf_counter() - started
     share = summary["n_payload_ok"] / summary["n_pairs"] if summary["n_pairs"] else 0.0
     print(

@@ -1,6 +1,7 @@
 """``da2 reach`` and ``da2 show arms``.
 
     da2 reach [--warehouse DIR] [--preset ...] [--config FILE] [--arms NAME] [--workers N]
+              [--repair]
     da2 show arms SCENE_ID --pair PAIR_ID [--out arms.png] [--warehouse DIR]
 
 ``reach`` labels every scene's pairs of a built warehouse with the dual-arm reachability of
@@ -39,6 +40,7 @@ def register(subparsers, show, formatter_class) -> None:
         help="arm setup (da2_tasks/reach/arms/NAME.json: ur5e_pair, fr3_pair); overrides the "
         "config's reach.setup",
     )
+    common.repair_arg(p)
 
     s = common.command(
         show,
@@ -70,10 +72,11 @@ def cmd_reach(args) -> int:
     overrides = {} if args.arms is None else {"reach": {"setup": args.arms}}
     config = common.load_config(args, **overrides)  # reach.setup: one of the shipped setup files
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_reach(args.warehouse, config, ThreadPoolTaskRunner(max_workers=args.workers))
+    summary = run_reach(
+        args.warehouse, config, ThreadPoolTaskRunner(max_workers=args.workers), args.repair
+    )
     common.finish_stage("reach", args.warehouse, since, config)
-    for line in summary["failures"]:
-        print(f"  FAILED {line}")
+    common.print_failures(summary["failures"])
     share = summary["n_reachable"] / summary["n_pairs"] if summary["n_pairs"] else 0.0
     print(
         f"da2 reach: {summary['n_scenes']} scenes ({summary['n_executed']} executed), "
@@ -111,8 +114,9 @@ def cmd_show_arms(args) -> int:
     from da2_tasks.reach.arms import load_setup
     from da2_tasks.reach.pictures import draw_arms
     from da2_tasks.reports.collect import latest_run_config
-    from da2_tasks.store.warehouse import Warehouse, fixed_width
+    from da2_tasks.store.warehouse import Warehouse
     from flows.scenes import load_cloud
+    from schemas.records import GraspSet
 
     con = common.connect(args.warehouse)
     scene = con.execute(
@@ -153,10 +157,9 @@ def cmd_show_arms(args) -> int:
     margin_m = run.get("reach", {}).get("arm_margin_m", ReachConfig().arm_margin_m)
     wh = Warehouse(args.warehouse)
     points, _view = load_cloud(wh, points_path)
-    grasps = wh.read("grasps", object_id)
-    by_id = dict(zip(grasps.column("grasp_id").to_pylist(), range(grasps.num_rows), strict=True))
-    poses = fixed_width(grasps, "pose", 16).reshape(-1, 4, 4)
-    tcp = [np.array(world_object).reshape(4, 4) @ poses[by_id[g]] for g in (ga, gb)]
+    grasps = GraspSet.from_table(wh.read("grasps", object_id))
+    pose_a, pose_b = grasps.pair_poses(np.array([ga]), np.array([gb]))[0]  # ids, not rows
+    tcp = [np.array(world_object).reshape(4, 4) @ pose for pose in (pose_a, pose_b)]
     draw_arms(
         setup,
         [np.array(q_left, dtype=float), np.array(q_right, dtype=float)],
