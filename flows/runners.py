@@ -73,11 +73,13 @@ class ProcessRunner(ProcessPoolTaskRunner):
 
 AUTO = "auto"
 RUNNERS = ("thread", "process", "dask")
-# Objects from which processes, one task per object, beat threads, one task per stage
-# (bench/RESULTS.md, "The flow at scale: the default command"): two process-pool workers each
-# import the kernels' modules and make a GL context (~3.5 CPU s each, paid once per run), while
-# threads share one interpreter lock that the kernels hold for much of their time, so threads
-# win only while that start-up outweighs the second core: below this many objects.
+# Objects from which da2 dataset runs processes, one task per object, instead of threads, one
+# task per stage (bench/RESULTS.md, "The flow at scale: the default command, 2026-12-24"): two
+# process-pool workers each import the kernels' modules and make a GL context (~5-9 CPU s for
+# both, paid once per run), while threads share one interpreter lock that the kernels hold for
+# much of their time. On the 2-core VM threads were faster up to 14 objects (8 of 9 runs) and
+# processes add less wall time per object on a quiet machine; from 28 objects on the shared VM
+# could not tell them apart, so the threshold is a judgment between 14 and 28.
 PROCESSES_FROM_OBJECTS = 20
 
 
@@ -115,12 +117,12 @@ def choose_execution(n_objects: int, runner: str, tasks: str, workers: int) -> E
     if runner == AUTO and tasks == AUTO:
         runner, tasks = ("process", "object") if large else ("thread", "stage")
         reason = (
-            f"chosen: the fastest from {PROCESSES_FROM_OBJECTS} objects on; the kernels run "
-            "side by side in processes, one Prefect task per object whose log and artifact "
-            "list its stages"
+            f"chosen for {PROCESSES_FROM_OBJECTS} objects or more: the kernels run side by "
+            "side in processes, one Prefect task per object whose log and artifact list its "
+            "stages"
             if large
-            else f"chosen: the fastest below {PROCESSES_FROM_OBJECTS} objects, no worker "
-            "processes to start; a Prefect task per stage"
+            else f"chosen below {PROCESSES_FROM_OBJECTS} objects: no worker processes to "
+            "start, a Prefect task per stage"
         )
     elif runner == AUTO:
         runner = "process" if tasks == "object" and large else "thread"

@@ -39,6 +39,8 @@ BAD_FLAGS = [
     (["--wait", "-3"], "--wait"),
     (["--preset", "huge"], "--preset"),
     (["--runner", "mpi"], "--runner"),
+    (["--tasks", "pixel"], "--tasks"),
+    (["--runner", "thread", "--dask-address", "127.0.0.1:8786"], "--dask-address"),
 ]
 
 
@@ -47,6 +49,23 @@ def test_bad_flags_are_one_line_and_exit_2(flags, named, tmp_path, capsys):
     code, out, err = _run(["dataset", "--warehouse", str(tmp_path / "wh"), *flags], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and named in err, err
+    assert not (tmp_path / "wh").exists()
+
+
+def test_a_dask_address_alone_means_that_cluster(tmp_path, capsys):
+    """`--dask-address` without `--runner` runs on that cluster (`--runner auto` would pick
+    threads or processes and leave the address unused): the address is checked, before
+    anything starts, as for `--runner dask`."""
+    import socket
+
+    with socket.socket() as probe:  # a port nothing listens on once closed
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    argv = ["dataset", "--preset", "tiny", "--warehouse", str(tmp_path / "wh")]
+    code, out, err = _run([*argv, "--dask-address", address], capsys)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and "no Dask scheduler answers" in err, err
     assert not (tmp_path / "wh").exists()
 
 

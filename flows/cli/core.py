@@ -50,7 +50,7 @@ def register(subparsers, show, formatter_class) -> None:
         default="auto",
         choices=["auto", "thread", "process", "dask"],
         help="Prefect task runner: threads, local processes, or a Dask cluster; auto (default): "
-        "the fastest measured for the run's size (the run's first line says which)",
+        "threads for a small run, processes for a large one (the first line says which and why)",
     )
     p.add_argument(
         "--workers",
@@ -263,19 +263,24 @@ def cmd_dataset(args) -> int:
     if not args.repair:
         config = common.load_config(args)
     _check_writable(args.warehouse)
-    if args.runner == "dask" and args.dask_address:
+    from flows.runners import AUTO, choose_execution, count_sources
+
+    if args.dask_address and args.runner not in (AUTO, "dask"):
+        common.fail(f"--dask-address needs --runner dask (or no --runner), not {args.runner}")
+    runner = "dask" if args.dask_address else args.runner  # an address given: its cluster
+    execution = choose_execution(
+        count_sources(args.meshes, config), runner, args.tasks, args.workers
+    )
+    if execution.runner == "dask" and args.dask_address:
         _check_dask_address(args.dask_address)
     from da2_tasks.store.warehouse import WarehouseLocked
     from flows.pipeline import run_dataset
-    from flows.runners import choose_execution, count_sources
 
     started = time.perf_counter()
 
     def note(line: str) -> None:
         print(f"da2 dataset: {line}", flush=True)
 
-    n_objects = count_sources(args.meshes, config)
-    execution = choose_execution(n_objects, args.runner, args.tasks, args.workers)
     note(execution.line())  # the run's first line
     try:
         summary = run_dataset(
