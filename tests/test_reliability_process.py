@@ -158,7 +158,9 @@ def test_concurrent_runs_on_one_warehouse_wait_for_each_other_or_exit_3(
         )
         assert refused.returncode == 3, refused.stdout + refused.stderr
         assert refused.stderr.count("\n") == 1 and holder in refused.stderr, refused.stderr
-        assert refused.stdout == ""
+        # stdout: only the run's first line (how it would run), then nothing started
+        (first,) = refused.stdout.splitlines()
+        assert first.startswith("da2 dataset: 2 objects, --runner thread --tasks stage"), first
         assert time.monotonic() - started < 60  # no server started, no task run
     codes = [run.finish() for run in runs]
     assert codes == [0, 0], [run.output for run in runs]
