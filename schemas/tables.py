@@ -783,6 +783,168 @@ TABLE_DOCS["selection_checks"] = (
 )
 
 
+CLOUD_PAIRS = pa.schema(
+    [
+        _f("scene_id", pa.string(), "scene whose two cameras' fused cloud selection ran on"),
+        _f("object_id", pa.string(), "object standing in the scene"),
+        _f(
+            "pair_id",
+            pa.int32(),
+            "the candidate pair's row in the scene's selection (0 … n−1, selection's own order)",
+        ),
+        _f(
+            "grasp_a",
+            pa.int32(),
+            "grasp a: its row in the scene's cloud file (grasp_poses, crops) — a < b, an index order, not an arm",
+        ),
+        _f("grasp_b", pa.int32(), "grasp b: its row in the scene's cloud file"),
+        _f(
+            "pose_a",
+            POSE,
+            "T_canonical_tcp of grasp a: TCP in the canonical frame of the scene's fused cloud (cloud_path; origin at the visible centroid, z the RANSAC table normal) [m]",
+        ),
+        _f("pose_b", POSE, "T_canonical_tcp of grasp b [m]"),
+        _f(
+            "width_a",
+            pa.float64(),
+            "distance between grasp a's two cloud contacts: the opening it closes to as selection sees it (the mirrored contact when the far side is unseen) [m]",
+        ),
+        _f("width_b", pa.float64(), "the same for grasp b [m]"),
+        _f(
+            "far_unseen_a",
+            pa.bool_(),
+            "grasp a's far contact was not seen by any camera (its TCP placed behind the seen contact)",
+        ),
+        _f("far_unseen_b", pa.bool_(), "the same for grasp b"),
+        _f("n_closing_a", pa.int32(), "cloud voxels inside grasp a's closing volume"),
+        _f("n_closing_b", pa.int32(), "cloud voxels inside grasp b's closing volume"),
+        _f(
+            "analytic_score",
+            pa.float64(),
+            "analytic-from-cloud Q of the cloud's own contacts (what selection estimates); null when the cloud gives none",
+            nullable=True,
+        ),
+        _f(
+            "analytic_force_closure",
+            pa.bool_(),
+            "force closure of the cloud's own contacts (analytic-from-cloud)",
+        ),
+        _f(
+            "mirrored",
+            pa.bool_(),
+            "a contact of the pair was unseen on the cloud and taken as the mirror image of its partner",
+        ),
+        _f(
+            "mesh_collision_a",
+            pa.bool_(),
+            "gripper a (incl. approach sweep) touches the true mesh (exact, through the true pose)",
+        ),
+        _f(
+            "mesh_collision_b", pa.bool_(), "gripper b (incl. approach sweep) touches the true mesh"
+        ),
+        _f(
+            "table_collision",
+            pa.bool_(),
+            "either gripper (incl. approach) intersects the table box",
+        ),
+        _f("gripper_collision", pa.bool_(), "the two grippers (incl. approaches) overlap"),
+        _f("collision_free", pa.bool_(), "no mesh, table or gripper–gripper collision"),
+        _f(
+            "contacts_found",
+            pa.bool_(),
+            "all four fingers hit the mesh closing along their axes (the true contacts)",
+        ),
+        _f(
+            "antipodal",
+            pa.bool_(),
+            "contacts found and each gripper's true contacts pass the friction-cone test (docs/spec.md §4)",
+        ),
+        _f(
+            "force_closure",
+            pa.bool_(),
+            "contacts found, ω < omega_max and λ_min(GGᵀ) ≥ ε on the true contacts (docs/spec.md §5)",
+        ),
+        _f(
+            "omega",
+            pa.float64(),
+            "ω of the true contacts (object frame, origin at the centre of mass)",
+            nullable=True,
+        ),
+        _f("lambda_min", pa.float64(), "λ_min(GGᵀ) of the true contacts [m²]", nullable=True),
+        _f("msv", pa.float64(), "σ_m of the true contacts [m]", nullable=True),
+        _f("cos_theta_g", pa.float64(), "cos θ_G of the true contacts", nullable=True),
+        _f(
+            "score",
+            pa.float64(),
+            "true Q = α(1 − ω) + β σ_m/msv_max + γ_w cos θ_G; null when no contacts",
+            nullable=True,
+        ),
+        _f("label", pa.int8(), "true class of Q: 0 bad, 1 medium, 2 good; −1 when no contacts"),
+        _f(
+            "payload_ok",
+            pa.bool_(),
+            "force closure and the force-optimised true contacts hold physics.payload_kg (screen, then the exact solver)",
+        ),
+        _f(
+            "max_payload_kg",
+            pa.float64(),
+            "exact force-optimised max payload of the true contacts [kg], where it was solved: every pair the screen could not decide, and every simulated pair; null elsewhere",
+            nullable=True,
+        ),
+        _f(
+            "lift_stratum",
+            pa.string(),
+            "why the pair was simulated: 'random' (a uniform draw of the collision-free force-closure pairs) or 'payload' (the lowest certified peak-force bounds of the rest); null: not simulated",
+            nullable=True,
+        ),
+        _f(
+            "lifted",
+            pa.bool_(),
+            "the simulated lift (da2 lift's MuJoCo protocol at physics.payload_kg) held; null: not simulated",
+            nullable=True,
+        ),
+        _f(
+            "lift_rise_m",
+            pa.float64(),
+            "the object's rise in the simulated lift [m]",
+            nullable=True,
+        ),
+        _f(
+            "lift_slip_m",
+            pa.float64(),
+            "the larger of the object's displacements relative to each gripper in the lift [m]",
+            nullable=True,
+        ),
+        _f(
+            "pads_touching",
+            pa.int8(),
+            "finger pads (of 4) touching the object at the lift's end",
+            nullable=True,
+        ),
+        _f(
+            "success",
+            pa.bool_(),
+            "collision_free ∧ force_closure ∧ lifted: false wherever the pair collides or has no closure; null where it would need the lift and none was simulated",
+            nullable=True,
+        ),
+        _f(
+            "cloud_path",
+            pa.string(),
+            "the scene's fused cloud, relative to the warehouse (cloud_pairs/<scene>-<key>.npz: SceneCrops arrays over the candidate grasps, plus normals, views, grasp poses)",
+        ),
+        _f("msv_max", pa.float64(), "σ_m normaliser of score [m] (the training split's)"),
+        _f("threshold_medium", pa.float64(), "score ≥ this is medium"),
+        _f("threshold_good", pa.float64(), "score ≥ this is good"),
+    ]
+)
+SCHEMAS["cloud_pairs"] = CLOUD_PAIRS
+PARTITION_KEY["cloud_pairs"] = "scene_id"
+TABLE_DOCS["cloud_pairs"] = (
+    "one row per (scene, candidate pair selection proposes on both cameras' fused cloud): "
+    "exact labels on the mesh, payload, a simulated lift for a sample"
+)
+
+
 # The ``pair_scores`` view (da2_tasks/store/sql/views_scores.sql): a ``pairs`` row with its
 # normalised measures, combined score and class, derived in SQL (never stored as shards). Exports
 # write its rows; this schema documents (and types) the columns the view adds to ``pairs``.
