@@ -60,8 +60,18 @@ def inertia_at_mass(mesh, mass: float) -> np.ndarray:
     return np.diag(diag)
 
 
-def grasp_patch(vertices: np.ndarray, p1: np.ndarray, p2: np.ndarray, margin: float) -> np.ndarray:
-    """The mesh vertices within ``margin`` of the segment p1–p2 (a grasp's local convex part)."""
+def grasp_patch(
+    vertices: np.ndarray, p1: np.ndarray, p2: np.ndarray, margin: float, tree=None
+) -> np.ndarray:
+    """The mesh vertices within ``margin`` of the segment p1–p2 (a grasp's local convex part).
+
+    tree : a ``scipy.spatial.cKDTree`` of ``vertices`` (speed only: the segment's bounding
+        ball picks the candidates, in index order, so the patch is the same)
+    """
+    if tree is not None:
+        centre, half = (p1 + p2) / 2.0, float(np.linalg.norm(p2 - p1)) / 2.0
+        near_ball = np.sort(np.asarray(tree.query_ball_point(centre, half + margin), np.int64))
+        vertices = vertices[near_ball]
     axis = p2 - p1
     length2 = max(float(axis @ axis), 1e-18)
     t = np.clip((vertices - p1) @ axis / length2, 0.0, 1.0)
@@ -245,7 +255,10 @@ def simulate_pairs(
     poses : (m, 2, 4, 4) T_object_tcp of grasps a and b.
     """
     inertia = inertia_at_mass(mesh, config.payload_kg)
+    from scipy.spatial import cKDTree
+
     vertices = fine_vertices(mesh, config.patch_margin_m)
+    tree = cKDTree(vertices)  # each patch's candidates (a fine mesh has ~10⁵ vertices)
     m = len(contacts)
     success = np.zeros(m, dtype=bool)
     rise = np.zeros(m)
@@ -253,7 +266,9 @@ def simulate_pairs(
     pads = np.zeros(m, dtype=np.int8)
     for k in range(m):  # one simulation per pair
         patches = [
-            grasp_patch(vertices, contacts[k, 2 * g], contacts[k, 2 * g + 1], config.patch_margin_m)
+            grasp_patch(
+                vertices, contacts[k, 2 * g], contacts[k, 2 * g + 1], config.patch_margin_m, tree
+            )
             for g in range(2)
         ]
         try:
