@@ -467,6 +467,16 @@ class SelectConfig:
     max_model_pairs: PosInt = 2000
     # Pairs (or grasps) per network forward pass [count]: bounds memory.
     model_batch: PosInt = 2048
+    # cloud_pairs (`da2 cloud-pairs`): collision-free force-closure candidates per scene whose
+    # lift is simulated [count] (MuJoCo, ~40–100 ms each on a loaded core: 40 keep the learn
+    # preset's table near a quarter hour on 2 cores; 0: no lifts, success known only where a
+    # pair collides or has no closure).
+    cloud_pair_lifts: NonNegInt = 40
+    # ... of which this share is a uniform draw of them (an unbiased lift rate) [1]; the rest
+    # are those of lowest certified peak-force bound (payload.screen_payload_ok: the pairs that
+    # may need the least force, 0.7 of which lift against 0.19 of random ones, bench/RESULTS.md
+    # "bench_closed_loop"), so that a model sees positives.
+    cloud_pair_lift_random_share: UnitFloat = 0.5
     # Seed of the depth noise of `da2 export-cloud` (with the scene id).
     export_seed: Seed = 0
     # RANSAC, seeds, approach offsets and subsets draw from this seed.
@@ -672,6 +682,8 @@ EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {
 KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
     # 6-joint arms (the only setups before it) ignore it; 7-joint setups came with it
     "reach": {"redundant_samples": 5},
+    # cloud_pairs' lift sample: no output of a stage before it depends on it
+    "select": {"cloud_pair_lifts": 40, "cloud_pair_lift_random_share": 0.5},
 }
 
 
@@ -703,6 +715,15 @@ PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     # The paper's numbers where they differ from the default (§IV-A: 380+19 training scenes).
     "paper": {"scenes": {"scenes_per_object": 8}, "score": {"thresholds": "paper"}},
+    # Learning and judging the picker (issue 20, `make learn-dataset`): 8 procedural objects per
+    # category (112; the first 2 of each are the default set's), 3 scenes each, and a test split
+    # of 31 objects from 13 categories — enough for intervals that separate methods — with 13
+    # objects to validate and 68 to train.
+    "learn": {
+        "builtin_per_category": 8,
+        "scenes": {"scenes_per_object": 3},
+        "splits": {"val_fraction": 0.12, "test_fraction": 0.28},
+    },
 }
 
 
