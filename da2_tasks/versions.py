@@ -82,3 +82,6 @@ STAGE_KERNELS["closed_loop"] = (
 # hash enters its cache key separately (flows/reach.py)
 KERNEL_MODULES["reach"] = "da2_tasks.reach.kernel"
 STAGE_KERNELS["reach"] = ("reach",)
+# cloud_pairs: selection's candidates on both cameras, labelled on the mesh, lifted (issue 20)
+KERNEL_MODULES["cloud_pairs"] = "da2_tasks.learning.cloud_pairs"
+STAGE_KERNELS["cloud_pairs"] = (*STAGE_KERNELS["closed_loop"], "features", "cloud_pairs")

@@ -53,6 +53,7 @@ _STAGES: dict[str, tuple[str, str]] = {
     "predict": ("predict", "train"),
     "analytic": ("analytic-cloud", "analytic"),
     "closed-loop": ("closed-loop", "closed_loop"),
+    "cloud-pairs": ("cloud-pairs", "cloud_pairs"),
 }
 
 # [physics] fields only the simulated lifts read (``da2 lift``): left out of the payload key, so
@@ -261,14 +262,42 @@ def analytic_key(inputs: dict, msv_max: float, gripper: str, config: RunConfig) 
 
 
 def closed_loop_key(
-    scene_id: str, config: RunConfig, checkpoint: str | None, reference: Sequence[float]
+    scene_id: str,
+    warehouse: str | Path,
+    config: RunConfig,
+    checkpoints: Sequence[str],
+    reference: Sequence[float],
 ) -> str:
+    """The scene's ``scenes`` shard fingerprint, the judged config (rendering, score,
+    selection, payload and lift), the gripper, each checkpoint's content, the score reference."""
     return stage_key(
         "closed-loop",
         scene_id,
-        config.stage_hash("sampling", "pairs", "score", "scenes", "select"),
+        _fingerprint(warehouse, "scenes", scene_id),
+        judged_config_hash(config),
         gripper_hash(config.sampling.gripper),
-        file_hash(checkpoint),
+        *(file_hash(path) for path in checkpoints),
+        repr(tuple(float(v) for v in reference)),
+    )
+
+
+def judged_config_hash(config: RunConfig) -> str:
+    """The config a judged scene depends on: how its scene was rendered (without the number of
+    scenes, as ``scene_stage_hash``), Q's weights, selection, the payload and the lift."""
+    return hash_key(scene_stage_hash(config), config.stage_hash("score", "select", "physics"))
+
+
+def cloud_pairs_key(
+    scene_id: str, warehouse: str | Path, config: RunConfig, reference: Sequence[float]
+) -> str:
+    """The scene's ``scenes`` shard fingerprint (its render key: every upstream input), the
+    judged config, the gripper, the score reference (σ_m normaliser, class thresholds)."""
+    return stage_key(
+        "cloud-pairs",
+        scene_id,
+        _fingerprint(warehouse, "scenes", scene_id),
+        judged_config_hash(config),
+        gripper_hash(config.sampling.gripper),
         repr(tuple(float(v) for v in reference)),
     )
 
@@ -322,7 +351,13 @@ def analytic_cache_key(context: Any, p: dict[str, Any]) -> str:
 
 
 def closed_loop_cache_key(context: Any, p: dict[str, Any]) -> str:
-    return closed_loop_key(p["scene_id"], p["config"], p["checkpoint"], p["reference"])
+    return closed_loop_key(
+        p["scene_id"], p["warehouse"], p["config"], p["checkpoints"], p["reference"]
+    )
+
+
+def cloud_pairs_cache_key(context: Any, p: dict[str, Any]) -> str:
+    return cloud_pairs_key(p["scene_id"], p["warehouse"], p["config"], p["reference"])
 
 
 # --------------------------------------------------------------------------- the hit check

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from prefect import flow, task
@@ -35,12 +36,16 @@ class SceneUnavailable(ValueError):
 
 @dataclass(frozen=True)
 class SceneRow:
+    """A rendered scene's ``scenes`` row: poses (4, 4) [m], intrinsics, depth noise [m];
+    ``pose_world_camera2`` None when the row has no second camera."""
+
     scene_id: str
     object_id: str
     pose_world_object: np.ndarray
     pose_world_camera1: np.ndarray
     intrinsics: Intrinsics
     depth_noise_m: float
+    pose_world_camera2: np.ndarray | None = None
 
 
 def read_scene(wh: Warehouse, scene_id: str) -> SceneRow:
@@ -48,12 +53,12 @@ def read_scene(wh: Warehouse, scene_id: str) -> SceneRow:
     with wh.connect() as con:
         rows = con.execute(
             "select object_id, status, reason, T_world_object, T_world_camera1, intrinsics, "
-            "depth_noise_m from scenes where scene_id = ?",
+            "depth_noise_m, T_world_camera2 from scenes where scene_id = ?",
             [scene_id],
         ).fetchall()
     if not rows:
         raise SceneUnavailable(f"no scene {scene_id!r} in {wh.root}")
-    object_id, status, reason, world_object, world_camera, intrinsics, noise = rows[0]
+    object_id, status, reason, world_object, world_camera, intrinsics, noise, camera2 = rows[0]
     if status != "ok":
         raise SceneUnavailable(f"scene {scene_id} was skipped: {reason}")
     fx, fy, cx, cy, width, height = intrinsics
@@ -64,7 +69,64 @@ def read_scene(wh: Warehouse, scene_id: str) -> SceneRow:
         pose_world_camera1=np.array(world_camera, dtype=np.float64).reshape(4, 4),
         intrinsics=Intrinsics(fx, fy, cx, cy, int(width), int(height)),
         depth_noise_m=float(noise),
+        pose_world_camera2=(
+            None if camera2 is None else np.array(camera2, dtype=np.float64).reshape(4, 4)
+        ),
     )
+
+
+@dataclass(frozen=True)
+class JudgedScene:
+    """What judging selection on a stored scene needs: the cameras' views (selection's input),
+    the truth (``closed_loop.SceneTruth``) and the scene's row."""
+
+    views: list
+    truth: Any  # closed_loop.SceneTruth (imported lazily: it needs the render extra)
+    row: SceneRow
+
+
+def camera_rng(scene_id: str, config: SelectConfig, camera: int) -> np.random.Generator:
+    """Camera ``camera``'s (0-based) depth-noise generator of a re-rendered scene: camera 1's is
+    ``export_rng`` (the cloud ``da2 export-cloud`` writes), camera k's (export_seed, scene, k)."""
+    if camera == 0:
+        return export_rng(scene_id, config)
+    digest = int(hashlib.sha256(scene_id.encode()).hexdigest()[:16], 16)
+    return np.random.default_rng(np.random.SeedSequence([config.export_seed, digest, camera]))
+
+
+def judged_scene(wh: Warehouse, scene_id: str, config: RunConfig, gripper) -> JudgedScene:
+    """Both cameras of a stored scene re-rendered with the table (``closed_loop.camera_views``:
+    what the rig gives selection) and its truth. Raises SceneUnavailable (an unknown or skipped
+    scene) or ``cloud.CloudError`` (a scene without a second camera)."""
+    import dataclasses
+
+    from da2_tasks.grasps.collision import collider_for
+    from da2_tasks.learning import closed_loop
+    from da2_tasks.objects import ingest
+    from da2_tasks.scenes import render
+    from da2_tasks.transforms import invert_rigid
+
+    row = read_scene(wh, scene_id)
+    mesh = ingest.load_normalised(wh.mesh_path(row.object_id))
+    scene_config = dataclasses.replace(config.scenes, depth_noise_m=row.depth_noise_m)
+    cameras = [row.pose_world_camera1, row.pose_world_camera2]
+    views = closed_loop.camera_views(
+        render.get_renderer(scene_config.platform),
+        mesh,
+        row.object_id,
+        row.pose_world_object,
+        cameras,
+        row.intrinsics,
+        scene_config,
+        [camera_rng(scene_id, config.select, k) for k in range(len(cameras))],
+    )
+    truth = closed_loop.SceneTruth(
+        mesh=mesh,
+        collider=collider_for(row.object_id, mesh, gripper, config.sampling.approach_distance_m),
+        pose_object_reference=invert_rigid(row.pose_world_object) @ row.pose_world_camera1,
+        pose_world_object=row.pose_world_object,
+    )
+    return JudgedScene(views, truth, row)
 
 
 def export_rng(scene_id: str, config: SelectConfig) -> np.random.Generator:
@@ -155,40 +217,61 @@ def closed_loop_scene(
     warehouse: str,
     scene_id: str,
     config: RunConfig,
-    checkpoint: str | None,
+    checkpoints: list[str],
     reference: tuple[float, float, float],
 ) -> dict:
-    """Selection on one scene's camera-1 cloud, checked on its mesh; writes its shard."""
+    """Every method's pick on one scene's two camera clouds, checked on its mesh and lifted;
+    writes the scene's shard."""
     from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.learning.cloud import CloudError
     from da2_tasks.learning.select import ModelScorer
     from da2_tasks.learning.selection_checks import closed_loop_checks
-    from da2_tasks.objects import ingest
 
     wh = Warehouse(Path(warehouse))
-    points, row = export_scene_cloud(wh, scene_id, config)
     gripper = load_gripper(config.sampling.gripper)
-    scorer = None if checkpoint is None else ModelScorer(checkpoint, gripper, config.select)
-    record = closed_loop_checks(
-        points,
-        ingest.load_normalised(wh.mesh_path(row.object_id)),
-        row.object_id,
-        row.pose_world_object,
-        row.pose_world_camera1,
-        gripper,
-        config,
-        scorer,
-        reference,
-    )
-    fingerprint = keys.closed_loop_key(scene_id, config, checkpoint, reference)
+    scorers = [ModelScorer(path, gripper, config.select) for path in checkpoints]
+    row = read_scene(wh, scene_id)
+    try:
+        scene = judged_scene(wh, scene_id, config, gripper)
+        record = closed_loop_checks(scene.views, scene.truth, gripper, config, scorers, reference)
+    except CloudError as error:  # no second camera: every method's row says so
+        reason = str(error).splitlines()[0]
+        record = closed_loop_checks(
+            None, None, gripper, config, scorers, reference, unusable=reason
+        )
+    fingerprint = keys.closed_loop_key(scene_id, warehouse, config, checkpoints, reference)
     wh.write("selection_checks", scene_id, record.to_table(scene_id, row.object_id), fingerprint)
-    return {"scene_id": scene_id, "n_rows": len(record)}
+    picks = {
+        f"{p['method']}" + (f":{p['model_id']}" if p["model_id"] else ""): p["failure"] or "ok"
+        for p in record.picks
+    }
+    return {"scene_id": scene_id, "n_rows": len(record), "picks": picks}
+
+
+def model_checkpoints(wh: Warehouse, checkpoints: list[str] | None) -> tuple[list[str], str]:
+    """The checkpoints the closed loop judges, and a line saying which: those given, else the
+    warehouse's latest trained model (as ``da2 evaluate``), else none (the references only)."""
+    if checkpoints is not None:
+        return list(checkpoints), f"{len(checkpoints)} model(s) given"
+    from flows.learning import latest_model
+
+    model = latest_model(wh.root)
+    if model is None:
+        return [], "no trained model in the warehouse: the references and oracles only"
+    path = str(wh.root / model["checkpoint_path"])
+    return [path], f"the warehouse's latest model {model['model_id']}"
 
 
 @flow(name="closed-loop", log_prints=True)
 def closed_loop(
-    warehouse: str, config: RunConfig, checkpoint: str | None = None, split: str = "test"
+    warehouse: str,
+    config: RunConfig,
+    checkpoints: list[str] | None = None,
+    split: str = "test",
 ) -> dict:
-    """Every scene of the split: selection on its camera-1 cloud alone, checked on the mesh."""
+    """Every scene of the split: each model and reference picks on its two camera clouds
+    alone, the picks checked on the mesh and lifted. ``checkpoints`` None: the warehouse's
+    latest model (none trained: the references only, and the summary says so)."""
     from prefect import get_run_logger
 
     from flows.stage import start_run
@@ -196,32 +279,50 @@ def closed_loop(
     run = start_run(warehouse, "closed-loop", get_run_logger())
     scene_ids, note = test_scenes(run.wh, split)
     reference = score_reference(run.wh)
-    if checkpoint is not None:
+    checkpoints, models = model_checkpoints(run.wh, checkpoints)
+    if checkpoints:
         from da2_tasks.learning.checkpoint import load_checkpoint
 
-        _, meta = load_checkpoint(checkpoint)
+        _, meta = load_checkpoint(checkpoints[0])  # the models' labels: the first model's
         reference = (meta.msv_max, meta.threshold_medium, meta.threshold_good)
+    run.progress(f"  closed loop on {len(scene_ids)} scenes ({note}); models: {models}")
     run.summary.n_scenes = len(scene_ids)
-    for scene_id in scene_ids:  # one task per scene, run in order (rendering is one GL thread)
-        key = keys.closed_loop_key(scene_id, config, checkpoint, reference)
+    futures = {}
+    for scene_id in scene_ids:
+        key = keys.closed_loop_key(scene_id, warehouse, config, checkpoints, reference)
         shards = [("selection_checks", scene_id)]
-        what = f"closed-loop {scene_id}"
-        args = (warehouse, scene_id, config, checkpoint, reference)
-        run.call(closed_loop_scene, what, key, shards, [], *args)
-    run.summary.outputs = {"scenes": scene_ids, "note": note, "reference": reference}
+        future = run.submit(
+            closed_loop_scene, key, shards, [], scene_id=scene_id, config=config,
+            checkpoints=checkpoints, reference=reference,
+        )  # fmt: skip
+        futures[future] = scene_id
+    for done, scene_id, result in run.finished(futures, lambda s: f"closed-loop {s}"):
+        picks = " ".join(f"{k}={v}" for k, v in result["picks"].items())
+        run.progress(f"  {done} {scene_id}: {picks}")
+    run.summary.outputs = {
+        "scenes": scene_ids,
+        "note": note,
+        "reference": reference,
+        "models": models,
+        "checkpoints": checkpoints,
+    }
     return run.summary.as_dict()
 
 
 def run_closed_loop(
-    warehouse: Path, config: RunConfig, checkpoint: Path | None = None, split: str = "test"
+    warehouse: Path,
+    config: RunConfig,
+    checkpoints: list[Path] | None = None,
+    split: str = "test",
 ) -> dict:
-    """``closed_loop`` over a warehouse (``flows.stage.run_in_warehouse``)."""
+    """``closed_loop`` over a warehouse (``flows.stage.run_in_warehouse``); ``checkpoints``
+    None: the warehouse's latest model."""
     from flows.stage import run_in_warehouse
 
     return run_in_warehouse(
         closed_loop,
         warehouse,
         config=config,
-        checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()),
+        checkpoints=None if checkpoints is None else [str(Path(c).resolve()) for c in checkpoints],
         split=split,
     )

@@ -20,6 +20,7 @@ rows, and its shard is named by its key.
 | scene_reach  | ScenePairReach | ``reach.kernel.scene_reach``           |
 | predictions  | Predictions  | a model's (or the analytic reference's) scores |
 | selection_checks | SelectionChecks | the closed loop (``learning.closed_loop``) |
+| cloud_pairs  | CloudPairs   | ``learning.cloud_pairs.scene_cloud_pairs`` |
 
 Every reader of grasps goes through ``GraspSet.from_table``: grasp ids are ids, not row
 numbers (an import keeps its gaps); ``GraspSet.rows_of`` is the one id → row map.
@@ -36,6 +37,7 @@ import numpy as np
 import pyarrow as pa
 
 from schemas.tables import (
+    CLOUD_PAIRS,
     GRASP_STATS,
     GRASPS,
     PAIR_LIFTS,
@@ -884,31 +886,102 @@ class Predictions:
 
 @dataclass(frozen=True)
 class SelectionChecks:
-    """Each selection method's chosen pair on one scene's camera cloud, checked on the mesh
-    (the scene's ``selection_checks`` rows, one per method).
+    """Each method's pick on one scene's camera clouds, checked on the mesh and lifted (the
+    scene's ``selection_checks`` rows, one per method and model).
 
-    method, status : (k,) str; model_id, reason : (k,) str or None
-    n_object_voxels, n_grasps, n_candidates : (k,) int64
-    selected_score, analytic_score, omega, lambda_min, msv, cos_theta_g, score : (k,) float64
-        (not finite: none)
-    mirrored : (k,) bool or None; T_object_tcp_a, T_object_tcp_b : (k, 4, 4) (NaN: none)
-    mesh_collision … force_closure, good : (k,) bool; label : (k,) int8 (−1: not checked)
-    seconds : (k,) [s]; n_cloud_points, msv_max, threshold_medium, threshold_good : the scene's
+    picks : one dict per row, keyed by the table's per-pick columns (``PICK_COLUMNS``:
+        ``learning.closed_loop``'s picks; T_object_tcp_a/b a 16-list or None; None: null)
+    n_cloud_points, msv_max, threshold_medium, threshold_good, seconds : the scene's
     """
 
-    method: list[str]
-    model_id: list[str | None]
-    status: list[str]
-    reason: list[str | None]
-    n_object_voxels: np.ndarray
-    n_grasps: np.ndarray
-    n_candidates: np.ndarray
-    selected_score: np.ndarray
+    picks: tuple[dict[str, Any], ...]
+    n_cloud_points: int
+    msv_max: float
+    threshold_medium: float
+    threshold_good: float
+    seconds: float
+
+    schema: ClassVar[pa.Schema] = SELECTION_CHECKS
+    _SCENE: ClassVar[tuple[str, ...]] = (
+        "n_cloud_points",
+        "msv_max",
+        "threshold_medium",
+        "threshold_good",
+        "seconds",
+    )
+
+    def __len__(self) -> int:
+        return len(self.picks)
+
+    @classmethod
+    def columns(cls) -> tuple[str, ...]:
+        """The per-pick columns, in the table's order."""
+        return tuple(
+            f.name
+            for f in SELECTION_CHECKS
+            if f.name not in ("scene_id", "object_id") and f.name not in cls._SCENE
+        )
+
+    def to_table(self, scene_id: str, object_id: str) -> pa.Table:
+        k = len(self)
+        columns: dict[str, Any] = {"scene_id": [scene_id] * k, "object_id": [object_id] * k}
+        for name in self.columns():  # a few methods per scene
+            columns[name] = [_finite_or_none(pick.get(name)) for pick in self.picks]
+        for name in self._SCENE:
+            columns[name] = [getattr(self, name)] * k
+        return _build(SELECTION_CHECKS, columns)
+
+    @classmethod
+    def from_table(cls, table: pa.Table) -> SelectionChecks:
+        rows = table.select(list(cls.columns())).to_pylist()
+        scene = {name: _first(table, name, math.nan) for name in cls._SCENE}
+        return cls(picks=tuple(rows), **scene)
+
+
+def _finite_or_none(value: Any) -> Any:
+    """A float that is not finite is null; other values as they are."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+LIFT_STRATA = ("random", "payload")  # cloud_pairs.lift_stratum, by CloudPairs.lift_stratum
+
+
+@dataclass(frozen=True)
+class CloudPairs:
+    """The candidate pairs selection proposes on one scene's fused cloud, labelled exactly on the
+    mesh (the scene's ``cloud_pairs`` rows; docs/learning.md, "cloud_pairs").
+
+    pair_id, grasp_a, grasp_b : (m,) int32 — the pair's row, its grasps' rows in the cloud file
+    pose_a, pose_b : (m, 4, 4) T_canonical_tcp [m]; width_a, width_b : (m,) [m]
+    far_unseen_a, far_unseen_b, analytic_force_closure, mirrored : (m,) bool
+    n_closing_a, n_closing_b : (m,) int32; analytic_score : (m,) float64 (NaN: none)
+    the exact flags (mesh_collision_a … force_closure, payload_ok) : (m,) bool
+    omega, lambda_min, msv, cos_theta_g, score : (m,) float64 (NaN: no contacts); label (m,) int8
+    max_payload_kg : (m,) float64 (NaN: not solved exactly)
+    lift_stratum : (m,) int8 — −1 not simulated, else the row of ``LIFT_STRATA``
+    lifted : (m,) bool (where simulated); lift_rise_m, lift_slip_m : (m,) (NaN: none);
+    pads_touching : (m,) int8 (−1: not simulated)
+    cloud_path, msv_max, threshold_medium, threshold_good : the scene's
+    """
+
+    pair_id: np.ndarray
+    grasp_a: np.ndarray
+    grasp_b: np.ndarray
+    pose_a: np.ndarray
+    pose_b: np.ndarray
+    width_a: np.ndarray
+    width_b: np.ndarray
+    far_unseen_a: np.ndarray
+    far_unseen_b: np.ndarray
+    n_closing_a: np.ndarray
+    n_closing_b: np.ndarray
     analytic_score: np.ndarray
-    mirrored: list[bool | None]
-    T_object_tcp_a: np.ndarray
-    T_object_tcp_b: np.ndarray
-    mesh_collision: np.ndarray
+    analytic_force_closure: np.ndarray
+    mirrored: np.ndarray
+    mesh_collision_a: np.ndarray
+    mesh_collision_b: np.ndarray
     table_collision: np.ndarray
     gripper_collision: np.ndarray
     collision_free: np.ndarray
@@ -921,123 +994,136 @@ class SelectionChecks:
     cos_theta_g: np.ndarray
     score: np.ndarray
     label: np.ndarray
-    good: np.ndarray
-    seconds: np.ndarray
-    n_cloud_points: int
+    payload_ok: np.ndarray
+    max_payload_kg: np.ndarray
+    lift_stratum: np.ndarray
+    lifted: np.ndarray
+    lift_rise_m: np.ndarray
+    lift_slip_m: np.ndarray
+    pads_touching: np.ndarray
+    cloud_path: str
     msv_max: float
     threshold_medium: float
     threshold_good: float
 
-    schema: ClassVar[pa.Schema] = SELECTION_CHECKS
+    schema: ClassVar[pa.Schema] = CLOUD_PAIRS
+    _POSES: ClassVar[tuple[str, ...]] = ("pose_a", "pose_b")
     _NULLABLE: ClassVar[tuple[str, ...]] = (
-        "selected_score",
         "analytic_score",
         "omega",
         "lambda_min",
         "msv",
         "cos_theta_g",
         "score",
+        "max_payload_kg",
     )
-    _POSES: ClassVar[tuple[str, ...]] = ("T_object_tcp_a", "T_object_tcp_b")
+    _SIMULATED: ClassVar[tuple[str, ...]] = ("lift_rise_m", "lift_slip_m")
     _SCENE: ClassVar[tuple[str, ...]] = (
-        "n_cloud_points",
+        "cloud_path",
         "msv_max",
         "threshold_medium",
         "threshold_good",
     )
+    _TYPES: ClassVar[dict[str, Any]] = {
+        "pair_id": np.int32,
+        "grasp_a": np.int32,
+        "grasp_b": np.int32,
+        "n_closing_a": np.int32,
+        "n_closing_b": np.int32,
+        "label": np.int8,
+        "width_a": np.float64,
+        "width_b": np.float64,
+    }
 
     def __len__(self) -> int:
-        return len(self.method)
+        return len(self.pair_id)
 
     @classmethod
-    def failed(
-        cls,
-        methods: list[str],
-        model_id: list[str | None],
-        status: str,
-        reason: str,
-        seconds: float,
-        **scene: Any,
-    ) -> SelectionChecks:
-        """No pair to check (a bad cloud, no feasible pair): every method's row says why.
-
-        scene : n_cloud_points, msv_max, threshold_medium, threshold_good
-        """
-        k = len(methods)
-        nan, false, zero = np.full(k, np.nan), np.zeros(k, bool), np.zeros(k, np.int64)
-        poses = np.full((k, 4, 4), np.nan)
-        checks: dict[str, Any] = dict.fromkeys(_CHECK_FLAGS, false)
+    def empty(
+        cls, cloud_path: str, msv_max: float, threshold_medium: float, threshold_good: float
+    ) -> CloudPairs:
+        """No candidate (a scene selection could not use): no rows, the scene's settings."""
+        arrays: dict[str, Any] = {}
+        for f in fields(cls):
+            if f.name in cls._POSES:
+                arrays[f.name] = np.zeros((0, 4, 4))
+            elif f.name in ("lift_stratum", "pads_touching"):
+                arrays[f.name] = np.zeros(0, np.int8)
+            elif f.name in cls._NULLABLE or f.name in cls._SIMULATED:
+                arrays[f.name] = np.zeros(0)
+            elif f.name not in cls._SCENE:
+                arrays[f.name] = np.zeros(0, cls._TYPES.get(f.name, bool))
         return cls(
-            method=list(methods),
-            model_id=list(model_id),
-            status=[status] * k,
-            reason=[reason] * k,
-            n_object_voxels=zero,
-            n_grasps=zero,
-            n_candidates=zero,
-            selected_score=nan,
-            analytic_score=nan,
-            mirrored=[None] * k,
-            T_object_tcp_a=poses,
-            T_object_tcp_b=poses,
-            **checks,
-            omega=nan,
-            lambda_min=nan,
-            msv=nan,
-            cos_theta_g=nan,
-            score=nan,
-            label=np.full(k, -1, np.int8),
-            good=false,
-            seconds=np.full(k, seconds),
-            **scene,
+            **arrays,
+            cloud_path=cloud_path,
+            msv_max=msv_max,
+            threshold_medium=threshold_medium,
+            threshold_good=threshold_good,
         )
 
+    @property
+    def simulated(self) -> np.ndarray:
+        """(m,) bool: the pairs with a simulated lift."""
+        return np.asarray(self.lift_stratum) >= 0
+
+    @property
+    def success(self) -> np.ndarray:
+        """(m,) float64: 1 / 0 where known — collision-free ∧ force closure ∧ lifted; a pair
+        that collides or has no closure fails without a lift — NaN where only a lift would
+        tell."""
+        true_pair = np.asarray(self.collision_free) & np.asarray(self.force_closure)
+        out = np.where(true_pair, np.nan, 0.0)
+        simulated = self.simulated & true_pair
+        out[simulated] = np.asarray(self.lifted, dtype=np.float64)[simulated]
+        return out
+
     def to_table(self, scene_id: str, object_id: str) -> pa.Table:
-        k = len(self)
-        columns: dict[str, Any] = {"scene_id": [scene_id] * k, "object_id": [object_id] * k}
+        m = len(self)
+        simulated = self.simulated
+        columns: dict[str, Any] = {"scene_id": [scene_id] * m, "object_id": [object_id] * m}
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in self._NULLABLE:
+            if f.name in self._POSES:
+                columns[f.name] = _list_array(np.asarray(value).reshape(-1, 16), 16)
+            elif f.name in self._NULLABLE or f.name in self._SIMULATED:
                 columns[f.name] = _nullable(value, finite=True)
-            elif f.name in self._POSES:
-                columns[f.name] = _list_array(np.asarray(value).reshape(-1, 16), 16, True)
             elif f.name in self._SCENE:
-                columns[f.name] = [value] * k
+                columns[f.name] = [value] * m
+            elif f.name == "lift_stratum":
+                names = np.array(LIFT_STRATA, dtype=object)[np.maximum(value, 0)]
+                columns[f.name] = pa.array(names, mask=~simulated, type=pa.string())
+            elif f.name in ("lifted", "pads_touching"):
+                columns[f.name] = pa.array(value, mask=~simulated)
             else:
                 columns[f.name] = value
-        return _build(SELECTION_CHECKS, columns)
+        success = self.success
+        columns["success"] = pa.array(success == 1.0, mask=np.isnan(success), type=pa.bool_())
+        return _build(CLOUD_PAIRS, columns)
 
     @classmethod
-    def from_table(cls, table: pa.Table) -> SelectionChecks:
-        types: dict[str, Any] = {"n_object_voxels": np.int64, "n_grasps": np.int64}
-        types["n_candidates"] = np.int64
-        types.update({name: bool for name in (*_CHECK_FLAGS, "good")})
+    def from_table(cls, table: pa.Table) -> CloudPairs:
         values: dict[str, Any] = {}
         for f in fields(cls):
-            if f.name in cls._NULLABLE or f.name == "seconds":
+            if f.name in cls._POSES:
+                values[f.name] = _fixed(table, f.name, 16).reshape(-1, 4, 4)
+            elif f.name in cls._NULLABLE or f.name in cls._SIMULATED:
                 values[f.name] = _column(table, f.name, np.float64)
-            elif f.name in cls._POSES:
-                values[f.name] = _fixed_or_nan(table, f.name, 16).reshape(-1, 4, 4)
             elif f.name in cls._SCENE:
-                values[f.name] = _first(table, f.name, 0)
-            elif f.name == "label":
-                values[f.name] = _column(table, f.name, np.int8)
-            elif f.name in types:
-                values[f.name] = _column(table, f.name, types[f.name])
+                values[f.name] = _first(table, f.name, math.nan)
+            elif f.name == "lift_stratum":
+                names = np.asarray(_strings(table, f.name), dtype=object)
+                stratum = np.full(len(names), -1, dtype=np.int8)
+                for k, name in enumerate(LIFT_STRATA):  # two strata
+                    stratum[names == name] = k
+                values[f.name] = stratum
+            elif f.name in ("lifted", "pads_touching"):
+                column = table.column(f.name).combine_chunks()
+                filled = column.fill_null(False if f.name == "lifted" else -1)
+                dtype = bool if f.name == "lifted" else np.int8
+                values[f.name] = np.asarray(filled.to_numpy(zero_copy_only=False), dtype=dtype)
             else:
-                values[f.name] = _strings(table, f.name)
+                values[f.name] = _column(table, f.name, cls._TYPES.get(f.name, bool))
         return cls(**values)
-
-
-_CHECK_FLAGS = (
-    "mesh_collision",
-    "table_collision",
-    "gripper_collision",
-    "collision_free",
-    "contacts_found",
-    "antipodal",
-    "force_closure",
-)
 
 
 RECORDS: dict[str, type] = {
@@ -1052,4 +1138,5 @@ RECORDS: dict[str, type] = {
     "scene_reach": ScenePairReach,
     "predictions": Predictions,
     "selection_checks": SelectionChecks,
+    "cloud_pairs": CloudPairs,
 }

@@ -660,12 +660,16 @@ TABLE_DOCS["dataset_versions"] = (
 
 SELECTION_CHECKS = pa.schema(
     [
-        _f("scene_id", pa.string(), "scene whose camera-1 cloud (object + table) was selected on"),
+        _f(
+            "scene_id",
+            pa.string(),
+            "scene whose cameras' clouds (object + table, re-rendered) selection ran on",
+        ),
         _f("object_id", pa.string(), "object standing in the scene"),
         _f(
             "method",
             pa.string(),
-            "'model' (a checkpoint's P(good)), 'analytic' (analytic-from-cloud) or 'random' (a random feasible pair)",
+            "'model' (a checkpoint's estimate of success, model_id says which), 'analytic' (analytic-from-cloud Q), 'analytic_payload' (the payload of the cloud's contacts), 'random' (a random feasible pair), 'oracle' (highest true Q), 'oracle_payload' (highest exact payload), 'oracle_lift' (the first of ≤ 20 payload-ordered true pairs whose lift holds): all rank one candidate set",
         ),
         _f(
             "model_id",
@@ -685,7 +689,9 @@ SELECTION_CHECKS = pa.schema(
             nullable=True,
         ),
         _f(
-            "n_cloud_points", pa.int64(), "points of the exported camera-1 cloud (object and table)"
+            "n_cloud_points",
+            pa.int64(),
+            "points of the cameras' clouds (object and table), all cameras",
         ),
         _f(
             "n_object_voxels",
@@ -717,6 +723,12 @@ SELECTION_CHECKS = pa.schema(
             nullable=True,
         ),
         _f(
+            "far_unseen",
+            pa.bool_(),
+            "either grasp's far contact was unseen by every camera (its TCP placed behind the seen contact)",
+            nullable=True,
+        ),
+        _f(
             "T_object_tcp_a",
             POSE,
             "selected gripper a in the object frame: T_object_world · T_world_camera1 · T_cam_tcp [m]",
@@ -738,6 +750,12 @@ SELECTION_CHECKS = pa.schema(
             "collision_free",
             pa.bool_(),
             "no mesh, table or gripper–gripper collision (false when no pair)",
+        ),
+        _f(
+            "collision_part",
+            pa.string(),
+            "'+'-joined parts of a colliding pick: pad_near (the seed contact's pad), pad_far, linkage, palm, approach (only the sweep), table, gripper; null when collision-free",
+            nullable=True,
         ),
         _f("contacts_found", pa.bool_(), "all four fingers hit the mesh closing along their axis"),
         _f(
@@ -761,7 +779,48 @@ SELECTION_CHECKS = pa.schema(
         _f("cos_theta_g", pa.float64(), "cos θ_G of the mesh contacts", nullable=True),
         _f("score", pa.float64(), "true Q = α(1 − ω) + β σ_m/msv_max + γ_w cos θ_G", nullable=True),
         _f("label", pa.int8(), "true class of Q: 0 bad, 1 medium, 2 good; −1 when no contacts"),
-        _f("good", pa.bool_(), "collision_free, force_closure and label = 2: a success"),
+        _f("good", pa.bool_(), "collision_free, force_closure and label = 2 (the dataset's class)"),
+        _f(
+            "max_payload_kg",
+            pa.float64(),
+            "exact force-optimised max payload of the true contacts [kg]; null without force closure",
+            nullable=True,
+        ),
+        _f(
+            "lifted",
+            pa.bool_(),
+            "the simulated lift (da2 lift's MuJoCo protocol at physics.payload_kg) held; null when not simulated (the pick collides or has no closure)",
+            nullable=True,
+        ),
+        _f(
+            "lift_rise_m",
+            pa.float64(),
+            "the object's rise in the simulated lift [m]",
+            nullable=True,
+        ),
+        _f(
+            "lift_slip_m",
+            pa.float64(),
+            "the larger of the object's displacements relative to each gripper [m]",
+            nullable=True,
+        ),
+        _f(
+            "pads_touching",
+            pa.int8(),
+            "finger pads (of 4) touching the object at the lift's end",
+            nullable=True,
+        ),
+        _f(
+            "success",
+            pa.bool_(),
+            "collision_free ∧ force_closure ∧ lifted: what closed-loop success means",
+        ),
+        _f(
+            "failure",
+            pa.string(),
+            "the first failure that applies: bad_cloud, no_pair, collision, no_contact, no_closure, slip; null on success",
+            nullable=True,
+        ),
         _f(
             "msv_max",
             pa.float64(),
@@ -772,14 +831,14 @@ SELECTION_CHECKS = pa.schema(
         _f(
             "seconds",
             pa.float64(),
-            "selection time on this cloud (all methods' shared geometry included) [s]",
+            "time to judge the scene: selection, the exact labels of every candidate, the lifts [s]",
         ),
     ]
 )
 SCHEMAS["selection_checks"] = SELECTION_CHECKS
 PARTITION_KEY["selection_checks"] = "scene_id"
 TABLE_DOCS["selection_checks"] = (
-    "one row per (scene, method): the pair selected on camera 1's cloud alone, checked on the mesh"
+    "one row per (scene, method): the pair selected on the cameras' clouds alone, checked on the mesh and lifted"
 )
 
 

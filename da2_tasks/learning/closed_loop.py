@@ -24,6 +24,7 @@ No torch, no warehouse: the flow (``flows.select``) reads the rows and writes th
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,7 +35,7 @@ from da2_tasks.grasps.gripper import Gripper
 from da2_tasks.learning import candidates
 from da2_tasks.scenes import render
 
-KERNEL_VERSION = "closed-loop-2"  # bump when the exported cloud or the checks change
+KERNEL_VERSION = "closed-loop-3"  # bump when the rendered clouds, the checks or the lift change
 
 
 def camera_cloud(
@@ -163,7 +164,87 @@ class SceneJudgement:
     labels: dict[str, np.ndarray] | None
 
 
-def _lift_rows(
+def model_id_of(scorer) -> str | None:
+    """The model id of a scorer's picks (None: a method without a model)."""
+    return None if scorer is None else str(scorer.model_id)
+
+
+def pick_entries(methods: tuple[str, ...], scorers) -> list[tuple[str, Any]]:
+    """(method, its scorer) of each pick judged: one 'model' pick per scorer, one per other
+    method (scorer None)."""
+    return [
+        (method, scorer)
+        for method in methods
+        for scorer in (tuple(scorers or ()) if method == "model" else (None,))
+    ]
+
+
+@dataclass(frozen=True)
+class LabelledCandidates:
+    """Selection's candidates on a scene's clouds, each labelled exactly on the mesh.
+
+    found : ``select.Candidates`` (the prepared cloud, its grasps, the pairs, the cloud's own
+        analytic scores), canonical frame of the cloud
+    pose_object_canonical : (4, 4) T_object_canonical — the cloud's canonical frame in the
+        object frame, through the true pose
+    poses : (g, 4, 4) T_object_tcp of the candidate grasps
+    grasp_labels : ``candidates.GraspLabels`` of those grasps; labels : ``candidates.label_pairs``
+        of the pairs (row i ↔ ``found.index_a[i]``, ``found.index_b[i]``)
+    """
+
+    found: Any
+    pose_object_canonical: np.ndarray
+    poses: np.ndarray
+    grasp_labels: candidates.GraspLabels
+    labels: dict[str, np.ndarray]
+
+
+def label_candidates(
+    views,
+    truth: SceneTruth,
+    gripper: Gripper,
+    config: RunConfig,
+    reference: candidates.ScoreReference,
+) -> LabelledCandidates:
+    """Selection's candidate pairs on the clouds (``select.find_candidates``, seeded by
+    ``config.select.seed``), mapped through the true pose and labelled on the mesh: the one
+    candidate set the closed loop's methods rank and ``cloud_pairs`` stores.
+
+    Raises ``cloud.CloudError`` (a bad cloud) or ``cloud.NoFeasiblePair`` (no pair).
+    """
+    from da2_tasks.learning import select
+
+    rng = np.random.default_rng(config.select.seed)
+    found = select.find_candidates(
+        views, gripper, config.select, reference.msv_max, config.score, rng
+    )
+    pose_object_canonical = truth.pose_object_reference @ found.cloud.pose_camera_canonical
+    poses = np.einsum("ij,njk->nik", pose_object_canonical, found.grasps.poses)  # (g, 4, 4)
+    sampling = config.sampling
+    grasp_labels = candidates.label_grasps(
+        truth.collider,
+        gripper,
+        poses,
+        truth.pose_world_object,
+        config.scenes.table_size_m,
+        sampling.approach_distance_m,
+        sampling.cone_tan,
+    )
+    labels = candidates.label_pairs(
+        grasp_labels,
+        poses,
+        found.index_a,
+        found.index_b,
+        gripper,
+        sampling.approach_distance_m,
+        reference,
+        config.pairs,
+        config.score,
+    )
+    return LabelledCandidates(found, pose_object_canonical, poses, grasp_labels, labels)
+
+
+def lift_rows(
     mesh, grasp_labels, found, poses: np.ndarray, rows: np.ndarray, physics: PhysicsConfig
 ) -> dict[int, tuple]:
     """Simulated lifts of candidate pairs (rows): {row: (held, rise [m], max slip [m] or None,
@@ -194,7 +275,7 @@ def judge_scene(
     config: RunConfig,
     reference: candidates.ScoreReference,
     methods: tuple[str, ...] = ("analytic", "random", "oracle"),
-    scorer=None,
+    scorers=None,
     lift: bool = True,
     oracle_payload_candidates: int = 20,
     oracle_lift_tries: int = 20,
@@ -204,7 +285,7 @@ def judge_scene(
 
     views : what ``select.find_candidates`` takes (the cameras' ``cloud.CameraView``s, or one bare
         cloud), in selection's frame (``truth.pose_object_reference`` maps it to the object)
-    methods : rows of ``JUDGED_METHODS``: 'model' (needs ``scorer``), 'analytic'
+    methods : rows of ``JUDGED_METHODS``: 'model' (one pick per scorer of ``scorers``), 'analytic'
         (analytic-from-cloud), 'random' (a random feasible pair), 'analytic_payload' (the
         payload of the cloud's contacts, ``select.rank``), 'oracle' (the truly best
         candidate: every candidate labelled exactly, the collision-free force-closure pair of
@@ -227,47 +308,35 @@ def judge_scene(
     unknown = [m for m in methods if m not in JUDGED_METHODS]
     if unknown:
         raise ValueError(f"unknown method(s) {unknown}; choose from {JUDGED_METHODS}")
-    rng = np.random.default_rng(config.select.seed)
+    scorers = tuple(scorers or ())
+    if "model" in methods and not scorers:
+        raise ValueError("method 'model' needs a scorer")
+    entries = pick_entries(methods, scorers)
     try:
-        found = select.find_candidates(
-            views, gripper, config.select, reference.msv_max, config.score, rng
-        )
+        judged = label_candidates(views, truth, gripper, config, reference)
     except CloudError as error:
         failure = "no_pair" if isinstance(error, NoFeasiblePair) else "bad_cloud"
-        picks = [_failed_pick(method, failure, str(error)) for method in methods]
+        picks = [
+            {**failed_pick(method, failure, str(error)), "model_id": model_id_of(scorer)}
+            for method, scorer in entries
+        ]
         return SceneJudgement(picks, {"n_candidates": 0, "status": failure}, None)
-    pose_object_canonical = truth.pose_object_reference @ found.cloud.pose_camera_canonical
-    poses = np.einsum("ij,njk->nik", pose_object_canonical, found.grasps.poses)  # (g, 4, 4)
+    found, poses, grasp_labels, labels = (
+        judged.found,
+        judged.poses,
+        judged.grasp_labels,
+        judged.labels,
+    )
     sampling = config.sampling
-    grasp_labels = candidates.label_grasps(
-        truth.collider,
-        gripper,
-        poses,
-        truth.pose_world_object,
-        config.scenes.table_size_m,
-        sampling.approach_distance_m,
-        sampling.cone_tan,
-    )
-    labels = candidates.label_pairs(
-        grasp_labels,
-        poses,
-        found.index_a,
-        found.index_b,
-        gripper,
-        sampling.approach_distance_m,
-        reference,
-        config.pairs,
-        config.score,
-    )
     true_rows = np.flatnonzero(labels["true_pair"])
     payload_kg = None
     if {"oracle_payload", "oracle_lift"} & set(methods):
         payload_kg = _payload_ranking(
             grasp_labels, found, labels, config.physics, oracle_payload_candidates
         )
-    chosen: dict[str, tuple[int, float]] = {}
+    chosen: dict[tuple[str, str | None], tuple[int, float]] = {}  # (method, model) → pick
     lift_order = np.zeros(0, dtype=np.int64)  # oracle_lift's tries, best first
-    for method in methods:
+    for method, scorer in entries:
         method_rng = np.random.default_rng([config.select.seed, JUDGED_METHODS.index(method) + 1])
         tie = method_rng.random(len(labels["score"]))
         q = np.nan_to_num(labels["score"], nan=-np.inf)
@@ -285,7 +354,7 @@ def judge_scene(
             order, ranking, _ = select.rank(
                 method, found, method_rng, scorer, config.physics, config.select
             )
-        chosen[method] = (int(order[0]), float(ranking[order[0]]))
+        chosen[method, model_id_of(scorer)] = (int(order[0]), float(ranking[order[0]]))
     sample_rng = np.random.default_rng([config.select.seed, len(JUDGED_METHODS) + 1])
     sampled = np.sort(
         sample_rng.choice(true_rows, size=min(sample_lifts, len(true_rows)), replace=False)
@@ -294,7 +363,7 @@ def judge_scene(
     if lift:
         picked = np.array([row for row, _ in chosen.values()], dtype=np.int64)
         todo = np.unique(np.concatenate([picked[labels["true_pair"][picked]], sampled]))
-        lifted = _lift_rows(truth.mesh, grasp_labels, found, poses, todo, config.physics)
+        lifted = lift_rows(truth.mesh, grasp_labels, found, poses, todo, config.physics)
         for start in range(0, len(lift_order), ORACLE_LIFT_BATCH):  # until one holds
             if any(lifted[int(r)][0] for r in lift_order[:start]):
                 lift_order = lift_order[:start]
@@ -303,14 +372,14 @@ def judge_scene(
                 [r for r in lift_order[start : start + ORACLE_LIFT_BATCH] if int(r) not in lifted],
                 dtype=np.int64,
             )
-            lifted.update(_lift_rows(truth.mesh, grasp_labels, found, poses, batch, config.physics))
-        if "oracle_lift" in chosen and len(lift_order):
+            lifted.update(lift_rows(truth.mesh, grasp_labels, found, poses, batch, config.physics))
+        if ("oracle_lift", None) in chosen and len(lift_order):
             held = np.flatnonzero([lifted[int(r)][0] for r in lift_order])
             taken = int(held[0]) if len(held) else 0
             row = int(lift_order[taken])
             if len(held):
                 lift_order = lift_order[: taken + 1]  # the tries it took
-            chosen["oracle_lift"] = (row, float(np.asarray(payload_kg)[row]))
+            chosen["oracle_lift", None] = (row, float(np.asarray(payload_kg)[row]))
     rows = np.array([row for row, _ in chosen.values()], dtype=np.int64)  # (k,) picked pairs
     payloads = _payloads(grasp_labels, found, labels, np.unique(rows), config.physics)
     colliding = np.unique(rows[~labels["collision_free"][rows]])
@@ -332,10 +401,11 @@ def judge_scene(
                 found.index_b[row],
             )
     picks = []
-    for method, (row, ranking_score) in chosen.items():
+    for (method, model_id), (row, ranking_score) in chosen.items():
         picks.append(
             _pick(
                 method,
+                model_id,
                 row,
                 ranking_score,
                 found,
@@ -359,7 +429,7 @@ def judge_scene(
             }
             for r in sampled
         ]
-        if "oracle_lift" in chosen:
+        if ("oracle_lift", None) in chosen:
             summary["oracle_lift_tries"] = len(lift_order)
             summary["oracle_lift_held"] = int(sum(lifted[int(r)][0] for r in lift_order))
     return SceneJudgement(picks, summary, labels)
@@ -420,6 +490,7 @@ def _finite(value) -> float | None:
 
 def _pick(
     method: str,
+    model_id: str | None,
     row: int,
     ranking_score: float,
     found,
@@ -436,6 +507,7 @@ def _pick(
     true_pair = bool(labels["true_pair"][row])
     return {
         "method": method,
+        "model_id": model_id,
         "status": "ok",
         "reason": None,
         "n_object_voxels": int(found.counts["voxels"]),
@@ -472,7 +544,7 @@ def _pick(
     }
 
 
-def _failed_pick(method: str, failure: str, reason: str) -> dict:
+def failed_pick(method: str, failure: str, reason: str) -> dict:
     pick: dict[str, Any] = {name: None for name in PICK_COLUMNS}
     pick.update(
         method=method,
@@ -554,6 +626,7 @@ def _candidate_summary(found, labels: dict[str, np.ndarray]) -> dict:
 
 PICK_COLUMNS = (
     "method",
+    "model_id",
     "status",
     "reason",
     "n_object_voxels",
@@ -595,7 +668,7 @@ def camera_views(
     mesh,
     mesh_key: str,
     pose_world_object: np.ndarray,
-    poses_world_camera: np.ndarray,
+    poses_world_camera: Sequence[np.ndarray | None] | np.ndarray | None,
     intrinsics,
     config: SceneConfig,
     rngs: list[np.random.Generator],

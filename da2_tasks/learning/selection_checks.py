@@ -1,122 +1,76 @@
-"""The closed loop's per-scene check (docs/spec.md §8): selection on a camera cloud alone, the
-chosen pairs mapped through the true pose into the object frame and tested on the mesh with the
-grasp stage's exact checks (``closed_loop.check_pairs``), as one ``selection_checks`` record.
+"""The closed loop's per-scene record (docs/spec.md §8, docs/learning.md "Closed loop in
+simulation"): selection on the scene's camera clouds alone, every method's top pair of the one
+candidate set checked on the mesh and lifted (``closed_loop.judge_scene``), as one
+``selection_checks`` record.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
-
-import numpy as np
 
 from da2_tasks.config import RunConfig
 from da2_tasks.grasps.gripper import Gripper
+from da2_tasks.learning import closed_loop
+from da2_tasks.learning.candidates import ScoreReference
 from schemas.records import SelectionChecks
+
+# what the closed loop judges, in its tables' order: the models, the cloud-only references,
+# then the oracles (what a ranker of these candidates could reach)
+REFERENCE_METHODS = ("analytic", "analytic_payload", "random")
+ORACLE_METHODS = ("oracle", "oracle_payload", "oracle_lift")
 
 
 def closed_loop_checks(
-    points: np.ndarray,
-    mesh: Any,
-    object_id: str,
-    pose_world_object: np.ndarray,
-    pose_world_camera1: np.ndarray,
+    views: Sequence[Any] | None,
+    truth: closed_loop.SceneTruth | None,
     gripper: Gripper,
     config: RunConfig,
-    scorer: Any,
+    scorers: Sequence[Any],
     reference: tuple[float, float, float],
+    unusable: str | None = None,
 ) -> SelectionChecks:
-    """Each method's top pair on one scene's camera-1 cloud, checked on the object's mesh.
+    """Every method's pick on one scene, judged: selection, the mesh, the lift.
 
-    points : (n, 3) the camera-frame cloud [m]; mesh : the object's normalised mesh
-    pose_world_object, pose_world_camera1 : (4, 4) the scene's true poses
-    scorer : a ``select.ModelScorer`` (the "model" method) or None (analytic and random only)
+    views, truth : the scene's camera views and truth (``flows.select.judged_scene``)
+    scorers : the models (``select.ModelScorer``), each one 'model' row; none: references only
     reference : (msv_max, threshold_medium, threshold_good) of the labels the checks give
-    A cloud selection cannot use (too few points, no feasible pair) gives every method's row
+    unusable : why the scene could not be rendered for selection (no second camera): every
+        method's row says so, status 'bad_cloud'
+    A cloud selection cannot use (no support plane, no feasible pair) gives every method's row
     with the reason, never an error.
     """
-    from da2_tasks.grasps.sampling import collider_for
-    from da2_tasks.learning.closed_loop import check_pairs
-    from da2_tasks.learning.select import CloudError, NoFeasiblePair, select_pairs
-    from da2_tasks.scenes.canonical import invert_rigid
-
-    msv_max, threshold_medium, threshold_good = reference
-    methods: tuple[str, ...] = ("analytic", "random")
-    if scorer is not None:
-        methods = ("model", *methods)
-    model_ids = [scorer.model_id if m == "model" else None for m in methods]
-    scene: dict[str, Any] = {
-        "n_cloud_points": len(points),
-        "msv_max": msv_max,
-        "threshold_medium": threshold_medium,
-        "threshold_good": threshold_good,
+    methods = (*(("model",) if scorers else ()), *REFERENCE_METHODS, *ORACLE_METHODS)
+    scene = {
+        "msv_max": float(reference[0]),
+        "threshold_medium": float(reference[1]),
+        "threshold_good": float(reference[2]),
     }
     start = time.perf_counter()
-    try:
-        candidates, selections = select_pairs(
-            points, gripper, config.select, msv_max, methods, 1, scorer, config.score
-        )
-    except CloudError as error:
-        status = "no_pair" if isinstance(error, NoFeasiblePair) else "bad_cloud"
-        seconds = time.perf_counter() - start
-        return SelectionChecks.failed(
-            list(methods), model_ids, status, str(error), seconds, **scene
-        )
-    seconds = time.perf_counter() - start
-    pose_object_camera = invert_rigid(pose_world_object) @ pose_world_camera1
-    collider = collider_for(object_id, mesh, gripper, config.sampling.approach_distance_m)
-    chosen = [selections[m] for m in methods]
-    poses_a = np.einsum(
-        "ij,njk->nik", pose_object_camera, np.concatenate([s.poses_a for s in chosen])
-    )
-    poses_b = np.einsum(
-        "ij,njk->nik", pose_object_camera, np.concatenate([s.poses_b for s in chosen])
-    )
-    checks = check_pairs(
-        collider,
+    if unusable is not None or views is None or truth is None:
+        reason = unusable or "no views"
+        picks = [
+            {
+                **closed_loop.failed_pick(method, "bad_cloud", reason),
+                "model_id": closed_loop.model_id_of(scorer),
+            }
+            for method, scorer in closed_loop.pick_entries(methods, scorers)
+        ]
+        return SelectionChecks(tuple(picks), 0, seconds=0.0, **scene)
+    judged = closed_loop.judge_scene(
+        views,
+        truth,
         gripper,
-        poses_a,
-        poses_b,
-        pose_world_object,
-        config.scenes.table_size_m,
-        config.sampling.approach_distance_m,
-        msv_max,
-        threshold_medium,
-        threshold_good,
-        config.pairs,
-        config.score,
-        config.sampling.cone_tan,
+        config,
+        ScoreReference(*reference),
+        methods,
+        scorers,
+        sample_lifts=0,
     )
-    k = len(methods)
-    counts = candidates.counts
-    label = np.asarray(checks["label"], dtype=np.int8)
     return SelectionChecks(
-        method=list(methods),
-        model_id=model_ids,
-        status=["ok"] * k,
-        reason=[None] * k,
-        n_object_voxels=np.full(k, counts["voxels"], dtype=np.int64),
-        n_grasps=np.full(k, counts["grasps"], dtype=np.int64),
-        n_candidates=np.full(k, counts["pairs"], dtype=np.int64),
-        selected_score=np.array([s.ranking_score[0] for s in chosen], dtype=np.float64),
-        analytic_score=np.array([s.scores["analytic_score"][0] for s in chosen], np.float64),
-        mirrored=[bool(s.scores["analytic_mirrored"][0]) for s in chosen],
-        T_object_tcp_a=poses_a,
-        T_object_tcp_b=poses_b,
-        mesh_collision=checks["mesh_collision_a"] | checks["mesh_collision_b"],
-        table_collision=np.asarray(checks["table_collision"], dtype=bool),
-        gripper_collision=np.asarray(checks["gripper_collision"], dtype=bool),
-        collision_free=np.asarray(checks["collision_free"], dtype=bool),
-        contacts_found=np.asarray(checks["contacts_found"], dtype=bool),
-        antipodal=np.asarray(checks["antipodal"], dtype=bool),
-        force_closure=np.asarray(checks["force_closure"], dtype=bool),
-        omega=checks["omega"],
-        lambda_min=checks["lambda_min"],
-        msv=checks["msv"],
-        cos_theta_g=checks["cos_theta_g"],
-        score=checks["score"],
-        label=label,
-        good=checks["collision_free"] & checks["force_closure"] & (label == 2),
-        seconds=np.full(k, seconds),
+        tuple(judged.picks),
+        sum(len(view.points) for view in views),
+        seconds=time.perf_counter() - start,
         **scene,
     )

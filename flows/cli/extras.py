@@ -26,9 +26,9 @@ def needed_extras(args: argparse.Namespace) -> list[str]:
         needs.add("learn")
     if command == "select" and (args.checkpoint is not None or args.method == "model"):
         needs.add("learn")
-    if command == "closed-loop":
-        needs.add("render")  # each test scene's cloud is rendered again from camera 1
-        if args.checkpoint is not None:
+    if command in ("closed-loop", "cloud-pairs"):
+        needs |= {"render", "sim"}  # both cameras rendered again; picks lifted in MuJoCo
+        if getattr(args, "checkpoint", None) is not None:
             needs.add("learn")
     if command == "lift":
         needs.add("sim")

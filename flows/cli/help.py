@@ -21,7 +21,7 @@ START_HERE = (
 GROUPS: dict[str, tuple[str, ...]] = {
     "build": ("dataset", "render", "physics", "lift", "reach", "serve", "compact"),
     "inspect": ("info", "stats", "card", "show", "sql", "verify", "versions", "config", "gripper"),
-    "learn": ("train", "evaluate", "select", "closed-loop"),
+    "learn": ("cloud-pairs", "train", "evaluate", "select", "closed-loop"),
     "export": ("export", "export-cloud", "export-model", "import"),
 }
 GROUP_TITLES = {

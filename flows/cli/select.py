@@ -1,16 +1,19 @@
-"""``da2 select``, ``da2 export-cloud`` and ``da2 closed-loop``.
+"""``da2 select``, ``da2 export-cloud``, ``da2 closed-loop`` and ``da2 cloud-pairs``.
 
     da2 select --cloud FILE [--checkpoint CKPT] [--method model|analytic|random] [--top-k K]
                --out best.json [--png best.png] [--warehouse DIR]
     da2 export-cloud SCENE_ID --out cloud.npy [--warehouse DIR]
-    da2 closed-loop [--checkpoint CKPT] [--split test] [--warehouse DIR]
+    da2 closed-loop [--checkpoint CKPT ...] [--split test] [--warehouse DIR]
+    da2 cloud-pairs [--split train,val,test] [--max-scenes N] [--warehouse DIR]
 
 ``select`` takes a raw cloud in a camera frame (.npy, .npz with one N×3 array or ``points``,
 .ply; metres, OpenCV axes) and writes the top-k pairs as two ``T_cam_tcp`` each (JSON) and a
 picture. Bad input (unreadable file, wrong shape, NaN, too few points, no support plane, a
 checkpoint that does not fit) and "no feasible pair" are one-line errors with exit 2, and
 nothing is written. ``export-cloud`` re-renders a stored scene's camera 1 with the table: what a
-depth camera gives. ``closed-loop`` checks selection on the mesh (table ``selection_checks``).
+depth camera gives. ``closed-loop`` judges each method's pick on both cameras' clouds by the mesh
+and a simulated lift (table ``selection_checks``); ``cloud-pairs`` labels every candidate
+selection proposes (table ``cloud_pairs``).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from da2_tasks.config import PosFloat, SelectConfig
+from da2_tasks.config import PosFloat, PosInt, SelectConfig
 from flows.cli import common
 from flows.cli.publish import checkpoint_path
 
@@ -79,7 +82,7 @@ def register(subparsers, show, formatter_class) -> None:
     c = common.command(
         subparsers,
         "closed-loop",
-        "select on each test scene's camera-1 cloud, check the pair on the mesh",
+        "pick on each test scene's two camera clouds, check on the mesh, lift in MuJoCo",
         formatter_class,
         cmd_closed_loop,
         config=True,
@@ -88,11 +91,34 @@ def register(subparsers, show, formatter_class) -> None:
     c.add_argument(
         "--checkpoint",
         type=checkpoint_path,
+        action="append",
         default=None,
-        help="trained model: a checkpoint file or a `da2 export model` folder",
+        help="a model to judge (a checkpoint file or a `da2 export model` folder); repeat for "
+        "several (default: the warehouse's latest trained model, if any)",
     )
     c.add_argument(
         "--split", default="test", help="splits.split whose scenes are checked ('all': every scene)"
+    )
+
+    q = common.command(
+        subparsers,
+        "cloud-pairs",
+        "label selection's own candidates of every scene on the mesh, lift a sample (cloud_pairs)",
+        formatter_class,
+        cmd_cloud_pairs,
+        config=True,
+        flags=(),
+    )
+    q.add_argument(
+        "--split",
+        default="train,val,test",
+        help="the splits whose scenes are labelled, comma-separated ('all': every scene)",
+    )
+    q.add_argument(
+        "--max-scenes",
+        type=common.flag(PosInt),
+        default=None,
+        help="label only the first N scenes (by scene id): a smoke run (None: all)",
     )
 
 
@@ -273,15 +299,9 @@ def cmd_closed_loop(args) -> int:
     scene_ids, note = test_scenes(wh, args.split)
     if not scene_ids:
         return _error("closed-loop", f"no rendered scene in {note}")
-    if args.checkpoint is not None:
-        from da2_tasks.grasps.gripper import load_gripper
-        from da2_tasks.learning.checkpoint import CheckpointError
-        from da2_tasks.learning.select import ModelScorer
-
-        try:
-            ModelScorer(args.checkpoint, load_gripper(config.sampling.gripper), config.select)
-        except CheckpointError as error:
-            return _error("closed-loop", str(error))
+    problem = _check_models(args.checkpoint, wh, config)
+    if problem is not None:
+        return _error("closed-loop", problem)
     started, since = time.perf_counter(), common.stage_start()
     try:
         summary = run_closed_loop(args.warehouse, config, args.checkpoint, args.split)
@@ -289,11 +309,68 @@ def cmd_closed_loop(args) -> int:
         return _error("closed-loop", str(error))
     finally:
         common.finish_stage("closed-loop", args.warehouse, since, config)
-    report = run_query(wh.connect(), "selection_report", scene_ids=summary["scenes"])
+    report = run_query(
+        wh.connect(), "closed_loop_success", scene_ids=summary["scenes"], n_boot=2000, seed=0
+    )
     print(common.format_table(report))
     print(
-        f"da2 closed-loop: {len(summary['scenes'])} scenes ({summary['note']}) in "
-        f"{time.perf_counter() - started:.1f} s -> table selection_checks"
+        f"da2 closed-loop: {len(summary['scenes'])} scenes ({summary['note']}; models: "
+        f"{summary['models']}) in {time.perf_counter() - started:.1f} s -> table "
+        "selection_checks (success = collision-free ∧ force closure ∧ lifted; 95 % bootstrap "
+        "interval over objects)"
+    )
+    return 0
+
+
+def _check_models(checkpoints, wh, config) -> str | None:
+    """Why the closed loop cannot judge its models (a checkpoint that does not fit; the latest
+    model without torch), or None."""
+    from da2_tasks.extras import install_hint, installed
+    from flows.learning import latest_model
+
+    if checkpoints is None:
+        if latest_model(wh.root) is None or installed("learn"):
+            return None
+        return f"the warehouse's latest model needs {install_hint(['learn'])}"
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.learning.checkpoint import CheckpointError
+    from da2_tasks.learning.select import ModelScorer
+
+    for path in checkpoints:
+        try:
+            ModelScorer(path, load_gripper(config.sampling.gripper), config.select)
+        except CheckpointError as error:
+            return str(error)
+    return None
+
+
+def cmd_cloud_pairs(args) -> int:
+    from da2_tasks.store.warehouse import Warehouse
+    from flows.cloud_pairs import run_cloud_pairs
+    from flows.select import SceneUnavailable, test_scenes
+
+    if not common.require_warehouse(args.warehouse, "cloud-pairs"):
+        return common.EXIT_BAD_INPUT
+    config = common.load_config(args)
+    splits = tuple(s for s in args.split.split(",") if s)
+    wh = Warehouse(args.warehouse).init()
+    if not any(test_scenes(wh, split)[0] for split in splits):
+        return _error("cloud-pairs", f"no rendered scene in split(s) {args.split!r}")
+    started, cpu, since = time.perf_counter(), time.process_time(), common.stage_start()
+    try:
+        summary = run_cloud_pairs(args.warehouse, config, splits, args.max_scenes)
+    except SceneUnavailable as error:
+        return _error("cloud-pairs", str(error))
+    finally:
+        common.finish_stage("cloud-pairs", args.warehouse, since, config)
+    for line in summary["skipped"]:
+        print(f"  skipped {line}")
+    print(
+        f"da2 cloud-pairs: {len(summary['scenes'])} scenes, {summary['n_pairs']} candidate "
+        f"pairs, {summary['n_success']}/{summary['n_lifts']} simulated lifts held, "
+        f"{len(summary['skipped'])} scenes skipped; tasks {summary['task_cpu_s']:.0f} CPU s, "
+        f"this process {time.process_time() - cpu:.0f} CPU s, "
+        f"{time.perf_counter() - started:.1f} s wall -> table cloud_pairs"
     )
     return 0
 
