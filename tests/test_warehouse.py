@@ -32,6 +32,18 @@ def test_empty_warehouse_has_every_view(tmp_path):
         assert columns == SCHEMAS[table].names, table
 
 
+def test_init_refreshes_a_zero_row_shard_of_an_older_schema(tmp_path):
+    """A warehouse made before a column was added (its zero-row shard lacks it) still opens."""
+    wh = Warehouse(tmp_path).init()
+    path = wh.shard_path("selection_checks", "_empty")
+    older = SCHEMAS["selection_checks"].empty_table().drop_columns(["far_unseen"])
+    atomic_write_table(older, path)
+    untouched = wh.shard_path("objects", "_empty").stat().st_mtime_ns
+    columns = [row[0] for row in wh.init().connect().sql("describe selection_checks").fetchall()]
+    assert columns == SCHEMAS["selection_checks"].names
+    assert wh.shard_path("objects", "_empty").stat().st_mtime_ns == untouched  # current: kept
+
+
 def test_written_shards_are_visible_through_views_and_the_duckdb_file(tmp_path):
     wh = Warehouse(tmp_path).init()
     wh.write("objects", "aaaa", object_row("aaaa"))

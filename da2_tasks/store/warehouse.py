@@ -155,11 +155,18 @@ class Warehouse:
         return self.meshes_dir / f"{object_id}.ply"
 
     def init(self) -> Warehouse:
-        """Create the folders and a zero-row shard per table, so every view always exists."""
+        """Create the folders and a zero-row shard per table, so every view always exists.
+
+        The zero-row shard gives a view its columns and types: one written by an older version
+        of a table's schema (a column added since) is rewritten, or the view would miss it.
+        """
         for table, schema in SCHEMAS.items():
             path = self.shard_path(table, EMPTY_SHARD)
-            if not path.exists():
-                atomic_write_table(schema.empty_table(), path)
+            empty = schema.empty_table()
+            if not path.exists() or not pq.read_schema(path).equals(
+                empty.schema, check_metadata=False
+            ):
+                atomic_write_table(empty, path)
         marker = self.tables_dir / DIR_MTIMES_MARKER
         if not marker.exists():
             marker.touch()  # every shard of this warehouse is written through note_write
