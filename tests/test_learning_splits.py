@@ -52,6 +52,32 @@ def test_ineligible_objects_train_and_too_few_objects_fail():
         split_counts(2, SplitConfig())
 
 
+def test_the_learn_preset_holds_out_enough_objects_none_sharing_a_training_seed():
+    """Issue 20: ≥ 8 procedural objects per category, ≥ 3 scenes each, ≥ 24 test objects from
+    ≥ 12 categories; a held-out object's generator (procedural.shape_rng) is no training one's."""
+    from da2_tasks.config import load_config
+    from da2_tasks.objects.procedural import CATEGORIES, object_name, shape_rng
+
+    config = load_config("learn")
+    assert config.builtin_per_category >= 8 and config.scenes.scenes_per_object >= 3
+    made = [(c, k) for c in CATEGORIES for k in range(config.builtin_per_category)]
+    names = [object_name(c, k) for c, k in made]
+    split = make_split(names, [c for c, _ in made], config.splits)
+    test = split.members("test")
+    assert len(test) >= 24 and len({n.rsplit("_", 1)[0] for n in test}) >= 12
+    of = dict(zip(names, made, strict=True))
+
+    def streams(members):  # each object's first draws: its generator, whatever seeded it
+        return {
+            tuple(shape_rng(config.builtin_seed, *of[n]).integers(0, 2**63, 4)) for n in members
+        }
+
+    train = streams(split.members("train"))
+    held = streams(test + split.members("val"))
+    assert len(train) == len(split.members("train")) and len(held) == len(names) - len(train)
+    assert not train & held
+
+
 def test_pair_scores_thresholds_come_from_the_training_split(tiny_warehouse, tmp_path):
     from da2_tasks.store.queries import connect
     from flows.learning import update_splits
