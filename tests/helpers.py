@@ -179,3 +179,38 @@ def run_da2(args: list[str], env: dict, timeout: float = 60) -> subprocess.Compl
         text=True,
         timeout=timeout,
     )
+
+
+def crate_scene(renderer, scenes, approach_distance_m: float):
+    """A crate on the table seen by the two antipodal cameras (RealSense intrinsics):
+    (views, truth, mesh) as ``closed_loop.judge_scene`` and ``cloud_pairs`` take them."""
+    import numpy as np
+
+    from da2_tasks.grasps.collision import MeshCollider
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.learning import closed_loop
+    from da2_tasks.objects.procedural import build_crate
+    from da2_tasks.scenes import placement
+    from da2_tasks.transforms import invert_rigid
+
+    rng = np.random.default_rng(11)
+    mesh = build_crate(np.random.default_rng(5))
+    mesh.apply_translation(-mesh.center_mass)
+    plan = placement.plan_scene(mesh.vertices, placement.standing_rotation(mesh), scenes, rng)
+    views = closed_loop.camera_views(
+        renderer,
+        mesh,
+        "fused-crate",
+        plan.pose_world_object,
+        plan.cameras.poses,
+        plan.intrinsics,
+        scenes,
+        [np.random.default_rng(k) for k in range(2)],
+    )
+    truth = closed_loop.SceneTruth(
+        mesh=mesh,
+        collider=MeshCollider(mesh, load_gripper(), approach_distance_m),
+        pose_object_reference=invert_rigid(plan.pose_world_object) @ plan.cameras.poses[0],
+        pose_world_object=plan.pose_world_object,
+    )
+    return views, truth, mesh, plan.cameras.poses[0]

@@ -10,15 +10,13 @@ import pytest
 import trimesh
 
 from da2_tasks.config import RunConfig, SceneConfig
-from da2_tasks.grasps.collision import MeshCollider
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.learning import closed_loop, freespace
 from da2_tasks.learning.candidates import ScoreReference
 from da2_tasks.learning.cloud import CameraView, CloudError, prepare_cloud, prepare_views
 from da2_tasks.learning.select import find_candidates
-from da2_tasks.objects.procedural import build_crate
-from da2_tasks.scenes import placement, render
-from da2_tasks.transforms import invert_rigid
+from da2_tasks.scenes import render
+from tests.helpers import crate_scene
 
 SCENES = SceneConfig(intrinsics="realsense")
 CONFIG = dataclasses.replace(RunConfig(), scenes=SCENES)
@@ -37,27 +35,7 @@ def renderer():
 @pytest.fixture(scope="module")
 def scene(renderer):
     """A crate on the table seen by the two antipodal cameras: (views, truth, mesh)."""
-    rng = np.random.default_rng(11)
-    mesh = build_crate(np.random.default_rng(5))
-    mesh.apply_translation(-mesh.center_mass)
-    plan = placement.plan_scene(mesh.vertices, placement.standing_rotation(mesh), SCENES, rng)
-    views = closed_loop.camera_views(
-        renderer,
-        mesh,
-        "fused-crate",
-        plan.pose_world_object,
-        plan.cameras.poses,
-        plan.intrinsics,
-        SCENES,
-        [np.random.default_rng(k) for k in range(2)],
-    )
-    gripper = load_gripper()
-    truth = closed_loop.SceneTruth(
-        mesh=mesh,
-        collider=MeshCollider(mesh, gripper, CONFIG.sampling.approach_distance_m),
-        pose_object_reference=invert_rigid(plan.pose_world_object) @ plan.cameras.poses[0],
-        pose_world_object=plan.pose_world_object,
-    )
+    views, truth, mesh, _ = crate_scene(renderer, SCENES, CONFIG.sampling.approach_distance_m)
     return views, truth, mesh
 
 
