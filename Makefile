@@ -111,3 +111,20 @@ reach-figure: setup  ## the dual-arm layout figure of docs/reach.md
 .PHONY: compact
 compact: setup  ## compact the warehouse's shards into sorted per-table files
 	$(BIN)/da2 compact
+
+# Issue 20: the learn preset's warehouse (112 objects × 3 scenes; test split 31 objects from 13
+# categories), selection's own candidates labelled and lifted (cloud_pairs), and the figures of
+# bench/RESULTS.md's "Learning and closed loop" section from the committed SQL.
+LEARN_WAREHOUSE ?= warehouse-learn
+.PHONY: learn-dataset cloud-pairs learn-results
+learn-dataset: setup  ## the learn preset's dataset into warehouse-learn/ (cached per stage and object)
+	$(BIN)/da2 dataset --preset learn --warehouse $(LEARN_WAREHOUSE)
+
+cloud-pairs: learn-dataset  ## selection's candidates of every learn scene, labelled and lifted (cloud_pairs)
+	$(BIN)/da2 cloud-pairs --preset learn --warehouse $(LEARN_WAREHOUSE)
+
+learn-results: cloud-pairs  ## train, evaluate, closed loop on warehouse-learn/; bench/results/learn_results.md from the committed SQL
+	$(BIN)/da2 train --preset tiny --warehouse $(LEARN_WAREHOUSE)
+	$(BIN)/da2 evaluate --warehouse $(LEARN_WAREHOUSE)
+	$(BIN)/da2 closed-loop --preset learn --warehouse $(LEARN_WAREHOUSE)
+	$(BIN)/python bench/learn_results.py --warehouse $(LEARN_WAREHOUSE) --out bench/results/learn_results.md
