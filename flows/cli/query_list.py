@@ -55,6 +55,8 @@ PARAMETERS: dict[str, tuple[str, str]] = {
         "scene_ids=[...]) (--param passes one text value)",
         "['294bef7799036689-000']",
     ),
+    "n_boot": ("bootstrap draws of the 95 % interval (`da2 closed-loop` takes 2,000)", "2000"),
+    "seed": ("the seed of the bootstrap draws (`da2 closed-loop` takes 0)", "0"),
 }
 WIDTH = 100  # characters of a listing line
 
