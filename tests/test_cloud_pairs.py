@@ -244,6 +244,17 @@ def test_the_stage_writes_a_shard_per_scene_cached_deterministic_and_one_line_pe
     assert [r[0] for r in rows] == scene_ids[:2]
     for _, n, lifted, known, *wrong in rows:
         assert n > 0 and lifted == 2 and known >= lifted and wrong == [0, 0, 0, 0]
+    from da2_tasks.store.queries import rows as query_rows
+
+    summary = query_rows(con, "cloud_pairs_summary")  # one row per split (or 'all')
+    n_scenes = con.sql("select count(*) from scenes where status = 'ok'").fetchall()[0][0]
+    assert sum(r["scenes"] for r in summary) == n_scenes
+    assert sum(r["scenes_with_candidates"] for r in summary) == 2
+    assert sum(r["candidates"] for r in summary) == sum(r[1] for r in rows)
+    assert sum(r["lifts"] for r in summary) == 4  # 2 per scene: one random, one payload
+    for r in (r for r in summary if r["lifts"]):
+        assert r["lifts_random"] == r["lifts_payload"] == r["lifts"] // 2
+        assert r["successes"] == round(r["lifted_share"] * r["lifts"])  # only lifts succeed
     paths = con.sql("select distinct cloud_path from cloud_pairs").fetchall()
     assert len(paths) == 2
     for (path,) in paths:
