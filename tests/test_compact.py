@@ -143,7 +143,7 @@ def _query_params(con) -> dict:
         "bins": 7, "k": 3, "object_id": object_id, "paper_medium": 0.8, "paper_good": 0.9,
         "model_id": "m", "split": "test", "setup": "ur5e_pair", "usable_only": True,
         "n": n_pairs, "scene_ids": ["x"], "omega_min": omega_min, "omega_max": omega_max,
-        "msv_min": msv_min, "msv_max": msv_max, "tol": 1e-9,
+        "msv_min": msv_min, "msv_max": msv_max, "tol": 1e-9, "n_boot": 50, "seed": 0,
     }  # fmt: skip
 
 
