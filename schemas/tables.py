@@ -658,6 +658,52 @@ TABLE_DOCS["dataset_versions"] = (
 )
 
 
+def _true_measures() -> list[pa.Field]:
+    """The measures of a pair's true contacts on the mesh (selection_checks, cloud_pairs)."""
+    return [
+        _f(
+            "omega",
+            pa.float64(),
+            "ω of the true contacts on the mesh (object frame, origin at the centre of mass)",
+            nullable=True,
+        ),
+        _f("lambda_min", pa.float64(), "λ_min(GGᵀ) of the true contacts [m²]", nullable=True),
+        _f("msv", pa.float64(), "σ_m of the true contacts [m]", nullable=True),
+        _f("cos_theta_g", pa.float64(), "cos θ_G of the true contacts", nullable=True),
+    ]
+
+
+def _lift_outcome(unsimulated: str) -> list[pa.Field]:
+    """A pair's simulated lift (selection_checks, cloud_pairs); unsimulated : when it is null."""
+    return [
+        _f(
+            "lifted",
+            pa.bool_(),
+            "the simulated lift (da2 lift's MuJoCo protocol at physics.payload_kg) held; null "
+            + unsimulated,
+            nullable=True,
+        ),
+        _f(
+            "lift_rise_m",
+            pa.float64(),
+            "the object's rise in the simulated lift [m]",
+            nullable=True,
+        ),
+        _f(
+            "lift_slip_m",
+            pa.float64(),
+            "the larger of the object's displacements relative to each gripper in the lift [m]",
+            nullable=True,
+        ),
+        _f(
+            "pads_touching",
+            pa.int8(),
+            "finger pads (of 4) touching the object at the lift's end",
+            nullable=True,
+        ),
+    ]
+
+
 SELECTION_CHECKS = pa.schema(
     [
         _f(
@@ -768,15 +814,7 @@ SELECTION_CHECKS = pa.schema(
             pa.bool_(),
             "contacts found, ω < 1 and λ_min(GGᵀ) ≥ ε (docs/spec.md §5) on the mesh contacts",
         ),
-        _f(
-            "omega",
-            pa.float64(),
-            "ω of the mesh contacts (object frame, origin = centre of mass)",
-            nullable=True,
-        ),
-        _f("lambda_min", pa.float64(), "λ_min(GGᵀ) of the mesh contacts [m²]", nullable=True),
-        _f("msv", pa.float64(), "σ_m of the mesh contacts [m]", nullable=True),
-        _f("cos_theta_g", pa.float64(), "cos θ_G of the mesh contacts", nullable=True),
+        *_true_measures(),
         _f("score", pa.float64(), "true Q = α(1 − ω) + β σ_m/msv_max + γ_w cos θ_G", nullable=True),
         _f("label", pa.int8(), "true class of Q: 0 bad, 1 medium, 2 good; −1 when no contacts"),
         _f("good", pa.bool_(), "collision_free, force_closure and label = 2 (the dataset's class)"),
@@ -786,30 +824,7 @@ SELECTION_CHECKS = pa.schema(
             "exact force-optimised max payload of the true contacts [kg]; null without force closure",
             nullable=True,
         ),
-        _f(
-            "lifted",
-            pa.bool_(),
-            "the simulated lift (da2 lift's MuJoCo protocol at physics.payload_kg) held; null when not simulated (the pick collides or has no closure)",
-            nullable=True,
-        ),
-        _f(
-            "lift_rise_m",
-            pa.float64(),
-            "the object's rise in the simulated lift [m]",
-            nullable=True,
-        ),
-        _f(
-            "lift_slip_m",
-            pa.float64(),
-            "the larger of the object's displacements relative to each gripper [m]",
-            nullable=True,
-        ),
-        _f(
-            "pads_touching",
-            pa.int8(),
-            "finger pads (of 4) touching the object at the lift's end",
-            nullable=True,
-        ),
+        *_lift_outcome("when not simulated (the pick collides or has no closure)"),
         _f(
             "success",
             pa.bool_(),
@@ -923,15 +938,7 @@ CLOUD_PAIRS = pa.schema(
             pa.bool_(),
             "contacts found, ω < omega_max and λ_min(GGᵀ) ≥ ε on the true contacts (docs/spec.md §5)",
         ),
-        _f(
-            "omega",
-            pa.float64(),
-            "ω of the true contacts (object frame, origin at the centre of mass)",
-            nullable=True,
-        ),
-        _f("lambda_min", pa.float64(), "λ_min(GGᵀ) of the true contacts [m²]", nullable=True),
-        _f("msv", pa.float64(), "σ_m of the true contacts [m]", nullable=True),
-        _f("cos_theta_g", pa.float64(), "cos θ_G of the true contacts", nullable=True),
+        *_true_measures(),
         _f(
             "score",
             pa.float64(),
@@ -956,30 +963,7 @@ CLOUD_PAIRS = pa.schema(
             "why the pair was simulated: 'random' (a uniform draw of the collision-free force-closure pairs) or 'payload' (the lowest certified peak-force bounds of the rest); null: not simulated",
             nullable=True,
         ),
-        _f(
-            "lifted",
-            pa.bool_(),
-            "the simulated lift (da2 lift's MuJoCo protocol at physics.payload_kg) held; null: not simulated",
-            nullable=True,
-        ),
-        _f(
-            "lift_rise_m",
-            pa.float64(),
-            "the object's rise in the simulated lift [m]",
-            nullable=True,
-        ),
-        _f(
-            "lift_slip_m",
-            pa.float64(),
-            "the larger of the object's displacements relative to each gripper in the lift [m]",
-            nullable=True,
-        ),
-        _f(
-            "pads_touching",
-            pa.int8(),
-            "finger pads (of 4) touching the object at the lift's end",
-            nullable=True,
-        ),
+        *_lift_outcome("when not simulated"),
         _f(
             "success",
             pa.bool_(),
