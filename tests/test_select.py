@@ -205,30 +205,27 @@ def test_analytic_pair_scores_equal_measures_on_a_box():
 
 
 def test_closed_loop_table(tiny_warehouse, exported, tmp_path):
+    """Each method's pick on a scene's two re-rendered camera clouds, judged on the mesh: the
+    rows are consistent (good ⇒ collision-free and force closure; collision-free ⇒ no
+    collision of any kind; every ok pick has its poses) and the committed report reads them."""
+    from flows.select import judged_scene
+
     root = tmp_path / "wh"
     shutil.copytree(tiny_warehouse, root)
     wh = Warehouse(root).init()
     reference = score_reference(wh)
+    gripper = load_gripper(CONFIG.sampling.gripper)
     for scene_id in sorted(exported)[:2]:
-        points, row = exported[scene_id]
-        mesh = ingest.load_normalised(wh.mesh_path(row.object_id))
-        checks = closed_loop_checks(
-            points,
-            mesh,
-            row.object_id,
-            row.pose_world_object,
-            row.pose_world_camera1,
-            load_gripper(CONFIG.sampling.gripper),
-            CONFIG,
-            None,
-            reference,
-        )
+        row = exported[scene_id][1]
+        scene = judged_scene(wh, scene_id, CONFIG, gripper)
+        checks = closed_loop_checks(scene.views, scene.truth, gripper, CONFIG, [], reference)
         wh.write("selection_checks", scene_id, checks.to_table(scene_id, row.object_id))
     con = connect(root)
     counts = con.sql(
         "select method, count(*) from selection_checks group by method order by 1"
     ).fetchall()
-    assert counts == [("analytic", 2), ("random", 2)]
+    methods = ("analytic", "analytic_payload", "oracle", "oracle_lift", "oracle_payload", "random")
+    assert counts == [(m, 2) for m in methods]
     bad = con.execute(
         "select count(*) from selection_checks "
         "where (good and not (collision_free and force_closure)) "
@@ -237,7 +234,7 @@ def test_closed_loop_table(tiny_warehouse, exported, tmp_path):
     ).fetchall()[0][0]
     assert bad == 0
     report = run_query(con, "selection_report", scene_ids=sorted(exported)[:2]).to_pylist()
-    assert {r["method"] for r in report} == {"analytic", "random"}
+    assert {r["method"] for r in report} == set(methods)
     for r in report:
         assert 0 <= r["pct_good"] <= r["pct_collision_free"] <= 100
 

@@ -57,9 +57,18 @@ STAGE_REPAIRS = {  # tables no dataset run writes → the command that writes th
     "train_epochs": "da2 train",
     "predictions": "da2 evaluate",
     "selection_checks": "da2 closed-loop",
+    "cloud_pairs": "da2 cloud-pairs",
     "imported_qualities": "da2 import",
 }
-STAGE_COMMANDS = ("da2 lift", "da2 train", "da2 evaluate", "da2 closed-loop")  # take --repair
+STAGE_COMMANDS = (  # they take --repair
+    "da2 physics",
+    "da2 lift",
+    "da2 reach",
+    "da2 train",
+    "da2 evaluate",
+    "da2 closed-loop",
+    "da2 cloud-pairs",
+)  # take --repair
 KEPT_TABLES = ("runs",)  # one shard per past run: a record no command writes again
 
 
