@@ -6,10 +6,10 @@ lift), ``scenes`` (render), ``reach``, ``learning`` (splits, crops, training, ev
 flow, ``per_object`` runs an object's stages as one task (``--tasks object``), ``stage`` runs
 every stage flow against a warehouse and keeps its accounts (``run_in_warehouse``, ``Run``,
 ``RunSummary``), ``finish`` ends every command that writes shards, ``artifacts`` records a
-run's figures in the UI. Around them: ``keys`` (every cache key), ``env`` (Prefect's
-environment, set before Prefect is imported), ``server`` (the API a run reports to),
-``runners`` (``--runner process``), ``schedule`` (``da2 serve``), and ``cli``, the ``da2``
-command.
+run's figures in the UI, ``labels`` names and tags its flow runs. Around them: ``keys`` (every
+cache key), ``env`` (Prefect's environment, set before Prefect is imported), ``server`` (the
+API a run reports to), ``runners`` (``--runner process``), ``schedule`` (``da2 serve``), and
+``cli``, the ``da2`` command.
 """
 
 from flows.env import configure_prefect_env

@@ -10,35 +10,49 @@ from typing import Any
 
 ARTIFACT_KEY = "da2-run-summary"  # Prefect artifact keys: lowercase letters, digits, dashes
 
-# (summary field, what it counts), in the order the artifact shows them
+# (summary field, what it counts), in the order the artifact shows them: every count of the
+# line ``da2 dataset`` ends with (``RunSummary.line``), and the splits' progress line
 FIGURES: tuple[tuple[str, str], ...] = (
-    ("n_objects", "source meshes"),
+    ("n_found", "source meshes found"),
+    ("n_objects", "objects of the run"),
     ("n_ok", "objects ingested"),
     ("n_rejected", "objects rejected"),
+    ("n_duplicates", "duplicate source files"),
     ("n_grasps", "single grasps"),
     ("n_pairs", "grasp pairs"),
+    ("n_payload_ok", "pairs holding the payload"),
     ("n_scenes", "scenes rendered"),
     ("n_scenes_skipped", "scenes skipped"),
     ("n_visible", "scene pairs visible"),
     ("n_usable", "scene pairs usable"),
+    ("n_reachable", "scene pairs reachable"),
+    ("n_train", "training objects"),
+    ("n_val", "validation objects"),
+    ("n_test", "test objects"),
     ("n_tasks", "task runs"),
     ("n_executed", "tasks executed"),
+    ("n_repaired", "tasks repaired"),
+    ("n_cached", "tasks cached"),
     ("n_failed", "tasks failed"),
 )
 MAX_LISTED = 20  # failures / rejections listed in the artifact at most (the log has them all)
 
 
 def run_markdown(summary: dict[str, Any]) -> str:
-    """The artifact's markdown: a table of the figures, then failures and rejections."""
-    cached = summary.get("n_tasks", 0) - summary.get("n_executed", 0)
+    """The artifact's markdown: the preset, limit and wall time, a table of the figures, then
+    failures and rejections."""
+    limit = summary.get("limit")
     lines = [
         f"# DA² dataset run `{summary.get('run_id', '?')}`",
+        "",
+        f"Preset `{summary.get('preset') or '?'}`"
+        + (f", limit {limit}" if limit is not None else "")
+        + f"; {summary.get('wall_s', 0.0):.1f} s wall time.",
         "",
         "| figure | value |",
         "|---|---:|",
     ]
     lines += [f"| {label} | {summary.get(key, 0):,} |" for key, label in FIGURES]
-    lines.append(f"| tasks cached | {cached:,} |")
     for title, key in (("Failures", "failures"), ("Rejected", "rejected")):
         items = list(summary.get(key) or [])
         if not items:
@@ -64,6 +78,7 @@ def publish_run_artifact(summary: dict[str, Any]):
     return create_markdown_artifact(
         markdown=run_markdown(summary),
         key=ARTIFACT_KEY,
-        description=f"DA² dataset run: {summary.get('n_pairs', 0):,} pairs, "
-        f"{summary.get('n_failed', 0)} failed",
+        description=f"DA² dataset run ({summary.get('preset') or '?'}): "
+        f"{summary.get('n_pairs', 0):,} pairs, {summary.get('n_reachable', 0):,} reachable "
+        f"scene pairs, {summary.get('n_failed', 0)} failed",
     )

@@ -72,7 +72,8 @@ class StageRun:
     """One stage of one object, as the stage flow accounts a task run.
 
     stage : "ingest", "sample", "label", "payload", "render" or "reach"
-    what : the name the accounts give the stage's task ("sample stool (ab12…)")
+    what : the name the accounts give the stage's task ("sample stool (ab12…)", "render stool
+        scene 0 (ab12…-000)")
     state : "Completed", "Cached" or "Failed"
     message : why it failed ("ValueError: …"), else None
     repaired : it ran because its outputs were damaged or lost (not just another config's)
@@ -231,7 +232,7 @@ def _run_stages(
         scenes.append(
             s.run(
                 scene_tasks.render_scene,
-                f"render {name}",
+                scene_tasks.scene_what("render", ref, index),
                 keys.render_key(ref, index, config),
                 functools.partial(scene_tasks.render_scene.fn, label, index, warehouse, config),
                 [(t, scene_id) for t in scene_tasks.SCENE_TABLES],
@@ -243,13 +244,15 @@ def _run_stages(
     for scene in scenes:
         if scene.status != "ok":
             continue
+        reach_input = {
+            "scene_id": scene.scene_id,
+            "name": placement.scene_name(ref.name, scene.scene_index),
+        }
         s.run(
             reach_tasks.reach_scene,
-            f"reach {ref.name} ({scene.scene_id})",
+            scene_tasks.scene_what("reach", ref, scene.scene_index),
             keys.reach_key(scene.scene_id, warehouse, config),
-            functools.partial(
-                reach_tasks.reach_scene.fn, {"scene_id": scene.scene_id}, warehouse, config
-            ),
+            functools.partial(reach_tasks.reach_scene.fn, reach_input, warehouse, config),
             [("scene_reach", scene.scene_id)],
         )
 

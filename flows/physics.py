@@ -140,7 +140,8 @@ def physics_flow(warehouse: str, config: dict, repair: bool = False) -> dict:
     for count, obj, out in run.finished(futures, _payload_name):
         run.progress(
             f"  [{count}] {obj['name']:<24} {out['n_pairs']:>5} pairs  "
-            f"{out['n_payload_ok']:>5} hold {run_config.physics.payload_kg:g} kg"
+            f"{out['n_payload_ok']:>5} hold {run_config.physics.payload_kg:g} kg",
+            "payload",
         )
         done.append(obj["object_id"])
     run.count(
@@ -265,7 +266,8 @@ def lift_flow(
     for count, obj, out in run.finished(lifts, lambda o: f"lift {o['name']} ({o['object_id']})"):
         run.progress(
             f"  [{count}] {obj['name']:<24} {out['n_lifts']:>3} lifts  "
-            f"{out['n_success']:>3} held {lifting.physics.payload_kg:g} kg"
+            f"{out['n_success']:>3} held {lifting.physics.payload_kg:g} kg",
+            "lift",
         )
         done.append(obj["object_id"])
     run.count("pair_lifts", done, n_lifts="count(*)", n_success="count(*) filter (where success)")

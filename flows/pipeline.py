@@ -327,6 +327,7 @@ def _per_object(run: _Run, sources: list[ingest.SourceMesh], stages) -> tuple[li
                 }
             )
         run.release(out)
+    run.say_cached()  # each stage's cache hits: one line
     return current, n_ok
 
 
@@ -350,14 +351,14 @@ def _account_stages(run: _Run, out, count: str) -> ObjectRef | None:
 
 def _note_ingest(run: _Run, count: str, source: ingest.SourceMesh, ref: ObjectRef) -> None:
     verdict = "ok" if ref.status == "ok" else f"rejected: {ref.reason}"
-    run.progress(f"  ingest {count}  {source.rel_path:<28} {verdict}")
+    run.progress(f"  ingest {count}  {source.rel_path:<28} {verdict}", "ingest")
     if ref.status != "ok":
         run.summary.rejected.append(f"{source.rel_path}: {ref.reason}")
 
 
 def _note_sample(run: _Run, count: str, result) -> None:
     run.summary.n_grasps += result.n_grasps
-    run.progress(f"  sample {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps")
+    run.progress(f"  sample {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps", "sample")
 
 
 def _note_label(run: _Run, count: str, result: LabelResult) -> None:
@@ -365,7 +366,8 @@ def _note_label(run: _Run, count: str, result: LabelResult) -> None:
     why = f"  ({result.pair_reason or result.grasp_reason})" if result.n_pairs == 0 else ""
     run.progress(
         f"  label  {count}  {result.obj.name:<28} {result.n_grasps:>5} grasps "
-        f"{result.n_pairs:>5} pairs{why}"
+        f"{result.n_pairs:>5} pairs{why}",
+        "label",
     )
 
 
@@ -373,7 +375,8 @@ def _note_payload(run: _Run, count: str, out: dict) -> None:
     run.summary.n_payload_ok += out["n_payload_ok"]
     run.progress(
         f"  payload {count} {out['name']:<28} {out['n_payload_ok']:>5} of "
-        f"{out['n_pairs']} pairs hold {run.config.physics.payload_kg:g} kg"
+        f"{out['n_pairs']} pairs hold {run.config.physics.payload_kg:g} kg",
+        "payload",
     )
 
 
@@ -386,18 +389,20 @@ def _note_render(run: _Run, count: str, scene: SceneResult) -> None:
     summary.n_scenes += 1
     summary.n_visible += scene.n_visible
     summary.n_usable += scene.n_usable
+    name = placement.scene_name(scene.obj.name, scene.scene_index)
     run.progress(
-        f"  render {count}  {scene.obj.name:<28} scene {scene.scene_index}: "
-        f"{scene.n_points:>7} points, {scene.n_visible:>4}/{scene.n_pairs} pairs "
-        f"visible, {scene.n_usable} usable"
+        f"  render {count}  {name:<28} {scene.n_points:>7} points, "
+        f"{scene.n_visible:>4}/{scene.n_pairs} pairs visible, {scene.n_usable} usable",
+        "render",
     )
 
 
 def _note_reach(run: _Run, count: str, out: dict) -> None:
     run.summary.n_reachable += out["n_reachable"]
     run.progress(
-        f"  reach  {count}  {out['scene_id']:<28} {out['n_reachable']:>5} of "
-        f"{out['n_pairs']} pairs reachable ({run.config.reach.setup})"
+        f"  reach  {count}  {reach_tasks.scene_of(out):<28} {out['n_reachable']:>5} of "
+        f"{out['n_pairs']} pairs reachable ({run.config.reach.setup})",
+        "reach",
     )
 
 
@@ -425,9 +430,12 @@ def _reach(run: _Run, scenes: list[SceneResult]) -> None:
     """Dual-arm reachability of every pair of every rendered scene (``scene_reach``)."""
     futures = {}
     for scene in scenes:
-        futures[reach_tasks.submit_reach(run, scene.scene_id, run.config)] = scene
+        name = placement.scene_name(scene.obj.name, scene.scene_index)
+        futures[reach_tasks.submit_reach(run, scene.scene_id, run.config, name)] = scene
         run.release(scene)
-    for count, _, out in run.finished(futures, lambda s: f"reach {s.obj.name} ({s.scene_id})"):
+    for count, _, out in run.finished(
+        futures, lambda s: scene_tasks.scene_what("reach", s.obj, s.scene_index)
+    ):
         run.release(out)
         _note_reach(run, count, out)
 
@@ -451,9 +459,14 @@ def _render(run: _Run, labelled: list[LabelResult]) -> list[SceneResult]:
             files = _in_manifest(run, scene_tasks.cloud_relative(scene_id))
             fingerprint = keys.render_key(result.obj, index, config)
             task = scene_tasks.render_scene
-            futures[run.submit(task, fingerprint, shards, files, result, index)] = result.obj
+            futures[run.submit(task, fingerprint, shards, files, result, index)] = (
+                result.obj,
+                index,
+            )
         run.release(result)
-    for count, _, scene in run.finished(futures, lambda r: f"render {r.name} ({r.object_id})"):
+    for count, _, scene in run.finished(
+        futures, lambda key: scene_tasks.scene_what("render", *key)
+    ):
         _note_render(run, count, scene)
         if scene.status == "ok":
             rendered.append(scene)
@@ -475,6 +488,8 @@ def _splits(run: _Run) -> None:
     if result["written"]:
         run.written.append(run.wh.artefact(run.wh.shard_path("splits", SPLIT_SET)))
     counts = result["counts"]
+    summary = run.summary
+    summary.n_train, summary.n_val, summary.n_test = (counts[s] for s in ("train", "val", "test"))
     run.progress(
         f"splits: {counts['train']} train / {counts['val']} val / {counts['test']} test objects"
     )
@@ -586,6 +601,8 @@ def dataset_flow(
     if run.summary.n_ok:
         _splits(run)
     _record_run(run, current, preset, meshes)
+    run.summary.preset = preset
+    run.summary.wall_s = round((dt.datetime.now(dt.UTC) - run.started).total_seconds(), 1)
     run.logger.info("%s", run.summary.line())
     ids = [r["object_id"] for r in current]  # the dataset as of this run (dataset_versions)
     summary = run.summary.as_dict()
@@ -604,6 +621,7 @@ def run_dataset(
     notify: Callable[[str], None] | None = None,
     tasks: str = "stage",
     repair: bool = False,
+    echo: bool = True,
 ) -> dict:
     """Run the dataset flow with Prefect's result storage (the cache) inside the warehouse.
 
@@ -615,7 +633,8 @@ def run_dataset(
     (``flows.server``); runs of this warehouse left 'Running' by a killed process are marked
     crashed first. ``notify`` gets one-line messages (waiting for the lock, starting the
     server, runs marked crashed). ``tasks``: "stage" or "object", the task grain;
-    ``repair``: hash every recorded file first (``dataset_flow``).
+    ``repair``: hash every recorded file first (``dataset_flow``); ``echo``: print the
+    progress lines (False: the run's log only).
     """
     root = Path(warehouse).resolve()
 
@@ -635,6 +654,7 @@ def run_dataset(
             notify,
             on_api=mark_crashed,
             record=False,  # the flow records its own files under the lock held here
+            echo=echo,
             config=config.to_dict(),
             meshes=str(Path(meshes).resolve()) if meshes else None,
             preset=preset,

@@ -17,6 +17,7 @@ runs ``reach_flow`` over the scenes already in a warehouse.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 from prefect import flow, get_run_logger, task
@@ -24,26 +25,40 @@ from prefect import flow, get_run_logger, task
 from da2_tasks.config import RunConfig
 from da2_tasks.reach import kernel
 from da2_tasks.reach.arms import load_setup
+from da2_tasks.scenes.placement import scene_name
 from da2_tasks.store.warehouse import Warehouse
 from flows import keys
 from flows.stage import Run, run_in_warehouse, start_run
 from schemas.records import GraspSet, PairSet
 
 
+def scene_of(scene: dict) -> str:
+    """The human name of the reach task's scene (``chair_00 scene 0``; its input's or its
+    result's ``name``), else its id."""
+    return scene.get("name") or scene["scene_id"]
+
+
+def _run_name(parameters: dict) -> str:
+    """The reach task run's name in the UI: ``reach-chair_00 scene 0``."""
+    return f"reach-{scene_of(parameters['scene'])}"
+
+
 @task(
     name="reach-scene",
     cache_key_fn=keys.reach_cache_key,
     persist_result=True,
-    task_run_name="reach-{scene[scene_id]}",
+    task_run_name=cast(Any, _run_name),  # called with ``parameters=`` (Prefect's protocol)
 )
 def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
     """Label every pair of one scene reachable or not by the configured arm setup.
 
-    scene : the render task's result (needs ``scene_id``) or a ``scenes`` row as a dict
-    Returns a summary (scene_id, status, n_pairs, n_reachable, shards).
+    scene : ``scene_id`` and the scene's human ``name`` (``placement.scene_name``; optional,
+        not part of the key), e.g. a ``scenes`` row as a dict
+    Returns a summary (scene_id, name, status, n_pairs, n_reachable, shards).
     """
     wh = Warehouse(Path(warehouse))
     scene_id = scene["scene_id"]
+    name = scene_of(scene)
     fingerprint = keys.reach_key(scene_id, warehouse, config)
     row = wh.read("scenes", scene_id).to_pylist()[0]
     object_id = row["object_id"]
@@ -55,6 +70,7 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
         shard = wh.write("scene_reach", scene_id, record.to_table(scene_id, object_id), fingerprint)
         return {
             "scene_id": scene_id,
+            "name": name,
             "status": row["status"],
             "n_pairs": 0,
             "n_reachable": 0,
@@ -76,6 +92,7 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
     shard = wh.write("scene_reach", scene_id, record.to_table(scene_id, object_id), fingerprint)
     return {
         "scene_id": scene_id,
+        "name": name,
         "status": "ok",
         "n_pairs": len(pair_id),
         "n_reachable": int(result.pairs.reachable.sum()),
@@ -83,11 +100,11 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
     }
 
 
-def submit_reach(run: Run, scene_id: str, config: RunConfig):
-    """Submit the reach task of one scene, fresh (``Run.fresh``): the dataset flow's and the
-    stage flow's one way in. Returns the future."""
+def submit_reach(run: Run, scene_id: str, config: RunConfig, name: str | None = None):
+    """Submit the reach task of one scene (``name``: its human name), fresh (``Run.fresh``):
+    the dataset flow's and the stage flow's one way in. Returns the future."""
     key = keys.reach_key(scene_id, run.wh.root, config)
-    scene = {"scene_id": scene_id}
+    scene = {"scene_id": scene_id, "name": name or scene_id}
     return run.submit(reach_scene, key, [("scene_reach", scene_id)], [], scene, config=config)
 
 
@@ -100,12 +117,21 @@ def reach_flow(warehouse: str, config: dict, repair: bool = False) -> dict:
     run_config = load_config_dict(config)
     run = start_run(warehouse, "reach", get_run_logger(), repair)
     with run.wh.connect() as con:
-        scene_ids = [
-            r[0] for r in con.execute("select scene_id from scenes order by scene_id").fetchall()
-        ]
-    run.summary.n_scenes = len(scene_ids)
-    futures = {submit_reach(run, s, run_config): s for s in scene_ids}
-    done = [scene_id for _, scene_id, _ in run.finished(futures, lambda s: f"reach {s}")]
+        scenes = con.execute(
+            "select s.scene_id, coalesce(o.source_name, s.object_id), s.scene_index "
+            "from scenes s left join objects o using (object_id) order by s.scene_id"
+        ).fetchall()
+    run.summary.n_scenes = len(scenes)
+    names = {scene_id: scene_name(name, index) for scene_id, name, index in scenes}
+    futures = {submit_reach(run, s, run_config, names[s]): s for s in names}
+    done = []
+    for count, scene_id, out in run.finished(futures, lambda s: f"reach {names[s]} ({s})"):
+        run.progress(
+            f"  [{count}] {names[scene_id]:<28} {out['n_reachable']:>5} of {out['n_pairs']} "
+            f"pairs reachable",
+            "reach",
+        )
+        done.append(scene_id)
     run.count(
         "scene_reach", done, n_pairs="count(*)", n_reachable="count(*) filter (where reachable)"
     )

@@ -20,7 +20,7 @@ from __future__ import annotations
 import io
 import threading
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from prefect import task
@@ -30,7 +30,7 @@ from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.objects import ingest
 from da2_tasks.scenes import cameras, compose, placement, render
 from da2_tasks.store.files import atomic_write_bytes
-from da2_tasks.store.refs import LabelResult, SceneResult
+from da2_tasks.store.refs import LabelResult, ObjectRef, SceneResult
 from da2_tasks.store.warehouse import Warehouse
 from da2_tasks.transforms import invert_rigid
 from flows import keys
@@ -41,6 +41,18 @@ SCENE_TABLES = ("scenes", "scene_pairs")  # the shards (key: scene_id) a render 
 
 _STANDING: dict[str, np.ndarray | placement.NoStablePose] = {}  # object_id → rotation, per process
 _STANDING_LOCK = threading.Lock()
+
+
+def scene_what(stage: str, obj: ObjectRef, scene_index: int) -> str:
+    """The accounts' name of a stage task of one scene (its failure line, ``task_states``):
+    ``render chair_00 scene 0 (<scene id>)``."""
+    scene_id = placement.scene_id_for(obj.object_id, scene_index)
+    return f"{stage} {placement.scene_label(obj.name, scene_index, scene_id)}"
+
+
+def _run_name(parameters: dict[str, Any]) -> str:
+    """The render task run's name in the UI: ``render-chair_00 scene 0``."""
+    return f"render-{placement.scene_name(parameters['obj'].obj.name, parameters['scene_index'])}"
 
 
 def cloud_path(wh: Warehouse, scene_id: str) -> Path:
@@ -75,7 +87,7 @@ def _standing_rotation(object_id: str, mesh) -> np.ndarray:
     name="render-scene",
     cache_key_fn=keys.render_cache_key,
     persist_result=True,
-    task_run_name="render-{obj.obj.name}-{scene_index}",
+    task_run_name=cast(Any, _run_name),  # called with ``parameters=`` (Prefect's protocol)
 )
 def render_scene(
     obj: LabelResult, scene_index: int, warehouse: str, config: RunConfig

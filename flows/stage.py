@@ -27,11 +27,21 @@ with ``repair``, what ``da2 verify`` suggests) — so a cache hit is never stale
 per failure; a task that failed because the disk is full stops the run (``stop_if_disk_full``).
 Memory: a future is dropped once accounted (``completed``), and so are Prefect's own per-task
 records in the flow process (``release``).
+
+What a run says: ``progress`` prints a line on the console and logs it in the run's log; a
+task's own line (``progress(line, stage=...)``) of a cache hit goes to the log only, and each
+stage's hits are one console line when its tasks are accounted (``sample: 28 cached``). A run
+started with ``echo=False`` (the γ-sweep's hidden dataset runs) prints none: its lines are in
+its log. Every flow run is named and tagged by ``run_in_warehouse`` (``flows.labels``): the
+command, the γ of a sweep run, the warehouse folder's name and the preset — ``dataset
+warehouse (tiny)``, ``stats gamma-sweep γ=0.2 warehouse (tiny)`` — instead of Prefect's random
+names.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import dataclasses
 import errno
 import os
@@ -41,12 +51,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from prefect.context import FlowRunContext
+from prefect.context import FlowRunContext, tags
 
 from da2_tasks.store.files import remove_abandoned_temp_files
 from da2_tasks.store.refs import Artefact
 from da2_tasks.store.warehouse import Warehouse, check_manifest
 from flows.keys import outputs_intact, outputs_lost
+from flows.labels import run_name
 
 Say = Callable[[str], None]
 
@@ -87,7 +98,12 @@ class RunSummary:
     n_lifts: int = 0  # simulated lifts (pair_lifts rows)
     n_success: int = 0  # ... that held the object
     n_predictions: int = 0  # predictions rows of the evaluated model
+    n_train: int = 0  # objects of the training split (the dataset run's ``splits``)
+    n_val: int = 0  # ... of the validation split
+    n_test: int = 0  # ... of the test split
     limit: int | None = None
+    preset: str | None = None  # the configuration preset of the run (the dataset flow's)
+    wall_s: float = 0.0  # the flow run's wall time [s], start to summary (the dataset flow's)
     failures: list[str] = field(default_factory=list)
     rejected: list[str] = field(default_factory=list)
     task_states: list[tuple[str, str]] = field(default_factory=list)  # (task run name, state)
@@ -151,6 +167,8 @@ class Run:
     logger: Any
     damaged: set[str] = field(default_factory=set)
     manifest: Mapping[str, Artefact] = field(default_factory=dict)
+    last_state: str | None = None  # the state of the task accounted last (``record``)
+    cached: dict[str, int] = field(default_factory=dict)  # stage → cache hits not yet said
 
     def check_files(self, repair: bool = False) -> dict[str, str]:
         """Check the files the manifest records (``check_manifest``: present, its size, a
@@ -162,10 +180,27 @@ class Run:
         self.damaged = set(problems)
         return problems
 
-    def progress(self, line: str) -> None:
-        """A progress line on the console (the CLI's) and in the run's log (the UI's)."""
-        print(line, flush=True)
+    def progress(self, line: str, stage: str | None = None) -> None:
+        """A progress line in the run's log (the UI's) and on the console (the CLI's).
+
+        stage : the line is that of the task of ``stage`` accounted last; when it was a cache
+            hit, the console gets nothing now, and the stage's hits one line once its tasks are
+            accounted (``say_cached``)
+        """
         self.logger.info("%s", line.strip())
+        if stage is not None and self.last_state == "Cached":
+            self.cached[stage] = self.cached.get(stage, 0) + 1
+        else:
+            echo(line)
+
+    def say_cached(self) -> None:
+        """One line per stage whose cache hits are not yet said (``sample: 28 cached``), in the
+        order the stages met their first hit."""
+        for stage, hits in self.cached.items():
+            line = f"{stage}: {hits} cached"
+            self.logger.info("%s", line)
+            echo(line)
+        self.cached.clear()
 
     def fail(self, message: str) -> None:
         self.summary.n_failed += 1
@@ -204,6 +239,7 @@ class Run:
             result = self.account(future, what(key))
             if result is not None:
                 yield f"{done:>3}/{total}", key, result
+        self.say_cached()  # the stage's cache hits: one line
 
     def account(self, future: Any, what: str) -> Any:
         """Record a finished task's state; return its result, or None if it failed."""
@@ -222,6 +258,7 @@ class Run:
         failure (``failure`` says why)."""
         self.summary.n_tasks += 1
         self.summary.task_states.append((what, state))
+        self.last_state = state
         if failure is not None:
             stop_if_disk_full(failure)
             self.fail(f"{what}: {first_line(failure)}")
@@ -349,6 +386,15 @@ def drop_cancel_event(future: Any) -> None:
         events.pop(getattr(future, "task_run_id", None), None)
 
 
+_ECHO: contextvars.ContextVar[bool] = contextvars.ContextVar("da2_echo", default=True)
+
+
+def echo(line: str) -> None:
+    """Print a run's line on the console, unless the run was started with ``echo=False``."""
+    if _ECHO.get():
+        print(line, flush=True)
+
+
 def start_run(warehouse: str, stage: str, logger: Any, repair: bool = False) -> Run:
     """The accounts of a stage flow's run over ``warehouse`` (inside the flow run), its files
     checked first (``Run.check_files``; ``repair``: every file hashed)."""
@@ -393,6 +439,7 @@ def run_in_warehouse(
     notify: Say | None = None,
     on_api: Callable[[Warehouse], None] | None = None,
     record: bool = True,
+    echo: bool = True,
     **parameters: Any,
 ) -> Any:
     """Run ``flow(warehouse=<root>, **parameters)`` with its result storage in the warehouse's
@@ -407,6 +454,9 @@ def run_in_warehouse(
         (``Run.check_files``) takes those files for what they are, not for damage — whoever
         calls the flow (the CLI, Python, a deployment). False for the dataset flow, which
         records its files itself while holding the warehouse lock.
+    echo : print the run's progress lines (False: its log only, ``Run.progress``)
+
+    The run is named and tagged after the command, preset and warehouse (``run_name``).
     """
     import time
 
@@ -421,12 +471,18 @@ def run_in_warehouse(
     }
     if task_runner is not None:
         options["task_runner"] = task_runner
-    flow_fn = flow.with_options(**options)
+    name, run_tags = run_name(flow.name, wh.root, parameters.get("preset"))
+    flow_fn = flow.with_options(flow_run_name=lambda: name, **options)  # no str.format
     with prefect_api(on_start=notify) as api_env, environment(api_env):
         if on_api is not None:
             on_api(wh)
         since_ns = time.time_ns()
-        result = flow_fn(warehouse=str(wh.root), **parameters)
+        token = _ECHO.set(echo)
+        try:
+            with tags(*run_tags):
+                result = flow_fn(warehouse=str(wh.root), **parameters)
+        finally:
+            _ECHO.reset(token)
     if record:
         record_written(wh, since_ns)
     return result

@@ -65,6 +65,18 @@ def scene_id_for(object_id: str, scene_index: int) -> str:
     return f"{object_id}-{scene_index:03d}"
 
 
+def scene_name(object_name: str, scene_index: int) -> str:
+    """A scene's human name, ``<object name> scene <k>`` (``chair_00 scene 0``): what every
+    progress line, Prefect task run and picture title calls it."""
+    return f"{object_name} scene {scene_index}"
+
+
+def scene_label(object_name: str, scene_index: int, scene_id: str) -> str:
+    """The scene's name with its id beside it (``chair_00 scene 0 (4f…-000)``), where the id
+    is what a user types next (``da2 show scene``) or what tells two runs' scenes apart."""
+    return f"{scene_name(object_name, scene_index)} ({scene_id})"
+
+
 # ----------------------------------------------------------------------------------------------
 # Placement
 # ----------------------------------------------------------------------------------------------

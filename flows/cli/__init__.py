@@ -77,9 +77,14 @@ def main(argv: list[str] | None = None) -> int:
         print(missing, file=sys.stderr)
         return 2
     from flows.cli.faults import guarded
+    from flows.labels import labelled
 
     paths = [getattr(args, name, None) for name in ("dir", "out", "warehouse")]
-    with guarded(args.command, [p for p in paths if isinstance(p, Path)]) as call:
+    preset = getattr(args, "preset", None)  # the flow runs' names and tags say both
+    with (
+        labelled(command=args.command, preset=preset),
+        guarded(args.command, [p for p in paths if isinstance(p, Path)]) as call,
+    ):
         return call(lambda: int(args.func(args)))
 
 

@@ -114,6 +114,7 @@ def cmd_show_arms(args) -> int:
     from da2_tasks.reach.arms import load_setup
     from da2_tasks.reach.pictures import draw_arms
     from da2_tasks.reports.collect import latest_run_config
+    from da2_tasks.scenes.placement import scene_label
     from da2_tasks.store.warehouse import Warehouse
     from flows.scenes import load_cloud
     from schemas.records import GraspSet
@@ -165,7 +166,7 @@ def cmd_show_arms(args) -> int:
         [np.array(q_left, dtype=float), np.array(q_right, dtype=float)],
         tuple(table_size_m),
         args.out,
-        title=f"{name} scene {scene_index} ({args.scene_id}), pair {args.pair}, {setup_name}",
+        title=f"{scene_label(name, scene_index, args.scene_id)}, pair {args.pair}, {setup_name}",
         points=points,
         tcp_poses=tcp,
         max_points=args.max_points,

@@ -125,6 +125,7 @@ def cmd_show_scene(args) -> int:
     from da2_tasks.grasps.gripper import load_gripper
     from da2_tasks.reports.collect import latest_run_config
     from da2_tasks.reports.scene_view import draw_scene
+    from da2_tasks.scenes.placement import scene_label
     from da2_tasks.store.warehouse import Warehouse
     from flows.scenes import load_cloud
     from schemas.records import GraspSet
@@ -168,7 +169,7 @@ def cmd_show_scene(args) -> int:
         poses = world_object @ grasp_poses[[grasp_a, grasp_b]]  # (2, 4, 4) T_world_tcp
         drawn.append((f"{label}: pair {pair_id}, {score_name} = {score:.3f}", poses, colour))
     title = (
-        f"{name} scene {scene_index} ({args.scene_id}): {len(points):,} points, "
+        f"{scene_label(name, scene_index, args.scene_id)}: {len(points):,} points, "
         f"{n_usable:,} of {n_pairs:,} pairs usable ({n_visible:,} visible)"
     )
     run = latest_run_config(con)  # the run's gripper and table, not the defaults

@@ -268,6 +268,7 @@ def run_gamma_sweep(args) -> int:
 
     from da2_tasks.reports import collect, figures, report
     from da2_tasks.store import queries
+    from flows.labels import labelled
     from flows.pipeline import run_dataset
 
     base, preset = _sweep_base_config(args)
@@ -290,14 +291,19 @@ def run_gamma_sweep(args) -> int:
         )
         target = collect.sweep_warehouse(args.warehouse, gamma)
         _reset_if_other_config(target, config.config_hash)
-        summary = run_dataset(
-            target,
-            config,
-            meshes,
-            preset,
-            ThreadPoolTaskRunner(max_workers=args.workers),
-            stages=("ingest", "sample", "label"),
-        )
+        # a run of its own, named after the warehouse it serves, its lines in its log only
+        with labelled(
+            command="stats gamma-sweep", gamma=gamma, warehouse=args.warehouse.resolve().name
+        ):
+            summary = run_dataset(
+                target,
+                config,
+                meshes,
+                preset,
+                ThreadPoolTaskRunner(max_workers=args.workers),
+                stages=("ingest", "sample", "label"),
+                echo=False,
+            )
         failed += summary["n_failed"]
         print(f"  γ = {gamma:g}: {common.summary_line(summary)} -> {target}")
         for line in summary["failures"]:
