@@ -560,7 +560,8 @@ def test_gamma_sweep_runs_one_warehouse_per_gamma_with_the_latest_run_config(tmp
     root = build_known(tmp_path / "warehouse")
     calls = []
 
-    def fake_run_dataset(warehouse, config, meshes, preset, task_runner=None, stages=()):
+    def fake_run_dataset(warehouse, config, meshes, preset, task_runner=None, stages=(), echo=True):
+        assert not echo  # the sweep's runs print nothing of their own: one line per run here
         calls.append((Path(warehouse), config.sampling.cone_tan, config.limit, preset, stages))
         known = {
             oid: (spec[0], spec[1], config.sampling.cone_tan, spec[3], spec[4])
