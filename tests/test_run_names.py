@@ -24,35 +24,36 @@ from flows.stage import RunSummary
 STAGES = ("ingest", "sample", "label", "payload", "render")  # all cache hits in the re-run
 
 
+def _until(read, expected: int) -> list:
+    """``read()`` once it returns ``expected`` items or more, or after 30 s (the API records
+    runs asynchronously)."""
+    deadline = time.monotonic() + 30
+    while True:
+        found = read()
+        if len(found) >= expected or time.monotonic() > deadline:
+            return found
+        time.sleep(0.5)
+
+
 def _flow_runs(tag: str, expected: int) -> list:
-    """The flow runs tagged ``tag`` (the API records them asynchronously)."""
+    """The flow runs tagged ``tag``."""
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterTags
 
-    deadline = time.monotonic() + 30
     with get_client(sync_client=True) as client:
-        while True:
-            runs = client.read_flow_runs(
-                flow_run_filter=FlowRunFilter(tags=FlowRunFilterTags(all_=[tag]))
-            )
-            if len(runs) >= expected or time.monotonic() > deadline:
-                return runs
-            time.sleep(0.5)
+        tagged = FlowRunFilter(tags=FlowRunFilterTags(all_=[tag]))
+        return _until(lambda: client.read_flow_runs(flow_run_filter=tagged), expected)
 
 
 def _task_run_names(flow_run_id, expected: int) -> list[str]:
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
 
-    deadline = time.monotonic() + 30
     with get_client(sync_client=True) as client:
-        while True:
-            runs = client.read_task_runs(
-                flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id]))
-            )
-            if len(runs) >= expected or time.monotonic() > deadline:
-                return [r.name for r in runs]
-            time.sleep(0.5)
+        of_run = FlowRunFilter(id=FlowRunFilterId(any_=[flow_run_id]))
+        return [
+            r.name for r in _until(lambda: client.read_task_runs(flow_run_filter=of_run), expected)
+        ]
 
 
 def _artifact(flow_run_id) -> str:
