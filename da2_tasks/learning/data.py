@@ -1,10 +1,11 @@
-"""The point-cloud loader (docs/spec.md §7): (scene, usable pair) samples → two crops and a label.
+"""The point-cloud loader (docs/spec.md §7): (scene, pair) samples → two crops, two poses, labels.
 
 Each scene's voxel cloud and crop index are built once (``features.build_scene_crops``, a
 cached task per scene); this module only gathers: a sample's crops are drawn from the CSR
 lists (``features.sample_crops``, vectorised over a batch), rotated by a random yaw about z
 (training only; the same yaw for both grippers of a pair: it is a rotation of the scene) and
-scaled by the fixed 1 / ``scale_m``. No KD-tree per sample.
+scaled by the fixed 1 / ``scale_m``; the two grippers' T_canonical_tcp turn with the same yaw
+(the posed model's input). No KD-tree per sample.
 
 Batches are fetched whole (``__getitems__``, which ``DataLoader`` calls with a batch of
 indices), so the per-sample Python cost vanishes. Randomness: one numpy generator per process,
@@ -32,16 +33,20 @@ class SampleSet:
 
     scene : (s,) int — index into the dataset's scene list; pair_row : (s,) int — row of the
     scene's ``SceneCrops.pair_id``; label : (s,) int64 (0 bad, 1 medium, 2 good)
+    success : (s,) float — 1 / 0 where a simulated lift (or a failed exact check) decided
+        whether the pair succeeds, NaN where unknown; None: unknown everywhere
     """
 
     scene: np.ndarray
     pair_row: np.ndarray
     label: np.ndarray
+    success: np.ndarray | None = None
 
 
 class PairDataset(Dataset):
-    """Samples of usable scene pairs: ``points_a``, ``points_b`` (n, 3) float32 in the network
-    frame, ``label`` (int64) and ``sample`` (its index).
+    """Samples of pairs: ``points_a``, ``points_b`` (n, 3) float32 in the network frame,
+    ``pose_a``, ``pose_b`` (4, 4) float32 T_canonical_tcp [m] (turned by the crops' yaw),
+    ``label`` (int64), ``success`` (float32, NaN: unknown) and ``sample`` (its index).
 
     scenes : [SceneCrops]; samples : the (scene, pair row, label) triples served
     points_per_gripper : n; scale_m : fixed scale [m]; augment_yaw : random yaw per sample
@@ -85,7 +90,15 @@ class PairDataset(Dataset):
         flat = pair_base[scene] + pair_row if len(scene) else np.zeros(0, np.int64)
         self.grasp_a = row_a[flat].astype(np.int64) + row_base[scene]  # (S,) global rows
         self.grasp_b = row_b[flat].astype(np.int64) + row_base[scene]
+        self.poses = (
+            np.concatenate([s.poses for s in scenes]) if scenes else np.zeros((0, 4, 4))
+        )  # (U, 4, 4) T_canonical_tcp of the global grasp rows
         self.labels = np.asarray(samples.label, dtype=np.int64)
+        self.success = (
+            np.full(len(self.labels), np.nan, dtype=np.float32)
+            if samples.success is None
+            else np.asarray(samples.success, dtype=np.float32)
+        )
         self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0]))
 
     def __len__(self) -> int:
@@ -96,20 +109,29 @@ class PairDataset(Dataset):
         self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, int(epoch)]))
 
     def batch(self, sample: np.ndarray, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        """A batch of samples (b,) → points_a, points_b (b, n, 3), label (b,), sample (b,)."""
+        """A batch of samples (b,) → points_a, points_b (b, n, 3), pose_a, pose_b (b, 4, 4),
+        label (b,), success (b,), sample (b,)."""
         sample = np.asarray(sample, dtype=np.int64)
         b, n = len(sample), self.points_per_gripper
         rows = np.concatenate([self.grasp_a[sample], self.grasp_b[sample]])  # (2b,)
         chosen = features.sample_crops(self.offsets, self.indices, rows, n, rng)  # (2b, n)
         points = self.points[chosen].reshape(2, b, n, 3)  # (2, b, n, 3) canonical [m]
+        poses = self.poses[rows].reshape(2, b, 4, 4)  # (2, b, 4, 4) T_canonical_tcp
         if self.augment_yaw:
-            rotation = features.yaw_rotations(rng, b).astype(np.float32)  # (b, 3, 3)
-            points = np.einsum("bij,kbnj->kbni", rotation, points)  # same yaw for a and b
+            rotation = features.yaw_rotations(rng, b)  # (b, 3, 3)
+            points = np.einsum("bij,kbnj->kbni", rotation.astype(np.float32), points)
+            turn = np.tile(np.eye(4), (b, 1, 1))
+            turn[:, :3, :3] = rotation
+            poses = np.einsum("bij,kbjl->kbil", turn, poses)  # same yaw for a and b
         points = features.network_points(points, self.scale_m)
+        poses = poses.astype(np.float32)
         return {
             "points_a": torch.from_numpy(np.ascontiguousarray(points[0])),
             "points_b": torch.from_numpy(np.ascontiguousarray(points[1])),
+            "pose_a": torch.from_numpy(np.ascontiguousarray(poses[0])),
+            "pose_b": torch.from_numpy(np.ascontiguousarray(poses[1])),
             "label": torch.from_numpy(self.labels[sample]),
+            "success": torch.from_numpy(self.success[sample]),
             "sample": torch.from_numpy(sample),
         }
 

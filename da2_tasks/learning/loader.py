@@ -8,6 +8,7 @@ folder and serves the samples the training stage trains on (docs/learning.md): e
     pose_a, pose_b     : (4, 4) float32 — the two grippers' T_canonical_tcp [m] (the crops'
                          canonical frame before scaling; turned by the same yaw as the crops)
     label              : int64 — 0 bad, 1 medium, 2 good (pair_scores.label)
+    success            : float32 — NaN (an export holds no lift of a scene pair)
     sample             : int64 — the sample's index (``scene_ids``, ``pair_ids``, ``scores``)
 
 The samples come from the committed ``learning_samples`` query, run by DuckDB over the export's
@@ -23,7 +24,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from da2_tasks.learning import features
 from da2_tasks.learning.data import PairDataset, SampleSet
@@ -131,13 +131,10 @@ class ExportPairDataset(PairDataset):
         keep = np.asarray(samples["split"], dtype=object) == self.split
         scene_of = np.asarray(samples["scene_id"], dtype=object)[keep]
         self.scene_ids = tuple(sorted(set(scene_of.tolist())))
-        scenes, poses = [], []
-        for scene_id in self.scene_ids:  # per scene (tens); each vectorised over its grasps
-            crops, canonical = _scene_crops(
-                con, self.folder, scene_id, load_gripper(self.gripper), voxel_size_m
-            )
-            scenes.append(crops)
-            poses.append(canonical)
+        scenes = [  # per scene (tens); each vectorised over its grasps
+            _scene_crops(con, self.folder, scene_id, load_gripper(self.gripper), voxel_size_m)
+            for scene_id in self.scene_ids
+        ]
         con.close()
         scene = np.searchsorted(np.asarray(self.scene_ids, dtype=object), scene_of)
         pair_id = np.asarray(samples["pair_id"], dtype=np.int64)[keep]
@@ -152,34 +149,14 @@ class ExportPairDataset(PairDataset):
             SampleSet(scene[dense], pair_row[dense], label),
             points_per_gripper,
             scale_m,
-            augment_yaw=False,  # the yaw is drawn below, so that it turns the poses too
+            augment_yaw=self.split == "train" if augment_yaw is None else bool(augment_yaw),
             seed=seed,
         )
-        self.yaw = self.split == "train" if augment_yaw is None else bool(augment_yaw)
-        self.poses = np.concatenate(poses) if poses else np.zeros((0, 4, 4))  # (U, 4, 4)
-
-    def batch(self, sample: np.ndarray, rng: np.random.Generator) -> dict[str, torch.Tensor]:
-        """PairDataset's batch (its crops, from the same draws) plus both grippers' poses,
-        then one yaw per sample applied to crops and poses alike."""
-        out = super().batch(sample, rng)
-        sample = np.asarray(sample, dtype=np.int64)
-        poses = self.poses[np.stack([self.grasp_a[sample], self.grasp_b[sample]])]  # (2, b, 4, 4)
-        if self.yaw:
-            rotation = features.yaw_rotations(rng, len(sample))  # (b, 3, 3)
-            turn = np.tile(np.eye(4), (len(sample), 1, 1))
-            turn[:, :3, :3] = rotation
-            poses = np.einsum("bij,kbjl->kbil", turn, poses)
-            for key in ("points_a", "points_b"):
-                turned = np.einsum("bij,bnj->bni", rotation.astype(np.float32), out[key].numpy())
-                out[key] = torch.from_numpy(np.ascontiguousarray(turned, dtype=np.float32))
-        out["pose_a"] = torch.from_numpy(poses[0].astype(np.float32))
-        out["pose_b"] = torch.from_numpy(poses[1].astype(np.float32))
-        return out
 
 
 def _scene_crops(con, folder: Path, scene_id: str, gripper, voxel_size_m: float):
-    """A scene's SceneCrops (``features.build_scene_crops``) and its cropped grasps'
-    T_canonical_tcp, (u, 4, 4) in the rows of ``grasp_ids``."""
+    """A scene's SceneCrops (``features.build_scene_crops``; its ``poses`` are the cropped
+    grasps' T_canonical_tcp)."""
     from da2_tasks.store.warehouse import fixed_width
 
     (object_id, points_path, world_object), *_ = con.execute(
@@ -200,7 +177,7 @@ def _scene_crops(con, folder: Path, scene_id: str, gripper, voxel_size_m: float)
     world_object = np.asarray(world_object, dtype=np.float64).reshape(4, 4)
     with np.load(folder / points_path) as data:
         points_world = data["points"]
-    crops = features.build_scene_crops(
+    return features.build_scene_crops(
         points_world,
         world_object,
         poses,
@@ -210,8 +187,6 @@ def _scene_crops(con, folder: Path, scene_id: str, gripper, voxel_size_m: float)
         gripper,
         voxel_size_m,
     )
-    canonical = crops.pose_canonical_world @ world_object @ poses[crops.grasp_ids]
-    return crops, canonical
 
 
 def _pair_rows(

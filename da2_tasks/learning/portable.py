@@ -43,6 +43,17 @@ CROP = (
 )
 
 
+INTERFACES = {
+    "paper": "log_probs(points_a, points_b) -> (B, 3) log-probabilities of bad, medium, good; "
+    "points_* (B, n, 3) float32 in the input frame",
+    "posed": "outputs(points_a, points_b, pose_a, pose_b) -> ((B, 3) log-probabilities of bad, "
+    "medium, good; (B,) logit of P(success): the pair's lift holds); points_* (B, n, 3) float32 "
+    "in the input frame, pose_* (B, 4, 4) float32 T_canonical_tcp [m]; selection ranks by "
+    "sigmoid(logit)",
+}
+INTERFACES["siamese"] = INTERFACES["paper"]
+
+
 def weights_file(path: Path) -> Path:
     """A model folder's weights file; any other path unchanged."""
     path = Path(path)
@@ -64,8 +75,7 @@ def portable_config(
         "architecture": {
             **meta.model_config.to_dict(),
             "n_parameters": int(n_parameters),
-            "interface": "log_probs(points_a, points_b) -> (B, 3) log-probabilities of "
-            "bad, medium, good; points_* (B, n, 3) float32 in the input frame",
+            "interface": INTERFACES[meta.model_config.kind],
         },
         "input": {
             "frame": INPUT_FRAME,
