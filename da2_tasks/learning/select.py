@@ -6,9 +6,10 @@ canonical frame, voxels, normals, single grasps, collision-free pairs) once — 
 cloud, or on the rig's posed camera views fused (``cloud.CameraView``) — and ranks the candidate
 pairs by one or more methods:
 
-- ``model``: a checkpoint's P(good). Crops are the voxels in each grasp's closing volume
+- ``model``: a checkpoint's P(success) (posed) or P(good) (siamese, paper), by
+  ``scoring.score_candidates``. Crops are the voxels in each grasp's closing volume
   (``features.crop_index``), ``points_per_gripper`` drawn per grasp, scaled by the checkpoint's
-  ``scale_m``. The siamese model encodes each grasp once and runs its head over the pairs; the
+  ``scale_m``. Siamese and posed encode each grasp once and run the head over the pairs; the
   paper model runs per pair (at most ``max_model_pairs``, a random subset).
 - ``analytic``: analytic-from-cloud, the docs/spec.md §5 measures from the cloud's contacts and
 normals
@@ -168,42 +169,28 @@ class ModelScorer:
         return self.meta.model_id
 
     def probabilities(self, candidates: Candidates, rng: np.random.Generator) -> np.ndarray:
-        """(m, 3) float64 P(bad, medium, good) per candidate pair (NaN rows: not scored)."""
-        import torch
+        """(m, 4) float64 P(bad, medium, good, success) per candidate pair (P(success) NaN for a
+        model without it; NaN rows: not scored)."""
+        from da2_tasks.learning import scoring
 
-        from da2_tasks.learning.features import crop_index, network_points, sample_crops
-
-        points, poses = candidates.cloud.points, candidates.grasps.poses
-        offsets, indices = crop_index(points, poses, self.gripper)
-        chosen = sample_crops(
-            offsets, indices, np.arange(len(poses)), self.meta.points_per_gripper, rng
-        )  # (g, n)
-        crops = torch.from_numpy(network_points(points[chosen], self.meta.scale_m))  # (g, n, 3)
+        poses = candidates.grasps.poses
+        crops, counts = scoring.grasp_crops(
+            candidates.cloud.points,
+            poses,
+            self.gripper,
+            self.meta.points_per_gripper,
+            self.meta.scale_m,
+            rng,
+        )
         index_a, index_b = candidates.index_a, candidates.index_b
         m = len(index_a)
-        out = np.full((m, 3), np.nan)
-        batch = self.config.model_batch
-        with torch.no_grad():
-            if self.meta.model_config.kind == "siamese":
-                features = torch.cat(
-                    [self.model.encode(crops[i : i + batch]) for i in range(0, len(crops), batch)]
-                )  # (g, F): one encoder pass per grasp
-                rows = np.arange(m)
-                for i in range(0, m, batch):
-                    a = torch.from_numpy(index_a[i : i + batch])
-                    b = torch.from_numpy(index_b[i : i + batch])
-                    out[i : i + batch] = (
-                        self.model.head_log_probs(features[a], features[b]).exp().numpy()
-                    )
-            else:
-                rows = np.arange(m)
-                if m > self.config.max_model_pairs:
-                    rows = np.sort(rng.choice(m, size=self.config.max_model_pairs, replace=False))
-                for i in range(0, len(rows), batch):
-                    part = rows[i : i + batch]
-                    a = torch.from_numpy(index_a[part])
-                    b = torch.from_numpy(index_b[part])
-                    out[part] = self.model.log_probs(crops[a], crops[b]).exp().numpy()
+        rows = np.arange(m)
+        if self.meta.model_config.kind == "paper" and m > self.config.max_model_pairs:
+            rows = np.sort(rng.choice(m, size=self.config.max_model_pairs, replace=False))
+        out = np.full((m, 4), np.nan)
+        out[rows] = scoring.pair_outputs(
+            self.model, crops, poses, index_a[rows], index_b[rows], self.config.model_batch, counts
+        )
         return out
 
 
@@ -224,13 +211,18 @@ def rank(
     tie = rng.random(m)  # seeded tie-break: never the index order
     extra: dict[str, np.ndarray] = {}
     if method == "model":
+        from da2_tasks.learning.scoring import ranking_column
+
         if scorer is None:
             raise ValueError("method 'model' needs a checkpoint")
         probs = scorer.probabilities(candidates, rng)
         extra = {"p_bad": probs[:, 0], "p_medium": probs[:, 1], "p_good": probs[:, 2]}
-        key = np.nan_to_num(probs[:, 2], nan=-1.0)
+        if np.isfinite(probs[:, 3]).any():
+            extra["p_success"] = probs[:, 3]
+        ranking = ranking_column(probs)
+        key = np.nan_to_num(ranking, nan=-1.0)
         order = np.lexsort((tie, -key))
-        return order, probs[:, 2], extra
+        return order, ranking, extra
     if method == "analytic":
         q = candidates.analytic["score"]
         fc = candidates.analytic["force_closure"]
