@@ -903,11 +903,23 @@ def load_section(section: type[S], overrides: dict[str, Any] | None = None, wher
 class TrainConfig:
     """Training Dual-PointNetGPD (docs/spec.md §7–§8). Presets: ``TRAIN_PRESETS``."""
 
-    # The network: 'siamese' (a shared encoder per gripper) or 'paper' (the union cloud).
-    model: Annotated[str, OneOf("siamese", "paper")] = "siamese"
+    # The network: 'siamese' (a shared encoder per gripper), 'paper' (the union cloud) or
+    # 'posed' (siamese over each crop in its TCP frame, pose and pair tokens, and P(success)).
+    model: Annotated[str, OneOf("siamese", "paper", "posed")] = "siamese"
     # Layer widths: 'tiny' (siamese 3→32→64→128 / 256→128→64→3, ~53 k parameters, for CPUs)
     # or 'paper' (docs/spec.md §8: 3→64→128→512 or 1024 / …→512→256→3).
     widths: Annotated[str, OneOf("tiny", "paper")] = "tiny"
+    # What the model trains on: the dataset's mesh-sampled 'scene_pairs', the 'cloud_pairs'
+    # that selection itself proposes on each scene's cloud (labelled exactly on the mesh, some
+    # lifted: what the picker ranks at test time), or 'both'.
+    train_on: Annotated[str, OneOf("scene_pairs", "cloud_pairs", "both")] = "scene_pairs"
+    # Weight of the success loss (binary cross-entropy over the pairs whose success is known)
+    # beside the class NLL [1]; only a model with a success output (posed) uses it.
+    success_weight: NonNegFloat = 1.0
+    # Training candidates of a scene's cloud_pairs without a known success kept per scene
+    # (a seeded draw; they teach the class head) beside every pair whose success is known
+    # [count]: a scene has ~10⁴ candidates and ~10² lifts.
+    cloud_unlabelled_per_scene: NonNegInt = 200
     # Dropout probability in the head [1] (PointNetGPD: 0.3); 1 would drop every unit.
     dropout: Annotated[float, Range(0.0, 1.0, high_open=True)] = 0.3
     # Points resampled per gripper each epoch [count] (docs/spec.md §7: 128 on a CPU, 512 in
@@ -975,6 +987,13 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 
 # TrainConfig fields that change how training runs, never what it produces.
 TRAIN_EXECUTION_ONLY = frozenset({"num_workers", "threads", "device", "eval_batch_size"})
+# TrainConfig fields added after models were trained, with the value that reproduces those
+# models: left out of train_config_hash while they hold it (as KEY_NEUTRAL_FIELDS for RunConfig).
+TRAIN_KEY_NEUTRAL_FIELDS: dict[str, Any] = {
+    "train_on": "scene_pairs",  # the only data before cloud_pairs
+    "success_weight": 1.0,  # no model had a success output
+    "cloud_unlabelled_per_scene": 200,  # no model trained on cloud_pairs
+}
 
 
 def load_train_config(preset: str = "tiny", **overrides: Any) -> TrainConfig:
@@ -988,8 +1007,12 @@ def load_train_config(preset: str = "tiny", **overrides: Any) -> TrainConfig:
 
 
 def train_config_hash(config: TrainConfig) -> str:
-    """Hash of the fields that change a trained model (execution-only fields left out)."""
+    """Hash of the fields that change a trained model (execution-only fields left out, and the
+    fields of ``TRAIN_KEY_NEUTRAL_FIELDS`` while they hold their key-neutral value)."""
     fields = {k: v for k, v in dataclasses.asdict(config).items() if k not in TRAIN_EXECUTION_ONLY}
+    for name, value in TRAIN_KEY_NEUTRAL_FIELDS.items():
+        if fields.get(name) == value:
+            del fields[name]
     return _hash_json(fields)
 
 

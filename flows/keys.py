@@ -49,6 +49,8 @@ _STAGES: dict[str, tuple[str, str]] = {
     "lift": ("lift", "lift"),
     "reach": ("reach", "reach"),
     "crops": ("scene-crops", "crops_learning"),
+    "cloud-crops": ("cloud-crops", "crops_learning"),
+    "predict-cloud": ("predict-cloud", "train"),
     "train": ("train", "train"),
     "predict": ("predict", "train"),
     "analytic": ("analytic-cloud", "analytic"),
@@ -224,6 +226,20 @@ def crops_key(scene: dict, warehouse: str | Path, voxel_size_m: float, gripper: 
     )
 
 
+def cloud_crops_key(scene: dict, warehouse: str | Path, gripper: str) -> str:
+    """The fingerprint of the scene's ``cloud_pairs`` shard (its task's key: the cloud it
+    selected on and every candidate's pose), the cloud file's path in the warehouse, the
+    gripper."""
+    scene_id = scene["scene_id"]
+    return stage_key(
+        "cloud-crops",
+        scene_id,
+        _fingerprint(warehouse, "cloud_pairs", scene_id),
+        scene["cloud_path"],
+        gripper_hash(gripper),
+    )
+
+
 def train_key(config: TrainConfig, inputs: dict) -> str:
     """The split, the crops (their keys), the samples and the training config."""
     return stage_key(
@@ -240,6 +256,17 @@ def predict_key(model_id: str, checkpoint: str | Path, inputs: dict) -> str:
     crops and samples evaluated."""
     return stage_key(
         "predict",
+        model_id,
+        file_hash(checkpoint)[:16],
+        *inputs["crop_keys"],
+        inputs["samples_digest"],
+    )
+
+
+def predict_cloud_key(model_id: str, checkpoint: str | Path, inputs: dict) -> str:
+    """``predict_key`` of a checkpoint's predictions on selection's candidates."""
+    return stage_key(
+        "predict-cloud",
         model_id,
         file_hash(checkpoint)[:16],
         *inputs["crop_keys"],
@@ -307,6 +334,14 @@ def reach_cache_key(context: Any, p: dict[str, Any]) -> str:
 
 def crops_cache_key(context: Any, p: dict[str, Any]) -> str:
     return crops_key(p["scene"], p["warehouse"], p["voxel_size_m"], p["gripper"])
+
+
+def cloud_crops_cache_key(context: Any, p: dict[str, Any]) -> str:
+    return cloud_crops_key(p["scene"], p["warehouse"], p["gripper"])
+
+
+def predict_cloud_cache_key(context: Any, p: dict[str, Any]) -> str:
+    return predict_cloud_key(p["model_id"], p["checkpoint"], p["inputs"])
 
 
 def train_cache_key(context: Any, p: dict[str, Any]) -> str:

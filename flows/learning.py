@@ -5,7 +5,10 @@
   end; ``da2 train`` calls it too (a warehouse without splits gets one).
 - ``scene_crops`` (cached task, one per scene): the scene's cloud voxelised in its canonical
   frame and the crop index of every grasp of a usable pair, ``crops/<scene_id>-<key>.npz``
-  (content-keyed, written atomically; ``da2_tasks.learning.features``).
+  (content-keyed, written atomically; ``da2_tasks.learning.features``); ``cloud_crops`` (cached
+  task, one per scene with ``cloud_pairs``): the crop index of selection's candidates on the
+  scene's fused cloud, ``crops/cloud-<scene_id>-<key>.npz`` (``features.candidate_crops``).
+  ``TrainConfig.train_on`` picks which the model trains on.
 - ``train_model`` (cached task): keyed by the split, the crops' keys, the samples and the
   training config (``flows.keys.train_key``) — an unchanged re-run trains nothing; a killed run
   resumes from ``models/<model_id>/last.pt`` (``da2_tasks.learning.train.train_and_select``).
@@ -13,8 +16,10 @@
 - ``predict_model`` (cached task): ``predictions`` of a checkpoint on every usable pair of the
   val and test scenes, filed under that checkpoint's model id (``checkpoint_model_id``);
   ``analytic_reference`` (cached task): the analytic-from-cloud reference on the same pairs,
-  with the warehouse's score weights and gripper (``da2_tasks.learning.reference``). The
-  metrics are committed SQL (``learning_*.sql``), reported by ``da2_tasks.reports.learning``.
+  with the warehouse's score weights and gripper (``da2_tasks.learning.reference``);
+  ``predict_cloud`` (cached task): ``cloud_predictions`` of the checkpoint on the val/test
+  candidates of ``cloud_pairs`` whose success is known. The metrics are committed SQL
+  (``learning_*.sql``), reported by ``da2_tasks.reports.learning``.
 
 Each task reads its inputs, calls a kernel and writes a shard. ``run_training`` and
 ``run_evaluation`` run the flows over a warehouse (``flows.stage.run_in_warehouse``). No key
@@ -224,6 +229,57 @@ def scene_crops(scene: dict, warehouse: str, voxel_size_m: float, gripper: str) 
     }
 
 
+def cloud_crops_relative(scene_id: str, key: str) -> str:
+    """The crops file of a scene's candidates (``cloud_pairs``), relative to the warehouse."""
+    return f"{CROPS_DIR}/cloud-{scene_id}-{key[:16]}.npz"
+
+
+@task(
+    name="cloud-crops",
+    cache_key_fn=keys.cloud_crops_cache_key,
+    persist_result=True,
+    task_run_name="cloud-crops-{scene[scene_id]}",
+)
+def cloud_crops(scene: dict, warehouse: str, gripper: str) -> dict:
+    """Index the crops of selection's candidates of one scene on its fused cloud.
+
+    scene : {"scene_id", "object_id", "cloud_path"}
+    Returns {"scene_id", "path" (relative), "key", "n_points", "n_pairs"}.
+    """
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.learning.features import candidate_crops
+    from da2_tasks.store.warehouse import fixed_width
+
+    key = keys.cloud_crops_key(scene, warehouse, gripper)
+    wh = Warehouse(Path(warehouse))
+    with np.load(wh.root / scene["cloud_path"]) as data:
+        points = data["points"]
+    with wh.connect() as con:
+        pairs = con.sql(
+            "select pair_id, pose_a, pose_b from cloud_pairs where scene_id = ? order by pair_id",
+            params=[scene["scene_id"]],
+        ).to_arrow_table()
+    crops = candidate_crops(
+        points,
+        pairs.column("pair_id").to_numpy(),
+        fixed_width(pairs, "pose_a", 16).reshape(-1, 4, 4),
+        fixed_width(pairs, "pose_b", 16).reshape(-1, 4, 4),
+        load_gripper(gripper),
+    )
+    buffer = io.BytesIO()
+    arrays: dict[str, Any] = crops.arrays()
+    np.savez(buffer, **arrays)
+    path = cloud_crops_relative(scene["scene_id"], key)
+    atomic_write_bytes(buffer.getvalue(), wh.root / path)
+    return {
+        "scene_id": scene["scene_id"],
+        "path": path,
+        "key": key,
+        "n_points": len(crops.points),
+        "n_pairs": len(crops.pair_id),
+    }
+
+
 class CropsOnDisk(Mapping[str, SceneCrops]):
     """scene_id → its crops, read from the files the crops tasks wrote (``results``: their
     results by scene). ``keep``: each file is read once and kept (a task building datasets);
@@ -249,11 +305,38 @@ class CropsOnDisk(Mapping[str, SceneCrops]):
         return len(self.results)
 
 
-def read_samples(wh: Warehouse, crops: Mapping[str, SceneCrops], min_points: int) -> Samples:
-    """The learning samples of the scenes with crops (the committed ``learning_samples``)."""
+def read_samples(
+    wh: Warehouse,
+    crops: Mapping[str, SceneCrops],
+    min_points: int,
+    unlabelled_per_scene: int = 0,
+    seed: int = 0,
+) -> Samples:
+    """The learning samples of the crops given: scene pairs (the committed ``learning_samples``)
+    for scene-id keys, selection's candidates (``learning_cloud_samples``) for
+    ``learning.crops_key(…, 'cloud_pairs')`` keys — of those, the ones whose success is known
+    and, in training, ``unlabelled_per_scene`` others per scene
+    (``learning.cloud_training_rows``)."""
+    keyed = list(crops)
+    cloud = [k for k in keyed if k.startswith(learning.CLOUD_PREFIX)]
+    parts = []
     with wh.connect() as con:
-        table = run_query(con, "learning_samples")
-    return learning.learning_samples(table, crops, min_points)
+        if len(cloud) < len(keyed):
+            table = run_query(con, "learning_samples")
+            parts.append(learning.learning_samples(table, crops, min_points))
+        if cloud:
+            table = run_query(con, "learning_cloud_samples")
+            found = learning.learning_samples(table, crops, min_points, "cloud_pairs")
+            parts.append(
+                found.take(learning.cloud_training_rows(found, unlabelled_per_scene, seed))
+            )
+    if not parts:
+        with wh.connect() as con:
+            return learning.learning_samples(run_query(con, "learning_samples"), {}, min_points)
+    samples = parts[0]
+    for part in parts[1:]:
+        samples = learning.combine(samples, part)
+    return samples
 
 
 def label_settings(wh: Warehouse) -> dict:
@@ -273,6 +356,48 @@ def _scene_rows(warehouse: str | Path, splits: tuple[str, ...] | None = None) ->
     return [r for r in rows if splits is None or r["split"] in splits]
 
 
+def _cloud_scene_rows(warehouse: str | Path, splits: tuple[str, ...]) -> list[dict]:
+    """The scenes with ``cloud_pairs`` rows whose object is in one of ``splits``."""
+    with Warehouse(Path(warehouse)).connect() as con:
+        table = con.sql(
+            "select cp.scene_id, any_value(cp.object_id) as object_id, "
+            "any_value(cp.cloud_path) as cloud_path, any_value(s.split) as split "
+            "from cloud_pairs cp join splits s on s.object_id = cp.object_id "
+            "and s.split_set = ? group by cp.scene_id order by cp.scene_id",
+            params=[SPLIT_SET],
+        ).to_arrow_table()
+    return [r for r in table.to_pylist() if r["split"] in splits]
+
+
+def prepare_cloud_crops(run: Run, scenes: list[dict], gripper: str) -> dict:
+    """One cloud-crops task per scene; {crops key (``learning.crops_key``): its result}."""
+    futures = {}
+    for s in scenes:
+        scene = {k: s[k] for k in ("scene_id", "object_id", "cloud_path")}
+        key = keys.cloud_crops_key(scene, run.wh.root, gripper)
+        files = [cloud_crops_relative(scene["scene_id"], key)]
+        future = run.submit(cloud_crops, key, [], files, scene, gripper=gripper)
+        futures[future] = learning.crops_key(scene["scene_id"], "cloud_pairs")
+    return run.needed(futures, lambda name: f"cloud crops {name}")
+
+
+def training_crops(run: Run, config: TrainConfig, gripper: str, splits: tuple[str, ...]) -> dict:
+    """The crops ``config.train_on`` trains (and validates) on: of the scene pairs, of
+    selection's candidates (``cloud_pairs``), or both; {crops key: crops task result}."""
+    crops: dict = {}
+    if config.train_on in ("scene_pairs", "both"):
+        crops.update(prepare_crops(run, _scene_rows(run.wh.root, splits), config, gripper))
+    if config.train_on in ("cloud_pairs", "both"):
+        scenes = _cloud_scene_rows(run.wh.root, splits)
+        if not scenes:
+            raise LearningInputError(
+                f"{run.wh.root}: train_on = {config.train_on!r} needs cloud_pairs rows of "
+                f"{'/'.join(splits)} scenes; the warehouse has none"
+            )
+        crops.update(prepare_cloud_crops(run, scenes, gripper))
+    return crops
+
+
 def prepare_crops(run: Run, scenes: list[dict], config: TrainConfig, gripper: str) -> dict:
     """One crops task per scene; {scene_id: crops task result} (``StageFailed`` if one failed)."""
     futures = {}
@@ -287,15 +412,21 @@ def prepare_crops(run: Run, scenes: list[dict], config: TrainConfig, gripper: st
     return run.needed(futures, lambda scene_id: f"crops {scene_id}")
 
 
-def _inputs(run: Run, crops: dict, min_points: int) -> tuple[dict, Samples]:
+def _inputs(
+    run: Run, crops: dict, min_points: int, unlabelled_per_scene: int = 0, seed: int = 0
+) -> tuple[dict, Samples]:
     """What the training and prediction tasks get (and their keys hash): the crops, their
     keys, the samples' digest; and the samples."""
-    samples = read_samples(run.wh, CropsOnDisk(run.wh, crops), min_points)
+    samples = read_samples(
+        run.wh, CropsOnDisk(run.wh, crops), min_points, unlabelled_per_scene, seed
+    )
     inputs = {
         "crop_keys": [crops[s]["key"] for s in sorted(crops)],
         "crops": crops,
         "samples_digest": samples.digest(),
         "min_points": min_points,
+        "unlabelled_per_scene": unlabelled_per_scene,
+        "seed": seed,
     }
     return inputs, samples
 
@@ -328,7 +459,9 @@ def train_model(warehouse: str, config: dict, inputs: dict) -> dict:
     folder = wh.root / MODELS_DIR / model_id
     folder.mkdir(parents=True, exist_ok=True)
     crops = CropsOnDisk(wh, inputs["crops"], keep=True)
-    samples = read_samples(wh, crops, train_config.min_points)
+    samples = read_samples(
+        wh, crops, train_config.min_points, inputs["unlabelled_per_scene"], inputs["seed"]
+    )
     datasets = learning.datasets(samples, crops, train_config)
     settings = label_settings(wh)
     meta = CheckpointMeta(
@@ -395,18 +528,19 @@ def train_flow(warehouse: str, train_config: dict, split_config: dict) -> dict:
         if count == 0 and name != "test":
             raise LearningInputError(f"{warehouse}: the {name} split is empty")
     gripper = _gripper_of(warehouse)
-    scenes = _scene_rows(warehouse, ("train", "val"))
-    if not scenes:
+    if config.train_on != "cloud_pairs" and not _scene_rows(warehouse, ("train", "val")):
         raise LearningInputError(
             f"{warehouse}: no rendered scene with usable pairs in the train/val splits "
             "(run `da2 dataset` with the render stage)"
         )
-    crops = prepare_crops(run, scenes, config, gripper)
-    inputs, samples = _inputs(run, crops, config.min_points)
+    crops = training_crops(run, config, gripper, ("train", "val"))
+    inputs, samples = _inputs(
+        run, crops, config.min_points, config.cloud_unlabelled_per_scene, config.seed
+    )
     for name in ("train", "val"):
         if not (samples.split == name).sum():
             raise LearningInputError(
-                f"{warehouse}: the {name} split has no usable scene pair with ≥ "
+                f"{warehouse}: the {name} split has no usable pair ({config.train_on}) with ≥ "
                 f"{config.min_points} voxel points per gripper"
             )
     n_train = int((samples.split == "train").sum())
@@ -500,6 +634,40 @@ def predict_model(
     }
 
 
+@task(name="predict-cloud", cache_key_fn=keys.predict_cloud_cache_key, persist_result=True)
+def predict_cloud(
+    warehouse: str, model_id: str, checkpoint: str, inputs: dict, config: dict
+) -> dict:
+    """``cloud_predictions`` of one checkpoint: its scores of the val/test candidates of
+    ``cloud_pairs`` whose success is known, filed under ``model_id``."""
+    from da2_tasks.learning.checkpoint import load_checkpoint
+    from da2_tasks.learning.data import make_loader
+    from da2_tasks.learning.train import predict_probabilities, resolve_device, setup_torch
+
+    train_config = TrainConfig(**config)
+    device = resolve_device(train_config.device)
+    setup_torch(train_config.threads, train_config.seed)
+    model, _ = load_checkpoint(checkpoint, device)
+    wh = Warehouse(Path(warehouse))
+    crops = CropsOnDisk(wh, inputs["crops"], keep=True)
+    samples = read_samples(wh, crops, train_config.min_points)
+    datasets = learning.datasets(samples, crops, train_config)
+    probabilities = {
+        split: predict_probabilities(
+            model,
+            make_loader(
+                datasets[split], train_config.eval_batch_size, 0, shuffle=False, drop_last=False
+            ),
+            device,
+        )
+        for split in EVAL_SPLITS
+    }
+    record = learning.cloud_predictions(samples, probabilities, train_config.seed)
+    fingerprint = keys.predict_cloud_key(model_id, checkpoint, inputs)
+    path = wh.write("cloud_predictions", model_id, record.to_table(model_id), fingerprint)
+    return {"model_id": model_id, "n_predictions": len(record), "shard": wh.relative(path)}
+
+
 @task(name="analytic-reference", cache_key_fn=keys.analytic_cache_key, persist_result=True)
 def analytic_reference(
     warehouse: str, inputs: dict, msv_max: float, gripper: str, config: RunConfig
@@ -587,8 +755,28 @@ def evaluate_flow(warehouse: str, checkpoint: str | None, train_config: dict) ->
         f"  predictions of {model_id}: {result['n_predictions']} pairs on {len(scenes)} "
         f"val/test scenes; analytic-from-cloud: {analytic['n_predictions']} pairs",
     )
+    cloud = None
+    cloud_scenes = _cloud_scene_rows(warehouse, EVAL_SPLITS)
+    if cloud_scenes:  # selection's own candidates: what the picker ranks
+        cloud_inputs, _ = _inputs(
+            run, prepare_cloud_crops(run, cloud_scenes, meta["gripper"]), config.min_points
+        )
+        key = keys.predict_cloud_key(model_id, checkpoint, cloud_inputs)
+        shards = [("cloud_predictions", model_id)]
+        predict = (warehouse, model_id, checkpoint, cloud_inputs, dataclasses.asdict(config))
+        cloud = run.call(predict_cloud, f"predict-cloud {model_id}", key, shards, [], *predict)
+        _progress(
+            logger,
+            f"  on selection's candidates: {cloud['n_predictions']} pairs of "
+            f"{len(cloud_scenes)} val/test scenes (cloud_predictions)",
+        )
     run.summary.n_predictions = result["n_predictions"]
-    run.summary.outputs = {**result, "analytic": analytic, "checkpoint": checkpoint}
+    run.summary.outputs = {
+        **result,
+        "analytic": analytic,
+        "cloud": cloud,
+        "checkpoint": checkpoint,
+    }
     return run.summary.as_dict()
 
 

@@ -19,6 +19,7 @@ rows, and its shard is named by its key.
 | pair_lifts   | PairLifts    | ``physics.lift.simulate_pairs``          |
 | scene_reach  | ScenePairReach | ``reach.kernel.scene_reach``           |
 | predictions  | Predictions  | a model's (or the analytic reference's) scores |
+| cloud_predictions | CloudPredictions | a model's scores of selection's candidates |
 | selection_checks | SelectionChecks | the closed loop (``learning.closed_loop``) |
 
 Every reader of grasps goes through ``GraspSet.from_table``: grasp ids are ids, not row
@@ -36,6 +37,7 @@ import numpy as np
 import pyarrow as pa
 
 from schemas.tables import (
+    CLOUD_PREDICTIONS,
     GRASP_STATS,
     GRASPS,
     PAIR_LIFTS,
@@ -883,6 +885,59 @@ class Predictions:
 
 
 @dataclass(frozen=True)
+class CloudPredictions:
+    """A model's scores on the evaluated candidates of selection (its ``cloud_predictions``
+    rows): the val/test candidates whose success is known.
+
+    scene_id, object_id, split : (s,) str; pair_id : (s,) int32 (``cloud_pairs.pair_id``)
+    p_good, p_success, tie_break : (s,) float64 (p_success NaN: the model has no such output)
+    """
+
+    scene_id: list[str]
+    object_id: list[str]
+    pair_id: np.ndarray
+    split: list[str]
+    p_good: np.ndarray
+    p_success: np.ndarray
+    tie_break: np.ndarray
+
+    schema: ClassVar[pa.Schema] = CLOUD_PREDICTIONS
+
+    def __len__(self) -> int:
+        return len(self.pair_id)
+
+    def to_table(self, model_id: str) -> pa.Table:
+        p_success = np.asarray(self.p_success, dtype=np.float64)
+        known = np.isfinite(p_success)
+        return _build(
+            CLOUD_PREDICTIONS,
+            {
+                "model_id": [model_id] * len(self),
+                "scene_id": list(self.scene_id),
+                "object_id": list(self.object_id),
+                "pair_id": self.pair_id,
+                "split": list(self.split),
+                "p_good": self.p_good,
+                "p_success": pa.array(p_success, mask=~known, type=pa.float64()),
+                "score": np.where(known, p_success, self.p_good),
+                "tie_break": self.tie_break,
+            },
+        )
+
+    @classmethod
+    def from_table(cls, table: pa.Table) -> CloudPredictions:
+        return cls(
+            scene_id=_strings(table, "scene_id"),
+            object_id=_strings(table, "object_id"),
+            pair_id=_column(table, "pair_id", np.int32),
+            split=_strings(table, "split"),
+            p_good=_column(table, "p_good", np.float64),
+            p_success=_column(table, "p_success", np.float64),
+            tie_break=_column(table, "tie_break", np.float64),
+        )
+
+
+@dataclass(frozen=True)
 class SelectionChecks:
     """Each selection method's chosen pair on one scene's camera cloud, checked on the mesh
     (the scene's ``selection_checks`` rows, one per method).
@@ -1051,5 +1106,6 @@ RECORDS: dict[str, type] = {
     "pair_lifts": PairLifts,
     "scene_reach": ScenePairReach,
     "predictions": Predictions,
+    "cloud_predictions": CloudPredictions,
     "selection_checks": SelectionChecks,
 }

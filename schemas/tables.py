@@ -520,13 +520,17 @@ SPLITS = pa.schema(
 MODELS = pa.schema(
     [
         _f("model_id", pa.string(), "training task's id: hash of split, data, configs, seed, code"),
-        _f("kind", pa.string(), "'siamese' or 'paper' (docs/spec.md §8)"),
+        _f("kind", pa.string(), "'siamese', 'paper' or 'posed' (docs/spec.md §8)"),
         _f("widths", pa.string(), "TrainConfig.widths preset ('tiny' or 'paper')"),
         _f("n_parameters", pa.int64(), "trainable parameters"),
         _f("split_hash", pa.string(), "splits.split_hash the model was trained on"),
         _f("checkpoint_path", pa.string(), "final checkpoint, relative to the warehouse"),
         _f("epochs", pa.int32(), "epochs trained"),
-        _f("best_epoch", pa.int32(), "epoch kept: the best validation balanced accuracy"),
+        _f(
+            "best_epoch",
+            pa.int32(),
+            "epoch kept: the best validation success AP (posed, with success labels), else balanced accuracy",
+        ),
         _f("n_train_pairs", pa.int64(), "usable (scene, pair) samples of the training split"),
         _f("n_val_pairs", pa.int64(), "usable (scene, pair) samples of the validation split"),
         _f("device", pa.string(), "where it trained ('cpu', or 'cuda: <card name>')"),
@@ -541,12 +545,22 @@ TRAIN_EPOCHS = pa.schema(
         _f("model_id", pa.string(), "models.model_id"),
         _f("epoch", pa.int32(), "1-based epoch"),
         _f("split", pa.string(), "'train' (running means over the epoch's batches) or 'val'"),
-        _f("loss", pa.float64(), "class-weighted NLL (weights from the training split's counts)"),
+        _f(
+            "loss",
+            pa.float64(),
+            "class-weighted NLL (weights from the training split's counts), plus success_weight × the success BCE (posed)",
+        ),
         _f("accuracy", pa.float64(), "fraction of pairs whose arg-max class is the label"),
         _f("balanced_accuracy", pa.float64(), "mean of the three per-class recalls"),
         _f("recall_bad", pa.float64(), "recall of class 0 (bad)", nullable=True),
         _f("recall_medium", pa.float64(), "recall of class 1 (medium)", nullable=True),
         _f("recall_good", pa.float64(), "recall of class 2 (good)", nullable=True),
+        _f(
+            "success_ap",
+            pa.float64(),
+            "average precision of P(success) over the pairs whose success is known (models with a success output)",
+            nullable=True,
+        ),
         _f("lr", pa.float64(), "Adam learning rate during the epoch"),
         _f(
             "seconds", pa.float64(), "wall-clock time of the epoch (train) or of the pass (val) [s]"
@@ -782,6 +796,92 @@ TABLE_DOCS["selection_checks"] = (
     "one row per (scene, method): the pair selected on camera 1's cloud alone, checked on the mesh"
 )
 
+
+# Selection's own candidates of each scene, labelled exactly on the mesh (issue 20 item 3).
+# PROVISIONAL: the columns the learning stage reads (i20-data's ``cloud_pairs`` flow owns this
+# table; its schema replaces this one, keeping at least these columns).
+CLOUD_PAIRS = pa.schema(
+    [
+        _f("scene_id", pa.string(), "scene whose rendered clouds selection ran on"),
+        _f("object_id", pa.string(), "object of the scene"),
+        _f(
+            "pair_id",
+            pa.int32(),
+            "the candidate's index in selection's candidate list of the scene",
+        ),
+        _f(
+            "pose_a",
+            POSE,
+            "T_canonical_tcp of the pair's first gripper (selection's canonical frame) [m]",
+        ),
+        _f("pose_b", POSE, "T_canonical_tcp of the pair's second gripper [m]"),
+        _f("width_a", pa.float64(), "first grasp's contact distance on the cloud [m]"),
+        _f("width_b", pa.float64(), "second grasp's contact distance on the cloud [m]"),
+        _f(
+            "collision_free",
+            pa.bool_(),
+            "exact: neither gripper hits the mesh or table, nor the other",
+        ),
+        _f(
+            "force_closure",
+            pa.bool_(),
+            "exact: ω < omega_max and λ_min ≥ ε of the four true contacts",
+        ),
+        _f("omega", pa.float64(), "ω of the true contacts", nullable=True),
+        _f("msv", pa.float64(), "σ_m of the true contacts [m]", nullable=True),
+        _f("cos_theta_g", pa.float64(), "cos θ_G of the true contacts", nullable=True),
+        _f("score", pa.float64(), "true Q (training split's σ_m normaliser)", nullable=True),
+        _f("label", pa.int8(), "class of the true Q (−1: a finger closes on nothing)"),
+        _f("payload_ok", pa.bool_(), "exact: the force-optimised grip holds physics.payload_kg"),
+        _f(
+            "max_payload_kg",
+            pa.float64(),
+            "exact maximum payload [kg], where solved",
+            nullable=True,
+        ),
+        _f("lifted", pa.bool_(), "the simulated lift held; null: not simulated", nullable=True),
+        _f(
+            "success",
+            pa.bool_(),
+            "collision_free ∧ force_closure ∧ lifted; null where a true pair was not lifted",
+            nullable=True,
+        ),
+        _f(
+            "cloud_path",
+            pa.string(),
+            "the fused voxel cloud (canonical frame, npz 'points'), relative to the warehouse",
+        ),
+    ]
+)
+SCHEMAS["cloud_pairs"] = CLOUD_PAIRS
+PARTITION_KEY["cloud_pairs"] = "scene_id"
+TABLE_DOCS["cloud_pairs"] = (
+    "one row per (scene, candidate pair selection proposes on its clouds): exact labels, lifts"
+)
+
+CLOUD_PREDICTIONS = pa.schema(
+    [
+        _f("model_id", pa.string(), "models.model_id"),
+        _f("scene_id", pa.string(), "scene of a val or test object"),
+        _f("object_id", pa.string(), "object of the scene"),
+        _f("pair_id", pa.int32(), "cloud_pairs.pair_id: a candidate whose success is known"),
+        _f("split", pa.string(), "the object's split ('val' or 'test')"),
+        _f("p_good", pa.float64(), "P(class 2 | crops, poses)"),
+        _f(
+            "p_success",
+            pa.float64(),
+            "P(success | crops, poses) (posed models); null for a model without that output",
+            nullable=True,
+        ),
+        _f("score", pa.float64(), "what selection ranks by: p_success, else p_good"),
+        _f("tie_break", pa.float64(), "seeded U[0, 1) key breaking ties in rankings"),
+    ]
+)
+SCHEMAS["cloud_predictions"] = CLOUD_PREDICTIONS
+PARTITION_KEY["cloud_predictions"] = "model_id"
+TABLE_DOCS["cloud_predictions"] = (
+    "one row per (model, candidate of a val/test scene whose success is known): its scores"
+)
 
 # The ``pair_scores`` view (da2_tasks/store/sql/views_scores.sql): a ``pairs`` row with its
 # normalised measures, combined score and class, derived in SQL (never stored as shards). Exports

@@ -8,6 +8,7 @@ and the scenes' crops, and write what these return. numpy only; torch is importe
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from collections.abc import Mapping
@@ -19,18 +20,36 @@ import pyarrow as pa
 
 from da2_tasks.config import TrainConfig
 from da2_tasks.learning.features import SceneCrops
-from schemas.records import Predictions
+from schemas.records import CloudPredictions, Predictions
 
 SPLITS = ("train", "val", "test")
 EVAL_SPLITS = ("val", "test")
 EVAL_SEED_OFFSET = 1_000_003  # the val/test datasets' crop draws: another stream than training's
+CLOUD_PREFIX = "cloud:"  # crops keys of selection's candidates (cloud_pairs) of a scene
+TRAIN_SOURCES = ("scene_pairs", "cloud_pairs", "both")  # TrainConfig.train_on
+
+
+def crops_key(scene_id: str, source: str) -> str:
+    """The key of a scene's crops of one source ('scene_pairs' or 'cloud_pairs')."""
+    return CLOUD_PREFIX + scene_id if source == "cloud_pairs" else scene_id
+
+
+def scene_of_key(key: str) -> str:
+    """The scene id of a crops key (``crops_key``'s inverse)."""
+    return key[len(CLOUD_PREFIX) :] if key.startswith(CLOUD_PREFIX) else key
+
+
+SAMPLE_ARRAYS = ("pair_row", "pair_id", "object_id", "split", "label", "score", "success")
 
 
 @dataclass(frozen=True)
 class Samples:
-    """The learning samples of some scenes: aligned (s,) arrays; ``scene`` indexes ``scene_ids``.
+    """The learning samples of some scenes: aligned (s,) arrays; ``scene`` indexes ``scene_ids``
+    (the crops keys: a scene id for its scene pairs, ``crops_key(id, 'cloud_pairs')`` for its
+    candidates).
 
     pair_row : the pair's row in its scene's crops (``SceneCrops.pair_id``)
+    success : 1 / 0 where known (a simulated lift, or a failed exact check), NaN elsewhere
     """
 
     scene_ids: tuple[str, ...]
@@ -41,26 +60,57 @@ class Samples:
     split: np.ndarray
     label: np.ndarray
     score: np.ndarray
+    success: np.ndarray
 
     def digest(self) -> str:
-        """Hash of what the samples are (scene, pair, split, label): part of the model's key."""
+        """Hash of what the samples are (scene, pair, split, label, and the success labels
+        where any is known): part of the model's key."""
         h = hashlib.sha256()
         h.update(json.dumps(self.scene_ids).encode())
         for array in (self.scene, self.pair_id, self.label):
             h.update(np.ascontiguousarray(array, dtype=np.int64).tobytes())
         h.update("|".join(self.split.tolist()).encode())
+        if np.isfinite(self.success).any():  # scene pairs alone: the digest of before
+            h.update(np.ascontiguousarray(np.nan_to_num(self.success, nan=-1.0)).tobytes())
         return h.hexdigest()[:16]
 
+    def take(self, rows: np.ndarray) -> Samples:
+        """The samples at ``rows`` (same scene list)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        return dataclasses.replace(
+            self,
+            **{name: getattr(self, name)[rows] for name in ("scene", *SAMPLE_ARRAYS)},
+        )
 
-def learning_samples(table: pa.Table, crops: Mapping[str, SceneCrops], min_points: int) -> Samples:
-    """The usable (scene, pair) samples with splits and labels, restricted to scenes with crops
-    and to pairs whose voxel crops both hold ≥ ``min_points`` points.
+
+def combine(first: Samples, second: Samples) -> Samples:
+    """The samples of both (their scene lists concatenated; keys must differ)."""
+    if set(first.scene_ids) & set(second.scene_ids):
+        raise ValueError("samples to combine share crops keys")
+    offset = len(first.scene_ids)
+    return Samples(
+        scene_ids=first.scene_ids + second.scene_ids,
+        scene=np.concatenate([first.scene, second.scene + offset]),
+        **{
+            name: np.concatenate([getattr(first, name), getattr(second, name)])
+            for name in SAMPLE_ARRAYS
+        },
+    )
+
+
+def learning_samples(
+    table: pa.Table, crops: Mapping[str, SceneCrops], min_points: int, source: str = "scene_pairs"
+) -> Samples:
+    """The (scene, pair) samples with splits and labels, restricted to scenes with crops and to
+    pairs whose voxel crops both hold ≥ ``min_points`` points.
 
     table : the committed ``learning_samples`` query's answer (scene_id, object_id, pair_id,
-        split, label, score)
-    crops : scene_id → its crops (read once each)
+        split, label, score), or ``learning_cloud_samples``' (the same and success)
+    crops : crops key (``crops_key(scene_id, source)``) → its crops (read once each)
     """
-    scene_col = np.asarray(table.column("scene_id").to_pylist(), dtype=object)
+    scene_col = np.asarray(
+        [crops_key(s, source) for s in table.column("scene_id").to_pylist()], dtype=object
+    )
     pair_col = table.column("pair_id").to_numpy().astype(np.int64)
     scene_ids = tuple(sorted(s for s in set(scene_col.tolist()) if s in crops))
     keep = np.zeros(len(scene_col), dtype=bool)
@@ -91,8 +141,37 @@ def learning_samples(table: pa.Table, crops: Mapping[str, SceneCrops], min_point
         object_id=np.asarray(table.column("object_id").to_pylist(), dtype=object)[keep],
         split=np.asarray(table.column("split").to_pylist(), dtype=object)[keep],
         label=table.column("label").to_numpy().astype(np.int64)[keep],
-        score=table.column("score").to_numpy().astype(np.float64)[keep],
+        score=_floats(table, "score")[keep],
+        success=_floats(table, "success")[keep],
     )
+
+
+def _floats(table: pa.Table, name: str) -> np.ndarray:
+    """A column as float64 with NaN for NULL; all NaN when the table has no such column."""
+    if name not in table.column_names:
+        return np.full(table.num_rows, np.nan)
+    column = table.column(name).cast(pa.float64())
+    return column.to_numpy(zero_copy_only=False).astype(np.float64)
+
+
+def cloud_training_rows(samples: Samples, unlabelled_per_scene: int, seed: int) -> np.ndarray:
+    """Which samples of selection's candidates (crops keys with ``CLOUD_PREFIX``) train and
+    evaluate: every one whose success is known, plus — in the training split only —
+    ``unlabelled_per_scene`` others per scene, a seeded draw (they teach the class head only).
+    Scene pairs are all kept. Returns the rows, ascending.
+
+    A scene has ~10⁴ candidates and ~10² lifts: without the draw, nine pairs in ten would carry
+    no success label and an epoch would hold few."""
+    keys = np.asarray(samples.scene_ids, dtype=object)[samples.scene]
+    cloud = np.array([k.startswith(CLOUD_PREFIX) for k in keys], dtype=bool)
+    keep = ~cloud | np.isfinite(samples.success)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 17]))
+    rest = np.flatnonzero(cloud & ~keep & (samples.split == "train"))
+    order = rest[np.lexsort((rng.random(len(rest)), samples.scene[rest]))]  # shuffled per scene
+    scene = samples.scene[order]  # ascending
+    rank = np.arange(len(order)) - np.searchsorted(scene, scene, side="left")  # within its scene
+    keep[order[rank < unlabelled_per_scene]] = True
+    return np.flatnonzero(keep)
 
 
 def datasets(
@@ -107,7 +186,12 @@ def datasets(
         mask = samples.split == name
         out[name] = PairDataset(
             scenes,
-            SampleSet(samples.scene[mask], samples.pair_row[mask], samples.label[mask]),
+            SampleSet(
+                samples.scene[mask],
+                samples.pair_row[mask],
+                samples.label[mask],
+                samples.success[mask],
+            ),
             config.points_per_gripper,
             config.scale_m,
             augment_yaw=config.augment_yaw and name == "train",
@@ -134,14 +218,15 @@ def model_predictions(
 ) -> Predictions:
     """The predictions record of a model's class probabilities on the evaluation splits.
 
-    probabilities : split → (s_split, 3) float P(bad, medium, good) of that split's samples,
-        in sample order
+    probabilities : split → (s_split, 3 or 4) float P(bad, medium, good) (and P(success),
+        unused here) of that split's samples, in sample order
     seed : the tie-break keys' seed (the training seed)
     """
     parts = []
     for split in EVAL_SPLITS:
         rows = np.flatnonzero(samples.split == split)
-        parts.append((rows, np.asarray(probabilities[split], dtype=np.float64).reshape(-1, 3)))
+        p = np.asarray(probabilities[split], dtype=np.float64)
+        parts.append((rows, p.reshape(len(rows), -1)[:, :3]))
     rows = np.concatenate([r for r, _ in parts]).astype(np.int64)
     scene_ids = np.asarray(samples.scene_ids, dtype=object)[samples.scene[rows]]
     pair_id = samples.pair_id[rows]
@@ -152,4 +237,32 @@ def model_predictions(
         split=samples.split[rows].tolist(),
         probabilities=np.concatenate([p for _, p in parts]),
         tie_break=tie_break_keys(seed, scene_ids, pair_id.astype(np.int64)),
+    )
+
+
+def cloud_predictions(
+    samples: Samples, probabilities: Mapping[str, np.ndarray], seed: int
+) -> CloudPredictions:
+    """The cloud_predictions record of a model's scores of selection's candidates on the
+    evaluation splits.
+
+    probabilities : split → (s_split, 4) float P(bad, medium, good, success) (NaN success: the
+        model has no such output), in sample order
+    seed : the tie-break keys' seed (the training seed)
+    """
+    rows = np.concatenate([np.flatnonzero(samples.split == s) for s in EVAL_SPLITS])
+    p = np.concatenate(
+        [np.asarray(probabilities[s], dtype=np.float64).reshape(-1, 4) for s in EVAL_SPLITS]
+    )
+    keys = np.asarray(samples.scene_ids, dtype=object)[samples.scene[rows]]
+    scene_ids = np.asarray([scene_of_key(k) for k in keys], dtype=object)
+    pair_id = samples.pair_id[rows]
+    return CloudPredictions(
+        scene_id=scene_ids.tolist(),
+        object_id=samples.object_id[rows].tolist(),
+        pair_id=pair_id.astype(np.int32),
+        split=samples.split[rows].tolist(),
+        p_good=p[:, 2],
+        p_success=p[:, 3],
+        tie_break=tie_break_keys(seed, keys, pair_id.astype(np.int64)),
     )

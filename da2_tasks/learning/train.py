@@ -1,5 +1,11 @@
 """Training Dual-PointNetGPD (docs/spec.md §8): class-weighted NLL, Adam, a checkpoint every epoch.
 
+A model with a success output (``posed``) also learns P(success) where a sample's success is
+known (a simulated lift, or a failed exact check): the loss is the class NLL plus
+``success_weight`` × the binary cross-entropy over those samples only (a masked loss: the
+unknown lifts add nothing), and the epoch kept is the one of the best validation average
+precision of success (balanced accuracy where no validation sample has a success label).
+
 ``fit`` runs the epochs from the last checkpoint in its folder (a killed run resumes there),
 writes ``last.pt`` atomically after every epoch (weights, optimizer, epoch, meta) and reports
 each epoch's train and validation metrics to a callback (the flow writes them into
@@ -20,7 +26,7 @@ import numpy as np
 
 from da2_tasks.config import TrainConfig
 
-KERNEL_VERSION = "train-2"  # covers model.py, data.py, checkpoint.py and this training loop
+KERNEL_VERSION = "train-3"  # covers model.py, data.py, checkpoint.py and this training loop
 LAST_CHECKPOINT = "last.pt"
 BEST_CHECKPOINT = "best.pt"  # the epoch of the best validation balanced accuracy so far
 FINAL_CHECKPOINT = "model.pt"
@@ -29,7 +35,9 @@ CLASS_NAMES = ("bad", "medium", "good")
 
 @dataclass(frozen=True)
 class EpochMetrics:
-    """One pass's metrics. recall : (3,) with NaN for a class absent from the pass."""
+    """One pass's metrics. recall : (3,) with NaN for a class absent from the pass;
+    success_ap : average precision of P(success) over the samples whose success is known (NaN
+    without a success output or such samples)."""
 
     loss: float
     accuracy: float
@@ -37,6 +45,25 @@ class EpochMetrics:
     recall: tuple[float, float, float]
     n_pairs: int
     seconds: float
+    success_ap: float = float("nan")
+
+    @property
+    def selection_score(self) -> float:
+        """What model selection maximises: success AP where known, else balanced accuracy."""
+        return self.success_ap if np.isfinite(self.success_ap) else self.balanced_accuracy
+
+
+def average_precision(scores: np.ndarray, truth: np.ndarray, tie_break: np.ndarray) -> float:
+    """Average precision of ranking ``scores`` descending (ties by ``tie_break``, never by
+    index): the mean over the positives of the precision at each one's rank; NaN without a
+    positive."""
+    truth = np.asarray(truth, dtype=bool)
+    if not truth.any():
+        return float("nan")
+    order = np.lexsort((tie_break, -np.asarray(scores, dtype=np.float64)))
+    hits = truth[order]
+    ranks = np.flatnonzero(hits) + 1.0
+    return float(np.mean(np.arange(1, len(ranks) + 1) / ranks))
 
 
 def confusion_matrix(truth: np.ndarray, predicted: np.ndarray, n_classes: int = 3) -> np.ndarray:
@@ -45,7 +72,9 @@ def confusion_matrix(truth: np.ndarray, predicted: np.ndarray, n_classes: int = 
     return np.bincount(flat, minlength=n_classes * n_classes).reshape(n_classes, n_classes)
 
 
-def metrics_from_confusion(confusion: np.ndarray, loss: float, seconds: float) -> EpochMetrics:
+def metrics_from_confusion(
+    confusion: np.ndarray, loss: float, seconds: float, success_ap: float = float("nan")
+) -> EpochMetrics:
     support = confusion.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         recall = np.where(support > 0, np.diag(confusion) / np.maximum(support, 1), np.nan)
@@ -57,6 +86,7 @@ def metrics_from_confusion(confusion: np.ndarray, loss: float, seconds: float) -
         recall=(float(recall[0]), float(recall[1]), float(recall[2])),
         n_pairs=total,
         seconds=float(seconds),
+        success_ap=float(success_ap),
     )
 
 
@@ -112,42 +142,91 @@ def setup_torch(threads: int, seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def batch_outputs(model, batch: dict, device: str):
+    """A model's (log-probabilities (b, 3), success logit (b,) or None) on a loader batch."""
+    return model.outputs(
+        batch["points_a"].to(device),
+        batch["points_b"].to(device),
+        batch["pose_a"].to(device),
+        batch["pose_b"].to(device),
+    )
+
+
 def predict_probabilities(model, loader, device: str) -> np.ndarray:
-    """(S, 3) float64 class probabilities of a loader's samples, in its order (eval mode)."""
+    """(S, 4) float64 class probabilities P(bad, medium, good) and P(success) (NaN without a
+    success output) of a loader's samples, in its order (eval mode)."""
     import torch
 
     model.eval()
     parts = []
     with torch.no_grad():
         for batch in loader:
-            log_probs = model.log_probs(batch["points_a"].to(device), batch["points_b"].to(device))
-            parts.append(log_probs.exp().cpu().numpy().astype(np.float64))
-    return np.concatenate(parts) if parts else np.zeros((0, 3))
+            log_probs, success = batch_outputs(model, batch, device)
+            p_success = (
+                torch.full((len(log_probs), 1), float("nan"))
+                if success is None
+                else torch.sigmoid(success).cpu()[:, None]
+            )
+            parts.append(
+                torch.cat([log_probs.exp().cpu(), p_success], dim=1).numpy().astype(np.float64)
+            )
+    return np.concatenate(parts) if parts else np.zeros((0, 4))
 
 
-def evaluate_pass(model, loader, weights, device: str) -> tuple[EpochMetrics, np.ndarray]:
-    """Loss and metrics of one pass without gradients; also the (S, 3) probabilities in the
-    loader's order."""
-    import torch
+def batch_loss(log_probs, success_logit, batch: dict, weight, success_weight: float, device):
+    """The training loss of a batch: class-weighted NLL (mean), plus ``success_weight`` × the
+    mean binary cross-entropy of the success logit over the samples whose success is known."""
     from torch.nn import functional as F
+
+    label = batch["label"].to(device)
+    loss = F.nll_loss(log_probs, label, weight=weight)
+    if success_logit is not None and success_weight > 0:
+        target = batch["success"].to(device)
+        known = target.isfinite()
+        if bool(known.any()):
+            loss = loss + success_weight * F.binary_cross_entropy_with_logits(
+                success_logit[known], target[known]
+            )
+    return loss
+
+
+def evaluate_pass(
+    model, loader, weights, device: str, success_weight: float = 1.0
+) -> tuple[EpochMetrics, np.ndarray]:
+    """Loss and metrics of one pass without gradients; also the (S, 4) probabilities (the
+    three classes and success) in the loader's order."""
+    import torch
 
     started = time.perf_counter()
     model.eval()
     weight = torch.as_tensor(weights, device=device)
     confusion = np.zeros((3, 3), np.int64)
-    loss_sum, weight_sum, probabilities = 0.0, 0.0, []
+    loss_sum, weight_sum, probabilities, truth = 0.0, 0.0, [], []
     with torch.no_grad():
         for batch in loader:
-            a, b = batch["points_a"].to(device), batch["points_b"].to(device)
+            log_probs, success = batch_outputs(model, batch, device)
             label = batch["label"].to(device)
-            log_probs = model.log_probs(a, b)
-            loss_sum += float(F.nll_loss(log_probs, label, weight=weight, reduction="sum"))
-            weight_sum += float(weight[label].sum())
+            batch_weight = float(weight[label].sum())
+            loss = batch_loss(log_probs, success, batch, weight, success_weight, device)
+            loss_sum += float(loss) * batch_weight
+            weight_sum += batch_weight
             confusion += confusion_matrix(label.cpu().numpy(), log_probs.argmax(1).cpu().numpy())
-            probabilities.append(log_probs.exp().cpu().numpy())
+            p_success = (
+                torch.full((len(label), 1), float("nan"))
+                if success is None
+                else torch.sigmoid(success).cpu()[:, None]
+            )
+            probabilities.append(torch.cat([log_probs.exp().cpu(), p_success], dim=1).numpy())
+            truth.append(batch["success"].numpy())
     loss = loss_sum / weight_sum if weight_sum else float("nan")
-    stacked = np.concatenate(probabilities) if probabilities else np.zeros((0, 3))
-    return metrics_from_confusion(confusion, loss, time.perf_counter() - started), stacked
+    stacked = np.concatenate(probabilities) if probabilities else np.zeros((0, 4))
+    known_truth = np.concatenate(truth) if truth else np.zeros(0)
+    known = np.isfinite(known_truth) & np.isfinite(stacked[:, 3])
+    ap = average_precision(
+        stacked[known, 3], known_truth[known] > 0.5, np.arange(int(known.sum()))
+    )  # tie-break: the loader's order (a seeded shuffle of no meaning) — scores rarely tie
+    seconds = time.perf_counter() - started
+    return metrics_from_confusion(confusion, loss, seconds, ap), stacked
 
 
 def fit(
@@ -166,12 +245,11 @@ def fit(
 
     make_train_loader : epoch (1-based) → that epoch's training DataLoader
     on_epoch : called after each epoch with (epoch, lr, train metrics, val metrics)
-    best_score : the best validation balanced accuracy of the epochs already run (resuming);
+    best_score : the best validation ``selection_score`` of the epochs already run (resuming);
         ``best.pt`` is rewritten whenever an epoch beats it (model selection on validation)
     Returns the epoch it resumed after (0 for a fresh run).
     """
     import torch
-    from torch.nn import functional as F
 
     from da2_tasks.learning.checkpoint import load_weights, read_checkpoint, save_checkpoint
 
@@ -195,11 +273,10 @@ def fit(
         confusion = np.zeros((3, 3), np.int64)
         loss_sum, weight_sum = 0.0, 0.0
         for batch in make_train_loader(epoch):
-            a, b = batch["points_a"].to(device), batch["points_b"].to(device)
             label = batch["label"].to(device)
             optimizer.zero_grad(set_to_none=True)
-            log_probs = model.log_probs(a, b)
-            loss = F.nll_loss(log_probs, label, weight=weight)
+            log_probs, success = batch_outputs(model, batch, device)
+            loss = batch_loss(log_probs, success, batch, weight, config.success_weight, device)
             loss.backward()
             optimizer.step()
             batch_weight = float(weight[label].sum())
@@ -210,9 +287,9 @@ def fit(
             )
         mean_loss = loss_sum / weight_sum if weight_sum else float("nan")
         train_metrics = metrics_from_confusion(confusion, mean_loss, time.perf_counter() - started)
-        val_metrics, _ = evaluate_pass(model, val_loader, weights, device)
+        val_metrics, _ = evaluate_pass(model, val_loader, weights, device, config.success_weight)
         on_epoch(epoch, lr, train_metrics, val_metrics)  # rows first: a kill before the
-        score = val_metrics.balanced_accuracy  # save reruns the epoch
+        score = val_metrics.selection_score  # save reruns the epoch
         if (np.isfinite(score) and score > best_score) or not (folder / BEST_CHECKPOINT).exists():
             best_score = score if np.isfinite(score) else best_score
             save_checkpoint(folder / BEST_CHECKPOINT, model, meta, None, epoch)
@@ -224,7 +301,7 @@ def fit(
 class Trained:
     """What ``train_and_select`` did: the model chosen and how it was trained."""
 
-    best_epoch: int  # the epoch model.pt holds (best validation balanced accuracy)
+    best_epoch: int  # the epoch model.pt holds (best validation selection_score)
     resumed: int  # the epoch it resumed after (0: a fresh run)
     n_parameters: int
     n_train: int  # training pairs
@@ -247,6 +324,7 @@ def epoch_rows(
             "recall_bad": m.recall[0],
             "recall_medium": m.recall[1],
             "recall_good": m.recall[2],
+            "success_ap": m.success_ap if np.isfinite(m.success_ap) else None,
             "lr": lr,
             "seconds": m.seconds,
             "n_pairs": m.n_pairs,
@@ -265,7 +343,7 @@ def train_and_select(
     say: Callable[[str], None],
 ) -> Trained:
     """Train a model (``fit``, resuming from ``folder/last.pt``), then write ``folder/model.pt``:
-    the epoch of the best validation balanced accuracy (model selection on the validation
+    the epoch of the best validation ``selection_score`` (model selection on the validation
     split; the test split stays untouched).
 
     datasets : {'train', 'val', ...} ``PairDataset``s (``samples.datasets``)
@@ -316,11 +394,14 @@ def train_and_select(
             f"  epoch {epoch:>3}/{config.epochs}  lr {lr:.2e}  train loss "
             f"{train.loss:.3f} acc {train.accuracy:.3f} bal "
             f"{train.balanced_accuracy:.3f}  |  val loss {val.loss:.3f} acc "
-            f"{val.accuracy:.3f} bal {val.balanced_accuracy:.3f}  "
-            f"({train.seconds + val.seconds:.1f} s)"
+            f"{val.accuracy:.3f} bal {val.balanced_accuracy:.3f}"
+            + (f" success AP {val.success_ap:.3f}" if np.isfinite(val.success_ap) else "")
+            + f"  ({train.seconds + val.seconds:.1f} s)"
         )
 
-    best = max((r["balanced_accuracy"] for r in rows if r["split"] == "val"), default=float("-inf"))
+    best = max(
+        (_row_selection_score(r) for r in rows if r["split"] == "val"), default=float("-inf")
+    )
     resumed = fit(model, loader, val_loader, config, weights, folder, meta, device, on_epoch, best)
     if resumed:
         say(f"  resumed after epoch {resumed} from {folder / LAST_CHECKPOINT}")
@@ -330,7 +411,8 @@ def train_and_select(
     load_weights(model, chosen["state_dict"], meta.model_config, best_path)
     best_epoch = int(chosen["epoch"])
     save_checkpoint(folder / FINAL_CHECKPOINT, model, meta, None, best_epoch)
-    say(f"  model = epoch {best_epoch} (best validation balanced accuracy)")
+    chosen_by = "success AP" if np.isfinite(_best_ap(rows)) else "balanced accuracy"
+    say(f"  model = epoch {best_epoch} (best validation {chosen_by})")
     return Trained(
         best_epoch=best_epoch,
         resumed=resumed,
@@ -341,11 +423,24 @@ def train_and_select(
     )
 
 
+def _row_selection_score(row: dict) -> float:
+    ap = row.get("success_ap")
+    return float(ap) if ap is not None and np.isfinite(ap) else float(row["balanced_accuracy"])
+
+
+def _best_ap(rows: list[dict]) -> float:
+    aps = [r.get("success_ap") for r in rows if r["split"] == "val"]
+    return max((float(a) for a in aps if a is not None and np.isfinite(a)), default=float("nan"))
+
+
 def model_config_for(config: TrainConfig):
-    """The network of a training config: its widths' preset, with the config's dropout."""
+    """The network of a training config: its widths' preset, with the config's dropout (and,
+    for posed, its scale)."""
     import dataclasses
 
     from da2_tasks.learning.model import paper_config, tiny_config
 
     base = tiny_config(config.model) if config.widths == "tiny" else paper_config(config.model)
+    if base.kind == "posed":
+        base = dataclasses.replace(base, scale_m=config.scale_m)
     return dataclasses.replace(base, dropout=config.dropout)

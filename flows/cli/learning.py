@@ -1,6 +1,7 @@
 """``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
-da2 train [--preset tiny|paper] [--model siamese|paper] [--epochs N] [--warehouse DIR]
+da2 train [--preset tiny|paper] [--model siamese|paper|posed]
+          [--train-on scene_pairs|cloud_pairs|both] [--epochs N] [--warehouse DIR]
 da2 evaluate [--checkpoint FILE|DIR] [--warehouse DIR]
 
 Bad input (no warehouse, no usable scene pairs, an empty split, a checkpoint whose weights do
@@ -36,7 +37,15 @@ def register(subparsers, show, formatter_class) -> None:
         "--model",
         default=None,
         choices=common.flag_choices(TrainConfig, "model"),
-        help="siamese (shared encoder per gripper) or paper (union cloud); default siamese",
+        help="siamese (shared encoder per gripper), paper (union cloud) or posed (TCP-frame "
+        "crops, pose tokens, P(success)); default siamese",
+    )
+    p.add_argument(
+        "--train-on",
+        default=None,
+        choices=common.flag_choices(TrainConfig, "train_on"),
+        help="scene_pairs (the dataset's mesh-sampled pairs), cloud_pairs (selection's own "
+        "candidates, labelled exactly and lifted) or both; default scene_pairs",
     )
     p.add_argument(
         "--epochs",
@@ -111,16 +120,28 @@ def precheck_training(warehouse: Path, split_config, train_config) -> str | None
                 "select object_id, sum(n_usable) from scenes where status = 'ok' group by 1"
             ).fetchall()
         )
+        candidates = dict(
+            con.sql("select object_id, count(*) from cloud_pairs group by 1").fetchall()
+        )
     finally:
         con.close()
     for name in ("train", "val"):
         members = split.members(name)
         if not members:
             return f"{warehouse}: the {name} split is empty ({len(objects)} objects)"
-        if not sum(int(usable.get(o) or 0) for o in members):
+        if train_config.train_on != "cloud_pairs" and not sum(
+            int(usable.get(o) or 0) for o in members
+        ):
             return (
                 f"{warehouse}: no usable scene pairs in the {name} split (render scenes with "
                 "`da2 dataset`; a pair is usable when visible and free of the table)"
+            )
+        if train_config.train_on != "scene_pairs" and not sum(
+            int(candidates.get(o) or 0) for o in members
+        ):
+            return (
+                f"{warehouse}: --train-on {train_config.train_on} needs selection's candidates "
+                f"(cloud_pairs) of the {name} split's scenes; the warehouse has none"
             )
     return None
 
@@ -130,7 +151,12 @@ def cmd_train(args) -> int:
 
     try:
         train_config = load_train_config(
-            args.preset, model=args.model, epochs=args.epochs, seed=args.seed, device=args.device
+            args.preset,
+            model=args.model,
+            train_on=args.train_on,
+            epochs=args.epochs,
+            seed=args.seed,
+            device=args.device,
         )
     except ConfigError as error:
         return _fail("train", str(error))
