@@ -227,17 +227,11 @@ def crops_key(scene: dict, warehouse: str | Path, voxel_size_m: float, gripper: 
     )
 
 
-def cloud_crops_key(scene: dict, warehouse: str | Path, gripper: str) -> str:
-    """The fingerprint of the scene's ``cloud_pairs`` shard (its task's key: the cloud it
-    selected on and every candidate's pose), the cloud file's path in the warehouse, the
-    gripper."""
-    scene_id = scene["scene_id"]
+def cloud_crops_key(scene_id: str, warehouse: str | Path, cloud_path: str) -> str:
+    """The key of a scene's candidate crops: its ``cloud_pairs`` shard's fingerprint (the
+    cloud_pairs task's key: every input of the cloud file) and the cloud file's path."""
     return stage_key(
-        "cloud-crops",
-        scene_id,
-        _fingerprint(warehouse, "cloud_pairs", scene_id),
-        scene["cloud_path"],
-        gripper_hash(gripper),
+        "cloud-crops", scene_id, _fingerprint(warehouse, "cloud_pairs", scene_id), cloud_path
     )
 
 
@@ -363,10 +357,6 @@ def reach_cache_key(context: Any, p: dict[str, Any]) -> str:
 
 def crops_cache_key(context: Any, p: dict[str, Any]) -> str:
     return crops_key(p["scene"], p["warehouse"], p["voxel_size_m"], p["gripper"])
-
-
-def cloud_crops_cache_key(context: Any, p: dict[str, Any]) -> str:
-    return cloud_crops_key(p["scene"], p["warehouse"], p["gripper"])
 
 
 def predict_cloud_cache_key(context: Any, p: dict[str, Any]) -> str:

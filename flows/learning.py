@@ -5,9 +5,8 @@
   end; ``da2 train`` calls it too (a warehouse without splits gets one).
 - ``scene_crops`` (cached task, one per scene): the scene's cloud voxelised in its canonical
   frame and the crop index of every grasp of a usable pair, ``crops/<scene_id>-<key>.npz``
-  (content-keyed, written atomically; ``da2_tasks.learning.features``); ``cloud_crops`` (cached
-  task, one per scene with ``cloud_pairs``): the crop index of selection's candidates on the
-  scene's fused cloud, ``crops/cloud-<scene_id>-<key>.npz`` (``features.candidate_crops``).
+  (content-keyed, written atomically; ``da2_tasks.learning.features``). The crops of selection's
+  candidates need no task: the ``cloud_pairs`` stage wrote them in each scene's cloud file.
   ``TrainConfig.train_on`` picks which the model trains on.
 - ``train_model`` (cached task): keyed by the split, the crops' keys, the samples and the
   training config (``flows.keys.train_key``) — an unchanged re-run trains nothing; a killed run
@@ -229,57 +228,6 @@ def scene_crops(scene: dict, warehouse: str, voxel_size_m: float, gripper: str) 
     }
 
 
-def cloud_crops_relative(scene_id: str, key: str) -> str:
-    """The crops file of a scene's candidates (``cloud_pairs``), relative to the warehouse."""
-    return f"{CROPS_DIR}/cloud-{scene_id}-{key[:16]}.npz"
-
-
-@task(
-    name="cloud-crops",
-    cache_key_fn=keys.cloud_crops_cache_key,
-    persist_result=True,
-    task_run_name="cloud-crops-{scene[scene_id]}",
-)
-def cloud_crops(scene: dict, warehouse: str, gripper: str) -> dict:
-    """Index the crops of selection's candidates of one scene on its fused cloud.
-
-    scene : {"scene_id", "object_id", "cloud_path"}
-    Returns {"scene_id", "path" (relative), "key", "n_points", "n_pairs"}.
-    """
-    from da2_tasks.grasps.gripper import load_gripper
-    from da2_tasks.learning.features import candidate_crops
-    from da2_tasks.store.warehouse import fixed_width
-
-    key = keys.cloud_crops_key(scene, warehouse, gripper)
-    wh = Warehouse(Path(warehouse))
-    with np.load(wh.root / scene["cloud_path"]) as data:
-        points = data["points"]
-    with wh.connect() as con:
-        pairs = con.sql(
-            "select pair_id, pose_a, pose_b from cloud_pairs where scene_id = ? order by pair_id",
-            params=[scene["scene_id"]],
-        ).to_arrow_table()
-    crops = candidate_crops(
-        points,
-        pairs.column("pair_id").to_numpy(),
-        fixed_width(pairs, "pose_a", 16).reshape(-1, 4, 4),
-        fixed_width(pairs, "pose_b", 16).reshape(-1, 4, 4),
-        load_gripper(gripper),
-    )
-    buffer = io.BytesIO()
-    arrays: dict[str, Any] = crops.arrays()
-    np.savez(buffer, **arrays)
-    path = cloud_crops_relative(scene["scene_id"], key)
-    atomic_write_bytes(buffer.getvalue(), wh.root / path)
-    return {
-        "scene_id": scene["scene_id"],
-        "path": path,
-        "key": key,
-        "n_points": len(crops.points),
-        "n_pairs": len(crops.pair_id),
-    }
-
-
 class CropsOnDisk(Mapping[str, SceneCrops]):
     """scene_id → its crops, read from the files the crops tasks wrote (``results``: their
     results by scene). ``keep``: each file is read once and kept (a task building datasets);
@@ -369,16 +317,18 @@ def _cloud_scene_rows(warehouse: str | Path, splits: tuple[str, ...]) -> list[di
     return [r for r in table.to_pylist() if r["split"] in splits]
 
 
-def prepare_cloud_crops(run: Run, scenes: list[dict], gripper: str) -> dict:
-    """One cloud-crops task per scene; {crops key (``learning.crops_key``): its result}."""
-    futures = {}
-    for s in scenes:
-        scene = {k: s[k] for k in ("scene_id", "object_id", "cloud_path")}
-        key = keys.cloud_crops_key(scene, run.wh.root, gripper)
-        files = [cloud_crops_relative(scene["scene_id"], key)]
-        future = run.submit(cloud_crops, key, [], files, scene, gripper=gripper)
-        futures[future] = learning.crops_key(scene["scene_id"], "cloud_pairs")
-    return run.needed(futures, lambda name: f"cloud crops {name}")
+def prepare_cloud_crops(run: Run, scenes: list[dict]) -> dict:
+    """The crops of selection's candidates of each scene: its ``cloud_pairs`` cloud file, which
+    the cloud_pairs stage wrote with the crops of every candidate grasp (nothing to compute);
+    {crops key (``learning.crops_key``): {"scene_id", "path", "key"}}."""
+    return {
+        learning.crops_key(s["scene_id"], "cloud_pairs"): {
+            "scene_id": s["scene_id"],
+            "path": s["cloud_path"],
+            "key": keys.cloud_crops_key(s["scene_id"], run.wh.root, s["cloud_path"]),
+        }
+        for s in scenes
+    }
 
 
 def training_crops(run: Run, config: TrainConfig, gripper: str, splits: tuple[str, ...]) -> dict:
@@ -394,7 +344,7 @@ def training_crops(run: Run, config: TrainConfig, gripper: str, splits: tuple[st
                 f"{run.wh.root}: train_on = {config.train_on!r} needs cloud_pairs rows of "
                 f"{'/'.join(splits)} scenes; the warehouse has none"
             )
-        crops.update(prepare_cloud_crops(run, scenes, gripper))
+        crops.update(prepare_cloud_crops(run, scenes))
     return crops
 
 
@@ -595,12 +545,9 @@ def checkpoint_model_id(wh: Warehouse, checkpoint: str | Path, model_id: str) ->
     return model_id if keys.file_hash(final) == digest else f"{model_id}-{digest[:8]}"
 
 
-@task(name="predict", cache_key_fn=keys.predict_cache_key, persist_result=True)
-def predict_model(
-    warehouse: str, model_id: str, checkpoint: str, inputs: dict, config: dict
-) -> dict:
-    """Predictions of one checkpoint on every usable pair of the val and test scenes, filed
-    under ``model_id`` (``checkpoint_model_id``)."""
+def _evaluation_probabilities(warehouse: str, checkpoint: str, inputs: dict, config: dict):
+    """A checkpoint's (s, 4) P(bad, medium, good, success) of the val and test samples of
+    ``inputs``' crops: (warehouse, samples, {split: probabilities}, checkpoint meta, config)."""
     from da2_tasks.learning.checkpoint import load_checkpoint
     from da2_tasks.learning.data import make_loader
     from da2_tasks.learning.train import predict_probabilities, resolve_device, setup_torch
@@ -623,6 +570,18 @@ def predict_model(
         )
         for split in EVAL_SPLITS
     }
+    return wh, samples, probabilities, meta, train_config
+
+
+@task(name="predict", cache_key_fn=keys.predict_cache_key, persist_result=True)
+def predict_model(
+    warehouse: str, model_id: str, checkpoint: str, inputs: dict, config: dict
+) -> dict:
+    """Predictions of one checkpoint on every usable pair of the val and test scenes, filed
+    under ``model_id`` (``checkpoint_model_id``)."""
+    wh, samples, probabilities, meta, train_config = _evaluation_probabilities(
+        warehouse, checkpoint, inputs, config
+    )
     record = learning.model_predictions(samples, probabilities, train_config.seed)
     fingerprint = keys.predict_key(model_id, checkpoint, inputs)
     path = wh.write("predictions", model_id, record.to_table(model_id), fingerprint)
@@ -640,28 +599,9 @@ def predict_cloud(
 ) -> dict:
     """``cloud_predictions`` of one checkpoint: its scores of the val/test candidates of
     ``cloud_pairs`` whose success is known, filed under ``model_id``."""
-    from da2_tasks.learning.checkpoint import load_checkpoint
-    from da2_tasks.learning.data import make_loader
-    from da2_tasks.learning.train import predict_probabilities, resolve_device, setup_torch
-
-    train_config = TrainConfig(**config)
-    device = resolve_device(train_config.device)
-    setup_torch(train_config.threads, train_config.seed)
-    model, _ = load_checkpoint(checkpoint, device)
-    wh = Warehouse(Path(warehouse))
-    crops = CropsOnDisk(wh, inputs["crops"], keep=True)
-    samples = read_samples(wh, crops, train_config.min_points)
-    datasets = learning.datasets(samples, crops, train_config)
-    probabilities = {
-        split: predict_probabilities(
-            model,
-            make_loader(
-                datasets[split], train_config.eval_batch_size, 0, shuffle=False, drop_last=False
-            ),
-            device,
-        )
-        for split in EVAL_SPLITS
-    }
+    wh, samples, probabilities, _, train_config = _evaluation_probabilities(
+        warehouse, checkpoint, inputs, config
+    )
     record = learning.cloud_predictions(samples, probabilities, train_config.seed)
     fingerprint = keys.predict_cloud_key(model_id, checkpoint, inputs)
     path = wh.write("cloud_predictions", model_id, record.to_table(model_id), fingerprint)
@@ -758,9 +698,7 @@ def evaluate_flow(warehouse: str, checkpoint: str | None, train_config: dict) ->
     cloud = None
     cloud_scenes = _cloud_scene_rows(warehouse, EVAL_SPLITS)
     if cloud_scenes:  # selection's own candidates: what the picker ranks
-        cloud_inputs, _ = _inputs(
-            run, prepare_cloud_crops(run, cloud_scenes, meta["gripper"]), config.min_points
-        )
+        cloud_inputs, _ = _inputs(run, prepare_cloud_crops(run, cloud_scenes), config.min_points)
         key = keys.predict_cloud_key(model_id, checkpoint, cloud_inputs)
         shards = [("cloud_predictions", model_id)]
         predict = (warehouse, model_id, checkpoint, cloud_inputs, dataclasses.asdict(config))

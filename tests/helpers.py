@@ -179,32 +179,3 @@ def run_da2(args: list[str], env: dict, timeout: float = 60) -> subprocess.Compl
         text=True,
         timeout=timeout,
     )
-
-
-def bench_module(name: str):
-    """A ``bench/`` script as a module (its folder on the path for its own imports): tests that
-    build data the way a benchmark does use the benchmark's code, never a copy of it."""
-    import importlib
-
-    folder = str(Path(__file__).resolve().parents[1] / "bench")
-    if folder not in sys.path:
-        sys.path.insert(0, folder)
-    return importlib.import_module(name)
-
-
-def write_cloud_pairs(root: Path, n_lifts: int = 6) -> int:
-    """Selection's own candidates of every scene of a warehouse, labelled exactly on the mesh
-    with ``n_lifts`` simulated lifts each, written as its ``cloud_pairs`` shards and fused clouds
-    (``bench/bench_picker_data.py``'s generator, as the ``cloud_pairs`` flow will write them).
-    Returns the number of scenes written."""
-    bench = bench_module("bench_picker_data")
-    closed = bench_module("bench_closed_loop")
-    wh = Warehouse(Path(root))
-    reference = closed.score_reference(wh)
-    written = 0
-    for scene in closed.scene_rows(wh, "all", None):
-        data = bench.scene_data(wh, scene, RunConfig(), reference, n_lifts)
-        if data:
-            bench.write_table(wh, scene, data)
-            written += 1
-    return written

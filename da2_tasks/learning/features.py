@@ -149,9 +149,7 @@ class SceneCrops:
     """A scene's network-ready cloud and the crops of the grasps of its usable pairs.
 
     points : (m, 3) float32 — the voxelised object cloud, canonical frame [m]
-    pose_canonical_world : (4, 4) float64 — T_canonical←world of the scene (the identity for
-        the crops of selection's candidates, ``candidate_crops``: their cloud is given in the
-        canonical frame)
+    pose_canonical_world : (4, 4) float64 — T_canonical←world of the scene
     grasp_ids : (u,) int32 — grasps with a crop (those of usable pairs), ascending
     poses : (u, 4, 4) float64 — T_canonical_tcp of those grasps [m]
     offsets : (u + 1,) int64, indices : (k,) int32 — CSR crops over ``grasp_ids``' rows
@@ -177,7 +175,16 @@ class SceneCrops:
 
     @classmethod
     def from_arrays(cls, data) -> SceneCrops:
-        return cls(**{f.name: np.asarray(data[f.name]) for f in dataclasses.fields(cls)})
+        """The crops of a file's arrays: a crops file, or a ``cloud_pairs`` cloud file (the
+        crops of selection's candidates), which names every grasp's pose ``grasp_poses``."""
+        values = {
+            f.name: np.asarray(data[f.name])
+            for f in dataclasses.fields(cls)
+            if f.name != "poses" or "poses" in data
+        }
+        if "poses" not in values:
+            values["poses"] = np.asarray(data["grasp_poses"])[values["grasp_ids"]]
+        return cls(**values)
 
 
 def build_scene_crops(
@@ -212,47 +219,6 @@ def build_scene_crops(
         points=voxels,
         pose_canonical_world=pose_canonical_world,
         grasp_ids=grasp_ids.astype(np.int32),
-        poses=poses,
-        offsets=offsets,
-        indices=indices,
-        pair_id=np.asarray(pair_id, dtype=np.int32)[order],
-        row_a=row_a,
-        row_b=row_b,
-        n_points_a=counts[row_a],
-        n_points_b=counts[row_b],
-    )
-
-
-def candidate_crops(
-    points: np.ndarray,
-    pair_id: np.ndarray,
-    pose_a: np.ndarray,
-    pose_b: np.ndarray,
-    gripper: Gripper,
-) -> SceneCrops:
-    """The crops of selection's candidate pairs on one cloud (the ``cloud_pairs`` of a scene).
-
-    points : (m, 3) — the voxelised (fused) cloud selection ran on, canonical frame [m]
-    pair_id : (p,) int; pose_a, pose_b : (p, 4, 4) T_canonical_tcp of each pair's grippers
-    The pairs' grasps are the distinct poses (``grasp_ids`` number them 0..u−1 in the order of
-    their pose's bytes); each is cropped once (``crop_index``), as selection does.
-    """
-    pose_a = np.asarray(pose_a, dtype=np.float64).reshape(-1, 4, 4)
-    pose_b = np.asarray(pose_b, dtype=np.float64).reshape(-1, 4, 4)
-    p = len(pose_a)
-    flat = np.concatenate([pose_a, pose_b]).reshape(2 * p, 16)
-    unique, inverse = np.unique(flat, axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    poses = unique.reshape(-1, 4, 4)
-    voxels = np.asarray(points, dtype=np.float32).reshape(-1, 3)
-    offsets, indices = crop_index(voxels, poses, gripper)
-    counts = np.diff(offsets).astype(np.int32)
-    order = np.argsort(np.asarray(pair_id), kind="stable")
-    row_a, row_b = inverse[:p][order].astype(np.int32), inverse[p:][order].astype(np.int32)
-    return SceneCrops(
-        points=voxels,
-        pose_canonical_world=np.eye(4),
-        grasp_ids=np.arange(len(poses), dtype=np.int32),
         poses=poses,
         offsets=offsets,
         indices=indices,

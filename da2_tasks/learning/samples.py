@@ -222,12 +222,7 @@ def model_predictions(
         unused here) of that split's samples, in sample order
     seed : the tie-break keys' seed (the training seed)
     """
-    parts = []
-    for split in EVAL_SPLITS:
-        rows = np.flatnonzero(samples.split == split)
-        p = np.asarray(probabilities[split], dtype=np.float64)
-        parts.append((rows, p.reshape(len(rows), -1)[:, :3]))
-    rows = np.concatenate([r for r, _ in parts]).astype(np.int64)
+    rows, p = evaluated(samples, probabilities)
     scene_ids = np.asarray(samples.scene_ids, dtype=object)[samples.scene[rows]]
     pair_id = samples.pair_id[rows]
     return Predictions(
@@ -235,9 +230,22 @@ def model_predictions(
         object_id=samples.object_id[rows].tolist(),
         pair_id=pair_id.astype(np.int32),
         split=samples.split[rows].tolist(),
-        probabilities=np.concatenate([p for _, p in parts]),
+        probabilities=p[:, :3],
         tie_break=tie_break_keys(seed, scene_ids, pair_id.astype(np.int64)),
     )
+
+
+def evaluated(
+    samples: Samples, probabilities: Mapping[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of the evaluation splits' samples (val, then test, each in sample order) and
+    their probabilities (s, k) (``probabilities``: split → (s_split, k))."""
+    rows = [np.flatnonzero(samples.split == split) for split in EVAL_SPLITS]
+    p = [
+        np.asarray(probabilities[split], dtype=np.float64).reshape(len(r), -1)
+        for split, r in zip(EVAL_SPLITS, rows, strict=True)
+    ]
+    return np.concatenate(rows).astype(np.int64), np.concatenate(p)
 
 
 def cloud_predictions(
@@ -250,10 +258,7 @@ def cloud_predictions(
         model has no such output), in sample order
     seed : the tie-break keys' seed (the training seed)
     """
-    rows = np.concatenate([np.flatnonzero(samples.split == s) for s in EVAL_SPLITS])
-    p = np.concatenate(
-        [np.asarray(probabilities[s], dtype=np.float64).reshape(-1, 4) for s in EVAL_SPLITS]
-    )
+    rows, p = evaluated(samples, probabilities)
     keys = np.asarray(samples.scene_ids, dtype=object)[samples.scene[rows]]
     scene_ids = np.asarray([scene_of_key(k) for k in keys], dtype=object)
     pair_id = samples.pair_id[rows]

@@ -71,32 +71,24 @@ def pair_outputs(
     points = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32))
     pose = torch.from_numpy(np.asarray(poses, dtype=np.float32).reshape(-1, 4, 4))
     with torch.no_grad():
-        if hasattr(model, "encode"):  # siamese, posed: one encoder pass per grasp
-            encoded = (
-                torch.cat(
-                    [
-                        model.encode(points[i : i + batch], pose[i : i + batch])
-                        for i in range(0, len(points), batch)
-                    ]
-                )
-                if len(points)
-                else torch.zeros((0, 1))
+        encoded = None
+        if hasattr(model, "encode") and len(points):  # siamese, posed: one pass per grasp
+            encoded = torch.cat(
+                [
+                    model.encode(points[i : i + batch], pose[i : i + batch])
+                    for i in range(0, len(points), batch)
+                ]
             )
-            for i in range(0, m, batch):
-                a = torch.from_numpy(index_a[i : i + batch])
-                b = torch.from_numpy(index_b[i : i + batch])
-                log_probs, success = model.head_outputs(encoded[a], encoded[b], pose[a], pose[b])
-                out[i : i + batch, :3] = log_probs.exp().numpy()
-                if success is not None:
-                    out[i : i + batch, 3] = torch.sigmoid(success).numpy()
-        else:  # paper: the union of both crops, per pair
-            for i in range(0, m, batch):
-                a = torch.from_numpy(index_a[i : i + batch])
-                b = torch.from_numpy(index_b[i : i + batch])
+        for i in range(0, m, batch):
+            a = torch.from_numpy(index_a[i : i + batch])
+            b = torch.from_numpy(index_b[i : i + batch])
+            if encoded is None:  # paper: the union of both crops, per pair
                 log_probs, success = model.outputs(points[a], points[b], pose[a], pose[b])
-                out[i : i + batch, :3] = log_probs.exp().numpy()
-                if success is not None:
-                    out[i : i + batch, 3] = torch.sigmoid(success).numpy()
+            else:
+                log_probs, success = model.head_outputs(encoded[a], encoded[b], pose[a], pose[b])
+            out[i : i + batch, :3] = log_probs.exp().numpy()
+            if success is not None:
+                out[i : i + batch, 3] = torch.sigmoid(success).numpy()
     if counts is not None:
         empty = (np.asarray(counts)[index_a] == 0) | (np.asarray(counts)[index_b] == 0)
         out[empty] = np.nan
