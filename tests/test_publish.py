@@ -321,10 +321,11 @@ def test_loader_batches_crop_inside_each_grippers_box(hf_export):
     from da2_tasks.learning.loader import ExportPairDataset
 
     data = ExportPairDataset(hf_export[1], split="train", points_per_gripper=32, seed=3)
-    assert data.yaw  # training split: the yaw augmentation is on
+    assert data.augment_yaw  # training split: the yaw augmentation is on
     batch = next(iter(make_loader(data, 16, epoch=1, shuffle=True, drop_last=True)))
     again = next(iter(make_loader(data, 16, epoch=1, shuffle=True, drop_last=True)))
-    assert all(torch.equal(batch[k], again[k]) for k in batch)  # deterministic for (seed, epoch)
+    assert all(torch.equal(batch[k], again[k]) for k in batch if k != "success")  # (seed, epoch)
+    assert batch["success"].isnan().all()  # an export holds no lift of a scene pair: unknown
     gripper = load_gripper()
     for arm in ("a", "b"):
         points = batch[f"points_{arm}"].numpy().astype(np.float64) * data.scale_m  # canonical [m]

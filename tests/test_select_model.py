@@ -1,6 +1,7 @@
-"""Selection ranked by a checkpoint (docs/spec.md §8): both model kinds score every candidate pair,
-the siamese path (N encoder passes + head over pairs) equals the model's own log_probs, and the
-closed loop records the model row. Untrained weights: this tests plumbing, not quality."""
+"""Selection ranked by a checkpoint (docs/spec.md §8): every model kind scores every candidate
+pair, the siamese and posed path (N encoder passes + head over pairs) equals the model's own
+outputs, selection ranks by ``scoring.score_candidates`` (P(success) for posed), and the closed
+loop records the model row. Untrained weights: this tests plumbing, not quality."""
 
 from __future__ import annotations
 
@@ -45,10 +46,11 @@ def chair_cloud(tiny_warehouse):
     return export_scene_cloud(Warehouse(tiny_warehouse), scene_id, CONFIG)
 
 
-@pytest.mark.parametrize("kind", ["siamese", "paper"])
+@pytest.mark.parametrize("kind", ["siamese", "paper", "posed"])
 def test_model_ranks_every_candidate(tmp_path, chair_cloud, kind):
     import torch
 
+    from da2_tasks.learning import scoring
     from da2_tasks.learning.features import crop_index, network_points, sample_crops
 
     gripper = load_gripper()
@@ -62,27 +64,43 @@ def test_model_ranks_every_candidate(tmp_path, chair_cloud, kind):
         )
     chosen = selections["model"]
     p_good = chosen.scores["p_good"]
-    assert np.all(np.diff(p_good) <= 0) and np.all((p_good >= 0) & (p_good <= 1))
+    ranked = chosen.scores["p_success"] if kind == "posed" else p_good  # posed: P(success)
+    assert ("p_success" in chosen.scores) == (kind == "posed")
+    assert np.all(np.diff(ranked) <= 0) and np.all((ranked >= 0) & (ranked <= 1))
     total = chosen.scores["p_bad"] + chosen.scores["p_medium"] + p_good
     np.testing.assert_allclose(total, 1.0, rtol=1e-5)
-    # The batched path equals log_probs on the same crops (same rng stream).
+    # The batched path equals the model's own outputs on the same crops (same rng stream).
     rng = np.random.default_rng(7)
     probs = scorer.probabilities(candidates, rng)
     scored = np.flatnonzero(np.isfinite(probs[:, 0]))
     assert kind == "paper" or len(scored) == len(probs)
-    offsets, indices = crop_index(candidates.cloud.points, candidates.grasps.poses, gripper)
-    chosen_idx = sample_crops(
-        offsets, indices, np.arange(len(candidates.grasps)), 32, np.random.default_rng(7)
-    )
+    poses = candidates.grasps.poses
+    offsets, indices = crop_index(candidates.cloud.points, poses, gripper)
+    chosen_idx = sample_crops(offsets, indices, np.arange(len(poses)), 32, np.random.default_rng(7))
     crops = torch.from_numpy(network_points(candidates.cloud.points[chosen_idx], 0.5))
-    a, b = candidates.index_a[scored[:50]], candidates.index_b[scored[:50]]
+    pose = torch.from_numpy(poses.astype(np.float32))
+    a = torch.from_numpy(candidates.index_a[scored[:50]])
+    b = torch.from_numpy(candidates.index_b[scored[:50]])
     with torch.no_grad():
-        direct = (
-            scorer.model.log_probs(crops[torch.from_numpy(a)], crops[torch.from_numpy(b)])
-            .exp()
-            .numpy()
+        log_probs, logit = scorer.model.outputs(crops[a], crops[b], pose[a], pose[b])
+    np.testing.assert_allclose(
+        probs[scored[:50], :3], log_probs.exp().numpy(), rtol=1e-4, atol=1e-6
+    )
+    if kind == "posed":
+        np.testing.assert_allclose(
+            probs[scored[:50], 3], torch.sigmoid(logit).numpy(), rtol=1e-4, atol=1e-6
         )
-    np.testing.assert_allclose(probs[scored[:50]], direct, rtol=1e-4, atol=1e-6)
+    else:
+        assert logit is None and np.isnan(probs[:, 3]).all()
+    # What selection (and so the closed loop) ranks by is score_candidates on the same crops.
+    if kind != "paper":
+        drawn, counts = scoring.grasp_crops(
+            candidates.cloud.points, poses, gripper, 32, 0.5, np.random.default_rng(7)
+        )
+        ranking = scoring.score_candidates(
+            scorer.model, drawn, poses, candidates.index_a, candidates.index_b, counts=counts
+        )
+        np.testing.assert_allclose(ranking, probs[:, 3 if kind == "posed" else 2], atol=1e-6)
 
 
 def candidates_scored(scorer, candidates):
