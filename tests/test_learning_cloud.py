@@ -6,14 +6,14 @@ cloud predictions and their SQL, ``score_candidates``, and reproducible predicti
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
-from da2_tasks.config import SplitConfig, load_train_config  # noqa: E402
-from tests.helpers import write_cloud_pairs  # noqa: E402
+from da2_tasks.config import SplitConfig, load_config, load_train_config  # noqa: E402
 
 POSED = {
     "model": "posed",
@@ -27,15 +27,38 @@ POSED = {
 }
 
 
+def first_scene_pairs(con, limit: int | None = None):
+    """The cloud file of the first scene with candidates and its cloud_pairs rows (pair_id,
+    pose_a, pose_b) by pair_id, the first ``limit`` of them."""
+    scene_id, path = con.sql(
+        "select scene_id, any_value(cloud_path) from cloud_pairs group by 1 order by 1 limit 1"
+    ).fetchall()[0]
+    pairs = con.sql(
+        "select pair_id, pose_a, pose_b from cloud_pairs where scene_id = ? order by pair_id "
+        + ("" if limit is None else f"limit {int(limit)}"),
+        params=[scene_id],
+    ).to_arrow_table()
+    return path, pairs
+
+
 @pytest.fixture(scope="module")
-def cloud_warehouse(tiny_warehouse, tmp_path_factory):
-    """A copy of the tiny warehouse with splits and every scene's cloud_pairs (6 lifts each)."""
+def cloud_warehouse(tiny_warehouse, tmp_path_factory, prefect_harness):
+    """A copy of the tiny warehouse with splits and every scene's cloud_pairs (the real stage,
+    6 lifts per scene)."""
+    import dataclasses
+
+    from flows.cloud_pairs import run_cloud_pairs
     from flows.learning import update_splits
 
     root = tmp_path_factory.mktemp("learning-cloud") / "wh"
     shutil.copytree(tiny_warehouse, root)
     update_splits(root, SplitConfig())
-    assert write_cloud_pairs(root, n_lifts=6) > 0
+    config = load_config("tiny")
+    config = dataclasses.replace(
+        config, select=dataclasses.replace(config.select, cloud_pair_lifts=6)
+    )
+    summary = run_cloud_pairs(root, config)
+    assert summary["n_failed"] == 0 and summary["n_pairs"] > 0, summary
     return root
 
 
@@ -79,36 +102,32 @@ def test_cloud_samples_label_what_the_picker_needs(cloud_warehouse):
     assert known > 0  # some true pairs were lifted
 
 
-def test_candidate_crops_are_the_closing_boxes_of_each_pose(cloud_warehouse):
+def test_the_crops_of_a_candidate_are_its_grippers_closing_boxes(cloud_warehouse):
+    """What training reads of a scene's candidates (``SceneCrops.from_arrays`` of its cloud
+    file): each pair's two poses are cloud_pairs' pose_a/pose_b, and each crop is exactly the
+    cloud's voxels inside that gripper's closing box."""
     from da2_tasks.grasps.gripper import load_gripper
-    from da2_tasks.learning.features import candidate_crops
+    from da2_tasks.learning.features import SceneCrops
     from da2_tasks.store.queries import connect
     from da2_tasks.store.warehouse import fixed_width
 
-    con = connect(cloud_warehouse)
-    scene_id, path = con.sql(
-        "select scene_id, any_value(cloud_path) from cloud_pairs group by 1 order by 1 limit 1"
-    ).fetchall()[0]
-    pairs = con.sql(
-        "select pair_id, pose_a, pose_b from cloud_pairs where scene_id = ? order by pair_id desc",
-        params=[scene_id],
-    ).to_arrow_table()  # descending: the crops list pairs by pair_id all the same
-    pose_a = fixed_width(pairs, "pose_a", 16).reshape(-1, 4, 4)
-    pose_b = fixed_width(pairs, "pose_b", 16).reshape(-1, 4, 4)
+    path, pairs = first_scene_pairs(connect(cloud_warehouse))
     with np.load(cloud_warehouse / path) as data:
-        points = data["points"]
+        crops = SceneCrops.from_arrays(data)
+    assert np.array_equal(crops.pair_id, pairs.column("pair_id").to_numpy())
+    np.testing.assert_array_equal(
+        crops.poses[crops.row_a], fixed_width(pairs, "pose_a", 16).reshape(-1, 4, 4)
+    )
+    np.testing.assert_array_equal(
+        crops.poses[crops.row_b], fixed_width(pairs, "pose_b", 16).reshape(-1, 4, 4)
+    )
     gripper = load_gripper("robotiq_2f85")
-    crops = candidate_crops(points, pairs.column("pair_id").to_numpy(), pose_a, pose_b, gripper)
-    order = np.argsort(pairs.column("pair_id").to_numpy())
-    assert np.array_equal(crops.pair_id, np.sort(pairs.column("pair_id").to_numpy()))
-    np.testing.assert_array_equal(crops.poses[crops.row_a], pose_a[order])
-    np.testing.assert_array_equal(crops.poses[crops.row_b], pose_b[order])
-    assert len(np.unique(crops.poses.reshape(-1, 16), axis=0)) == len(crops.poses)
+    points = crops.points.astype(np.float64)
     for row in range(0, len(crops.poses), max(1, len(crops.poses) // 5)):
-        local = (points.astype(np.float64) - crops.poses[row, :3, 3]) @ crops.poses[row, :3, :3]
+        local = (points - crops.poses[row, :3, 3]) @ crops.poses[row, :3, :3]
         inside = np.all((local >= gripper.closing_min) & (local <= gripper.closing_max), axis=1)
         members = crops.indices[crops.offsets[row] : crops.offsets[row + 1]]
-        assert np.array_equal(members, np.flatnonzero(inside))
+        assert np.array_equal(np.sort(members), np.flatnonzero(inside))
 
 
 def test_cloud_training_rows_keep_every_known_success_and_a_few_others(cloud_warehouse):
@@ -182,13 +201,30 @@ def test_posed_trains_on_both_sources_and_is_evaluated_on_the_candidates(trained
         order = np.lexsort((tie, -score))
         assert row["top1_success"] == float(truth[order[0]])
         assert row["top_k_precision"] == pytest.approx(truth[order[:3]].mean())
+    # learning_ranking's AP of "good" (scene pairs): the same definition over p_good
     good = run_query(
-        con, "learning_average_precision", model_id=result["model_id"], split="test"
+        con, "learning_ranking", model_id=result["model_id"], split="test", k=10
     ).to_pylist()
     assert {r["method"] for r in good} >= {"model", "random", "oracle"}
+    pairs = con.sql(
+        "select pr.scene_id, pr.p_good, pr.tie_break, ps.label = 2 from predictions pr "
+        "join pair_scores ps using (object_id, pair_id) "
+        "where pr.model_id = ? and pr.split = 'test'",
+        params=[result["model_id"]],
+    ).fetchall()
     for r in good:
         if r["method"] == "oracle" and r["good_fraction"]:
             assert r["average_precision"] == pytest.approx(1.0)  # Q ranks every good pair first
+        if r["method"] == "model":
+            mine = [p for p in pairs if p[0] == r["scene_id"]]
+            expected = average_precision(
+                np.array([p[1] for p in mine]),
+                np.array([p[3] for p in mine]),
+                np.array([p[2] for p in mine]),
+            )
+            assert (r["average_precision"] is None) == (not np.isfinite(expected))
+            if np.isfinite(expected):
+                assert r["average_precision"] == pytest.approx(expected)
 
 
 def test_score_candidates_is_swap_invariant_and_ranks_by_success(trained_posed):
@@ -200,14 +236,7 @@ def test_score_candidates_is_swap_invariant_and_ranks_by_success(trained_posed):
 
     root, _, result, _ = trained_posed
     model, meta = load_checkpoint(root / result["checkpoint_path"])
-    con = connect(root)
-    scene_id, path = con.sql(
-        "select scene_id, any_value(cloud_path) from cloud_pairs group by 1 order by 1 limit 1"
-    ).fetchall()[0]
-    pairs = con.sql(
-        "select pose_a, pose_b from cloud_pairs where scene_id = ? order by pair_id limit 300",
-        params=[scene_id],
-    ).to_arrow_table()
+    path, pairs = first_scene_pairs(connect(root), limit=300)
     poses = np.concatenate(
         [fixed_width(pairs, c, 16).reshape(-1, 4, 4) for c in ("pose_a", "pose_b")]
     )
@@ -277,3 +306,34 @@ def test_same_warehouse_preset_and_seed_give_identical_predictions(
     first = predictions(root, "cloud_predictions", result["model_id"])
     moved = predictions(other, "cloud_predictions", reseeded["model_id"])
     assert [r["score"] for r in first] != [r["score"] for r in moved]
+
+
+def test_closed_loop_defaults_to_the_latest_model_and_ranks_by_its_success(trained_posed, tmp_path):
+    """``da2 closed-loop`` without a checkpoint judges the warehouse's latest model (the posed
+    one just trained): one 'model' pick per test scene under its id, ranked by P(success) (a
+    probability), beside the references, every pick checked and lifted."""
+    from da2_tasks.store.queries import connect
+    from flows.select import run_closed_loop
+
+    root, _, result, _ = trained_posed
+    copy = tmp_path / "wh"
+    shutil.copytree(root, copy)
+    summary = run_closed_loop(copy, load_config("tiny"), None, "test")
+    assert summary["n_failed"] == 0 and result["model_id"] in summary["models"]
+    assert [Path(c).resolve() for c in summary["checkpoints"]] == [
+        (copy / result["checkpoint_path"]).resolve()
+    ]
+    rows = (
+        connect(copy)
+        .sql(
+            "select scene_id, method, model_id, status, selected_score, success "
+            "from selection_checks order by scene_id, method"
+        )
+        .fetchall()
+    )
+    models = [r for r in rows if r[1] == "model"]
+    assert models and len(models) == len({r[0] for r in rows})  # one model pick per scene
+    for _, _, model_id, status, score, success in models:
+        assert model_id == result["model_id"]
+        assert status != "ok" or (0.0 <= score <= 1.0 and success is not None)
+    assert {"analytic", "random", "oracle"} <= {r[1] for r in rows}

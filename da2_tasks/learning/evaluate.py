@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-RANKING_METRICS = ("top1_good", "top_k_precision", "regret_at_1", "spearman")
+RANKING_METRICS = ("top1_good", "top_k_precision", "regret_at_1", "spearman", "average_precision")
 METHOD_ORDER = ("model", "analytic-cloud", "random", "oracle")
 METHOD_COLOURS = {"model": "C0", "analytic-cloud": "C2", "random": "C7", "oracle": "C1"}
 
@@ -78,6 +78,7 @@ def _method_rank(method: str) -> int:
 
 def format_ranking(summary: dict[str, dict], k: int) -> str:
     header = ["method", "scenes", "top-1 good", f"top-{k} precision", "regret@1", "Spearman ρ"]
+    header.append("AP of good")
     body = [
         [method, str(entry["n_scenes"])] + [entry[m].text() for m in RANKING_METRICS]
         for method, entry in summary.items()

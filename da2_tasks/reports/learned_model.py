@@ -36,6 +36,7 @@ METRIC_NAMES = {
     "top_k_precision": f"top-{RANKING_K} precision",
     "regret_at_1": "regret@1",
     "spearman": "Spearman ρ",
+    "average_precision": "AP of good",
 }
 
 
@@ -203,7 +204,7 @@ def interval_text(interval: Any) -> str:
 
 
 def ranking_header(k: int) -> list[str]:
-    return ["method", "scenes", "top-1 good", f"top-{k} precision", "regret@1", "Spearman ρ"]
+    return ["method", "scenes", *(METRIC_NAMES[m].replace("10", str(k)) for m in RANKING_METRICS)]
 
 
 def ranking_table(results: LearningResults, split: str) -> list[list[Any]]:
