@@ -1006,6 +1006,10 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 
+# The learn dataset preset's picker (issue 20): tiny's CPU schedule for the posed model on the
+# scene pairs and selection's own candidates (cloud_pairs); ≤ 30 min on 2 cores.
+TRAIN_PRESETS["learn"] = {**TRAIN_PRESETS["tiny"], "model": "posed", "train_on": "both"}
+
 # TrainConfig fields that change how training runs, never what it produces.
 TRAIN_EXECUTION_ONLY = frozenset({"num_workers", "threads", "device", "eval_batch_size"})
 # TrainConfig fields added after models were trained, with the value that reproduces those

@@ -1,6 +1,6 @@
 """``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
-da2 train [--preset tiny|paper] [--model siamese|paper|posed]
+da2 train [--preset tiny|learn|paper] [--model siamese|paper|posed]
           [--train-on scene_pairs|cloud_pairs|both] [--epochs N] [--warehouse DIR]
 da2 evaluate [--checkpoint FILE|DIR] [--warehouse DIR]
 
@@ -31,7 +31,8 @@ def register(subparsers, show, formatter_class) -> None:
         "--preset",
         default="tiny",
         choices=tuple(TRAIN_PRESETS),
-        help="training preset: tiny (CPU, minutes) or paper (docs/spec.md §8 schedule, GPU)",
+        help="training preset: tiny (CPU, minutes), learn (tiny's schedule for the posed model "
+        "on scene and cloud pairs) or paper (docs/spec.md §8 schedule, GPU)",
     )
     p.add_argument(
         "--model",
