@@ -178,7 +178,8 @@ def test_posed_trains_on_both_sources_and_is_evaluated_on_the_candidates(trained
     assert evaluation["cloud"]["n_predictions"] > 0
     predictions = con.sql(
         "select p.scene_id, p.pair_id, p.score, p.p_success, p.tie_break, "
-        "case when not (c.collision_free and c.force_closure) then false else c.success end "
+        "case when not (c.collision_free and c.force_closure) then false else c.success end, "
+        "c.analytic_force_closure, c.analytic_score "
         "from cloud_predictions p join cloud_pairs c using (scene_id, pair_id) "
         "where p.model_id = ? and p.split = 'test'",
         params=[result["model_id"]],
@@ -188,19 +189,38 @@ def test_posed_trains_on_both_sources_and_is_evaluated_on_the_candidates(trained
     ranking = run_query(
         con, "learning_cloud_ranking", model_id=result["model_id"], split="test", k=3
     ).to_pylist()
-    for row in (r for r in ranking if r["method"] == "model"):
+    assert {r["method"] for r in ranking} == {"model", "analytic", "random"}
+    for row in (r for r in ranking if r["method"] != "random"):
         mine = [r for r in predictions if r[0] == row["scene_id"]]
         score = np.array([r[2] for r in mine])
         truth = np.array([r[5] for r in mine])
         tie = np.array([r[4] for r in mine])
-        expected = average_precision(score, truth, tie)
+        if row["method"] == "model":
+            expected = average_precision(score, truth, tie)
+            order = np.lexsort((tie, -score))
+        else:  # as selection's analytic: the cloud's force closure first, then its Q
+            closure = np.array([r[6] for r in mine], dtype=bool)
+            q = np.array([np.nan if r[7] is None else r[7] for r in mine])
+            order = np.lexsort((tie, -np.nan_to_num(q, nan=-np.inf), ~closure))
+            ranks = np.flatnonzero(truth[order]) + 1.0
+            expected = np.mean(np.arange(1, len(ranks) + 1) / ranks) if len(ranks) else np.nan
         if np.isfinite(expected):
             assert row["average_precision"] == pytest.approx(expected)
         else:
             assert row["average_precision"] is None
-        order = np.lexsort((tie, -score))
         assert row["top1_success"] == float(truth[order[0]])
         assert row["top_k_precision"] == pytest.approx(truth[order[:3]].mean())
+    # da2 evaluate prints the same per-scene rows as means with intervals over objects
+    from da2_tasks.reports.learning import evaluation_report
+
+    report = evaluation_report(root, result["model_id"], k=3)
+    summary = report["cloud_ranking"]["test"]
+    assert set(summary) == {"model", "analytic", "random"} and "AP of success" in report["text"]
+    model_rows = [r for r in ranking if r["method"] == "model"]
+    assert summary["model"]["n_scenes"] == len(model_rows)
+    assert summary["model"]["top1_success"].mean == pytest.approx(
+        np.mean([r["top1_success"] for r in model_rows])
+    )
     # learning_ranking's AP of "good" (scene pairs): the same definition over p_good
     good = run_query(
         con, "learning_ranking", model_id=result["model_id"], split="test", k=10

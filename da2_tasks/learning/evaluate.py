@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 RANKING_METRICS = ("top1_good", "top_k_precision", "regret_at_1", "spearman", "average_precision")
+# learning_cloud_ranking's per-scene metrics: selection's candidates judged by success
+CLOUD_RANKING_METRICS = ("top1_success", "top_k_precision", "average_precision")
 METHOD_ORDER = ("model", "analytic-cloud", "random", "oracle")
 METHOD_COLOURS = {"model": "C0", "analytic-cloud": "C2", "random": "C7", "oracle": "C1"}
 
@@ -54,15 +56,18 @@ def bootstrap_mean(
     return Interval(float(values.mean()), float(low), float(high))
 
 
-def ranking_summary(rows: list[dict], seed: int, n_boot: int = 2000) -> dict[str, dict]:
-    """{method: {metric: Interval, "n_scenes": int}} from ``learning_ranking.sql`` rows."""
+def ranking_summary(
+    rows: list[dict], seed: int, n_boot: int = 2000, metrics: tuple[str, ...] = RANKING_METRICS
+) -> dict[str, dict]:
+    """{method: {metric: Interval, "n_scenes": int}} from ``learning_ranking.sql`` rows (or
+    ``learning_cloud_ranking.sql``'s, with ``CLOUD_RANKING_METRICS``)."""
     summary: dict[str, dict] = {}
     methods = sorted({r["method"] for r in rows}, key=_method_rank)
     for method in methods:
         mine = [r for r in rows if r["method"] == method]
         groups = np.asarray([r["object_id"] for r in mine], dtype=object)
         entry: dict = {"n_scenes": len(mine)}
-        for k, metric in enumerate(RANKING_METRICS):
+        for k, metric in enumerate(metrics):
             values = np.asarray(
                 [np.nan if r[metric] is None else r[metric] for r in mine], dtype=np.float64
             )
@@ -76,14 +81,19 @@ def _method_rank(method: str) -> int:
     return METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER)
 
 
-def format_ranking(summary: dict[str, dict], k: int) -> str:
-    header = ["method", "scenes", "top-1 good", f"top-{k} precision", "regret@1", "Spearman ρ"]
-    header.append("AP of good")
+def format_ranking(summary: dict[str, dict], k: int, cloud: bool = False) -> str:
+    """The table of a ``ranking_summary``: of scene pairs by P(good), or (``cloud``) of
+    selection's candidates by success."""
+    if cloud:
+        names = ["top-1 success", f"top-{k} precision", "AP of success"]
+    else:
+        names = ["top-1 good", f"top-{k} precision", "regret@1", "Spearman ρ", "AP of good"]
+    metrics = CLOUD_RANKING_METRICS if cloud else RANKING_METRICS
     body = [
-        [method, str(entry["n_scenes"])] + [entry[m].text() for m in RANKING_METRICS]
+        [method, str(entry["n_scenes"])] + [entry[m].text() for m in metrics]
         for method, entry in summary.items()
     ]
-    return _text_table(header, body)
+    return _text_table(["method", "scenes", *names], body)
 
 
 def format_classification(rows: dict[str, dict]) -> str:

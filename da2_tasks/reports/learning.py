@@ -15,6 +15,7 @@ from typing import Any
 
 from da2_tasks import plotting
 from da2_tasks.learning import evaluate
+from da2_tasks.learning.samples import EVAL_SPLITS
 from da2_tasks.reports.learned_model import (
     BOOTSTRAP_SEED,
     RANKING_K,
@@ -27,6 +28,7 @@ from da2_tasks.reports.learned_model import (
 )
 from da2_tasks.reports.report import REPORT_FIGURES
 from da2_tasks.store.files import write_public
+from da2_tasks.store.queries import rows
 from da2_tasks.store.warehouse import Warehouse
 
 REPORTS_DIR = "reports"
@@ -39,11 +41,21 @@ def evaluation_report(
     over objects.
 
     Returns {"classification": {split: row}, "confusion": {split: cells},
-    "ranking": {split: {method: {metric: Interval}}}, "text": a printable summary,
+    "ranking": {split: {method: {metric: Interval}}}, "cloud_ranking": the same of selection's
+    candidates (``learning_cloud_ranking``; empty without cloud_predictions), "text": a
+    printable summary,
     "results": the ``LearningResults`` (what ``learning_figures`` draws)}.
     """
     with Warehouse(Path(warehouse)).connect() as con:
         results = model_results(con, model_row(con, model_id), k, seed)
+        cloud = {
+            split: evaluate.ranking_summary(
+                rows(con, "learning_cloud_ranking", model_id=model_id, split=split, k=k),
+                seed,
+                metrics=evaluate.CLOUD_RANKING_METRICS,
+            )
+            for split in EVAL_SPLITS
+        }
     text = [f"model {model_id}: classification (val and test objects)"]
     text.append(evaluate.format_classification(results.classification))
     for split, ranking in results.ranking.items():
@@ -53,10 +65,20 @@ def evaluation_report(
                 f"interval over objects]; references on the same pairs"
             )
             text.append(evaluate.format_ranking(ranking, k))
+    for split, ranking in cloud.items():
+        if ranking:
+            text.append(
+                f"\nselection's own candidates of {split} scenes whose success is known "
+                "(cloud_pairs), ranked by the model's score (P(success), else P(good)), by "
+                "analytic-from-cloud and at random; judged by success (collision-free, force "
+                "closure, lifted)"
+            )
+            text.append(evaluate.format_ranking(ranking, k, cloud=True))
     return {
         "classification": results.classification,
         "confusion": results.confusion,
         "ranking": results.ranking,
+        "cloud_ranking": cloud,
         "text": "\n".join(text),
         "results": results,
     }
