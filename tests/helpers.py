@@ -4,6 +4,7 @@ and the `da2` command as a subprocess. Test modules import from here, never from
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import time
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import duckdb
 
-from da2_tasks.config import RunConfig, load_config
+from da2_tasks.config import RunConfig, SplitConfig, TrainConfig, load_config
 from da2_tasks.store.files import SQL_DIR
 from da2_tasks.store.warehouse import Warehouse
 from schemas import SCHEMAS
@@ -179,3 +180,15 @@ def run_da2(args: list[str], env: dict, timeout: float = 60) -> subprocess.Compl
         text=True,
         timeout=timeout,
     )
+
+
+def trained_copy(
+    source: Path, root: Path, config: TrainConfig
+) -> tuple[Path, TrainConfig, dict, dict]:
+    """A copy of ``source`` at ``root``, trained with ``config`` (the default split) and
+    evaluated: (root, config, the training summary, the evaluation summary)."""
+    from flows.learning import run_evaluation, run_training
+
+    shutil.copytree(source, root)
+    result = run_training(root, config, SplitConfig())
+    return root, config, result, run_evaluation(root, None, config)

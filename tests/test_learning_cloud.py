@@ -14,6 +14,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from da2_tasks.config import SplitConfig, load_config, load_train_config  # noqa: E402
+from tests.helpers import trained_copy  # noqa: E402
 
 POSED = {
     "model": "posed",
@@ -65,14 +66,8 @@ def cloud_warehouse(tiny_warehouse, tmp_path_factory, prefect_harness):
 @pytest.fixture(scope="module")
 def trained_posed(cloud_warehouse, tmp_path_factory, prefect_harness):
     """The posed model trained on both sources (2 epochs) and evaluated, in a copy."""
-    from flows.learning import run_evaluation, run_training
-
     root = tmp_path_factory.mktemp("posed") / "wh"
-    shutil.copytree(cloud_warehouse, root)
-    config = load_train_config("tiny", **POSED)
-    result = run_training(root, config, SplitConfig())
-    evaluation = run_evaluation(root, None, config)
-    return root, config, result, evaluation
+    return trained_copy(cloud_warehouse, root, load_train_config("tiny", **POSED))
 
 
 def test_cloud_samples_label_what_the_picker_needs(cloud_warehouse):

@@ -13,6 +13,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from da2_tasks.config import SplitConfig, load_train_config  # noqa: E402
+from tests.helpers import trained_copy  # noqa: E402
 
 TINY = {"epochs": 1, "batch_size": 32, "points_per_gripper": 32, "max_pairs_per_epoch": 0}
 
@@ -20,14 +21,8 @@ TINY = {"epochs": 1, "batch_size": 32, "points_per_gripper": 32, "max_pairs_per_
 @pytest.fixture(scope="module")
 def trained(tiny_warehouse, tmp_path_factory, prefect_harness):
     """A copy of the tiny warehouse, trained once (1 epoch, tiny widths) and evaluated."""
-    from flows.learning import run_evaluation, run_training
-
     root = tmp_path_factory.mktemp("learning-flow") / "wh"
-    shutil.copytree(tiny_warehouse, root)
-    config = load_train_config("tiny", **TINY)
-    result = run_training(root, config, SplitConfig())
-    evaluation = run_evaluation(root, None, config)
-    return root, config, result, evaluation
+    return trained_copy(tiny_warehouse, root, load_train_config("tiny", **TINY))
 
 
 def test_train_writes_checkpoint_epochs_and_models_rows(trained):

@@ -222,30 +222,34 @@ def model_predictions(
         unused here) of that split's samples, in sample order
     seed : the tie-break keys' seed (the training seed)
     """
-    rows, p = evaluated(samples, probabilities)
-    scene_ids = np.asarray(samples.scene_ids, dtype=object)[samples.scene[rows]]
-    pair_id = samples.pair_id[rows]
+    columns, p, keys = evaluated(samples, probabilities)
     return Predictions(
-        scene_id=scene_ids.tolist(),
-        object_id=samples.object_id[rows].tolist(),
-        pair_id=pair_id.astype(np.int32),
-        split=samples.split[rows].tolist(),
+        **columns,
         probabilities=p[:, :3],
-        tie_break=tie_break_keys(seed, scene_ids, pair_id.astype(np.int64)),
+        tie_break=tie_break_keys(seed, keys, columns["pair_id"].astype(np.int64)),
     )
 
 
 def evaluated(
     samples: Samples, probabilities: Mapping[str, np.ndarray]
-) -> tuple[np.ndarray, np.ndarray]:
-    """The rows of the evaluation splits' samples (val, then test, each in sample order) and
-    their probabilities (s, k) (``probabilities``: split → (s_split, k))."""
-    rows = [np.flatnonzero(samples.split == split) for split in EVAL_SPLITS]
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
+    """The evaluation splits' samples (val, then test, each in sample order): their record
+    columns (scene_id — the scene, not its crops key —, object_id, pair_id, split), their
+    probabilities (s, k) (``probabilities``: split → (s_split, k)) and their crops keys (s,)."""
+    picked = [np.flatnonzero(samples.split == split) for split in EVAL_SPLITS]
     p = [
         np.asarray(probabilities[split], dtype=np.float64).reshape(len(r), -1)
-        for split, r in zip(EVAL_SPLITS, rows, strict=True)
+        for split, r in zip(EVAL_SPLITS, picked, strict=True)
     ]
-    return np.concatenate(rows).astype(np.int64), np.concatenate(p)
+    rows = np.concatenate(picked).astype(np.int64)
+    keys = np.asarray(samples.scene_ids, dtype=object)[samples.scene[rows]]
+    columns = {
+        "scene_id": [scene_of_key(k) for k in keys],
+        "object_id": samples.object_id[rows].tolist(),
+        "pair_id": samples.pair_id[rows].astype(np.int32),
+        "split": samples.split[rows].tolist(),
+    }
+    return columns, np.concatenate(p), keys
 
 
 def cloud_predictions(
@@ -258,16 +262,10 @@ def cloud_predictions(
         model has no such output), in sample order
     seed : the tie-break keys' seed (the training seed)
     """
-    rows, p = evaluated(samples, probabilities)
-    keys = np.asarray(samples.scene_ids, dtype=object)[samples.scene[rows]]
-    scene_ids = np.asarray([scene_of_key(k) for k in keys], dtype=object)
-    pair_id = samples.pair_id[rows]
+    columns, p, keys = evaluated(samples, probabilities)
     return CloudPredictions(
-        scene_id=scene_ids.tolist(),
-        object_id=samples.object_id[rows].tolist(),
-        pair_id=pair_id.astype(np.int32),
-        split=samples.split[rows].tolist(),
+        **columns,
         p_good=p[:, 2],
         p_success=p[:, 3],
-        tie_break=tie_break_keys(seed, keys, pair_id.astype(np.int64)),
+        tie_break=tie_break_keys(seed, keys, columns["pair_id"].astype(np.int64)),
     )

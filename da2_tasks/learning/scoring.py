@@ -104,16 +104,9 @@ def ranking_column(outputs: np.ndarray) -> np.ndarray:
     return outputs[:, 2]
 
 
-def score_candidates(
-    model,
-    crops: np.ndarray,
-    poses: np.ndarray,
-    index_a: np.ndarray,
-    index_b: np.ndarray,
-    batch: int = 4096,
-    counts: np.ndarray | None = None,
-) -> np.ndarray:
+def score_candidates(model, *pairs, **options) -> np.ndarray:
     """(m,) float64 — P(success) (posed) or P(good) (siamese, paper) of each candidate pair,
-    NaN for a pair with an empty crop: what the closed loop and ``da2 select`` rank by
-    (``pair_outputs``, ``ranking_column``)."""
-    return ranking_column(pair_outputs(model, crops, poses, index_a, index_b, batch, counts))
+    NaN for a pair with an empty crop: what the closed loop and ``da2 select`` rank by.
+    Arguments as ``pair_outputs`` (crops, poses, index_a, index_b; batch, counts), whose
+    outputs ``ranking_column`` reduces."""
+    return ranking_column(pair_outputs(model, *pairs, **options))
