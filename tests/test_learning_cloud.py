@@ -352,3 +352,21 @@ def test_closed_loop_defaults_to_the_latest_model_and_ranks_by_its_success(train
         assert model_id == result["model_id"]
         assert status != "ok" or (0.0 <= score <= 1.0 and success is not None)
     assert {"analytic", "random", "oracle"} <= {r[1] for r in rows}
+
+
+def test_train_on_cloud_pairs_without_them_is_one_line(tiny_warehouse, tmp_path, capsys):
+    """``da2 train --train-on cloud_pairs`` on a warehouse whose cloud_pairs stage never ran:
+    exit 2, one line naming what is missing, nothing written."""
+    from flows.cli import main
+
+    root = tmp_path / "wh"
+    shutil.copytree(tiny_warehouse, root)
+
+    def data_files():  # zero-row shards of absent tables are views' scaffolding, not data
+        return sorted(p for p in root.rglob("*") if p.is_file() and "shard=_empty" not in str(p))
+
+    before = data_files()
+    assert main(["train", "--warehouse", str(root), "--train-on", "cloud_pairs"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "cloud_pairs" in err and "\n" not in err
+    assert data_files() == before

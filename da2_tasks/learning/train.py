@@ -28,7 +28,7 @@ from da2_tasks.config import TrainConfig
 
 KERNEL_VERSION = "train-3"  # covers model.py, data.py, checkpoint.py and this training loop
 LAST_CHECKPOINT = "last.pt"
-BEST_CHECKPOINT = "best.pt"  # the epoch of the best validation balanced accuracy so far
+BEST_CHECKPOINT = "best.pt"  # the epoch of the best validation selection_score so far
 FINAL_CHECKPOINT = "model.pt"
 CLASS_NAMES = ("bad", "medium", "good")
 

@@ -153,8 +153,14 @@ def model_sentence(results: LearningResults) -> str:
         f"parameters), trained {m['epochs']} epochs on {m['n_train_pairs']:,} training samples "
         f"and validated on {m['n_val_pairs']:,} (usable scene pairs; split `{m['split_hash']}`: "
         f"{objects} of {counted(n_objects, 'object')}), on {m['device']}; the epoch kept is "
-        f"{m['best_epoch']} (the best validation balanced accuracy)."
+        f"{m['best_epoch']} (the best validation "
+        f"{'success AP' if _learns_success(m) else 'balanced accuracy'})."
     )
+
+
+def _learns_success(model: dict) -> bool:
+    """Whether model selection kept the epoch by success AP: a posed model that saw lifts."""
+    return model.get("kind") == "posed" and model.get("train_on", "scene_pairs") != "scene_pairs"
 
 
 CLASSIFICATION_HEADER = [
