@@ -160,8 +160,9 @@ def cloud_training_rows(samples: Samples, unlabelled_per_scene: int, seed: int) 
     ``unlabelled_per_scene`` others per scene, a seeded draw (they teach the class head only).
     Scene pairs are all kept. Returns the rows, ascending.
 
-    A scene has ~10⁴ candidates and ~10² lifts: without the draw, nine pairs in ten would carry
-    no success label and an epoch would hold few."""
+    A scene has ~10⁴ candidates (on the learn preset ~8,300: ~1,300 that fail an exact check,
+    success 0, and ~7,000 true pairs of which ~36 are lifted): without the draw, most samples
+    would be true pairs of unknown success and an epoch would hold few lifts."""
     keys = np.asarray(samples.scene_ids, dtype=object)[samples.scene]
     cloud = np.array([k.startswith(CLOUD_PREFIX) for k in keys], dtype=bool)
     keep = ~cloud | np.isfinite(samples.success)
