@@ -120,11 +120,9 @@ def main(argv: list[str] | None = None) -> int:
         "selection's own candidates whose success is known (`learning_cloud_ranking`).\n\n"
         + learn_results(root)
     )
-    if args.out is None:
-        sys.stdout.write(text)
-    else:
+    if args.out is not None:
         atomic_write_bytes(text.encode(), args.out)
-        print(f"bench_picker_ablation: -> {args.out}")
+    sys.stdout.write(text if args.out is None else f"bench_picker_ablation: -> {args.out}\n")
     return 0
 
 
