@@ -1007,7 +1007,9 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 # The learn dataset preset's picker (issue 20): tiny's CPU schedule for the posed model on the
-# scene pairs and selection's own candidates (cloud_pairs); ≤ 30 min on 2 cores.
+# scene pairs and selection's own candidates (cloud_pairs); its budget is 30 min on 2 cores
+# (issue 20): an epoch trains on at most max_pairs_per_epoch pairs, its validation pass covers
+# every validation sample (the candidates of known success among them).
 TRAIN_PRESETS["learn"] = {**TRAIN_PRESETS["tiny"], "model": "posed", "train_on": "both"}
 
 # TrainConfig fields that change how training runs, never what it produces.
