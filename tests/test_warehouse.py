@@ -6,6 +6,7 @@ import os
 import subprocess
 
 import duckdb
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -42,6 +43,25 @@ def test_init_refreshes_a_zero_row_shard_of_an_older_schema(tmp_path):
     columns = [row[0] for row in wh.init().connect().sql("describe selection_checks").fetchall()]
     assert columns == SCHEMAS["selection_checks"].names
     assert wh.shard_path("objects", "_empty").stat().st_mtime_ns == untouched  # current: kept
+
+
+def test_views_read_shards_of_an_older_schema_before_and_after_init(tmp_path):
+    """A data shard written before a nullable column existed reads with that column null, and
+    a warehouse whose zero-row shard is older (no stage ran since) still opens read-only: the
+    stale zero-row shard is left out of the view, which keeps the current columns."""
+    wh = Warehouse(tmp_path).init()
+    older = SCHEMAS["train_epochs"].empty_table().drop_columns(["success_ap"])
+    atomic_write_table(older, wh.shard_path("train_epochs", "_empty"))  # before any init
+    columns = [row[0] for row in wh.connect().sql("describe train_epochs").fetchall()]
+    assert columns == SCHEMAS["train_epochs"].names
+    wh.init()
+    row = {f.name: 1.0 for f in older.schema if pa.types.is_floating(f.type)}
+    row |= {"model_id": "m", "epoch": 1, "split": "val", "n_pairs": 3}
+    atomic_write_table(
+        pa.Table.from_pylist([row], schema=older.schema), wh.shard_path("train_epochs", "m")
+    )
+    found = wh.connect().sql("select model_id, success_ap, loss from train_epochs").fetchall()
+    assert found == [("m", None, 1.0)]
 
 
 def test_written_shards_are_visible_through_views_and_the_duckdb_file(tmp_path):

@@ -193,8 +193,12 @@ def table_view_select(
     if record["parts"]:
         branches.append(_parts_select(table, version, record["parts"], stale))
     if fresh or not branches:
-        keys = fresh or [EMPTY_SHARD]  # the zero-row shard gives an empty table its types
-        if not fresh and shard_problem(shard_file(root, table, EMPTY_SHARD), None):
+        # The zero-row shard gives an empty table its types and, read beside the data shards by
+        # name, every column a shard written before that column existed lacks (as nulls). One
+        # written by an older schema (``Warehouse.init`` rewrites it) cannot: left out.
+        current_empty = _current_empty_shard(root, table)
+        keys = fresh + ([EMPTY_SHARD] if current_empty else [])
+        if not keys:
             return "", not stale  # no readable file at all: create_views makes it empty
         files = ", ".join(_path_expr(f"tables/{table}/shard={k}/{SHARD_FILE}") for k in keys)
         branches.append(
@@ -203,6 +207,16 @@ def table_view_select(
             else f"SELECT {columns} FROM read_parquet([{files}])"
         )
     return " UNION ALL ".join(branches), not stale and not fresh
+
+
+def _current_empty_shard(root: Path, table: str) -> bool:
+    """Whether the table's zero-row shard is readable and has the table's current columns."""
+    import pyarrow.parquet as pq
+
+    path = shard_file(root, table, EMPTY_SHARD)
+    if shard_problem(path, None):
+        return False
+    return pq.read_schema(path).equals(SCHEMAS[table].empty_table().schema, check_metadata=False)
 
 
 def _create_table_view(con: Any, name: str, table: str, select: str) -> None:
