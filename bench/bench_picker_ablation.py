@@ -26,7 +26,7 @@ from pathlib import Path
 
 from learn_results import learn_results
 
-from da2_tasks.config import ConfigError, SplitConfig, load_config, load_train_config
+from da2_tasks.config import ConfigError, load_config, load_train_config
 from da2_tasks.reports.learning import evaluation_report
 from da2_tasks.store.files import atomic_write_bytes
 from da2_tasks.store.queries import connect, rows
@@ -37,12 +37,13 @@ K = 10  # docs/spec.md §8: top-10 precision
 
 def train_variants(root: Path, variants: list[tuple[str, str]], preset: str, epochs: int | None):
     """Train and evaluate each variant; returns [(model, train_on, model_id, checkpoint)]."""
-    from flows.learning import run_evaluation, run_training
+    from flows.learning import run_evaluation, run_training, split_config_of
 
+    split_config = split_config_of(root)  # the warehouse's own split, as `da2 train` uses
     trained = []
     for model, train_on in variants:  # a few variants; each trains for minutes
         config = load_train_config(preset, model=model, train_on=train_on, epochs=epochs)
-        result = run_training(root, config, SplitConfig())
+        result = run_training(root, config, split_config)
         run_evaluation(root, root / result["checkpoint_path"], config)
         trained.append((model, train_on, result["model_id"], root / result["checkpoint_path"]))
         print(f"ablation: {model}/{train_on} -> {result['model_id']}", file=sys.stderr)
