@@ -124,7 +124,7 @@ cloud-pairs: learn-dataset  ## selection's candidates of every learn scene, labe
 	$(BIN)/da2 cloud-pairs --preset learn --warehouse $(LEARN_WAREHOUSE)
 
 learn-results: cloud-pairs  ## train, evaluate, closed loop on warehouse-learn/; bench/results/learn_results.md from the committed SQL
-	$(BIN)/da2 train --preset tiny --warehouse $(LEARN_WAREHOUSE)
+	$(BIN)/da2 train --preset learn --warehouse $(LEARN_WAREHOUSE)
 	$(BIN)/da2 evaluate --warehouse $(LEARN_WAREHOUSE)
 	$(BIN)/da2 closed-loop --preset learn --warehouse $(LEARN_WAREHOUSE)
 	$(BIN)/python bench/learn_results.py --warehouse $(LEARN_WAREHOUSE) --out bench/results/learn_results.md

@@ -50,6 +50,8 @@ _STAGES: dict[str, tuple[str, str]] = {
     "lift": ("lift", "lift"),
     "reach": ("reach", "reach"),
     "crops": ("scene-crops", "crops_learning"),
+    "cloud-crops": ("cloud-crops", "crops_learning"),
+    "predict-cloud": ("predict-cloud", "train"),
     "train": ("train", "train"),
     "predict": ("predict", "train"),
     "analytic": ("analytic-cloud", "analytic"),
@@ -226,6 +228,14 @@ def crops_key(scene: dict, warehouse: str | Path, voxel_size_m: float, gripper: 
     )
 
 
+def cloud_crops_key(scene_id: str, warehouse: str | Path, cloud_path: str) -> str:
+    """The key of a scene's candidate crops: its ``cloud_pairs`` shard's fingerprint (the
+    cloud_pairs task's key: every input of the cloud file) and the cloud file's path."""
+    return stage_key(
+        "cloud-crops", scene_id, _fingerprint(warehouse, "cloud_pairs", scene_id), cloud_path
+    )
+
+
 def train_key(config: TrainConfig, inputs: dict) -> str:
     """The split, the crops (their keys), the samples and the training config."""
     return stage_key(
@@ -242,6 +252,17 @@ def predict_key(model_id: str, checkpoint: str | Path, inputs: dict) -> str:
     crops and samples evaluated."""
     return stage_key(
         "predict",
+        model_id,
+        file_hash(checkpoint)[:16],
+        *inputs["crop_keys"],
+        inputs["samples_digest"],
+    )
+
+
+def predict_cloud_key(model_id: str, checkpoint: str | Path, inputs: dict) -> str:
+    """``predict_key`` of a checkpoint's predictions on selection's candidates."""
+    return stage_key(
+        "predict-cloud",
         model_id,
         file_hash(checkpoint)[:16],
         *inputs["crop_keys"],
@@ -337,6 +358,10 @@ def reach_cache_key(context: Any, p: dict[str, Any]) -> str:
 
 def crops_cache_key(context: Any, p: dict[str, Any]) -> str:
     return crops_key(p["scene"], p["warehouse"], p["voxel_size_m"], p["gripper"])
+
+
+def predict_cloud_cache_key(context: Any, p: dict[str, Any]) -> str:
+    return predict_cloud_key(p["model_id"], p["checkpoint"], p["inputs"])
 
 
 def train_cache_key(context: Any, p: dict[str, Any]) -> str:

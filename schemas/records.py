@@ -19,6 +19,7 @@ rows, and its shard is named by its key.
 | pair_lifts   | PairLifts    | ``physics.lift.simulate_pairs``          |
 | scene_reach  | ScenePairReach | ``reach.kernel.scene_reach``           |
 | predictions  | Predictions  | a model's (or the analytic reference's) scores |
+| cloud_predictions | CloudPredictions | a model's scores of selection's candidates |
 | selection_checks | SelectionChecks | the closed loop (``learning.closed_loop``) |
 | imported_qualities | ImportedQualities | ``interop.da2_h5`` (an h5 file's own qualities) |
 | cloud_pairs  | CloudPairs   | ``learning.cloud_pairs.scene_cloud_pairs`` |
@@ -39,6 +40,7 @@ import pyarrow as pa
 
 from schemas.tables import (
     CLOUD_PAIRS,
+    CLOUD_PREDICTIONS,
     GRASP_STATS,
     GRASPS,
     IMPORTED_QUALITIES,
@@ -887,6 +889,59 @@ class Predictions:
 
 
 @dataclass(frozen=True)
+class CloudPredictions:
+    """A model's scores on the evaluated candidates of selection (its ``cloud_predictions``
+    rows): the val/test candidates whose success is known.
+
+    scene_id, object_id, split : (s,) str; pair_id : (s,) int32 (``cloud_pairs.pair_id``)
+    p_good, p_success, tie_break : (s,) float64 (p_success NaN: the model has no such output)
+    """
+
+    scene_id: list[str]
+    object_id: list[str]
+    pair_id: np.ndarray
+    split: list[str]
+    p_good: np.ndarray
+    p_success: np.ndarray
+    tie_break: np.ndarray
+
+    schema: ClassVar[pa.Schema] = CLOUD_PREDICTIONS
+
+    def __len__(self) -> int:
+        return len(self.pair_id)
+
+    def to_table(self, model_id: str) -> pa.Table:
+        p_success = np.asarray(self.p_success, dtype=np.float64)
+        known = np.isfinite(p_success)
+        return _build(
+            CLOUD_PREDICTIONS,
+            {
+                "model_id": [model_id] * len(self),
+                "scene_id": list(self.scene_id),
+                "object_id": list(self.object_id),
+                "pair_id": self.pair_id,
+                "split": list(self.split),
+                "p_good": self.p_good,
+                "p_success": pa.array(p_success, mask=~known, type=pa.float64()),
+                "score": np.where(known, p_success, self.p_good),
+                "tie_break": self.tie_break,
+            },
+        )
+
+    @classmethod
+    def from_table(cls, table: pa.Table) -> CloudPredictions:
+        return cls(
+            scene_id=_strings(table, "scene_id"),
+            object_id=_strings(table, "object_id"),
+            pair_id=_column(table, "pair_id", np.int32),
+            split=_strings(table, "split"),
+            p_good=_column(table, "p_good", np.float64),
+            p_success=_column(table, "p_success", np.float64),
+            tie_break=_column(table, "tie_break", np.float64),
+        )
+
+
+@dataclass(frozen=True)
 class SelectionChecks:
     """Each method's pick on one scene's camera clouds, checked on the mesh and lifted (the
     scene's ``selection_checks`` rows, one per method and model).
@@ -1217,6 +1272,7 @@ RECORDS: dict[str, type] = {
     "pair_lifts": PairLifts,
     "scene_reach": ScenePairReach,
     "predictions": Predictions,
+    "cloud_predictions": CloudPredictions,
     "selection_checks": SelectionChecks,
     "imported_qualities": ImportedQualities,
     "cloud_pairs": CloudPairs,

@@ -520,13 +520,17 @@ SPLITS = pa.schema(
 MODELS = pa.schema(
     [
         _f("model_id", pa.string(), "training task's id: hash of split, data, configs, seed, code"),
-        _f("kind", pa.string(), "'siamese' or 'paper' (docs/spec.md §8)"),
+        _f("kind", pa.string(), "'siamese', 'paper' or 'posed' (docs/spec.md §8)"),
         _f("widths", pa.string(), "TrainConfig.widths preset ('tiny' or 'paper')"),
         _f("n_parameters", pa.int64(), "trainable parameters"),
         _f("split_hash", pa.string(), "splits.split_hash the model was trained on"),
         _f("checkpoint_path", pa.string(), "final checkpoint, relative to the warehouse"),
         _f("epochs", pa.int32(), "epochs trained"),
-        _f("best_epoch", pa.int32(), "epoch kept: the best validation balanced accuracy"),
+        _f(
+            "best_epoch",
+            pa.int32(),
+            "epoch kept: the best validation success AP (posed, with success labels), else balanced accuracy",
+        ),
         _f("n_train_pairs", pa.int64(), "usable (scene, pair) samples of the training split"),
         _f("n_val_pairs", pa.int64(), "usable (scene, pair) samples of the validation split"),
         _f("device", pa.string(), "where it trained ('cpu', or 'cuda: <card name>')"),
@@ -541,12 +545,22 @@ TRAIN_EPOCHS = pa.schema(
         _f("model_id", pa.string(), "models.model_id"),
         _f("epoch", pa.int32(), "1-based epoch"),
         _f("split", pa.string(), "'train' (running means over the epoch's batches) or 'val'"),
-        _f("loss", pa.float64(), "class-weighted NLL (weights from the training split's counts)"),
+        _f(
+            "loss",
+            pa.float64(),
+            "class-weighted NLL (weights from the training split's counts), plus success_weight × the success BCE (posed)",
+        ),
         _f("accuracy", pa.float64(), "fraction of pairs whose arg-max class is the label"),
         _f("balanced_accuracy", pa.float64(), "mean of the three per-class recalls"),
         _f("recall_bad", pa.float64(), "recall of class 0 (bad)", nullable=True),
         _f("recall_medium", pa.float64(), "recall of class 1 (medium)", nullable=True),
         _f("recall_good", pa.float64(), "recall of class 2 (good)", nullable=True),
+        _f(
+            "success_ap",
+            pa.float64(),
+            "average precision of P(success) over the pairs whose success is known (models with a success output)",
+            nullable=True,
+        ),
         _f("lr", pa.float64(), "Adam learning rate during the epoch"),
         _f(
             "seconds", pa.float64(), "wall-clock time of the epoch (train) or of the pass (val) [s]"
@@ -753,7 +767,7 @@ SELECTION_CHECKS = pa.schema(
         _f(
             "selected_score",
             pa.float64(),
-            "what the method ranked by: P(good), analytic Q, or the random key",
+            "what the method ranked by: the model's P(success) (posed) or P(good) (scoring.score_candidates), analytic Q, or the random key",
             nullable=True,
         ),
         _f(
@@ -987,6 +1001,30 @@ TABLE_DOCS["cloud_pairs"] = (
     "exact labels on the mesh, payload, a simulated lift for a sample"
 )
 
+
+CLOUD_PREDICTIONS = pa.schema(
+    [
+        _f("model_id", pa.string(), "models.model_id"),
+        _f("scene_id", pa.string(), "scene of a val or test object"),
+        _f("object_id", pa.string(), "object of the scene"),
+        _f("pair_id", pa.int32(), "cloud_pairs.pair_id: a candidate whose success is known"),
+        _f("split", pa.string(), "the object's split ('val' or 'test')"),
+        _f("p_good", pa.float64(), "P(class 2 | crops, poses)"),
+        _f(
+            "p_success",
+            pa.float64(),
+            "P(success | crops, poses) (posed models); null for a model without that output",
+            nullable=True,
+        ),
+        _f("score", pa.float64(), "what selection ranks by: p_success, else p_good"),
+        _f("tie_break", pa.float64(), "seeded U[0, 1) key breaking ties in rankings"),
+    ]
+)
+SCHEMAS["cloud_predictions"] = CLOUD_PREDICTIONS
+PARTITION_KEY["cloud_predictions"] = "model_id"
+TABLE_DOCS["cloud_predictions"] = (
+    "one row per (model, candidate of a val/test scene whose success is known): its scores"
+)
 
 # The ``pair_scores`` view (da2_tasks/store/sql/views_scores.sql): a ``pairs`` row with its
 # normalised measures, combined score and class, derived in SQL (never stored as shards). Exports

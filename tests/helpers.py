@@ -18,7 +18,7 @@ from pathlib import Path
 import duckdb
 import pytest
 
-from da2_tasks.config import RunConfig, load_config
+from da2_tasks.config import RunConfig, SplitConfig, TrainConfig, load_config
 from da2_tasks.store.files import SQL_DIR
 from da2_tasks.store.warehouse import Warehouse
 from schemas import SCHEMAS
@@ -348,6 +348,18 @@ def on_small_disk(size: str, folder: Path, script: str, env: dict) -> subprocess
         text=True,
         timeout=600,
     )
+
+
+def trained_copy(
+    source: Path, root: Path, config: TrainConfig
+) -> tuple[Path, TrainConfig, dict, dict]:
+    """A copy of ``source`` at ``root``, trained with ``config`` (the default split) and
+    evaluated: (root, config, the training summary, the evaluation summary)."""
+    from flows.learning import run_evaluation, run_training
+
+    shutil.copytree(source, root)
+    result = run_training(root, config, SplitConfig())
+    return root, config, result, run_evaluation(root, None, config)
 
 
 def crate_scene(renderer, scenes, approach_distance_m: float):

@@ -26,7 +26,8 @@ import numpy as np
 
 from da2_tasks.grasps.gripper import Gripper
 
-KERNEL_VERSION = "features-1"  # bump when voxels, crops or the frame change their output
+KERNEL_VERSION = "features-2"  # bump when voxels, crops or the frame change their output
+# features-2: SceneCrops keep each cropped grasp's T_canonical_tcp (the posed model's input)
 
 
 def voxelise(points: np.ndarray, voxel_m: float) -> np.ndarray:
@@ -150,6 +151,7 @@ class SceneCrops:
     points : (m, 3) float32 — the voxelised object cloud, canonical frame [m]
     pose_canonical_world : (4, 4) float64 — T_canonical←world of the scene
     grasp_ids : (u,) int32 — grasps with a crop (those of usable pairs), ascending
+    poses : (u, 4, 4) float64 — T_canonical_tcp of those grasps [m]
     offsets : (u + 1,) int64, indices : (k,) int32 — CSR crops over ``grasp_ids``' rows
     pair_id : (p,) int32 — the scene's usable pairs (scene_pairs.usable), ascending
     row_a, row_b : (p,) int32 — each pair's two grasps as rows of ``grasp_ids``
@@ -159,6 +161,7 @@ class SceneCrops:
     points: np.ndarray
     pose_canonical_world: np.ndarray
     grasp_ids: np.ndarray
+    poses: np.ndarray
     offsets: np.ndarray
     indices: np.ndarray
     pair_id: np.ndarray
@@ -172,7 +175,16 @@ class SceneCrops:
 
     @classmethod
     def from_arrays(cls, data) -> SceneCrops:
-        return cls(**{f.name: np.asarray(data[f.name]) for f in dataclasses.fields(cls)})
+        """The crops of a file's arrays: a crops file, or a ``cloud_pairs`` cloud file (the
+        crops of selection's candidates), which names every grasp's pose ``grasp_poses``."""
+        values = {
+            f.name: np.asarray(data[f.name])
+            for f in dataclasses.fields(cls)
+            if f.name != "poses" or "poses" in data
+        }
+        if "poses" not in values:
+            values["poses"] = np.asarray(data["grasp_poses"])[values["grasp_ids"]]
+        return cls(**values)
 
 
 def build_scene_crops(
@@ -207,6 +219,7 @@ def build_scene_crops(
         points=voxels,
         pose_canonical_world=pose_canonical_world,
         grasp_ids=grasp_ids.astype(np.int32),
+        poses=poses,
         offsets=offsets,
         indices=indices,
         pair_id=np.asarray(pair_id, dtype=np.int32)[order],

@@ -56,6 +56,7 @@ STAGE_REPAIRS = {  # tables no dataset run writes → the command that writes th
     "models": "da2 train",
     "train_epochs": "da2 train",
     "predictions": "da2 evaluate",
+    "cloud_predictions": "da2 evaluate",
     "selection_checks": "da2 closed-loop",
     "cloud_pairs": "da2 cloud-pairs",
     "imported_qualities": "da2 import",
