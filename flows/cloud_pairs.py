@@ -19,7 +19,7 @@ from __future__ import annotations
 import io
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from prefect import flow, get_run_logger, task
@@ -28,7 +28,14 @@ from da2_tasks.config import RunConfig
 from da2_tasks.store.files import atomic_write_bytes
 from da2_tasks.store.warehouse import Warehouse
 from flows import keys
-from flows.select import SceneUnavailable, judged_scene, score_reference, test_scenes
+from flows.select import (
+    SceneUnavailable,
+    judged_scene,
+    scene_names,
+    scene_run_name,
+    score_reference,
+    test_scenes,
+)
 from flows.stage import run_in_warehouse, start_run
 
 TABLE = "cloud_pairs"
@@ -45,13 +52,18 @@ def cloud_relative(scene_id: str, key: str) -> str:
     name="cloud-pairs-scene",
     cache_key_fn=keys.cloud_pairs_cache_key,
     persist_result=True,
-    task_run_name="cloud-pairs-{scene_id}",
+    task_run_name=cast(Any, scene_run_name("cloud-pairs")),  # called with ``parameters=``
 )
 def cloud_pairs_scene(
-    warehouse: str, scene_id: str, config: RunConfig, reference: tuple[float, float, float]
+    warehouse: str,
+    scene_id: str,
+    config: RunConfig,
+    reference: tuple[float, float, float],
+    name: str = "",
 ) -> dict:
     """Selection's candidates on one scene's fused cloud, labelled and partly lifted; writes the
-    scene's shard and cloud file. Returns {scene_id, status, reason, counts, cpu_s}."""
+    scene's shard and cloud file (``name``: the scene's human name, for the UI; not in the
+    key). Returns {scene_id, status, reason, counts, cpu_s}."""
     from da2_tasks.grasps.gripper import load_gripper
     from da2_tasks.learning.candidates import ScoreReference
     from da2_tasks.learning.cloud import CloudError
@@ -120,29 +132,30 @@ def cloud_pairs_flow(
     scene_ids = sorted(set(scene_ids))[:limit]
     reference = score_reference(run.wh)
     run.summary.n_scenes = len(scene_ids)
+    names = scene_names(run.wh, scene_ids)
     futures = {}
     for scene_id in scene_ids:
         key = keys.cloud_pairs_key(scene_id, run.wh.root, config, reference)
         shards, files = [(TABLE, scene_id)], [cloud_relative(scene_id, key)]
         future = run.submit(
             cloud_pairs_scene, key, shards, files, scene_id=scene_id, config=config,
-            reference=reference,
+            reference=reference, name=names[scene_id],
         )  # fmt: skip
         futures[future] = scene_id
     skipped, cpu_s, counts = [], 0.0, {"n_candidates": 0, "n_lifts": 0, "n_lifted": 0}
-    for done, scene_id, result in run.finished(futures, lambda s: f"cloud-pairs {s}"):
+    for done, scene_id, result in run.finished(futures, lambda s: f"cloud-pairs {names[s]} ({s})"):
         cpu_s += result["cpu_s"]
         for name in counts:
             counts[name] += int(result["counts"].get(name, 0))
-        line = f"  {done} {scene_id}: " + (
+        line = f"  {done} {names[scene_id]}: " + (
             f"{result['counts']['n_candidates']} candidates, {result['counts']['n_true']} true, "
             f"{result['counts']['n_lifted']}/{result['counts']['n_lifts']} lifted"
             if result["status"] == "ok"
             else f"skipped ({result['reason']})"
         )
         if result["status"] != "ok":
-            skipped.append(f"{scene_id}: {result['reason']}")
-        run.progress(line)
+            skipped.append(f"{names[scene_id]} ({scene_id}): {result['reason']}")
+        run.progress(line, "cloud-pairs")
     run.summary.n_lifts, run.summary.n_success = counts["n_lifts"], counts["n_lifted"]
     run.summary.n_pairs = counts["n_candidates"]
     run.summary.outputs = {

@@ -17,7 +17,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from prefect import flow, task
@@ -207,11 +207,35 @@ def test_scenes(wh: Warehouse, split: str) -> tuple[list[str], str]:
     return [r[0] for r in rows], f"split {split!r}"
 
 
+def scene_names(wh: Warehouse, scene_ids: list[str]) -> dict[str, str]:
+    """Each scene's human name (``placement.scene_name``: ``chair_00 scene 0``), by one query,
+    as render and reach name it; a scene without its object row keeps its id."""
+    from da2_tasks.scenes.placement import scene_name
+
+    with wh.connect() as con:
+        rows = con.execute(
+            "select s.scene_id, coalesce(o.source_name, s.object_id), s.scene_index "
+            "from scenes s left join objects o using (object_id)"
+        ).fetchall()
+    names = {scene_id: scene_name(name, int(index)) for scene_id, name, index in rows}
+    return {scene_id: names.get(scene_id, scene_id) for scene_id in scene_ids}
+
+
+def scene_run_name(stage: str):
+    """A scene task's run name in the UI from its parameters: ``<stage>-chair_00 scene 0``
+    (its ``name``; its id when none was given)."""
+
+    def run_name(parameters: dict[str, Any]) -> str:
+        return f"{stage}-{parameters.get('name') or parameters['scene_id']}"
+
+    return run_name
+
+
 @task(
     name="closed-loop-scene",
     cache_key_fn=keys.closed_loop_cache_key,
     persist_result=True,
-    task_run_name="closed-loop-{scene_id}",
+    task_run_name=cast(Any, scene_run_name("closed-loop")),  # called with ``parameters=``
 )
 def closed_loop_scene(
     warehouse: str,
@@ -219,9 +243,10 @@ def closed_loop_scene(
     config: RunConfig,
     checkpoints: list[str],
     reference: tuple[float, float, float],
+    name: str = "",
 ) -> dict:
     """Every method's pick on one scene's two camera clouds, checked on its mesh and lifted;
-    writes the scene's shard."""
+    writes the scene's shard (``name``: the scene's human name, for the UI; not in the key)."""
     from da2_tasks.grasps.gripper import load_gripper
     from da2_tasks.learning.cloud import CloudError
     from da2_tasks.learning.select import ModelScorer
@@ -289,18 +314,19 @@ def closed_loop(
         reference = (meta.msv_max, meta.threshold_medium, meta.threshold_good)
     run.progress(f"  closed loop on {len(scene_ids)} scenes ({note}); models: {models}")
     run.summary.n_scenes = len(scene_ids)
+    names = scene_names(run.wh, scene_ids)
     futures = {}
     for scene_id in scene_ids:
         key = keys.closed_loop_key(scene_id, warehouse, config, checkpoints, reference)
         shards = [("selection_checks", scene_id)]
         future = run.submit(
             closed_loop_scene, key, shards, [], scene_id=scene_id, config=config,
-            checkpoints=checkpoints, reference=reference,
+            checkpoints=checkpoints, reference=reference, name=names[scene_id],
         )  # fmt: skip
         futures[future] = scene_id
-    for done, scene_id, result in run.finished(futures, lambda s: f"closed-loop {s}"):
+    for done, scene_id, result in run.finished(futures, lambda s: f"closed-loop {names[s]} ({s})"):
         picks = " ".join(f"{k}={v}" for k, v in result["picks"].items())
-        run.progress(f"  {done} {scene_id}: {picks}")
+        run.progress(f"  {done} {names[scene_id]}: {picks}", "closed-loop")
     run.summary.outputs = {
         "scenes": scene_ids,
         "note": note,

@@ -193,3 +193,25 @@ def test_the_gamma_sweep_prints_one_line_per_run_and_names_its_runs(rerun):
     mine = [r for r in runs if f"warehouse:{root.name}" in r.tags]
     assert [r.name for r in mine] == [f"stats gamma-sweep γ=0.3 {root.name} (tiny)"]
     assert {"da2", "command:stats gamma-sweep", "flow:dataset", "preset:tiny"} <= set(mine[0].tags)
+
+
+def test_the_learning_scene_tasks_take_the_scenes_names(tiny_warehouse, tmp_path):
+    """`da2 closed-loop` and `da2 cloud-pairs` name each scene as render and reach do (their
+    progress lines, accounts and task runs); a scene without its rows keeps its id."""
+    from da2_tasks.store.warehouse import Warehouse
+    from flows.select import scene_names, scene_run_name
+
+    root = tmp_path / "wh"
+    shutil.copytree(tiny_warehouse, root)
+    wh = Warehouse(root)
+    with wh.connect() as con:
+        rows = con.execute(
+            "select s.scene_id, o.source_name, s.scene_index "
+            "from scenes s join objects o using (object_id) order by 1"
+        ).fetchall()
+    ids = [scene_id for scene_id, _, _ in rows] + ["missing-000"]
+    names = scene_names(wh, ids)
+    assert names == {**{s: f"{n} scene {i}" for s, n, i in rows}, "missing-000": "missing-000"}
+    first = {"scene_id": ids[0], "name": names[ids[0]]}
+    assert scene_run_name("closed-loop")(first) == f"closed-loop-{names[ids[0]]}"
+    assert scene_run_name("cloud-pairs")({"scene_id": ids[0]}) == f"cloud-pairs-{ids[0]}"
