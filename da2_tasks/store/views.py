@@ -216,7 +216,9 @@ def _current_empty_shard(root: Path, table: str) -> bool:
     path = shard_file(root, table, EMPTY_SHARD)
     if shard_problem(path, None):
         return False
-    return pq.read_schema(path).equals(SCHEMAS[table].empty_table().schema, check_metadata=False)
+    # (the schema itself, not an empty table of it: building a table imports pandas, which
+    # `da2 sql`'s start must not — tests/test_cli_start.py)
+    return pq.read_schema(path).equals(SCHEMAS[table], check_metadata=False)
 
 
 def _create_table_view(con: Any, name: str, table: str, select: str) -> None:
