@@ -66,6 +66,7 @@ from flows.stage import (
     drop_cancel_event,
     run_in_warehouse,
     storage_of_this_run,
+    tag_flow_run,
 )
 
 __all__ = ["RunSummary", "dataset_flow", "run_dataset"]
@@ -163,6 +164,7 @@ def _start(warehouse: str, config: RunConfig, repair: bool = False) -> _Run:
             "run the dataset flow through flows.pipeline.run_dataset (it points "
             "Prefect's result storage at the warehouse's cache)"
         )
+    tag_flow_run()
     run = _Run(
         wh=wh,
         config=config,

@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from prefect.context import FlowRunContext, tags
+from prefect.context import FlowRunContext
 
 from da2_tasks.store.files import remove_abandoned_temp_files
 from da2_tasks.store.refs import Artefact
@@ -387,6 +387,24 @@ def drop_cancel_event(future: Any) -> None:
 
 
 _ECHO: contextvars.ContextVar[bool] = contextvars.ContextVar("da2_echo", default=True)
+_TAGS: contextvars.ContextVar[tuple[str, ...]] = contextvars.ContextVar("da2_tags", default=())
+
+
+def tag_flow_run() -> None:
+    """Tag the running flow run with what ``run_in_warehouse`` named (``flows.labels``), once,
+    at its start (``start_run``, the dataset flow's ``_start``). The flow run only: tags in
+    Prefect's tags context would be inherited by every task run, and a tagged task run takes
+    (and renews) a concurrency-slot lease from the API for each of its tags — an API round trip
+    per task, and threads that hung a run's end in the tests."""
+    run_tags = _TAGS.get()
+    context = FlowRunContext.get()
+    if not run_tags or context is None or context.flow_run is None:
+        return
+    from prefect.client.orchestration import get_client
+
+    tagged = sorted({*(context.flow_run.tags or []), *run_tags})
+    with get_client(sync_client=True) as client:
+        client.update_flow_run(context.flow_run.id, tags=tagged)
 
 
 def echo(line: str) -> None:
@@ -400,6 +418,7 @@ def start_run(warehouse: str, stage: str, logger: Any, repair: bool = False) -> 
     checked first (``Run.check_files``; ``repair``: every file hashed)."""
     from prefect.runtime import flow_run
 
+    tag_flow_run()
     summary = RunSummary(run_id=str(flow_run.id or "local"), stage=stage)
     run = Run(wh=Warehouse(Path(warehouse)), summary=summary, logger=logger)
     run.check_files(repair)
@@ -477,12 +496,12 @@ def run_in_warehouse(
         if on_api is not None:
             on_api(wh)
         since_ns = time.time_ns()
-        token = _ECHO.set(echo)
+        token, tagged = _ECHO.set(echo), _TAGS.set(tuple(run_tags))
         try:
-            with tags(*run_tags):
-                result = flow_fn(warehouse=str(wh.root), **parameters)
+            result = flow_fn(warehouse=str(wh.root), **parameters)
         finally:
             _ECHO.reset(token)
+            _TAGS.reset(tagged)
     if record:
         record_written(wh, since_ns)
     return result
