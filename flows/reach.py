@@ -25,9 +25,9 @@ from prefect import flow, get_run_logger, task
 from da2_tasks.config import RunConfig
 from da2_tasks.reach import kernel
 from da2_tasks.reach.arms import load_setup
-from da2_tasks.scenes.placement import scene_name
 from da2_tasks.store.warehouse import Warehouse
 from flows import keys
+from flows.select import scene_names
 from flows.stage import Run, run_in_warehouse, start_run
 from schemas.records import GraspSet, PairSet
 
@@ -116,13 +116,8 @@ def reach_flow(warehouse: str, config: dict, repair: bool = False) -> dict:
 
     run_config = load_config_dict(config)
     run = start_run(warehouse, "reach", get_run_logger(), repair)
-    with run.wh.connect() as con:
-        scenes = con.execute(
-            "select s.scene_id, coalesce(o.source_name, s.object_id), s.scene_index "
-            "from scenes s left join objects o using (object_id) order by s.scene_id"
-        ).fetchall()
-    run.summary.n_scenes = len(scenes)
-    names = {scene_id: scene_name(name, index) for scene_id, name, index in scenes}
+    names = scene_names(run.wh)  # every scene, in scene-id order
+    run.summary.n_scenes = len(names)
     futures = {submit_reach(run, s, run_config, names[s]): s for s in names}
     done = []
     for count, scene_id, out in run.finished(futures, lambda s: f"reach {names[s]} ({s})"):

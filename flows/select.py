@@ -207,17 +207,21 @@ def test_scenes(wh: Warehouse, split: str) -> tuple[list[str], str]:
     return [r[0] for r in rows], f"split {split!r}"
 
 
-def scene_names(wh: Warehouse, scene_ids: list[str]) -> dict[str, str]:
-    """Each scene's human name (``placement.scene_name``: ``chair_00 scene 0``), by one query,
-    as render and reach name it; a scene without its object row keeps its id."""
+def scene_names(wh: Warehouse, scene_ids: list[str] | None = None) -> dict[str, str]:
+    """Each scene's human name (``placement.scene_name``: ``chair_00 scene 0``), by one query —
+    the name render, reach, closed-loop and cloud-pairs give it. ``scene_ids`` None: every
+    scene of the ``scenes`` table, in scene-id order; a given id without its rows keeps its id
+    as its name."""
     from da2_tasks.scenes.placement import scene_name
 
     with wh.connect() as con:
         rows = con.execute(
             "select s.scene_id, coalesce(o.source_name, s.object_id), s.scene_index "
-            "from scenes s left join objects o using (object_id)"
+            "from scenes s left join objects o using (object_id) order by s.scene_id"
         ).fetchall()
     names = {scene_id: scene_name(name, int(index)) for scene_id, name, index in rows}
+    if scene_ids is None:
+        return names
     return {scene_id: names.get(scene_id, scene_id) for scene_id in scene_ids}
 
 
