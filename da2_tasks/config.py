@@ -459,6 +459,13 @@ class SelectConfig:
     # Method analytic_payload solves the payload exactly for this many pairs (those of lowest
     # certified peak-force bound) [count]: ~2 ms each; the screen's bound orders the rest.
     payload_candidates: Annotated[int, Range(1, 100_000)] = 20
+    # Methods analytic_lift / model_lift lift the first this many pairs of their base order
+    # (analytic_payload's / the model's; force closure on the cloud) in the simulator of
+    # `da2 lift`, on the cloud, until one holds [count]: ~0.1 s a lift; the paper's robot
+    # tried a few grasps per object.
+    cloud_lift_tries: Annotated[int, Range(1, 1000)] = 20
+    # ... this many at a time [count] (a batch is simulated whole before the next is chosen).
+    cloud_lift_batch: Annotated[int, Range(1, 1000)] = 5
     # Pairs returned by default [count].
     top_k: PosInt = 5
     # The `paper` model scores at most this many pairs (a random subset) [count]: it runs the
@@ -683,7 +690,13 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
     # 6-joint arms (the only setups before it) ignore it; 7-joint setups came with it
     "reach": {"redundant_samples": 5},
     # cloud_pairs' lift sample: no output of a stage before it depends on it
-    "select": {"cloud_pair_lifts": 40, "cloud_pair_lift_random_share": 0.5},
+    "select": {
+        "cloud_pair_lifts": 40,
+        "cloud_pair_lift_random_share": 0.5,
+        # the lift-checked methods: no stage before them reads these
+        "cloud_lift_tries": 20,
+        "cloud_lift_batch": 5,
+    },
 }
 
 

@@ -55,6 +55,30 @@ def test_squeezed_board_holds_below_the_friction_limit_and_drops_above():
     assert above.rise_m[0] < 0.0  # it fell
 
 
+def test_a_cloud_of_the_board_holds_and_drops_as_its_mesh_does(rng):
+    # selection's own lift check runs on points, not a mesh: the board's surface sampled as a
+    # camera cloud (3 mm apart, as selection's voxels) gives the same friction limit
+    board, contacts, poses = board_squeeze()
+    points, _ = trimesh_sample(board, rng)
+    inertia = lift.box_inertia(points.max(axis=0) - points.min(axis=0), 1.0)
+    limit = 2 * (2 * CONFIG.mu * GRIP / CONFIG.gravity)
+    outcomes = []
+    for share in (0.8, 1.2):
+        config = dataclasses.replace(CONFIG, payload_kg=share * limit)
+        result = lift.simulate_patches(points, inertia * share * limit, contacts, poses, config)
+        outcomes.append(bool(result.success[0]))
+    assert outcomes == [True, False]
+
+
+def trimesh_sample(mesh, rng, spacing_m: float = 0.003):
+    """Surface points of ``mesh`` about ``spacing_m`` apart (a cloud of every face)."""
+    import trimesh
+
+    count = int(mesh.area / spacing_m**2)
+    points, faces = trimesh.sample.sample_surface(mesh, count, seed=int(rng.integers(2**31)))
+    return np.asarray(points), faces
+
+
 def test_open_jaws_do_not_count_as_a_lift():
     # jaws that cannot push leave the object resting on nothing: no rise, no pads
     board, contacts, poses = board_squeeze()

@@ -92,7 +92,15 @@ def test_accepted_grasps_keep_every_sample_out_of_the_true_mesh(scene):
 def test_judged_picks_are_consistent(scene):
     views, truth, _ = scene
     gripper = load_gripper()
-    methods = ("analytic", "random", "analytic_payload", "oracle", "oracle_payload", "oracle_lift")
+    methods = (
+        "analytic",
+        "random",
+        "analytic_payload",
+        "analytic_lift",
+        "oracle",
+        "oracle_payload",
+        "oracle_lift",
+    )
     judged = closed_loop.judge_scene(
         views, truth, gripper, CONFIG, REFERENCE, methods, sample_lifts=5, oracle_lift_tries=5
     )
@@ -113,6 +121,37 @@ def test_judged_picks_are_consistent(scene):
     assert summary["n_candidates"] == len(labels["score"])
     assert summary["n_true"] == int(labels["true_pair"].sum())
     assert summary["n_sampled_lifted"] <= summary["n_sampled_lifts"] <= 5
+
+
+def test_lift_check_reorders_only_by_a_held_lift_on_the_cloud(scene):
+    from da2_tasks.learning.cloud_lift import lift_checked
+    from da2_tasks.learning.select import rank
+
+    views, _, _ = scene
+    select = _select(cloud_lift_tries=6, cloud_lift_batch=3)
+    found = find_candidates(views, load_gripper(), select, REFERENCE.msv_max)
+    base, _, _ = rank(
+        "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, select
+    )
+    order, outcome = lift_checked(found, base, CONFIG.physics, select)
+    again, outcome_again = lift_checked(found, base, CONFIG.physics, select)
+    np.testing.assert_array_equal(order, again)  # deterministic
+    np.testing.assert_array_equal(outcome, outcome_again)
+    assert sorted(order) == list(range(len(base)))  # a permutation of the candidates
+    tried = np.flatnonzero(np.isfinite(outcome))
+    assert 0 < len(tried) <= select.cloud_lift_tries
+    assert found.analytic["force_closure"][tried].all()  # only pairs that close on the cloud
+    # the tried pairs are the first closing pairs of the base order, whole batches of them
+    closing = base[found.analytic["force_closure"][base]]
+    assert set(tried) == set(closing[: len(tried)])
+    if (outcome == 1).any():  # the first that held leads; the others keep the base order
+        held = closing[: len(tried)][outcome[closing[: len(tried)]] == 1]
+        assert order[0] == held[0]
+        np.testing.assert_array_equal(order[1:], base[base != held[0]])
+        batches = list(closing).index(held[0]) // select.cloud_lift_batch + 1
+        assert len(tried) == min(batches * select.cloud_lift_batch, len(closing))  # then stopped
+    else:
+        np.testing.assert_array_equal(order, base)
 
 
 def test_bad_inputs_give_one_line(scene):

@@ -35,7 +35,7 @@ from da2_tasks.grasps.gripper import Gripper
 from da2_tasks.learning import candidates
 from da2_tasks.scenes import render
 
-KERNEL_VERSION = "closed-loop-3"  # bump when the rendered clouds, the checks or the lift change
+KERNEL_VERSION = "closed-loop-4"  # bump when the rendered clouds, the checks or the lift change
 
 
 def camera_cloud(
@@ -128,7 +128,13 @@ JUDGED_METHODS = (
     "oracle_payload",
     "oracle_lift",
     "analytic_payload",
+    "analytic_lift",
+    "model_lift",
 )  # each method's tie-break stream is its position here: append, never reorder
+MODEL_METHODS = ("model", "model_lift")  # one pick per scorer
+# The random streams after the methods' (fixed: appending a method must not move them): the
+# judge's sample of lifted true pairs, and cloud_pairs' lift sample.
+SAMPLE_STREAM, CLOUD_PAIRS_STREAM = 8, 9
 ORACLE_LIFT_BATCH = 5  # oracle_lift simulates its tries this many at a time, until one holds
 FAILURES = ("bad_cloud", "no_pair", "collision", "no_contact", "no_closure", "slip")
 
@@ -170,12 +176,12 @@ def model_id_of(scorer) -> str | None:
 
 
 def pick_entries(methods: tuple[str, ...], scorers) -> list[tuple[str, Any]]:
-    """(method, its scorer) of each pick judged: one 'model' pick per scorer, one per other
-    method (scorer None)."""
+    """(method, its scorer) of each pick judged: one pick per scorer of each model method
+    (``MODEL_METHODS``), one per other method (scorer None)."""
     return [
         (method, scorer)
         for method in methods
-        for scorer in (tuple(scorers or ()) if method == "model" else (None,))
+        for scorer in (tuple(scorers or ()) if method in MODEL_METHODS else (None,))
     ]
 
 
@@ -287,7 +293,9 @@ def judge_scene(
         cloud), in selection's frame (``truth.pose_object_reference`` maps it to the object)
     methods : rows of ``JUDGED_METHODS``: 'model' (one pick per scorer of ``scorers``), 'analytic'
         (analytic-from-cloud), 'random' (a random feasible pair), 'analytic_payload' (the
-        payload of the cloud's contacts, ``select.rank``), 'oracle' (the truly best
+        payload of the cloud's contacts, ``select.rank``), 'analytic_lift' and 'model_lift'
+        (analytic_payload's and each model's order with its first pair whose simulated lift
+        holds on the cloud first: ``cloud_lift``, no mesh), 'oracle' (the truly best
         candidate: every candidate labelled exactly, the collision-free force-closure pair of
         highest true Q), 'oracle_payload' (the true pair of highest exact payload: the
         ``oracle_payload_candidates`` true pairs of lowest certified peak force, solved exactly),
@@ -309,8 +317,8 @@ def judge_scene(
     if unknown:
         raise ValueError(f"unknown method(s) {unknown}; choose from {JUDGED_METHODS}")
     scorers = tuple(scorers or ())
-    if "model" in methods and not scorers:
-        raise ValueError("method 'model' needs a scorer")
+    if set(MODEL_METHODS) & set(methods) and not scorers:
+        raise ValueError(f"methods {MODEL_METHODS} need a scorer")
     entries = pick_entries(methods, scorers)
     try:
         judged = label_candidates(views, truth, gripper, config, reference)
@@ -355,7 +363,7 @@ def judge_scene(
                 method, found, method_rng, scorer, config.physics, config.select
             )
         chosen[method, model_id_of(scorer)] = (int(order[0]), float(ranking[order[0]]))
-    sample_rng = np.random.default_rng([config.select.seed, len(JUDGED_METHODS) + 1])
+    sample_rng = np.random.default_rng([config.select.seed, SAMPLE_STREAM])
     sampled = np.sort(
         sample_rng.choice(true_rows, size=min(sample_lifts, len(true_rows)), replace=False)
     )

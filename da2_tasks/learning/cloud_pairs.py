@@ -183,7 +183,7 @@ def scene_cloud_pairs(
     screen = payload.screen_payload_ok(points, normals, physics, physics.payload_kg)
     bound = np.full(m, np.inf)
     bound[closed] = screen.lower  # certified lower bound on the peak force per kg [N/kg]
-    rng = np.random.default_rng([select.seed, len(closed_loop.JUDGED_METHODS) + 2])
+    rng = np.random.default_rng([select.seed, closed_loop.CLOUD_PAIRS_STREAM])
     sampled, stratum = lift_sample(
         true_rows,
         bound[true_rows],

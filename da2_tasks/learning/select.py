@@ -37,7 +37,8 @@ from da2_tasks.grasps.gripper import Gripper
 from da2_tasks.learning import cloud as cloud_ops
 from da2_tasks.learning.cloud import CloudError, NoFeasiblePair
 
-METHODS = ("model", "analytic", "random", "analytic_payload")
+METHODS = ("model", "analytic", "random", "analytic_payload", "analytic_lift", "model_lift")
+LIFT_CHECKED = {"analytic_lift": "analytic_payload", "model_lift": "model"}  # method → its base
 KERNEL_VERSION = "select-2"  # bump when ranking or the returned poses change
 
 
@@ -204,9 +205,20 @@ def rank(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Order of the candidate pairs for one method, best first.
 
-    physics, config : the payload model and its exact-solve budget (``analytic_payload`` only)
+    method : one of ``METHODS``; 'analytic_lift' and 'model_lift' are 'analytic_payload' and
+        'model' with the first pair whose simulated lift holds on the cloud moved to the front
+        (``cloud_lift.lift_checked``)
+    physics, config : the payload model, the lift simulator and their budgets
     Returns order (m,), the ranking score (m,) and extra per-pair arrays (model probabilities).
     """
+    if method in LIFT_CHECKED:  # the base's order, its first pair that holds on the cloud first
+        from da2_tasks.learning.cloud_lift import lift_checked
+
+        base, ranking, base_extra = rank(
+            LIFT_CHECKED[method], candidates, rng, scorer, physics, config
+        )
+        order, lifted = lift_checked(candidates, base, physics, config)
+        return order, ranking, {**base_extra, "cloud_lifted": lifted}
     m = len(candidates.index_a)
     tie = rng.random(m)  # seeded tie-break: never the index order
     extra: dict[str, np.ndarray] = {}
@@ -257,10 +269,12 @@ def top_pairs(
     top_k: int,
     rng: np.random.Generator,
     scorer: ModelScorer | None = None,
+    physics: PhysicsConfig = PhysicsConfig(),
+    config: SelectConfig = SelectConfig(),
 ) -> Selection:
-    """The method's top-k pairs of the candidates as a Selection."""
+    """The method's top-k pairs of the candidates as a Selection (physics, config: as ``rank``)."""
     start = time.perf_counter()
-    order, ranking, extra = rank(method, candidates, rng, scorer)
+    order, ranking, extra = rank(method, candidates, rng, scorer, physics, config)
     candidates.timings[f"rank_{method}"] = time.perf_counter() - start
     best = order[: max(1, top_k)]
     a, b = candidates.index_a[best], candidates.index_b[best]
@@ -292,6 +306,7 @@ def select_pairs(
     top_k: int | None = None,
     scorer: ModelScorer | None = None,
     score: ScoreConfig = ScoreConfig(),
+    physics: PhysicsConfig = PhysicsConfig(),
 ) -> tuple[Candidates, dict[str, Selection]]:
     """The whole pipeline: candidates once, then each method's top-k.
 
@@ -303,7 +318,7 @@ def select_pairs(
     selections = {}
     for method in methods:
         method_rng = np.random.default_rng([config.seed, METHODS.index(method) + 1])
-        selections[method] = top_pairs(method, candidates, k, method_rng, scorer)
+        selections[method] = top_pairs(method, candidates, k, method_rng, scorer, physics, config)
     return candidates, selections
 
 

@@ -18,7 +18,7 @@ from schemas.records import SelectionChecks
 
 # what the closed loop judges, in its tables' order: the models, the cloud-only references,
 # then the oracles (what a ranker of these candidates could reach)
-REFERENCE_METHODS = ("analytic", "analytic_payload", "random")
+REFERENCE_METHODS = ("analytic", "analytic_payload", "analytic_lift", "random")
 ORACLE_METHODS = ("oracle", "oracle_payload", "oracle_lift")
 
 
@@ -41,7 +41,7 @@ def closed_loop_checks(
     A cloud selection cannot use (no support plane, no feasible pair) gives every method's row
     with the reason, never an error.
     """
-    methods = (*(("model",) if scorers else ()), *REFERENCE_METHODS, *ORACLE_METHODS)
+    methods = (*(closed_loop.MODEL_METHODS if scorers else ()), *REFERENCE_METHODS, *ORACLE_METHODS)
     scene = {
         "msv_max": float(reference[0]),
         "threshold_medium": float(reference[1]),

@@ -55,9 +55,13 @@ def inertia_at_mass(mesh, mass: float) -> np.ndarray:
     """3×3 inertia [kg m²] about the centre of mass (the origin) of the mesh scaled to ``mass``."""
     if mesh.is_watertight and mesh.volume > 0:
         return np.asarray(mesh.moment_inertia) * (mass / mesh.mass)
-    extents = mesh.extents
-    diag = mass / 12.0 * (np.sum(extents**2) - extents**2)
-    return np.diag(diag)
+    return box_inertia(mesh.extents, mass)
+
+
+def box_inertia(extents: np.ndarray, mass: float) -> np.ndarray:
+    """3×3 inertia [kg m²] of a solid box of ``extents`` (3,) [m] and ``mass`` about its centre."""
+    extents = np.asarray(extents, dtype=np.float64)
+    return np.diag(mass / 12.0 * (np.sum(extents**2) - extents**2))
 
 
 def grasp_patch(
@@ -254,10 +258,27 @@ def simulate_pairs(
     mesh : trimesh.Trimesh in the object frame; contacts : (m, 4, 3) [a.p1, a.p2, b.p1, b.p2];
     poses : (m, 2, 4, 4) T_object_tcp of grasps a and b.
     """
-    inertia = inertia_at_mass(mesh, config.payload_kg)
+    vertices = fine_vertices(mesh, config.patch_margin_m)
+    return simulate_patches(
+        vertices, inertia_at_mass(mesh, config.payload_kg), contacts, poses, config
+    )
+
+
+def simulate_patches(
+    vertices: np.ndarray,
+    inertia: np.ndarray,
+    contacts: np.ndarray,
+    poses: np.ndarray,
+    config: PhysicsConfig,
+) -> LiftResult:
+    """Lifts of m pairs of one object given as points: each grasp's collision part is the convex
+    hull of the ``vertices`` (n, 3) within ``patch_margin_m`` of its contact segment
+    (``grasp_patch``) — a fine mesh's vertices (``simulate_pairs``) or a camera cloud's points
+    (selection's own lift check, ``learning.cloud_lift``); inertia (3, 3) [kg m²] about the
+    frame's origin, the centre of mass. contacts, poses : as ``simulate_pairs``.
+    """
     from scipy.spatial import cKDTree
 
-    vertices = fine_vertices(mesh, config.patch_margin_m)
     tree = cKDTree(vertices)  # each patch's candidates (a fine mesh has ~10⁵ vertices)
     m = len(contacts)
     success = np.zeros(m, dtype=bool)

@@ -47,9 +47,11 @@ def register(subparsers, show, formatter_class) -> None:
     )
     p.add_argument(
         "--method",
-        choices=("model", "analytic", "random"),
+        choices=("model", "analytic", "random", "analytic_payload", "analytic_lift", "model_lift"),
         default=None,
-        help="ranking (default: model with --checkpoint, else analytic)",
+        help="ranking (default: model with --checkpoint, else analytic); analytic_payload: the "
+        "payload of the cloud's contacts; analytic_lift / model_lift: analytic_payload's / the "
+        "model's order with its first pair whose simulated lift holds on the cloud first",
     )
     p.add_argument(
         "--top-k",
@@ -211,8 +213,8 @@ def cmd_select(args) -> int:
     started = time.perf_counter()
     config = common.load_config(args)
     method = args.method or ("model" if args.checkpoint is not None else "analytic")
-    if method == "model" and args.checkpoint is None:
-        return _error("select", "--method model needs --checkpoint")
+    if method in ("model", "model_lift") and args.checkpoint is None:
+        return _error("select", f"--method {method} needs --checkpoint")
     problem = _output_problem(args)
     if problem is not None:
         return _error("select", problem)
@@ -222,7 +224,7 @@ def cmd_select(args) -> int:
     except CloudError as error:
         return _error("select", str(error))
     scorer = None
-    if args.checkpoint is not None and method == "model":
+    if args.checkpoint is not None and method in ("model", "model_lift"):
         from da2_tasks.learning.checkpoint import CheckpointError
         from da2_tasks.learning.select import ModelScorer
 
@@ -235,7 +237,15 @@ def cmd_select(args) -> int:
     msv_max = _msv_max(args, scorer)
     try:
         candidates, selections = select_pairs(
-            points, gripper, config.select, msv_max, (method,), args.top_k, scorer, config.score
+            points,
+            gripper,
+            config.select,
+            msv_max,
+            (method,),
+            args.top_k,
+            scorer,
+            config.score,
+            config.physics,
         )
     except CloudError as error:
         return _error("select", f"{args.cloud}: {error}")

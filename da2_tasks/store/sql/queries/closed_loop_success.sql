@@ -61,6 +61,7 @@ SELECT
     median(p.max_payload_kg) AS median_payload_kg
 FROM picks p JOIN intervals i USING (method, model_id)
 GROUP BY p.method, p.model_id
-ORDER BY CASE p.method WHEN 'model' THEN 0 WHEN 'analytic' THEN 1 WHEN 'analytic_payload' THEN 2
-    WHEN 'random' THEN 3 WHEN 'oracle' THEN 4 WHEN 'oracle_payload' THEN 5
-    WHEN 'oracle_lift' THEN 6 ELSE 7 END, p.model_id;
+ORDER BY CASE p.method WHEN 'model' THEN 0 WHEN 'model_lift' THEN 1 WHEN 'analytic' THEN 2
+    WHEN 'analytic_payload' THEN 3 WHEN 'analytic_lift' THEN 4 WHEN 'random' THEN 5
+    WHEN 'oracle' THEN 6 WHEN 'oracle_payload' THEN 7 WHEN 'oracle_lift' THEN 8 ELSE 9 END,
+    p.model_id;

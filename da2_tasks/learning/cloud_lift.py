@@ -1,0 +1,79 @@
+"""Selection's own lift check: the simulator of ``da2 lift`` run on the camera cloud alone.
+
+A pair that closes on the cloud and holds its weight on paper may still slip: the payload
+model knows the contact normals, not the shape between the pads. Methods ``analytic_lift`` and
+``model_lift`` therefore lift their base order's first pairs (``analytic_payload``'s, the
+model's) in MuJoCo, on what the cameras saw: each grasp's collision part is the convex hull of
+the cloud's voxels near its contact segment (``physics.lift.simulate_patches``, the same
+patches the dataset's lifts build from a fine mesh), its contacts where the fingers meet the
+cloud (``cloud.cloud_contacts``, mirrored where one side is unseen), the centre of mass at the
+canonical origin (the mean of the object's points), the inertia that of the cloud's bounding
+box at the lifted mass. The first pair whose simulated lift holds comes first; the rest keep
+their order. No mesh, no true pose: what a robot could run before it moves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from da2_tasks.config import PhysicsConfig, SelectConfig
+from da2_tasks.learning import cloud as cloud_ops
+
+
+def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: SelectConfig):
+    """Simulated lifts of candidate pairs ``rows`` on the cloud: (len(rows),) bool, held."""
+    from da2_tasks.physics import lift
+
+    rows = np.asarray(rows, dtype=np.int64)
+    if len(rows) == 0:
+        return np.zeros(0, dtype=bool)
+    points = np.asarray(candidates.cloud.points, dtype=np.float64)
+    grasps = np.unique(np.concatenate([candidates.index_a[rows], candidates.index_b[rows]]))
+    c1, c2, _, _, found, _ = cloud_ops.cloud_contacts(
+        points,
+        candidates.cloud.normals,
+        candidates.grasps.poses[grasps],
+        candidates.max_width_m,
+        config.contact_radius_m,
+    )
+    at = np.searchsorted(grasps, [candidates.index_a[rows], candidates.index_b[rows]])  # (2, r)
+    held = np.zeros(len(rows), dtype=bool)
+    known = found[at[0]] & found[at[1]]
+    if not known.any():
+        return held
+    a, b = at[0][known], at[1][known]
+    contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1)  # (r, 4, 3)
+    poses = candidates.grasps.poses[grasps]
+    extents = points.max(axis=0) - points.min(axis=0)
+    result = lift.simulate_patches(
+        points,
+        lift.box_inertia(extents, physics.payload_kg),
+        contacts,
+        np.stack([poses[a], poses[b]], axis=1),
+        physics,
+    )
+    held[known] = result.success
+    return held
+
+
+def lift_checked(
+    candidates, order: np.ndarray, physics: PhysicsConfig, config: SelectConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """``order`` with the first pair whose lift holds on the cloud moved to the front.
+
+    Tries the first ``cloud_lift_tries`` pairs of ``order`` that close on the cloud (analytic
+    force closure), ``cloud_lift_batch`` at a time, until one holds; none holding leaves the order
+    as it was. Returns the order (m,) and each pair's outcome (m,) float: 1 held, 0 slipped, NaN
+    not tried.
+    """
+    order = np.asarray(order, dtype=np.int64)
+    outcome = np.full(len(order), np.nan)
+    closing = order[candidates.analytic["force_closure"][order]][: config.cloud_lift_tries]
+    for start in range(0, len(closing), config.cloud_lift_batch):  # batches, until one holds
+        batch = closing[start : start + config.cloud_lift_batch]
+        held = cloud_lifts(candidates, batch, physics, config)
+        outcome[batch] = held
+        if held.any():
+            first = batch[int(np.argmax(held))]
+            return np.concatenate([[first], order[order != first]]), outcome
+    return order, outcome
