@@ -466,6 +466,12 @@ class SelectConfig:
     cloud_lift_tries: Annotated[int, Range(1, 1000)] = 20
     # ... this many at a time [count] (a batch is simulated whole before the next is chosen).
     cloud_lift_batch: Annotated[int, Range(1, 1000)] = 5
+    # ... pairs whose four contacts were all seen tried before those with a mirrored contact
+    # (a mirror image is an ideal antipodal contact: its payload flatters the pair).
+    cloud_lift_seen_first: bool = False
+    # ... each lifting this multiple of physics.payload_kg [1]: a margin for what the cloud
+    # gets wrong (the centre of mass is the mean of the seen points).
+    cloud_lift_mass_factor: Annotated[float, Range(1.0, 10.0)] = 1.0
     # Pairs returned by default [count].
     top_k: PosInt = 5
     # The `paper` model scores at most this many pairs (a random subset) [count]: it runs the
@@ -696,6 +702,8 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
         # the lift-checked methods: no stage before them reads these
         "cloud_lift_tries": 20,
         "cloud_lift_batch": 5,
+        "cloud_lift_seen_first": False,
+        "cloud_lift_mass_factor": 1.0,
     },
 }
 

@@ -14,6 +14,8 @@ their order. No mesh, no true pose: what a robot could run before it moves.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from da2_tasks.config import PhysicsConfig, SelectConfig
@@ -45,12 +47,15 @@ def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: Se
     contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1)  # (r, 4, 3)
     poses = candidates.grasps.poses[grasps]
     extents = points.max(axis=0) - points.min(axis=0)
+    heavier = dataclasses.replace(
+        physics, payload_kg=physics.payload_kg * config.cloud_lift_mass_factor
+    )
     result = lift.simulate_patches(
         points,
-        lift.box_inertia(extents, physics.payload_kg),
+        lift.box_inertia(extents, heavier.payload_kg),
         contacts,
         np.stack([poses[a], poses[b]], axis=1),
-        physics,
+        heavier,
     )
     held[known] = result.success
     return held
@@ -68,7 +73,10 @@ def lift_checked(
     """
     order = np.asarray(order, dtype=np.int64)
     outcome = np.full(len(order), np.nan)
-    closing = order[candidates.analytic["force_closure"][order]][: config.cloud_lift_tries]
+    closing = order[candidates.analytic["force_closure"][order]]
+    if config.cloud_lift_seen_first:  # stable: seen pairs in their order, then mirrored ones
+        closing = closing[np.argsort(candidates.analytic["mirrored"][closing], kind="stable")]
+    closing = closing[: config.cloud_lift_tries]
     for start in range(0, len(closing), config.cloud_lift_batch):  # batches, until one holds
         batch = closing[start : start + config.cloud_lift_batch]
         held = cloud_lifts(candidates, batch, physics, config)
