@@ -14,16 +14,28 @@ example files (``data/examples/grasps/*.h5``) hold, these datasets — all of wh
     object/volume    float64   [m³]
     object/density   float64   [kg/m³]
     object/friction  float64   Coulomb friction coefficient μ
-    gripper/type     variable-length UTF-8 string  gripper name ('panda' in ACRONYM)
-    gripper/configuration  (1,) float64   the hand's finger opening ([0.04] for the panda)
+    gripper/type     variable-length UTF-8 string  'panda' (our Franka Hand), else our gripper's name
+    gripper/configuration  (1,) float64   each finger's opening ([0.04] for the panda)
 
-Frames. ACRONYM's gripper frame (``frames``) is the base of a panda-style hand with +z the
-approach and x the closing axis, its fingertip centre ``acronym_tcp_depth_m`` (0.1034 m) along
-+z; our grasps become ``T_object_gripper = T_object_tcp · Translation(0, 0, −0.1034)``, recorded
-in the root attributes ``da2_frames``, ``da2_tcp_depth_m`` and ``da2_T_tcp_gripper``. That origin
-is where a panda's base would be for the same fingertip centre, not our Robotiq's own base (its
-palm back face, 0.1409 m behind the TCP, lies at z = −0.0375 m in this frame; our finger pads
-span z ∈ [0.056, 0.109] m, the panda marker's fingers [0.066, 0.112] m). The mesh is
+Frames (``frames``, per gripper). ``grasps/transforms`` = T_object_tcp · T_tcp_gripper, with
+our TCP ``acronym_tcp_depth_m`` (D = 0.1034 m) along the gripper frame's +z (approach):
+
+- **Franka Hand** (the library's ``franka_hand``, by content): ACRONYM's own panda frame — the
+  frame of its ``franka_gripper_collision_mesh.stl`` (the hand frame turned +90° about z), with
+  x its closing axis. Our TCP is Franka's ``hand_tcp``, so T_tcp_gripper = Translation(0, 0, −D)
+  · Rz(π): ACRONYM's x = −our x. ``gripper/type`` = ``panda``, ``gripper/configuration`` =
+  [0.04] (each finger's opening, as ACRONYM's files hold it). These grasps are ACRONYM grasps:
+  its scripts place its panda mesh and marker where our Franka Hand is.
+- **Every other gripper**: a panda-style frame for our gripper (the axes of our TCP, origin D
+  behind it; T_tcp_gripper = Translation(0, 0, −D)); ``gripper/type`` = our gripper's name
+  (e.g. ``robotiq_2f85``), ``gripper/configuration`` = [max_width/2] (its fingers open to ±that
+  along x, as the panda's [0.04]). Not a panda's grasps: a panda user should at least drop
+  grasps wider than its 0.08 m; our Robotiq's own base (its palm back face, 0.1409 m behind the
+  TCP) lies at z = −0.0375 m in this frame, our finger pads span z ∈ [0.056, 0.109] m, the
+  panda marker's fingers [0.066, 0.112] m.
+
+The root attributes record ``da2_frames`` (in words), ``da2_tcp_depth_m``,
+``da2_T_tcp_gripper`` (4, 4), and ``da2_gripper`` / ``da2_gripper_sha256`` (ours). The mesh is
 our normalised mesh as is (object frame, scale 1): ``load_mesh`` does not re-centre, so
 ``load_mesh(h5_file, mesh_root_dir=<export folder>)`` returns it in the frame of the poses.
 
@@ -49,9 +61,6 @@ their off-diagonal entries are the products of inertia +∫xy dm — the tensor'
 negated (checked against their example mug and table, whose values trimesh reproduces up to
 that sign); ``object/inertia_tensor`` holds the tensor itself.
 
-``gripper/type`` is our gripper's name (``robotiq_2f85``), not 'panda': the poses are for our
-gripper, whose fingers open to ±max_width/2 along x (``gripper/configuration`` = [0.0425] m per
-finger, as the panda's [0.04]); a panda user should drop grasps wider than its 0.08 m.
 """
 
 from __future__ import annotations
@@ -65,12 +74,12 @@ from da2_tasks.interop.common import (
     ExportMetadata,
     ExportSummary,
     array,
+    export_gripper,
     export_objects,
-    gripper_model,
     write_h5,
     write_text,
 )
-from da2_tasks.interop.frames import tcp_to_acronym, tcp_to_acronym_offset
+from da2_tasks.interop.frames import ACRONYM_NATIVE, acronym_offset, tcp_to_acronym
 from da2_tasks.store.files import write_public
 
 ACRONYM_FORMAT = "acronym-h5"
@@ -118,15 +127,26 @@ def export_acronym(
     with the meshes they name under ``out_dir/meshes/`` (``con``: the warehouse's views)."""
     root, out_dir = Path(root), Path(out_dir)
     summary = ExportSummary(format=ACRONYM_FORMAT, out_dir=out_dir, split=metadata.split)
-    gripper = gripper_model(config)
+    gripper = export_gripper(con, config)
 
     def write(obj: dict, grasps: list[dict], lifts: list[dict] | None) -> Path:
-        return _export_acronym_object(root, out_dir, obj, grasps, lifts, gripper, metadata, config)
+        return write_acronym_object(root, out_dir, obj, grasps, lifts, gripper, metadata, config)
 
     return export_objects(con, root, metadata, summary, "export_single_grasps", write)
 
 
-def _export_acronym_object(
+def acronym_gripper_type(gripper) -> str | None:
+    """ACRONYM's ``gripper/type`` of the library gripper it has a frame of its own for (our
+    Franka Hand: 'panda'), by content; None for every other gripper (``frames``)."""
+    from da2_tasks.grasps.gripper import gripper_sha256
+
+    for name, acronym_type in ACRONYM_NATIVE.items():
+        if gripper.sha256 and gripper.sha256 == gripper_sha256(name):
+            return acronym_type
+    return None
+
+
+def write_acronym_object(
     root: Path,
     out_dir: Path,
     obj: dict,
@@ -136,6 +156,9 @@ def _export_acronym_object(
     metadata: ExportMetadata,
     config: InteropConfig,
 ) -> Path:
+    """One object's ACRONYM file (``out_dir/<object_id>.h5``) and its mesh: its ``grasps`` rows
+    (the ``export_single_grasps`` query's: pose, grasp_id, width_m, cone_tan, n_pairs,
+    best_score), its simulated ``lifts`` or None, ``obj`` the ``export_objects`` row."""
     from da2_tasks.objects.ingest import load_normalised
 
     object_id = obj["object_id"]
@@ -145,7 +168,16 @@ def _export_acronym_object(
     props = physical_properties(mesh, config.density_kg_m3)
     m = len(grasps)
     depth = float(config.acronym_tcp_depth_m)
-    transforms = tcp_to_acronym(array(grasps, "pose", 16).reshape(m, 4, 4), depth)
+    acronym_type = acronym_gripper_type(gripper)
+    native = acronym_type is not None
+    transforms = tcp_to_acronym(array(grasps, "pose", 16).reshape(m, 4, 4), depth, native)
+    turn = " @ Rz(pi)" if native else ""
+    frame = (
+        "ACRONYM's own panda hand frame (its franka_gripper_collision_mesh.stl; x closing = "
+        "-x of da2's TCP)"
+        if native
+        else f"a panda-style frame for da2's {gripper.name} (not a panda: the axes of da2's TCP)"
+    )
     grasp_ids = np.array([g["grasp_id"] for g in grasps], dtype=np.int32)
     cone_tan = np.array([g["cone_tan"] for g in grasps], dtype=np.float64)
     friction = float(np.nanmedian(cone_tan)) if m and np.isfinite(cone_tan).any() else np.nan
@@ -154,8 +186,8 @@ def _export_acronym_object(
         group = h5.create_group("grasps")
         group["transforms"] = transforms
         group["transforms"].attrs["frame"] = (
-            f"T_object_gripper: ACRONYM gripper frame (hand base; +z approach, x closing axis), "
-            f"fingertip centre at z = {depth:g} m; = T_object_tcp @ Translation(0, 0, -{depth:g})"
+            f"T_object_gripper in {frame}: +z approach, x closing axis, fingertip centre at "
+            f"z = {depth:g} m; = T_object_tcp @ Translation(0, 0, -{depth:g}){turn}"
         )
         success = group.create_dataset(
             "qualities/flex/object_in_gripper", data=np.ones(m, dtype=np.int64)
@@ -191,20 +223,22 @@ def _export_acronym_object(
             "tensor; friction: the friction coefficient mu = cone_tan of the grasps' checks"
         )
         grip = h5.create_group("gripper")
-        write_text(grip, "type", gripper.name)
+        write_text(grip, "type", acronym_type or gripper.name)
         grip["configuration"] = np.array([gripper.max_width_m / 2.0], dtype=np.float64)
         grip["configuration"].attrs["doc"] = (
             "finger opening per finger [m] at the pre-grasp (fully open): fingers at x = +-this"
         )
         h5.attrs["da2_frames"] = (
-            "grasps/transforms = T_object_gripper in ACRONYM's gripper frame (panda-style hand "
-            "base: +z approach, x closing axis, y = z x x): T_object_tcp @ Translation(0, 0, "
-            f"-{depth:g}); da2's TCP (contact midpoint, +z approach, +x from contact 2 to "
-            f"contact 1) is at (0, 0, {depth:g}) in it. Object frame: da2's (z-up, volume "
-            "centroid origin), mesh scale 1."
+            f"grasps/transforms = T_object_gripper in {frame} (hand base: +z approach, x "
+            f"closing axis, y = z x x): T_object_tcp @ Translation(0, 0, -{depth:g}){turn}; "
+            "da2's TCP (contact midpoint, +z approach, +x from contact 2 to contact 1) is at "
+            f"(0, 0, {depth:g}) in it. Object frame: da2's (z-up, volume centroid origin), "
+            "mesh scale 1."
         )
         h5.attrs["da2_tcp_depth_m"] = depth
-        h5.attrs["da2_T_tcp_gripper"] = tcp_to_acronym_offset(depth)
+        h5.attrs["da2_T_tcp_gripper"] = acronym_offset(depth, native)
+        h5.attrs["da2_gripper"] = gripper.name
+        h5.attrs["da2_gripper_sha256"] = gripper.sha256
         h5.attrs["da2_gripper_max_width_m"] = gripper.max_width_m
         for key, value in metadata.attrs().items():
             h5.attrs[key] = value

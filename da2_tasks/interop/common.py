@@ -152,9 +152,10 @@ def in_split(metadata: ExportMetadata, object_id: str) -> bool:
     return metadata.split == ALL_SPLITS or object_id in metadata.object_splits
 
 
-def write_text(group, name: str, value: str) -> None:
-    """A string dataset as ACRONYM's files store theirs: variable-length UTF-8, which h5py reads
-    back with ``[()]`` as ``bytes`` (their loader calls ``.decode('utf-8')`` on it)."""
+def write_text(group, name: str, value: str | list[str]) -> None:
+    """A string dataset (or a list of strings: a 1-D one) as ACRONYM's files store theirs:
+    variable-length UTF-8, which h5py reads back with ``[()]`` as ``bytes`` (their loader calls
+    ``.decode('utf-8')`` on it)."""
     import h5py
 
     group.create_dataset(name, data=value, dtype=h5py.string_dtype("utf-8"))
@@ -179,9 +180,25 @@ def write_h5(path: Path, fill) -> Path:
 
 
 def gripper_model(config: InteropConfig):
+    """The gripper ``config`` names (imports: the grasps of a file read without a run)."""
     from da2_tasks.grasps.gripper import load_gripper
 
     return load_gripper(config.gripper)
+
+
+def export_gripper(con, config: InteropConfig):
+    """The gripper an export's grasps were made with: the one the warehouse's latest run
+    sampled with (``sampling.gripper`` of ``runs.config_json``), else ``config.gripper`` (a
+    warehouse of imports only). InteropError when that gripper cannot be loaded."""
+    from da2_tasks.grasps.gripper import GripperFileError, load_gripper
+    from da2_tasks.reports.collect import latest_run_config
+
+    spec = latest_run_config(con).get("sampling", {}).get("gripper") or config.gripper
+    try:
+        return load_gripper(spec)
+    except (FileNotFoundError, GripperFileError) as error:
+        reason = str(error).splitlines()[0]
+        raise InteropError(f"the run's gripper {spec!r} cannot be loaded: {reason}") from None
 
 
 def array(rows: list[dict], key: str, width: int) -> np.ndarray:

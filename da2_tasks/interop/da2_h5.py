@@ -49,10 +49,14 @@ What the layout cannot hold, and extensions. The layout stores pairs only: singl
 no kept pair, normals, grasp ids, ω-terciles and our pair ids are lost. Export adds them under
 ``da2py/`` (``grasp_ids`` (N, 2), ``pair_ids`` (N,), ``tercile`` (N,), ``normals`` (N, 4, 3),
 ``lambda_min`` (N,), ``category``, ``object_id``, ``source_sha256``, ``split``, ``T_file_object``
-(4, 4), and ``pair_lift_success`` (N,) int8 — 1/0 where the physics stage simulated the pair's
-lift, −1 where it did not — when a ``pair_lifts`` table exists), which the authors' tools ignore
-and our import uses when present. The file's root attributes record the export's split and label
-thresholds (``common``). Without the extensions, import identifies single grasps by equal
+(4, 4), ``gripper`` (2,) — each arm's gripper, the name of the gripper file the run sampled with
+(``common.export_gripper``) — and ``pair_lift_success`` (N,) int8 — 1/0 where the physics stage
+simulated the pair's lift, −1 where it did not — when a ``pair_lifts`` table exists), which the
+authors' tools ignore and our import uses when present. The file's root attributes record the
+export's split and label thresholds (``common``) and the gripper (``da2_gripper``,
+``da2_gripper_sha256``, ``da2_gripper_max_width_m``: the opening of ``end_points``). The layout
+itself names no gripper: the authors' ``transforms`` are for their ``robotiq_85`` mesh frame,
+which ours follow whatever our gripper (``frames``). Without the extensions, import identifies single grasps by equal
 (transforms, grasp_points) rows (``dedup_decimals``), takes normals from the mesh's closest faces
 (outward; on a non-watertight mesh oriented away from the other contact), computes terciles by
 ω-rank, and orders pairs by (tercile, ω) as the pipeline does. Imported grasps have ``cone_tan``
@@ -82,6 +86,7 @@ from da2_tasks.interop.common import (
     InteropError,
     array,
     confined,
+    export_gripper,
     export_objects,
     gripper_model,
     staged_import,
@@ -115,7 +120,7 @@ def export_da2(
     they name under ``out_dir/meshes/`` (``con``: the warehouse's views)."""
     root, out_dir = Path(root), Path(out_dir)
     summary = ExportSummary(format=DA2_FORMAT, out_dir=out_dir, split=metadata.split)
-    gripper = gripper_model(config)
+    gripper = export_gripper(con, config)
 
     def write(obj: dict, arms: list[dict], lifts: list[dict] | None) -> Path:
         return _export_da2_object(root, out_dir, obj, arms, lifts, gripper, metadata, config)
@@ -205,6 +210,14 @@ def _export_da2_object(
         ext["normals"] = normals
         ext["lambda_min"] = np.array([r["lambda_min"] for r in arms], dtype=np.float64)
         ext["mesh_offset_m"] = config.da2_mesh_offset_m
+        write_text(ext, "gripper", [gripper.name, gripper.name])
+        ext["gripper"].attrs["doc"] = (
+            "arm 0's and arm 1's gripper (da2's gripper file name; da2_gripper_sha256: its "
+            "content hash): end_points open to +-da2_gripper_max_width_m/2 along the axis"
+        )
+        h5.attrs["da2_gripper"] = gripper.name
+        h5.attrs["da2_gripper_sha256"] = gripper.sha256
+        h5.attrs["da2_gripper_max_width_m"] = gripper.max_width_m
         if lifts is not None:
             success = np.full(n, -1, dtype=np.int8)
             if lifts:

@@ -32,18 +32,31 @@ The DA² authors' frames (dex-net's ``ParallelJawPtGrasp3D``; the fields are des
   found, which may differ by SDF resolution from their stored ``grasp_points``; and dex-net may
   align ``angle`` to a table (``perpendicular_table``) — a pose is always ``transforms`` exact.
 
-ACRONYM's gripper frame (Eppner et al., ICRA 2021; ``acronym_tools``): the base of a
-Franka-panda-style parallel-jaw hand, **+z = approach**, **±x = the fingers' closing axis**,
-y = z × x — the axes of our TCP frame — with the origin at the hand's base: its stick marker
-(``create_gripper_marker``) runs from the origin up z to z = 0.066 m, across x = ±0.041 m, and
-its fingers from z = 0.066 to 0.112 m; Franka's own fingertip centre (TCP) is 0.1034 m along
-+z. So the conversion is a pure translation along the approach::
+ACRONYM's gripper frame (Eppner et al., ICRA 2021; ``acronym_tools``) is the frame of its
+Franka panda hand's collision mesh (``data/franka_gripper_collision_mesh.stl``, which its scripts
+place at ``grasps/transforms``): **+z = approach**, **±x = the fingers' closing axis**, y = z × x,
+origin at the hand's base. That mesh is franka_description's hand collision mesh (``hand.stl``,
+in the hand frame ``panda_hand``, whose fingers move along its y) turned +90° about z, with no
+offset (vertex for vertex, to 1e-8 m): ACRONYM's x = −(hand y), its y = hand x. Its stick marker
+(``create_gripper_marker``) runs from the origin up z to z = 0.066 m, across x = ±0.041 m, its
+fingers from z = 0.066 to 0.112 m; Franka's fingertip centre (``hand_tcp``) is 0.1034 m along +z.
 
-    T_object_gripper = T_object_tcp · Translation(0, 0, −D)      D = acronym_tcp_depth_m
+Our Franka Hand (``grippers/franka_hand.json``): TCP = ``hand_tcp``, our +x = hand y, our
++y = −(hand x). So in ACRONYM's panda frame our TCP sits at (0, 0, D) turned by π about z
+(ACRONYM's x = −our x, y = −our y)::
 
-(default 0.1034 m): our TCP, the contacts' midpoint, lies at (0, 0, D) in ACRONYM's frame, the
-contacts at (±w/2, 0, D), between the marker's fingers. Every ACRONYM export records D and this
-formula in its attributes.
+    T_object_gripper = T_object_tcp · Translation(0, 0, −D) · Rz(π)     (Franka Hand)
+
+For every other gripper ACRONYM has no frame of its own: we export a **panda-style frame for
+our gripper**, the same axes as our TCP, D behind it::
+
+    T_object_gripper = T_object_tcp · Translation(0, 0, −D)             (other grippers)
+
+(D = ``acronym_tcp_depth_m``, 0.1034 m): our TCP, the contacts' midpoint, lies at (0, 0, D), the
+contacts at (∓w/2, 0, D) (Franka Hand; (±w/2, 0, D) otherwise), between the marker's fingers.
+The two differ only by the turn, which a symmetric jaw does not see, but ACRONYM's asymmetric
+hand housing (x ∈ [−0.1004, 0.1040] m) does. Every ACRONYM export records its T_tcp_gripper
+in its attributes.
 """
 
 from __future__ import annotations
@@ -150,16 +163,24 @@ def da2_to_tcp(transforms: np.ndarray, mesh_offset_m: float) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 
 
-def tcp_to_acronym_offset(tcp_depth_m: float) -> np.ndarray:
-    """(4, 4) T_tcp_gripper: ACRONYM's gripper frame seen from our TCP (D behind it on −z)."""
-    return translation((0.0, 0.0, -tcp_depth_m))
+# Our grippers ACRONYM has a frame of its own for: library name → ACRONYM's gripper/type.
+ACRONYM_NATIVE = {"franka_hand": "panda"}
 
 
-def tcp_to_acronym(poses: np.ndarray, tcp_depth_m: float) -> np.ndarray:
+def acronym_offset(tcp_depth_m: float, native: bool) -> np.ndarray:
+    """(4, 4) T_tcp_gripper: ACRONYM's gripper frame seen from our TCP, D behind it on −z;
+    ``native`` (ACRONYM's own panda frame, for our Franka Hand) turns it by π about z."""
+    offset = translation((0.0, 0.0, -tcp_depth_m))
+    if native:
+        offset[:3, :3] = np.diag([-1.0, -1.0, 1.0])  # Rz(π)
+    return offset
+
+
+def tcp_to_acronym(poses: np.ndarray, tcp_depth_m: float, native: bool = False) -> np.ndarray:
     """ACRONYM ``grasps/transforms`` T_object_gripper (..., 4, 4) of TCP poses (..., 4, 4)."""
-    return poses @ tcp_to_acronym_offset(tcp_depth_m)
+    return poses @ acronym_offset(tcp_depth_m, native)
 
 
-def acronym_to_tcp(transforms: np.ndarray, tcp_depth_m: float) -> np.ndarray:
+def acronym_to_tcp(transforms: np.ndarray, tcp_depth_m: float, native: bool = False) -> np.ndarray:
     """Our T_object_tcp (..., 4, 4) of ACRONYM transforms T_object_gripper (..., 4, 4)."""
-    return transforms @ translation((0.0, 0.0, tcp_depth_m))
+    return transforms @ rigid_inverse(acronym_offset(tcp_depth_m, native))
