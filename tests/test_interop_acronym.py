@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -27,11 +28,15 @@ import trimesh
 from da2_tasks.config import InteropConfig
 from da2_tasks.interop import acronym_h5
 from da2_tasks.interop.exports import export_warehouse
+from da2_tasks.interop.frames import acronym_offset, acronym_to_tcp, translation
 from da2_tasks.store.queries import connect
 from da2_tasks.store.warehouse import Warehouse
 
 ACRONYM_REPO = Path(os.environ.get("ACRONYM_REPO", "/work/.mirror/NVlabs+acronym/repo"))
 MUG = "data/examples/grasps/Mug_10f6e09036350e92b3f21f1137c3c347_0.0002682457830986903.h5"
+MUG_MESH = "data/examples/meshes/Mug/10f6e09036350e92b3f21f1137c3c347.obj"
+# ACRONYM's panda hand collision mesh: its scripts place it at grasps/transforms.
+PANDA_MESH = "data/franka_gripper_collision_mesh.stl"
 
 # What ACRONYM's published example files hold for the datasets its loader and scripts use:
 # name → (shape with M = the number of grasps, numpy dtype kind), from its example mug and table.
@@ -119,6 +124,11 @@ def test_fingers_straddle_the_contacts_in_acronyms_frame(exported):
             opening = h5["gripper/configuration"][0]
             object_id = h5["da2py/object_id"][()].decode()
             assert h5.attrs["da2_tcp_depth_m"] == depth
+            # Not the Franka Hand: a panda-style frame for our gripper, named as ours.
+            assert h5["gripper/type"][()] == b"robotiq_2f85" == h5.attrs["da2_gripper"].encode()
+            np.testing.assert_array_equal(
+                h5.attrs["da2_T_tcp_gripper"], translation((0, 0, -depth))
+            )
         grasps = grasps_of(root, object_id)
         assert len(grasps) == len(transforms)
         inverse = np.linalg.inv(transforms)  # T_gripper_object
@@ -205,18 +215,32 @@ def test_simulated_pair_lifts_go_beside_the_flags(tiny_warehouse, tmp_path):
     assert simulated.sum() == 8 and succeeded.sum() == 6
 
 
-def acronym_checkout(tmp_path: Path) -> Path:
-    """acronym_tools from the snapshot (git archive into tmp_path), or skip."""
+def acronym_checkout(tmp_path: Path, *paths: str) -> Path:
+    """acronym_tools, the example mug's h5 and ``paths`` from the snapshot (git archive into
+    tmp_path), or skip."""
     if not (ACRONYM_REPO / "HEAD").is_file():
         pytest.skip(f"no ACRONYM snapshot at {ACRONYM_REPO} (set ACRONYM_REPO to a git dir)")
     archive = subprocess.run(
-        ["git", "--git-dir", str(ACRONYM_REPO), "archive", "HEAD", "acronym_tools", MUG],
+        ["git", "--git-dir", str(ACRONYM_REPO), "archive", "HEAD", "acronym_tools", MUG, *paths],
         capture_output=True,
         check=True,
     ).stdout
     tmp_path.mkdir(parents=True, exist_ok=True)
     subprocess.run(["tar", "x", "-C", str(tmp_path)], input=archive, check=True)
     return tmp_path
+
+
+def run_acronym(checkout: Path, cwd: Path, script: str) -> str:
+    """Run ``script`` with ACRONYM's real acronym_tools importable, in ``cwd``; its stdout.
+    Skips when acronym_tools needs a package this venv lacks."""
+    env = {**os.environ, "PYTHONPATH": str(checkout)}
+    run = subprocess.run(
+        [sys.executable, "-c", script], cwd=cwd, env=env, capture_output=True, text=True
+    )
+    if run.returncode != 0 and "ModuleNotFoundError" in run.stderr:
+        pytest.skip(f"acronym_tools needs a package this venv lacks: {run.stderr.splitlines()[-1]}")
+    assert run.returncode == 0, run.stderr
+    return run.stdout
 
 
 def test_acronyms_own_reader_loads_our_export(exported, tmp_path):
@@ -234,14 +258,7 @@ def test_acronyms_own_reader_loads_our_export(exported, tmp_path):
         "                   len(mesh.faces), bool(mesh.is_watertight), len(marker.vertices)])\n"
         "json.dump(report, sys.stdout)\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(checkout)}
-    run = subprocess.run(
-        [sys.executable, "-c", script], cwd=out, env=env, capture_output=True, text=True
-    )
-    if run.returncode != 0 and "ModuleNotFoundError" in run.stderr:
-        pytest.skip(f"acronym_tools needs a package this venv lacks: {run.stderr.splitlines()[-1]}")
-    assert run.returncode == 0, run.stderr
-    report = json.loads(run.stdout)
+    report = json.loads(run_acronym(checkout, out, script))
     assert [r[0] for r in report] == [p.name for p in summary.files]
     for name, shape, dtype, n_success, n_faces, watertight, marker in report:
         assert shape[1:] == [4, 4] and shape[0] == n_success and dtype == "int64", name
@@ -251,19 +268,12 @@ def test_acronyms_own_reader_loads_our_export(exported, tmp_path):
 def test_our_property_convention_reproduces_acronyms_example(tmp_path):
     """physical_properties on ACRONYM's example mug (its mesh, scale and density) gives the
     com, mass, volume and inertia (in their sign convention) stored in their file."""
-    checkout = acronym_checkout(tmp_path / "acronym")
-    mesh_rel = "data/examples/meshes/Mug/10f6e09036350e92b3f21f1137c3c347.obj"
-    archive = subprocess.run(
-        ["git", "--git-dir", str(ACRONYM_REPO), "archive", "HEAD", mesh_rel],
-        capture_output=True,
-        check=True,
-    ).stdout
-    subprocess.run(["tar", "x", "-C", str(checkout)], input=archive, check=True)
+    checkout = acronym_checkout(tmp_path / "acronym", MUG_MESH)
     with h5py.File(checkout / MUG, "r") as h5:
         stored = {k: h5[f"object/{k}"][()] for k in ("com", "mass", "inertia", "volume")}
         density, scale = h5["object/density"][()], h5["object/scale"][()]
         assert h5["object/file"][()].decode() == "meshes/Mug/10f6e09036350e92b3f21f1137c3c347.obj"
-    mesh = trimesh.load(str(checkout / mesh_rel)).apply_scale(scale)
+    mesh = trimesh.load(str(checkout / MUG_MESH)).apply_scale(scale)
     ours = acronym_h5.physical_properties(mesh, density)
     assert ours["properties_from"] == "mesh"
     for key in ("com", "mass", "volume"):
@@ -299,3 +309,182 @@ def test_an_open_mesh_takes_its_properties_from_the_convex_hull():
     # A box's inertia about its centre: m/12 (b² + c²), ...; no products of inertia.
     expected = 150.0 * 0.008 / 12 * np.array([0.2**2 + 0.1**2, 0.4**2 + 0.1**2, 0.4**2 + 0.2**2])
     np.testing.assert_allclose(props["inertia"], np.diag(expected), atol=1e-12)
+
+
+# ----------------------------------------------------------------------------------------------
+# The Franka Hand in ACRONYM's own panda frame, against ACRONYM's example mug
+# ----------------------------------------------------------------------------------------------
+
+DEPTH = InteropConfig().acronym_tcp_depth_m
+# Rz(π/2): composed after a transform, it turns x into y — the convention error of taking the
+# hand frame's own axes (its fingers move along its y) for ACRONYM's.
+SWAP_XY = np.array(
+    [[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0, 0, 0, 1]]
+)
+
+
+def outside_boxes(gripper, points: np.ndarray) -> np.ndarray:
+    """Distance [m] of points (..., 3) in the TCP frame outside the nearest of the gripper's
+    boxes (0 inside one)."""
+    below = np.maximum(gripper.box_min - points[..., None, :], 0.0)
+    above = np.maximum(points[..., None, :] - gripper.box_max, 0.0)
+    return np.linalg.norm(below + above, axis=-1).min(axis=-1)
+
+
+def to_local(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Points (n, 3) of the object frame in each pose's frame: (g, n, 3)."""
+    inverse = np.linalg.inv(poses)
+    return np.einsum("gij,nj->gni", inverse[:, :3, :3], points) + inverse[:, None, :3, 3]
+
+
+@pytest.fixture(scope="module")
+def franka_mug(tmp_path_factory):
+    """Franka-Hand grasps sampled by our sampler on ACRONYM's example mug (loaded as ACRONYM
+    loads it), written by our ACRONYM writer and read back by ACRONYM's own loader."""
+    from da2_tasks.config import SamplingConfig
+    from da2_tasks.grasps.gripper import load_gripper
+    from da2_tasks.grasps.sampling import sample_grasps
+    from da2_tasks.interop.common import ExportMetadata
+
+    base = tmp_path_factory.mktemp("franka_mug")
+    checkout = acronym_checkout(base / "acronym", MUG_MESH, PANDA_MESH)
+    with h5py.File(checkout / MUG, "r") as h5:
+        scale = h5["object/scale"][()]
+    mesh = trimesh.load(str(checkout / MUG_MESH)).apply_scale(scale)
+    gripper = load_gripper("franka_hand")
+    grasps = sample_grasps(
+        mesh, SamplingConfig(target_grasps=40), gripper, np.random.default_rng(0)
+    )
+    assert len(grasps.poses) == 40
+    root, out = base / "warehouse", base / "export"
+    (root / "meshes").mkdir(parents=True)
+    mesh.export(str(root / "meshes/mug.ply"))
+    obj = {
+        "object_id": "mug",
+        "mesh_path": "meshes/mug.ply",
+        "source_sha256": "",
+        "category": "Mug",
+    }
+    width = np.linalg.norm(grasps.contact1 - grasps.contact2, axis=1)
+    rows = [
+        {"pose": pose.reshape(-1).tolist(), "grasp_id": i, "width_m": w, "cone_tan": 0.4}
+        | {"n_pairs": 0, "best_score": None}
+        for i, (pose, w) in enumerate(zip(grasps.poses, width, strict=True))
+    ]
+    metadata = ExportMetadata("all", None, None, None, {})
+    path = acronym_h5.write_acronym_object(
+        root, out, obj, rows, None, gripper, metadata, InteropConfig()
+    )
+    script = (
+        "import numpy as np\n"
+        "from acronym_tools import load_grasps, load_mesh\n"
+        f"T, success = load_grasps({path.name!r})\n"
+        f"mesh = load_mesh({path.name!r}, mesh_root_dir='.')\n"
+        "np.savez('loaded.npz', T=T, success=success, vertices=mesh.vertices, faces=mesh.faces)\n"
+    )
+    run_acronym(checkout, out, script)
+    loaded = np.load(out / "loaded.npz")
+    loaded_mesh = trimesh.Trimesh(loaded["vertices"], loaded["faces"], process=False)
+    return checkout, gripper, grasps, path, loaded["T"], loaded_mesh
+
+
+def test_franka_hand_export_is_acronyms_panda(franka_mug):
+    _, _, grasps, path, transforms, _ = franka_mug
+    with h5py.File(path, "r") as h5:
+        assert h5["gripper/type"][()] == b"panda" and h5.attrs["da2_gripper"] == "franka_hand"
+        np.testing.assert_array_equal(h5["gripper/configuration"][()], [0.04])  # as ACRONYM's
+        offset = h5.attrs["da2_T_tcp_gripper"]
+    np.testing.assert_allclose(offset, acronym_offset(DEPTH, native=True))
+    np.testing.assert_allclose(offset[:3, :3], np.diag([-1.0, -1.0, 1.0]))  # Rz(π), D behind
+    np.testing.assert_allclose(acronym_to_tcp(transforms, DEPTH, native=True), grasps.poses)
+
+
+def test_franka_contacts_lie_on_acronyms_mug_the_acronym_way(franka_mug):
+    """From the transforms ACRONYM's loader returns alone (and the widths), ACRONYM's panda
+    convention — fingertip centre D along z, fingers closing along x — puts both contacts on
+    the surface of the mesh ACRONYM's loader returns; taking y for the closing axis does not."""
+    _, _, _, path, transforms, mesh = franka_mug
+    with h5py.File(path, "r") as h5:
+        half = h5["grasps/qualities/da2/width_m"][()] / 2.0
+        opening = h5["gripper/configuration"][0]
+    assert np.all(half <= opening)  # within the panda's fingers
+    centre = transforms[:, :3, :3] @ np.array([0.0, 0.0, DEPTH]) + transforms[:, :3, 3]
+    for axis, on_surface in ((0, True), (1, False)):
+        closing = transforms[:, :3, axis]
+        contacts = np.concatenate(
+            [centre + half[:, None] * closing, centre - half[:, None] * closing]
+        )
+        _, distance, _ = trimesh.proximity.closest_point(mesh, contacts)
+        if on_surface:
+            assert distance.max() < 1e-5  # 0.01 mm: float32 mesh, exact poses
+        else:
+            assert np.mean(distance < 1e-5) < 0.5
+
+
+def test_acronyms_panda_mesh_sits_on_our_franka_hand(franka_mug):
+    """ACRONYM's panda collision mesh, placed at the loaded transforms as its scripts place it,
+    lies inside our Franka Hand's boxes at our grasps' poses (to 0.25 mm: our boxes bound the
+    same hand); at today's panda-style frame (no turn by π) its asymmetric housing sticks out."""
+    checkout, gripper, grasps, _, transforms, _ = franka_mug
+    vertices = trimesh.load(str(checkout / PANDA_MESH)).vertices
+    placed = np.einsum("gij,nj->gni", transforms[:, :3, :3], vertices) + transforms[:, None, :3, 3]
+    local = np.einsum(
+        "gji,gnj->gni", grasps.poses[:, :3, :3], placed - grasps.poses[:, None, :3, 3]
+    )
+    assert outside_boxes(gripper, local).max() < 2.5e-4
+    unturned = grasps.poses @ acronym_offset(DEPTH, native=False)
+    local = to_local(grasps.poses[:1], trimesh.transform_points(vertices, unturned[0]))
+    assert outside_boxes(gripper, local).max() > 2e-3
+
+
+def test_acronyms_own_mug_grasps_hold_the_mug_in_our_franka_hand(franka_mug):
+    """The reverse: ACRONYM's successful mug grasps, converted into our TCP frame, have mug
+    material inside our Franka Hand's closing volume and no material inside its boxes (shrunk
+    by 1 mm: they bound the hand) — for all but a few; with x and y swapped, far fewer."""
+    checkout, gripper, _, _, _, _ = franka_mug
+    transforms, success, mesh = acronym_reader(checkout / MUG, checkout / "data/examples")
+    theirs = transforms[success == 1][::3]  # every third of ~1 300: enough, and small
+    points = trimesh.sample.sample_surface(mesh, 5000, seed=0)[0]
+
+    def shares(poses: np.ndarray) -> tuple[float, float]:
+        local = to_local(poses, points)
+        held = np.all((local >= gripper.closing_min) & (local <= gripper.closing_max), axis=-1)
+        inside = np.zeros(len(poses), dtype=bool)
+        for low, high in zip(gripper.box_min + 1e-3, gripper.box_max - 1e-3, strict=True):
+            inside |= np.all((local > low) & (local < high), axis=-1).any(axis=1)
+        return float(held.any(axis=1).mean()), float(1.0 - inside.mean())
+
+    held, free = shares(acronym_to_tcp(theirs, DEPTH, native=True))
+    assert held >= 0.95 and free >= 0.95
+    _, free_swapped = shares(acronym_to_tcp(theirs, DEPTH, native=True) @ SWAP_XY)
+    assert free_swapped < 0.7
+
+
+def test_an_export_takes_the_runs_gripper():
+    """export_gripper: the latest run's sampling.gripper; the config's without a run; one line
+    naming the gripper when the run's cannot be loaded."""
+    import duckdb
+
+    from da2_tasks.interop.common import InteropError, export_gripper
+
+    con = duckdb.connect()
+
+    def runs(*configs: dict) -> None:
+        values = [(json.dumps(c), f"2026-01-0{i + 1}") for i, c in enumerate(configs)]
+        con.sql("create or replace table run_rows (config_json varchar, finished_at timestamp)")
+        if values:
+            con.executemany("insert into run_rows values (?, ?)", values)
+        con.sql("create or replace view runs as select * from run_rows")
+
+    runs({"sampling": {"gripper": "robotiq_2f85"}}, {"sampling": {"gripper": "franka_hand"}})
+    franka = export_gripper(con, InteropConfig())
+    assert franka.name == "franka_hand" and acronym_h5.acronym_gripper_type(franka) == "panda"
+    runs()
+    robotiq = export_gripper(con, InteropConfig())
+    assert robotiq.name == "robotiq_2f85" and acronym_h5.acronym_gripper_type(robotiq) is None
+    runs({"sampling": {"gripper": "/nowhere/my_gripper.json"}})
+    with pytest.raises(
+        InteropError, match=re.escape("gripper '/nowhere/my_gripper.json'")
+    ) as error:
+        export_gripper(con, InteropConfig())
+    assert "\n" not in str(error.value)

@@ -14,7 +14,7 @@ example files (``data/examples/grasps/*.h5``) hold, these datasets — all of wh
     object/volume    float64   [m³]
     object/density   float64   [kg/m³]
     object/friction  float64   Coulomb friction coefficient μ
-    gripper/type     variable-length UTF-8 string  'panda' (our Franka Hand), else our gripper's name
+    gripper/type     variable-length UTF-8 string  'panda' (our Franka Hand), else ours
     gripper/configuration  (1,) float64   each finger's opening ([0.04] for the panda)
 
 Frames (``frames``, per gripper). ``grasps/transforms`` = T_object_tcp · T_tcp_gripper, with

@@ -55,13 +55,14 @@ simulated the pair's lift, −1 where it did not — when a ``pair_lifts`` table
 authors' tools ignore and our import uses when present. The file's root attributes record the
 export's split and label thresholds (``common``) and the gripper (``da2_gripper``,
 ``da2_gripper_sha256``, ``da2_gripper_max_width_m``: the opening of ``end_points``). The layout
-itself names no gripper: the authors' ``transforms`` are for their ``robotiq_85`` mesh frame,
-which ours follow whatever our gripper (``frames``). Without the extensions, import identifies single grasps by equal
-(transforms, grasp_points) rows (``dedup_decimals``), takes normals from the mesh's closest faces
-(outward; on a non-watertight mesh oriented away from the other contact), computes terciles by
-ω-rank, and orders pairs by (tercile, ω) as the pipeline does. Imported grasps have ``cone_tan``
-NaN, ``block_id`` and ``approach_index`` −1 (the layout does not record them: the defaults of
-``schemas.records.GraspSet``); imported objects carry ``seed`` −1.
+itself names no gripper: its ``transforms`` place the authors' ``robotiq_85`` mesh frame, and
+ours are in that frame (``frames``) whichever gripper the run used. Without the extensions,
+import identifies single grasps by equal (transforms, grasp_points) rows (``dedup_decimals``),
+takes normals from the mesh's closest faces (outward; on a non-watertight mesh oriented away
+from the other contact), computes terciles by ω-rank, and orders pairs by (tercile, ω) as the
+pipeline does. Imported grasps have ``cone_tan`` NaN, ``block_id`` and ``approach_index`` −1 (the
+layout does not record them: the defaults of ``schemas.records.GraspSet``); imported objects
+carry ``seed`` −1.
 
 Importing our own export does not double a dataset. A file is skipped, with a message, when its
 ``da2py/object_id`` is already an object of the warehouse or its ``da2py/source_sha256`` an
