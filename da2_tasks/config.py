@@ -1049,16 +1049,17 @@ class InteropConfig:
     tolerances of the DA² authors' h5, ACRONYM's h5 and our Parquet layout (docs/spec.md §1, §2).
     """
 
-    # Our gripper model (the max width of end_points, the finger span): a file under
-    # da2_tasks/grasps/grippers/.
+    # Our gripper model (the max width of end_points, the finger span) where no run says which
+    # (imports; exports of a warehouse without runs: an export takes its latest run's
+    # sampling.gripper): a file under da2_tasks/grasps/grippers/.
     gripper: Gripper = "robotiq_2f85"
     # The authors' robotiq_85 T_mesh_gripper: the mesh frame's origin lies this far behind the
     # TCP along the approach [m] (their marker's finger length).
     da2_mesh_offset_m: NonNegFloat = 0.0675
     # ACRONYM's gripper frame (Franka-panda hand base, +z approach, x closing) has its
-    # fingertip centre this far along +z [m]: Franka's documented hand → TCP offset, which
-    # ACRONYM consumers (Contact-GraspNet) use; ACRONYM's marker fingers span
-    # z ∈ [0.066, 0.112] m, so our contacts land between them.
+    # fingertip centre this far along +z [m]: Franka's documented hand → TCP offset (hand_tcp,
+    # our Franka Hand's TCP), which ACRONYM consumers (Contact-GraspNet) use; ACRONYM's marker
+    # fingers span z ∈ [0.066, 0.112] m, so our contacts land between them (any gripper).
     acronym_tcp_depth_m: NonNegFloat = 0.1034
     # object/density of ACRONYM exports [kg/m³]: the value of every ACRONYM file we inspected
     # (its example mug and table); mass = density × volume.

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from da2_tasks.config import PairConfig, SamplingConfig
+from da2_tasks.config import InteropConfig, PairConfig, SamplingConfig
 from da2_tasks.grasps.gripper import load_gripper, tcp_poses
 from da2_tasks.interop import h5 as interop
 from da2_tasks.reports.stats import connect
@@ -261,6 +261,15 @@ def test_export_writes_the_authors_layout(real):
             h5["object/file"][()].decode("utf-8") == f"meshes/{OBJECT_ID}.ply"
             and h5["object/scale"][()] == 1.0
         )
+        # It names its gripper (no run recorded here: InteropConfig's), each arm's, and the
+        # jaws of end_points open to that gripper's width.
+        gripper = load_gripper(InteropConfig().gripper)
+        assert h5["da2py/gripper"][()].tolist() == [gripper.name.encode()] * 2
+        assert h5.attrs["da2_gripper"] == gripper.name
+        assert h5.attrs["da2_gripper_sha256"] == gripper.sha256
+        jaws = np.diff(h5["grasps/end_points"][()], axis=2)
+        np.testing.assert_allclose(np.linalg.norm(jaws, axis=-1), gripper.max_width_m)
+        assert h5.attrs["da2_gripper_max_width_m"] == gripper.max_width_m
 
 
 def test_the_authors_loader_finds_the_contacts_on_its_mesh(real):
