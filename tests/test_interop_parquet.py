@@ -12,6 +12,7 @@ from pathlib import Path
 import h5py
 import pytest
 
+from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.interop import parquet
 from da2_tasks.interop.common import InteropError
 from da2_tasks.interop.exports import export_warehouse, import_folder
@@ -83,6 +84,12 @@ def test_the_folder_reads_without_da2(exported):
     on_disk = {str(p.relative_to(out)) for p in out.rglob("*") if p.is_file()}
     assert listed == on_disk - {"manifest.json"}
     assert manifest["split"] == "all" and manifest["threshold_preset"] == "balanced"
+    gripper = load_gripper("robotiq_2f85")  # the tiny run's: the manifest names it
+    assert manifest["gripper"] == {
+        "name": gripper.name,
+        "sha256": gripper.sha256,
+        "max_width_m": gripper.max_width_m,
+    }
 
 
 def test_round_trip_into_an_empty_warehouse_gives_identical_tables(exported, tmp_path):

@@ -4,7 +4,8 @@ Hugging Face ``datasets`` read without da2 installed, and that ``da2 import`` re
 Layout of ``da2 export --format parquet DIR [--split train|val|test]``::
 
     DIR/README.md                  how to load it (pandas, polars, DuckDB, datasets)
-    DIR/manifest.json              format, split, label thresholds, tables (rows, doc), and every
+    DIR/manifest.json              format, split, label thresholds, the run's gripper (name,
+                                   content hash, max width), tables (rows, doc), and every
                                    file with its size and SHA-256
     DIR/tables/<table>.parquet     every warehouse table, compacted: one file per table, its
                                    pyarrow schema with per-column docs (unit, frame)
@@ -52,6 +53,7 @@ from da2_tasks.interop.common import (
     ExportSummary,
     InteropError,
     confined,
+    export_gripper,
     staged_import,
 )
 from da2_tasks.interop.da2_h5 import ImportSummary, present_objects
@@ -181,6 +183,7 @@ def export_parquet(
         "classes are recomputed over that split, while views/pair_scores.parquet keeps the "
         "source warehouse's labels and the thresholds recorded here",
         **metadata.as_dict(),
+        "gripper": _gripper_entry(export_gripper(con, config)),
         "objects_by_split": _split_counts(metadata),
         "tables": tables,
         "views": views,
@@ -193,6 +196,11 @@ def export_parquet(
         write_manifest(out_dir, manifest)
     summary.files = sorted(p for p in out_dir.rglob("*") if p.is_file())
     return summary
+
+
+def _gripper_entry(gripper) -> dict[str, object]:
+    """The manifest's gripper: the one the grasps were made with (also in runs.config_json)."""
+    return {"name": gripper.name, "sha256": gripper.sha256, "max_width_m": gripper.max_width_m}
 
 
 def _split_counts(metadata: ExportMetadata) -> dict[str, int]:
