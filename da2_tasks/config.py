@@ -166,8 +166,13 @@ class IngestConfig:
 class SamplingConfig:
     """Block antipodal sampling of single grasps (docs/spec.md §4, paper §III-B)."""
 
-    # Gripper data file under da2_tasks/grasps/grippers/ (without .json).
+    # Gripper data file under da2_tasks/grasps/grippers/ (without .json): arm A's, and arm B's
+    # unless gripper_b names another.
     gripper: Gripper = "robotiq_2f85"
+    # Arm B's gripper (None: the same as `gripper`). Another gripper makes the pairs mixed:
+    # grasps are sampled for each gripper (g each) and every pair holds one grasp of each —
+    # docs/grippers.md "Mixed pairs".
+    gripper_b: Gripper | None = None
     # g: collision-free grasps per object [count] (a cap, not a promise).
     target_grasps: PosInt = 1000
     # i: the bounding box is split into i×i×i blocks (paper §IV-A) [count].
@@ -199,6 +204,14 @@ class SamplingConfig:
     barren_points: PosInt = 2000
     # Surface samples estimating each block's share of the area [count].
     area_estimate_points: PosInt = 20000
+
+    @property
+    def grippers(self) -> tuple[str, ...]:
+        """The run's grippers, arm A's first: one, or two when ``gripper_b`` names another
+        (mixed pairs)."""
+        if self.gripper_b is None or self.gripper_b == self.gripper:
+            return (self.gripper,)
+        return (self.gripper, self.gripper_b)
 
 
 @dataclass(frozen=True)
@@ -680,6 +693,8 @@ EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {
 # warehouses hold: left out of every hash while they hold it, so that adding a field re-runs
 # no stage whose output it does not change (a user's existing cache stays valid).
 KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
+    # one gripper for both arms, as every run before mixed pairs
+    "sampling": {"gripper_b": None},
     # 6-joint arms (the only setups before it) ignore it; 7-joint setups came with it
     "reach": {"redundant_samples": 5},
     # cloud_pairs' lift sample: no output of a stage before it depends on it

@@ -23,6 +23,7 @@ class RngStream(IntEnum):
     SCENES = 3  # scenes: scene k uses child k of this stream (placement, cameras, noise)
     SPLITS = 5  # by-object splits: one generator per run, SeedSequence([split seed, 5])
     LIFTS = 4  # the stratified sample of pairs simulated by da2 lift
+    SAMPLING_B = 6  # sampling of arm B's grasps when it carries another gripper (mixed pairs)
 
 
 def object_rng(seed: int, sha256: str, stream: RngStream) -> np.random.Generator:

@@ -34,13 +34,15 @@ LABEL_TABLES = ("pairs", "pair_stats")  # ... and a label task
     task_run_name="sample-{obj.name}",
 )
 def sample_object(obj: ObjectRef, warehouse: str, config: RunConfig) -> SampleResult:
-    """Block antipodal sampling for one object; writes ``grasps`` and ``grasp_stats``."""
+    """Block antipodal sampling for one object (for each of the run's grippers); writes
+    ``grasps`` and ``grasp_stats``."""
     wh = Warehouse(Path(warehouse))
     object_id = obj.object_id
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
-    gripper = load_gripper(config.sampling.gripper)
-    rng = object_rng(config.seed, obj.source_sha256, RngStream.SAMPLING)
-    grasps = sampling.sample_grasps(mesh, config.sampling, gripper, rng, mesh_key=object_id)
+    grippers = [load_gripper(spec) for spec in config.sampling.grippers]
+    streams = (RngStream.SAMPLING, RngStream.SAMPLING_B)[: len(grippers)]
+    rngs = [object_rng(config.seed, obj.source_sha256, stream) for stream in streams]
+    grasps = sampling.sample_run_grasps(mesh, config.sampling, grippers, rngs, mesh_key=object_id)
     n = len(grasps)
     stats = GraspStats.from_counts(grasps.stats)
     fingerprint = keys.sample_key(obj, config)
@@ -63,12 +65,14 @@ def label_object(obj: SampleResult, warehouse: str, config: RunConfig) -> LabelR
     object_id = obj.obj.object_id
     grasp_set = GraspSet.from_table(wh.read("grasps", object_id))
     rng = object_rng(config.seed, obj.obj.source_sha256, RngStream.PAIRS)
+    grippers = [load_gripper(spec) for spec in config.sampling.grippers]
     pairs = pairing.label_pairs(
         grasp_set,
         config.pairs,
-        load_gripper(config.sampling.gripper),
+        grippers[0],
         config.sampling.approach_distance_m,
         rng,
+        gripper_b=grippers[1] if len(grippers) > 1 else None,
     )
     m = len(pairs)
     stats = PairStats.from_counts(len(grasp_set), pairs.stats)

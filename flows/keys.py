@@ -126,12 +126,18 @@ def ingest_key(source: ingest.SourceMesh, config: RunConfig) -> str:
     )
 
 
+def grippers_hash(config: RunConfig) -> tuple[str, ...]:
+    """``gripper_hash`` of each of the run's grippers (``SamplingConfig.grippers``): one part,
+    as before mixed pairs, when both arms carry the same gripper."""
+    return tuple(gripper_hash(spec) for spec in config.sampling.grippers)
+
+
 def sample_key(obj: ObjectRef, config: RunConfig) -> str:
     return stage_key(
         "sample",
         obj.object_id,
         config.stage_hash("sampling"),
-        gripper_hash(config.sampling.gripper),
+        *grippers_hash(config),
     )
 
 
@@ -140,7 +146,7 @@ def label_key(obj: ObjectRef, config: RunConfig) -> str:
         "label",
         obj.object_id,
         config.stage_hash("sampling", "pairs"),
-        gripper_hash(config.sampling.gripper),
+        *grippers_hash(config),
     )
 
 
@@ -159,7 +165,7 @@ def render_key(obj: ObjectRef, scene_index: int, config: RunConfig) -> str:
         obj.object_id,
         str(scene_index),
         scene_stage_hash(config),
-        gripper_hash(config.sampling.gripper),
+        *grippers_hash(config),
     )
 
 

@@ -132,6 +132,14 @@ def _fixed_or_nan(table: pa.Table, column: str, width: int) -> np.ndarray:
     return out
 
 
+def _gripper_column(table: pa.Table) -> np.ndarray:
+    """grasps.gripper as (g,) int8; null (a shard written before the column existed) is 0."""
+    if "gripper" not in table.column_names:
+        return np.zeros(table.num_rows, dtype=np.int8)
+    column = table.column("gripper").combine_chunks().fill_null(0)
+    return np.asarray(column.to_numpy(zero_copy_only=False), dtype=np.int8)
+
+
 def _strings(table: pa.Table, column: str) -> list[Any]:
     return table.column(column).to_pylist()
 
@@ -167,6 +175,8 @@ class GraspSet:
     approach_index : (g,) int8 — first collision-free approach (−1: unknown)
     cone_tan : γ of the friction cone the grasps were sampled with (NaN: unknown)
     grasp_id : (g,) int32 — ids in the table (default 0..g−1; imports may leave gaps)
+    gripper : (g,) int8 — the run's gripper each grasp is for: 0 = arm A's (``sampling.gripper``),
+        1 = arm B's (``sampling.gripper_b``, mixed pairs); default all 0
     stats : the sampler's counters (``GraspStats.from_counts`` turns them into a row)
     """
 
@@ -179,6 +189,7 @@ class GraspSet:
     approach_index: np.ndarray | None = None
     cone_tan: float = math.nan
     grasp_id: np.ndarray | None = None
+    gripper: np.ndarray | None = None
     stats: dict[str, Any] = field(default_factory=dict, compare=False)
 
     schema: ClassVar[pa.Schema] = GRASPS
@@ -191,6 +202,8 @@ class GraspSet:
             object.__setattr__(self, "approach_index", np.full(n, -1, dtype=np.int8))
         if self.grasp_id is None:
             object.__setattr__(self, "grasp_id", np.arange(n, dtype=np.int32))
+        if self.gripper is None:
+            object.__setattr__(self, "gripper", np.zeros(n, dtype=np.int8))
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -273,6 +286,7 @@ class GraspSet:
                 "block_id": self.block_id,
                 "approach_index": self.approach_index,
                 "cone_tan": np.full(n, self.cone_tan),
+                "gripper": np.asarray(self.gripper, dtype=np.int8),
             },
         )
 
@@ -289,6 +303,7 @@ class GraspSet:
             approach_index=_column(table, "approach_index", np.int8),
             cone_tan=float(cone[0]) if len(cone) else math.nan,
             grasp_id=_column(table, "grasp_id", np.int32),
+            gripper=_gripper_column(table),
         )
 
 
@@ -337,7 +352,8 @@ class GraspStats(_OneRow):
 class PairSet:
     """An object's kept grasp pairs, ordered by (tercile, omega) (the ``pairs`` table).
 
-    grasp_a, grasp_b : (m,) int64 — grasp indices, grasp_a < grasp_b
+    grasp_a, grasp_b : (m,) int64 — grasp indices, grasp_a < grasp_b; with mixed pairs grasp_a is
+        arm A's (gripper 0) and grasp_b arm B's (gripper 1)
     omega : (m,) float64 — ‖G c‖₂ (< omega_max)
     msv : (m,) float64 — σ_min(G) [m]
     lambda_min : (m,) float64 — λ_min(GGᵀ) [m²] (≥ lambda_eps_m2)

@@ -81,6 +81,12 @@ GRASPS = pa.schema(
             "which of the n_approach directions was the first collision-free one",
         ),
         _f("cone_tan", pa.float64(), "γ = tan(α/2) of the friction cone used to sample this grasp"),
+        _f(
+            "gripper",
+            pa.int8(),
+            "the gripper this grasp is for: 0 = sampling.gripper (arm A's), 1 = sampling.gripper_b (arm B's, mixed pairs); null (shards written before mixed pairs) = 0",
+            nullable=True,
+        ),
     ]
 )
 
@@ -92,8 +98,16 @@ PAIRS = pa.schema(
             pa.int32(),
             "index of the pair within its object, ordered by (tercile, omega)",
         ),
-        _f("grasp_a", pa.int32(), "grasp_id of the first arm's grasp (grasp_a < grasp_b)"),
-        _f("grasp_b", pa.int32(), "grasp_id of the second arm's grasp"),
+        _f(
+            "grasp_a",
+            pa.int32(),
+            "grasp_id of the first arm's grasp (grasp_a < grasp_b); with mixed pairs always arm A's (grasps.gripper 0)",
+        ),
+        _f(
+            "grasp_b",
+            pa.int32(),
+            "grasp_id of the second arm's grasp; with mixed pairs always arm B's (grasps.gripper 1)",
+        ),
         _f("omega", pa.float64(), "ω = ‖G c‖₂, force-closure residual (lower is better; < 1 kept)"),
         _f("msv", pa.float64(), "σ_m = σ_min(G) = sqrt(λ_min(GGᵀ)) [m] (higher is better)"),
         _f("lambda_min", pa.float64(), "λ_min(GGᵀ) [m²]"),
@@ -134,7 +148,11 @@ PAIR_STATS = pa.schema(
     [
         _f("object_id", pa.string(), "object"),
         _f("n_grasps", pa.int32(), "single grasps available"),
-        _f("n_candidates", pa.int64(), "unordered grasp combinations C(g, 2)"),
+        _f(
+            "n_candidates",
+            pa.int64(),
+            "unordered grasp combinations C(g, 2); mixed pairs: g_A · g_B (one grasp of each gripper)",
+        ),
         _f("n_too_close", pa.int64(), "candidates whose TCP centres are < min_pair_distance apart"),
         _f("n_omega_fail", pa.int64(), "candidates with ω ≥ omega_max"),
         _f("n_lambda_fail", pa.int64(), "candidates removed by λ_min < ε"),

@@ -80,10 +80,12 @@ def fcl_collide(first: fcl.CollisionObject, second: fcl.CollisionObject) -> bool
     return fcl.collide(first, second, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
 
 
-def fcl_grippers_collide(gripper, pose_a: np.ndarray, pose_b: np.ndarray) -> bool:
-    centres, half = gripper.boxes(APPROACH_M)
+def fcl_grippers_collide(gripper, pose_a: np.ndarray, pose_b: np.ndarray, gripper_b=None) -> bool:
+    """FCL's answer: does ``gripper`` at pose_a (swept boxes) touch ``gripper_b`` (default: the
+    same gripper) at pose_b?"""
     boxes = []
-    for pose in (pose_a, pose_b):
+    for each, pose in ((gripper, pose_a), (gripper_b or gripper, pose_b)):
+        centres, half = each.boxes(APPROACH_M)
         world = centres @ pose[:3, :3].T + pose[:3, 3]
         boxes.append([fcl_box(c, pose[:3, :3], h) for c, h in zip(world, half, strict=True)])
     return any(fcl_collide(a, b) for a in boxes[0] for b in boxes[1])
@@ -401,8 +403,11 @@ def test_obb_overlap_broadcasts_and_is_symmetric(rng):
     assert np.array_equal(np.reshape(single, (30, 30)), table)
 
 
-def test_grippers_collide_matches_fcl(rng):
+@pytest.mark.parametrize("name_b", [None, "franka_hand", "robotiq_2f140"])
+def test_grippers_collide_matches_fcl(rng, name_b):
+    """Arm A's 2F-85 against arm B's gripper (the same, or another: mixed pairs)."""
     gripper = load_gripper()
+    gripper_b = load_gripper(name_b) if name_b else None
     n = 600
     poses_a = np.tile(np.eye(4), (n, 1, 1))
     poses_b = np.tile(np.eye(4), (n, 1, 1))
@@ -410,9 +415,12 @@ def test_grippers_collide_matches_fcl(rng):
     poses_b[:, :3, :3] = Rotation.random(n, random_state=6).as_matrix()
     poses_a[:, :3, 3] = rng.uniform(-0.15, 0.15, (n, 3))
     poses_b[:, :3, 3] = rng.uniform(-0.15, 0.15, (n, 3))
-    ours = grippers_collide(gripper, poses_a, poses_b, APPROACH_M)
+    ours = grippers_collide(gripper, poses_a, poses_b, APPROACH_M, gripper_b)
     theirs = np.array(
-        [fcl_grippers_collide(gripper, a, b) for a, b in zip(poses_a, poses_b, strict=True)]
+        [
+            fcl_grippers_collide(gripper, a, b, gripper_b)
+            for a, b in zip(poses_a, poses_b, strict=True)
+        ]
     )
     assert 0.2 < theirs.mean() < 0.95
     assert np.mean(ours == theirs) >= 0.995
@@ -429,7 +437,9 @@ def ring() -> GraspSet:
     return ring_grasps(np.random.default_rng(7), 240)
 
 
-def check_pair_set(pairs, grasps: GraspSet, config: PairConfig, gripper=None):
+def check_pair_set(pairs, grasps: GraspSet, config: PairConfig, gripper=None, gripper_b=None):
+    """Every invariant of a labelled pair set; ``gripper_b``: mixed pairs (grasp_a of gripper
+    0 with ``gripper``'s boxes, grasp_b of gripper 1 with ``gripper_b``'s)."""
     gripper = gripper or load_gripper()
     assert len(pairs) <= config.max_pairs
     assert np.all(np.bincount(pairs.tercile, minlength=3) <= config.per_tercile)
@@ -455,13 +465,20 @@ def check_pair_set(pairs, grasps: GraspSet, config: PairConfig, gripper=None):
     np.testing.assert_allclose(pairs.msv, np.sqrt(naive["lambda_min"]), rtol=1e-7)
     unique = naive["gap"] > 1e-6
     np.testing.assert_allclose(pairs.cos_theta_g[unique], naive["cos_theta_g"][unique], atol=1e-6)
-    # No kept pair's grippers collide (FCL, swept boxes).
+    # No kept pair's grippers collide (FCL, swept boxes, each grasp's own gripper).
     assert not any(
-        fcl_grippers_collide(gripper, grasps.poses[a], grasps.poses[b])
+        fcl_grippers_collide(gripper, grasps.poses[a], grasps.poses[b], gripper_b)
         for a, b in zip(pairs.grasp_a, pairs.grasp_b, strict=True)
     )
     stats = pairs.stats
-    assert stats["n_candidates"] == len(grasps) * (len(grasps) - 1) // 2
+    if gripper_b is None:
+        assert stats["n_candidates"] == len(grasps) * (len(grasps) - 1) // 2
+    else:
+        assert grasps.gripper is not None
+        assert (grasps.gripper[pairs.grasp_a] == 0).all()
+        assert (grasps.gripper[pairs.grasp_b] == 1).all()
+        n_a = np.count_nonzero(grasps.gripper == 0)
+        assert stats["n_candidates"] == n_a * (len(grasps) - n_a)
     assert stats["n_candidates"] == (
         stats["n_too_close"]
         + stats["n_omega_fail"]

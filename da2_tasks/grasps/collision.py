@@ -82,28 +82,35 @@ def obb_overlap(
 
 
 def grippers_collide(
-    gripper: Gripper, poses_a: np.ndarray, poses_b: np.ndarray, approach_distance_m: float
+    gripper: Gripper,
+    poses_a: np.ndarray,
+    poses_b: np.ndarray,
+    approach_distance_m: float,
+    gripper_b: Gripper | None = None,
 ) -> np.ndarray:
     """Do two grippers (all boxes, each swept along its approach) intersect each other?
 
+    gripper : arm A's gripper (at poses_a), and arm B's unless ``gripper_b`` is given
     poses_a, poses_b : (n, 4, 4) float64 — T_object_tcp of the two arms
     approach_distance_m : back-off along −z swept by every box [m]
+    gripper_b : arm B's gripper at poses_b when it is another (mixed pairs)
     Returns (n,) bool — True where any box of a overlaps any box of b.
     """
     poses_a = np.asarray(poses_a, dtype=np.float64)
     poses_b = np.asarray(poses_b, dtype=np.float64)
     if len(poses_a) == 0:
         return np.zeros(0, dtype=bool)
-    centres_a, rot_a, half = gripper.boxes_at(poses_a, approach_distance_m)  # (n, k, 3), (n, 3, 3)
-    centres_b, rot_b, _ = gripper.boxes_at(poses_b, approach_distance_m)
+    other = gripper if gripper_b is None else gripper_b
+    centres_a, rot_a, half_a = gripper.boxes_at(poses_a, approach_distance_m)  # (n, k, 3)
+    centres_b, rot_b, half_b = other.boxes_at(poses_b, approach_distance_m)  # (n, l, 3)
     overlap = obb_overlap(
         centres_a[:, :, None],  # (n, k, 1, 3): box of a on axis 1
         rot_a[:, None, None],  # (n, 1, 1, 3, 3)
-        half[:, None],  # (k, 1, 3)
-        centres_b[:, None, :],  # (n, 1, k, 3): box of b on axis 2
+        half_a[:, None],  # (k, 1, 3)
+        centres_b[:, None, :],  # (n, 1, l, 3): box of b on axis 2
         rot_b[:, None, None],
-        half[None, :],  # (1, k, 3)
-    )  # (n, k, k)
+        half_b[None, :],  # (1, l, 3)
+    )  # (n, k, l)
     return np.asarray(overlap.any(axis=(1, 2)))
 
 

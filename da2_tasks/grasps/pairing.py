@@ -3,7 +3,9 @@
 
 Pipeline of ``label_pairs``:
 
-1. candidates: all unordered combinations ``i < j`` of the object's grasps; those whose TCP
+1. candidates: all unordered combinations ``i < j`` of the object's grasps — with mixed pairs
+   (arm B carries another gripper, ``gripper_b``) every grasp of arm A's gripper with every
+   grasp of arm B's (``GraspSet.gripper`` 0 and 1), grasp_a always arm A's; those whose TCP
    centres are closer than ``min_pair_distance_m`` are dropped;
 2. ω for every remaining combination, in batches of ``batch_pairs`` (per-grasp wrenches are
    added, nothing 6×12 is built); λ_min(GGᵀ) only for the ω-survivors;
@@ -11,7 +13,8 @@ Pipeline of ``label_pairs``:
 4. the force-closure pairs are sorted by ω (stable), split into three equal ω-terciles
    (``np.array_split``); each tercile is ranked by the ``prune_rank`` strategy and its first
    ``per_tercile`` pairs are selected;
-5. gripper–gripper collisions (incl. approach sweeps) are checked on the selected pairs only; a
+5. gripper–gripper collisions (incl. approach sweeps; arm A's boxes against arm B's, each
+   grasp with its own gripper's) are checked on the selected pairs only; a
    colliding pair is replaced by the next pair in its tercile's ranking, i.e. each tercile keeps
    the first ``per_tercile`` collision-free pairs of its ranking (checked in vectorised chunks);
 6. σ_m and cos θ_G for the kept pairs.
@@ -69,6 +72,7 @@ def label_pairs(
     gripper: Gripper,
     approach_distance_m: float,
     rng: np.random.Generator,
+    gripper_b: Gripper | None = None,
 ) -> PairSet:
     """Label and prune an object's grasp pairs (docs/spec.md §5).
 
@@ -82,15 +86,17 @@ def label_pairs(
     config : thresholds, pruning sizes and strategy, batch size
     gripper, approach_distance_m : collision model and its approach sweep [m]
     rng : the object's pruning generator; the result is a function of its state
+    gripper_b : arm B's gripper when it is another (mixed pairs): each pair is one grasp of
+        ``gripper`` (``grasps.gripper`` 0, grasp_a) and one of ``gripper_b`` (1, grasp_b)
 
     stats (all int, plus ``reason`` when no pair is kept):
-    n_candidates (C(g, 2)), n_too_close, n_omega_fail, n_lambda_fail (pairs ε removed),
-    n_force_closure,
+    n_candidates (C(g, 2); mixed: g_A · g_B), n_too_close, n_omega_fail, n_lambda_fail (pairs ε
+    removed), n_force_closure,
     n_gripper_collisions_replaced (selected pairs found colliding, each replaced by the next of
     its tercile when one is left), n_kept. n_candidates = n_too_close + n_omega_fail +
     n_lambda_fail + n_force_closure.
     """
-    return _label_pairs(grasps, config, gripper, approach_distance_m, rng, certify=True)
+    return _label_pairs(grasps, config, gripper, approach_distance_m, rng, True, gripper_b)
 
 
 def _label_pairs(
@@ -100,6 +106,7 @@ def _label_pairs(
     approach_distance_m: float,
     rng: np.random.Generator,
     certify: bool,
+    gripper_b: Gripper | None = None,
 ) -> PairSet:
     """``label_pairs``; ``certify=False``: λ_min of every ω-survivor by ``eigvalsh`` (the
     reference the certified path is compared with)."""
@@ -108,8 +115,16 @@ def _label_pairs(
             f"unknown prune_rank {config.prune_rank!r}; choose one of {sorted(PRUNE_RANKS)}"
         )
     n_grasps = len(grasps)
+    if gripper_b is None:
+        n_candidates = n_grasps * (n_grasps - 1) // 2
+        batches = _combination_batches(n_grasps, config.batch_pairs)
+    else:
+        assert grasps.gripper is not None
+        rows_a, rows_b = np.flatnonzero(grasps.gripper == 0), np.flatnonzero(grasps.gripper == 1)
+        n_candidates = len(rows_a) * len(rows_b)
+        batches = _cross_batches(rows_a, rows_b, config.batch_pairs)
     stats: dict[str, Any] = {
-        "n_candidates": n_grasps * (n_grasps - 1) // 2,
+        "n_candidates": n_candidates,
         "n_too_close": 0,
         "n_omega_fail": 0,
         "n_lambda_fail": 0,
@@ -117,10 +132,16 @@ def _label_pairs(
         "n_gripper_collisions_replaced": 0,
         "n_kept": 0,
     }
-    if n_grasps < 2:
+    if gripper_b is None and n_grasps < 2:
         return _empty(stats, f"fewer than 2 grasps ({n_grasps})")
+    if gripper_b is not None and n_candidates == 0:
+        return _empty(
+            stats,
+            f"no grasp of one gripper ({len(rows_a)} of {gripper.name}, "
+            f"{len(rows_b)} of {gripper_b.name})",
+        )
 
-    closure = _force_closure_pairs(grasps, config, stats, certify)
+    closure = _force_closure_pairs(grasps, config, stats, batches, certify)
     if closure is None:
         return _empty(stats, "no force-closure pair")
     index_a, index_b, omega, lambda_min = closure
@@ -147,7 +168,14 @@ def _label_pairs(
     for tercile_id, (members, quota) in enumerate(zip(terciles, quotas, strict=True)):
         ranked = members[rank(msv_all[members], rng)]  # this tercile, best first
         kept = _first_collision_free(
-            ranked, quota, index_a, index_b, grasps.poses, gripper, approach_distance_m, stats
+            ranked,
+            quota,
+            index_a,
+            index_b,
+            grasps.poses,
+            (gripper, gripper_b),
+            approach_distance_m,
+            stats,
         )
         kept_parts.append(kept)
         tercile_parts.append(np.full(len(kept), tercile_id, dtype=np.int8))
@@ -180,9 +208,14 @@ def _label_pairs(
 
 
 def _force_closure_pairs(
-    grasps: GraspSet, config: PairConfig, stats: dict[str, Any], certify: bool = True
+    grasps: GraspSet,
+    config: PairConfig,
+    stats: dict[str, Any],
+    batches: Iterator[tuple[np.ndarray, np.ndarray]],
+    certify: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """Index pairs (i < j), ω and λ_min of all force-closure pairs, computed in batches.
+    """Index pairs, ω and λ_min of all force-closure pairs among the candidate ``batches``
+    (``_combination_batches`` or, mixed, ``_cross_batches``).
 
     certify : decide λ_min ≥ ε by ``measures.lambda_min_certified`` where it can; those pairs'
         λ_min is NaN (not computed) in the result. Otherwise ``eigvalsh`` for every ω-survivor.
@@ -192,7 +225,7 @@ def _force_closure_pairs(
     gram = measures.grasp_gram(grasps.contact1, grasps.contact2)  # (g, 6, 6)
     min_distance_sq = config.min_pair_distance_m**2
     found: list[tuple[np.ndarray, ...]] = []
-    for index_a, index_b in _combination_batches(len(grasps), config.batch_pairs):
+    for index_a, index_b in batches:
         gap = centres[index_a] - centres[index_b]
         far = np.einsum("ni,ni->n", gap, gap) >= min_distance_sq
         stats["n_too_close"] += int(np.count_nonzero(~far))
@@ -256,11 +289,12 @@ def _first_collision_free(
     index_a: np.ndarray,
     index_b: np.ndarray,
     poses: np.ndarray,
-    gripper: Gripper,
+    grippers: tuple[Gripper, Gripper | None],
     approach_distance_m: float,
     stats: dict[str, Any],
 ) -> np.ndarray:
-    """The first ``quota`` entries of ``ranked`` whose grippers do not collide.
+    """The first ``quota`` entries of ``ranked`` whose grippers (arm A's, arm B's or None: the
+    same) do not collide.
 
     Equivalent to selecting the first ``quota`` and replacing each colliding one by the next
     unchecked entry. Checked in vectorised chunks of at least ``_MIN_CHECK`` pairs (fewer rounds
@@ -272,7 +306,11 @@ def _first_collision_free(
         need = quota - n_kept
         chunk = ranked[cursor : cursor + max(need, _MIN_CHECK)]
         collide = grippers_collide(
-            gripper, poses[index_a[chunk]], poses[index_b[chunk]], approach_distance_m
+            grippers[0],
+            poses[index_a[chunk]],
+            poses[index_b[chunk]],
+            approach_distance_m,
+            grippers[1],
         )
         free = np.flatnonzero(~collide)
         used = len(chunk) if len(free) < need else free[need - 1] + 1  # entries consumed
@@ -281,6 +319,19 @@ def _first_collision_free(
         n_kept += len(kept[-1])
         cursor += used
     return np.concatenate(kept) if kept else np.zeros(0, dtype=np.int64)
+
+
+def _cross_batches(
+    rows_a: np.ndarray, rows_b: np.ndarray, batch_pairs: int
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Yield every pair (a, b) of a row of ``rows_a`` and one of ``rows_b`` (mixed pairs),
+    ordered by a then b, in batches of whole a-rows (at least one, about batch_pairs pairs).
+    Yields (index_a, index_b), each (k,) int64."""
+    per_batch = max(1, batch_pairs // max(len(rows_b), 1))
+    rows_b = rows_b.astype(np.int64)
+    for start in range(0, len(rows_a) if len(rows_b) else 0, per_batch):
+        rows = rows_a[start : start + per_batch].astype(np.int64)
+        yield np.repeat(rows, len(rows_b)), np.tile(rows_b, len(rows))
 
 
 def stable_argsort(values: np.ndarray) -> np.ndarray:

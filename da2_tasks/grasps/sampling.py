@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -492,6 +493,56 @@ def sample_grasps(
         block_id=grasps.block_id,
         approach_index=grasps.approach_index,
         cone_tan=config.cone_tan,
+        stats=stats,
+    )
+
+
+def sample_run_grasps(
+    mesh: trimesh.Trimesh,
+    config: SamplingConfig,
+    grippers: Sequence[Gripper],
+    rngs: Sequence[np.random.Generator],
+    mesh_key: str = "",
+) -> GraspSet:
+    """The grasps of every gripper of a run (``SamplingConfig.grippers``, arm A's first).
+
+    ``sample_grasps`` for each gripper with its own generator (``rngs``, one per gripper), so
+    arm A's grasps are those a run with its gripper alone samples. One gripper: exactly
+    ``sample_grasps``' result. Two (mixed pairs): arm A's grasps then arm B's, ids 0..n−1 in
+    that order (so a pair's grasp_a, arm A's, is below its grasp_b), ``gripper`` 0 or 1; the
+    counters are summed over the grippers and ``reason`` names each gripper that fell short.
+    """
+    parts = [
+        sample_grasps(mesh, config, gripper, rng, mesh_key)
+        for gripper, rng in zip(grippers, rngs, strict=True)
+    ]
+    if len(parts) == 1:
+        return parts[0]
+    stats: dict[str, Any] = {
+        name: sum(part.stats[name] for part in parts)
+        for name, value in parts[0].stats.items()
+        if name != "reason"
+    }
+    reasons = [
+        f"{gripper.name}: {part.stats['reason']}"
+        for gripper, part in zip(grippers, parts, strict=True)
+        if part.stats["reason"] is not None
+    ]
+    stats["reason"] = "; ".join(reasons) if reasons else None
+
+    def join(name: str) -> np.ndarray:
+        return np.concatenate([getattr(part, name) for part in parts])
+
+    return GraspSet(
+        poses=join("poses"),
+        contact1=join("contact1"),
+        contact2=join("contact2"),
+        normal1=join("normal1"),
+        normal2=join("normal2"),
+        block_id=join("block_id"),
+        approach_index=join("approach_index"),
+        cone_tan=config.cone_tan,
+        gripper=np.repeat(np.arange(len(parts), dtype=np.int8), [len(part) for part in parts]),
         stats=stats,
     )
 
