@@ -1067,6 +1067,9 @@ class InteropConfig:
     # Our gripper model (the max width of end_points, the finger span): a file under
     # da2_tasks/grasps/grippers/.
     gripper: Gripper = "robotiq_2f85"
+    # Arm B's gripper model of a warehouse with mixed pairs (its sampling.gripper_b; None: the
+    # same as `gripper`): the DA² layout's arm-1 end_points span its opening.
+    gripper_b: Gripper | None = None
     # The authors' robotiq_85 T_mesh_gripper: the mesh frame's origin lies this far behind the
     # TCP along the approach [m] (their marker's finger length).
     da2_mesh_offset_m: NonNegFloat = 0.0675

@@ -144,6 +144,7 @@ def render_scene(
         )
 
     renderer = render.get_renderer(scene_config.platform)
+    grippers = [load_gripper(spec) for spec in config.sampling.grippers]  # arm A's first
     result = compose.build_scene(
         renderer,
         mesh,
@@ -153,9 +154,10 @@ def render_scene(
         pairs.grasp_a,
         pairs.grasp_b,
         scene_config,
-        load_gripper(config.sampling.gripper),
+        grippers[0],
         config.sampling.approach_distance_m,
         placement.scene_rng(config.seed, ref.source_sha256, scene_index),
+        gripper_b=grippers[1] if len(grippers) > 1 else None,
     )
     plan = result.plan
     buffer = io.BytesIO()

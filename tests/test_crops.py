@@ -20,9 +20,9 @@ def _random_poses(rng, n: int, spread: float = 0.2) -> np.ndarray:
     return poses
 
 
-def _brute_members(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+def _brute_members(points: np.ndarray, pose: np.ndarray, gripper=GRIPPER) -> np.ndarray:
     local = (points.astype(np.float64) - pose[:3, 3]) @ pose[:3, :3]  # Rᵀ (p − t)
-    inside = np.all((local >= GRIPPER.closing_min) & (local <= GRIPPER.closing_max), axis=1)
+    inside = np.all((local >= gripper.closing_min) & (local <= gripper.closing_max), axis=1)
     return np.flatnonzero(inside)
 
 
@@ -78,6 +78,20 @@ def test_pair_counts_gather_per_grasp_counts(cloud, rng):
     per_grasp = crops.closing_volume_counts(cloud, poses, GRIPPER)
     np.testing.assert_array_equal(n_a, per_grasp[a])
     np.testing.assert_array_equal(n_b, per_grasp[b])
+
+
+def test_mixed_pair_counts_use_each_arms_closing_volume(cloud, rng):
+    """Mixed pairs: grasp_a's points in the 2F-85's volume, grasp_b's in the 2F-140's."""
+    poses = _random_poses(rng, 40)
+    a, b = np.repeat(np.arange(20), 20), np.tile(np.arange(20, 40), 20)
+    wide = load_gripper("robotiq_2f140")
+    n_a, n_b = crops.pair_counts(cloud, poses, a, b, GRIPPER, wide)
+    brute_a = np.array([len(_brute_members(cloud, pose)) for pose in poses[:20]])
+    brute_b = np.array([len(_brute_members(cloud, pose, wide)) for pose in poses[20:]])
+    np.testing.assert_array_equal(n_a, brute_a[a])
+    np.testing.assert_array_equal(n_b, brute_b[b - 20])
+    _same_a, same_b = crops.pair_counts(cloud, poses, a, b, GRIPPER)
+    assert (n_b > same_b).mean() > 0.5  # the wider volume holds more: B's own volume is used
 
 
 def test_crops_hold_only_points_of_each_volume(cloud, rng):

@@ -171,6 +171,7 @@ def build_real(root: Path) -> Warehouse:
             "block_id": grasps.block_id,
             "approach_index": grasps.approach_index,
             "cone_tan": np.full(n, 0.4),
+            "gripper": np.zeros(n, dtype=np.int8),
         },
     )
     pairs = pairing.label_pairs(
@@ -289,6 +290,31 @@ def test_the_authors_loader_finds_the_contacts_on_its_mesh(real):
         ends.reshape(-1, 2, 3)[:, 0] - ends.reshape(-1, 2, 3)[:, 1],
     )
     assert np.all(along > 0)  # end point 0 is on contact 1's side
+
+
+def test_export_names_both_grippers_and_spans_each_arms_own(real, tmp_path):
+    """Mixed pairs (interop.gripper_b): arm 1's jaws span arm B's gripper, arm 0's arm A's."""
+    from da2_tasks.config import InteropConfig
+
+    wh, _out, default = real
+    mixed = interop.export_warehouse(
+        wh.root, tmp_path / "mixed", interop.DA2_FORMAT, InteropConfig(gripper_b="robotiq_2f140")
+    )
+    spans = {}
+    for name, summary in (("default", default), ("mixed", mixed)):
+        with h5py.File(summary.files[0], "r") as h5:
+            ends = np.asarray(h5["grasps/end_points"])  # (N, 2, 2, 3)
+            spans[name] = np.linalg.norm(ends[:, :, 0] - ends[:, :, 1], axis=-1)  # (N, 2)
+            names = (h5["da2py"].attrs["gripper_arm0"], h5["da2py"].attrs["gripper_arm1"])
+            assert names == ("robotiq_2f85", "robotiq_2f140" if name == "mixed" else "robotiq_2f85")
+            if name == "mixed":
+                mixed_transforms = np.asarray(h5["grasps/transforms"])
+            else:
+                transforms = np.asarray(h5["grasps/transforms"])
+    np.testing.assert_allclose(spans["default"], 0.085, atol=1e-12)
+    np.testing.assert_allclose(spans["mixed"][:, 0], 0.085, atol=1e-12)
+    np.testing.assert_allclose(spans["mixed"][:, 1], 0.140, atol=1e-12)
+    np.testing.assert_array_equal(mixed_transforms, transforms)  # the poses are the pairs'
 
 
 def test_export_import_round_trip(real, tmp_path):

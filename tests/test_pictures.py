@@ -57,6 +57,7 @@ def plate_root(tmp_path_factory) -> Path:
             "block_id": np.zeros(6, dtype=np.int16),
             "approach_index": np.zeros(6, dtype=np.int8),
             "cone_tan": np.full(6, 0.4),
+            "gripper": np.zeros(6, dtype=np.int8),
         },
     )
     pairs = [

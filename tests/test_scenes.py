@@ -231,6 +231,7 @@ def _small_warehouse(root, mesh, rng, object_id="0123456789abcdef", n_grasps=60,
             "block_id": np.zeros(n_grasps, dtype=np.int16),
             "approach_index": np.zeros(n_grasps, dtype=np.int8),
             "cone_tan": np.full(n_grasps, 0.4),
+            "gripper": np.zeros(n_grasps, dtype=np.int8),
         },
     )
     a, b = np.triu_indices(n_grasps, k=1)

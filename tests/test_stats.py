@@ -86,6 +86,7 @@ def grasp_rows(object_id: str, n: int, cone_tan: float) -> dict:
         "block_id": np.zeros(n, dtype=np.int16),
         "approach_index": np.zeros(n, dtype=np.int8),
         "cone_tan": np.full(n, cone_tan),
+        "gripper": np.zeros(n, dtype=np.int8),
     }
 
 

@@ -184,6 +184,15 @@ def gripper_model(config: InteropConfig):
     return load_gripper(config.gripper)
 
 
+def arm_grippers(config: InteropConfig) -> tuple:
+    """(arm A's, arm B's) gripper models: ``interop.gripper`` and ``interop.gripper_b`` (mixed
+    pairs; None: the same gripper)."""
+    from da2_tasks.grasps.gripper import load_gripper
+
+    gripper = gripper_model(config)
+    return gripper, gripper if config.gripper_b is None else load_gripper(config.gripper_b)
+
+
 def array(rows: list[dict], key: str, width: int) -> np.ndarray:
     """A list-valued column of row dicts as an (n, width) float64 array."""
     return np.array([r[key] for r in rows], dtype=np.float64).reshape(len(rows), width)

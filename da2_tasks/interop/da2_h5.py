@@ -80,6 +80,7 @@ from da2_tasks.interop.common import (
     ExportMetadata,
     ExportSummary,
     InteropError,
+    arm_grippers,
     array,
     confined,
     export_objects,
@@ -115,10 +116,10 @@ def export_da2(
     they name under ``out_dir/meshes/`` (``con``: the warehouse's views)."""
     root, out_dir = Path(root), Path(out_dir)
     summary = ExportSummary(format=DA2_FORMAT, out_dir=out_dir, split=metadata.split)
-    gripper = gripper_model(config)
+    grippers = arm_grippers(config)
 
     def write(obj: dict, arms: list[dict], lifts: list[dict] | None) -> Path:
-        return _export_da2_object(root, out_dir, obj, arms, lifts, gripper, metadata, config)
+        return _export_da2_object(root, out_dir, obj, arms, lifts, grippers, metadata, config)
 
     return export_objects(con, root, metadata, summary, "export_pair_arms", write)
 
@@ -129,10 +130,11 @@ def _export_da2_object(
     obj: dict,
     arms: list[dict],
     lifts: list[dict] | None,
-    gripper,
+    grippers: tuple,
     metadata: ExportMetadata,
     config: InteropConfig,
 ) -> Path:
+    """One object's file; ``grippers``: arm 0's (grasp_a's) and arm 1's gripper models."""
     from da2_tasks.objects.ingest import load_normalised
 
     object_id = obj["object_id"]
@@ -149,7 +151,15 @@ def _export_da2_object(
         n, 2, 4, 4
     )
     poses = file_from_object @ poses  # (n, 2, 4, 4) T_file_tcp
-    fields = tcp_to_da2(poses.reshape(-1, 4, 4), gripper.max_width_m, config.da2_mesh_offset_m)
+    per_arm = [
+        tcp_to_da2(poses[:, arm], gripper.max_width_m, config.da2_mesh_offset_m)
+        for arm, gripper in enumerate(grippers)  # end_points span each arm's own gripper
+    ]
+
+    def both(name: str) -> np.ndarray:
+        """A field of both arms, (n, 2, ...)."""
+        return np.stack([getattr(fields, name) for fields in per_arm], axis=1)
+
     contacts = (
         np.stack(
             [
@@ -171,12 +181,12 @@ def _export_da2_object(
 
     def fill(h5):
         group = h5.create_group("grasps")
-        group["axis"] = fields.axis.reshape(n, 2, 3)
-        group["angle"] = fields.angle.reshape(n, 2)
-        group["center"] = fields.center.reshape(n, 2, 3)
-        group["end_points"] = fields.end_points.reshape(n, 2, 2, 3)
+        group["axis"] = both("axis").reshape(n, 2, 3)
+        group["angle"] = both("angle").reshape(n, 2)
+        group["center"] = both("center").reshape(n, 2, 3)
+        group["end_points"] = both("end_points").reshape(n, 2, 2, 3)
         group["grasp_points"] = contacts
-        group["transforms"] = fields.transforms.reshape(n, 2, 4, 4)
+        group["transforms"] = both("transforms").reshape(n, 2, 4, 4)
         group["qualities/Force_closure"] = (1.0 - omega).reshape(n, 1)
         group["qualities/Dexterity"] = msv.reshape(n, 1)
         group["qualities/Torque_optimization"] = cos_theta_g.reshape(n, 1)
@@ -191,6 +201,8 @@ def _export_da2_object(
             "frames: da2_tasks/interop/frames.py. Qualities hold our measures: Force_closure = "
             "1 - omega, Dexterity = sigma_m [m], Torque_optimization = cos theta_G."
         )
+        ext.attrs["gripper_arm0"] = grippers[0].name  # grasp_a's gripper (arm A's)
+        ext.attrs["gripper_arm1"] = grippers[1].name  # grasp_b's: another with mixed pairs
         write_text(ext, "object_id", object_id)
         write_text(ext, "category", obj["category"])
         write_text(ext, "source_name", obj["source_name"])

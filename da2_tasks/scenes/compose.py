@@ -55,6 +55,7 @@ def build_scene(
     gripper: Gripper,
     approach_distance_m: float,
     rng: np.random.Generator,
+    gripper_b: Gripper | None = None,
 ) -> SceneResult:
     """Place, render both views, build the object cloud, count every pair's points.
 
@@ -63,6 +64,8 @@ def build_scene(
     renderer uploads it once for all of the object's scenes
     rotation : (3, 3) the standing rotation (``standing_rotation``)
     grasp_poses : (g, 4, 4) T_object_tcp; grasp_a, grasp_b : (m,) indices into grasp_poses
+    gripper : the grippers' model, arm A's only when ``gripper_b`` (arm B's, mixed pairs) is
+    given: each grasp's closing volume and boxes are its own gripper's
     """
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     plan = plan_scene(vertices, rotation, config, rng)
@@ -77,12 +80,23 @@ def build_scene(
         rng,
     )
     poses_world = poses_in_world(plan.pose_world_object, np.asarray(grasp_poses, dtype=np.float64))
-    n_points_a, n_points_b = crops.pair_counts(points, poses_world, grasp_a, grasp_b, gripper)
-    used = np.unique(np.concatenate([grasp_a, grasp_b]))  # grasps that appear in a pair
-    hits_table = np.zeros(len(poses_world), dtype=bool)
-    hits_table[used] = table_collisions(
-        gripper, poses_world[used], approach_distance_m, config.table_size_m
+    n_points_a, n_points_b = crops.pair_counts(
+        points, poses_world, grasp_a, grasp_b, gripper, gripper_b
     )
+
+    def hits_table(used: np.ndarray, each: Gripper) -> np.ndarray:
+        """(g,) bool: does each grasp of ``used`` (once each) with ``each`` hit the table?"""
+        used = np.unique(used)
+        hits = np.zeros(len(poses_world), dtype=bool)
+        hits[used] = table_collisions(
+            each, poses_world[used], approach_distance_m, config.table_size_m
+        )
+        return hits
+
+    if gripper_b is None:
+        hits_a = hits_b = hits_table(np.concatenate([grasp_a, grasp_b]), gripper)
+    else:
+        hits_a, hits_b = hits_table(grasp_a, gripper), hits_table(grasp_b, gripper_b)
     return SceneResult(
         plan=plan,
         points=points,
@@ -91,5 +105,5 @@ def build_scene(
         n_points_a=n_points_a.astype(np.int32),
         n_points_b=n_points_b.astype(np.int32),
         visible=(n_points_a >= config.min_points) & (n_points_b >= config.min_points),
-        table_collision=hits_table[grasp_a] | hits_table[grasp_b],
+        table_collision=hits_a[grasp_a] | hits_b[grasp_b],
     )

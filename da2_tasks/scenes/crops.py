@@ -98,16 +98,30 @@ def pair_counts(
     grasp_a: np.ndarray,
     grasp_b: np.ndarray,
     gripper: Gripper,
+    gripper_b: Gripper | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Closing-volume counts of both grippers of every pair, each used grasp counted once.
 
     tcp_poses : (g, 4, 4) — every grasp, in the cloud's frame; grasp_a, grasp_b : (m,) indices
+    gripper_b : arm B's gripper when it is another (mixed pairs): grasp_b's volumes are its
     Returns n_points_a, n_points_b : (m,) int64.
     """
-    used = np.unique(np.concatenate([grasp_a, grasp_b]))
+    if gripper_b is None:
+        counts = _used_counts(points, tcp_poses, np.concatenate([grasp_a, grasp_b]), gripper)
+        return counts[grasp_a], counts[grasp_b]
+    counts_a = _used_counts(points, tcp_poses, grasp_a, gripper)
+    counts_b = _used_counts(points, tcp_poses, grasp_b, gripper_b)
+    return counts_a[grasp_a], counts_b[grasp_b]
+
+
+def _used_counts(
+    points: np.ndarray, tcp_poses: np.ndarray, used: np.ndarray, gripper: Gripper
+) -> np.ndarray:
+    """(g,) int64 closing-volume counts of the grasps ``used`` (each once), 0 elsewhere."""
+    used = np.unique(used)
     counts = np.zeros(len(tcp_poses), dtype=np.int64)
     counts[used] = closing_volume_counts(points, np.asarray(tcp_poses)[used], gripper)
-    return counts[grasp_a], counts[grasp_b]
+    return counts
 
 
 def _resample(members: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
