@@ -18,9 +18,10 @@ from da2_tasks.config import PairConfig, SamplingConfig, load_config
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.grasps.pairing import label_pairs
 from da2_tasks.grasps.sampling import sample_grasps, sample_run_grasps
+from da2_tasks.scenes import crops
 from da2_tasks.store.files import EMPTY_SHARD
 from da2_tasks.store.warehouse import Warehouse
-from schemas.records import GraspSet, PairSet, PairStats
+from schemas.records import GraspSet, PairSet, PairStats, ScenePairs, SceneRecord
 from tests.helpers import good_meshes
 from tests.test_measures import check_pair_set
 from tests.test_sampling import _box_sample_points
@@ -137,7 +138,8 @@ def test_gripper_b_keys_and_validation():
     assert mixed.sampling.grippers == ("robotiq_2f85", "franka_hand")
     # a default run's hashes leave the new field out (its caches stay valid) ...
     assert "gripper_b" not in default.key_dict()["sampling"]
-    assert default.stage_hash("sampling") == _hash_without_gripper_b(default)
+    # (the tiny preset's sampling hash as main computed it before the field existed, f1945d2)
+    assert default.stage_hash("sampling") == "99b5007f8faf4178"
     # ... a mixed run's hold it and the second file's content
     assert mixed.stage_hash("sampling") != default.stage_hash("sampling")
     assert grippers_hash(mixed) == (gripper_hash("robotiq_2f85"), gripper_hash("franka_hand"))
@@ -145,15 +147,6 @@ def test_gripper_b_keys_and_validation():
 
     with pytest.raises(ConfigError, match=r"sampling\.gripper_b"):
         load_config("tiny", sampling={"gripper_b": "no_such_gripper"})
-
-
-def _hash_without_gripper_b(config) -> str:
-    """The sampling stage hash as the code before mixed pairs computed it (no such field)."""
-    from da2_tasks.config import _hash_json
-
-    fields = dataclasses.asdict(config.sampling)
-    del fields["gripper_b"]
-    return _hash_json({"seed": config.seed, "sampling": fields})
 
 
 @pytest.mark.render
@@ -188,3 +181,22 @@ def test_a_mixed_dataset_run(prefect_harness, tmp_path):
         check_grasps_of_each_gripper(mesh, grasps, grippers)
         assert len(pairs) > 0, stats
         check_pair_set(pairs, grasps, config.pairs, grippers[0], grippers[1])
+        # the scene counts each arm's points in its own gripper's closing volume
+        (scene_dir,) = [
+            p
+            for p in (wh.tables_dir / "scenes").glob("shard=*")
+            if p.name != f"shard={EMPTY_SHARD}"
+            and SceneRecord.from_table(wh.read("scenes", p.name[6:])).object_id == object_id
+        ]
+        scene = SceneRecord.from_table(wh.read("scenes", scene_dir.name[6:]))
+        scene_pairs = ScenePairs.from_table(wh.read("scene_pairs", scene.scene_id))
+        assert np.array_equal(scene_pairs.pair_id, pairs.pair_id)
+        points, _view = np.load(wh.root / scene.points_path).values()
+        world = scene.T_world_object @ grasps.poses
+        for counts, rows, gripper in (
+            (scene_pairs.n_points_a, pairs.grasp_a, grippers[0]),
+            (scene_pairs.n_points_b, pairs.grasp_b, grippers[1]),
+        ):
+            expected = crops.closing_volume_counts(points, world[rows], gripper)
+            np.testing.assert_array_equal(counts, expected)
+            assert expected.any()
