@@ -14,6 +14,7 @@ the productive ones; the per-block counters live in one ``_SamplerState``.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -529,20 +530,10 @@ def sample_run_grasps(
         if part.stats["reason"] is not None
     ]
     stats["reason"] = "; ".join(reasons) if reasons else None
-
-    def join(name: str) -> np.ndarray:
-        return np.concatenate([getattr(part, name) for part in parts])
-
-    return GraspSet(
-        poses=join("poses"),
-        contact1=join("contact1"),
-        contact2=join("contact2"),
-        normal1=join("normal1"),
-        normal2=join("normal2"),
-        block_id=join("block_id"),
-        approach_index=join("approach_index"),
-        cone_tan=config.cone_tan,
-        gripper=np.repeat(np.arange(len(parts), dtype=np.int8), [len(part) for part in parts]),
+    sizes = [len(part) for part in parts]
+    return dataclasses.replace(
+        _concatenate(parts, sum(sizes), config.cone_tan),
+        gripper=np.repeat(np.arange(len(parts), dtype=np.int8), sizes),
         stats=stats,
     )
 
