@@ -186,19 +186,32 @@ def gripper_model(config: InteropConfig):
     return load_gripper(config.gripper)
 
 
-def export_gripper(con, config: InteropConfig):
+def export_gripper(con, config: InteropConfig, arm: str = "gripper"):
     """The gripper an export's grasps were made with: the one the warehouse's latest run
-    sampled with (``sampling.gripper`` of ``runs.config_json``), else ``config.gripper`` (a
-    warehouse of imports only). InteropError when that gripper cannot be loaded."""
+    sampled with (``sampling.gripper`` of ``runs.config_json``; ``arm`` 'gripper_b': arm B's of
+    a mixed run), else ``config``'s (a warehouse of imports only). InteropError when that
+    gripper cannot be loaded; None for arm B when the run had one gripper."""
     from da2_tasks.grasps.gripper import GripperFileError, load_gripper
     from da2_tasks.reports.collect import latest_run_config
 
-    spec = latest_run_config(con).get("sampling", {}).get("gripper") or config.gripper
+    run = latest_run_config(con)
+    spec = run.get("sampling", {}).get(arm) if run else getattr(config, arm)
+    if spec is None and arm == "gripper":
+        spec = config.gripper
+    if spec is None:
+        return None
     try:
         return load_gripper(spec)
     except (FileNotFoundError, GripperFileError) as error:
         reason = str(error).splitlines()[0]
         raise InteropError(f"the run's gripper {spec!r} cannot be loaded: {reason}") from None
+
+
+def arm_grippers(con, config: InteropConfig) -> tuple:
+    """(arm A's, arm B's) gripper models of an export (``export_gripper``; arm B's is arm A's
+    unless the run — or, without a run, ``interop.gripper_b`` — names another: mixed pairs)."""
+    gripper = export_gripper(con, config)
+    return gripper, export_gripper(con, config, "gripper_b") or gripper
 
 
 def array(rows: list[dict], key: str, width: int) -> np.ndarray:

@@ -85,9 +85,9 @@ from da2_tasks.interop.common import (
     ExportMetadata,
     ExportSummary,
     InteropError,
+    arm_grippers,
     array,
     confined,
-    export_gripper,
     export_objects,
     gripper_model,
     staged_import,
@@ -121,10 +121,10 @@ def export_da2(
     they name under ``out_dir/meshes/`` (``con``: the warehouse's views)."""
     root, out_dir = Path(root), Path(out_dir)
     summary = ExportSummary(format=DA2_FORMAT, out_dir=out_dir, split=metadata.split)
-    gripper = export_gripper(con, config)
+    grippers = arm_grippers(con, config)
 
     def write(obj: dict, arms: list[dict], lifts: list[dict] | None) -> Path:
-        return _export_da2_object(root, out_dir, obj, arms, lifts, gripper, metadata, config)
+        return _export_da2_object(root, out_dir, obj, arms, lifts, grippers, metadata, config)
 
     return export_objects(con, root, metadata, summary, "export_pair_arms", write)
 
@@ -135,10 +135,11 @@ def _export_da2_object(
     obj: dict,
     arms: list[dict],
     lifts: list[dict] | None,
-    gripper,
+    grippers: tuple,
     metadata: ExportMetadata,
     config: InteropConfig,
 ) -> Path:
+    """One object's file; ``grippers``: arm 0's (grasp_a's) and arm 1's gripper models."""
     from da2_tasks.objects.ingest import load_normalised
 
     object_id = obj["object_id"]
@@ -155,7 +156,15 @@ def _export_da2_object(
         n, 2, 4, 4
     )
     poses = file_from_object @ poses  # (n, 2, 4, 4) T_file_tcp
-    fields = tcp_to_da2(poses.reshape(-1, 4, 4), gripper.max_width_m, config.da2_mesh_offset_m)
+    per_arm = [
+        tcp_to_da2(poses[:, arm], gripper.max_width_m, config.da2_mesh_offset_m)
+        for arm, gripper in enumerate(grippers)  # end_points span each arm's own gripper
+    ]
+
+    def both(name: str) -> np.ndarray:
+        """A field of both arms, (n, 2, ...)."""
+        return np.stack([getattr(fields, name) for fields in per_arm], axis=1)
+
     contacts = (
         np.stack(
             [
@@ -177,12 +186,12 @@ def _export_da2_object(
 
     def fill(h5):
         group = h5.create_group("grasps")
-        group["axis"] = fields.axis.reshape(n, 2, 3)
-        group["angle"] = fields.angle.reshape(n, 2)
-        group["center"] = fields.center.reshape(n, 2, 3)
-        group["end_points"] = fields.end_points.reshape(n, 2, 2, 3)
+        group["axis"] = both("axis").reshape(n, 2, 3)
+        group["angle"] = both("angle").reshape(n, 2)
+        group["center"] = both("center").reshape(n, 2, 3)
+        group["end_points"] = both("end_points").reshape(n, 2, 2, 3)
         group["grasp_points"] = contacts
-        group["transforms"] = fields.transforms.reshape(n, 2, 4, 4)
+        group["transforms"] = both("transforms").reshape(n, 2, 4, 4)
         group["qualities/Force_closure"] = (1.0 - omega).reshape(n, 1)
         group["qualities/Dexterity"] = msv.reshape(n, 1)
         group["qualities/Torque_optimization"] = cos_theta_g.reshape(n, 1)
@@ -197,6 +206,8 @@ def _export_da2_object(
             "frames: da2_tasks/interop/frames.py. Qualities hold our measures: Force_closure = "
             "1 - omega, Dexterity = sigma_m [m], Torque_optimization = cos theta_G."
         )
+        ext.attrs["gripper_arm0"] = grippers[0].name  # grasp_a's gripper (arm A's)
+        ext.attrs["gripper_arm1"] = grippers[1].name  # grasp_b's: another with mixed pairs
         write_text(ext, "object_id", object_id)
         write_text(ext, "category", obj["category"])
         write_text(ext, "source_name", obj["source_name"])
@@ -211,14 +222,15 @@ def _export_da2_object(
         ext["normals"] = normals
         ext["lambda_min"] = np.array([r["lambda_min"] for r in arms], dtype=np.float64)
         ext["mesh_offset_m"] = config.da2_mesh_offset_m
-        write_text(ext, "gripper", [gripper.name, gripper.name])
+        write_text(ext, "gripper", [g.name for g in grippers])
         ext["gripper"].attrs["doc"] = (
-            "arm 0's and arm 1's gripper (da2's gripper file name; da2_gripper_sha256: its "
-            "content hash): end_points open to +-da2_gripper_max_width_m/2 along the axis"
+            "arm 0's and arm 1's gripper (da2's gripper file name; da2_gripper_sha256: arm 0's "
+            "content hash): each arm's end_points open to +-its max width/2 along the axis "
+            "(da2_gripper_max_width_m: arm 0's)"
         )
-        h5.attrs["da2_gripper"] = gripper.name
-        h5.attrs["da2_gripper_sha256"] = gripper.sha256
-        h5.attrs["da2_gripper_max_width_m"] = gripper.max_width_m
+        h5.attrs["da2_gripper"] = grippers[0].name
+        h5.attrs["da2_gripper_sha256"] = grippers[0].sha256
+        h5.attrs["da2_gripper_max_width_m"] = grippers[0].max_width_m
         if lifts is not None:
             success = np.full(n, -1, dtype=np.int8)
             if lifts:
