@@ -27,13 +27,15 @@ to register::
 Supported types: int (bool refused), float (an int is accepted and stored as a float), str,
 bool, ``X | None``, ``tuple[...]`` (fixed length, or ``tuple[X, ...]``) and nested config
 dataclasses. Constraints: ``Range`` (numbers), ``OneOf`` (strings), ``NotIn`` (values excluded
-from a range), ``DataFile`` (the name of a data file shipped in the package). A wrong value raises
-ConfigError with one line naming the field, the value and what is allowed.
+from a range), ``DataFile`` (the name of a data file shipped in the package), ``GripperSpec`` (a
+library gripper's name or a gripper file's path). A wrong value raises ConfigError with one line
+naming the field, the value and what is allowed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -125,6 +127,56 @@ class DataFile:
         return tuple(sorted(p.name.removesuffix(self.suffix) for p in files))
 
 
+@dataclass(frozen=True)
+class GripperSpec:
+    """A string field naming a gripper (docs/grippers.md): a library NAME (a file of
+    da2_tasks/grasps/grippers/) or the path of a user's gripper file (anything with a directory
+    part or a ``.json`` suffix), which must pass ``da2 gripper check``. A relative path is taken
+    from the working directory when the config is loaded and stored absolute, so that worker
+    processes (and Dask workers on other machines, which see the file at the same path) read
+    the same file. In hashes a path is replaced by its file's content hash (``hashed``): a moved
+    file keeps its cache, an edited one re-runs what depends on it."""
+
+    def resolve(self, value: str) -> str:
+        """``value`` as stored: a library name as given, a path made absolute."""
+        from da2_tasks.grasps.gripper import is_gripper_path
+
+        return str(Path(value).expanduser().absolute()) if is_gripper_path(value) else value
+
+    def problem(self, value: str) -> str | None:
+        """What ``value`` would have to be, when it names no usable gripper (one line: the
+        library's names for an unknown name; for a file, its first problem), or None."""
+        from da2_tasks.grasps.gripper import (
+            GripperFileError,
+            is_gripper_path,
+            library_grippers,
+            load_gripper,
+        )
+
+        try:
+            load_gripper(value)
+        except FileNotFoundError:
+            if is_gripper_path(value):
+                return "an existing gripper file (no such file)"
+            names = ", ".join(repr(name) for name in library_grippers())
+            return f"one of {names} (the library) or a gripper file's path"
+        except OSError as error:
+            return f"a readable gripper file ({error.strerror or error})"
+        except GripperFileError as error:
+            more = len(error.problems) - 1
+            extra = f" (and {more} more: da2 gripper check {error.source})" if more else ""
+            return f"a gripper file `da2 gripper check` accepts: {error.problems[0]}{extra}"
+        return None
+
+    @staticmethod
+    def hashed(value: str) -> str:
+        """What hashes hold for ``value``: a library name itself (the keys it always had), a
+        file's ``sha256:<content hash>``, never its path."""
+        from da2_tasks.grasps.gripper import gripper_sha256, is_gripper_path
+
+        return f"sha256:{gripper_sha256(value)}" if is_gripper_path(value) else value
+
+
 MAX_SEED = 2**63 - 1  # seeds are stored as int64 (runs.seed) and feed numpy's SeedSequence
 PosInt = Annotated[int, Range(1)]
 NonNegInt = Annotated[int, Range(0)]
@@ -138,7 +190,7 @@ OpenFraction = Annotated[float, Range(0.0, 1.0, low_open=True, high_open=True)]
 # Threads of a thread pool [count]: -1 = every core (scipy's convention), else at least one.
 Workers = Annotated[int, Range(-1), NotIn(0)]
 PixelSize = tuple[PosInt, PosInt]  # an image's width × height [px]
-Gripper = Annotated[str, DataFile("grasps/grippers")]  # a gripper data file's name
+Gripper = Annotated[str, GripperSpec()]  # a library gripper's name or a gripper file's path
 # PYOPENGL_PLATFORM of offscreen rendering, used only when the environment variable is unset
 # (the variable is the machine's choice and wins).
 GLPlatform = Annotated[str, OneOf("egl", "osmesa")]
@@ -166,7 +218,8 @@ class IngestConfig:
 class SamplingConfig:
     """Block antipodal sampling of single grasps (docs/spec.md §4, paper §III-B)."""
 
-    # Gripper data file under da2_tasks/grasps/grippers/ (without .json).
+    # The gripper of every stage (docs/grippers.md): a library name (a file of
+    # da2_tasks/grasps/grippers/, without .json) or the path of one's own gripper file.
     gripper: Gripper = "robotiq_2f85"
     # g: collision-free grasps per object [count] (a cap, not a promise).
     target_grasps: PosInt = 1000
@@ -648,6 +701,9 @@ class RunConfig:
         """``to_dict`` without the fields that hold their key-neutral value
         (``KEY_NEUTRAL_FIELDS``): what ``config_hash`` hashes."""
         blob = self.to_dict()
+        for f in dataclasses.fields(self):
+            if isinstance(blob[f.name], dict):
+                _hash_grippers(getattr(self, f.name), blob[f.name])
         for section, neutral in KEY_NEUTRAL_FIELDS.items():
             for name, value in neutral.items():
                 if blob[section].get(name) == value:
@@ -688,12 +744,32 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
 
 
 def _result_fields(stage: str, section: Any) -> dict[str, Any]:
-    fields = dataclasses.asdict(section)
+    fields = _hash_grippers(section, dataclasses.asdict(section))
     for name in EXECUTION_ONLY_FIELDS.get(stage, ()):
         fields.pop(name, None)
     for name, value in KEY_NEUTRAL_FIELDS.get(stage, {}).items():
         if fields.get(name) == value:
             del fields[name]
+    return fields
+
+
+@functools.cache
+def _gripper_fields(section: type) -> tuple[str, ...]:
+    """The fields of a config section whose annotation holds a GripperSpec."""
+    hints = typing.get_type_hints(section, include_extras=True)
+    return tuple(
+        f.name
+        for f in dataclasses.fields(section)
+        if any(isinstance(c, GripperSpec) for c in _strip(hints[f.name])[1])
+    )
+
+
+def _hash_grippers(section: Any, fields: dict[str, Any]) -> dict[str, Any]:
+    """``fields`` (``section`` as a dict) with each gripper path replaced by its file's content
+    hash (``GripperSpec.hashed``), in place; library names stay (their keys never changed)."""
+    for name in _gripper_fields(type(section)):
+        if isinstance(fields.get(name), str):
+            fields[name] = GripperSpec.hashed(fields[name])
     return fields
 
 
@@ -834,6 +910,11 @@ def check_value(hint: Any, value: Any, name: str) -> Any:
     for constraint in constraints:
         if isinstance(constraint, (OneOf, DataFile)) and value not in constraint.values:
             raise bad("one of " + ", ".join(repr(v) for v in constraint.values))
+        if isinstance(constraint, GripperSpec):
+            value = constraint.resolve(value)
+            problem = constraint.problem(value)
+            if problem is not None:
+                raise ConfigError(f"config field {name!r} = {value!r}: expected {problem}", problem)
     return value
 
 
@@ -1049,8 +1130,8 @@ class InteropConfig:
     tolerances of the DA² authors' h5, ACRONYM's h5 and our Parquet layout (docs/spec.md §1, §2).
     """
 
-    # Our gripper model (the max width of end_points, the finger span): a file under
-    # da2_tasks/grasps/grippers/.
+    # Our gripper model (the max width of end_points, the finger span): a library name or a
+    # gripper file's path, as sampling.gripper.
     gripper: Gripper = "robotiq_2f85"
     # The authors' robotiq_85 T_mesh_gripper: the mesh frame's origin lies this far behind the
     # TCP along the approach [m] (their marker's finger length).

@@ -23,7 +23,6 @@ are those a fresh run of the current configuration writes.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
 from collections.abc import Collection, Sequence
@@ -31,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from da2_tasks.config import PhysicsConfig, RunConfig, TrainConfig, train_config_hash
-from da2_tasks.grasps.gripper import GRIPPER_DIR
+from da2_tasks.grasps.gripper import gripper_sha256
 from da2_tasks.objects import ingest
 from da2_tasks.store.refs import ObjectRef
 from da2_tasks.store.warehouse import Warehouse
@@ -93,10 +92,12 @@ def stage_key(stage: str, *inputs: str) -> str:
     return hash_key(name, *stage_versions(kernels), *inputs)
 
 
-@functools.cache
-def gripper_hash(name: str) -> str:
-    """Content hash of a gripper's data file: editing its boxes changes every grasp."""
-    return hashlib.sha256((GRIPPER_DIR / f"{name}.json").read_bytes()).hexdigest()[:16]
+def gripper_hash(spec: str) -> str:
+    """Content hash of the gripper file a ``NAME|FILE`` value names (``gripper_sha256``; a
+    library name's is that of its file, as it always was): editing its boxes changes every
+    grasp, moving the file changes nothing. Read at every call (a few hundred bytes), so an
+    edited file is never hashed stale."""
+    return gripper_sha256(spec)
 
 
 def file_hash(path: str | Path | None) -> str:

@@ -374,8 +374,12 @@ def test_data_file_choices_are_the_shipped_files():
     from da2_tasks.grasps.gripper import GRIPPER_DIR
     from da2_tasks.reach.arms import ARMS_DIR
 
-    grippers = choices(field_hint(SamplingConfig, "gripper"))
-    assert grippers == tuple(sorted(p.stem for p in GRIPPER_DIR.glob("*.json"))) != ()
+    # a gripper is a library name or any file: no closed set, the refusal lists the library
+    assert choices(field_hint(SamplingConfig, "gripper")) is None
+    with pytest.raises(ConfigError) as caught:
+        load_config("tiny", sampling={"gripper": "no_such_gripper"})
+    grippers = [p.stem for p in GRIPPER_DIR.glob("*.json")]
+    assert len(grippers) >= 3 and all(repr(name) in str(caught.value) for name in grippers)
     setups = choices(field_hint(ReachConfig, "setup"))
     assert setups == tuple(sorted(p.stem for p in ARMS_DIR.glob("*.json"))) != ()
 

@@ -113,14 +113,21 @@ class Gripper:
         return mesh
 
 
+def is_gripper_path(spec: str) -> bool:
+    """Whether a ``--gripper NAME|FILE`` value is a path (it has a directory part or a
+    ``.json`` suffix), not a library name."""
+    candidate = Path(spec)
+    return candidate.suffix == ".json" or len(candidate.parts) > 1
+
+
 def gripper_path(spec: str) -> Path:
-    """The file a ``--gripper NAME|FILE`` value names: a path to a JSON file (anything with a
-    directory part or a ``.json`` suffix), else ``grippers/<NAME>.json`` of the library.
+    """The file a ``--gripper NAME|FILE`` value names: a path to a JSON file
+    (``is_gripper_path``), else ``grippers/<NAME>.json`` of the library.
 
     Raises FileNotFoundError naming the missing file, or the library's grippers.
     """
     candidate = Path(spec)
-    if candidate.suffix == ".json" or len(candidate.parts) > 1:
+    if is_gripper_path(spec):
         if not candidate.is_file():
             raise FileNotFoundError(f"gripper file {spec!r} not found")
         return candidate

@@ -20,6 +20,7 @@ from da2_tasks.config import (
     NonNegFloat,
     PosInt,
     RunConfig,
+    SamplingConfig,
     check_value,
     choices,
     field_hint,
@@ -86,6 +87,8 @@ def flag_choices(section: type, field: str) -> tuple[str, ...]:
 # Flags that set no config field, by the same rules.
 positive_int = flag(PosInt)  # an integer ≥ 1
 seconds = flag(NonNegFloat)  # a finite duration ≥ 0 [s]
+# --gripper NAME|FILE (sampling.gripper): a library name or a gripper file's path, made absolute
+gripper_flag = flag(SamplingConfig, "gripper")
 
 
 def host_port(address: str) -> tuple[str, int]:
@@ -151,8 +154,9 @@ RUN_FLAGS = ("limit", "seed")  # the config flags beyond --preset/--config: what
 
 
 def add_config_args(parser: argparse.ArgumentParser, flags: tuple[str, ...] = RUN_FLAGS) -> None:
-    """--preset and --config, and of ``RUN_FLAGS`` those in ``flags`` (a command shows only the
-    flags it uses: --limit only where sources are ingested, --seed where a seed is drawn)."""
+    """--preset, --config and --gripper, and of ``RUN_FLAGS`` those in ``flags`` (a command
+    shows only the flags it uses: --limit only where sources are ingested, --seed where a seed
+    is drawn)."""
     parser.add_argument(
         "--preset", default="default", choices=PRESET_NAMES, help="named configuration preset"
     )
@@ -161,6 +165,15 @@ def add_config_args(parser: argparse.ArgumentParser, flags: tuple[str, ...] = RU
         type=Path,
         default=None,
         help="TOML/JSON file overriding config fields, e.g. [sampling] target_grasps = 500",
+    )
+    parser.add_argument(
+        "--gripper",
+        type=gripper_flag,
+        default=None,
+        metavar="NAME|FILE",
+        help="the gripper (sampling.gripper): a library name (`da2 gripper list`) or your own "
+        "gripper file (`da2 gripper check FILE`; docs/grippers.md); None: the config's, "
+        "robotiq_2f85",
     )
     if "limit" in flags:
         parser.add_argument(
@@ -229,11 +242,14 @@ def require_warehouse(warehouse: Path, command: str | None = None) -> bool:
 
 
 def load_config(args: argparse.Namespace, **sections: dict[str, Any]) -> Any:
-    """The RunConfig of a command's --preset, --config, --limit and --seed, and of its own
-    flags as section overrides (``physics={"mu": args.mu}``; a flag not given is None and sets
-    nothing); validated: a bad value is one line and exit 2."""
+    """The RunConfig of a command's --preset, --config, --gripper, --limit and --seed, and of
+    its own flags as section overrides (``physics={"mu": args.mu}``; a flag not given is None
+    and sets nothing); validated: a bad value is one line and exit 2."""
     from da2_tasks.config import load_config
 
+    gripper = getattr(args, "gripper", None)
+    if gripper is not None:
+        sections["sampling"] = {**sections.get("sampling", {}), "gripper": gripper}
     try:
         return load_config(
             args.preset,
