@@ -613,8 +613,9 @@ class PhysicsConfig:
     lift_jaw_kp: PosFloat = 10000.0
     # Jaw joint damping [N s/m]: the jaws close without bouncing.
     lift_jaw_damping: NonNegFloat = 50.0
-    # Each floating gripper's mass [kg] (a 2F-85: ~0.9 kg).
-    lift_gripper_mass_kg: PosFloat = 0.9
+    # Each floating gripper's mass [kg], to simulate another than its file's: None (the
+    # default) = the gripper file's mass_kg (the 2F-85's 0.925 kg).
+    lift_gripper_mass_kg: PosFloat | None = None
     # MuJoCo solref of the mocap weld, (time constant [s], damping ratio [1]): the wrist
     # compliance; both positive (MuJoCo's standard form).
     lift_weld_solref: tuple[PosFloat, PosFloat] = (0.02, 1.0)

@@ -78,6 +78,9 @@ LIFT_ONLY_FIELDS = (
     "lift_weld_solref",
     "patch_margin_m",
 )
+# Lift-only fields whose default changed after payload keys were written: the payload key holds
+# the value they were written with (lift_gripper_mass_kg: 0.9 before the gripper file's mass).
+PAYLOAD_KEY_VALUES: dict[str, object] = {"lift_gripper_mass_kg": 0.9}
 ABSENT = "no-fingerprint"  # an input shard that is missing (or damaged) in a key
 
 
@@ -165,11 +168,13 @@ def render_key(obj: ObjectRef, scene_index: int, config: RunConfig) -> str:
 
 
 def payload_config(config: RunConfig) -> RunConfig:
-    """``config`` with the lift-only [physics] fields at their defaults (the payload's inputs)."""
+    """``config`` with the lift-only [physics] fields at their defaults (the payload's inputs;
+    ``PAYLOAD_KEY_VALUES`` where a default changed)."""
     defaults = PhysicsConfig()
-    physics = dataclasses.replace(
-        config.physics, **{name: getattr(defaults, name) for name in LIFT_ONLY_FIELDS}
-    )
+    fixed = {
+        name: PAYLOAD_KEY_VALUES.get(name, getattr(defaults, name)) for name in LIFT_ONLY_FIELDS
+    }
+    physics = dataclasses.replace(config.physics, **fixed)
     return dataclasses.replace(config, physics=physics)
 
 

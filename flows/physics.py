@@ -31,6 +31,13 @@ from schemas.records import GraspSet, PairLifts, PairPhysics, PairSet
 OBJECT_FIELDS = ("object_id", "source_sha256", "name")
 
 
+def run_gripper(config: RunConfig):
+    """The run's gripper (``sampling.gripper``, a library name or a file's path)."""
+    from da2_tasks.grasps.gripper import load_gripper
+
+    return load_gripper(config.sampling.gripper)
+
+
 def object_ref(obj: Any) -> dict:
     """``{object_id, source_sha256, name}`` of a label result: a mapping or an object with
     those attributes (a typed ``ObjectRef``)."""
@@ -58,7 +65,7 @@ def payload_rows(wh: Warehouse, object_id: str, config: RunConfig) -> PairPhysic
     objects = wh.read("objects", object_id)
     watertight = bool(objects.column("watertight")[0].as_py()) if len(objects) else False
     points, normals = grasps.contacts_of(pairs.grasp_a, pairs.grasp_b)  # ids, not rows
-    physics = config.physics
+    physics = payload.gripper_limited(config.physics, run_gripper(config).force_limit_n)
     result = payload.solve_payload(points, normals, physics)
     assert pairs.pair_id is not None
     return PairPhysics(
@@ -198,10 +205,9 @@ def lift_rows(wh: Warehouse, obj: dict, config: RunConfig) -> PairLifts:
     grasp_a, grasp_b = pairs.grasp_a[chosen], pairs.grasp_b[chosen]
     contacts, _ = grasps.contacts_of(grasp_a, grasp_b)  # ids, not rows
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
-    result = lift.simulate_pairs(
-        mesh, contacts, grasps.pair_poses(grasp_a, grasp_b), config.physics
-    )
-    p = config.physics
+    gripper = run_gripper(config)
+    p = payload.gripper_limited(config.physics, gripper.force_limit_n)
+    result = lift.simulate_pairs(mesh, contacts, grasps.pair_poses(grasp_a, grasp_b), p, gripper)
     return PairLifts(
         pair_id=pairs.pair_id[chosen].astype(np.int32),
         success=result.success,

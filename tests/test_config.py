@@ -168,22 +168,34 @@ PINNED = {
 }
 # Deliberate changes since 3e23487, each with its reason; every other key stays 3e23487's.
 # The fused two-camera selection with the free-space test (issue 20) changed SelectConfig's
-# defaults, so the selection/closed-loop keys and the whole-config hash moved once.
+# defaults, so the selection/closed-loop keys and the whole-config hash moved once. The lifts'
+# gripper mass became the gripper file's (physics.lift_gripper_mass_kg None; issue 22), so the
+# keys hashing [physics] whole (lift, closed loop, cloud pairs: their lifts changed, lift-3)
+# moved once; the payload key hashes the value it was written with (keys.PAYLOAD_KEY_VALUES).
 CHANGED_SINCE = {
     "tiny": {
-        "config_hash": "024bccb3c1cc58eb",
+        "config_hash": "b9104e6b4ec99933",
+        "physics": "1e768d68a51703d5",
+        "sampling+pairs+physics": "cc5c6fb6c11501db",
+        "section:physics": "83398fa9a0e07eb3",
         "sampling+pairs+score+scenes+select": "57b59ff57113c262",
         "select": "bd1a0885ccd71e30",
         "section:select": "cae25ef6e6deb0e7",
     },
     "default": {
-        "config_hash": "fc1d1798b0475604",
+        "config_hash": "cd0516a679a7ac84",
+        "physics": "1e768d68a51703d5",
+        "sampling+pairs+physics": "cf8f8b5e3350b0f6",
+        "section:physics": "83398fa9a0e07eb3",
         "sampling+pairs+score+scenes+select": "89a6276572efc5ae",
         "select": "bd1a0885ccd71e30",
         "section:select": "cae25ef6e6deb0e7",
     },
     "paper": {
-        "config_hash": "77c5c06000b94e20",
+        "config_hash": "76b6d9f7275b9775",
+        "physics": "1e768d68a51703d5",
+        "sampling+pairs+physics": "cf8f8b5e3350b0f6",
+        "section:physics": "83398fa9a0e07eb3",
         "sampling+pairs+score+scenes+select": "bd1b558c5eff5fbd",
         "select": "bd1a0885ccd71e30",
         "section:select": "cae25ef6e6deb0e7",
@@ -213,6 +225,11 @@ def test_cache_keys_are_those_of_3e23487(preset):
     for section, expected in section_hashes.items():
         # fields added since 3e23487 hold their key-neutral value in every preset
         assert _digest(config.key_dict()[section]) == expected, section
+    # the payload's own config hash is 3e23487's (no payload re-runs for the lifts' mass)
+    from flows.keys import payload_config
+
+    payload_hash = PINNED[preset][1]["sampling+pairs+physics"]
+    assert payload_config(config).stage_hash("sampling", "pairs", "physics") == payload_hash
     # a validated round trip (what every flow task does with its parameter) keeps the key
     assert load_config_dict(json.loads(json.dumps(config.to_dict()))).config_hash == config_hash
 
@@ -225,11 +242,13 @@ def test_training_keys_are_those_of_3e23487():
     overridden = load_config(
         "tiny", seed=3, physics={"mu": 0.5, "payload_kg": 4.0}, reach={"arm_margin_m": 0.03}
     )
+    from flows.keys import payload_config
+
     assert (
         overridden.config_hash,
-        overridden.stage_hash("sampling", "pairs", "physics"),
+        payload_config(overridden).stage_hash("sampling", "pairs", "physics"),
         overridden.stage_hash("reach"),
-    ) == ("39ea2a36b79526b7", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
+    ) == ("30c07379f795e14e", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
 
 
 # --- validation: every section, every float finite ------------------------------------------

@@ -8,11 +8,15 @@ The scene, in the object frame (z up, origin at the centre of mass):
   of the grasp's contact segment — a local convex decomposition of exactly the part the pads
   touch (MuJoCo collides convex hulls of mesh geoms). It is no full decomposition: the rest of
   the object is not there to collide with; the pairs were checked against it when sampled.
-- two floating 2F-85-sized grippers, each a free base welded (a soft weld: the wrist
-  compliance) to a mocap target at the grasp's TCP pose, with two prismatic jaws along the
-  closing axis carrying the finger pads (docs/spec.md §2 boxes). Each jaw is driven by its own
-  position actuator whose force is limited to ``grip_force_n``: once the pads touch, each
-  presses with that force. Elliptic friction cones, μ as the payload stage.
+- two floating grippers of the run's gripper file (docs/grippers.md), each a free base welded (a
+  soft weld: the wrist compliance) to a mocap target at the grasp's TCP pose, with two prismatic
+  jaws along the closing axis carrying the file's two finger-pad boxes, opening to its
+  ``max_width_m``. The base has the gripper's mass (``mass_kg``, or ``lift_gripper_mass_kg``
+  when set) spread over its other boxes as solids (their centroid and inertia): no other box
+  collides (the pairs were checked against them when sampled). Each jaw is driven by its own
+  position actuator whose force is limited to ``grip_force_n`` (already bounded by the
+  gripper's ``force_limit_n``: ``payload.gripper_limited``): once the pads touch, each presses
+  with that force. Elliptic friction cones, μ as the payload stage.
 
 Protocol: close with gravity off (the object floats, as if held at rest by the table we do not
 model), gravity on and settle, lift the mocap targets by ``lift_height_m``, hold. Success: the
@@ -28,14 +32,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from da2_tasks.config import PhysicsConfig
+from da2_tasks.grasps.gripper import Gripper, load_gripper
 
-KERNEL_VERSION = "lift-2"  # bump when the scene or the protocol changes its output
+# lift-3: the gripper's own pads, opening, mass, centroid and inertia (lift-2: 2F-85 constants,
+# 0.9 kg at 9 cm behind the TCP, 0.002 kg m² about every axis)
+KERNEL_VERSION = "lift-3"  # bump when the scene or the protocol changes its output
 
-# docs/spec.md §2 finger pad box in the TCP frame (the +x pad; the other mirrored), and the opening
-PAD_X = (0.0425, 0.0555)
-PAD_Y = 0.011
-PAD_Z = (-0.047, 0.0059)
-HALF_OPENING = 0.0425
+DEFAULT_GRIPPER = "robotiq_2f85"  # the library gripper of a caller that names none
+PAD_MASS_KG = 0.05  # each jaw with its pad [kg]: light beside the base, as a finger is
 PATCH_MIN_THICKNESS = 5e-4  # a flat patch is thickened to ±this [m] (convex hulls need volume)
 JAW_OVERTRAVEL = 0.02  # the jaw servos aim this far past closed [m]: they push, never settle
 
@@ -110,14 +114,44 @@ def _quat(rotation: np.ndarray) -> np.ndarray:
     return np.array([w, x, y, z])
 
 
+def base_inertia(gripper: Gripper, mass_kg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Centre of mass (3,) [m, TCP frame] and inertia (3, 3) [kg m²] about it of a gripper's
+    base: ``mass_kg`` spread over its boxes other than the pads as uniform solids, in
+    proportion to their volumes (overlaps counted twice: a few per cent at most)."""
+    rows = [k for k in range(len(gripper.box_min)) if k not in gripper.pad_index]
+    lo, hi = gripper.box_min[rows], gripper.box_max[rows]
+    extents = hi - lo  # (k, 3)
+    volume = np.prod(extents, axis=1)
+    masses = mass_kg * volume / volume.sum()
+    centres = (lo + hi) / 2.0
+    com = masses @ centres / mass_kg
+    offset = centres - com
+    own = masses[:, None] / 12.0 * (np.sum(extents**2, axis=1, keepdims=True) - extents**2)
+    inertia = np.diag(own.sum(axis=0)) + np.einsum(
+        "k,kij->ij",
+        masses,
+        np.sum(offset**2, axis=1)[:, None, None] * np.eye(3) - offset[:, :, None] * offset[:, None],
+    )
+    return com, inertia
+
+
 def scene_xml(
     patches: list[np.ndarray],
     inertia: np.ndarray,
     poses: np.ndarray,
     config: PhysicsConfig,
+    gripper: Gripper | None = None,
 ) -> str:
-    """MJCF of one lift: the object (convex patches), two grippers at ``poses`` (2, 4, 4)."""
+    """MJCF of one lift: the object (convex patches), two grippers at ``poses`` (2, 4, 4).
+
+    gripper : the grippers' boxes, opening and mass (None: the library's 2F-85)
+    """
+    gripper = gripper or load_gripper(DEFAULT_GRIPPER)
     mass = config.payload_kg
+    half_opening = gripper.max_width_m / 2.0
+    gripper_mass = config.lift_gripper_mass_kg or gripper.mass_kg
+    com, base = base_inertia(gripper, gripper_mass)
+    base_inertial = _fmt([base[0, 0], base[1, 1], base[2, 2], base[0, 1], base[0, 2], base[1, 2]])
     meshes = "\n".join(f'<mesh name="patch{k}" vertex="{_fmt(p)}"/>' for k, p in enumerate(patches))
     object_geoms = "\n".join(
         f'<geom name="object{k}" type="mesh" mesh="patch{k}" group="1"/>'
@@ -128,23 +162,21 @@ def scene_xml(
     grippers = []
     for arm, pose in enumerate(poses):
         pos, quat = _fmt(pose[:3, 3]), _fmt(_quat(pose[:3, :3]))
-        pad_half = [(PAD_X[1] - PAD_X[0]) / 2, PAD_Y, (PAD_Z[1] - PAD_Z[0]) / 2]
-        pad_z = (PAD_Z[1] + PAD_Z[0]) / 2
-        pad_x = (PAD_X[1] + PAD_X[0]) / 2
         fingers = []
-        for side, sign in (("p", 1.0), ("n", -1.0)):
+        for side, sign, row in zip(("p", "n"), (1.0, -1.0), gripper.pad_index, strict=True):
+            pad_lo, pad_hi = gripper.box_min[row], gripper.box_max[row]
             fingers.append(
                 f'<body name="jaw{arm}{side}" pos="0 0 0">'
                 f'<joint name="slide{arm}{side}" type="slide" axis="{-sign} 0 0" '
-                f'range="0 {HALF_OPENING}" damping="{config.lift_jaw_damping}"/>'
-                f'<geom name="pad{arm}{side}" type="box" size="{_fmt(pad_half)}" '
-                f'pos="{sign * pad_x} 0 {pad_z}" mass="0.05" group="2"/></body>'
+                f'range="0 {half_opening}" damping="{config.lift_jaw_damping}"/>'
+                f'<geom name="pad{arm}{side}" type="box" size="{_fmt((pad_hi - pad_lo) / 2)}" '
+                f'pos="{_fmt((pad_hi + pad_lo) / 2)}" mass="{PAD_MASS_KG}" group="2"/></body>'
             )
         grippers.append(
             f'<body name="mocap{arm}" mocap="true" pos="{pos}" quat="{quat}"/>'
             f'<body name="base{arm}" pos="{pos}" quat="{quat}"><freejoint/>'
-            f'<inertial pos="0 0 -0.09" mass="{config.lift_gripper_mass_kg}" '
-            f'diaginertia="0.002 0.002 0.002"/>' + "".join(fingers) + "</body>"
+            f'<inertial pos="{_fmt(com)}" mass="{gripper_mass}" '
+            f'fullinertia="{base_inertial}"/>' + "".join(fingers) + "</body>"
         )
     welds = "".join(
         f'<weld body1="mocap{arm}" body2="base{arm}" solref="{_fmt(config.lift_weld_solref)}"/>'
@@ -153,7 +185,7 @@ def scene_xml(
     actuators = "".join(
         f'<position joint="slide{arm}{side}" kp="{config.lift_jaw_kp}" '
         f'forcerange="{-config.grip_force_n} {config.grip_force_n}" forcelimited="true" '
-        f'ctrlrange="0 {HALF_OPENING + JAW_OVERTRAVEL}"/>'
+        f'ctrlrange="0 {half_opening + JAW_OVERTRAVEL}"/>'
         for arm in range(2)
         for side in ("p", "n")
     )
@@ -191,12 +223,19 @@ def _relative(model_data, object_id: int, base_id: int) -> np.ndarray:
 
 
 def simulate_lift(
-    patches: list[np.ndarray], inertia: np.ndarray, poses: np.ndarray, config: PhysicsConfig
+    patches: list[np.ndarray],
+    inertia: np.ndarray,
+    poses: np.ndarray,
+    config: PhysicsConfig,
+    gripper: Gripper | None = None,
 ) -> tuple[bool, float, np.ndarray, np.ndarray, int]:
-    """Run the protocol for one pair; (success, rise, slip_m (2,), slip_deg (2,), pads)."""
+    """Run the protocol for one pair; (success, rise, slip_m (2,), slip_deg (2,), pads).
+
+    gripper : as ``scene_xml`` (None: the library's 2F-85)"""
     import mujoco
 
-    model = mujoco.MjModel.from_xml_string(scene_xml(patches, inertia, poses, config))
+    gripper = gripper or load_gripper(DEFAULT_GRIPPER)
+    model = mujoco.MjModel.from_xml_string(scene_xml(patches, inertia, poses, config, gripper))
     data = mujoco.MjData(model)
     dt = model.opt.timestep
     object_id = model.body("object").id
@@ -213,9 +252,8 @@ def simulate_lift(
             data.mocap_pos[:] = mocap_start + np.array([0.0, 0.0, height])
             mujoco.mj_step(model, data)
 
-    data.ctrl[:] = (
-        HALF_OPENING + JAW_OVERTRAVEL
-    )  # close every jaw (force-limited: they stop on the object)
+    # close every jaw (force-limited: they stop on the object)
+    data.ctrl[:] = gripper.max_width_m / 2.0 + JAW_OVERTRAVEL
     run(config.lift_close_s)
     model.opt.gravity[:] = (0.0, 0.0, -config.gravity)
     run(config.lift_settle_s)
@@ -247,13 +285,20 @@ def simulate_lift(
 
 
 def simulate_pairs(
-    mesh, contacts: np.ndarray, poses: np.ndarray, config: PhysicsConfig
+    mesh,
+    contacts: np.ndarray,
+    poses: np.ndarray,
+    config: PhysicsConfig,
+    gripper: Gripper | None = None,
 ) -> LiftResult:
     """Lifts of m pairs of one object.
 
     mesh : trimesh.Trimesh in the object frame; contacts : (m, 4, 3) [a.p1, a.p2, b.p1, b.p2];
-    poses : (m, 2, 4, 4) T_object_tcp of grasps a and b.
+    poses : (m, 2, 4, 4) T_object_tcp of grasps a and b; gripper : both grippers (None: the
+    library's 2F-85). ``config.grip_force_n`` is used as given: bound it by the gripper's
+    force limit first (``payload.gripper_limited``).
     """
+    gripper = gripper or load_gripper(DEFAULT_GRIPPER)
     inertia = inertia_at_mass(mesh, config.payload_kg)
     from scipy.spatial import cKDTree
 
@@ -273,7 +318,7 @@ def simulate_pairs(
         ]
         try:
             success[k], rise[k], slip_m[k], slip_deg[k], pads[k] = simulate_lift(
-                patches, inertia, poses[k], config
+                patches, inertia, poses[k], config, gripper
             )
         except ValueError:  # MuJoCo rejected the scene (a degenerate patch): not a success
             rise[k], slip_m[k], slip_deg[k] = np.nan, np.nan, np.nan

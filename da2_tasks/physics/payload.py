@@ -38,6 +38,7 @@ optimum that the table stores.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,19 @@ import numpy as np
 from da2_tasks.config import PhysicsConfig
 
 KERNEL_VERSION = "physics-1"  # bump when the payload optimisation changes its output
+
+
+def gripper_limited(config: PhysicsConfig, force_limit_n: float) -> PhysicsConfig:
+    """``config`` with its contact forces bounded by the gripper's jaw (``Gripper.force_limit_n``
+    [N]): no contact presses harder than its jaw can, so the payload's per-contact limit is
+    min(``f_max_n``, limit) and the simulated lifts' grip force min(``grip_force_n``, limit)
+    (docs/grippers.md). Every gripper of the library holds ≥ 60 N, the defaults of both."""
+    return dataclasses.replace(
+        config,
+        f_max_n=min(config.f_max_n, float(force_limit_n)),
+        grip_force_n=min(config.grip_force_n, float(force_limit_n)),
+    )
+
 
 _SOLVED = {"Solved", "AlmostSolved"}
 _INFEASIBLE = {"PrimalInfeasible", "AlmostPrimalInfeasible"}
