@@ -23,6 +23,7 @@ import numpy as np
 from prefect import flow, get_run_logger, task
 
 from da2_tasks.config import RunConfig
+from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.reach import kernel
 from da2_tasks.reach.arms import load_setup
 from da2_tasks.store.warehouse import Warehouse
@@ -62,7 +63,7 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
     fingerprint = keys.reach_key(scene_id, warehouse, config)
     row = wh.read("scenes", scene_id).to_pylist()[0]
     object_id = row["object_id"]
-    setup = load_setup(config.reach.setup)
+    setup = load_setup(config.reach.setup, load_gripper(config.sampling.gripper))  # its TCP
     pairs = PairSet.from_table(wh.read("pairs", object_id))
     pair_id = np.asarray(pairs.pair_id, dtype=np.int32)
     if row["status"] != "ok" or not len(pair_id):

@@ -55,6 +55,31 @@ def test_dh_forward_kinematics_matches_the_ik_package():
     assert 0.15 <= model.T_flange_tcp[2, 3] <= 0.17  # the 2F-85 + coupling
 
 
+def test_the_tcp_is_the_coupling_then_the_grippers_own_offset():
+    from da2_tasks.grasps.gripper import load_gripper
+
+    ur5e = load_setup("ur5e_pair")
+    # UR5e + 2F-85: bit for bit the 0.1548 m the setup file held before its gripper was data
+    # (so its reach tables are unchanged)
+    before = np.eye(4)
+    before[2, 3] = 0.1548
+    assert ur5e.model.gripper == "robotiq_2f85"
+    assert np.array_equal(ur5e.model.T_flange_tcp, before)
+    # another gripper moves the TCP: coupling ∘ that gripper's mounting face → TCP, and the
+    # TCP poses of the forward kinematics follow
+    for name in ("franka_hand", "robotiq_2f140"):
+        gripper = load_gripper(name)
+        setup = load_setup("ur5e_pair", gripper)
+        expected = ur5e.model.T_flange_mount @ gripper.T_flange_tcp
+        np.testing.assert_array_equal(setup.model.T_flange_tcp, expected)
+        assert setup.model.gripper == name
+        assert abs(setup.model.T_flange_tcp[2, 3] - (0.0139 + gripper.T_flange_tcp[2, 3])) < 1e-15
+        q = np.random.default_rng(1).uniform(-np.pi, np.pi, (20, 6))
+        np.testing.assert_allclose(setup.model.tcp(q), ur5e.model.flange(q) @ expected)
+        assert not np.allclose(setup.model.tcp(q), ur5e.model.tcp(q))
+    assert load_setup("ur5e_pair").model.gripper == "robotiq_2f85"  # the cached default kept
+
+
 def test_every_ik_solution_reproduces_its_target(rng):
     setup = load_setup()
     model = setup.model

@@ -1,7 +1,8 @@
 """Dual-arm setups as data: two arm models at poses on the table, with capsule link models.
 
-A setup file (``arms/<name>.json``) gives one arm model (DH table, joint limits, the flange →
-TCP transform of the gripper with its coupling, capsules of the links, the name of its exact IK)
+A setup file (``arms/<name>.json``) gives one arm model (DH table, joint limits, the coupling from
+the flange to the gripper's mounting face, the gripper it carries by default, capsules of the
+links, the name of its exact IK)
 and two arm placements (``left``, ``right``) as base poses in the world / table frame
 (docs/spec.md §1: the table top is z = 0, +z up, the table centred on the origin), plus fixed
 obstacles (pedestals) as boxes. Two setups ship: ``ur5e_pair`` (6 joints, standard DH) and
@@ -14,12 +15,15 @@ Rz(q_k) Tz(d_k)`` in the modified (Craig) convention, joint k turning about z of
 table's row k holds a_{k−1}, α_{k−1} and d_k, as Franka publishes it). Frame n is the tool
 flange (+z out of the flange): the last joint's frame, moved by ``T_last_flange`` (identity for
 the UR5e, 0.107 m along z for the FR3). The TCP frame (docs/spec.md §1: +z approach, +x closing
-axis, origin at the contact midpoint) is ``T_flange_tcp`` beyond the flange. A capsule is a
-segment ``p0``–``p1`` in one of these frames swept by a sphere of ``radius_m``.
+axis, origin at the contact midpoint) is ``T_flange_tcp = T_flange_mount @ gripper.T_flange_tcp``
+beyond the flange: the arm's coupling, then the gripper file's own mounting face → TCP, so
+another gripper (``load_setup(name, gripper)``, the run's ``sampling.gripper``) moves the TCP.
+A capsule is a segment ``p0``–``p1`` in one of these frames swept by a sphere of ``radius_m``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -27,6 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from da2_tasks.grasps.gripper import Gripper, load_gripper
 
 ARMS_DIR = Path(__file__).parent / "arms"
 
@@ -40,7 +46,10 @@ class ArmModel:
     dh_convention : 'standard' or 'modified' (the module's docstring)
     joint_limits : (n, 2) [rad] lower, upper
     T_last_flange : (4, 4) the flange in the last joint's frame
-    T_flange_tcp : (4, 4) the gripper's TCP in the flange frame
+    T_flange_tcp : (4, 4) the gripper's TCP in the flange frame (``T_flange_mount`` composed
+        with the gripper's own ``T_flange_tcp``)
+    T_flange_mount : (4, 4) the gripper's mounting face in the flange frame (the coupling)
+    gripper : the name of the gripper ``T_flange_tcp`` holds
     capsule_frame : (c,) int — frame index (0 base … n flange) of each capsule
     capsule_p0, capsule_p1 : (c, 3) segment ends in that frame [m]
     capsule_radius : (c,) [m]
@@ -65,6 +74,8 @@ class ArmModel:
     dh_convention: str = "standard"
     T_last_flange: np.ndarray = field(default_factory=lambda: np.eye(4))
     ready_rad: np.ndarray | None = None  # (n,) a ready pose for pictures (None: the UR5e's)
+    T_flange_mount: np.ndarray = field(default_factory=lambda: np.eye(4))
+    gripper: str = ""
 
     @property
     def n_capsules(self) -> int:
@@ -180,6 +191,15 @@ class ArmSetup:
     obstacle_max: np.ndarray
     sha256: str
 
+    def with_gripper(self, gripper: Gripper) -> ArmSetup:
+        """This setup with ``gripper`` on both flanges: the TCP is the coupling composed with
+        the gripper's mounting face → TCP (UR5e + 2F-85: 0.0139 + 0.1409 m, exactly the
+        0.1548 m the setup file once held)."""
+        T_flange_tcp = self.model.T_flange_mount @ gripper.T_flange_tcp
+        T_flange_tcp.setflags(write=False)
+        model = dataclasses.replace(self.model, T_flange_tcp=T_flange_tcp, gripper=gripper.name)
+        return dataclasses.replace(self, model=model)
+
 
 def _pose(xyz, yaw: float) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
@@ -204,11 +224,12 @@ def setup_hash(name: str) -> str:
     return hashlib.sha256(setup_path(name).read_bytes()).hexdigest()[:16]
 
 
-def parse_setup(data: dict, sha256: str = "") -> ArmSetup:
-    """An ArmSetup from a setup file's parsed JSON (tests build variants this way)."""
+def parse_setup(data: dict, sha256: str = "", gripper: Gripper | None = None) -> ArmSetup:
+    """An ArmSetup from a setup file's parsed JSON (tests build variants this way), carrying
+    ``gripper`` (None: the library gripper the file names, ``model.gripper``)."""
     m = data["model"]
     caps = m["capsules"]
-    tcp = m["flange_to_tcp"]
+    mount = m["flange_to_mount"]
     convention = m.get("dh_convention", "standard")
     if convention not in ("standard", "modified"):
         raise ValueError(
@@ -223,7 +244,7 @@ def parse_setup(data: dict, sha256: str = "") -> ArmSetup:
         dh_alpha=np.array(m["dh_alpha_rad"], dtype=np.float64),
         joint_names=tuple(m["joint_names"]),
         joint_limits=np.array(m["joint_limits_rad"], dtype=np.float64),
-        T_flange_tcp=_pose(tcp["xyz_m"], float(tcp["rot_z_rad"])),
+        T_flange_tcp=np.eye(4),  # with_gripper below
         capsule_names=tuple(c["name"] for c in caps),
         capsule_frame=np.array([c["frame"] for c in caps], dtype=np.int64),
         capsule_p0=np.array([c["p0"] for c in caps], dtype=np.float64),
@@ -233,6 +254,7 @@ def parse_setup(data: dict, sha256: str = "") -> ArmSetup:
         dh_convention=convention,
         T_last_flange=_pose(flange["xyz_m"], float(flange["rot_z_rad"])),
         ready_rad=np.array(m["ready_rad"], dtype=np.float64) if "ready_rad" in m else None,
+        T_flange_mount=_pose(mount["xyz_m"], float(mount["rot_z_rad"])),
     )
     arms = data["arms"]
     if [a["name"] for a in arms] != ["left", "right"]:
@@ -251,11 +273,17 @@ def parse_setup(data: dict, sha256: str = "") -> ArmSetup:
     for value in (*vars(model).values(), *vars(setup).values()):
         if isinstance(value, np.ndarray):
             value.setflags(write=False)
-    return setup
+    return setup.with_gripper(gripper or load_gripper(m["gripper"]))
+
+
+def load_setup(name: str = "ur5e_pair", gripper: Gripper | None = None) -> ArmSetup:
+    """Load ``arms/<name>.json`` with ``gripper`` on its flanges (None: the gripper the file
+    names, its ``model.gripper``)."""
+    setup = _load_setup(name)
+    return setup if gripper is None else setup.with_gripper(gripper)
 
 
 @functools.cache
-def load_setup(name: str = "ur5e_pair") -> ArmSetup:
-    """Load ``arms/<name>.json``."""
+def _load_setup(name: str) -> ArmSetup:
     path = setup_path(name)
     return parse_setup(json.loads(path.read_text()), setup_hash(name))

@@ -147,14 +147,14 @@ def cmd_show_arms(args) -> int:
         )
         return 2
     setup_name, reachable, assignment, reason, clearance, q_left, q_right, ga, gb = rows[0]
-    try:
-        setup = load_setup(setup_name)
-    except FileNotFoundError as error:
-        print(f"da2 show: error: {error}", file=sys.stderr)
-        return 2
     run = latest_run_config(con)  # the run's table, gripper and margin, not the defaults
     table_size_m = run.get("scenes", {}).get("table_size_m", SceneConfig().table_size_m)
-    gripper = load_gripper(run.get("sampling", {}).get("gripper", SamplingConfig().gripper))
+    try:
+        gripper = load_gripper(run.get("sampling", {}).get("gripper", SamplingConfig().gripper))
+        setup = load_setup(setup_name, gripper)  # the TCP of the run's gripper
+    except (FileNotFoundError, ValueError) as error:  # GripperFileError is a ValueError
+        print(f"da2 show: error: {error}", file=sys.stderr)
+        return 2
     margin_m = run.get("reach", {}).get("arm_margin_m", ReachConfig().arm_margin_m)
     wh = Warehouse(args.warehouse)
     points, _view = load_cloud(wh, points_path)
