@@ -127,54 +127,70 @@ class DataFile:
         return tuple(sorted(p.name.removesuffix(self.suffix) for p in files))
 
 
+GRIPPER_DIR = PACKAGE_DIR / "grasps" / "grippers"  # the gripper library: <NAME>.json files
+
+
 @dataclass(frozen=True)
 class GripperSpec:
     """A string field naming a gripper (docs/grippers.md): a library NAME (a file of
-    da2_tasks/grasps/grippers/) or the path of a user's gripper file (anything with a directory
-    part or a ``.json`` suffix), which must pass ``da2 gripper check``. A relative path is taken
-    from the working directory when the config is loaded and stored absolute, so that worker
-    processes (and Dask workers on other machines, which see the file at the same path) read
-    the same file. In hashes a path is replaced by its file's content hash (``hashed``): a moved
-    file keeps its cache, an edited one re-runs what depends on it."""
+    ``GRIPPER_DIR``) or the path of a user's gripper file (anything with a directory part or a
+    ``.json`` suffix). A relative path is taken from the working directory when the config is
+    loaded and stored absolute, so that worker processes (and Dask workers on other machines,
+    which see the file at the same path) read the same file. In hashes a path is replaced by
+    its file's content hash (``hashed``): a moved file keeps its cache, an edited one re-runs
+    what depends on it. Validation checks that the name or the file exists; what the file
+    holds is checked where it is loaded (``da2_tasks.grasps.gripper.load_gripper``; the CLI
+    loads it before any run: flows/cli/common.py)."""
+
+    @staticmethod
+    def is_path(value: str) -> bool:
+        """Whether ``value`` is a path (a directory part or a ``.json`` suffix), not a name."""
+        candidate = Path(value)
+        return candidate.suffix == ".json" or len(candidate.parts) > 1
+
+    @staticmethod
+    def library() -> tuple[str, ...]:
+        """The names of the library's grippers."""
+        return tuple(sorted(p.stem for p in GRIPPER_DIR.glob("*.json")))
+
+    @staticmethod
+    def path(value: str) -> Path:
+        """The file ``value`` names. Raises FileNotFoundError naming the missing file, or the
+        library's grippers."""
+        if GripperSpec.is_path(value):
+            if not Path(value).is_file():
+                raise FileNotFoundError(f"gripper file {value!r} not found")
+            return Path(value)
+        path = GRIPPER_DIR / f"{value}.json"
+        if not path.is_file():
+            known = list(GripperSpec.library())
+            raise FileNotFoundError(f"unknown gripper {value!r}; known grippers: {known}")
+        return path
+
+    @staticmethod
+    def sha256(value: str) -> str:
+        """Content hash (16 hex digits) of the file ``value`` names."""
+        return hashlib.sha256(GripperSpec.path(value).read_bytes()).hexdigest()[:16]
 
     def resolve(self, value: str) -> str:
         """``value`` as stored: a library name as given, a path made absolute."""
-        from da2_tasks.grasps.gripper import is_gripper_path
-
-        return str(Path(value).expanduser().absolute()) if is_gripper_path(value) else value
+        return str(Path(value).expanduser().absolute()) if self.is_path(value) else value
 
     def problem(self, value: str) -> str | None:
-        """What ``value`` would have to be, when it names no usable gripper (one line: the
-        library's names for an unknown name; for a file, its first problem), or None."""
-        from da2_tasks.grasps.gripper import (
-            GripperFileError,
-            is_gripper_path,
-            library_grippers,
-            load_gripper,
-        )
-
-        try:
-            load_gripper(value)
-        except FileNotFoundError:
-            if is_gripper_path(value):
-                return "an existing gripper file (no such file)"
-            names = ", ".join(repr(name) for name in library_grippers())
-            return f"one of {names} (the library) or a gripper file's path"
-        except OSError as error:
-            return f"a readable gripper file ({error.strerror or error})"
-        except GripperFileError as error:
-            more = len(error.problems) - 1
-            extra = f" (and {more} more: da2 gripper check {error.source})" if more else ""
-            return f"a gripper file `da2 gripper check` accepts: {error.problems[0]}{extra}"
-        return None
+        """What ``value`` would have to be when it names no gripper (one line: the library's
+        names for an unknown name), or None."""
+        if self.is_path(value):
+            return None if Path(value).is_file() else "an existing gripper file (no such file)"
+        if value in self.library():
+            return None
+        names = ", ".join(repr(name) for name in self.library())
+        return f"one of {names} (the library) or a gripper file's path"
 
     @staticmethod
     def hashed(value: str) -> str:
         """What hashes hold for ``value``: a library name itself (the keys it always had), a
         file's ``sha256:<content hash>``, never its path."""
-        from da2_tasks.grasps.gripper import gripper_sha256, is_gripper_path
-
-        return f"sha256:{gripper_sha256(value)}" if is_gripper_path(value) else value
+        return f"sha256:{GripperSpec.sha256(value)}" if GripperSpec.is_path(value) else value
 
 
 MAX_SEED = 2**63 - 1  # seeds are stored as int64 (runs.seed) and feed numpy's SeedSequence
@@ -768,7 +784,8 @@ def _gripper_fields(section: type) -> tuple[str, ...]:
 def _hash_grippers(section: Any, fields: dict[str, Any]) -> dict[str, Any]:
     """``fields`` (``section`` as a dict) with each gripper path replaced by its file's content
     hash (``GripperSpec.hashed``), in place; library names stay (their keys never changed)."""
-    for name in _gripper_fields(type(section)):
+    kind: Any = type(section)  # a config dataclass (types are hashable; mypy sees type[Any])
+    for name in _gripper_fields(kind):
         if isinstance(fields.get(name), str):
             fields[name] = GripperSpec.hashed(fields[name])
     return fields

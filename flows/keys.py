@@ -80,7 +80,7 @@ LIFT_ONLY_FIELDS = (
 )
 # Lift-only fields whose default changed after payload keys were written: the payload key holds
 # the value they were written with (lift_gripper_mass_kg: 0.9 before the gripper file's mass).
-PAYLOAD_KEY_VALUES: dict[str, object] = {"lift_gripper_mass_kg": 0.9}
+PAYLOAD_KEY_VALUES: dict[str, Any] = {"lift_gripper_mass_kg": 0.9}
 ABSENT = "no-fingerprint"  # an input shard that is missing (or damaged) in a key
 
 

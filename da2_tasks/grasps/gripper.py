@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from da2_tasks.config import GRIPPER_DIR as GRIPPER_DIR  # the library (re-exported)
+from da2_tasks.config import GripperSpec
 from da2_tasks.transforms import perpendicular_basis
 
 if TYPE_CHECKING:
     import trimesh
-
-GRIPPER_DIR = Path(__file__).parent / "grippers"
 
 
 class GripperFileError(ValueError):
@@ -116,8 +116,7 @@ class Gripper:
 def is_gripper_path(spec: str) -> bool:
     """Whether a ``--gripper NAME|FILE`` value is a path (it has a directory part or a
     ``.json`` suffix), not a library name."""
-    candidate = Path(spec)
-    return candidate.suffix == ".json" or len(candidate.parts) > 1
+    return GripperSpec.is_path(spec)
 
 
 def gripper_path(spec: str) -> Path:
@@ -126,26 +125,18 @@ def gripper_path(spec: str) -> Path:
 
     Raises FileNotFoundError naming the missing file, or the library's grippers.
     """
-    candidate = Path(spec)
-    if is_gripper_path(spec):
-        if not candidate.is_file():
-            raise FileNotFoundError(f"gripper file {spec!r} not found")
-        return candidate
-    path = GRIPPER_DIR / f"{spec}.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"unknown gripper {spec!r}; known grippers: {library_grippers()}")
-    return path
+    return GripperSpec.path(spec)
 
 
 def library_grippers() -> list[str]:
     """Names of the grippers shipped in ``grippers/``."""
-    return sorted(p.stem for p in GRIPPER_DIR.glob("*.json"))
+    return list(GripperSpec.library())
 
 
 def gripper_sha256(spec: str) -> str:
     """Content hash (16 hex digits) of the gripper file a NAME|FILE value names: editing the
     file changes every result that depends on the gripper."""
-    return hashlib.sha256(gripper_path(spec).read_bytes()).hexdigest()[:16]
+    return GripperSpec.sha256(spec)
 
 
 def load_gripper(spec: str = "robotiq_2f85") -> Gripper:

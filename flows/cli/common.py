@@ -87,8 +87,34 @@ def flag_choices(section: type, field: str) -> tuple[str, ...]:
 # Flags that set no config field, by the same rules.
 positive_int = flag(PosInt)  # an integer ≥ 1
 seconds = flag(NonNegFloat)  # a finite duration ≥ 0 [s]
-# --gripper NAME|FILE (sampling.gripper): a library name or a gripper file's path, made absolute
-gripper_flag = flag(SamplingConfig, "gripper")
+_gripper_value = flag(SamplingConfig, "gripper")
+
+
+def gripper_problem(spec: str) -> str | None:
+    """What a gripper file that exists lacks (``load_gripper``'s first problem, one line), or
+    None when it loads."""
+    from da2_tasks.grasps.gripper import GripperFileError, load_gripper
+
+    try:
+        load_gripper(spec)
+    except GripperFileError as error:
+        more = len(error.problems) - 1
+        extra = f" (and {more} more: da2 gripper check {error.source})" if more else ""
+        return f"a gripper file `da2 gripper check` accepts: {error.problems[0]}{extra}"
+    except (OSError, UnicodeDecodeError) as error:
+        return f"a readable gripper file ({getattr(error, 'strerror', None) or error})"
+    return None
+
+
+def gripper_flag(text: str) -> str:
+    """argparse ``type`` of ``--gripper NAME|FILE`` (``sampling.gripper``): a library name or a
+    gripper file's path, made absolute; an unknown name (the library listed), a missing file or
+    a broken one (its first problem) is argparse's one-line error, exit 2."""
+    value = _gripper_value(text)
+    problem = gripper_problem(value)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(f"{text} is not allowed: expected {problem}")
+    return value
 
 
 def host_port(address: str) -> tuple[str, int]:
@@ -251,7 +277,7 @@ def load_config(args: argparse.Namespace, **sections: dict[str, Any]) -> Any:
     if gripper is not None:
         sections["sampling"] = {**sections.get("sampling", {}), "gripper": gripper}
     try:
-        return load_config(
+        config = load_config(
             args.preset,
             args.config,
             limit=getattr(args, "limit", None),  # a command without --limit ingests nothing
@@ -260,6 +286,10 @@ def load_config(args: argparse.Namespace, **sections: dict[str, Any]) -> Any:
         )
     except ConfigError as error:
         fail(str(error))
+    problem = gripper_problem(config.sampling.gripper)  # a config file's gripper, read now
+    if problem is not None:
+        fail(f"config field 'sampling.gripper' = {config.sampling.gripper!r}: expected {problem}")
+    return config
 
 
 def summary_line(summary: dict) -> str:
