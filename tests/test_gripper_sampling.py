@@ -52,13 +52,21 @@ def sampled(objects):
 def test_grasps_of_each_gripper_keep_the_invariants(objects, sampled, name, category):
     gripper, mesh, grasps = load_gripper(name), objects[category], sampled[(name, category)]
     assert len(grasps) >= CONFIG.target_grasps // 2, grasps.stats
+    check_grasp_invariants(mesh, grasps, gripper, CONFIG.approach_distance_m)
+
+
+def check_grasp_invariants(mesh, grasps, gripper, approach_distance_m: float) -> None:
+    """Contacts on the surface within the opening, no box of ``gripper`` (at the pose and
+    swept back by ``approach_distance_m``) inside ``mesh``, and that check not vacuous.
+
+    grasps : anything with poses, contact1, contact2, width_m (a sampler's or a table's)"""
     # contacts on the surface, at most the gripper's opening apart
     for contact in (grasps.contact1, grasps.contact2):
         _closest, distance, _faces = trimesh.proximity.closest_point(mesh, contact)
         assert distance.max() < 1e-6
     assert (grasps.width_m <= gripper.max_width_m + 1e-12).all()
     # no box of this gripper, at the pose or swept along the approach, inside the mesh
-    points = _box_sample_points(grasps.poses, CONFIG.approach_distance_m, gripper=gripper)
+    points = _box_sample_points(grasps.poses, approach_distance_m, gripper=gripper)
     signed = trimesh.proximity.signed_distance(mesh, points.reshape(-1, 3)).reshape(len(grasps), -1)
     assert (signed < 1e-6).all(), f"{(signed.max(axis=1) > 1e-6).sum()} grasps penetrate"
     # ... and the check is not vacuous: the same grasps slid along +x until the −x pad's inner

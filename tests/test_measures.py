@@ -430,6 +430,21 @@ def ring() -> GraspSet:
 
 
 def check_pair_set(pairs, grasps: GraspSet, config: PairConfig, gripper=None):
+    check_kept_pairs(pairs, grasps, config, gripper)
+    stats = pairs.stats
+    assert stats["n_candidates"] == len(grasps) * (len(grasps) - 1) // 2
+    assert stats["n_candidates"] == (
+        stats["n_too_close"]
+        + stats["n_omega_fail"]
+        + stats["n_lambda_fail"]
+        + stats["n_force_closure"]
+    )
+    assert stats["n_kept"] == len(pairs)
+
+
+def check_kept_pairs(pairs, grasps: GraspSet, config: PairConfig, gripper=None):
+    """The invariants of kept pairs (a ``pairs`` table's rows too, which keep no counts):
+    caps, order, terciles, measures equal to a naive recompute, no gripper–gripper overlap."""
     gripper = gripper or load_gripper()
     assert len(pairs) <= config.max_pairs
     assert np.all(np.bincount(pairs.tercile, minlength=3) <= config.per_tercile)
@@ -460,15 +475,6 @@ def check_pair_set(pairs, grasps: GraspSet, config: PairConfig, gripper=None):
         fcl_grippers_collide(gripper, grasps.poses[a], grasps.poses[b])
         for a, b in zip(pairs.grasp_a, pairs.grasp_b, strict=True)
     )
-    stats = pairs.stats
-    assert stats["n_candidates"] == len(grasps) * (len(grasps) - 1) // 2
-    assert stats["n_candidates"] == (
-        stats["n_too_close"]
-        + stats["n_omega_fail"]
-        + stats["n_lambda_fail"]
-        + stats["n_force_closure"]
-    )
-    assert stats["n_kept"] == len(pairs)
 
 
 def test_label_pairs_invariants(ring):
