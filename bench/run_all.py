@@ -34,6 +34,10 @@ TARGETS = {
     "bench_reach": (
         "≥ 20,000 arm–arm configuration checks/s; one scene (≤ 1,000 grasps, 2,001 pairs) in ≤ 2 s"
     ),
+    "bench_grippers": (
+        "every library gripper samples ≥ 1,000 grasps/s (bench_sampling's target), the 2F-85 as "
+        "the same run's baseline; pairs kept and good pairs beside it"
+    ),
 }
 
 
