@@ -55,6 +55,45 @@ def test_squeezed_board_holds_below_the_friction_limit_and_drops_above():
     assert above.rise_m[0] < 0.0  # it fell
 
 
+@pytest.mark.parametrize("name", ["robotiq_2f85", "franka_hand", "robotiq_2f140"])
+def test_each_grippers_lift_is_built_from_its_file_and_holds_the_friction_limit(name):
+    import mujoco
+
+    from da2_tasks.grasps.gripper import load_gripper
+
+    gripper = load_gripper(name)
+    board, contacts, poses = board_squeeze()
+    vertices = lift.fine_vertices(board, CONFIG.patch_margin_m)
+    patches = [
+        lift.grasp_patch(vertices, contacts[0, 2 * g], contacts[0, 2 * g + 1], 0.02)
+        for g in range(2)
+    ]
+    for override, mass in ((None, gripper.mass_kg), (2.5, 2.5)):
+        config = dataclasses.replace(CONFIG, lift_gripper_mass_kg=override)
+        xml = lift.scene_xml(patches, np.eye(3) * 1e-3, poses[0], config, gripper)
+        model = mujoco.MjModel.from_xml_string(xml)
+        assert model.body("base0").mass[0] == pytest.approx(mass)
+    for side, row in zip("pn", gripper.pad_index, strict=True):
+        lo, hi = gripper.box_min[row], gripper.box_max[row]
+        np.testing.assert_allclose(model.geom(f"pad0{side}").size, (hi - lo) / 2, atol=1e-9)
+        np.testing.assert_allclose(model.geom(f"pad0{side}").pos, (hi + lo) / 2, atol=1e-9)
+        assert model.joint(f"slide0{side}").range[1] == pytest.approx(gripper.max_width_m / 2)
+    com, inertia = lift.base_inertia(gripper, gripper.mass_kg)
+    assert com[2] < 0 and np.all(np.linalg.eigvalsh(inertia) > 0)  # behind the TCP, proper
+    # every gripper's pads hold the board below the friction limit and drop it above
+    limit = 2 * (2 * CONFIG.mu * GRIP / CONFIG.gravity)
+    below, above = (
+        lift.simulate_pairs(board, contacts, poses, replace_payload(share * limit), gripper)
+        for share in (0.8, 1.2)
+    )
+    assert below.success[0] and below.pads_touching[0] == 4, below
+    assert not above.success[0]
+
+
+def replace_payload(payload_kg: float) -> PhysicsConfig:
+    return dataclasses.replace(CONFIG, payload_kg=payload_kg)
+
+
 def test_open_jaws_do_not_count_as_a_lift():
     # jaws that cannot push leave the object resting on nothing: no rise, no pads
     board, contacts, poses = board_squeeze()

@@ -210,3 +210,27 @@ def test_screen_bounds_are_certificates_and_decisions_are_exact(rng):
 def test_empty_batch():
     result = payload.solve_payload(np.zeros((0, 4, 3)), np.ones((0, 4, 3)), CONFIG)
     assert result.forces.shape == (0, 4, 3) and len(result.max_payload_kg) == 0
+
+
+def test_the_grippers_force_limit_bounds_each_contact(rng):
+    """min(f_max_n, force_limit_n): a 235 N 2F-85 leaves the 60 N label as it is; a 30 N jaw
+    halves every payload (s* does not change, the limit does) and no stored force exceeds it."""
+    from da2_tasks.grasps.gripper import load_gripper
+
+    points, normals = box_pairs(rng, 40)
+    strong = payload.gripper_limited(CONFIG, load_gripper("robotiq_2f85").force_limit_n)
+    assert strong == CONFIG  # the default tables are unchanged
+    for name in ("franka_hand", "robotiq_2f140"):
+        assert payload.gripper_limited(CONFIG, load_gripper(name).force_limit_n) == CONFIG
+    weak = payload.gripper_limited(CONFIG, 30.0)
+    assert (weak.f_max_n, weak.grip_force_n) == (30.0, 30.0)
+    full, halved = (
+        payload.solve_payload(points, normals, CONFIG),
+        payload.solve_payload(points, normals, weak),
+    )
+    assert full.feasible.any()
+    np.testing.assert_array_equal(full.feasible, halved.feasible)
+    np.testing.assert_allclose(halved.max_payload_kg, full.max_payload_kg / 2, rtol=1e-9)
+    peak = np.linalg.norm(halved.forces, axis=-1).max(axis=-1)  # at 1 kg
+    at_max = peak[halved.feasible] * halved.max_payload_kg[halved.feasible]
+    assert np.all(at_max <= 30.0 * (1 + 1e-6))

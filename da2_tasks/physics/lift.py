@@ -149,7 +149,8 @@ def scene_xml(
     gripper = gripper or load_gripper(DEFAULT_GRIPPER)
     mass = config.payload_kg
     half_opening = gripper.max_width_m / 2.0
-    gripper_mass = config.lift_gripper_mass_kg or gripper.mass_kg
+    override = config.lift_gripper_mass_kg  # None: the gripper file's own mass
+    gripper_mass = gripper.mass_kg if override is None else override
     com, base = base_inertia(gripper, gripper_mass)
     base_inertial = _fmt([base[0, 0], base[1, 1], base[2, 2], base[0, 1], base[0, 2], base[1, 2]])
     meshes = "\n".join(f'<mesh name="patch{k}" vertex="{_fmt(p)}"/>' for k, p in enumerate(patches))
