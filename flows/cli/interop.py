@@ -98,9 +98,15 @@ def load_interop_config(path: Path | None):
     from da2_tasks.interop.common import InteropError
 
     try:
-        return config.load_interop_config(path)
+        loaded = config.load_interop_config(path)
     except config.ConfigError as error:
         raise InteropError(str(error)) from None
+    problem = common.gripper_problem(loaded.gripper)  # a file's content, read now
+    if problem is not None:
+        raise InteropError(
+            f"config field 'interop.gripper' = {loaded.gripper!r}: expected {problem}"
+        )
+    return loaded
 
 
 def cmd_export(args) -> int:
