@@ -203,7 +203,8 @@ def lift_key(obj: dict, warehouse: str | Path, config: RunConfig) -> str:
 
 def reach_key(scene_id: str, warehouse: str | Path, config: RunConfig) -> str:
     """The scene's ``scenes`` shard fingerprint (the render task's key, which holds every
-    upstream input), the reach config, the table the arms must clear, the arm setup file."""
+    upstream input), the reach config, the table the arms must clear, the arm setup file and
+    the gripper whose mounting offset places the TCP (the task reads ``sampling.gripper``)."""
     from da2_tasks.reach.arms import setup_hash
 
     return stage_key(
@@ -213,6 +214,7 @@ def reach_key(scene_id: str, warehouse: str | Path, config: RunConfig) -> str:
         config.stage_hash("reach"),
         json.dumps(list(config.scenes.table_size_m)),
         setup_hash(config.reach.setup),
+        gripper_hash(config.sampling.gripper),
     )
 
 

@@ -60,6 +60,28 @@ def test_reach_is_cached_per_scene_and_reruns_on_config_change(reached):
     rerun = run_reach(reached, stricter)
     assert rerun["n_executed"] == rerun["n_scenes"]
     assert rerun["n_reachable"] < again["n_reachable"]
+    # another gripper moves the TCP (its own mounting offset): every scene re-runs, other rows
+    restored = run_reach(reached, config)
+    assert restored["n_executed"] == restored["n_scenes"]
+    assert restored["n_reachable"] == again["n_reachable"]
+
+    def rows() -> list[tuple]:
+        with connect(reached) as con:
+            return con.execute(
+                "select scene_id, pair_id, reachable, q_left::varchar from scene_reach "
+                "order by 1, 2"
+            ).fetchall()
+
+    before = rows()
+    franka = dataclasses.replace(
+        config, sampling=dataclasses.replace(config.sampling, gripper="franka_hand")
+    )
+    moved = run_reach(reached, franka)
+    assert moved["n_executed"] == moved["n_scenes"] and not moved["failures"]
+    assert rows() != before
+    back = run_reach(reached, config)  # the 2F-85's rows again, for the tests below
+    assert back["n_executed"] == back["n_scenes"]
+    assert rows() == before
 
 
 def test_category_query_figure_and_show_arms(reached, tmp_path):
