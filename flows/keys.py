@@ -23,7 +23,6 @@ are those a fresh run of the current configuration writes.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
 from collections.abc import Collection, Sequence
@@ -31,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from da2_tasks.config import PhysicsConfig, RunConfig, TrainConfig, train_config_hash
-from da2_tasks.grasps.gripper import GRIPPER_DIR
+from da2_tasks.grasps.gripper import gripper_sha256
 from da2_tasks.objects import ingest
 from da2_tasks.store.refs import ObjectRef
 from da2_tasks.store.warehouse import Warehouse
@@ -79,6 +78,9 @@ LIFT_ONLY_FIELDS = (
     "lift_weld_solref",
     "patch_margin_m",
 )
+# Lift-only fields whose default changed after payload keys were written: the payload key holds
+# the value they were written with (lift_gripper_mass_kg: 0.9 before the gripper file's mass).
+PAYLOAD_KEY_VALUES: dict[str, Any] = {"lift_gripper_mass_kg": 0.9}
 ABSENT = "no-fingerprint"  # an input shard that is missing (or damaged) in a key
 
 
@@ -93,10 +95,12 @@ def stage_key(stage: str, *inputs: str) -> str:
     return hash_key(name, *stage_versions(kernels), *inputs)
 
 
-@functools.cache
-def gripper_hash(name: str) -> str:
-    """Content hash of a gripper's data file: editing its boxes changes every grasp."""
-    return hashlib.sha256((GRIPPER_DIR / f"{name}.json").read_bytes()).hexdigest()[:16]
+def gripper_hash(spec: str) -> str:
+    """Content hash of the gripper file a ``NAME|FILE`` value names (``gripper_sha256``; a
+    library name's is that of its file, as it always was): editing its boxes changes every
+    grasp, moving the file changes nothing. Read at every call (a few hundred bytes), so an
+    edited file is never hashed stale."""
+    return gripper_sha256(spec)
 
 
 def file_hash(path: str | Path | None) -> str:
@@ -170,11 +174,13 @@ def render_key(obj: ObjectRef, scene_index: int, config: RunConfig) -> str:
 
 
 def payload_config(config: RunConfig) -> RunConfig:
-    """``config`` with the lift-only [physics] fields at their defaults (the payload's inputs)."""
+    """``config`` with the lift-only [physics] fields at their defaults (the payload's inputs;
+    ``PAYLOAD_KEY_VALUES`` where a default changed)."""
     defaults = PhysicsConfig()
-    physics = dataclasses.replace(
-        config.physics, **{name: getattr(defaults, name) for name in LIFT_ONLY_FIELDS}
-    )
+    fixed = {
+        name: PAYLOAD_KEY_VALUES.get(name, getattr(defaults, name)) for name in LIFT_ONLY_FIELDS
+    }
+    physics = dataclasses.replace(config.physics, **fixed)
     return dataclasses.replace(config, physics=physics)
 
 
@@ -203,7 +209,8 @@ def lift_key(obj: dict, warehouse: str | Path, config: RunConfig) -> str:
 
 def reach_key(scene_id: str, warehouse: str | Path, config: RunConfig) -> str:
     """The scene's ``scenes`` shard fingerprint (the render task's key, which holds every
-    upstream input), the reach config, the table the arms must clear, the arm setup file."""
+    upstream input), the reach config, the table the arms must clear, the arm setup file and
+    the gripper whose mounting offset places the TCP (the task reads ``sampling.gripper``)."""
     from da2_tasks.reach.arms import setup_hash
 
     return stage_key(
@@ -213,6 +220,7 @@ def reach_key(scene_id: str, warehouse: str | Path, config: RunConfig) -> str:
         config.stage_hash("reach"),
         json.dumps(list(config.scenes.table_size_m)),
         setup_hash(config.reach.setup),
+        gripper_hash(config.sampling.gripper),
     )
 
 

@@ -440,6 +440,29 @@ def ring() -> GraspSet:
 def check_pair_set(pairs, grasps: GraspSet, config: PairConfig, gripper=None, gripper_b=None):
     """Every invariant of a labelled pair set; ``gripper_b``: mixed pairs (grasp_a of gripper
     0 with ``gripper``'s boxes, grasp_b of gripper 1 with ``gripper_b``'s)."""
+    check_kept_pairs(pairs, grasps, config, gripper, gripper_b)
+    stats = pairs.stats
+    if gripper_b is None:
+        assert stats["n_candidates"] == len(grasps) * (len(grasps) - 1) // 2
+    else:
+        assert grasps.gripper is not None
+        assert (grasps.gripper[pairs.grasp_a] == 0).all()
+        assert (grasps.gripper[pairs.grasp_b] == 1).all()
+        n_a = np.count_nonzero(grasps.gripper == 0)
+        assert stats["n_candidates"] == n_a * (len(grasps) - n_a)
+    assert stats["n_candidates"] == (
+        stats["n_too_close"]
+        + stats["n_omega_fail"]
+        + stats["n_lambda_fail"]
+        + stats["n_force_closure"]
+    )
+    assert stats["n_kept"] == len(pairs)
+
+
+def check_kept_pairs(pairs, grasps: GraspSet, config: PairConfig, gripper=None, gripper_b=None):
+    """The invariants of kept pairs (a ``pairs`` table's rows too, which keep no counts):
+    caps, order, terciles, measures equal to a naive recompute, no gripper–gripper overlap
+    (``gripper_b``: arm B's boxes at grasp_b, mixed pairs)."""
     gripper = gripper or load_gripper()
     assert len(pairs) <= config.max_pairs
     assert np.all(np.bincount(pairs.tercile, minlength=3) <= config.per_tercile)
@@ -470,22 +493,6 @@ def check_pair_set(pairs, grasps: GraspSet, config: PairConfig, gripper=None, gr
         fcl_grippers_collide(gripper, grasps.poses[a], grasps.poses[b], gripper_b)
         for a, b in zip(pairs.grasp_a, pairs.grasp_b, strict=True)
     )
-    stats = pairs.stats
-    if gripper_b is None:
-        assert stats["n_candidates"] == len(grasps) * (len(grasps) - 1) // 2
-    else:
-        assert grasps.gripper is not None
-        assert (grasps.gripper[pairs.grasp_a] == 0).all()
-        assert (grasps.gripper[pairs.grasp_b] == 1).all()
-        n_a = np.count_nonzero(grasps.gripper == 0)
-        assert stats["n_candidates"] == n_a * (len(grasps) - n_a)
-    assert stats["n_candidates"] == (
-        stats["n_too_close"]
-        + stats["n_omega_fail"]
-        + stats["n_lambda_fail"]
-        + stats["n_force_closure"]
-    )
-    assert stats["n_kept"] == len(pairs)
 
 
 def test_label_pairs_invariants(ring):
