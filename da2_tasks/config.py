@@ -27,13 +27,15 @@ to register::
 Supported types: int (bool refused), float (an int is accepted and stored as a float), str,
 bool, ``X | None``, ``tuple[...]`` (fixed length, or ``tuple[X, ...]``) and nested config
 dataclasses. Constraints: ``Range`` (numbers), ``OneOf`` (strings), ``NotIn`` (values excluded
-from a range), ``DataFile`` (the name of a data file shipped in the package). A wrong value raises
-ConfigError with one line naming the field, the value and what is allowed.
+from a range), ``DataFile`` (the name of a data file shipped in the package), ``GripperSpec`` (a
+library gripper's name or a gripper file's path). A wrong value raises ConfigError with one line
+naming the field, the value and what is allowed.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -125,6 +127,72 @@ class DataFile:
         return tuple(sorted(p.name.removesuffix(self.suffix) for p in files))
 
 
+GRIPPER_DIR = PACKAGE_DIR / "grasps" / "grippers"  # the gripper library: <NAME>.json files
+
+
+@dataclass(frozen=True)
+class GripperSpec:
+    """A string field naming a gripper (docs/grippers.md): a library NAME (a file of
+    ``GRIPPER_DIR``) or the path of a user's gripper file (anything with a directory part or a
+    ``.json`` suffix). A relative path is taken from the working directory when the config is
+    loaded and stored absolute, so that worker processes (and Dask workers on other machines,
+    which see the file at the same path) read the same file. In hashes a path is replaced by
+    its file's content hash (``hashed``): a moved file keeps its cache, an edited one re-runs
+    what depends on it. Validation checks that the name or the file exists; what the file
+    holds is checked where it is loaded (``da2_tasks.grasps.gripper.load_gripper``; the CLI
+    loads it before any run: flows/cli/common.py)."""
+
+    @staticmethod
+    def is_path(value: str) -> bool:
+        """Whether ``value`` is a path (a directory part or a ``.json`` suffix), not a name."""
+        candidate = Path(value)
+        return candidate.suffix == ".json" or len(candidate.parts) > 1
+
+    @staticmethod
+    def library() -> tuple[str, ...]:
+        """The names of the library's grippers."""
+        return tuple(sorted(p.stem for p in GRIPPER_DIR.glob("*.json")))
+
+    @staticmethod
+    def path(value: str) -> Path:
+        """The file ``value`` names. Raises FileNotFoundError naming the missing file, or the
+        library's grippers."""
+        if GripperSpec.is_path(value):
+            if not Path(value).is_file():
+                raise FileNotFoundError(f"gripper file {value!r} not found")
+            return Path(value)
+        path = GRIPPER_DIR / f"{value}.json"
+        if not path.is_file():
+            known = list(GripperSpec.library())
+            raise FileNotFoundError(f"unknown gripper {value!r}; known grippers: {known}")
+        return path
+
+    @staticmethod
+    def sha256(value: str) -> str:
+        """Content hash (16 hex digits) of the file ``value`` names."""
+        return hashlib.sha256(GripperSpec.path(value).read_bytes()).hexdigest()[:16]
+
+    def resolve(self, value: str) -> str:
+        """``value`` as stored: a library name as given, a path made absolute."""
+        return str(Path(value).expanduser().absolute()) if self.is_path(value) else value
+
+    def problem(self, value: str) -> str | None:
+        """What ``value`` would have to be when it names no gripper (one line: the library's
+        names for an unknown name), or None."""
+        if self.is_path(value):
+            return None if Path(value).is_file() else "an existing gripper file (no such file)"
+        if value in self.library():
+            return None
+        names = ", ".join(repr(name) for name in self.library())
+        return f"one of {names} (the library) or a gripper file's path"
+
+    @staticmethod
+    def hashed(value: str) -> str:
+        """What hashes hold for ``value``: a library name itself (the keys it always had), a
+        file's ``sha256:<content hash>``, never its path."""
+        return f"sha256:{GripperSpec.sha256(value)}" if GripperSpec.is_path(value) else value
+
+
 MAX_SEED = 2**63 - 1  # seeds are stored as int64 (runs.seed) and feed numpy's SeedSequence
 PosInt = Annotated[int, Range(1)]
 NonNegInt = Annotated[int, Range(0)]
@@ -138,7 +206,7 @@ OpenFraction = Annotated[float, Range(0.0, 1.0, low_open=True, high_open=True)]
 # Threads of a thread pool [count]: -1 = every core (scipy's convention), else at least one.
 Workers = Annotated[int, Range(-1), NotIn(0)]
 PixelSize = tuple[PosInt, PosInt]  # an image's width × height [px]
-Gripper = Annotated[str, DataFile("grasps/grippers")]  # a gripper data file's name
+Gripper = Annotated[str, GripperSpec()]  # a library gripper's name or a gripper file's path
 # PYOPENGL_PLATFORM of offscreen rendering, used only when the environment variable is unset
 # (the variable is the machine's choice and wins).
 GLPlatform = Annotated[str, OneOf("egl", "osmesa")]
@@ -166,8 +234,14 @@ class IngestConfig:
 class SamplingConfig:
     """Block antipodal sampling of single grasps (docs/spec.md §4, paper §III-B)."""
 
-    # Gripper data file under da2_tasks/grasps/grippers/ (without .json).
+    # The gripper of every stage (docs/grippers.md): a library name (a file of
+    # da2_tasks/grasps/grippers/, without .json) or the path of one's own gripper file: arm
+    # A's, and arm B's unless gripper_b names another.
     gripper: Gripper = "robotiq_2f85"
+    # Arm B's gripper (None: the same as `gripper`). Another gripper makes the pairs mixed:
+    # grasps are sampled for each gripper (g each) and every pair holds one grasp of each —
+    # docs/grippers.md "Mixed pairs".
+    gripper_b: Gripper | None = None
     # g: collision-free grasps per object [count] (a cap, not a promise).
     target_grasps: PosInt = 1000
     # i: the bounding box is split into i×i×i blocks (paper §IV-A) [count].
@@ -199,6 +273,14 @@ class SamplingConfig:
     barren_points: PosInt = 2000
     # Surface samples estimating each block's share of the area [count].
     area_estimate_points: PosInt = 20000
+
+    @property
+    def grippers(self) -> tuple[str, ...]:
+        """The run's grippers, arm A's first: one, or two when ``gripper_b`` names another
+        (mixed pairs)."""
+        if self.gripper_b is None or self.gripper_b == self.gripper:
+            return (self.gripper,)
+        return (self.gripper, self.gripper_b)
 
 
 @dataclass(frozen=True)
@@ -573,8 +655,9 @@ class PhysicsConfig:
     lift_jaw_kp: PosFloat = 10000.0
     # Jaw joint damping [N s/m]: the jaws close without bouncing.
     lift_jaw_damping: NonNegFloat = 50.0
-    # Each floating gripper's mass [kg] (a 2F-85: ~0.9 kg).
-    lift_gripper_mass_kg: PosFloat = 0.9
+    # Each floating gripper's mass [kg], to simulate another than its file's: None (the
+    # default) = the gripper file's mass_kg (the 2F-85's 0.925 kg).
+    lift_gripper_mass_kg: PosFloat | None = None
     # MuJoCo solref of the mocap weld, (time constant [s], damping ratio [1]): the wrist
     # compliance; both positive (MuJoCo's standard form).
     lift_weld_solref: tuple[PosFloat, PosFloat] = (0.02, 1.0)
@@ -661,6 +744,9 @@ class RunConfig:
         """``to_dict`` without the fields that hold their key-neutral value
         (``KEY_NEUTRAL_FIELDS``): what ``config_hash`` hashes."""
         blob = self.to_dict()
+        for f in dataclasses.fields(self):
+            if isinstance(blob[f.name], dict):
+                _hash_grippers(getattr(self, f.name), blob[f.name])
         for section, neutral in KEY_NEUTRAL_FIELDS.items():
             for name, value in neutral.items():
                 if blob[section].get(name) == value:
@@ -693,6 +779,8 @@ EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {
 # warehouses hold: left out of every hash while they hold it, so that adding a field re-runs
 # no stage whose output it does not change (a user's existing cache stays valid).
 KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
+    # one gripper for both arms, as every run before mixed pairs
+    "sampling": {"gripper_b": None},
     # 6-joint arms (the only setups before it) ignore it; 7-joint setups came with it
     "reach": {"redundant_samples": 5},
     # cloud_pairs' lift sample: no output of a stage before it depends on it
@@ -709,12 +797,33 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
 
 
 def _result_fields(stage: str, section: Any) -> dict[str, Any]:
-    fields = dataclasses.asdict(section)
+    fields = _hash_grippers(section, dataclasses.asdict(section))
     for name in EXECUTION_ONLY_FIELDS.get(stage, ()):
         fields.pop(name, None)
     for name, value in KEY_NEUTRAL_FIELDS.get(stage, {}).items():
         if fields.get(name) == value:
             del fields[name]
+    return fields
+
+
+@functools.cache
+def _gripper_fields(section: type) -> tuple[str, ...]:
+    """The fields of a config section whose annotation holds a GripperSpec."""
+    hints = typing.get_type_hints(section, include_extras=True)
+    return tuple(
+        f.name
+        for f in dataclasses.fields(section)
+        if any(isinstance(c, GripperSpec) for c in _strip(hints[f.name])[1])
+    )
+
+
+def _hash_grippers(section: Any, fields: dict[str, Any]) -> dict[str, Any]:
+    """``fields`` (``section`` as a dict) with each gripper path replaced by its file's content
+    hash (``GripperSpec.hashed``), in place; library names stay (their keys never changed)."""
+    kind: Any = type(section)  # a config dataclass (types are hashable; mypy sees type[Any])
+    for name in _gripper_fields(kind):
+        if isinstance(fields.get(name), str):
+            fields[name] = GripperSpec.hashed(fields[name])
     return fields
 
 
@@ -855,6 +964,11 @@ def check_value(hint: Any, value: Any, name: str) -> Any:
     for constraint in constraints:
         if isinstance(constraint, (OneOf, DataFile)) and value not in constraint.values:
             raise bad("one of " + ", ".join(repr(v) for v in constraint.values))
+        if isinstance(constraint, GripperSpec):
+            value = constraint.resolve(value)
+            problem = constraint.problem(value)
+            if problem is not None:
+                raise ConfigError(f"config field {name!r} = {value!r}: expected {problem}", problem)
     return value
 
 
@@ -1070,16 +1184,20 @@ class InteropConfig:
     tolerances of the DA² authors' h5, ACRONYM's h5 and our Parquet layout (docs/spec.md §1, §2).
     """
 
-    # Our gripper model (the max width of end_points, the finger span): a file under
-    # da2_tasks/grasps/grippers/.
+    # Our gripper model (the max width of end_points, the finger span) where no run says which
+    # (imports; exports of a warehouse without runs: an export takes its latest run's
+    # sampling.gripper): a library name or a gripper file's path, as sampling.gripper.
     gripper: Gripper = "robotiq_2f85"
+    # Arm B's gripper model of a warehouse with mixed pairs (its sampling.gripper_b; None: the
+    # same as `gripper`): the DA² layout's arm-1 end_points span its opening.
+    gripper_b: Gripper | None = None
     # The authors' robotiq_85 T_mesh_gripper: the mesh frame's origin lies this far behind the
     # TCP along the approach [m] (their marker's finger length).
     da2_mesh_offset_m: NonNegFloat = 0.0675
     # ACRONYM's gripper frame (Franka-panda hand base, +z approach, x closing) has its
-    # fingertip centre this far along +z [m]: Franka's documented hand → TCP offset, which
-    # ACRONYM consumers (Contact-GraspNet) use; ACRONYM's marker fingers span
-    # z ∈ [0.066, 0.112] m, so our contacts land between them.
+    # fingertip centre this far along +z [m]: Franka's documented hand → TCP offset (hand_tcp,
+    # our Franka Hand's TCP), which ACRONYM consumers (Contact-GraspNet) use; ACRONYM's marker
+    # fingers span z ∈ [0.066, 0.112] m, so our contacts land between them (any gripper).
     acronym_tcp_depth_m: NonNegFloat = 0.1034
     # object/density of ACRONYM exports [kg/m³]: the value of every ACRONYM file we inspected
     # (its example mug and table); mass = density × volume.

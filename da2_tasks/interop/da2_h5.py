@@ -49,15 +49,20 @@ What the layout cannot hold, and extensions. The layout stores pairs only: singl
 no kept pair, normals, grasp ids, ω-terciles and our pair ids are lost. Export adds them under
 ``da2py/`` (``grasp_ids`` (N, 2), ``pair_ids`` (N,), ``tercile`` (N,), ``normals`` (N, 4, 3),
 ``lambda_min`` (N,), ``category``, ``object_id``, ``source_sha256``, ``split``, ``T_file_object``
-(4, 4), and ``pair_lift_success`` (N,) int8 — 1/0 where the physics stage simulated the pair's
-lift, −1 where it did not — when a ``pair_lifts`` table exists), which the authors' tools ignore
-and our import uses when present. The file's root attributes record the export's split and label
-thresholds (``common``). Without the extensions, import identifies single grasps by equal
-(transforms, grasp_points) rows (``dedup_decimals``), takes normals from the mesh's closest faces
-(outward; on a non-watertight mesh oriented away from the other contact), computes terciles by
-ω-rank, and orders pairs by (tercile, ω) as the pipeline does. Imported grasps have ``cone_tan``
-NaN, ``block_id`` and ``approach_index`` −1 (the layout does not record them: the defaults of
-``schemas.records.GraspSet``); imported objects carry ``seed`` −1.
+(4, 4), ``gripper`` (2,) — each arm's gripper, the name of the gripper file the run sampled with
+(``common.export_gripper``) — and ``pair_lift_success`` (N,) int8 — 1/0 where the physics stage
+simulated the pair's lift, −1 where it did not — when a ``pair_lifts`` table exists), which the
+authors' tools ignore and our import uses when present. The file's root attributes record the
+export's split and label thresholds (``common``) and the gripper (``da2_gripper``,
+``da2_gripper_sha256``, ``da2_gripper_max_width_m``: the opening of ``end_points``). The layout
+itself names no gripper: its ``transforms`` place the authors' ``robotiq_85`` mesh frame, and
+ours are in that frame (``frames``) whichever gripper the run used. Without the extensions,
+import identifies single grasps by equal (transforms, grasp_points) rows (``dedup_decimals``),
+takes normals from the mesh's closest faces (outward; on a non-watertight mesh oriented away
+from the other contact), computes terciles by ω-rank, and orders pairs by (tercile, ω) as the
+pipeline does. Imported grasps have ``cone_tan`` NaN, ``block_id`` and ``approach_index`` −1 (the
+layout does not record them: the defaults of ``schemas.records.GraspSet``); imported objects
+carry ``seed`` −1.
 
 Importing our own export does not double a dataset. A file is skipped, with a message, when its
 ``da2py/object_id`` is already an object of the warehouse or its ``da2py/source_sha256`` an
@@ -80,6 +85,7 @@ from da2_tasks.interop.common import (
     ExportMetadata,
     ExportSummary,
     InteropError,
+    arm_grippers,
     array,
     confined,
     export_objects,
@@ -115,10 +121,10 @@ def export_da2(
     they name under ``out_dir/meshes/`` (``con``: the warehouse's views)."""
     root, out_dir = Path(root), Path(out_dir)
     summary = ExportSummary(format=DA2_FORMAT, out_dir=out_dir, split=metadata.split)
-    gripper = gripper_model(config)
+    grippers = arm_grippers(con, config)
 
     def write(obj: dict, arms: list[dict], lifts: list[dict] | None) -> Path:
-        return _export_da2_object(root, out_dir, obj, arms, lifts, gripper, metadata, config)
+        return _export_da2_object(root, out_dir, obj, arms, lifts, grippers, metadata, config)
 
     return export_objects(con, root, metadata, summary, "export_pair_arms", write)
 
@@ -129,10 +135,11 @@ def _export_da2_object(
     obj: dict,
     arms: list[dict],
     lifts: list[dict] | None,
-    gripper,
+    grippers: tuple,
     metadata: ExportMetadata,
     config: InteropConfig,
 ) -> Path:
+    """One object's file; ``grippers``: arm 0's (grasp_a's) and arm 1's gripper models."""
     from da2_tasks.objects.ingest import load_normalised
 
     object_id = obj["object_id"]
@@ -149,7 +156,15 @@ def _export_da2_object(
         n, 2, 4, 4
     )
     poses = file_from_object @ poses  # (n, 2, 4, 4) T_file_tcp
-    fields = tcp_to_da2(poses.reshape(-1, 4, 4), gripper.max_width_m, config.da2_mesh_offset_m)
+    per_arm = [
+        tcp_to_da2(poses[:, arm], gripper.max_width_m, config.da2_mesh_offset_m)
+        for arm, gripper in enumerate(grippers)  # end_points span each arm's own gripper
+    ]
+
+    def both(name: str) -> np.ndarray:
+        """A field of both arms, (n, 2, ...)."""
+        return np.stack([getattr(fields, name) for fields in per_arm], axis=1)
+
     contacts = (
         np.stack(
             [
@@ -171,12 +186,12 @@ def _export_da2_object(
 
     def fill(h5):
         group = h5.create_group("grasps")
-        group["axis"] = fields.axis.reshape(n, 2, 3)
-        group["angle"] = fields.angle.reshape(n, 2)
-        group["center"] = fields.center.reshape(n, 2, 3)
-        group["end_points"] = fields.end_points.reshape(n, 2, 2, 3)
+        group["axis"] = both("axis").reshape(n, 2, 3)
+        group["angle"] = both("angle").reshape(n, 2)
+        group["center"] = both("center").reshape(n, 2, 3)
+        group["end_points"] = both("end_points").reshape(n, 2, 2, 3)
         group["grasp_points"] = contacts
-        group["transforms"] = fields.transforms.reshape(n, 2, 4, 4)
+        group["transforms"] = both("transforms").reshape(n, 2, 4, 4)
         group["qualities/Force_closure"] = (1.0 - omega).reshape(n, 1)
         group["qualities/Dexterity"] = msv.reshape(n, 1)
         group["qualities/Torque_optimization"] = cos_theta_g.reshape(n, 1)
@@ -191,6 +206,8 @@ def _export_da2_object(
             "frames: da2_tasks/interop/frames.py. Qualities hold our measures: Force_closure = "
             "1 - omega, Dexterity = sigma_m [m], Torque_optimization = cos theta_G."
         )
+        ext.attrs["gripper_arm0"] = grippers[0].name  # grasp_a's gripper (arm A's)
+        ext.attrs["gripper_arm1"] = grippers[1].name  # grasp_b's: another with mixed pairs
         write_text(ext, "object_id", object_id)
         write_text(ext, "category", obj["category"])
         write_text(ext, "source_name", obj["source_name"])
@@ -205,6 +222,15 @@ def _export_da2_object(
         ext["normals"] = normals
         ext["lambda_min"] = np.array([r["lambda_min"] for r in arms], dtype=np.float64)
         ext["mesh_offset_m"] = config.da2_mesh_offset_m
+        write_text(ext, "gripper", [g.name for g in grippers])
+        ext["gripper"].attrs["doc"] = (
+            "arm 0's and arm 1's gripper (da2's gripper file name; da2_gripper_sha256: arm 0's "
+            "content hash): each arm's end_points open to +-its max width/2 along the axis "
+            "(da2_gripper_max_width_m: arm 0's)"
+        )
+        h5.attrs["da2_gripper"] = grippers[0].name
+        h5.attrs["da2_gripper_sha256"] = grippers[0].sha256
+        h5.attrs["da2_gripper_max_width_m"] = grippers[0].max_width_m
         if lifts is not None:
             success = np.full(n, -1, dtype=np.int8)
             if lifts:

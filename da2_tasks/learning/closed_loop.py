@@ -33,6 +33,7 @@ import numpy as np
 from da2_tasks.config import PairConfig, PhysicsConfig, RunConfig, SceneConfig, ScoreConfig
 from da2_tasks.grasps.gripper import Gripper
 from da2_tasks.learning import candidates
+from da2_tasks.physics.payload import gripper_limited
 from da2_tasks.scenes import render
 
 KERNEL_VERSION = "closed-loop-4"  # bump when the rendered clouds, the checks or the lift change
@@ -251,7 +252,13 @@ def label_candidates(
 
 
 def lift_rows(
-    mesh, grasp_labels, found, poses: np.ndarray, rows: np.ndarray, physics: PhysicsConfig
+    mesh,
+    grasp_labels,
+    found,
+    poses: np.ndarray,
+    rows: np.ndarray,
+    physics: PhysicsConfig,
+    gripper: Gripper | None = None,
 ) -> dict[int, tuple]:
     """Simulated lifts of candidate pairs (rows): {row: (held, rise [m], max slip [m] or None,
     pads touching)} — ``physics.lift.simulate_pairs`` on the true contacts and poses."""
@@ -261,7 +268,8 @@ def lift_rows(
         return {}
     a, b = found.index_a[rows], found.index_b[rows]
     contacts, _ = candidates.pair_contacts(grasp_labels, a, b)
-    result = lift.simulate_pairs(mesh, contacts, np.stack([poses[a], poses[b]], axis=1), physics)
+    pair_poses = np.stack([poses[a], poses[b]], axis=1)
+    result = lift.simulate_pairs(mesh, contacts, pair_poses, physics, gripper)
     out = {}
     for k, row in enumerate(rows):  # one record per simulated pair
         slip = result.slip_m[k]
@@ -336,11 +344,12 @@ def judge_scene(
         judged.labels,
     )
     sampling = config.sampling
+    physics = gripper_limited(config.physics, gripper.force_limit_n)  # payloads and lifts
     true_rows = np.flatnonzero(labels["true_pair"])
     payload_kg = None
     if {"oracle_payload", "oracle_lift"} & set(methods):
         payload_kg = _payload_ranking(
-            grasp_labels, found, labels, config.physics, oracle_payload_candidates
+            grasp_labels, found, labels, physics, oracle_payload_candidates
         )
     chosen: dict[tuple[str, str | None], tuple[int, float]] = {}  # (method, model) → pick
     lift_order = np.zeros(0, dtype=np.int64)  # oracle_lift's tries, best first
@@ -360,7 +369,7 @@ def judge_scene(
                 lift_order = order[: min(oracle_lift_tries, len(true_rows))]
         else:
             order, ranking, _ = select.rank(
-                method, found, method_rng, scorer, config.physics, config.select
+                method, found, method_rng, scorer, physics, config.select
             )
         chosen[method, model_id_of(scorer)] = (int(order[0]), float(ranking[order[0]]))
     sample_rng = np.random.default_rng([config.select.seed, SAMPLE_STREAM])
@@ -371,7 +380,7 @@ def judge_scene(
     if lift:
         picked = np.array([row for row, _ in chosen.values()], dtype=np.int64)
         todo = np.unique(np.concatenate([picked[labels["true_pair"][picked]], sampled]))
-        lifted = lift_rows(truth.mesh, grasp_labels, found, poses, todo, config.physics)
+        lifted = lift_rows(truth.mesh, grasp_labels, found, poses, todo, physics, gripper)
         for start in range(0, len(lift_order), ORACLE_LIFT_BATCH):  # until one holds
             if any(lifted[int(r)][0] for r in lift_order[:start]):
                 lift_order = lift_order[:start]
@@ -380,7 +389,9 @@ def judge_scene(
                 [r for r in lift_order[start : start + ORACLE_LIFT_BATCH] if int(r) not in lifted],
                 dtype=np.int64,
             )
-            lifted.update(lift_rows(truth.mesh, grasp_labels, found, poses, batch, config.physics))
+            lifted.update(
+                lift_rows(truth.mesh, grasp_labels, found, poses, batch, physics, gripper)
+            )
         if ("oracle_lift", None) in chosen and len(lift_order):
             held = np.flatnonzero([lifted[int(r)][0] for r in lift_order])
             taken = int(held[0]) if len(held) else 0
@@ -389,7 +400,7 @@ def judge_scene(
                 lift_order = lift_order[: taken + 1]  # the tries it took
             chosen["oracle_lift", None] = (row, float(np.asarray(payload_kg)[row]))
     rows = np.array([row for row, _ in chosen.values()], dtype=np.int64)  # (k,) picked pairs
-    payloads = _payloads(grasp_labels, found, labels, np.unique(rows), config.physics)
+    payloads = _payloads(grasp_labels, found, labels, np.unique(rows), physics)
     colliding = np.unique(rows[~labels["collision_free"][rows]])
     parts = {}
     if len(colliding):

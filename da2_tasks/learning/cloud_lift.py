@@ -20,6 +20,7 @@ import numpy as np
 
 from da2_tasks.config import PhysicsConfig, SelectConfig
 from da2_tasks.learning import cloud as cloud_ops
+from da2_tasks.physics.payload import gripper_limited
 
 
 def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: SelectConfig):
@@ -50,12 +51,15 @@ def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: Se
     heavier = dataclasses.replace(
         physics, payload_kg=physics.payload_kg * config.cloud_lift_mass_factor
     )
+    if candidates.gripper is not None:  # its jaws press no harder than they can
+        heavier = gripper_limited(heavier, candidates.gripper.force_limit_n)
     result = lift.simulate_patches(
         points,
         lift.box_inertia(extents, heavier.payload_kg),
         contacts,
         np.stack([poses[a], poses[b]], axis=1),
         heavier,
+        candidates.gripper,
     )
     held[known] = result.success
     return held

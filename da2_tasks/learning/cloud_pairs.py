@@ -177,8 +177,9 @@ def scene_cloud_pairs(
     points, normals = candidates.pair_contacts(
         grasp_labels, found.index_a[closed], found.index_b[closed]
     )
-    physics, select = config.physics, config.select
     from da2_tasks.physics import payload
+
+    physics, select = payload.gripper_limited(config.physics, gripper.force_limit_n), config.select
 
     screen = payload.screen_payload_ok(points, normals, physics, physics.payload_kg)
     bound = np.full(m, np.inf)
@@ -196,7 +197,9 @@ def scene_cloud_pairs(
     payload_ok[closed], max_kg[closed] = exact_payloads(
         points, normals, physics, screen, np.isin(closed, sampled)
     )
-    lifts = closed_loop.lift_rows(truth.mesh, grasp_labels, found, judged.poses, sampled, physics)
+    lifts = closed_loop.lift_rows(
+        truth.mesh, grasp_labels, found, judged.poses, sampled, physics, gripper
+    )
     lift_stratum = np.full(m, -1, dtype=np.int8)
     lift_stratum[sampled] = stratum
     lifted = np.zeros(m, dtype=bool)

@@ -54,6 +54,7 @@ class Candidates:
     timings: dict[str, float]
     counts: dict[str, int]
     max_width_m: float = 0.085  # the gripper's opening [m]: where the cloud's contacts are sought
+    gripper: Gripper | None = None  # the gripper lifted in the cloud lift check (None: the 2F-85)
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ def find_candidates(
     )
     timings["analytic"] = time.perf_counter() - start
     return Candidates(
-        cloud, grasps, index_a, index_b, analytic, timings, counts, gripper.max_width_m
+        cloud, grasps, index_a, index_b, analytic, timings, counts, gripper.max_width_m, gripper
     )
 
 

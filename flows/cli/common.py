@@ -20,6 +20,7 @@ from da2_tasks.config import (
     NonNegFloat,
     PosInt,
     RunConfig,
+    SamplingConfig,
     check_value,
     choices,
     field_hint,
@@ -86,6 +87,34 @@ def flag_choices(section: type, field: str) -> tuple[str, ...]:
 # Flags that set no config field, by the same rules.
 positive_int = flag(PosInt)  # an integer ≥ 1
 seconds = flag(NonNegFloat)  # a finite duration ≥ 0 [s]
+_gripper_value = flag(SamplingConfig, "gripper")
+
+
+def gripper_problem(spec: str) -> str | None:
+    """What a gripper file that exists lacks (``load_gripper``'s first problem, one line), or
+    None when it loads."""
+    from da2_tasks.grasps.gripper import GripperFileError, load_gripper
+
+    try:
+        load_gripper(spec)
+    except GripperFileError as error:
+        more = len(error.problems) - 1
+        extra = f" (and {more} more: da2 gripper check {error.source})" if more else ""
+        return f"a gripper file `da2 gripper check` accepts: {error.problems[0]}{extra}"
+    except (OSError, UnicodeDecodeError) as error:
+        return f"a readable gripper file ({getattr(error, 'strerror', None) or error})"
+    return None
+
+
+def gripper_flag(text: str) -> str:
+    """argparse ``type`` of ``--gripper NAME|FILE`` (``sampling.gripper``): a library name or a
+    gripper file's path, made absolute; an unknown name (the library listed), a missing file or
+    a broken one (its first problem) is argparse's one-line error, exit 2."""
+    value = _gripper_value(text)
+    problem = gripper_problem(value)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(f"{text} is not allowed: expected {problem}")
+    return value
 
 
 def host_port(address: str) -> tuple[str, int]:
@@ -151,8 +180,9 @@ RUN_FLAGS = ("limit", "seed")  # the config flags beyond --preset/--config: what
 
 
 def add_config_args(parser: argparse.ArgumentParser, flags: tuple[str, ...] = RUN_FLAGS) -> None:
-    """--preset and --config, and of ``RUN_FLAGS`` those in ``flags`` (a command shows only the
-    flags it uses: --limit only where sources are ingested, --seed where a seed is drawn)."""
+    """--preset, --config and --gripper, and of ``RUN_FLAGS`` those in ``flags`` (a command
+    shows only the flags it uses: --limit only where sources are ingested, --seed where a seed
+    is drawn)."""
     parser.add_argument(
         "--preset", default="default", choices=PRESET_NAMES, help="named configuration preset"
     )
@@ -161,6 +191,15 @@ def add_config_args(parser: argparse.ArgumentParser, flags: tuple[str, ...] = RU
         type=Path,
         default=None,
         help="TOML/JSON file overriding config fields, e.g. [sampling] target_grasps = 500",
+    )
+    parser.add_argument(
+        "--gripper",
+        type=gripper_flag,
+        default=None,
+        metavar="NAME|FILE",
+        help="the gripper (sampling.gripper): a library name (`da2 gripper list`) or your own "
+        "gripper file (`da2 gripper check FILE`; docs/grippers.md); None: the config's, "
+        "robotiq_2f85",
     )
     if "limit" in flags:
         parser.add_argument(
@@ -229,13 +268,16 @@ def require_warehouse(warehouse: Path, command: str | None = None) -> bool:
 
 
 def load_config(args: argparse.Namespace, **sections: dict[str, Any]) -> Any:
-    """The RunConfig of a command's --preset, --config, --limit and --seed, and of its own
-    flags as section overrides (``physics={"mu": args.mu}``; a flag not given is None and sets
-    nothing); validated: a bad value is one line and exit 2."""
+    """The RunConfig of a command's --preset, --config, --gripper, --limit and --seed, and of
+    its own flags as section overrides (``physics={"mu": args.mu}``; a flag not given is None
+    and sets nothing); validated: a bad value is one line and exit 2."""
     from da2_tasks.config import load_config
 
+    gripper = getattr(args, "gripper", None)
+    if gripper is not None:
+        sections["sampling"] = {**sections.get("sampling", {}), "gripper": gripper}
     try:
-        return load_config(
+        config = load_config(
             args.preset,
             args.config,
             limit=getattr(args, "limit", None),  # a command without --limit ingests nothing
@@ -244,6 +286,10 @@ def load_config(args: argparse.Namespace, **sections: dict[str, Any]) -> Any:
         )
     except ConfigError as error:
         fail(str(error))
+    problem = gripper_problem(config.sampling.gripper)  # a config file's gripper, read now
+    if problem is not None:
+        fail(f"config field 'sampling.gripper' = {config.sampling.gripper!r}: expected {problem}")
+    return config
 
 
 def summary_line(summary: dict) -> str:
