@@ -224,7 +224,15 @@ def test_closed_loop_table(tiny_warehouse, exported, tmp_path):
     counts = con.sql(
         "select method, count(*) from selection_checks group by method order by 1"
     ).fetchall()
-    methods = ("analytic", "analytic_payload", "oracle", "oracle_lift", "oracle_payload", "random")
+    methods = (
+        "analytic",
+        "analytic_lift",
+        "analytic_payload",
+        "oracle",
+        "oracle_lift",
+        "oracle_payload",
+        "random",
+    )
     assert counts == [(m, 2) for m in methods]
     bad = con.execute(
         "select count(*) from selection_checks "
