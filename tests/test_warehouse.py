@@ -64,6 +64,35 @@ def test_views_read_shards_of_an_older_schema_before_and_after_init(tmp_path):
     assert found == [("m", None, 1.0)]
 
 
+def test_a_warehouse_written_before_a_column_existed_opens_read_only(tmp_path):
+    """Compacted parts and a data shard both written before a nullable column existed, and a
+    zero-row shard as old (nothing has run since the upgrade): the read-only views still give
+    every current column, null where the files lack it — `da2 stats` on last month's
+    warehouse (it failed with a Binder error when grasps gained its gripper column)."""
+    from da2_tasks.store import compact
+
+    wh = Warehouse(tmp_path).init()
+    older = SCHEMAS["train_epochs"].empty_table().drop_columns(["success_ap"])
+
+    def epoch(model_id: str) -> pa.Table:
+        row = {f.name: 1.0 for f in older.schema if pa.types.is_floating(f.type)}
+        row |= {"model_id": model_id, "epoch": 1, "split": "val", "n_pairs": 3}
+        return pa.Table.from_pylist([row], schema=older.schema)
+
+    atomic_write_table(epoch("a"), wh.shard_path("train_epochs", "a"))
+    compact.compact(wh.root)
+    for part in (wh.root / "compacted").glob("*/train_epochs/*.parquet"):  # compacted back then
+        pq.write_table(pq.read_table(part).drop_columns(["success_ap"]), part)
+    atomic_write_table(epoch("b"), wh.shard_path("train_epochs", "b"))  # since the compaction
+    atomic_write_table(older, wh.shard_path("train_epochs", "_empty"))
+    con = Warehouse(tmp_path).connect()
+    found = con.sql("select model_id, success_ap, loss from train_epochs order by 1").fetchall()
+    assert found == [("a", None, 1.0), ("b", None, 1.0)]
+    assert [r[0] for r in con.sql("describe train_epochs").fetchall()] == SCHEMAS[
+        "train_epochs"
+    ].names
+
+
 def test_written_shards_are_visible_through_views_and_the_duckdb_file(tmp_path):
     wh = Warehouse(tmp_path).init()
     wh.write("objects", "aaaa", object_row("aaaa"))

@@ -121,16 +121,58 @@ def _path_expr(relative: str) -> str:
     return "da2_root() || " + quote("/" + relative)
 
 
-def _column_list(table: str) -> str:
-    return ", ".join('"' + f.name.replace('"', '""') + '"' for f in SCHEMAS[table])
+# DuckDB's name of each arrow type a column may have (the NULL a file without it reads as).
+_DUCKDB_TYPES = {
+    "bool": "BOOLEAN",
+    "int8": "TINYINT",
+    "int16": "SMALLINT",
+    "int32": "INTEGER",
+    "int64": "BIGINT",
+    "float": "FLOAT",
+    "double": "DOUBLE",
+    "string": "VARCHAR",
+    "large_string": "VARCHAR",
+}
 
 
-def _parts_select(table: str, version: str, parts: list[dict], stale: list[str]) -> str:
+def _duckdb_type(kind: Any) -> str:
+    import pyarrow as pa
+
+    if pa.types.is_list(kind) or pa.types.is_large_list(kind):
+        return _duckdb_type(kind.value_type) + "[]"
+    if str(kind) not in _DUCKDB_TYPES:
+        raise TypeError(f"no DuckDB type for arrow type {kind}")
+    return _DUCKDB_TYPES[str(kind)]
+
+
+def _column_list(table: str, present: set[str] | None = None) -> str:
+    """The table's columns in the schema's order; a column not ``present`` in the files read
+    (written before it existed; None: all are) reads as a typed NULL."""
+    names = []
+    for field in SCHEMAS[table]:
+        name = '"' + field.name.replace('"', '""') + '"'
+        if present is None or field.name in present:
+            names.append(name)
+        else:
+            names.append(f"CAST(NULL AS {_duckdb_type(field.type)}) AS {name}")
+    return ", ".join(names)
+
+
+def _file_columns(paths: list[Path]) -> set[str]:
+    """Every column name the Parquet files' footers hold."""
+    import pyarrow.parquet as pq
+
+    return {name for path in paths for name in pq.read_schema(path).names}
+
+
+def _parts_select(root: Path, table: str, version: str, parts: list[dict], stale: list[str]) -> str:
     files = ", ".join(_path_expr(f"{COMPACTED}/{version}/{p['file']}") for p in parts)
     where = ""
     if stale:
         where = f" WHERE {SHARD_COLUMN} NOT IN ({', '.join(quote(k) for k in stale)})"
-    return f"SELECT {_column_list(table)} FROM read_parquet([{files}]){where}"
+    # a version compacted before a column existed lacks it (one footer: parts share a schema)
+    present = _file_columns([Path(root) / COMPACTED / version / parts[0]["file"]])
+    return f"SELECT {_column_list(table, present)} FROM read_parquet([{files}]){where}"
 
 
 def table_view_select(
@@ -159,7 +201,7 @@ def table_view_select(
             table_dir_mtime(root, table) == entry["dir_mtime_ns"]
         )
         if manifest.get("dir_mtimes") and marker and untouched and entry["parts"]:
-            return _parts_select(table, version, entry["parts"], []), True
+            return _parts_select(root, table, version, entry["parts"], []), True
         try:
             record = load_table_shards(root, manifest, table)
         except CompactionError as error:  # the compacted version is damaged: the shards
@@ -188,18 +230,23 @@ def table_view_select(
             on_damage(where + f"left out of the {table} view")
     stale = [k for k in stale if k not in damaged]  # damaged and compacted: the parts' rows
     fresh = [k for k in fresh if k not in damaged]  # damaged and new: left out
-    columns = _column_list(table)
     branches = []
     if record["parts"]:
-        branches.append(_parts_select(table, version, record["parts"], stale))
+        branches.append(_parts_select(root, table, version, record["parts"], stale))
     if fresh or not branches:
         # The zero-row shard gives an empty table its types and, read beside the data shards by
         # name, every column a shard written before that column existed lacks (as nulls). One
         # written by an older schema (``Warehouse.init`` rewrites it) cannot: left out.
+        # Without a current one (no stage ran since the schema grew) the shards' own footers
+        # say which columns they lack.
         current_empty = _current_empty_shard(root, table)
         keys = fresh + ([EMPTY_SHARD] if current_empty else [])
         if not keys:
             return "", not stale  # no readable file at all: create_views makes it empty
+        present = None
+        if not current_empty:
+            present = _file_columns([shard_file(root, table, k) for k in keys])
+        columns = _column_list(table, present)
         files = ", ".join(_path_expr(f"tables/{table}/shard={k}/{SHARD_FILE}") for k in keys)
         branches.append(
             f"SELECT {columns} FROM read_parquet([{files}], union_by_name = true)"
