@@ -554,6 +554,9 @@ class SelectConfig:
     # ... each lifting this multiple of physics.payload_kg [1]: a margin for what the cloud
     # gets wrong (the centre of mass is the mean of the seen points).
     cloud_lift_mass_factor: Annotated[float, Range(1.0, 10.0)] = 1.0
+    # ... and when none of model_lift's tries holds, this method's first pairs are tried too
+    # ('none': the model's first pair, unchecked): the payload ranks the pairs a model doubts.
+    cloud_lift_fallback: Annotated[str, OneOf("none", "analytic_payload")] = "none"
     # Pairs returned by default [count].
     top_k: PosInt = 5
     # The `paper` model scores at most this many pairs (a random subset) [count]: it runs the
@@ -792,6 +795,7 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
         "cloud_lift_batch": 5,
         "cloud_lift_seen_first": False,
         "cloud_lift_mass_factor": 1.0,
+        "cloud_lift_fallback": "none",
     },
 }
 

@@ -66,21 +66,26 @@ def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: Se
 
 
 def lift_checked(
-    candidates, order: np.ndarray, physics: PhysicsConfig, config: SelectConfig
+    candidates,
+    order: np.ndarray,
+    physics: PhysicsConfig,
+    config: SelectConfig,
+    fallback: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``order`` with the first pair whose lift holds on the cloud moved to the front.
 
     Tries the first ``cloud_lift_tries`` pairs of ``order`` that close on the cloud (analytic
-    force closure), ``cloud_lift_batch`` at a time, until one holds; none holding leaves the order
-    as it was. Returns the order (m,) and each pair's outcome (m,) float: 1 held, 0 slipped, NaN
-    not tried.
+    force closure), then — with a ``fallback`` order — the first ``cloud_lift_tries`` of that
+    order not tried yet, ``cloud_lift_batch`` at a time, until one holds; none holding leaves the
+    order as it was. Returns the order (m,) and each pair's outcome (m,) float: 1 held, 0
+    slipped, NaN not tried.
     """
     order = np.asarray(order, dtype=np.int64)
     outcome = np.full(len(order), np.nan)
-    closing = order[candidates.analytic["force_closure"][order]]
-    if config.cloud_lift_seen_first:  # stable: seen pairs in their order, then mirrored ones
-        closing = closing[np.argsort(candidates.analytic["mirrored"][closing], kind="stable")]
-    closing = closing[: config.cloud_lift_tries]
+    closing = _first_closing(candidates, order, config)
+    if fallback is not None:
+        more = _first_closing(candidates, np.asarray(fallback, dtype=np.int64), config, closing)
+        closing = np.concatenate([closing, more])
     for start in range(0, len(closing), config.cloud_lift_batch):  # batches, until one holds
         batch = closing[start : start + config.cloud_lift_batch]
         held = cloud_lifts(candidates, batch, physics, config)
@@ -89,3 +94,12 @@ def lift_checked(
             first = batch[int(np.argmax(held))]
             return np.concatenate([[first], order[order != first]]), outcome
     return order, outcome
+
+
+def _first_closing(candidates, order, config: SelectConfig, tried=()) -> np.ndarray:
+    """The first ``cloud_lift_tries`` pairs of ``order`` that close on the cloud and are not in
+    ``tried`` (seen pairs first with ``cloud_lift_seen_first``)."""
+    closing = order[candidates.analytic["force_closure"][order] & ~np.isin(order, tried)]
+    if config.cloud_lift_seen_first:  # stable: seen pairs in their order, then mirrored ones
+        closing = closing[np.argsort(candidates.analytic["mirrored"][closing], kind="stable")]
+    return closing[: config.cloud_lift_tries]

@@ -218,7 +218,12 @@ def rank(
         base, ranking, base_extra = rank(
             LIFT_CHECKED[method], candidates, rng, scorer, physics, config
         )
-        order, lifted = lift_checked(candidates, base, physics, config)
+        fallback = None
+        if method == "model_lift" and config.cloud_lift_fallback != "none":
+            fallback, _, _ = rank(
+                config.cloud_lift_fallback, candidates, rng, None, physics, config
+            )
+        order, lifted = lift_checked(candidates, base, physics, config, fallback)
         return order, ranking, {**base_extra, "cloud_lifted": lifted}
     m = len(candidates.index_a)
     tie = rng.random(m)  # seeded tie-break: never the index order
