@@ -136,6 +136,14 @@ def grippers_hash(config: RunConfig) -> tuple[str, ...]:
     return tuple(gripper_hash(spec) for spec in config.sampling.grippers)
 
 
+def gripper_b_hash(config: RunConfig) -> tuple[str, ...]:
+    """``gripper_hash`` of arm B's own gripper (mixed pairs; none with one gripper): the part a
+    key adds for a stage that reads arm B's gripper file (its force limit, pads, TCP), so that
+    one-gripper keys stay as they were. Arm A's reaches those keys through their input shards'
+    fingerprints (the label and render keys hold ``grippers_hash``)."""
+    return grippers_hash(config)[1:]
+
+
 def sample_key(obj: ObjectRef, config: RunConfig) -> str:
     return stage_key(
         "sample",
@@ -186,31 +194,36 @@ def payload_config(config: RunConfig) -> RunConfig:
 
 def payload_key(object_id: str, warehouse: str | Path, config: RunConfig) -> str:
     """The pairs shard's fingerprint (the label task's key: it changes whenever the pairs do),
-    the sampling, pairs and payload config: changing μ or the payload re-runs this stage only."""
+    the sampling, pairs and payload config: changing μ or the payload re-runs this stage only;
+    arm B's gripper (mixed pairs: its force limit bounds grasp_b's contacts)."""
     return stage_key(
         "payload",
         object_id,
         _fingerprint(warehouse, "pairs", object_id),
         payload_config(config).stage_hash("sampling", "pairs", "physics"),
+        *gripper_b_hash(config),
     )
 
 
 def lift_key(obj: dict, warehouse: str | Path, config: RunConfig) -> str:
     """The pair_physics shard's fingerprint (the lifts sample pairs by its payloads), the
-    source, the sampling, pairs and physics config (the simulated mass included)."""
+    source, the sampling, pairs and physics config (the simulated mass included), arm B's
+    gripper (mixed pairs: arm 1's pads, opening, mass and force limit)."""
     return stage_key(
         "lift",
         obj["object_id"],
         obj["source_sha256"],
         _fingerprint(warehouse, "pair_physics", obj["object_id"]),
         config.stage_hash("sampling", "pairs", "physics"),
+        *gripper_b_hash(config),
     )
 
 
 def reach_key(scene_id: str, warehouse: str | Path, config: RunConfig) -> str:
     """The scene's ``scenes`` shard fingerprint (the render task's key, which holds every
     upstream input), the reach config, the table the arms must clear, the arm setup file and
-    the gripper whose mounting offset places the TCP (the task reads ``sampling.gripper``)."""
+    the grippers whose mounting offsets place the TCPs (``sampling.gripper``, and
+    ``gripper_b``'s for the right arm with mixed pairs)."""
     from da2_tasks.reach.arms import setup_hash
 
     return stage_key(
@@ -220,7 +233,7 @@ def reach_key(scene_id: str, warehouse: str | Path, config: RunConfig) -> str:
         config.stage_hash("reach"),
         json.dumps(list(config.scenes.table_size_m)),
         setup_hash(config.reach.setup),
-        gripper_hash(config.sampling.gripper),
+        *grippers_hash(config),
     )
 
 

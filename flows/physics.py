@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from prefect import flow, get_run_logger, task
 
-from da2_tasks.config import RunConfig
+from da2_tasks.config import PhysicsConfig, RunConfig
 from da2_tasks.physics import payload
 from da2_tasks.store.warehouse import Warehouse
 from flows import keys
@@ -31,11 +31,24 @@ from schemas.records import GraspSet, PairLifts, PairPhysics, PairSet
 OBJECT_FIELDS = ("object_id", "source_sha256", "name")
 
 
-def run_gripper(config: RunConfig):
-    """The run's gripper (``sampling.gripper``, a library name or a file's path)."""
+def run_grippers(config: RunConfig) -> list:
+    """The run's grippers, arm A's first (``sampling.grippers``: one, or two for mixed pairs;
+    each a library name or a file's path)."""
     from da2_tasks.grasps.gripper import load_gripper
 
-    return load_gripper(config.sampling.gripper)
+    return [load_gripper(spec) for spec in config.sampling.grippers]
+
+
+def run_physics_limits(config: RunConfig) -> tuple[PhysicsConfig, np.ndarray | None]:
+    """The payload's config bounded by the run's jaws (``payload.gripper_limited``: with mixed
+    pairs, the stronger one's) and, with mixed pairs, each contact's own limit
+    (``payload.contact_limits``: grasp_a's contacts arm A's gripper's, grasp_b's arm B's); None
+    with one gripper, whose payload is the scalar problem's."""
+    limits = [g.force_limit_n for g in run_grippers(config)]
+    physics = payload.gripper_limited(config.physics, *limits)
+    if len(limits) == 1:
+        return physics, None
+    return physics, payload.contact_limits(config.physics, *limits)
 
 
 def object_ref(obj: Any) -> dict:
@@ -65,8 +78,8 @@ def payload_rows(wh: Warehouse, object_id: str, config: RunConfig) -> PairPhysic
     objects = wh.read("objects", object_id)
     watertight = bool(objects.column("watertight")[0].as_py()) if len(objects) else False
     points, normals = grasps.contacts_of(pairs.grasp_a, pairs.grasp_b)  # ids, not rows
-    physics = payload.gripper_limited(config.physics, run_gripper(config).force_limit_n)
-    result = payload.solve_payload(points, normals, physics)
+    physics, contact_limits = run_physics_limits(config)
+    result = payload.solve_payload(points, normals, physics, contact_limits)
     assert pairs.pair_id is not None
     return PairPhysics(
         pair_id=pairs.pair_id,
@@ -205,9 +218,9 @@ def lift_rows(wh: Warehouse, obj: dict, config: RunConfig) -> PairLifts:
     grasp_a, grasp_b = pairs.grasp_a[chosen], pairs.grasp_b[chosen]
     contacts, _ = grasps.contacts_of(grasp_a, grasp_b)  # ids, not rows
     mesh = ingest.load_normalised(wh.mesh_path(object_id))
-    gripper = run_gripper(config)
-    p = payload.gripper_limited(config.physics, gripper.force_limit_n)
-    result = lift.simulate_pairs(mesh, contacts, grasps.pair_poses(grasp_a, grasp_b), p, gripper)
+    grippers = run_grippers(config)  # arm 0 (grasp_a) and arm 1 (grasp_b) carry their own
+    p, _ = run_physics_limits(config)  # each arm's jaws: min(p.grip_force_n, their own limit)
+    result = lift.simulate_pairs(mesh, contacts, grasps.pair_poses(grasp_a, grasp_b), p, *grippers)
     return PairLifts(
         pair_id=pairs.pair_id[chosen].astype(np.int32),
         success=result.success,

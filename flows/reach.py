@@ -6,9 +6,9 @@ the ``scene_reach`` shard (key ``scene_id``) atomically.
 
 Cache key (``flows.keys.reach_key``, docs/spec.md §9): the scene id + the fingerprint of its
 ``scenes`` shard (the render task's key, which holds every upstream input and config section) +
-the hash of the ``reach`` config section + the table size + the arm setup file's hash + the
-reach kernel's KERNEL_VERSION. Re-rendering a scene, editing the setup file or the reach config
-re-runs it; nothing else does.
+the hash of the ``reach`` config section + the table size + the arm setup file's hash + each
+gripper file's hash + the reach kernel's KERNEL_VERSION. Re-rendering a scene, editing the setup
+file, a gripper file or the reach config re-runs it; nothing else does.
 
 The dataset flow calls ``submit_reach(run, scene_id, config)`` after each render; ``da2 reach``
 runs ``reach_flow`` over the scenes already in a warehouse.
@@ -63,7 +63,10 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
     fingerprint = keys.reach_key(scene_id, warehouse, config)
     row = wh.read("scenes", scene_id).to_pylist()[0]
     object_id = row["object_id"]
-    setup = load_setup(config.reach.setup, load_gripper(config.sampling.gripper))  # its TCP
+    grippers = [load_gripper(spec) for spec in config.sampling.grippers]  # arm A's first
+    setup = load_setup(config.reach.setup, grippers[0])  # its TCP
+    # mixed pairs: the right arm carries arm B's gripper and takes grasp_b (kernel.scene_reach)
+    model_b = setup.with_gripper(grippers[1]).model if len(grippers) > 1 else None
     pairs = PairSet.from_table(wh.read("pairs", object_id))
     pair_id = np.asarray(pairs.pair_id, dtype=np.int32)
     if row["status"] != "ok" or not len(pair_id):
@@ -88,6 +91,7 @@ def reach_scene(scene: dict, warehouse: str, config: RunConfig) -> dict:
         cloud,
         config.scenes.table_size_m,
         config.reach,
+        model_b,
     )
     record = kernel.reach_record(pair_id, setup.name, result.pairs)
     shard = wh.write("scene_reach", scene_id, record.to_table(scene_id, object_id), fingerprint)

@@ -8,15 +8,17 @@ The scene, in the object frame (z up, origin at the centre of mass):
   of the grasp's contact segment — a local convex decomposition of exactly the part the pads
   touch (MuJoCo collides convex hulls of mesh geoms). It is no full decomposition: the rest of
   the object is not there to collide with; the pairs were checked against it when sampled.
-- two floating grippers of the run's gripper file (docs/grippers.md), each a free base welded (a
-  soft weld: the wrist compliance) to a mocap target at the grasp's TCP pose, with two prismatic
-  jaws along the closing axis carrying the file's two finger-pad boxes, opening to its
-  ``max_width_m``. The base has the gripper's mass (``mass_kg``, or ``lift_gripper_mass_kg``
+- two floating grippers of the run's gripper files (docs/grippers.md): arm 0 (grasp a) carries
+  ``gripper``, arm 1 (grasp b) ``gripper_b`` (mixed pairs; None: the same). Each is a free base
+  welded (a soft weld: the wrist compliance) to a mocap target at its grasp's TCP pose, with two
+  prismatic jaws along the closing axis carrying its file's two finger-pad boxes, opening to its
+  ``max_width_m``. The base has its gripper's mass (``mass_kg``, or ``lift_gripper_mass_kg``
   when set) spread over its other boxes as solids (their centroid and inertia): no other box
   collides (the pairs were checked against them when sampled). Each jaw is driven by its own
-  position actuator whose force is limited to ``grip_force_n`` (already bounded by the
-  gripper's ``force_limit_n``: ``payload.gripper_limited``): once the pads touch, each presses
-  with that force. Elliptic friction cones, μ as the payload stage.
+  position actuator whose force is limited to min(``grip_force_n``, its gripper's
+  ``force_limit_n``) (``arm_grip_forces``; ``payload.gripper_limited`` bounds a one-gripper
+  config the same way): once the pads touch, each presses with that force. Elliptic friction
+  cones, μ as the payload stage.
 
 Protocol: close with gravity off (the object floats, as if held at rest by the table we do not
 model), gravity on and settle, lift the mocap targets by ``lift_height_m``, hold. Success: the
@@ -139,24 +141,40 @@ def base_inertia(gripper: Gripper, mass_kg: float) -> tuple[np.ndarray, np.ndarr
     return com, inertia
 
 
+def arm_grippers(
+    gripper: Gripper | None, gripper_b: Gripper | None = None
+) -> tuple[Gripper, Gripper]:
+    """The grippers of arm 0 (grasp a) and arm 1 (grasp b): ``gripper`` (None: the library's
+    2F-85) and ``gripper_b`` (None: the same; another one: mixed pairs)."""
+    first = gripper or load_gripper(DEFAULT_GRIPPER)
+    return first, gripper_b or first
+
+
+def arm_grip_forces(
+    config: PhysicsConfig, grippers: tuple[Gripper, Gripper]
+) -> tuple[float, float]:
+    """Each arm's jaw force [N]: min(``grip_force_n``, its gripper's ``force_limit_n``)."""
+    first, second = (min(config.grip_force_n, float(g.force_limit_n)) for g in grippers)
+    return first, second
+
+
 def scene_xml(
     patches: list[np.ndarray],
     inertia: np.ndarray,
     poses: np.ndarray,
     config: PhysicsConfig,
     gripper: Gripper | None = None,
+    gripper_b: Gripper | None = None,
 ) -> str:
     """MJCF of one lift: the object (convex patches), two grippers at ``poses`` (2, 4, 4).
 
-    gripper : the grippers' boxes, opening and mass (None: the library's 2F-85)
+    gripper : arm 0's boxes, opening, mass and force limit (None: the library's 2F-85)
+    gripper_b : arm 1's (None: ``gripper``'s; mixed pairs: arm B's gripper)
     """
-    gripper = gripper or load_gripper(DEFAULT_GRIPPER)
+    arms = arm_grippers(gripper, gripper_b)
+    grip = arm_grip_forces(config, arms)
     mass = config.payload_kg
-    half_opening = gripper.max_width_m / 2.0
     override = config.lift_gripper_mass_kg  # None: the gripper file's own mass
-    gripper_mass = gripper.mass_kg if override is None else override
-    com, base = base_inertia(gripper, gripper_mass)
-    base_inertial = _fmt([base[0, 0], base[1, 1], base[2, 2], base[0, 1], base[0, 2], base[1, 2]])
     meshes = "\n".join(f'<mesh name="patch{k}" vertex="{_fmt(p)}"/>' for k, p in enumerate(patches))
     object_geoms = "\n".join(
         f'<geom name="object{k}" type="mesh" mesh="patch{k}" group="1"/>'
@@ -165,7 +183,13 @@ def scene_xml(
     i = inertia
     full_inertia = _fmt([i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
     grippers = []
-    for arm, pose in enumerate(poses):
+    for arm, (pose, gripper) in enumerate(zip(poses, arms, strict=True)):
+        half_opening = gripper.max_width_m / 2.0
+        gripper_mass = gripper.mass_kg if override is None else override
+        com, base = base_inertia(gripper, gripper_mass)
+        base_inertial = _fmt(
+            [base[0, 0], base[1, 1], base[2, 2], base[0, 1], base[0, 2], base[1, 2]]
+        )
         pos, quat = _fmt(pose[:3, 3]), _fmt(_quat(pose[:3, :3]))
         fingers = []
         for side, sign, row in zip(("p", "n"), (1.0, -1.0), gripper.pad_index, strict=True):
@@ -189,8 +213,8 @@ def scene_xml(
     )
     actuators = "".join(
         f'<position joint="slide{arm}{side}" kp="{config.lift_jaw_kp}" '
-        f'forcerange="{-config.grip_force_n} {config.grip_force_n}" forcelimited="true" '
-        f'ctrlrange="0 {half_opening + JAW_OVERTRAVEL}"/>'
+        f'forcerange="{-grip[arm]} {grip[arm]}" forcelimited="true" '
+        f'ctrlrange="0 {arms[arm].max_width_m / 2.0 + JAW_OVERTRAVEL}"/>'
         for arm in range(2)
         for side in ("p", "n")
     )
@@ -233,14 +257,15 @@ def simulate_lift(
     poses: np.ndarray,
     config: PhysicsConfig,
     gripper: Gripper | None = None,
+    gripper_b: Gripper | None = None,
 ) -> tuple[bool, float, np.ndarray, np.ndarray, int]:
     """Run the protocol for one pair; (success, rise, slip_m (2,), slip_deg (2,), pads).
 
-    gripper : as ``scene_xml`` (None: the library's 2F-85)"""
+    gripper, gripper_b : as ``scene_xml`` (None: the library's 2F-85; arm 1: arm 0's)"""
     import mujoco
 
-    gripper = gripper or load_gripper(DEFAULT_GRIPPER)
-    model = mujoco.MjModel.from_xml_string(scene_xml(patches, inertia, poses, config, gripper))
+    arms = arm_grippers(gripper, gripper_b)
+    model = mujoco.MjModel.from_xml_string(scene_xml(patches, inertia, poses, config, *arms))
     data = mujoco.MjData(model)
     dt = model.opt.timestep
     object_id = model.body("object").id
@@ -257,8 +282,8 @@ def simulate_lift(
             data.mocap_pos[:] = mocap_start + np.array([0.0, 0.0, height])
             mujoco.mj_step(model, data)
 
-    # close every jaw (force-limited: they stop on the object)
-    data.ctrl[:] = gripper.max_width_m / 2.0 + JAW_OVERTRAVEL
+    # close every jaw (force-limited: they stop on the object); actuators: arm 0's two, arm 1's
+    data.ctrl[:] = np.repeat([g.max_width_m / 2.0 + JAW_OVERTRAVEL for g in arms], 2)
     run(config.lift_close_s)
     model.opt.gravity[:] = (0.0, 0.0, -config.gravity)
     run(config.lift_settle_s)
@@ -295,17 +320,19 @@ def simulate_pairs(
     poses: np.ndarray,
     config: PhysicsConfig,
     gripper: Gripper | None = None,
+    gripper_b: Gripper | None = None,
 ) -> LiftResult:
     """Lifts of m pairs of one object.
 
     mesh : trimesh.Trimesh in the object frame; contacts : (m, 4, 3) [a.p1, a.p2, b.p1, b.p2];
-    poses : (m, 2, 4, 4) T_object_tcp of grasps a and b; gripper : both grippers (None: the
-    library's 2F-85). ``config.grip_force_n`` is used as given: bound it by the gripper's
-    force limit first (``payload.gripper_limited``).
+    poses : (m, 2, 4, 4) T_object_tcp of grasps a and b; gripper : grasp a's gripper, and grasp
+    b's unless ``gripper_b`` names another (mixed pairs) (None: the library's 2F-85). Each
+    arm's jaws press with min(``config.grip_force_n``, its gripper's force limit)
+    (``arm_grip_forces``).
     """
     vertices = fine_vertices(mesh, config.patch_margin_m)
     inertia = inertia_at_mass(mesh, config.payload_kg)
-    return simulate_patches(vertices, inertia, contacts, poses, config, gripper)
+    return simulate_patches(vertices, inertia, contacts, poses, config, gripper, gripper_b)
 
 
 def simulate_patches(
@@ -315,14 +342,16 @@ def simulate_patches(
     poses: np.ndarray,
     config: PhysicsConfig,
     gripper: Gripper | None = None,
+    gripper_b: Gripper | None = None,
 ) -> LiftResult:
     """Lifts of m pairs of one object given as points: each grasp's collision part is the convex
     hull of the ``vertices`` (n, 3) within ``patch_margin_m`` of its contact segment
     (``grasp_patch``) — a fine mesh's vertices (``simulate_pairs``) or a camera cloud's points
     (selection's own lift check, ``learning.cloud_lift``); inertia (3, 3) [kg m²] about the
-    frame's origin, the centre of mass. contacts, poses, gripper : as ``simulate_pairs``.
+    frame's origin, the centre of mass. contacts, poses, gripper, gripper_b : as
+    ``simulate_pairs``.
     """
-    gripper = gripper or load_gripper(DEFAULT_GRIPPER)
+    arms = arm_grippers(gripper, gripper_b)
     from scipy.spatial import cKDTree
 
     tree = cKDTree(vertices)  # each patch's candidates (a fine mesh has ~10⁵ vertices)
@@ -340,7 +369,7 @@ def simulate_patches(
         ]
         try:
             success[k], rise[k], slip_m[k], slip_deg[k], pads[k] = simulate_lift(
-                patches, inertia, poses[k], config, gripper
+                patches, inertia, poses[k], config, *arms
             )
         except ValueError:  # MuJoCo rejected the scene (a degenerate patch): not a success
             rise[k], slip_m[k], slip_deg[k] = np.nan, np.nan, np.nan

@@ -29,6 +29,13 @@ Options (``PhysicsConfig``):
   is tilted by θ toward ``tilt_directions`` azimuths (a polygonal approximation of the cone of
   directions; each direction has its own force set). The stored forces are the nominal ones.
 
+Per-contact force limits (mixed pairs, docs/grippers.md): with limits ``F_i`` (``contact_limits``:
+each contact's own jaw, min(f_max, its gripper's ``force_limit_n``)) the bound becomes
+``‖f_i‖ ≤ s w_i`` with ``w_i = F_i / f_max`` (``f_max`` the largest F_i, ``gripper_limited``), so
+``max_payload_kg = f_max / s*`` is the largest mass at which every contact stays within its own
+limit, and ``s*`` the peak force per kg with each contact's scaled by f_max / F_i. Without
+limits every w_i is 1 and each step is the scalar problem's, bit for bit.
+
 ``screen_payload_ok`` decides ``payload_ok`` for most pairs of a batch without the conic solver,
 from certified bounds ``L ≤ s* ≤ U``: U from an explicitly feasible force set (the minimum-norm
 solution plus internal squeezing forces), L from weak duality (a few candidate duals, then
@@ -48,16 +55,49 @@ from da2_tasks.config import PhysicsConfig
 KERNEL_VERSION = "physics-1"  # bump when the payload optimisation changes its output
 
 
-def gripper_limited(config: PhysicsConfig, force_limit_n: float) -> PhysicsConfig:
+def gripper_limited(
+    config: PhysicsConfig, force_limit_n: float, force_limit_b_n: float | None = None
+) -> PhysicsConfig:
     """``config`` with its contact forces bounded by the gripper's jaw (``Gripper.force_limit_n``
     [N]): no contact presses harder than its jaw can, so the payload's per-contact limit is
     min(``f_max_n``, limit) and the simulated lifts' grip force min(``grip_force_n``, limit)
-    (docs/grippers.md). Every gripper of the library holds ≥ 60 N, the defaults of both."""
+    (docs/grippers.md). Every gripper of the library holds ≥ 60 N, the defaults of both.
+
+    force_limit_b_n : arm B's gripper's limit (mixed pairs): the bound is then the stronger
+        jaw's, and each contact or jaw gets its own from ``contact_limits`` (the payload) or
+        its gripper (the lifts, ``lift.arm_grip_forces``).
+    """
+    limit = float(force_limit_n)
+    if force_limit_b_n is not None:
+        limit = max(limit, float(force_limit_b_n))
     return dataclasses.replace(
         config,
-        f_max_n=min(config.f_max_n, float(force_limit_n)),
-        grip_force_n=min(config.grip_force_n, float(force_limit_n)),
+        f_max_n=min(config.f_max_n, limit),
+        grip_force_n=min(config.grip_force_n, limit),
     )
+
+
+def contact_limits(
+    config: PhysicsConfig, force_limit_n: float, force_limit_b_n: float
+) -> np.ndarray:
+    """Each contact's force limit [N], contact order a.p1, a.p2, b.p1, b.p2: min(``f_max_n``,
+    the force limit of its grasp's gripper) — arm A's for grasp_a, arm B's for grasp_b (mixed
+    pairs). ``config`` is the run's own (not yet ``gripper_limited``); the largest entry is
+    ``gripper_limited(config, force_limit_n, force_limit_b_n).f_max_n``. (4,) float64."""
+    a = min(config.f_max_n, float(force_limit_n))
+    b = min(config.f_max_n, float(force_limit_b_n))
+    return np.array([a, a, b, b])
+
+
+def _weights(config: PhysicsConfig, limits_n: np.ndarray | None) -> np.ndarray:
+    """w_i = F_i / f_max of each contact (4,): ones without per-contact limits. Raises
+    ValueError on a limit that is not positive and finite."""
+    if limits_n is None:
+        return np.ones(4)
+    limits = np.asarray(limits_n, dtype=np.float64).reshape(4)
+    if not (np.isfinite(limits).all() and (limits > 0).all()):
+        raise ValueError(f"per-contact force limits must be positive and finite, got {limits}")
+    return limits / config.f_max_n
 
 
 _SOLVED = {"Solved", "AlmostSolved"}
@@ -69,7 +109,8 @@ class PayloadResult:
     """The minimum-peak-force optimum of each pair at 1 kg.
 
     feasible : (m,) bool — a force set holds the object (solver status solved)
-    peak_force_per_kg : (m,) float64 — s* [N/kg]; NaN when not feasible
+    peak_force_per_kg : (m,) float64 — s* [N/kg] (with per-contact limits: the largest
+        ‖f_i‖ f_max / F_i); NaN when not feasible
     max_payload_kg : (m,) float64 — f_max / s* [kg]; 0 when not feasible
     forces : (m, 4, 3) float64 — optimal contact forces at 1 kg [N], object frame, contact
         order a.p1, a.p2, b.p1, b.p2; zeros when not feasible
@@ -158,7 +199,7 @@ class _Layout:
     and contact the friction cone (dim d) and the force bound (dim 4).
     """
 
-    def __init__(self, config: PhysicsConfig) -> None:
+    def __init__(self, config: PhysicsConfig, weights: np.ndarray) -> None:
         import clarabel
 
         self.d = 4 if config.torsion_m > 0.0 else 3
@@ -182,7 +223,7 @@ class _Layout:
                     dense[row + k, col + k] = -1.0
                 cones.append(clarabel.SecondOrderConeT(d))
                 row += d
-                dense[row, 0] = -1.0
+                dense[row, 0] = -weights[contact]  # ‖f_i‖ ≤ s w_i
                 for k in range(3):
                     dense[row + 1 + k, col + k] = -1.0
                 cones.append(clarabel.SecondOrderConeT(4))
@@ -219,11 +260,18 @@ def _settings(config: PhysicsConfig):
     return settings
 
 
-def solve_payload(points: np.ndarray, normals: np.ndarray, config: PhysicsConfig) -> PayloadResult:
+def solve_payload(
+    points: np.ndarray,
+    normals: np.ndarray,
+    config: PhysicsConfig,
+    contact_limits_n: np.ndarray | None = None,
+) -> PayloadResult:
     """The exact minimum-peak-force optimum of each pair at 1 kg.
 
     points : (m, 4, 3) float64 — contacts about the centre of mass, object frame [m]
     normals : (m, 4, 3) float64 — outward unit normals
+    contact_limits_n : (4,) each contact's force limit [N] (``contact_limits``; mixed pairs),
+        relative to ``config.f_max_n``; None: ``f_max_n`` for every contact
     """
     import clarabel
     import scipy.sparse as sp
@@ -231,7 +279,7 @@ def solve_payload(points: np.ndarray, normals: np.ndarray, config: PhysicsConfig
     points = np.asarray(points, dtype=np.float64)
     m = points.shape[0]
     frames = contact_frames(-np.asarray(normals, dtype=np.float64))
-    layout = _Layout(config)
+    layout = _Layout(config, _weights(config, contact_limits_n))
     values = layout.values(equality_blocks(points, frames, config.torsion_m))
     x = np.zeros((m, layout.n_var))
     status = np.empty(m, dtype=object)
@@ -325,19 +373,25 @@ def _least_squares(points: np.ndarray, target: np.ndarray):
     return G, gram_inv, gram_inv @ target
 
 
-def screen_lower(points: np.ndarray, normals: np.ndarray, config: PhysicsConfig) -> np.ndarray:
+def screen_lower(
+    points: np.ndarray,
+    normals: np.ndarray,
+    config: PhysicsConfig,
+    contact_limits_n: np.ndarray | None = None,
+) -> np.ndarray:
     """A certified lower bound L ≤ s* [N/kg] by weak duality (nominal problem).
 
-    For any y ∈ R⁶, ``−w·y = Σ f_i·G_iᵀy ≤ s Σ_i h_i(G_iᵀy)`` with h_i the support function of
-    K_i ∩ unit ball, so ``s* ≥ −w·y / Σ h_i(G_iᵀy)``; ``Σ h_i = 0 < −w·y`` certifies that no
-    force set exists (L = inf). y is tried along the lifting force, the minimum-norm solution's
-    dual ``(GGᵀ)⁻¹(−w)`` and mixes of both; ``4 s ≥ ‖Σ f_i‖ = m g`` always holds.
+    For any y ∈ R⁶, ``−w·y = Σ f_i·G_iᵀy ≤ s Σ_i w_i h_i(G_iᵀy)`` with h_i the support function
+    of K_i ∩ unit ball and w_i the contact's weight (1 without ``contact_limits_n``, as
+    ``solve_payload``), so ``s* ≥ −w·y / Σ w_i h_i(G_iᵀy)``; ``Σ w_i h_i = 0 < −w·y`` certifies
+    that no force set exists (L = inf). y is tried along the lifting force, the minimum-norm
+    solution's dual ``(GGᵀ)⁻¹(−w)`` and mixes of both; ``s Σ w_i ≥ ‖Σ f_i‖ = m g`` always holds.
     """
     points = np.asarray(points, dtype=np.float64)
     axis = _unit_axes(normals)
     target = _target(config)
     G, _, y0 = _least_squares(points, target)
-    return _lower_from(G, y0, axis, target, config)
+    return _lower_from(G, y0, axis, target, config, _weights(config, contact_limits_n))
 
 
 def _unit_axes(normals: np.ndarray) -> np.ndarray:
@@ -351,25 +405,25 @@ def _target(config: PhysicsConfig) -> np.ndarray:
     return target
 
 
-def _dual_bound(G, y, axis, target, mu: float) -> np.ndarray:
-    """``−w·y / Σ_i h_i(G_iᵀy)`` (inf when Σ h = 0 < −w·y: infeasible; 0 when −w·y ≤ 0)."""
+def _dual_bound(G, y, axis, target, mu: float, weights: np.ndarray) -> np.ndarray:
+    """``−w·y / Σ_i w_i h_i(G_iᵀy)`` (inf when Σ w h = 0 < −w·y: infeasible; 0 when −w·y ≤ 0)."""
     m = G.shape[0]
     v = np.einsum("mji,mj->mi", G, y).reshape(m, 4, 3)
-    support = _cone_support(v, axis, mu).sum(axis=1)
+    support = (_cone_support(v, axis, mu) * weights).sum(axis=1)
     gain = y @ target
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(gain > 0, np.where(support > 1e-12 * gain, gain / support, np.inf), 0.0)
 
 
-def _lower_from(G, y0, axis, target, config: PhysicsConfig) -> np.ndarray:
+def _lower_from(G, y0, axis, target, config: PhysicsConfig, weights: np.ndarray) -> np.ndarray:
     m = G.shape[0]
     lift = np.zeros((m, 6))
     lift[:, 2] = 1.0
     y0_unit = y0 / np.linalg.norm(y0, axis=1, keepdims=True)
     candidates = [lift, y0_unit] + [lift + t * y0_unit for t in (0.25, 1.0, 4.0)]
-    lower = np.full(m, config.gravity / 4.0)
+    lower = np.full(m, config.gravity / weights.sum())
     for y in candidates:
-        lower = np.maximum(lower, _dual_bound(G, y, axis, target, config.mu))
+        lower = np.maximum(lower, _dual_bound(G, y, axis, target, config.mu, weights))
     return lower
 
 
@@ -393,13 +447,15 @@ def refine_lower(
     config: PhysicsConfig,
     lower: np.ndarray,
     iterations: int = 40,
+    contact_limits_n: np.ndarray | None = None,
 ) -> np.ndarray:
     """Tighten weak-duality lower bounds by subgradient descent on the dual.
 
-    With ``−w·y`` fixed to 1 (y_fz = 1 / g), ``s* = 1 / min_y Σ_i h_i(G_iᵀy)`` (strong duality);
-    every iterate's ``1 / Σ h`` is a valid bound, the best is kept. Starts from the lifting
-    direction and the least-squares dual, whichever bounds better.
+    With ``−w·y`` fixed to 1 (y_fz = 1 / g), ``s* = 1 / min_y Σ_i w_i h_i(G_iᵀy)`` (strong
+    duality); every iterate's ``1 / Σ w h`` is a valid bound, the best is kept. Starts from the
+    lifting direction and the least-squares dual, whichever bounds better.
     """
+    weights = _weights(config, contact_limits_n)
     points = np.asarray(points, dtype=np.float64)
     axis = _unit_axes(normals)
     target = _target(config)
@@ -408,35 +464,39 @@ def refine_lower(
     lift = np.zeros((m, 6))
     lift[:, 2] = 1.0
     starts = [lift, y0]
-    bounds = [_dual_bound(G, y, axis, target, config.mu) for y in starts]
+    bounds = [_dual_bound(G, y, axis, target, config.mu, weights) for y in starts]
     y = np.where((bounds[1] > bounds[0])[:, None], starts[1], starts[0])
     y = y / (y @ target)[:, None]  # −w·y = 1
     best = np.maximum(lower, np.maximum(*bounds))
     scale = np.linalg.norm(y, axis=1, keepdims=True)
     for k in range(iterations):
         v = np.einsum("mji,mj->mi", G, y).reshape(m, 4, 3)
-        grad = np.einsum(
-            "mji,mj->mi", G.transpose(0, 2, 1), _support_gradient(v, axis, config.mu).reshape(m, 12)
-        )
+        maximiser = _support_gradient(v, axis, config.mu) * weights[:, None]
+        grad = np.einsum("mji,mj->mi", G.transpose(0, 2, 1), maximiser.reshape(m, 12))
         grad[:, 2] = 0.0  # stay on −w·y = 1
         size = np.linalg.norm(grad, axis=1, keepdims=True)
         step = 0.2 * scale / np.sqrt(k + 1.0)
         with np.errstate(divide="ignore", invalid="ignore"):
             y = y - np.nan_to_num(step * grad / size)
-        best = np.maximum(best, _dual_bound(G, y, axis, target, config.mu))
+        best = np.maximum(best, _dual_bound(G, y, axis, target, config.mu, weights))
     return best
 
 
 def screen_upper(
-    points: np.ndarray, normals: np.ndarray, config: PhysicsConfig, grid: int = 16
+    points: np.ndarray,
+    normals: np.ndarray,
+    config: PhysicsConfig,
+    grid: int = 16,
+    contact_limits_n: np.ndarray | None = None,
 ) -> np.ndarray:
     """A certified upper bound U ≥ s* [N/kg] from an explicit force set (nominal problem).
 
     The minimum-norm solution ``f₀ = Gᵀ(GGᵀ)⁻¹(−w)`` plus internal squeezing forces
     ``α z_a + β z_b`` (each grasp's cone axes projected onto the null space of G, so the sum
     still balances gravity) on a (grid × grid) grid of (α, β); the best force set inside all
-    cones (with a 1e-9 N slack) gives U, inf when none is.
+    cones (with a 1e-9 N slack) gives U = max_i ‖f_i‖ / w_i, inf when none is.
     """
+    weights = _weights(config, contact_limits_n)
     points = np.asarray(points, dtype=np.float64)
     axis = _unit_axes(normals)
     target = _target(config)
@@ -462,24 +522,36 @@ def screen_upper(
         + alpha[None, None, :, None, None] * z_b[:, None, None]
     )  # (m, grid, grid, 4, 3)
     ok = _cone_ok(forces, axis[:, None, None], config.mu, 1e-9).all(axis=-1)
-    peak = np.sqrt(np.einsum("...k,...k->...", forces, forces).max(axis=-1))
+    peak = np.sqrt((np.einsum("...k,...k->...", forces, forces) / weights**2).max(axis=-1))
     return np.where(ok, peak, np.inf).reshape(m, -1).min(axis=1)
 
 
 def screen_bounds(
-    points: np.ndarray, normals: np.ndarray, config: PhysicsConfig
+    points: np.ndarray,
+    normals: np.ndarray,
+    config: PhysicsConfig,
+    contact_limits_n: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Certified bounds ``(L, U)``, ``L ≤ s* ≤ U`` [N/kg]: ``screen_lower``, ``screen_upper``."""
-    return screen_lower(points, normals, config), screen_upper(points, normals, config)
+    limits = contact_limits_n
+    return (
+        screen_lower(points, normals, config, limits),
+        screen_upper(points, normals, config, contact_limits_n=limits),
+    )
 
 
 def screen_payload_ok(
-    points: np.ndarray, normals: np.ndarray, config: PhysicsConfig, payload_kg: float
+    points: np.ndarray,
+    normals: np.ndarray,
+    config: PhysicsConfig,
+    payload_kg: float,
+    contact_limits_n: np.ndarray | None = None,
 ) -> ScreenResult:
     """``payload_ok`` at ``payload_kg`` where the screen's bounds decide it.
 
     payload_ok ⇔ s* ≤ f_max / payload_kg: decided True when U meets that, False when L exceeds
-    it. Only valid for the nominal problem (no torsion, no tilt).
+    it. Only valid for the nominal problem (no torsion, no tilt). contact_limits_n : as
+    ``solve_payload``.
     """
     if config.torsion_m > 0.0 or config.tilt_deg > 0.0:
         m = len(points)
@@ -489,30 +561,40 @@ def screen_payload_ok(
     limit = config.f_max_n / payload_kg
     margin = config.screen_margin * limit  # near the limit the exact solver decides
     normals = np.asarray(normals, dtype=np.float64)
-    lower = screen_lower(points, normals, config)
+    limits = contact_limits_n
+    lower = screen_lower(points, normals, config, limits)
     no = lower > limit + margin
     upper = np.full(len(points), np.inf)
     maybe = np.flatnonzero(~no)  # U is needed only where L does not already say no
     if len(maybe):
-        upper[maybe] = screen_upper(points[maybe], normals[maybe], config)
+        upper[maybe] = screen_upper(points[maybe], normals[maybe], config, contact_limits_n=limits)
     yes = upper <= limit - margin
     open_ = np.flatnonzero(~(yes | no))  # still open: tighten L on the dual
     if len(open_):
-        lower[open_] = refine_lower(points[open_], normals[open_], config, lower[open_])
+        lower[open_] = refine_lower(
+            points[open_], normals[open_], config, lower[open_], contact_limits_n=limits
+        )
         no = lower > limit + margin
     return ScreenResult(lower=lower, upper=upper, decided=yes | no, payload_ok=yes)
 
 
 def decide_payload_ok(
-    points: np.ndarray, normals: np.ndarray, config: PhysicsConfig, payload_kg: float
+    points: np.ndarray,
+    normals: np.ndarray,
+    config: PhysicsConfig,
+    payload_kg: float,
+    contact_limits_n: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ``payload_ok`` at ``payload_kg``: the screen, then the exact solver for the rest.
+    """Exact ``payload_ok`` at ``payload_kg``: the screen, then the exact solver for the rest
+    (contact_limits_n : as ``solve_payload``).
 
     Returns (payload_ok (m,) bool, decided_by_screen (m,) bool).
     """
-    screen = screen_payload_ok(points, normals, config, payload_kg)
+    limits = contact_limits_n
+    screen = screen_payload_ok(points, normals, config, payload_kg, limits)
     ok = screen.payload_ok.copy()
     rest = np.flatnonzero(~screen.decided)
     if len(rest):
-        ok[rest] = solve_payload(points[rest], normals[rest], config).payload_ok(payload_kg)
+        exact = solve_payload(points[rest], normals[rest], config, limits)
+        ok[rest] = exact.payload_ok(payload_kg)
     return ok, screen.decided

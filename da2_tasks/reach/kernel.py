@@ -24,6 +24,11 @@ configuration check. A check whose two axis-aligned bounding boxes (capsules inc
 than ``arm_margin_m`` apart passes at once; the others get the exact minimum over all capsule
 pairs of segment distance − radii. A pair is reachable when some check passes; of its passing
 checks the one with the largest min(manipulability) is reported (away from singularities).
+
+Mixed pairs (``scene_reach(..., model_b=…)``, docs/grippers.md): the grippers are bolted on, so
+the left arm carries arm A's gripper and takes grasp a, the right arm carries arm B's gripper
+(its TCP offset, ``model_b.T_flange_tcp``) and takes grasp b — only the ``ab`` assignment; each
+arm solves only the grasps it can take.
 """
 
 from __future__ import annotations
@@ -786,16 +791,22 @@ def evaluate_pairs(
     grasp_b: np.ndarray,
     radius: np.ndarray,
     config: ReachConfig,
+    swap: bool = True,
 ) -> PairReach:
     """Reachability of m pairs given per-grasp solutions of both arms.
 
-    grasp_a, grasp_b : (m,) row indices into ``left`` / ``right`` (both solved for the same grasps)
+    grasp_a, grasp_b : (m,) row indices into ``left`` / ``right`` (with ``swap`` both solved for
+        the same grasps; without it grasp a's rows of ``left``, grasp b's of ``right``)
     radius : (c,) capsule radii of the arm model
+    swap : try both assignments (``ab`` and ``ba``); False: ``ab`` only (mixed pairs)
     """
     m = len(grasp_a)
     # checks: (pair, assignment, left slot, right slot) with valid solutions on both arms
-    left_grasp = np.stack([grasp_a, grasp_b], axis=1)  # (m, 2): the grasp the left arm takes
-    right_grasp = np.stack([grasp_b, grasp_a], axis=1)
+    if swap:
+        left_grasp = np.stack([grasp_a, grasp_b], axis=1)  # (m, 2): the grasp the left arm takes
+        right_grasp = np.stack([grasp_b, grasp_a], axis=1)
+    else:  # (m, 1): the left arm takes grasp a, the right arm grasp b
+        left_grasp, right_grasp = grasp_a[:, None], grasp_b[:, None]
     mask = left.valid[left_grasp][:, :, :, None] & right.valid[right_grasp][:, :, None, :]
     pair, assignment, slot_left, slot_right = np.nonzero(mask)  # row-major: deterministic order
     gl = left_grasp[pair, assignment]
@@ -901,7 +912,8 @@ class SceneReach:
     pairs: PairReach
     left: ArmSolutions
     right: ArmSolutions
-    grasp_ids: np.ndarray  # (n,) grasp id of each solved row
+    grasp_ids: np.ndarray  # (n,) grasp id of each solved row of ``left``
+    right_grasp_ids: np.ndarray  # (n',) of ``right``: ``grasp_ids`` unless the pairs are mixed
 
 
 def scene_reach(
@@ -913,6 +925,7 @@ def scene_reach(
     cloud: np.ndarray | None,
     table_size_m: tuple[float, float, float],
     config: ReachConfig,
+    model_b: ArmModel | None = None,
 ) -> SceneReach:
     """Reachability of a scene's pairs.
 
@@ -920,18 +933,29 @@ def scene_reach(
     grasp_poses : (g, 4, 4) ``T_object_tcp`` indexed by grasp id
     grasp_a, grasp_b : (m,) grasp ids of each pair
     cloud : (p, 3) the object's points in the world frame [m], or None to skip the object check
+    model_b : mixed pairs: the right arm's model, carrying arm B's gripper
+        (``setup.with_gripper(gripper_b).model``); the left arm then carries ``setup.model``'s
+        gripper and takes grasp a, the right arm grasp b (``ab`` only). None: both arms carry
+        ``setup.model``'s gripper and either may take either grasp.
     """
-    grasp_ids, inverse = np.unique(np.concatenate([grasp_a, grasp_b]), return_inverse=True)
-    rows_a, rows_b = inverse[: len(grasp_a)], inverse[len(grasp_a) :]
-    T_world_tcp = T_world_object @ np.asarray(grasp_poses)[grasp_ids]
+    mixed = model_b is not None
+    if mixed:
+        grasp_ids, rows_a = np.unique(grasp_a, return_inverse=True)
+        right_ids, rows_b = np.unique(grasp_b, return_inverse=True)
+    else:
+        grasp_ids, inverse = np.unique(np.concatenate([grasp_a, grasp_b]), return_inverse=True)
+        rows_a, rows_b = inverse[: len(grasp_a)], inverse[len(grasp_a) :]
+        right_ids = grasp_ids
+    poses = np.asarray(grasp_poses)
     table_min, table_max = table_box(table_size_m)
     obstacles = (
         np.vstack([table_min, setup.obstacle_min]),
         np.vstack([table_max, setup.obstacle_max]),
     )
+    arms = ((setup.model, grasp_ids), (model_b or setup.model, right_ids))
     left, right = (
-        solve_arm(setup.model, setup.T_world_base[k], T_world_tcp, obstacles, None, config)
-        for k in range(2)
+        solve_arm(model, base, T_world_object @ poses[ids], obstacles, None, config)
+        for base, (model, ids) in zip(setup.T_world_base, arms, strict=True)
     )
     if cloud is not None and len(cloud):
         # the object check (the costliest) only for grasps whose pair partner the other arm
@@ -939,8 +963,9 @@ def scene_reach(
         has_left = np.asarray(left.valid.any(axis=1))
         has_right = np.asarray(right.valid.any(axis=1))
         need_left = np.zeros(len(grasp_ids), dtype=bool)
-        need_right = np.zeros(len(grasp_ids), dtype=bool)
-        for on_left, on_right in ((rows_a, rows_b), (rows_b, rows_a)):
+        need_right = np.zeros(len(right_ids), dtype=bool)
+        assignments = ((rows_a, rows_b),) if mixed else ((rows_a, rows_b), (rows_b, rows_a))
+        for on_left, on_right in assignments:
             both = has_left[on_left] & has_right[on_right]
             need_left[on_left[both]] = True
             need_right[on_right[both]] = True
@@ -960,8 +985,11 @@ def scene_reach(
         left, right = check_objects(
             setup.model, [left, right], [need_left, need_right], tree, config
         )
-    pairs = evaluate_pairs(left, right, rows_a, rows_b, setup.model.capsule_radius, config)
-    return SceneReach(pairs=pairs, left=left, right=right, grasp_ids=grasp_ids)
+    radius = setup.model.capsule_radius  # the arm's capsules: the same whichever gripper
+    pairs = evaluate_pairs(left, right, rows_a, rows_b, radius, config, swap=not mixed)
+    return SceneReach(
+        pairs=pairs, left=left, right=right, grasp_ids=grasp_ids, right_grasp_ids=right_ids
+    )
 
 
 def reach_record(pair_id: np.ndarray, setup_name: str, pairs: PairReach | None) -> ScenePairReach:
