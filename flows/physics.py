@@ -4,8 +4,9 @@ The task reads the object's ``grasps`` and ``pairs`` shards and its ``objects`` 
 the mesh is watertight says where the centre of mass is), solves the minimum-peak-force problem
 of every pair (``da2_tasks.physics.payload``) and writes one shard. Its cache key holds the
 pairs shard's fingerprint (the label task's key: it changes whenever the pairs do), the
-sampling, pairs and physics config sections and the kernels' versions, so changing μ or the
-payload re-runs this stage only.
+sampling, pairs and physics config sections, arm B's gripper file with mixed pairs (each
+contact is bounded by its own gripper's force limit: ``run_physics_limits``) and the kernels'
+versions, so changing μ or the payload re-runs this stage only.
 
 ``submit_payload`` is the hook the dataset flow calls per labelled object; ``physics_flow`` /
 ``run_physics`` run the stage alone over a built warehouse (``da2 physics``).
