@@ -107,27 +107,25 @@ def candidates_scored(scorer, candidates):
     return scorer.probabilities(candidates, np.random.default_rng(0))[:, 2]
 
 
-def test_select_cli_with_checkpoint(tmp_path, chair_cloud, capsys):
+@pytest.mark.parametrize("method", [None, "model"])
+def test_select_cli_with_checkpoint(tmp_path, chair_cloud, capsys, method):
+    """With a checkpoint the default is model_lift (the model's order, its first pair whose
+    simulated lift holds on the cloud first); --method model ranks by the model alone."""
     cloud = tmp_path / "cloud.npy"
     np.save(cloud, chair_cloud[0])
     out = tmp_path / "best.json"
-    code = main(
-        [
-            "select",
-            "--cloud",
-            str(cloud),
-            "--checkpoint",
-            str(_checkpoint(tmp_path, "siamese")),
-            "--out",
-            str(out),
-            "--warehouse",
-            str(tmp_path / "none"),
-        ]
-    )
+    argv = ["select", "--cloud", str(cloud), "--checkpoint", str(_checkpoint(tmp_path, "siamese"))]
+    argv += ["--out", str(out), "--warehouse", str(tmp_path / "none")]
+    code = main(argv + ([] if method is None else ["--method", method]))
     assert code == 0, capsys.readouterr().err
     result = json.loads(out.read_text())
-    assert result["method"] == "model" and result["model_id"] == "test-siamese"
-    assert 0.0 <= result["pairs"][0]["p_good"] <= 1.0
+    assert result["method"] == (method or "model_lift") and result["model_id"] == "test-siamese"
+    first = result["pairs"][0]
+    assert 0.0 <= first["p_good"] <= 1.0
+    if method is None:  # the lift check's outcome per pair: 1 held, 0 slipped, null not tried
+        lifted = [p["cloud_lifted"] for p in result["pairs"]]
+        assert set(lifted) <= {0.0, 1.0, None}
+        assert 1.0 not in lifted or lifted[0] == 1.0  # a pair that held comes first
 
 
 def test_largest_component_drops_separate_clutter(rng):

@@ -1,6 +1,6 @@
 """``da2 select``, ``da2 export-cloud``, ``da2 closed-loop`` and ``da2 cloud-pairs``.
 
-    da2 select --cloud FILE [--checkpoint CKPT] [--method model|analytic|random] [--top-k K]
+    da2 select --cloud FILE [--checkpoint CKPT] [--method model_lift|model|analytic|...] [--top-k K]
                --out best.json [--png best.png] [--warehouse DIR]
     da2 export-cloud SCENE_ID --out cloud.npy [--warehouse DIR]
     da2 closed-loop [--checkpoint CKPT ...] [--split test] [--warehouse DIR] [--repair]
@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 from da2_tasks.config import PosFloat, PosInt, SelectConfig
+from da2_tasks.extras import install_hint, installed
 from flows.cli import common
 from flows.cli.publish import checkpoint_path
 
@@ -49,7 +50,8 @@ def register(subparsers, show, formatter_class) -> None:
         "--method",
         choices=("model", "analytic", "random", "analytic_payload", "analytic_lift", "model_lift"),
         default=None,
-        help="ranking (default: model with --checkpoint, else analytic); analytic_payload: the "
+        help="ranking (default with --checkpoint: model_lift, or model without MuJoCo; else "
+        "analytic); analytic_payload: the "
         "payload of the cloud's contacts; analytic_lift / model_lift: analytic_payload's / the "
         "model's order with its first pair whose simulated lift holds on the cloud first",
     )
@@ -203,6 +205,15 @@ def _msv_max(args, scorer) -> float:
     return FALLBACK_MSV_MAX
 
 
+def default_method(with_model: bool) -> str:
+    """The closed loop's best picker that can run here: a model's order checked by a simulated
+    lift on the cloud (``model_lift``, MuJoCo), else the model alone; without a model the
+    analytic Q (docs/learning.md, "Closed loop in simulation")."""
+    if not with_model:
+        return "analytic"
+    return "model_lift" if installed("sim") else "model"
+
+
 def cmd_select(args) -> int:
     import numpy as np
 
@@ -212,9 +223,13 @@ def cmd_select(args) -> int:
 
     started = time.perf_counter()
     config = common.load_config(args)
-    method = args.method or ("model" if args.checkpoint is not None else "analytic")
+    method = args.method or default_method(args.checkpoint is not None)
     if method in ("model", "model_lift") and args.checkpoint is None:
         return _error("select", f"--method {method} needs --checkpoint")
+    if method in ("analytic_lift", "model_lift") and not installed("sim"):
+        return _error(
+            "select", f"--method {method} lifts in MuJoCo: it needs {install_hint(['sim'])}"
+        )
     problem = _output_problem(args)
     if problem is not None:
         return _error("select", problem)
