@@ -552,11 +552,13 @@ class SelectConfig:
     # (a mirror image is an ideal antipodal contact: its payload flatters the pair).
     cloud_lift_seen_first: bool = False
     # ... each lifting this multiple of physics.payload_kg [1]: a margin for what the cloud
-    # gets wrong (the centre of mass is the mean of the seen points).
-    cloud_lift_mass_factor: Annotated[float, Range(1.0, 10.0)] = 1.0
+    # gets wrong (the centre of mass is the mean of the seen points); 1.3 was the best of
+    # 1 / 1.3 on the learn preset's validation scenes (bench/RESULTS.md).
+    cloud_lift_mass_factor: Annotated[float, Range(1.0, 10.0)] = 1.3
     # ... and when none of model_lift's tries holds, this method's first pairs are tried too
-    # ('none': the model's first pair, unchecked): the payload ranks the pairs a model doubts.
-    cloud_lift_fallback: Annotated[str, OneOf("none", "analytic_payload")] = "none"
+    # ('none': the model's first pair, unchecked): the payload ranks the pairs a model doubts
+    # (validation scenes of the learn preset: 0.64 → 0.72 success, bench/RESULTS.md).
+    cloud_lift_fallback: Annotated[str, OneOf("none", "analytic_payload")] = "analytic_payload"
     # Pairs returned by default [count].
     top_k: PosInt = 5
     # The `paper` model scores at most this many pairs (a random subset) [count]: it runs the
@@ -794,8 +796,8 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
         "cloud_lift_tries": 20,
         "cloud_lift_batch": 5,
         "cloud_lift_seen_first": False,
-        "cloud_lift_mass_factor": 1.0,
-        "cloud_lift_fallback": "none",
+        "cloud_lift_mass_factor": 1.3,
+        "cloud_lift_fallback": "analytic_payload",
     },
 }
 
