@@ -1,0 +1,147 @@
+"""The cloud lift check's settings, judged on one split's scenes (issue 20; docs/learning.md,
+"Closed loop in simulation"): how the defaults of ``select.cloud_lift_*`` were chosen.
+
+Run (after ``make learn-results``, on its warehouse; by hand, not by ``make bench``)::
+
+    .venv/bin/python bench/bench_lift_check.py --warehouse warehouse-learn \\
+        --checkpoint warehouse-learn/models/<model_id>/best.pt [--split val] [--max-scenes N]
+
+Each scene's candidates are found and labelled on the mesh once (``closed_loop.label_candidates``,
+the closed loop's own candidate set); then every variant below ranks them (``select.rank`` with
+its settings), and its pick is judged as ``da2 closed-loop`` judges: collision-free ∧ force
+closure on the mesh ∧ lifted (``closed_loop.lift_rows``, the true mesh and centre of mass, at
+``physics.payload_kg``). The defaults were chosen on split 'val'; the test split's figures are
+``da2 closed-loop``'s. Prints Markdown: success [95 % bootstrap interval over objects] and the
+failures by first cause.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime as dt
+import os
+import platform
+from pathlib import Path
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import numpy as np
+
+from da2_tasks.config import load_config
+from da2_tasks.grasps.gripper import load_gripper
+from da2_tasks.learning import closed_loop, select
+from da2_tasks.learning.candidates import ScoreReference
+from da2_tasks.learning.cloud import CloudError
+from da2_tasks.learning.evaluate import bootstrap_mean
+from da2_tasks.store.warehouse import Warehouse
+from flows.select import judged_scene
+
+# variant → (method, SelectConfig overrides): the base rankings, then the lift check's settings
+VARIANTS: dict[str, tuple[str, dict]] = {
+    "model": ("model", {}),
+    "model_lift, no margin, no fallback": (
+        "model_lift",
+        {"cloud_lift_mass_factor": 1.0, "cloud_lift_fallback": "none"},
+    ),
+    "model_lift, no margin": ("model_lift", {"cloud_lift_mass_factor": 1.0}),
+    "model_lift, 10 tries, no margin": (
+        "model_lift",
+        {"cloud_lift_mass_factor": 1.0, "cloud_lift_tries": 10},
+    ),
+    "model_lift (defaults)": ("model_lift", {}),
+    "analytic_payload": ("analytic_payload", {}),
+    "analytic_lift, no margin": ("analytic_lift", {"cloud_lift_mass_factor": 1.0}),
+    "analytic_lift (defaults)": ("analytic_lift", {}),
+}
+FAILURES = ("collision", "no_closure", "slip", "no_pick")
+
+
+def judge_variants(wh: Warehouse, scorer, reference, split: str, max_scenes: int | None):
+    """{variant: [(object_id, success, failure)]} over the split's scenes."""
+    config = load_config("learn")
+    gripper = load_gripper(config.sampling.gripper)
+    scenes = (
+        wh.connect()
+        .execute(
+            "select s.scene_id, s.object_id from scenes s join splits using (object_id) "
+            "where split = ? and s.status = 'ok' order by s.scene_id",
+            [split],
+        )
+        .fetchall()[:max_scenes]
+    )
+    results: dict[str, list] = {name: [] for name in VARIANTS}
+    for scene_id, object_id in scenes:  # one labelled candidate set per scene
+        scene = judged_scene(wh, scene_id, config, gripper)
+        try:
+            judged = closed_loop.label_candidates(
+                scene.views, scene.truth, gripper, config, reference
+            )
+        except CloudError:
+            for rows in results.values():
+                rows.append((object_id, False, "no_pick"))
+            continue
+        labels = judged.labels
+        for name, (method, overrides) in VARIANTS.items():
+            settings = dataclasses.replace(config.select, **overrides)
+            stream = closed_loop.JUDGED_METHODS.index(method) + 1
+            rng = np.random.default_rng([config.select.seed, stream])  # as the closed loop's
+            order, _, _ = select.rank(method, judged.found, rng, scorer, config.physics, settings)
+            row = int(order[0])
+            if not labels["collision_free"][row]:
+                results[name].append((object_id, False, "collision"))
+            elif not labels["true_pair"][row]:
+                results[name].append((object_id, False, "no_closure"))
+            else:
+                lifted = closed_loop.lift_rows(
+                    scene.truth.mesh,
+                    judged.grasp_labels,
+                    judged.found,
+                    judged.poses,
+                    np.array([row]),
+                    config.physics,
+                    gripper,
+                )
+                held = bool(lifted[row][0])
+                results[name].append((object_id, held, None if held else "slip"))
+    return results
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--warehouse", type=Path, required=True)
+    parser.add_argument("--checkpoint", type=Path, required=True)
+    parser.add_argument("--split", default="val")
+    parser.add_argument("--max-scenes", type=int, default=None)
+    args = parser.parse_args()
+    wh = Warehouse(args.warehouse)
+    config = load_config("learn")
+    scorer = select.ModelScorer(
+        args.checkpoint, load_gripper(config.sampling.gripper), config.select
+    )
+    meta = scorer.meta
+    reference = ScoreReference(meta.msv_max, meta.threshold_medium, meta.threshold_good)
+    results = judge_variants(wh, scorer, reference, args.split, args.max_scenes)
+    n = len(next(iter(results.values())))
+    print(f"## The cloud lift check's settings on split '{args.split}' — {dt.date.today()}\n")
+    print(
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores. "
+        f"Warehouse `{args.warehouse}`, model {meta.model_id}, {n} scenes "
+        "(`bench/bench_lift_check.py`). Success [95 % bootstrap over objects, 2000 draws, "
+        "seed 0].\n"
+    )
+    print("| variant | success | " + " | ".join(FAILURES) + " |")
+    print("|---|---|" + "---|" * len(FAILURES))
+    for name, rows in results.items():
+        objects = np.array([r[0] for r in rows])
+        success = np.array([r[1] for r in rows], dtype=np.float64)
+        interval = bootstrap_mean(success, objects, np.random.default_rng(0))
+        counts = [sum(1 for r in rows if r[2] == f) for f in FAILURES]
+        cells = " | ".join(str(c) for c in counts)
+        print(
+            f"| {name} | {interval.mean:.2f} [{interval.low:.2f}, {interval.high:.2f}] | {cells} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
