@@ -74,7 +74,10 @@ def _flip_a_byte(path: Path, keep_time: bool) -> None:
     the modification time (a disk's bit error; an edit by hand bumps it)."""
     stat = path.stat()
     data = bytearray(path.read_bytes())
-    data[len(data) // 2] ^= 0xFF
+    end = len(data)
+    if path.suffix == ".parquet":  # in the data pages, not the footer (a footer check finds that)
+        end -= 8 + int.from_bytes(data[-8:-4], "little")
+    data[end // 2] ^= 0xFF
     path.write_bytes(bytes(data))
     if keep_time:
         os.utime(path, ns=(stat.st_atime_ns, stat.st_mtime_ns))

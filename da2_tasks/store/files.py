@@ -143,7 +143,8 @@ def shard_problem(path: Path, recorded: Artefact | None) -> str | None:
     if path.suffix == ".parquet":
         try:
             rows = pq.read_metadata(path).num_rows
-        except (OSError, pa.ArrowException) as error:
+        except (OSError, ValueError, pa.ArrowException) as error:  # ValueError: a damaged
+            # footer can fail to decode a column name (UnicodeDecodeError)
             return f"not a readable Parquet file ({str(error).splitlines()[0][:80]})"
         if recorded is not None and recorded.rows is not None and rows != recorded.rows:
             return f"{rows} rows, the manifest recorded {recorded.rows}"

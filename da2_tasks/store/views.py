@@ -158,11 +158,15 @@ def _column_list(table: str, present: set[str] | None = None) -> str:
     return ", ".join(names)
 
 
-def _file_columns(paths: list[Path]) -> set[str]:
-    """Every column name the Parquet files' footers hold."""
+def _file_columns(paths: list[Path]) -> set[str] | None:
+    """Every column name the Parquet files' footers hold; None when a footer does not read (a
+    damaged file is the view's to find: ``create_views`` then falls back as it always has)."""
     import pyarrow.parquet as pq
 
-    return {name for path in paths for name in pq.read_schema(path).names}
+    try:
+        return {name for path in paths for name in pq.read_schema(path).names}
+    except Exception:  # OSError, ArrowInvalid, a damaged footer's decode error
+        return None
 
 
 def _parts_select(root: Path, table: str, version: str, parts: list[dict], stale: list[str]) -> str:
