@@ -59,6 +59,7 @@ def kernel_versions() -> dict[str, str]:
 KERNEL_MODULES["select_cloud"] = "da2_tasks.learning.cloud"
 KERNEL_MODULES["select"] = "da2_tasks.learning.select"
 KERNEL_MODULES["closed_loop"] = "da2_tasks.learning.closed_loop"
+KERNEL_MODULES["cloud_lift"] = "da2_tasks.learning.cloud_lift"  # model_lift's, analytic_lift's
 KERNEL_MODULES["freespace"] = "da2_tasks.learning.freespace"
 KERNEL_MODULES["candidates"] = "da2_tasks.learning.candidates"
 # the analytic-from-cloud reference of ``da2 evaluate``: selection's cloud scores on the crops
@@ -66,6 +67,7 @@ STAGE_KERNELS["analytic"] = ("select_cloud", "features", "crops")
 STAGE_KERNELS["closed_loop"] = (
     "closed_loop",
     "select",
+    "cloud_lift",
     "select_cloud",
     "render",
     "sampling",

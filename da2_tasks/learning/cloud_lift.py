@@ -20,11 +20,14 @@ import numpy as np
 
 from da2_tasks.config import PhysicsConfig, SelectConfig
 from da2_tasks.learning import cloud as cloud_ops
-from da2_tasks.physics.payload import gripper_limited
+
+KERNEL_VERSION = "cloud-lift-1"  # bump when the cloud's lift scene or the order it gives change
 
 
 def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: SelectConfig):
-    """Simulated lifts of candidate pairs ``rows`` on the cloud: (len(rows),) bool, held."""
+    """Simulated lifts of candidate pairs ``rows`` on the cloud: (len(rows),) bool, held.
+
+    physics : as ``select.rank`` gives it, already bounded by the gripper's force limit."""
     from da2_tasks.physics import lift
 
     rows = np.asarray(rows, dtype=np.int64)
@@ -32,10 +35,11 @@ def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: Se
         return np.zeros(0, dtype=bool)
     points = np.asarray(candidates.cloud.points, dtype=np.float64)
     grasps = np.unique(np.concatenate([candidates.index_a[rows], candidates.index_b[rows]]))
+    poses = candidates.grasps.poses[grasps]
     c1, c2, _, _, found, _ = cloud_ops.cloud_contacts(
         points,
         candidates.cloud.normals,
-        candidates.grasps.poses[grasps],
+        poses,
         candidates.max_width_m,
         config.contact_radius_m,
     )
@@ -46,13 +50,10 @@ def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: Se
         return held
     a, b = at[0][known], at[1][known]
     contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1)  # (r, 4, 3)
-    poses = candidates.grasps.poses[grasps]
     extents = points.max(axis=0) - points.min(axis=0)
     heavier = dataclasses.replace(
         physics, payload_kg=physics.payload_kg * config.cloud_lift_mass_factor
     )
-    if candidates.gripper is not None:  # its jaws press no harder than they can
-        heavier = gripper_limited(heavier, candidates.gripper.force_limit_n)
     result = lift.simulate_patches(
         points,
         lift.box_inertia(extents, heavier.payload_kg),

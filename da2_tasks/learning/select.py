@@ -39,7 +39,7 @@ from da2_tasks.learning.cloud import CloudError, NoFeasiblePair
 
 METHODS = ("model", "analytic", "random", "analytic_payload", "analytic_lift", "model_lift")
 LIFT_CHECKED = {"analytic_lift": "analytic_payload", "model_lift": "model"}  # method → its base
-KERNEL_VERSION = "select-2"  # bump when ranking or the returned poses change
+KERNEL_VERSION = "select-3"  # bump when ranking or the returned poses change
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,9 @@ class Candidates:
     timings: dict[str, float]
     counts: dict[str, int]
     max_width_m: float = 0.085  # the gripper's opening [m]: where the cloud's contacts are sought
-    gripper: Gripper | None = None  # the gripper lifted in the cloud lift check (None: the 2F-85)
+    gripper: Gripper | None = (
+        None  # bounds rank's contact forces and is the cloud lift's (None: 2F-85)
+    )
 
 
 @dataclass(frozen=True)
@@ -212,6 +214,10 @@ def rank(
     physics, config : the payload model, the lift simulator and their budgets
     Returns order (m,), the ranking score (m,) and extra per-pair arrays (model probabilities).
     """
+    if candidates.gripper is not None:  # no contact presses harder than its jaw can
+        from da2_tasks.physics.payload import gripper_limited
+
+        physics = gripper_limited(physics, candidates.gripper.force_limit_n)
     if method in LIFT_CHECKED:  # the base's order, its first pair that holds on the cloud first
         from da2_tasks.learning.cloud_lift import lift_checked
 
