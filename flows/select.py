@@ -27,8 +27,6 @@ from da2_tasks.scenes.cameras import Intrinsics
 from da2_tasks.store.warehouse import Warehouse
 from flows import keys
 
-METHODS = ("model", "analytic", "random")
-
 
 class SceneUnavailable(ValueError):
     """A scene that cannot be exported (unknown, skipped); the message is one line."""
