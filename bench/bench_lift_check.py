@@ -49,9 +49,11 @@ VARIANTS: dict[str, tuple[str, dict]] = {
         "model_lift",
         {"cloud_lift_mass_factor": 1.0, "cloud_lift_tries": 10},
     ),
+    "model_lift, one pass at 1.3×": ("model_lift", {"cloud_lift_relaxed_factor": 10.0}),
     "model_lift (defaults)": ("model_lift", {}),
     "analytic_payload": ("analytic_payload", {}),
     "analytic_lift, no margin": ("analytic_lift", {"cloud_lift_mass_factor": 1.0}),
+    "analytic_lift, one pass at 1.3×": ("analytic_lift", {"cloud_lift_relaxed_factor": 10.0}),
     "analytic_lift (defaults)": ("analytic_lift", {}),
 }
 FAILURES = ("collision", "no_closure", "slip", "no_pick")
@@ -85,7 +87,8 @@ def judge_variants(wh: Warehouse, scorer, reference, split: str, max_scenes: int
         for name, (method, overrides) in VARIANTS.items():
             settings = dataclasses.replace(config.select, **overrides)
             stream = closed_loop.JUDGED_METHODS.index(method) + 1
-            rng = np.random.default_rng([config.select.seed, stream])  # as the closed loop's
+            rng = np.random.default_rng([config.select.seed, stream])  # as the closed loop's:
+            rng.random(len(labels["score"]))  # ... whose judge draws its tie-break first
             order, _, _ = select.rank(method, judged.found, rng, scorer, config.physics, settings)
             row = int(order[0])
             if not labels["collision_free"][row]:

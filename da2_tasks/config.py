@@ -555,6 +555,13 @@ class SelectConfig:
     # gets wrong (the centre of mass is the mean of the seen points); 1.3 was the best of
     # 1 / 1.3 on the learn preset's validation scenes (bench/RESULTS.md).
     cloud_lift_mass_factor: Annotated[float, Range(1.0, 10.0)] = 1.3
+    # ... and when none of the base order's tries holds that much, the same tries are lifted
+    # again at this multiple [1] before any fallback is tried (a value ≥
+    # cloud_lift_mass_factor: no second pass, as before this field). 1.0, the payload itself:
+    # the model's pairs that hold the payload on the cloud but not the margin lift on the mesh
+    # more often than the fallback's that hold the margin (learn preset; bench/RESULTS.md,
+    # "The lift check's second pass").
+    cloud_lift_relaxed_factor: Annotated[float, Range(1.0, 10.0)] = 1.0
     # ... and when none of model_lift's tries holds, this method's first pairs are tried too
     # ('none': the model's first pair, unchecked): the payload ranks the pairs a model doubts
     # (validation scenes of the learn preset: 0.64 → 0.72 success, bench/RESULTS.md).

@@ -154,6 +154,41 @@ def test_lift_check_reorders_only_by_a_held_lift_on_the_cloud(scene):
         np.testing.assert_array_equal(order, base)
 
 
+def test_lift_check_second_pass_lifts_the_same_tries_lighter_before_the_fallback(scene):
+    """A first pass no pair can hold (10 × the payload on two grippers' friction) leaves the
+    second: the order is then exactly a single pass at the relaxed factor's, on the same tries;
+    a relaxed factor ≥ the margin is no second pass; the fallback's pairs come only after."""
+    from da2_tasks.learning.cloud_lift import lift_checked
+    from da2_tasks.learning.select import rank
+
+    views, _, _ = scene
+    found = find_candidates(views, load_gripper(), _select(), REFERENCE.msv_max)
+    base, _, _ = rank(
+        "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, _select()
+    )
+    fallback, _, _ = rank("analytic", found, np.random.default_rng(0), None, CONFIG.physics)
+    tries = dict(cloud_lift_tries=4, cloud_lift_batch=2)
+    two = _select(cloud_lift_mass_factor=10.0, cloud_lift_relaxed_factor=1.0, **tries)
+    one = _select(cloud_lift_mass_factor=1.0, cloud_lift_relaxed_factor=10.0, **tries)
+    order, outcome = lift_checked(found, base, CONFIG.physics, two)
+    single, single_outcome = lift_checked(found, base, CONFIG.physics, one)
+    np.testing.assert_array_equal(order, single)
+    relaxed = np.isfinite(single_outcome)  # each pair's outcome is its last lift's
+    np.testing.assert_array_equal(outcome[relaxed], single_outcome[relaxed])
+    assert (outcome[~relaxed & np.isfinite(outcome)] == 0).all()  # slipped at 10 × only
+    heavy_only = _select(cloud_lift_mass_factor=10.0, cloud_lift_relaxed_factor=10.0, **tries)
+    order, outcome = lift_checked(found, base, CONFIG.physics, heavy_only)
+    np.testing.assert_array_equal(order, base)  # nothing holds 10 ×: the base order unchanged
+    assert (outcome[np.isfinite(outcome)] == 0).all() and np.isfinite(outcome).sum() == 4
+    order, outcome = lift_checked(found, base, CONFIG.physics, two, fallback)
+    tried = set(np.flatnonzero(np.isfinite(outcome)))
+    first_tries = set(base[found.analytic["force_closure"][base]][:4])
+    if (single_outcome == 1).any():  # the relaxed pass held: the fallback was never lifted
+        assert tried == first_tries and order[0] in first_tries
+    else:  # then the fallback's first closing pairs, at the margin (none can hold 10 ×)
+        assert first_tries < tried and np.array_equal(order, base)
+
+
 def test_bad_inputs_give_one_line(scene):
     views, truth, _ = scene
     rng = np.random.default_rng(0)

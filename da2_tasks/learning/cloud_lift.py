@@ -8,8 +8,10 @@ the cloud's voxels near its contact segment (``physics.lift.simulate_patches``, 
 patches the dataset's lifts build from a fine mesh), its contacts where the fingers meet the
 cloud (``cloud.cloud_contacts``, mirrored where one side is unseen), the centre of mass at the
 canonical origin (the mean of the object's points), the inertia that of the cloud's bounding
-box at the lifted mass. The first pair whose simulated lift holds comes first; the rest keep
-their order. No mesh, no true pose: what a robot could run before it moves.
+box at the lifted mass. The first pair whose simulated lift holds a margin above the payload
+comes first — or, when none of the base's tries does, the first that holds the payload itself,
+before any fallback order is tried; the rest keep their order. No mesh, no true pose: what a
+robot could run before it moves.
 """
 
 from __future__ import annotations
@@ -21,11 +23,14 @@ import numpy as np
 from da2_tasks.config import PhysicsConfig, SelectConfig
 from da2_tasks.learning import cloud as cloud_ops
 
-KERNEL_VERSION = "cloud-lift-1"  # bump when the cloud's lift scene or the order it gives change
+KERNEL_VERSION = "cloud-lift-2"  # bump when the cloud's lift scene or the order it gives change
 
 
-def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: SelectConfig):
-    """Simulated lifts of candidate pairs ``rows`` on the cloud: (len(rows),) bool, held.
+def cloud_lifts(
+    candidates, rows: np.ndarray, physics: PhysicsConfig, config: SelectConfig, mass_factor: float
+):
+    """Simulated lifts of candidate pairs ``rows`` on the cloud, of an object ``mass_factor`` ×
+    ``physics.payload_kg`` heavy: (len(rows),) bool, held.
 
     physics : as ``select.rank`` gives it, already bounded by the gripper's force limit."""
     from da2_tasks.physics import lift
@@ -51,9 +56,7 @@ def cloud_lifts(candidates, rows: np.ndarray, physics: PhysicsConfig, config: Se
     a, b = at[0][known], at[1][known]
     contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1)  # (r, 4, 3)
     extents = points.max(axis=0) - points.min(axis=0)
-    heavier = dataclasses.replace(
-        physics, payload_kg=physics.payload_kg * config.cloud_lift_mass_factor
-    )
+    heavier = dataclasses.replace(physics, payload_kg=physics.payload_kg * mass_factor)
     result = lift.simulate_patches(
         points,
         lift.box_inertia(extents, heavier.payload_kg),
@@ -75,25 +78,31 @@ def lift_checked(
 ) -> tuple[np.ndarray, np.ndarray]:
     """``order`` with the first pair whose lift holds on the cloud moved to the front.
 
-    Tries the first ``cloud_lift_tries`` pairs of ``order`` that close on the cloud (analytic
-    force closure), then — with a ``fallback`` order — the first ``cloud_lift_tries`` of that
-    order not tried yet, ``cloud_lift_batch`` at a time, until one holds; none holding leaves the
-    order as it was. Returns the order (m,) and each pair's outcome (m,) float: 1 held, 0
-    slipped, NaN not tried.
+    Passes, each ``cloud_lift_batch`` pairs at a time and stopped by the first pair that holds:
+    the first ``cloud_lift_tries`` pairs of ``order`` that close on the cloud (analytic force
+    closure), lifting ``cloud_lift_mass_factor`` × the payload; the same pairs again at
+    ``cloud_lift_relaxed_factor`` (when lighter); then, with a ``fallback`` order, the
+    first ``cloud_lift_tries`` of that order not tried yet, at ``cloud_lift_mass_factor``. None
+    holding leaves the order as it was. Returns the order (m,) and each pair's outcome (m,)
+    float: 1 held, 0 slipped (in its last lift), NaN not tried.
     """
     order = np.asarray(order, dtype=np.int64)
     outcome = np.full(len(order), np.nan)
     closing = _first_closing(candidates, order, config)
+    passes = [(closing, config.cloud_lift_mass_factor)]
+    if config.cloud_lift_relaxed_factor < config.cloud_lift_mass_factor:
+        passes.append((closing, config.cloud_lift_relaxed_factor))
     if fallback is not None:
         more = _first_closing(candidates, np.asarray(fallback, dtype=np.int64), config, closing)
-        closing = np.concatenate([closing, more])
-    for start in range(0, len(closing), config.cloud_lift_batch):  # batches, until one holds
-        batch = closing[start : start + config.cloud_lift_batch]
-        held = cloud_lifts(candidates, batch, physics, config)
-        outcome[batch] = held
-        if held.any():
-            first = batch[int(np.argmax(held))]
-            return np.concatenate([[first], order[order != first]]), outcome
+        passes.append((more, config.cloud_lift_mass_factor))
+    for rows, factor in passes:
+        for start in range(0, len(rows), config.cloud_lift_batch):  # batches, until one holds
+            batch = rows[start : start + config.cloud_lift_batch]
+            held = cloud_lifts(candidates, batch, physics, config, factor)
+            outcome[batch] = held
+            if held.any():
+                first = batch[int(np.argmax(held))]
+                return np.concatenate([[first], order[order != first]]), outcome
     return order, outcome
 
 
