@@ -10,9 +10,9 @@ Each scene's candidates are found and labelled on the mesh once (``closed_loop.l
 the closed loop's own candidate set); then every variant below ranks them (``select.rank`` with
 its settings), and its pick is judged as ``da2 closed-loop`` judges: collision-free ∧ force
 closure on the mesh ∧ lifted (``closed_loop.lift_rows``, the true mesh and centre of mass, at
-``physics.payload_kg``). The defaults were chosen on split 'val'; the test split's figures are
-``da2 closed-loop``'s. Prints Markdown: success [95 % bootstrap interval over objects] and the
-failures by first cause.
+``physics.payload_kg``). The defaults were chosen on splits 'train' and 'val' (bench/RESULTS.md,
+phases 3 and 4); the test split's figures are ``da2 closed-loop``'s. Prints Markdown: success
+[95 % bootstrap interval over objects] and the failures by first cause.
 """
 
 from __future__ import annotations

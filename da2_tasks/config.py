@@ -559,8 +559,8 @@ class SelectConfig:
     # again at this multiple [1] before any fallback is tried (a value ≥
     # cloud_lift_mass_factor: no second pass, as before this field). 1.0, the payload itself:
     # the model's pairs that hold the payload on the cloud but not the margin lift on the mesh
-    # more often than the fallback's that hold the margin (learn preset; bench/RESULTS.md,
-    # "The lift check's second pass").
+    # more often than the fallback's that hold the margin (learn preset, per pair: 0.67 vs
+    # 0.58 on training scenes, 0.75 vs 0.59 on validation; docs/learning.md).
     cloud_lift_relaxed_factor: Annotated[float, Range(1.0, 10.0)] = 1.0
     # ... and when none of model_lift's tries holds, this method's first pairs are tried too
     # ('none': the model's first pair, unchecked): the payload ranks the pairs a model doubts
