@@ -805,6 +805,8 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
         "cloud_lift_seen_first": False,
         "cloud_lift_mass_factor": 1.3,
         "cloud_lift_fallback": "analytic_payload",
+        # (its picks changed with the cloud_lift kernel's version: cloud-lift-2)
+        "cloud_lift_relaxed_factor": 1.0,
     },
 }
 
