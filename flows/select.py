@@ -345,14 +345,16 @@ def run_closed_loop(
     checkpoints: list[Path] | None = None,
     split: str = "test",
     repair: bool = False,
+    task_runner=None,
 ) -> dict:
-    """``closed_loop`` over a warehouse (``flows.stage.run_in_warehouse``); ``checkpoints``
-    None: the warehouse's latest model."""
+    """``closed_loop`` over a warehouse (``flows.stage.run_in_warehouse``, on ``task_runner``:
+    None, its default threads); ``checkpoints`` None: the warehouse's latest model."""
     from flows.stage import run_in_warehouse
 
     return run_in_warehouse(
         closed_loop,
         warehouse,
+        task_runner,
         config=config,
         checkpoints=None if checkpoints is None else [str(Path(c).resolve()) for c in checkpoints],
         split=split,

@@ -12,7 +12,10 @@ through ``run_in_warehouse``:
 - **the Prefect API**: ``PREFECT_API_URL`` when set, else a temporary server started for the run
   and tied to this process by the parent-death signal (``flows.server``): a ``kill -9`` of the
   command leaves no server behind.
-- **the task runner**: the flow's own (threads) unless one is given (processes, Dask).
+- **the task runner**: the one given (processes, Dask), else a pool of ``DEFAULT_WORKERS``
+  threads — never Prefect's own default, whose thread pool is unbounded: every task of a
+  closed loop or a cloud-pairs run was in flight at once, each holding its scene (cloud-pairs
+  on the learn preset peaked at 16.6 GB).
 - **nothing leaks**: the API's environment variables (which workers inherit) and settings are
   set for the duration of the run only; ``os.environ`` and Prefect's settings are as they were
   when it returns, whatever happened.
@@ -451,6 +454,12 @@ def environment(updates: Mapping[str, str]) -> Iterator[None]:
                 os.environ[name] = value
 
 
+# Concurrent tasks of a stage run given no task runner [count]: as `--workers`' default; the
+# per-scene stages keep one scene in memory per thread, and rendering (one GL thread) and the
+# GIL serialise much of a task, so more threads than cores buy memory, not speed.
+DEFAULT_WORKERS = 2
+
+
 def run_in_warehouse(
     flow: Any,
     root: Path,
@@ -463,7 +472,7 @@ def run_in_warehouse(
 ) -> Any:
     """Run ``flow(warehouse=<root>, **parameters)`` with its result storage in the warehouse's
     cache, reporting to the Prefect API (a temporary server tied to this process when none is
-    set), on ``task_runner`` (None: the flow's own). Returns what the flow returns.
+    set), on ``task_runner`` (None: ``DEFAULT_WORKERS`` threads). Returns what the flow returns.
 
     notify : told (one line) when a temporary server is being started
     on_api : called with the warehouse once the API is up, before the flow starts (the dataset
@@ -488,8 +497,11 @@ def run_in_warehouse(
         "result_storage": wh.cache_dir,  # a path: Prefect's LocalFileSystem of that folder
         "persist_result": False,  # the flow's own return value: not a cache record
     }
-    if task_runner is not None:
-        options["task_runner"] = task_runner
+    if task_runner is None:
+        from prefect.task_runners import ThreadPoolTaskRunner
+
+        task_runner = ThreadPoolTaskRunner(max_workers=DEFAULT_WORKERS)
+    options["task_runner"] = task_runner
     name, run_tags = run_name(flow.name, wh.root, parameters.get("preset"))
     flow_fn = flow.with_options(flow_run_name=lambda: name, **options)  # no str.format
     with prefect_api(on_start=notify) as api_env, environment(api_env):

@@ -347,3 +347,39 @@ def test_process_and_dask_workers_keep_their_records_in_the_warehouse(small, tmp
     assert _state() == before
     again = run_physics(root, config, task_runner())
     assert again["n_cached"] == 2 and again["n_executed"] == 0
+
+
+def test_a_stage_given_no_runner_keeps_default_workers_tasks_in_flight(tmp_path):
+    """Prefect's own thread pool is unbounded (every scene of a closed loop or cloud-pairs run
+    in flight at once: 16.6 GB on the learn preset); run_in_warehouse's default holds at most
+    DEFAULT_WORKERS tasks at a time — and a runner given still wins."""
+    import threading
+    import time
+
+    from prefect import flow, task
+    from prefect.task_runners import ThreadPoolTaskRunner
+
+    from flows.stage import DEFAULT_WORKERS, run_in_warehouse
+
+    lock, state = threading.Lock(), {"now": 0, "most": 0}
+
+    @task(persist_result=False, cache_policy=None)
+    def hold(k: int) -> int:
+        with lock:
+            state["now"] += 1
+            state["most"] = max(state["most"], state["now"])
+        time.sleep(0.2)
+        with lock:
+            state["now"] -= 1
+        return k
+
+    @flow(name="in-flight")
+    def in_flight(warehouse: str, n: int) -> list[int]:
+        return [f.result() for f in [hold.submit(k) for k in range(n)]]
+
+    assert run_in_warehouse(in_flight, tmp_path / "wh", record=False, n=8) == list(range(8))
+    assert state["most"] == DEFAULT_WORKERS
+    state["most"] = 0
+    wide = ThreadPoolTaskRunner(max_workers=4)
+    assert run_in_warehouse(in_flight, tmp_path / "wh", wide, record=False, n=8) == list(range(8))
+    assert state["most"] == 4

@@ -3,8 +3,10 @@
     da2 select --cloud FILE [--checkpoint CKPT] [--method model_lift|model|analytic|...] [--top-k K]
                --out best.json [--png best.png] [--warehouse DIR]
     da2 export-cloud SCENE_ID --out cloud.npy [--warehouse DIR]
-    da2 closed-loop [--checkpoint CKPT ...] [--split test] [--warehouse DIR] [--repair]
-    da2 cloud-pairs [--split train,val,test] [--max-scenes N] [--warehouse DIR] [--repair]
+    da2 closed-loop [--checkpoint CKPT ...] [--split test] [--workers N] [--warehouse DIR]
+                    [--repair]
+    da2 cloud-pairs [--split train,val,test] [--max-scenes N] [--workers N] [--warehouse DIR]
+                    [--repair]
 
 ``select`` takes a raw cloud in a camera frame (.npy, .npz with one N×3 array or ``points``,
 .ply; metres, OpenCV axes) and writes the top-k pairs as two ``T_cam_tcp`` each (JSON) and a
@@ -103,6 +105,7 @@ def register(subparsers, show, formatter_class) -> None:
     c.add_argument(
         "--split", default="test", help="splits.split whose scenes are checked ('all': every scene)"
     )
+    _workers_arg(c)
     common.repair_arg(c)
 
     q = common.command(
@@ -125,7 +128,25 @@ def register(subparsers, show, formatter_class) -> None:
         default=None,
         help="label only the first N scenes (by scene id): a smoke run (None: all)",
     )
+    _workers_arg(q)
     common.repair_arg(q)
+
+
+def _workers_arg(parser) -> None:
+    from flows.stage import DEFAULT_WORKERS
+
+    parser.add_argument(
+        "--workers",
+        type=common.flag(PosInt),
+        default=DEFAULT_WORKERS,
+        help="scenes judged at once (threads), ≥ 1: each holds its scene in memory",
+    )
+
+
+def _runner(args):
+    from prefect.task_runners import ThreadPoolTaskRunner
+
+    return ThreadPoolTaskRunner(max_workers=args.workers)
 
 
 FALLBACK_MSV_MAX = 0.048  # σ_m normaliser [m] when neither checkpoint nor warehouse gives one:
@@ -353,7 +374,7 @@ def cmd_closed_loop(args) -> int:
     started, since = time.perf_counter(), common.stage_start()
     try:
         summary = run_closed_loop(
-            args.warehouse, config, args.checkpoint, args.split, repair=args.repair
+            args.warehouse, config, args.checkpoint, args.split, args.repair, _runner(args)
         )
     except SceneUnavailable as error:
         return _error("closed-loop", str(error))
@@ -409,7 +430,7 @@ def cmd_cloud_pairs(args) -> int:
     started, cpu, since = time.perf_counter(), time.process_time(), common.stage_start()
     try:
         summary = run_cloud_pairs(
-            args.warehouse, config, splits, args.max_scenes, repair=args.repair
+            args.warehouse, config, splits, args.max_scenes, _runner(args), args.repair
         )
     except SceneUnavailable as error:
         return _error("cloud-pairs", str(error))
