@@ -86,4 +86,9 @@ KERNEL_MODULES["reach"] = "da2_tasks.reach.kernel"
 STAGE_KERNELS["reach"] = ("reach",)
 # cloud_pairs: selection's candidates on both cameras, labelled on the mesh, lifted (issue 20)
 KERNEL_MODULES["cloud_pairs"] = "da2_tasks.learning.cloud_pairs"
-STAGE_KERNELS["cloud_pairs"] = (*STAGE_KERNELS["closed_loop"], "features", "cloud_pairs")
+# (not the cloud lift check: cloud_pairs ranks no candidate)
+STAGE_KERNELS["cloud_pairs"] = (
+    *(k for k in STAGE_KERNELS["closed_loop"] if k != "cloud_lift"),
+    "features",
+    "cloud_pairs",
+)

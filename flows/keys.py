@@ -29,7 +29,13 @@ from collections.abc import Collection, Sequence
 from pathlib import Path
 from typing import Any
 
-from da2_tasks.config import PhysicsConfig, RunConfig, TrainConfig, train_config_hash
+from da2_tasks.config import (
+    KEY_NEUTRAL_FIELDS,
+    PhysicsConfig,
+    RunConfig,
+    TrainConfig,
+    train_config_hash,
+)
 from da2_tasks.grasps.gripper import gripper_sha256
 from da2_tasks.objects import ingest
 from da2_tasks.store.refs import ObjectRef
@@ -336,16 +342,28 @@ def judged_config_hash(config: RunConfig) -> str:
     return hash_key(scene_stage_hash(config), config.stage_hash("score", "select", "physics"))
 
 
+# The lift-checked methods' settings at their key-neutral values: what cloud_pairs' key hashes
+# whatever they are (no candidate, label or lift of that stage reads them).
+LIFT_CHECK_NEUTRAL = {
+    name: value
+    for name, value in KEY_NEUTRAL_FIELDS["select"].items()
+    if name.startswith("cloud_lift_")
+}
+
+
 def cloud_pairs_key(
     scene_id: str, warehouse: str | Path, config: RunConfig, reference: Sequence[float]
 ) -> str:
     """The scene's ``scenes`` shard fingerprint (its render key: every upstream input), the
-    judged config, the gripper, the score reference (σ_m normaliser, class thresholds)."""
+    judged config but the lift check's settings (cloud_pairs ranks nothing: tuning the check
+    re-runs the closed loop, not this stage), the gripper, the score reference (σ_m
+    normaliser, class thresholds)."""
+    unchecked = dataclasses.replace(config.select, **LIFT_CHECK_NEUTRAL)
     return stage_key(
         "cloud-pairs",
         scene_id,
         _fingerprint(warehouse, "scenes", scene_id),
-        judged_config_hash(config),
+        judged_config_hash(dataclasses.replace(config, select=unchecked)),
         gripper_hash(config.sampling.gripper),
         repr(tuple(float(v) for v in reference)),
     )

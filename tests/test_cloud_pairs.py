@@ -10,7 +10,7 @@ import shutil
 import numpy as np
 import pytest
 
-from da2_tasks.config import RunConfig, SceneConfig
+from da2_tasks.config import RunConfig, SceneConfig, load_config
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.learning import closed_loop
 from da2_tasks.learning.candidates import ScoreReference
@@ -283,3 +283,35 @@ def test_the_stage_writes_a_shard_per_scene_cached_deterministic_and_one_line_pe
     assert broken["n_failed"] == 0 and len(broken["skipped"]) == 1
     assert "no feasible pair" in broken["skipped"][0] and "\n" not in broken["skipped"][0]
     assert wh.read("cloud_pairs", scene_ids[0]).num_rows == 0
+
+
+def test_the_lift_checks_settings_rekey_the_closed_loop_not_cloud_pairs(tmp_path):
+    """cloud_pairs ranks no candidate: tuning select.cloud_lift_* (or the cloud_lift kernel)
+    re-runs the closed loop, whose picks it changes, and never this 20-minute stage; a setting
+    cloud_pairs does read (the voxel grid) re-keys both."""
+    from flows import keys
+
+    config, reference, where = load_config("learn"), (0.08, 0.5, 0.6), tmp_path / "wh"
+    checked = dataclasses.replace(
+        config,
+        select=dataclasses.replace(
+            config.select, cloud_lift_mass_factor=2.0, cloud_lift_relaxed_factor=1.5
+        ),
+    )
+    voxels = dataclasses.replace(
+        config, select=dataclasses.replace(config.select, voxel_size_m=0.004)
+    )
+
+    def both(c):
+        return (
+            keys.cloud_pairs_key("s", where, c, reference),
+            keys.closed_loop_key("s", where, c, [], reference),
+        )
+
+    (pairs, loop), (pairs_checked, loop_checked) = both(config), both(checked)
+    assert pairs_checked == pairs and loop_checked != loop
+    pairs_voxels, loop_voxels = both(voxels)
+    assert pairs_voxels != pairs and loop_voxels != loop
+    assert set(keys.LIFT_CHECK_NEUTRAL) == {
+        f.name for f in dataclasses.fields(config.select) if f.name.startswith("cloud_lift_")
+    }  # every setting of the check, at the value its key leaves out
