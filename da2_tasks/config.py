@@ -779,6 +779,13 @@ class RunConfig:
         return _hash_json(self.key_dict())
 
 
+# Tasks a stage run holds in flight when given no task runner [count] (``flows.stage``; the
+# default of `--workers` of the per-scene commands): each per-scene task keeps its scene in
+# memory, and rendering (one GL thread) and the GIL serialise much of a task, so more threads
+# than cores buy memory, not speed. Prefect's own default thread pool is unbounded.
+DEFAULT_WORKERS = 2
+
+
 # Fields that change how a stage runs but never what it produces: left out of cache keys, so
 # running with other settings reuses the cache.
 EXECUTION_ONLY_FIELDS: dict[str, frozenset[str]] = {

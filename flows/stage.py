@@ -12,10 +12,10 @@ through ``run_in_warehouse``:
 - **the Prefect API**: ``PREFECT_API_URL`` when set, else a temporary server started for the run
   and tied to this process by the parent-death signal (``flows.server``): a ``kill -9`` of the
   command leaves no server behind.
-- **the task runner**: the one given (processes, Dask), else a pool of ``DEFAULT_WORKERS``
-  threads — never Prefect's own default, whose thread pool is unbounded: every task of a
-  closed loop or a cloud-pairs run was in flight at once, each holding its scene (cloud-pairs
-  on the learn preset peaked at 16.6 GB).
+- **the task runner**: the one given (processes, Dask), else a pool of
+  ``config.DEFAULT_WORKERS`` threads — never Prefect's own default, whose thread pool is
+  unbounded: every task of a closed loop or a cloud-pairs run was in flight at once, each
+  holding its scene (cloud-pairs on the learn preset peaked at 16.6 GB).
 - **nothing leaks**: the API's environment variables (which workers inherit) and settings are
   set for the duration of the run only; ``os.environ`` and Prefect's settings are as they were
   when it returns, whatever happened.
@@ -56,6 +56,7 @@ from typing import Any
 
 from prefect.context import FlowRunContext
 
+from da2_tasks.config import DEFAULT_WORKERS
 from da2_tasks.store.files import remove_abandoned_temp_files
 from da2_tasks.store.refs import Artefact
 from da2_tasks.store.warehouse import Warehouse, check_manifest
@@ -454,12 +455,6 @@ def environment(updates: Mapping[str, str]) -> Iterator[None]:
                 os.environ[name] = value
 
 
-# Concurrent tasks of a stage run given no task runner [count]: as `--workers`' default; the
-# per-scene stages keep one scene in memory per thread, and rendering (one GL thread) and the
-# GIL serialise much of a task, so more threads than cores buy memory, not speed.
-DEFAULT_WORKERS = 2
-
-
 def run_in_warehouse(
     flow: Any,
     root: Path,
@@ -472,7 +467,8 @@ def run_in_warehouse(
 ) -> Any:
     """Run ``flow(warehouse=<root>, **parameters)`` with its result storage in the warehouse's
     cache, reporting to the Prefect API (a temporary server tied to this process when none is
-    set), on ``task_runner`` (None: ``DEFAULT_WORKERS`` threads). Returns what the flow returns.
+    set), on ``task_runner`` (None: ``config.DEFAULT_WORKERS`` threads). Returns what the flow
+    returns.
 
     notify : told (one line) when a temporary server is being started
     on_api : called with the warehouse once the API is up, before the flow starts (the dataset

@@ -359,7 +359,8 @@ def test_a_stage_given_no_runner_keeps_default_workers_tasks_in_flight(tmp_path)
     from prefect import flow, task
     from prefect.task_runners import ThreadPoolTaskRunner
 
-    from flows.stage import DEFAULT_WORKERS, run_in_warehouse
+    from da2_tasks.config import DEFAULT_WORKERS
+    from flows.stage import run_in_warehouse
 
     lock, state = threading.Lock(), {"now": 0, "most": 0}
 

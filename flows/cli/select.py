@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from da2_tasks.config import PosFloat, PosInt, SelectConfig
+from da2_tasks.config import DEFAULT_WORKERS, PosFloat, PosInt, SelectConfig
 from da2_tasks.extras import install_hint, installed
 from flows.cli import common
 from flows.cli.publish import checkpoint_path
@@ -133,8 +133,6 @@ def register(subparsers, show, formatter_class) -> None:
 
 
 def _workers_arg(parser) -> None:
-    from flows.stage import DEFAULT_WORKERS
-
     parser.add_argument(
         "--workers",
         type=common.flag(PosInt),
