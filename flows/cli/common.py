@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from da2_tasks.config import (
+    DEFAULT_WORKERS,
     PRESETS,
     ConfigError,
     NonNegFloat,
@@ -165,6 +166,24 @@ def repair_arg(parser: argparse.ArgumentParser) -> None:
         "changed since: what this command wrote that is damaged, even with its size and time "
         "kept, is written again (give the flags it was run with)",
     )
+
+
+def workers_arg(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--workers`` of the stage commands that run one task per object or scene in threads
+    (``config.DEFAULT_WORKERS`` by default: Prefect's own pool would be unbounded)."""
+    parser.add_argument(
+        "--workers",
+        type=flag(PosInt),
+        default=DEFAULT_WORKERS,
+        help=f"{what} at once (threads), ≥ 1: each holds its inputs in memory",
+    )
+
+
+def thread_runner(args: argparse.Namespace) -> Any:
+    """The thread pool of ``--workers`` (``workers_arg``); Prefect imported here only."""
+    from prefect.task_runners import ThreadPoolTaskRunner
+
+    return ThreadPoolTaskRunner(max_workers=args.workers)
 
 
 def overwrite_arg(parser: argparse.ArgumentParser) -> None:

@@ -1,8 +1,9 @@
 """``da2 physics``: the force-optimised payload of every pair (table ``pair_physics``).
 
 da2 physics [--warehouse DIR] [--preset …] [--config FILE]   (μ, f_max, payload: [physics])
-            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]] [--repair]
-da2 lift [--pairs-per-object N] [--payload-kg KG] [--repair]   simulated lifts (MuJoCo), pair_lifts
+            [--payload-kg KG] [--mu MU] [--report [--bootstrap N]] [--workers N] [--repair]
+da2 lift [--pairs-per-object N] [--payload-kg KG] [--workers N] [--repair]   simulated lifts
+    (MuJoCo), pair_lifts
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=1000,
         help="bootstrap replicates, ≥ 1 (seeded by --seed)",
     )
+    common.workers_arg(p, "objects solved")
     common.repair_arg(p)
 
     p = common.command(
@@ -70,6 +72,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=None,
         help="simulated mass [kg] (None: the config's, 6)",
     )
+    common.workers_arg(p, "objects lifted")
     common.repair_arg(p)
 
 
@@ -90,7 +93,13 @@ def cmd_lift(args) -> int:
     from flows.physics import run_lifts
 
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_lifts(args.warehouse, config, payload_kg=args.payload_kg, repair=args.repair)
+    summary = run_lifts(
+        args.warehouse,
+        config,
+        common.thread_runner(args),
+        payload_kg=args.payload_kg,
+        repair=args.repair,
+    )
     mass = config.physics.payload_kg if args.payload_kg is None else args.payload_kg
     common.finish_stage("lift", args.warehouse, since, config)
     common.print_failures(summary["failures"])
@@ -112,7 +121,7 @@ def cmd_physics(args) -> int:
     from flows.physics import run_physics
 
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_physics(args.warehouse, config, repair=args.repair)
+    summary = run_physics(args.warehouse, config, common.thread_runner(args), repair=args.repair)
     common.finish_stage("physics", args.warehouse, since, config)
     common.print_failures(summary["failures"])
     elapsed = time.perf_counter() - started

@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from da2_tasks.config import DEFAULT_WORKERS, PosFloat, PosInt, SelectConfig
+from da2_tasks.config import PosFloat, PosInt, SelectConfig
 from da2_tasks.extras import install_hint, installed
 from flows.cli import common
 from flows.cli.publish import checkpoint_path
@@ -105,7 +105,7 @@ def register(subparsers, show, formatter_class) -> None:
     c.add_argument(
         "--split", default="test", help="splits.split whose scenes are checked ('all': every scene)"
     )
-    _workers_arg(c)
+    common.workers_arg(c, "scenes judged")
     common.repair_arg(c)
 
     q = common.command(
@@ -128,23 +128,8 @@ def register(subparsers, show, formatter_class) -> None:
         default=None,
         help="label only the first N scenes (by scene id): a smoke run (None: all)",
     )
-    _workers_arg(q)
+    common.workers_arg(q, "scenes labelled")
     common.repair_arg(q)
-
-
-def _workers_arg(parser) -> None:
-    parser.add_argument(
-        "--workers",
-        type=common.flag(PosInt),
-        default=DEFAULT_WORKERS,
-        help="scenes judged at once (threads), ≥ 1: each holds its scene in memory",
-    )
-
-
-def _runner(args):
-    from prefect.task_runners import ThreadPoolTaskRunner
-
-    return ThreadPoolTaskRunner(max_workers=args.workers)
 
 
 FALLBACK_MSV_MAX = 0.048  # σ_m normaliser [m] when neither checkpoint nor warehouse gives one:
@@ -372,7 +357,12 @@ def cmd_closed_loop(args) -> int:
     started, since = time.perf_counter(), common.stage_start()
     try:
         summary = run_closed_loop(
-            args.warehouse, config, args.checkpoint, args.split, args.repair, _runner(args)
+            args.warehouse,
+            config,
+            args.checkpoint,
+            args.split,
+            args.repair,
+            common.thread_runner(args),
         )
     except SceneUnavailable as error:
         return _error("closed-loop", str(error))
@@ -428,7 +418,7 @@ def cmd_cloud_pairs(args) -> int:
     started, cpu, since = time.perf_counter(), time.process_time(), common.stage_start()
     try:
         summary = run_cloud_pairs(
-            args.warehouse, config, splits, args.max_scenes, _runner(args), args.repair
+            args.warehouse, config, splits, args.max_scenes, common.thread_runner(args), args.repair
         )
     except SceneUnavailable as error:
         return _error("cloud-pairs", str(error))
