@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+from da2_tasks.config import DEFAULT_WORKERS
 from flows.cli import common
 
 ADDRESS_PROBE_TIMEOUT_S = 3.0  # a --dask-address that accepts no connection in this is down
@@ -55,7 +56,7 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument(
         "--workers",
         type=common.positive_int,
-        default=2,
+        default=DEFAULT_WORKERS,
         help="concurrent tasks, ≥ 1 (thread/process/local dask)",
     )
     _tasks_argument(p, auto=True)

@@ -30,9 +30,7 @@ def register(subparsers, show, formatter_class) -> None:
         config=True,
         flags=(),
     )
-    p.add_argument(
-        "--workers", type=common.flag(PosInt), default=2, help="concurrent tasks (threads), ≥ 1"
-    )
+    common.workers_arg(p, "scenes labelled")
     p.add_argument(
         "--arms",
         metavar="NAME",
@@ -63,8 +61,6 @@ def register(subparsers, show, formatter_class) -> None:
 
 
 def cmd_reach(args) -> int:
-    from prefect.task_runners import ThreadPoolTaskRunner
-
     from flows.reach import run_reach
 
     if not common.require_warehouse(args.warehouse, "reach"):
@@ -72,9 +68,7 @@ def cmd_reach(args) -> int:
     overrides = {} if args.arms is None else {"reach": {"setup": args.arms}}
     config = common.load_config(args, **overrides)  # reach.setup: one of the shipped setup files
     started, since = time.perf_counter(), common.stage_start()
-    summary = run_reach(
-        args.warehouse, config, ThreadPoolTaskRunner(max_workers=args.workers), args.repair
-    )
+    summary = run_reach(args.warehouse, config, common.thread_runner(args), args.repair)
     common.finish_stage("reach", args.warehouse, since, config)
     common.print_failures(summary["failures"])
     share = summary["n_reachable"] / summary["n_pairs"] if summary["n_pairs"] else 0.0

@@ -42,9 +42,7 @@ def register(subparsers, show, formatter_class) -> None:
     )
     common.warehouse_arg(p)
     common.add_config_args(p)
-    p.add_argument(
-        "--workers", type=common.flag(PosInt), default=2, help="concurrent tasks (threads), ≥ 1"
-    )
+    common.workers_arg(p, "objects rendered")
     p.set_defaults(func=cmd_render)
 
     s = common.one_line_errors(
@@ -73,8 +71,6 @@ def register(subparsers, show, formatter_class) -> None:
 
 
 def cmd_render(args) -> int:
-    from prefect.task_runners import ThreadPoolTaskRunner
-
     from flows.pipeline import run_dataset
 
     if args.meshes is not None and not args.meshes.is_dir():
@@ -86,7 +82,7 @@ def cmd_render(args) -> int:
         config,
         args.meshes,
         args.preset,
-        ThreadPoolTaskRunner(max_workers=args.workers),
+        common.thread_runner(args),
     )
     for line in summary["rejected"]:
         print(f"  skipped {line}")

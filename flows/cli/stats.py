@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from da2_tasks.config import PictureConfig, PosInt, RunConfig, SamplingConfig, StatsConfig
+from da2_tasks.config import PictureConfig, RunConfig, SamplingConfig, StatsConfig
 from flows.cli import common
 from flows.cli.publish import html_arg
 
@@ -113,12 +113,7 @@ def register(subparsers, show, formatter_class) -> None:
         default=None,
         help="global seed ≥ 0 of the sweep (default: the configuration's)",
     )
-    p.add_argument(
-        "--workers",
-        type=common.flag(PosInt),
-        default=2,
-        help="concurrent tasks of the sweep (threads), ≥ 1",
-    )
+    common.workers_arg(p, "objects of the sweep")
 
     s = common.command(
         show,
@@ -264,8 +259,6 @@ def _reset_if_other_config(target: Path, config_hash: str) -> None:
 def run_gamma_sweep(args) -> int:
     """Sample the first objects once per γ into <warehouse>/sweeps/gamma-<γ>/; print Fig. 3a's
     table."""
-    from prefect.task_runners import ThreadPoolTaskRunner
-
     from da2_tasks.reports import collect, figures, report
     from da2_tasks.store import queries
     from flows.labels import labelled
@@ -300,7 +293,7 @@ def run_gamma_sweep(args) -> int:
                 config,
                 meshes,
                 preset,
-                ThreadPoolTaskRunner(max_workers=args.workers),
+                common.thread_runner(args),
                 stages=("ingest", "sample", "label"),
                 echo=False,
             )
