@@ -34,6 +34,7 @@ from da2_tasks.learning import closed_loop, select
 from da2_tasks.learning.candidates import ScoreReference
 from da2_tasks.learning.cloud import CloudError
 from da2_tasks.learning.evaluate import bootstrap_mean
+from da2_tasks.physics.payload import gripper_limited
 from da2_tasks.store.warehouse import Warehouse
 from flows.select import judged_scene
 
@@ -84,29 +85,26 @@ def judge_variants(wh: Warehouse, scorer, reference, split: str, max_scenes: int
                 rows.append((object_id, False, "no_pick"))
             continue
         labels = judged.labels
+        physics = gripper_limited(config.physics, gripper.force_limit_n)  # as the judge's
         for name, (method, overrides) in VARIANTS.items():
             settings = dataclasses.replace(config.select, **overrides)
-            stream = closed_loop.JUDGED_METHODS.index(method) + 1
-            rng = np.random.default_rng([config.select.seed, stream])  # as the closed loop's:
-            rng.random(len(labels["score"]))  # ... whose judge draws its tie-break first
-            order, _, _ = select.rank(method, judged.found, rng, scorer, config.physics, settings)
+            rng, _ = closed_loop.method_stream(config.select.seed, method, len(labels["score"]))
+            order, _, _ = select.rank(method, judged.found, rng, scorer, physics, settings)
             row = int(order[0])
-            if not labels["collision_free"][row]:
-                results[name].append((object_id, False, "collision"))
-            elif not labels["true_pair"][row]:
-                results[name].append((object_id, False, "no_closure"))
-            else:
+            lifted = None
+            if labels["true_pair"][row]:
                 lifted = closed_loop.lift_rows(
                     scene.truth.mesh,
                     judged.grasp_labels,
                     judged.found,
                     judged.poses,
                     np.array([row]),
-                    config.physics,
+                    physics,
                     gripper,
-                )
-                held = bool(lifted[row][0])
-                results[name].append((object_id, held, None if held else "slip"))
+                )[row]
+            failure = closed_loop.failure_of(labels, row, lifted)
+            failure = "no_closure" if failure == "no_contact" else failure  # as the report's SQL
+            results[name].append((object_id, failure is None, failure))
     return results
 
 

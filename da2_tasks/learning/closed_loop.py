@@ -171,6 +171,20 @@ class SceneJudgement:
     labels: dict[str, np.ndarray] | None
 
 
+def method_stream(
+    seed: int, method: str, n_candidates: int
+) -> tuple[np.random.Generator, np.ndarray]:
+    """A judged method's random stream and its tie-break over ``n_candidates`` pairs.
+
+    The stream is seeded by ``select.seed`` and the method's place in ``JUDGED_METHODS``; the
+    tie-break is its first draw, and ``select.rank`` draws from what is left. Every caller that
+    must reproduce the judge's picks (``bench/bench_lift_check.py``) takes both from here.
+    """
+    rng = np.random.default_rng([seed, JUDGED_METHODS.index(method) + 1])
+    tie = rng.random(n_candidates)
+    return rng, tie
+
+
 def model_id_of(scorer) -> str | None:
     """The model id of a scorer's picks (None: a method without a model)."""
     return None if scorer is None else str(scorer.model_id)
@@ -354,8 +368,7 @@ def judge_scene(
     chosen: dict[tuple[str, str | None], tuple[int, float]] = {}  # (method, model) → pick
     lift_order = np.zeros(0, dtype=np.int64)  # oracle_lift's tries, best first
     for method, scorer in entries:
-        method_rng = np.random.default_rng([config.select.seed, JUDGED_METHODS.index(method) + 1])
-        tie = method_rng.random(len(labels["score"]))
+        method_rng, tie = method_stream(config.select.seed, method, len(labels["score"]))
         q = np.nan_to_num(labels["score"], nan=-np.inf)
         if method == "oracle":
             order = np.lexsort((tie, -q, ~labels["true_pair"]))
@@ -490,7 +503,9 @@ def _collision_part(
     return "+".join(p for p in COLLISION_PARTS if p in found)
 
 
-def _failure(labels: dict[str, np.ndarray], row: int, lifted) -> str | None:
+def failure_of(labels: dict[str, np.ndarray], row: int, lifted) -> str | None:
+    """The first cause (``FAILURES``) by which candidate ``row``'s pick fails on the mesh, or
+    None for a success; ``lifted``: its ``lift_rows`` outcome, None where it was not lifted."""
     if not labels["collision_free"][row]:
         return "collision"
     if not labels["contacts_found"][row]:
@@ -522,7 +537,7 @@ def _pick(
 ) -> dict:
     a, b = int(found.index_a[row]), int(found.index_b[row])
     occluded = found.grasps.occluded
-    failure = _failure(labels, row, lifted)
+    failure = failure_of(labels, row, lifted)
     true_pair = bool(labels["true_pair"][row])
     return {
         "method": method,
