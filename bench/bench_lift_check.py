@@ -39,23 +39,27 @@ from da2_tasks.store.warehouse import Warehouse
 from flows.select import judged_scene
 
 # variant → (method, SelectConfig overrides): the base rankings, then the lift check's settings
+PHASE_3 = {"cloud_lift_mass_factor": 1.3, "cloud_lift_relaxed_factor": 10.0}  # one pass
+PHASE_4 = {"cloud_lift_mass_factor": 1.3, "cloud_lift_relaxed_factor": 1.0}  # 1.3 ×, then 1.0 ×
+FIRST = {"cloud_lift_choice": "first"}
 VARIANTS: dict[str, tuple[str, dict]] = {
     "model": ("model", {}),
-    "model_lift, no margin, no fallback": (
+    "model_lift, first held at 1.0×, no fallback": (
         "model_lift",
-        {"cloud_lift_mass_factor": 1.0, "cloud_lift_fallback": "none"},
+        {**FIRST, "cloud_lift_fallback": "none"},
     ),
-    "model_lift, no margin": ("model_lift", {"cloud_lift_mass_factor": 1.0}),
-    "model_lift, 10 tries, no margin": (
-        "model_lift",
-        {"cloud_lift_mass_factor": 1.0, "cloud_lift_tries": 10},
-    ),
-    "model_lift, one pass at 1.3×": ("model_lift", {"cloud_lift_relaxed_factor": 10.0}),
-    "model_lift (defaults)": ("model_lift", {}),
+    "model_lift, first held at 1.0×": ("model_lift", FIRST),
+    "model_lift, first held at 1.3× (phase 3)": ("model_lift", {**FIRST, **PHASE_3}),
+    "model_lift, first held at 1.3× then 1.0× (phase 4)": ("model_lift", {**FIRST, **PHASE_4}),
+    "model_lift, least sag at 1.3× then 1.0×": ("model_lift", PHASE_4),
+    "model_lift, least sag, no fallback": ("model_lift", {"cloud_lift_fallback": "none"}),
+    "model_lift (defaults: least sag at 1.0×)": ("model_lift", {}),
     "analytic_payload": ("analytic_payload", {}),
-    "analytic_lift, no margin": ("analytic_lift", {"cloud_lift_mass_factor": 1.0}),
-    "analytic_lift, one pass at 1.3×": ("analytic_lift", {"cloud_lift_relaxed_factor": 10.0}),
-    "analytic_lift (defaults)": ("analytic_lift", {}),
+    "analytic_lift, first held at 1.3× then 1.0× (phase 4)": (
+        "analytic_lift",
+        {**FIRST, **PHASE_4},
+    ),
+    "analytic_lift (defaults: least sag at 1.0×)": ("analytic_lift", {}),
 }
 FAILURES = ("collision", "no_closure", "slip", "no_pick")
 

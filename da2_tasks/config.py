@@ -543,29 +543,38 @@ class SelectConfig:
     payload_candidates: Annotated[int, Range(1, 100_000)] = 20
     # Methods analytic_lift / model_lift lift the first this many pairs of their base order
     # (analytic_payload's / the model's; force closure on the cloud) in the simulator of
-    # `da2 lift`, on the cloud, until one holds [count]: ~0.1 s a lift; the paper's robot
-    # tried a few grasps per object.
-    cloud_lift_tries: Annotated[int, Range(1, 1000)] = 20
+    # `da2 lift`, on the cloud [count]: ~0.1 s a lift. 30: least sag chooses from a larger
+    # pool (learn preset, records replayed: 139 → 143 of 180 training scenes, 33 of 39
+    # validation scenes either way, against 20; docs/learning.md).
+    cloud_lift_tries: Annotated[int, Range(1, 1000)] = 30
     # ... this many at a time [count] (a batch is simulated whole before the next is chosen).
     cloud_lift_batch: Annotated[int, Range(1, 1000)] = 5
     # ... pairs whose four contacts were all seen tried before those with a mirrored contact
     # (a mirror image is an ideal antipodal contact: its payload flatters the pair).
     cloud_lift_seen_first: bool = False
-    # ... each lifting this multiple of physics.payload_kg [1]: a margin for what the cloud
-    # gets wrong (the centre of mass is the mean of the seen points); 1.3 was the best of
-    # 1 / 1.3 on the learn preset's validation scenes (bench/RESULTS.md).
-    cloud_lift_mass_factor: Annotated[float, Range(1.0, 10.0)] = 1.3
+    # ... each lifting this multiple of physics.payload_kg [1]. 1.0, the payload itself: with
+    # cloud_lift_choice 'least_sag' the rise ranks the pairs that hold more finely than a
+    # heavier mass (learn preset, records replayed: first held at 1.3 × then 1.0 × 129 of 180
+    # training and 32 of 39 validation scenes, least sag at 1.0 × 139 and 33; docs/learning.md).
+    cloud_lift_mass_factor: Annotated[float, Range(1.0, 10.0)] = 1.0
     # ... and when none of the base order's tries holds that much, the same tries are lifted
     # again at this multiple [1] before any fallback is tried (a value ≥
-    # cloud_lift_mass_factor: no second pass, as before this field). 1.0, the payload itself:
-    # the model's pairs that hold the payload on the cloud but not the margin lift on the mesh
-    # more often than the fallback's that hold the margin (learn preset, per pair: 0.67 vs
-    # 0.58 on training scenes, 0.75 vs 0.59 on validation; docs/learning.md).
+    # cloud_lift_mass_factor: no second pass). Phase 4 of issue 20 lifted 1.3 × then 1.0 ×.
     cloud_lift_relaxed_factor: Annotated[float, Range(1.0, 10.0)] = 1.0
-    # ... and when none of model_lift's tries holds, this method's first pairs are tried too
-    # ('none': the model's first pair, unchecked): the payload ranks the pairs a model doubts
-    # (validation scenes of the learn preset: 0.64 → 0.72 success, bench/RESULTS.md).
+    # ... and of the base order's tries that hold, the one chosen: 'least_sag' lifts all of
+    # them and takes the one whose centre of mass rose most (the least slip under its weight;
+    # of the model's pairs that held, the top quarter by rise lifts on the mesh 0.91 / 0.94 of
+    # the time, the bottom quarter 0.59 / 0.72, training / validation scenes),
+    # 'first' the first that holds (fewer lifts: stops at the first batch with one).
+    cloud_lift_choice: Annotated[str, OneOf("least_sag", "first")] = "least_sag"
+    # ... and when none of the base order's tries holds, model_lift tries this method's first
+    # pairs too ('none': the model's first pair, unchecked): the payload ranks the pairs a model
+    # doubts (learn preset, 30 tries: 131 → 143 of 180 training, 29 → 33 of 39 validation) ...
     cloud_lift_fallback: Annotated[str, OneOf("none", "analytic_payload")] = "analytic_payload"
+    # ... whose pairs lift this multiple of the payload [1], the first that holds taken: they
+    # are less often right when they hold (0.60 / 0.59 of those holding 1.3 × lift on the
+    # mesh, 0.35 / 0.43 of those holding only 1.0 ×; least sag among them did not help).
+    cloud_lift_fallback_factor: Annotated[float, Range(1.0, 10.0)] = 1.3
     # Pairs returned by default [count].
     top_k: PosInt = 5
     # The `paper` model scores at most this many pairs (a random subset) [count]: it runs the
@@ -814,6 +823,10 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
         "cloud_lift_fallback": "analytic_payload",
         # (its picks changed with the cloud_lift kernel's version: cloud-lift-2)
         "cloud_lift_relaxed_factor": 1.0,
+        # phase 4's choice and fallback (cloud-lift-3 changed the picks with the default
+        # mass factor, which now enters the key)
+        "cloud_lift_choice": "first",
+        "cloud_lift_fallback_factor": 1.3,
     },
 }
 

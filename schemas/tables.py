@@ -747,7 +747,7 @@ SELECTION_CHECKS = pa.schema(
         _f(
             "method",
             pa.string(),
-            "'model' (a checkpoint's estimate of success, model_id says which), 'model_lift' (the model's order, its first pair whose simulated lift holds on the cloud first), 'analytic' (analytic-from-cloud Q), 'analytic_payload' (the payload of the cloud's contacts), 'analytic_lift' (analytic_payload's order, lift-checked on the cloud as model_lift), 'random' (a random feasible pair), 'oracle' (highest true Q), 'oracle_payload' (highest exact payload), 'oracle_lift' (the first of ≤ 20 payload-ordered true pairs whose lift holds): all rank one candidate set",
+            "'model' (a checkpoint's estimate of success, model_id says which), 'model_lift' (the model's order, the pair whose simulated lift on the cloud held with the least sag first), 'analytic' (analytic-from-cloud Q), 'analytic_payload' (the payload of the cloud's contacts), 'analytic_lift' (analytic_payload's order, lift-checked on the cloud as model_lift), 'random' (a random feasible pair), 'oracle' (highest true Q), 'oracle_payload' (highest exact payload), 'oracle_lift' (the first of ≤ 20 payload-ordered true pairs whose lift holds): all rank one candidate set",
         ),
         _f(
             "model_id",

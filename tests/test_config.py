@@ -172,33 +172,35 @@ PINNED = {
 # gripper mass became the gripper file's (physics.lift_gripper_mass_kg None; issue 22), so the
 # keys hashing [physics] whole (lift, closed loop, cloud pairs: their lifts changed, lift-3)
 # moved once; the payload key hashes the value it was written with (keys.PAYLOAD_KEY_VALUES).
+# The lift check's least-sag choice at the payload itself over 30 tries (select.cloud_lift_*,
+# issue 20) moved the select keys and the whole-config hash once more.
 CHANGED_SINCE = {
     "tiny": {
-        "config_hash": "b9104e6b4ec99933",
+        "config_hash": "038828d58fae1822",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cc5c6fb6c11501db",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "57b59ff57113c262",
-        "select": "bd1a0885ccd71e30",
-        "section:select": "cae25ef6e6deb0e7",
+        "sampling+pairs+score+scenes+select": "c5dffdcf827645ec",
+        "select": "3bccf2b01f2ce758",
+        "section:select": "d1e6e923a75d26bd",
     },
     "default": {
-        "config_hash": "cd0516a679a7ac84",
+        "config_hash": "66bc745dbb277632",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cf8f8b5e3350b0f6",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "89a6276572efc5ae",
-        "select": "bd1a0885ccd71e30",
-        "section:select": "cae25ef6e6deb0e7",
+        "sampling+pairs+score+scenes+select": "4cf4c656b0641b88",
+        "select": "3bccf2b01f2ce758",
+        "section:select": "d1e6e923a75d26bd",
     },
     "paper": {
-        "config_hash": "76b6d9f7275b9775",
+        "config_hash": "f0eed1716e6ff059",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cf8f8b5e3350b0f6",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "bd1b558c5eff5fbd",
-        "select": "bd1a0885ccd71e30",
-        "section:select": "cae25ef6e6deb0e7",
+        "sampling+pairs+score+scenes+select": "96a7c6aee1df7fc5",
+        "select": "3bccf2b01f2ce758",
+        "section:select": "d1e6e923a75d26bd",
     },
 }
 PINNED_TRAIN = {"tiny": "fb269da976b997ad", "paper": "0fba53d91e7e2a77"}
@@ -248,7 +250,7 @@ def test_training_keys_are_those_of_3e23487():
         overridden.config_hash,
         payload_config(overridden).stage_hash("sampling", "pairs", "physics"),
         overridden.stage_hash("reach"),
-    ) == ("30c07379f795e14e", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
+    ) == ("abdbc1e546789782", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
 
 
 # --- validation: every section, every float finite ------------------------------------------

@@ -128,7 +128,7 @@ def test_lift_check_reorders_only_by_a_held_lift_on_the_cloud(scene):
     from da2_tasks.learning.select import rank
 
     views, _, _ = scene
-    select = _select(cloud_lift_tries=6, cloud_lift_batch=3)
+    select = _select(cloud_lift_tries=6, cloud_lift_batch=3, cloud_lift_choice="first")
     found = find_candidates(views, load_gripper(), select, REFERENCE.msv_max)
     base, _, _ = rank(
         "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, select
@@ -154,6 +154,36 @@ def test_lift_check_reorders_only_by_a_held_lift_on_the_cloud(scene):
         np.testing.assert_array_equal(order, base)
 
 
+def test_least_sag_takes_the_held_try_whose_object_rose_most(scene):
+    """'least_sag' lifts every try (not only until one holds) and leads with the held one of
+    greatest rise, the rest in the base order; 'first' on the same tries leads with the first
+    held, which least sag can only match or beat in rise."""
+    from da2_tasks.learning.cloud_lift import cloud_lifts, first_closing, lift_checked
+    from da2_tasks.learning.select import rank
+
+    views, _, _ = scene
+    select = _select(cloud_lift_tries=6, cloud_lift_batch=2)
+    assert select.cloud_lift_choice == "least_sag"  # the default
+    found = find_candidates(views, load_gripper(), select, REFERENCE.msv_max)
+    base, _, _ = rank(
+        "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, select
+    )
+    tries = first_closing(found, base, select)
+    held, rise = cloud_lifts(found, tries, CONFIG.physics, select, select.cloud_lift_mass_factor)
+    assert held.any(), "the test scene needs a try that holds"
+    assert np.isfinite(rise[held]).all() and (rise[held] >= CONFIG.physics.success_rise_m).all()
+    order, outcome = lift_checked(found, base, CONFIG.physics, select)
+    np.testing.assert_array_equal(outcome[tries], held)  # every try lifted, the same outcome
+    assert np.isfinite(outcome).sum() == len(tries)
+    best = tries[held][int(np.argmax(rise[held]))]
+    assert order[0] == best
+    np.testing.assert_array_equal(order[1:], base[base != best])
+    first_held = dataclasses.replace(select, cloud_lift_choice="first")
+    first, _ = lift_checked(found, base, CONFIG.physics, first_held)
+    assert first[0] == tries[held][0]
+    assert rise[list(tries).index(order[0])] >= rise[list(tries).index(first[0])]
+
+
 def test_lift_check_second_pass_lifts_the_same_tries_lighter_before_the_fallback(scene):
     """A first pass no pair can hold (10 × the payload on two grippers' friction) leaves the
     second: the order is then exactly a single pass at the relaxed factor's, on the same tries;
@@ -167,7 +197,7 @@ def test_lift_check_second_pass_lifts_the_same_tries_lighter_before_the_fallback
         "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, _select()
     )
     fallback, _, _ = rank("analytic", found, np.random.default_rng(0), None, CONFIG.physics)
-    tries = dict(cloud_lift_tries=4, cloud_lift_batch=2)
+    tries = dict(cloud_lift_tries=4, cloud_lift_batch=2, cloud_lift_fallback_factor=10.0)
     two = _select(cloud_lift_mass_factor=10.0, cloud_lift_relaxed_factor=1.0, **tries)
     one = _select(cloud_lift_mass_factor=1.0, cloud_lift_relaxed_factor=10.0, **tries)
     order, outcome = lift_checked(found, base, CONFIG.physics, two)

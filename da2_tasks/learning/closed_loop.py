@@ -316,8 +316,8 @@ def judge_scene(
     methods : rows of ``JUDGED_METHODS``: 'model' (one pick per scorer of ``scorers``), 'analytic'
         (analytic-from-cloud), 'random' (a random feasible pair), 'analytic_payload' (the
         payload of the cloud's contacts, ``select.rank``), 'analytic_lift' and 'model_lift'
-        (analytic_payload's and each model's order with its first pair whose simulated lift
-        holds on the cloud first: ``cloud_lift``, no mesh), 'oracle' (the truly best
+        (analytic_payload's and each model's order with the pair whose simulated lift on the
+        cloud held with the least sag first: ``cloud_lift``, no mesh), 'oracle' (the truly best
         candidate: every candidate labelled exactly, the collision-free force-closure pair of
         highest true Q), 'oracle_payload' (the true pair of highest exact payload: the
         ``oracle_payload_candidates`` true pairs of lowest certified peak force, solved exactly),

@@ -8,9 +8,10 @@ the cloud's voxels near its contact segment (``physics.lift.simulate_patches``, 
 patches the dataset's lifts build from a fine mesh), its contacts where the fingers meet the
 cloud (``cloud.cloud_contacts``, mirrored where one side is unseen), the centre of mass at the
 canonical origin (the mean of the object's points), the inertia that of the cloud's bounding
-box at the lifted mass. The first pair whose simulated lift holds a margin above the payload
-comes first — or, when none of the base's tries does, the first that holds the payload itself,
-before any fallback order is tried; the rest keep their order. No mesh, no true pose: what a
+box at the lifted mass. Of the base's tries that hold, the one the object sags least in (the
+greatest rise of its centre of mass) comes first — or the first that holds, by choice; when
+none does, a fallback order's first pairs are lifted with a margin above the payload, and the
+first of them that holds comes first; the rest keep their order. No mesh, no true pose: what a
 robot could run before it moves.
 """
 
@@ -23,21 +24,23 @@ import numpy as np
 from da2_tasks.config import PhysicsConfig, SelectConfig
 from da2_tasks.learning import cloud as cloud_ops
 
-KERNEL_VERSION = "cloud-lift-2"  # bump when the cloud's lift scene or the order it gives change
+KERNEL_VERSION = "cloud-lift-3"  # bump when the cloud's lift scene or the order it gives change
 
 
 def cloud_lifts(
     candidates, rows: np.ndarray, physics: PhysicsConfig, config: SelectConfig, mass_factor: float
 ):
     """Simulated lifts of candidate pairs ``rows`` on the cloud, of an object ``mass_factor`` ×
-    ``physics.payload_kg`` heavy: (len(rows),) bool, held.
+    ``physics.payload_kg`` heavy: held (len(rows),) bool and the rise of the object's centre of
+    mass (len(rows),) [m] (``physics.lift.LiftResult.rise_m``; NaN where a contact was not
+    found on the cloud: not lifted).
 
     physics : as ``select.rank`` gives it, already bounded by the gripper's force limit."""
     from da2_tasks.physics import lift
 
     rows = np.asarray(rows, dtype=np.int64)
     if len(rows) == 0:
-        return np.zeros(0, dtype=bool)
+        return np.zeros(0, dtype=bool), np.zeros(0)
     points = np.asarray(candidates.cloud.points, dtype=np.float64)
     grasps = np.unique(np.concatenate([candidates.index_a[rows], candidates.index_b[rows]]))
     poses = candidates.grasps.poses[grasps]
@@ -49,10 +52,10 @@ def cloud_lifts(
         config.contact_radius_m,
     )
     at = np.searchsorted(grasps, [candidates.index_a[rows], candidates.index_b[rows]])  # (2, r)
-    held = np.zeros(len(rows), dtype=bool)
+    held, rise = np.zeros(len(rows), dtype=bool), np.full(len(rows), np.nan)
     known = found[at[0]] & found[at[1]]
     if not known.any():
-        return held
+        return held, rise
     a, b = at[0][known], at[1][known]
     contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1)  # (r, 4, 3)
     extents = points.max(axis=0) - points.min(axis=0)
@@ -65,8 +68,8 @@ def cloud_lifts(
         heavier,
         candidates.gripper,
     )
-    held[known] = result.success
-    return held
+    held[known], rise[known] = result.success, result.rise_m
+    return held, rise
 
 
 def lift_checked(
@@ -76,37 +79,47 @@ def lift_checked(
     config: SelectConfig,
     fallback: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``order`` with the first pair whose lift holds on the cloud moved to the front.
+    """``order`` with the pair chosen by its lift on the cloud moved to the front.
 
-    Passes, each ``cloud_lift_batch`` pairs at a time and stopped by the first pair that holds:
-    the first ``cloud_lift_tries`` pairs of ``order`` that close on the cloud (analytic force
-    closure), lifting ``cloud_lift_mass_factor`` × the payload; the same pairs again at
-    ``cloud_lift_relaxed_factor`` (when lighter); then, with a ``fallback`` order, the
-    first ``cloud_lift_tries`` of that order not tried yet, at ``cloud_lift_mass_factor``. None
-    holding leaves the order as it was. Returns the order (m,) and each pair's outcome (m,)
-    float: 1 held, 0 slipped (in its last lift), NaN not tried.
+    Passes, each of pairs lifted ``cloud_lift_batch`` at a time: the first ``cloud_lift_tries``
+    pairs of ``order`` that close on the cloud (analytic force closure, ``first_closing``),
+    lifting ``cloud_lift_mass_factor`` × the payload; the same pairs again at
+    ``cloud_lift_relaxed_factor`` (when lighter); then, with a ``fallback`` order, the first
+    ``cloud_lift_tries`` of that order not tried yet, at ``cloud_lift_fallback_factor``. In the
+    base order's passes ``cloud_lift_choice`` picks among the pairs that held: 'least_sag' lifts
+    every try and takes the one whose centre of mass rose most (ties: the earlier in
+    ``order``), 'first' stops at the first batch with a pair that held and takes it; the
+    fallback's pass always takes its first. None holding leaves the order as it was. Returns
+    the order (m,) and each pair's outcome (m,) float: 1 held, 0 slipped (in its last lift),
+    NaN not tried.
     """
     order = np.asarray(order, dtype=np.int64)
     outcome = np.full(len(order), np.nan)
-    closing = _first_closing(candidates, order, config)
-    passes = [(closing, config.cloud_lift_mass_factor)]
+    closing = first_closing(candidates, order, config)
+    passes = [(closing, config.cloud_lift_mass_factor, config.cloud_lift_choice)]
     if config.cloud_lift_relaxed_factor < config.cloud_lift_mass_factor:
-        passes.append((closing, config.cloud_lift_relaxed_factor))
+        passes.append((closing, config.cloud_lift_relaxed_factor, config.cloud_lift_choice))
     if fallback is not None:
-        more = _first_closing(candidates, np.asarray(fallback, dtype=np.int64), config, closing)
-        passes.append((more, config.cloud_lift_mass_factor))
-    for rows, factor in passes:
-        for start in range(0, len(rows), config.cloud_lift_batch):  # batches, until one holds
+        more = first_closing(candidates, np.asarray(fallback, dtype=np.int64), config, closing)
+        passes.append((more, config.cloud_lift_fallback_factor, "first"))
+    for rows, factor, choice in passes:
+        rises = np.full(len(rows), np.nan)  # of the pairs that held
+        for start in range(0, len(rows), config.cloud_lift_batch):
             batch = rows[start : start + config.cloud_lift_batch]
-            held = cloud_lifts(candidates, batch, physics, config, factor)
+            held, rise = cloud_lifts(candidates, batch, physics, config, factor)
             outcome[batch] = held
-            if held.any():
-                first = batch[int(np.argmax(held))]
-                return np.concatenate([[first], order[order != first]]), outcome
+            rises[start : start + len(batch)] = np.where(held, rise, np.nan)
+            if choice == "first" and held.any():  # batches until one holds
+                break
+        if np.isfinite(rises).any():
+            chosen = rows[int(np.nanargmax(rises))] if choice == "least_sag" else None
+            if chosen is None:  # 'first': the first that held
+                chosen = rows[int(np.flatnonzero(np.isfinite(rises))[0])]
+            return np.concatenate([[chosen], order[order != chosen]]), outcome
     return order, outcome
 
 
-def _first_closing(candidates, order, config: SelectConfig, tried=()) -> np.ndarray:
+def first_closing(candidates, order, config: SelectConfig, tried=()) -> np.ndarray:
     """The first ``cloud_lift_tries`` pairs of ``order`` that close on the cloud and are not in
     ``tried`` (seen pairs first with ``cloud_lift_seen_first``)."""
     closing = order[candidates.analytic["force_closure"][order] & ~np.isin(order, tried)]

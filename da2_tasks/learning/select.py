@@ -209,8 +209,8 @@ def rank(
     """Order of the candidate pairs for one method, best first.
 
     method : one of ``METHODS``; 'analytic_lift' and 'model_lift' are 'analytic_payload' and
-        'model' with the first pair whose simulated lift holds on the cloud moved to the front
-        (``cloud_lift.lift_checked``)
+        'model' with the pair their lift check on the cloud chose moved to the front
+        (``cloud_lift.lift_checked``: of the tries that hold, the one of least sag)
     physics, config : the payload model, the lift simulator and their budgets
     Returns order (m,), the ranking score (m,) and extra per-pair arrays (model probabilities).
     """

@@ -55,7 +55,7 @@ def register(subparsers, show, formatter_class) -> None:
         help="ranking (default with --checkpoint: model_lift, or model without MuJoCo; else "
         "analytic); analytic_payload: the "
         "payload of the cloud's contacts; analytic_lift / model_lift: analytic_payload's / the "
-        "model's order with its first pair whose simulated lift holds on the cloud first",
+        "model's order with the pair whose simulated lift on the cloud sagged least first",
     )
     p.add_argument(
         "--top-k",
