@@ -156,27 +156,14 @@ def report(records: dict[str, list[dict]], factors, tries: int) -> None:
     lighter = min(factors)
     for source in ("model", "fallback"):
         for factor in factors:
-            cells = []
-            for split in splits:
-                hits = [
-                    r["success"][t]
-                    for r in records[split]
-                    for t in r[f"{source}{tries}"]
-                    if r["held"][factor][t]
-                ]
-                cells.append(f"{np.mean(hits):.2f} ({len(hits)})" if hits else "– (0)")
+            cells = _held_cells(records, f"{source}{tries}", lambda h, t, f=factor: h[f][t])
             print(f"| the {source}'s, at {factor:.1f} × | " + " | ".join(cells) + " |")
-        heavier = [f for f in factors if f > lighter]
-        for factor in heavier:
-            cells = []
-            for split in splits:
-                hits = [
-                    r["success"][t]
-                    for r in records[split]
-                    for t in r[f"{source}{tries}"]
-                    if r["held"][lighter][t] and not r["held"][factor][t]
-                ]
-                cells.append(f"{np.mean(hits):.2f} ({len(hits)})" if hits else "– (0)")
+        for factor in [f for f in factors if f > lighter]:
+            cells = _held_cells(
+                records,
+                f"{source}{tries}",
+                lambda h, t, f=factor: h[lighter][t] and not h[f][t],
+            )
             print(
                 f"| the {source}'s, at {lighter:.1f} × but not {factor:.1f} × | "
                 + " | ".join(cells)
@@ -295,6 +282,15 @@ def main() -> None:
                 sort_keys=True,
             )
         )
+
+
+def _held_cells(records: dict[str, list[dict]], tries_key: str, kept) -> list[str]:
+    """Per split: success on the mesh of the tries ``kept(held, t)`` selects, and how many."""
+    cells = []
+    for rows in records.values():
+        hits = [r["success"][t] for r in rows for t in r[tries_key] if kept(r["held"], t)]
+        cells.append(f"{np.mean(hits):.2f} ({len(hits)})" if hits else "– (0)")
+    return cells
 
 
 def _plain(record: dict) -> dict:
