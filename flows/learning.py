@@ -512,12 +512,18 @@ def train_flow(
 
 
 def run_training(
-    warehouse: Path, train_config: TrainConfig, split_config: SplitConfig, repair: bool = False
+    warehouse: Path,
+    train_config: TrainConfig,
+    split_config: SplitConfig,
+    repair: bool = False,
+    task_runner: Any = None,
 ) -> dict:
-    """``train_flow`` over a warehouse (``flows.stage.run_in_warehouse``)."""
+    """``train_flow`` over a warehouse (``flows.stage.run_in_warehouse``; ``task_runner`` runs
+    its per-scene crops tasks, None: ``config.DEFAULT_WORKERS`` threads)."""
     return run_in_warehouse(
         train_flow,
         warehouse,
+        task_runner,
         train_config=dataclasses.asdict(train_config),
         split_config=dataclasses.asdict(split_config),
         repair=repair,
@@ -728,12 +734,18 @@ def evaluate_flow(
 
 
 def run_evaluation(
-    warehouse: Path, checkpoint: Path | None, train_config: TrainConfig, repair: bool = False
+    warehouse: Path,
+    checkpoint: Path | None,
+    train_config: TrainConfig,
+    repair: bool = False,
+    task_runner: Any = None,
 ) -> dict:
-    """``evaluate_flow`` over a warehouse (``flows.stage.run_in_warehouse``)."""
+    """``evaluate_flow`` over a warehouse (``flows.stage.run_in_warehouse``; ``task_runner`` as
+    ``run_training``'s)."""
     return run_in_warehouse(
         evaluate_flow,
         warehouse,
+        task_runner,
         checkpoint=str(Path(checkpoint).resolve()) if checkpoint else None,
         train_config=dataclasses.asdict(train_config),
         repair=repair,

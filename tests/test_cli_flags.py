@@ -76,6 +76,8 @@ BAD_FLAGS = [  # (command and flags, the flag the line must name)
     (["stats", "--sweep-limit", "0"], "--sweep-limit"),
     (["stats", "--seed", "-1"], "--seed"),
     (["stats", "--workers", "0"], "--workers"),
+    (["train", "--workers", "0"], "--workers"),
+    (["evaluate", "--workers", "0"], "--workers"),
     (["show", "object", "x", "--top-k", "0"], "--top-k"),
     (["show", "scene", "x", "--max-points", "0"], "--max-points"),
     (["show", "arms", "x", "--pair", "-1"], "--pair"),

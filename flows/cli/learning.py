@@ -1,8 +1,9 @@
 """``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
 da2 train [--preset tiny|learn|paper] [--model siamese|paper|posed]
-          [--train-on scene_pairs|cloud_pairs|both] [--epochs N] [--warehouse DIR] [--repair]
-da2 evaluate [--checkpoint FILE|DIR] [--warehouse DIR] [--repair]
+          [--train-on scene_pairs|cloud_pairs|both] [--epochs N] [--workers N] [--warehouse DIR]
+          [--repair]
+da2 evaluate [--checkpoint FILE|DIR] [--workers N] [--warehouse DIR] [--repair]
 
 ``--repair`` (every stage command): every file the manifest records is hashed first, so what
 this command wrote that was damaged in place is written again (``flows.stage.Run.check_files``;
@@ -73,6 +74,7 @@ def register(subparsers, show, formatter_class) -> None:
     p.add_argument(
         "--evaluate", action="store_true", help="run `da2 evaluate` on the model afterwards"
     )
+    common.workers_arg(p, "scenes cropped")
     common.repair_arg(p)
 
     p = common.command(
@@ -90,6 +92,7 @@ def register(subparsers, show, formatter_class) -> None:
         "trained model)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNGs in reports/")
+    common.workers_arg(p, "scenes cropped")
     common.repair_arg(p)
 
 
@@ -186,7 +189,9 @@ def cmd_train(args) -> int:
 
     started, since = time.perf_counter(), common.stage_start()
     try:
-        result = run_training(args.warehouse, train_config, split_config, args.repair)
+        result = run_training(
+            args.warehouse, train_config, split_config, args.repair, common.thread_runner(args)
+        )
     except (LearningInputError, CheckpointError, StageFailed) as error:
         return _fail("train", str(error))
     finally:
@@ -225,7 +230,9 @@ def cmd_evaluate(args) -> int:
     started, since = time.perf_counter(), common.stage_start()
     try:
         train_config = load_train_config("tiny")
-        result = run_evaluation(args.warehouse, args.checkpoint, train_config, args.repair)
+        result = run_evaluation(
+            args.warehouse, args.checkpoint, train_config, args.repair, common.thread_runner(args)
+        )
     except (LearningInputError, CheckpointError, StageFailed) as error:
         return _fail("evaluate", str(error))
     finally:
