@@ -40,11 +40,16 @@ setup: $(STAMP)  ## create or refresh .venv from requirements.lock
 dataset: setup  ## build the default dataset into warehouse/ (cached)
 	$(BIN)/da2 dataset
 
-test: setup  ## run the whole test suite
-	$(BIN)/python -m pytest
+# The suite runs in TEST_WORKERS processes (pytest-xdist): one process keeps one core busy
+# (its tests, their da2 subprocesses and Prefect servers); a second worker uses the other.
+# `make test TEST_WORKERS=0` runs it in this process alone (pdb, profiling).
+TEST_WORKERS ?= 2
 
-test-fast: setup  ## run the tests not marked slow
-	$(BIN)/python -m pytest -m "not slow"
+test: setup  ## run the whole test suite (TEST_WORKERS processes, default 2)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS)
+
+test-fast: setup  ## run the tests not marked slow (TEST_WORKERS processes)
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) -m "not slow"
 
 # Statistics report, figures, dataset card and manifest of warehouse/ into warehouse/reports/.
 stats: setup  ## statistics report, figures, card and manifest into warehouse/reports/

@@ -164,10 +164,20 @@ def pytest_configure(config):
     _gate_the_query_api()
 
 
+# Under pytest-xdist (``make test`` runs ``-n``) each worker is a process of its own: a worker
+# hands the queries its tests ran to the controller, which gates the union of them.
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    _QUERIES_RUN.update(getattr(node, "workeroutput", {}).get("queries_run", ()))
+
+
 def pytest_sessionfinish(session, exitstatus):
     from da2_tasks.store.queries import query_names
 
     config = session.config
+    if hasattr(config, "workeroutput"):  # an xdist worker: the controller gates
+        config.workeroutput["queries_run"] = sorted(_QUERIES_RUN)
+        return
     whole_suite = (
         not config.option.keyword
         and not config.option.markexpr
