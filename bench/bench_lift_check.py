@@ -11,7 +11,8 @@ the closed loop's own candidate set); then every variant below ranks them (``sel
 its settings), and its pick is judged as ``da2 closed-loop`` judges: collision-free ∧ force
 closure on the mesh ∧ lifted (``closed_loop.lift_rows``, the true mesh and centre of mass, at
 ``physics.payload_kg``). The defaults were chosen on splits 'train' and 'val' (bench/RESULTS.md,
-phases 3 and 4); the test split's figures are ``da2 closed-loop``'s. Prints Markdown: success
+phases 3 and 4 here, the later ones on ``bench/bench_lift_records.py``'s records); the test
+split's figures are ``da2 closed-loop``'s. Prints Markdown: success
 [95 % bootstrap interval over objects] and the failures by first cause.
 """
 
@@ -53,13 +54,17 @@ VARIANTS: dict[str, tuple[str, dict]] = {
     "model_lift, first held at 1.3× then 1.0× (phase 4)": ("model_lift", {**FIRST, **PHASE_4}),
     "model_lift, least sag at 1.3× then 1.0×": ("model_lift", PHASE_4),
     "model_lift, least sag, no fallback": ("model_lift", {"cloud_lift_fallback": "none"}),
-    "model_lift (defaults: least sag at 1.0×)": ("model_lift", {}),
+    "model_lift, least sag, centre of mass at the points' mean": (
+        "model_lift",
+        {"cloud_lift_com": "points_mean"},
+    ),
+    "model_lift (defaults: least sag at 1.0×, centre of mass at the hull's)": ("model_lift", {}),
     "analytic_payload": ("analytic_payload", {}),
     "analytic_lift, first held at 1.3× then 1.0× (phase 4)": (
         "analytic_lift",
         {**FIRST, **PHASE_4},
     ),
-    "analytic_lift (defaults: least sag at 1.0×)": ("analytic_lift", {}),
+    "analytic_lift (defaults: least sag at 1.0×, the hull's centre)": ("analytic_lift", {}),
 }
 FAILURES = ("collision", "no_closure", "slip", "no_pick")
 

@@ -5,7 +5,10 @@ Run (after ``make learn-results``, on its warehouse; by hand, not by ``make benc
 
     .venv/bin/python bench/bench_lift_records.py --warehouse warehouse-learn \\
         --checkpoint warehouse-learn/models/<model_id>/best.pt [--split train,val] \\
-        [--max-scenes N] [--records FILE.json]
+        [--max-scenes N] [--records FILE.json] [--shifted-lifts]
+    .venv/bin/python bench/bench_lift_records.py ... --relift FILE.json \
+        --set cloud_lift_com=hull_xy [--records OTHER.json]
+    .venv/bin/python bench/bench_lift_records.py ... --tables FILE.json
 
 For each scene of the splits, the closed loop's candidate set is labelled on the mesh once
 (``closed_loop.label_candidates``). ``model_lift``'s two orders — the model's and its fallback's
@@ -15,12 +18,19 @@ close on the cloud (``cloud_lift.first_closing``, the fallback's without the mod
 pair is lifted on the cloud at each of ``--factors`` × the payload (``cloud_lift.cloud_lifts``:
 held, and the rise of the object's centre of mass) and, where it is collision-free with force
 closure on the mesh, on the mesh through the true pose (``closed_loop.lift_rows``), as the judge
-lifts a pick. Prints Markdown:
+lifts a pick. Each pair also gets what selection knows of it on the cloud (its analytic
+measures, mirrored contacts, the model's probabilities, whether it still closes with the pads
+moved 5 or 10 mm) and, with ``--shifted-lifts``, its lifts with the pads moved 5 mm each way.
+``--relift`` reads saved records instead and lifts their pairs on the cloud again under
+``--set``'s ``select`` fields (the mesh's outcomes are the records'): a cloud lift setting is
+judged on the same pairs without labelling the mesh again. Prints Markdown:
 
 1. success on the mesh given a lift held on the cloud, by source and factor;
 2. the model's pairs that held at the payload, by quarter of their rise on the cloud;
 3. policies of the check replayed on the records — the pair each would put first in every
-   scene — with the defaults' replay compared with ``select.rank('model_lift')`` itself.
+   scene — with the defaults' replay compared with ``select.rank('model_lift')`` itself (not
+   after ``--relift``);
+4. the defaults' least sag with the held tries first narrowed by each of those features.
 
 The defaults were chosen on splits 'train' and 'val' (bench/RESULTS.md); the test split's
 figures are ``da2 closed-loop``'s.
@@ -68,18 +78,27 @@ POLICIES: dict[str, tuple[int, tuple[tuple[str, float, str], ...]]] = {
         (("model", 1.0, "least_sag"), ("fallback", 1.3, "least_sag")),
     ),
     "least sag at 1.0×, no fallback": (20, (("model", 1.0, "least_sag"),)),
-    "least sag at 1.0× (defaults)": (20, LEAST_SAG),
+    "least sag at 1.0× (phase 5's first look)": (20, LEAST_SAG),
     "first held at 1.3× then 1.0×, 30 tries": (30, PHASE_4),
-    "least sag at 1.0×, 30 tries": (30, LEAST_SAG),
+    "least sag at 1.0×, 30 tries (defaults)": (30, LEAST_SAG),
     "least sag at 1.0×, 30 tries, no fallback": (30, (("model", 1.0, "least_sag"),)),
 }
-DEFAULT_POLICY = "least sag at 1.0× (defaults)"
+DEFAULT_POLICY = "least sag at 1.0×, 30 tries (defaults)"
+# the pads' shifts of ``shifted_closure`` [m]
+SHIFTS_M = (0.005, 0.01)
+# (axis of the TCP frame, offset [m]): the pads moved along their width (y) and approach (z)
+POSE_SHIFTS = ((1, 0.005), (1, -0.005), (2, 0.005), (2, -0.005))
+# the cloud's analytic measures recorded per pair (``cloud.analytic_pair_scores``)
+FEATURES = ("mirrored", "omega", "lambda_min", "msv", "cos_theta_g", "score")
 
 
-def scene_records(wh: Warehouse, scene_id: str, config, gripper, scorer, reference, factors, tries):
-    """One scene's records: {'rows', 'model<N>', 'fallback<N>' for N of ``tries``, 'held',
-    'rise', 'success', 'first', 'ranked'} (indices and arrays over the tried pairs; None: no
-    candidate on the cloud)."""
+def scene_records(
+    wh: Warehouse, scene_id: str, config, gripper, scorer, reference, factors, tries, shifts=()
+):
+    """One scene's records: {'scene_id', 'rows', 'model<N>', 'fallback<N>' for N of ``tries``,
+    'held', 'rise', 'success', 'failure', 'features', 'first', 'ranked'} and, with ``shifts``
+    (``POSE_SHIFTS``), 'shifted_held' and 'shifted_rise' (indices and arrays over the tried
+    pairs; None: no candidate on the cloud)."""
     scene = judged_scene(wh, scene_id, config, gripper)
     try:
         judged = closed_loop.label_candidates(scene.views, scene.truth, gripper, config, reference)
@@ -89,7 +108,7 @@ def scene_records(wh: Warehouse, scene_id: str, config, gripper, scorer, referen
     settings = config.select
     physics = gripper_limited(config.physics, gripper.force_limit_n)
     rng, _ = closed_loop.method_stream(settings.seed, "model_lift", len(labels["score"]))
-    model, _, _ = select.rank(
+    model, _, extra = select.rank(
         "model", found, rng, scorer, physics, settings
     )  # as rank('model_lift')
     fallback, _, _ = select.rank(settings.cloud_lift_fallback, found, rng, None, physics, settings)
@@ -103,8 +122,19 @@ def scene_records(wh: Warehouse, scene_id: str, config, gripper, scorer, referen
     held, rise = {}, {}
     for factor in factors:
         held[factor], rise[factor] = cloud_lifts(found, rows, physics, settings, factor)
+    shifted_held, shifted_rise = {}, {}  # the pairs that held at the lightest factor, shifted
+    lightest = min(factors)
+    held_rows = rows[held[lightest]]
+    for shift in shifts:
+        name = "{}{:+d}".format("yz"[shift[0] - 1], round(shift[1] * 1e3))
+        h, z = np.zeros(len(rows), dtype=bool), np.full(len(rows), np.nan)
+        h[held[lightest]], z[held[lightest]] = cloud_lifts(
+            shifted(found, shift), held_rows, physics, settings, lightest
+        )
+        shifted_held[name], shifted_rise[name] = h, z
     success = np.zeros(len(rows), dtype=bool)
     closes = labels["true_pair"][rows]  # collision-free with force closure on the mesh
+    lifted: dict = {}
     if closes.any():
         lifted = closed_loop.lift_rows(
             scene.truth.mesh,
@@ -116,9 +146,11 @@ def scene_records(wh: Warehouse, scene_id: str, config, gripper, scorer, referen
             gripper,
         )
         success[closes] = [bool(lifted[int(r)][0]) for r in rows[closes]]
+    failure = [closed_loop.failure_of(labels, int(r), lifted.get(int(r))) or "" for r in rows]
     rng, _ = closed_loop.method_stream(settings.seed, "model_lift", len(labels["score"]))
     ranked, _, _ = select.rank("model_lift", found, rng, scorer, physics, settings)
     return {
+        "scene_id": scene_id,
         "rows": rows,
         **{
             f"{source}{count}": np.array([at[int(r)] for r in pairs], dtype=np.int64)
@@ -128,8 +160,89 @@ def scene_records(wh: Warehouse, scene_id: str, config, gripper, scorer, referen
         "held": held,
         "rise": rise,
         "success": success,
+        **({"shifted_held": shifted_held, "shifted_rise": shifted_rise} if shifts else {}),
+        "failure": failure,  # on the mesh ('': none; closed_loop.FAILURES)
+        "features": {  # what selection knows of each pair on the cloud
+            **{name: found.analytic[name][rows] for name in FEATURES},
+            **{name: extra[name][rows] for name in ("p_good", "p_success") if name in extra},
+            **{
+                f"fc_shift{round(d * 1e3)}": shifted_closure(found, rows, config, reference, d)
+                for d in SHIFTS_M
+            },
+        },
         "first": at[int(model[0])],
         "ranked": int(ranked[0]),
+    }
+
+
+def shifted(found, shift):
+    """``found`` with every grasp moved by ``shift`` = (axis, offset [m]) of its TCP frame."""
+    axis, offset = shift
+    poses = found.grasps.poses.copy()
+    poses[:, :3, 3] += offset * poses[:, :3, axis]
+    return dataclasses.replace(found, grasps=dataclasses.replace(found.grasps, poses=poses))
+
+
+def shifted_closure(found, rows, config, reference, offset_m: float) -> np.ndarray:
+    """(len(rows),) bool: each pair closes on the cloud (analytic force closure) with both
+    grippers shifted by ``offset_m`` along +y, −y, +z and −z of their TCP frames, each shift
+    alone: closure that does not hang on the contact points exactly where the pads' centres
+    meet the cloud."""
+    from da2_tasks.learning import cloud as cloud_ops
+
+    a, b = found.index_a[rows], found.index_b[rows]
+    grasps = np.unique(np.concatenate([a, b]))
+    poses = found.grasps.poses[grasps]
+    at_a, at_b = np.searchsorted(grasps, a), np.searchsorted(grasps, b)
+    closes = np.ones(len(rows), dtype=bool)
+    for axis, sign in ((1, 1), (1, -1), (2, 1), (2, -1)):
+        moved = poses.copy()
+        moved[:, :3, 3] += sign * offset_m * poses[:, :3, axis]
+        measures = cloud_ops.analytic_pair_scores(
+            found.cloud.points,
+            found.cloud.normals,
+            moved,
+            at_a,
+            at_b,
+            reference.msv_max,
+            found.max_width_m,
+            config.score,
+            config.select.contact_radius_m,
+            config.select.omega_max,
+            config.select.lambda_eps_m2,
+        )
+        closes &= measures["force_closure"]
+    return closes
+
+
+def candidates_of(wh: Warehouse, scene_id: str, config, gripper, reference):
+    """The scene's candidate pairs as the closed loop finds them, without the mesh (None: a bad
+    cloud or no pair, a scene the records skipped)."""
+    scene = judged_scene(wh, scene_id, config, gripper)
+    rng = np.random.default_rng(config.select.seed)  # as closed_loop.label_candidates
+    try:
+        return select.find_candidates(
+            scene.views, gripper, config.select, reference.msv_max, config.score, rng
+        )
+    except CloudError:
+        return None
+
+
+def relift(found, record: dict, config, gripper) -> dict:
+    """``record`` with its pairs lifted on the ``found`` cloud again under ``config``, at each of
+    its factors (the mesh's outcomes kept; the pads' shifted lifts and rank's pick dropped: not
+    rerun). Raises ValueError when the candidates are not the recorded ones."""
+    rows = np.asarray(record["rows"], dtype=np.int64)
+    if rows.max() >= len(found.index_a):
+        raise ValueError("the candidates differ from the records'")
+    physics = gripper_limited(config.physics, gripper.force_limit_n)
+    lifted = {f: cloud_lifts(found, rows, physics, config.select, f) for f in record["held"]}
+    kept = {k: v for k, v in record.items() if not k.startswith("shifted_")}
+    return {
+        **kept,
+        "held": {f: held for f, (held, _) in lifted.items()},
+        "rise": {f: rise for f, (_, rise) in lifted.items()},
+        "ranked": None,
     }
 
 
@@ -145,6 +258,31 @@ def replay(record: dict, policy) -> tuple[int, str]:
             rise = np.where(held, record["rise"][factor][tries], -np.inf)
             return int(tries[int(np.argmax(rise))]), source
     return record["first"], "none"
+
+
+# features a robot has before it moves, each tried as a narrowing of the defaults' least sag:
+# of the model's tries that held, those the feature keeps when it keeps any (records' keys)
+SHIFTED_LIFTS = "holds with the pads moved 5 mm, every way"
+NARROWINGS = {
+    "closes with the pads moved 5 mm (±y, ±z)": lambda r: r["features"]["fc_shift5"],
+    "closes with the pads moved 10 mm": lambda r: r["features"]["fc_shift10"],
+    "all four contacts seen": lambda r: ~r["features"]["mirrored"].astype(bool),
+    "ω < 0.5 on the cloud": lambda r: r["features"]["omega"] < 0.5,
+    SHIFTED_LIFTS: lambda r: np.all(list(r["shifted_held"].values()), axis=0),
+}
+
+
+def narrowed(record: dict, keep: np.ndarray, count: int) -> int:
+    """The defaults' pick (``replay`` of ``DEFAULT_POLICY`` at ``count`` tries) with the model's
+    held tries narrowed to ``keep`` (bool over the record's pairs) when that keeps any."""
+    lightest = min(record["held"])
+    tries = record[f"model{count}"]
+    held = record["held"][lightest][tries]
+    if (held & keep[tries]).any():
+        held = held & keep[tries]
+    if held.any():
+        return int(tries[int(np.argmax(np.where(held, record["rise"][lightest][tries], -np.inf)))])
+    return replay(record, (count, LEAST_SAG))[0]
 
 
 def report(records: dict[str, list[dict]], factors, tries: int) -> None:
@@ -218,7 +356,39 @@ def report(records: dict[str, list[dict]], factors, tries: int) -> None:
                 f"{by['fallback'][0]}/{by['fallback'][1]} fallback)"
             )
         print(f"| {name} | " + " | ".join(cells) + " |")
-    if all(f in factors for _, f, _ in POLICIES[DEFAULT_POLICY][1]):
+    most = max(available)
+    shifted = all("shifted_held" in r for rs in records.values() for r in rs)
+    if all("features" in r for rs in records.values() for r in rs):
+        print(f"\nLeast sag at 1.0 × ({most} tries) among the model's held tries that a feature")
+        print("keeps, when it keeps any (scenes whose pick lifts on the mesh):\n")
+        print("| held tries narrowed to | " + " | ".join(splits) + " |")
+        print("|---|" + "---|" * len(splits))
+        for name, keep in {"(none: the defaults)": None, **NARROWINGS}.items():
+            if name == SHIFTED_LIFTS and not shifted:
+                continue  # records relifted, or recorded before the pads' shifted lifts
+            cells = []
+            for split in splits:
+                picks = [
+                    narrowed(r, np.ones(len(r["rows"]), bool) if keep is None else keep(r), most)
+                    for r in records[split]
+                ]
+                ok = sum(bool(r["success"][k]) for r, k in zip(records[split], picks, strict=True))
+                cells.append(f"{ok} of {len(picks)}")
+            print(f"| {name} | " + " | ".join(cells) + " |")
+        lightest = min(factors)
+        for split in splits:
+            held = [
+                r["success"][r[f"model{most}"]][r["held"][lightest][r[f"model{most}"]]]
+                for r in records[split]
+            ]
+            held = [h for h in held if len(h)]
+            print(
+                f"\n{split}: of the {len(held)} scenes where some of the model's {most} tries "
+                f"held {lightest:.1f} × on the cloud, {sum(h.any() for h in held)} have one that "
+                "lifts on the mesh."
+            )
+    ranked = all(r.get("ranked") is not None for rs in records.values() for r in rs)
+    if ranked and all(f in factors for _, f, _ in POLICIES[DEFAULT_POLICY][1]):
         agree = [
             int(r["rows"][replay(r, POLICIES[DEFAULT_POLICY])[0]]) == r["ranked"]
             for split in splits
@@ -241,7 +411,32 @@ def main() -> None:
         "--tries", default="20,30", help="cloud_lift_tries values recorded (the first: tables 1-2)"
     )
     parser.add_argument("--records", type=Path, default=None, help="write the records (JSON)")
+    parser.add_argument(
+        "--relift",
+        type=Path,
+        default=None,
+        help="records (JSON) to lift again on the cloud under --set, instead of recording",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="a select.cloud_lift_* field for --relift, e.g. cloud_lift_com=hull_xy",
+    )
+    parser.add_argument(
+        "--tables",
+        type=Path,
+        default=None,
+        help="print the tables of saved records (JSON) without lifting anything",
+    )
+    parser.add_argument(
+        "--shifted-lifts",
+        action="store_true",
+        help="also lift the held tries with the pads moved 5 mm each way (4 × their lifts)",
+    )
     args = parser.parse_args()
+    shifts = POSE_SHIFTS if args.shifted_lifts else ()
     wh = Warehouse(args.warehouse)
     config = load_config("learn")
     gripper = load_gripper(config.sampling.gripper)
@@ -250,8 +445,17 @@ def main() -> None:
     reference = ScoreReference(meta.msv_max, meta.threshold_medium, meta.threshold_good)
     factors = tuple(float(f) for f in args.factors.split(","))
     tries = tuple(int(t) for t in args.tries.split(","))
+    if args.set:
+        fields = dict(item.split("=", 1) for item in args.set)
+        config = dataclasses.replace(
+            config, select=dataclasses.replace(config.select, **_typed(config.select, fields))
+        )
     records: dict[str, list[dict]] = {}
+    saved = json.loads(args.relift.read_text()) if args.relift is not None else None
     for split in args.split.split(","):
+        if args.tables is not None:  # saved records, as they are
+            records[split] = [_arrays(r) for r in json.loads(args.tables.read_text())[split]]
+            continue
         scenes = (
             wh.connect()
             .execute(
@@ -261,8 +465,19 @@ def main() -> None:
             )
             .fetchall()[: args.max_scenes]
         )
+        if saved is not None:  # the records in scene order, of the scenes with candidates
+            kept = iter(saved[split])
+            records[split] = []
+            for (scene_id,) in scenes:
+                found = candidates_of(wh, scene_id, config, gripper, reference)
+                if found is not None:
+                    record = _arrays(next(kept))
+                    if record.get("scene_id", scene_id) != scene_id:
+                        parser.error(f"{args.relift}: {record['scene_id']} where {scene_id} was")
+                    records[split].append(relift(found, record, config, gripper))
+            continue
         found = [
-            scene_records(wh, scene_id, config, gripper, scorer, reference, factors, tries)
+            scene_records(wh, scene_id, config, gripper, scorer, reference, factors, tries, shifts)
             for (scene_id,) in scenes
         ]
         records[split] = [r for r in found if r is not None]
@@ -291,6 +506,39 @@ def _held_cells(records: dict[str, list[dict]], tries_key: str, kept) -> list[st
         hits = [r["success"][t] for r in rows for t in r[tries_key] if kept(r["held"], t)]
         cells.append(f"{np.mean(hits):.2f} ({len(hits)})" if hits else "– (0)")
     return cells
+
+
+def _typed(settings, fields: dict[str, str]) -> dict:
+    """``--set`` values converted to the types of the fields they replace."""
+    out = {}
+    for name, text in fields.items():
+        current = getattr(settings, name)  # AttributeError: not a field
+        if isinstance(current, bool):
+            out[name] = text.lower() in ("1", "true", "yes")
+        else:
+            out[name] = type(current)(text)
+    return out
+
+
+def _arrays(record: dict) -> dict:
+    """A record read from JSON as ``scene_records`` returns it (arrays, factors as floats)."""
+    out = {}
+    for key, value in record.items():
+        if key in ("held", "rise"):
+            out[key] = {
+                float(f): np.array(v, dtype=float if key == "rise" else bool)
+                for f, v in value.items()
+            }
+        elif key in ("features", "shifted_held", "shifted_rise"):
+            out[key] = {k: np.array(v) for k, v in value.items()}
+        elif key == "rows" or key.startswith(("model", "fallback")):  # indices
+            out[key] = np.array(value, dtype=np.int64)
+        elif isinstance(value, list):
+            out[key] = np.array(value)
+        else:
+            out[key] = value
+    out["rise"] = {f: np.array(v, dtype=float) for f, v in out["rise"].items()}
+    return out
 
 
 def _plain(record: dict) -> dict:
