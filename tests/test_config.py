@@ -173,34 +173,35 @@ PINNED = {
 # keys hashing [physics] whole (lift, closed loop, cloud pairs: their lifts changed, lift-3)
 # moved once; the payload key hashes the value it was written with (keys.PAYLOAD_KEY_VALUES).
 # The lift check's least-sag choice at the payload itself over 30 tries (select.cloud_lift_*,
-# issue 20) moved the select keys and the whole-config hash once more.
+# issue 20) moved the select keys and the whole-config hash once more, and its centre of mass
+# at the cloud's hull (select.cloud_lift_com 'hull_xy') once again.
 CHANGED_SINCE = {
     "tiny": {
-        "config_hash": "038828d58fae1822",
+        "config_hash": "83c463e4af87c500",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cc5c6fb6c11501db",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "c5dffdcf827645ec",
-        "select": "3bccf2b01f2ce758",
-        "section:select": "d1e6e923a75d26bd",
+        "sampling+pairs+score+scenes+select": "c7607ac198223da9",
+        "select": "7df77d2ae4d35b6d",
+        "section:select": "271a71fa210ed422",
     },
     "default": {
-        "config_hash": "66bc745dbb277632",
+        "config_hash": "22ca20ecad9e8b03",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cf8f8b5e3350b0f6",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "4cf4c656b0641b88",
-        "select": "3bccf2b01f2ce758",
-        "section:select": "d1e6e923a75d26bd",
+        "sampling+pairs+score+scenes+select": "3682b5c39582a1bd",
+        "select": "7df77d2ae4d35b6d",
+        "section:select": "271a71fa210ed422",
     },
     "paper": {
-        "config_hash": "f0eed1716e6ff059",
+        "config_hash": "5300f5686ecc7f16",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cf8f8b5e3350b0f6",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "96a7c6aee1df7fc5",
-        "select": "3bccf2b01f2ce758",
-        "section:select": "d1e6e923a75d26bd",
+        "sampling+pairs+score+scenes+select": "73048d7c2712e003",
+        "select": "7df77d2ae4d35b6d",
+        "section:select": "271a71fa210ed422",
     },
 }
 PINNED_TRAIN = {"tiny": "fb269da976b997ad", "paper": "0fba53d91e7e2a77"}
@@ -250,7 +251,7 @@ def test_training_keys_are_those_of_3e23487():
         overridden.config_hash,
         payload_config(overridden).stage_hash("sampling", "pairs", "physics"),
         overridden.stage_hash("reach"),
-    ) == ("abdbc1e546789782", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
+    ) == ("c129235aa63d2622", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
 
 
 # --- validation: every section, every float finite ------------------------------------------

@@ -274,3 +274,56 @@ def test_components_within_the_gap_are_the_object(rng):
     mask = largest_component(points, 0.03, gap_m=0.25)
     assert mask[:3300].all() and not mask[3300:].any()
     assert not largest_component(points, 0.03)[3000:].any()  # gap 0: the seat alone
+
+
+def test_hull_centre_of_mass_is_the_solid_centre_not_the_side_seen_best():
+    """'hull_xy' puts the lift's centre of mass at the convex hull's centroid across the table,
+    wherever the points crowd; it moves with the cloud; a flat cloud keeps the origin."""
+    from da2_tasks.learning.cloud_lift import centre_of_mass
+
+    rng = np.random.default_rng(3)
+    box = trimesh.creation.box([0.6, 0.4, 0.8])
+    surface = box.sample(4000, seed=3)
+    near = surface[surface[:, 0] > 0.25]  # the face a camera sees best, sampled 5 × densely
+    crowded = np.concatenate([surface, *[near] * 5])
+    solid = -crowded.mean(axis=0)  # the box's centre once the points' mean is the origin
+    points = crowded + solid  # the canonical frame: origin at the points' mean
+    assert np.linalg.norm(solid[:2]) > 0.05  # the mean is drawn well off the centre
+    np.testing.assert_array_equal(centre_of_mass(points, "points_mean"), np.zeros(3))
+    centre = centre_of_mass(points, "hull_xy")
+    np.testing.assert_allclose(centre[:2], solid[:2], atol=2e-3)
+    assert centre[2] == pytest.approx(points[:, 2].mean(), abs=1e-12)
+    shift = rng.normal(size=3)
+    np.testing.assert_allclose(centre_of_mass(points + shift, "hull_xy"), centre + shift, atol=1e-9)
+    flat = points * np.array([1.0, 1.0, 0.0])
+    np.testing.assert_array_equal(centre_of_mass(flat, "hull_xy"), np.zeros(3))
+
+
+def test_cloud_lift_com_moves_the_lift_frame_and_nothing_else(scene):
+    """Lifting with the centre of mass at 'hull_xy' is lifting, about the origin, the same cloud
+    and grippers moved so that the hull's centre is the origin: the estimate enters the
+    points, contacts and poses alike."""
+    from da2_tasks.learning.cloud_lift import centre_of_mass, cloud_lifts, first_closing
+    from da2_tasks.learning.select import rank
+
+    views, _, _ = scene
+    select = _select(cloud_lift_tries=4)
+    found = find_candidates(views, load_gripper(), select, REFERENCE.msv_max)
+    base, _, _ = rank(
+        "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, select
+    )
+    tries = first_closing(found, base, select)
+    centre = centre_of_mass(found.cloud.points, "hull_xy")
+    assert np.linalg.norm(centre) > 1e-3  # the two estimates differ on this cloud
+    poses = found.grasps.poses.copy()
+    poses[:, :3, 3] -= centre
+    moved = dataclasses.replace(
+        found,
+        cloud=dataclasses.replace(found.cloud, points=found.cloud.points - centre),
+        grasps=dataclasses.replace(found.grasps, poses=poses),
+    )
+    hull = dataclasses.replace(select, cloud_lift_com="hull_xy")
+    held, rise = cloud_lifts(found, tries, CONFIG.physics, hull, 1.0)
+    held_moved, rise_moved = cloud_lifts(moved, tries, CONFIG.physics, select, 1.0)
+    np.testing.assert_array_equal(held, held_moved)
+    np.testing.assert_allclose(rise, rise_moved, atol=1e-6)

@@ -6,13 +6,13 @@ model knows the contact normals, not the shape between the pads. Methods ``analy
 model's) in MuJoCo, on what the cameras saw: each grasp's collision part is the convex hull of
 the cloud's voxels near its contact segment (``physics.lift.simulate_patches``, the same
 patches the dataset's lifts build from a fine mesh), its contacts where the fingers meet the
-cloud (``cloud.cloud_contacts``, mirrored where one side is unseen), the centre of mass at the
-canonical origin (the mean of the object's points), the inertia that of the cloud's bounding
-box at the lifted mass. Of the base's tries that hold, the one the object sags least in (the
-greatest rise of its centre of mass) comes first — or the first that holds, by choice; when
-none does, a fallback order's first pairs are lifted with a margin above the payload, and the
-first of them that holds comes first; the rest keep their order. No mesh, no true pose: what a
-robot could run before it moves.
+cloud (``cloud.cloud_contacts``, mirrored where one side is unseen), the centre of mass estimated
+from the cloud (``centre_of_mass``: its convex hull's centroid across the table by default), the
+inertia that of the cloud's bounding box at the lifted mass. Of the base's tries that hold, the
+one the object sags least in (the greatest rise of its centre of mass) comes first — or the
+first that holds, by choice; when none does, a fallback order's first pairs are lifted with a
+margin above the payload, and the first of them that holds comes first; the rest keep their
+order. No mesh, no true pose: what a robot could run before it moves.
 """
 
 from __future__ import annotations
@@ -57,19 +57,47 @@ def cloud_lifts(
     if not known.any():
         return held, rise
     a, b = at[0][known], at[1][known]
-    contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1)  # (r, 4, 3)
+    centre = centre_of_mass(points, config.cloud_lift_com)  # the lift's frame: origin there
+    contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1) - centre  # (r, 4, 3)
+    pair_poses = np.stack([poses[a], poses[b]], axis=1)
+    pair_poses[..., :3, 3] -= centre
     extents = points.max(axis=0) - points.min(axis=0)
     heavier = dataclasses.replace(physics, payload_kg=physics.payload_kg * mass_factor)
     result = lift.simulate_patches(
-        points,
+        points - centre,
         lift.box_inertia(extents, heavier.payload_kg),
         contacts,
-        np.stack([poses[a], poses[b]], axis=1),
+        pair_poses,
         heavier,
         candidates.gripper,
     )
     held[known], rise[known] = result.success, result.rise_m
     return held, rise
+
+
+def centre_of_mass(points: np.ndarray, estimate: str) -> np.ndarray:
+    """(3,) The object's centre of mass estimated from its cloud (canonical frame, z = the table's
+    normal) [m], by ``SelectConfig.cloud_lift_com``: 'points_mean' the origin (the points'
+    mean), 'hull_xy' the convex hull's volume centroid in x, y and the points' mean height —
+    the origin where the hull is degenerate (flat or too few points)."""
+    centre = np.zeros(3)
+    if estimate == "hull_xy":
+        from scipy.spatial import ConvexHull, QhullError
+
+        try:
+            hull = ConvexHull(points, qhull_options="Qt Pp")  # Pp: no precision notes on stderr
+        except (QhullError, ValueError):
+            return centre
+        apex = points[hull.vertices].mean(axis=0)  # tetrahedra from an interior point
+        tri = points[hull.simplices]  # (f, 3, 3)
+        volume = np.abs(
+            np.einsum("ij,ij->i", tri[:, 0] - apex, np.cross(tri[:, 1] - apex, tri[:, 2] - apex))
+        )
+        if volume.sum() > 0:
+            centroids = (tri.sum(axis=1) + apex) / 4.0
+            centre[:2] = (volume @ centroids)[:2] / volume.sum()
+        centre[2] = points[:, 2].mean()
+    return centre
 
 
 def lift_checked(
@@ -111,10 +139,9 @@ def lift_checked(
             rises[start : start + len(batch)] = np.where(held, rise, np.nan)
             if choice == "first" and held.any():  # batches until one holds
                 break
-        if np.isfinite(rises).any():
-            chosen = rows[int(np.nanargmax(rises))] if choice == "least_sag" else None
-            if chosen is None:  # 'first': the first that held
-                chosen = rows[int(np.flatnonzero(np.isfinite(rises))[0])]
+        held_at = np.flatnonzero(np.isfinite(rises))
+        if len(held_at):
+            chosen = rows[int(np.nanargmax(rises)) if choice == "least_sag" else held_at[0]]
             return np.concatenate([[chosen], order[order != chosen]]), outcome
     return order, outcome
 
