@@ -576,10 +576,11 @@ class SelectConfig:
     # mesh, 0.35 / 0.43 of those holding only 1.0 ×; least sag among them did not help).
     cloud_lift_fallback_factor: Annotated[float, Range(1.0, 10.0)] = 1.3
     # ... with the object's centre of mass at: 'points_mean', the canonical origin (the mean of
-    # the object's points: drawn to the faces the cameras see best, 6.7 mm off the true centre
-    # across the table, median, 22 mm at the 90th percentile, learn preset's training scenes);
-    # 'hull_xy', the centroid of the cloud's convex hull across the table (0.4 mm, 8 mm) at the
-    # points' mean height (the hull's own is further off in z: 60 vs 34 mm, median).
+    # the object's points: drawn to the faces the cameras see best, 6.8 mm off the true centre
+    # across the table, median, 27 mm at the 90th percentile, learn preset's 204 training
+    # scenes, bench/bench_cloud_com.py); 'hull_xy', the centroid of the cloud's convex hull
+    # across the table (0.3 mm, 8.7 mm) at the points' mean height (the hull's own height is
+    # further off: 83 vs 33 mm, median).
     # 'hull_xy' by the records replayed (learn preset): the model's pairs that held the payload
     # on the cloud lift on the mesh 0.78 / 0.85 of the time (training / validation; 'points_mean'
     # 0.77 / 0.83), and 144 of 180 and 33 of 39 scenes' picks lift (143 and 33).
