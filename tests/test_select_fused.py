@@ -133,8 +133,8 @@ def test_lift_check_reorders_only_by_a_held_lift_on_the_cloud(scene):
     base, _, _ = rank(
         "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, select
     )
-    order, outcome = lift_checked(found, base, CONFIG.physics, select)
-    again, outcome_again = lift_checked(found, base, CONFIG.physics, select)
+    order, outcome, _ = lift_checked(found, base, CONFIG.physics, select)
+    again, outcome_again, _ = lift_checked(found, base, CONFIG.physics, select)
     np.testing.assert_array_equal(order, again)  # deterministic
     np.testing.assert_array_equal(outcome, outcome_again)
     assert sorted(order) == list(range(len(base)))  # a permutation of the candidates
@@ -172,14 +172,16 @@ def test_least_sag_takes_the_held_try_whose_object_rose_most(scene):
     held, rise = cloud_lifts(found, tries, CONFIG.physics, select, select.cloud_lift_mass_factor)
     assert held.any(), "the test scene needs a try that holds"
     assert np.isfinite(rise[held]).all() and (rise[held] >= CONFIG.physics.success_rise_m).all()
-    order, outcome = lift_checked(found, base, CONFIG.physics, select)
+    order, outcome, held_rise = lift_checked(found, base, CONFIG.physics, select)
     np.testing.assert_array_equal(outcome[tries], held)  # every try lifted, the same outcome
+    np.testing.assert_array_equal(held_rise[tries], np.where(held, rise, np.nan))
+    assert np.isfinite(held_rise).sum() == held.sum()  # a rise only where a try held
     assert np.isfinite(outcome).sum() == len(tries)
     best = tries[held][int(np.argmax(rise[held]))]
     assert order[0] == best
     np.testing.assert_array_equal(order[1:], base[base != best])
     first_held = dataclasses.replace(select, cloud_lift_choice="first")
-    first, _ = lift_checked(found, base, CONFIG.physics, first_held)
+    first, _, _ = lift_checked(found, base, CONFIG.physics, first_held)
     assert first[0] == tries[held][0]
     assert rise[list(tries).index(order[0])] >= rise[list(tries).index(first[0])]
 
@@ -200,17 +202,17 @@ def test_lift_check_second_pass_lifts_the_same_tries_lighter_before_the_fallback
     tries = dict(cloud_lift_tries=4, cloud_lift_batch=2, cloud_lift_fallback_factor=10.0)
     two = _select(cloud_lift_mass_factor=10.0, cloud_lift_relaxed_factor=1.0, **tries)
     one = _select(cloud_lift_mass_factor=1.0, cloud_lift_relaxed_factor=10.0, **tries)
-    order, outcome = lift_checked(found, base, CONFIG.physics, two)
-    single, single_outcome = lift_checked(found, base, CONFIG.physics, one)
+    order, outcome, _ = lift_checked(found, base, CONFIG.physics, two)
+    single, single_outcome, _ = lift_checked(found, base, CONFIG.physics, one)
     np.testing.assert_array_equal(order, single)
     relaxed = np.isfinite(single_outcome)  # each pair's outcome is its last lift's
     np.testing.assert_array_equal(outcome[relaxed], single_outcome[relaxed])
     assert (outcome[~relaxed & np.isfinite(outcome)] == 0).all()  # slipped at 10 × only
     heavy_only = _select(cloud_lift_mass_factor=10.0, cloud_lift_relaxed_factor=10.0, **tries)
-    order, outcome = lift_checked(found, base, CONFIG.physics, heavy_only)
+    order, outcome, _ = lift_checked(found, base, CONFIG.physics, heavy_only)
     np.testing.assert_array_equal(order, base)  # nothing holds 10 ×: the base order unchanged
     assert (outcome[np.isfinite(outcome)] == 0).all() and np.isfinite(outcome).sum() == 4
-    order, outcome = lift_checked(found, base, CONFIG.physics, two, fallback)
+    order, outcome, _ = lift_checked(found, base, CONFIG.physics, two, fallback)
     tried = set(np.flatnonzero(np.isfinite(outcome)))
     first_tries = set(base[found.analytic["force_closure"][base]][:4])
     if (single_outcome == 1).any():  # the relaxed pass held: the fallback was never lifted

@@ -126,6 +126,9 @@ def test_select_cli_with_checkpoint(tmp_path, chair_cloud, capsys, method):
         lifted = [p["cloud_lifted"] for p in result["pairs"]]
         assert set(lifted) <= {0.0, 1.0, None}
         assert 1.0 not in lifted or lifted[0] == 1.0  # a pair that held comes first
+        rises = [p["cloud_rise_m"] for p in result["pairs"]]  # given where it held, only
+        assert [r is not None for r in rises] == [h == 1.0 for h in lifted]
+        assert all(r > 0 for r in rises if r is not None)
 
 
 def test_largest_component_drops_separate_clutter(rng):

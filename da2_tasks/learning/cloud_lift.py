@@ -106,7 +106,7 @@ def lift_checked(
     physics: PhysicsConfig,
     config: SelectConfig,
     fallback: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``order`` with the pair chosen by its lift on the cloud moved to the front.
 
     Passes, each of pairs lifted ``cloud_lift_batch`` at a time: the first ``cloud_lift_tries``
@@ -118,11 +118,12 @@ def lift_checked(
     every try and takes the one whose centre of mass rose most (ties: the earlier in
     ``order``), 'first' stops at the first batch with a pair that held and takes it; the
     fallback's pass always takes its first. None holding leaves the order as it was. Returns
-    the order (m,) and each pair's outcome (m,) float: 1 held, 0 slipped (in its last lift),
-    NaN not tried.
+    the order (m,), each pair's outcome (m,) float: 1 held, 0 slipped (in its last lift), NaN
+    not tried, and where it held, the rise of the object's centre of mass in that lift (m,) [m]
+    (NaN elsewhere).
     """
     order = np.asarray(order, dtype=np.int64)
-    outcome = np.full(len(order), np.nan)
+    outcome, held_rise = np.full(len(order), np.nan), np.full(len(order), np.nan)
     closing = first_closing(candidates, order, config)
     passes = [(closing, config.cloud_lift_mass_factor, config.cloud_lift_choice)]
     if config.cloud_lift_relaxed_factor < config.cloud_lift_mass_factor:
@@ -136,14 +137,14 @@ def lift_checked(
             batch = rows[start : start + config.cloud_lift_batch]
             held, rise = cloud_lifts(candidates, batch, physics, config, factor)
             outcome[batch] = held
-            rises[start : start + len(batch)] = np.where(held, rise, np.nan)
+            rises[start : start + len(batch)] = held_rise[batch] = np.where(held, rise, np.nan)
             if choice == "first" and held.any():  # batches until one holds
                 break
         held_at = np.flatnonzero(np.isfinite(rises))
         if len(held_at):
             chosen = rows[int(np.nanargmax(rises)) if choice == "least_sag" else held_at[0]]
-            return np.concatenate([[chosen], order[order != chosen]]), outcome
-    return order, outcome
+            return np.concatenate([[chosen], order[order != chosen]]), outcome, held_rise
+    return order, outcome, held_rise
 
 
 def first_closing(candidates, order, config: SelectConfig, tried=()) -> np.ndarray:

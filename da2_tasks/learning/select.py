@@ -229,8 +229,8 @@ def rank(
             fallback, _, _ = rank(
                 config.cloud_lift_fallback, candidates, rng, None, physics, config
             )
-        order, lifted = lift_checked(candidates, base, physics, config, fallback)
-        return order, ranking, {**base_extra, "cloud_lifted": lifted}
+        order, lifted, rise = lift_checked(candidates, base, physics, config, fallback)
+        return order, ranking, {**base_extra, "cloud_lifted": lifted, "cloud_rise_m": rise}
     m = len(candidates.index_a)
     tie = rng.random(m)  # seeded tie-break: never the index order
     extra: dict[str, np.ndarray] = {}
