@@ -31,7 +31,7 @@ from da2_tasks.learning import select
 from da2_tasks.learning.cloud import CloudError
 from da2_tasks.learning.cloud_lift import centre_of_mass
 from da2_tasks.store.warehouse import Warehouse
-from flows.select import judged_scene
+from flows.select import judged_scene, test_scenes
 
 ESTIMATES = ("points_mean", "hull_xy")
 
@@ -66,16 +66,8 @@ def main() -> None:
     wh = Warehouse(args.warehouse)
     config = load_config("learn")
     gripper = load_gripper(config.sampling.gripper)
-    scenes = (
-        wh.connect()
-        .execute(
-            "select s.scene_id from scenes s join splits using (object_id) "
-            "where split = ? and s.status = 'ok' order by s.scene_id",
-            [args.split],
-        )
-        .fetchall()
-    )
-    found = [errors(wh, scene_id, config, gripper) for (scene_id,) in scenes]
+    scenes, _ = test_scenes(wh, args.split)  # the closed loop's scenes of the split
+    found = [errors(wh, scene_id, config, gripper) for scene_id in scenes]
     rows = [r for r in found if r is not None]
     print(f"## The centre of mass from the cloud — {dt.date.today()}\n")
     print(
