@@ -177,10 +177,15 @@ def scene_records(
 
 def shifted(found, shift):
     """``found`` with every grasp moved by ``shift`` = (axis, offset [m]) of its TCP frame."""
-    axis, offset = shift
-    poses = found.grasps.poses.copy()
-    poses[:, :3, 3] += offset * poses[:, :3, axis]
+    poses = moved_along(found.grasps.poses, *shift)
     return dataclasses.replace(found, grasps=dataclasses.replace(found.grasps, poses=poses))
+
+
+def moved_along(poses: np.ndarray, axis: int, offset_m: float) -> np.ndarray:
+    """(g, 4, 4) T_canonical_tcp moved by ``offset_m`` along each one's own ``axis``."""
+    moved = poses.copy()
+    moved[:, :3, 3] += offset_m * poses[:, :3, axis]
+    return moved
 
 
 def shifted_closure(found, rows, config, reference, offset_m: float) -> np.ndarray:
@@ -196,12 +201,10 @@ def shifted_closure(found, rows, config, reference, offset_m: float) -> np.ndarr
     at_a, at_b = np.searchsorted(grasps, a), np.searchsorted(grasps, b)
     closes = np.ones(len(rows), dtype=bool)
     for axis, sign in ((1, 1), (1, -1), (2, 1), (2, -1)):
-        moved = poses.copy()
-        moved[:, :3, 3] += sign * offset_m * poses[:, :3, axis]
         measures = cloud_ops.analytic_pair_scores(
             found.cloud.points,
             found.cloud.normals,
-            moved,
+            moved_along(poses, axis, sign * offset_m),
             at_a,
             at_b,
             reference.msv_max,
@@ -219,11 +222,8 @@ def candidates_of(wh: Warehouse, scene_id: str, config, gripper, reference):
     """The scene's candidate pairs as the closed loop finds them, without the mesh (None: a bad
     cloud or no pair, a scene the records skipped)."""
     scene = judged_scene(wh, scene_id, config, gripper)
-    rng = np.random.default_rng(config.select.seed)  # as closed_loop.label_candidates
     try:
-        return select.find_candidates(
-            scene.views, gripper, config.select, reference.msv_max, config.score, rng
-        )
+        return closed_loop.scene_candidates(scene.views, gripper, config, reference.msv_max)
     except CloudError:
         return None
 
@@ -246,12 +246,15 @@ def relift(found, record: dict, config, gripper) -> dict:
     }
 
 
-def replay(record: dict, policy) -> tuple[int, str]:
-    """The record index a policy puts first, and the pass's source ('none': nothing held)."""
+def replay(record: dict, policy, keep: np.ndarray | None = None) -> tuple[int, str]:
+    """The record index a policy puts first, and the pass's source ('none': nothing held);
+    ``keep`` (bool over the record's pairs) narrows the model's held tries when it keeps any."""
     count, passes = policy
     for source, factor, choice in passes:
         tries = record[f"{source}{count}"]
         held = record["held"][factor][tries]
+        if keep is not None and source == "model" and (held & keep[tries]).any():
+            held = held & keep[tries]
         if held.any():
             if choice == "first":
                 return int(tries[np.flatnonzero(held)[0]]), source
@@ -270,19 +273,6 @@ NARROWINGS = {
     "ω < 0.5 on the cloud": lambda r: r["features"]["omega"] < 0.5,
     SHIFTED_LIFTS: lambda r: np.all(list(r["shifted_held"].values()), axis=0),
 }
-
-
-def narrowed(record: dict, keep: np.ndarray, count: int) -> int:
-    """The defaults' pick (``replay`` of ``DEFAULT_POLICY`` at ``count`` tries) with the model's
-    held tries narrowed to ``keep`` (bool over the record's pairs) when that keeps any."""
-    lightest = min(record["held"])
-    tries = record[f"model{count}"]
-    held = record["held"][lightest][tries]
-    if (held & keep[tries]).any():
-        held = held & keep[tries]
-    if held.any():
-        return int(tries[int(np.argmax(np.where(held, record["rise"][lightest][tries], -np.inf)))])
-    return replay(record, (count, LEAST_SAG))[0]
 
 
 def report(records: dict[str, list[dict]], factors, tries: int) -> None:
@@ -369,7 +359,7 @@ def report(records: dict[str, list[dict]], factors, tries: int) -> None:
             cells = []
             for split in splits:
                 picks = [
-                    narrowed(r, np.ones(len(r["rows"]), bool) if keep is None else keep(r), most)
+                    replay(r, (most, LEAST_SAG), None if keep is None else keep(r))[0]
                     for r in records[split]
                 ]
                 ok = sum(bool(r["success"][k]) for r, k in zip(records[split], picks, strict=True))
@@ -438,18 +428,13 @@ def main() -> None:
     args = parser.parse_args()
     shifts = POSE_SHIFTS if args.shifted_lifts else ()
     wh = Warehouse(args.warehouse)
-    config = load_config("learn")
+    config = load_config("learn", select=_values(args.set))  # validated, --set's fields too
     gripper = load_gripper(config.sampling.gripper)
     scorer = select.ModelScorer(args.checkpoint, gripper, config.select)
     meta = scorer.meta
     reference = ScoreReference(meta.msv_max, meta.threshold_medium, meta.threshold_good)
     factors = tuple(float(f) for f in args.factors.split(","))
     tries = tuple(int(t) for t in args.tries.split(","))
-    if args.set:
-        fields = dict(item.split("=", 1) for item in args.set)
-        config = dataclasses.replace(
-            config, select=dataclasses.replace(config.select, **_typed(config.select, fields))
-        )
     records: dict[str, list[dict]] = {}
     saved = json.loads(args.relift.read_text()) if args.relift is not None else None
     for split in args.split.split(","):
@@ -508,15 +493,16 @@ def _held_cells(records: dict[str, list[dict]], tries_key: str, kept) -> list[st
     return cells
 
 
-def _typed(settings, fields: dict[str, str]) -> dict:
-    """``--set`` values converted to the types of the fields they replace."""
+def _values(items: list[str]) -> dict:
+    """``--set FIELD=VALUE`` items as a dict: each value read as JSON (numbers, booleans), else
+    as the text itself; ``load_config`` validates them."""
     out = {}
-    for name, text in fields.items():
-        current = getattr(settings, name)  # AttributeError: not a field
-        if isinstance(current, bool):
-            out[name] = text.lower() in ("1", "true", "yes")
-        else:
-            out[name] = type(current)(text)
+    for item in items:
+        name, _, text = item.partition("=")
+        try:
+            out[name] = json.loads(text)
+        except json.JSONDecodeError:
+            out[name] = text
     return out
 
 
@@ -537,7 +523,6 @@ def _arrays(record: dict) -> dict:
             out[key] = np.array(value)
         else:
             out[key] = value
-    out["rise"] = {f: np.array(v, dtype=float) for f, v in out["rise"].items()}
     return out
 
 

@@ -325,7 +325,8 @@ def test_cloud_lift_com_moves_the_lift_frame_and_nothing_else(scene):
         grasps=dataclasses.replace(found.grasps, poses=poses),
     )
     hull = dataclasses.replace(select, cloud_lift_com="hull_xy")
+    origin = dataclasses.replace(select, cloud_lift_com="points_mean")  # about the frame's origin
     held, rise = cloud_lifts(found, tries, CONFIG.physics, hull, 1.0)
-    held_moved, rise_moved = cloud_lifts(moved, tries, CONFIG.physics, select, 1.0)
+    held_moved, rise_moved = cloud_lifts(moved, tries, CONFIG.physics, origin, 1.0)
     np.testing.assert_array_equal(held, held_moved)
     np.testing.assert_allclose(rise, rise_moved, atol=1e-6)

@@ -220,6 +220,18 @@ class LabelledCandidates:
     labels: dict[str, np.ndarray]
 
 
+def scene_candidates(views, gripper: Gripper, config: RunConfig, msv_max: float):
+    """Selection's candidate pairs on the clouds, as the closed loop finds them
+    (``select.find_candidates`` seeded by ``config.select.seed``; msv_max: σ_m normaliser [m]).
+
+    Raises ``cloud.CloudError`` (a bad cloud) or ``cloud.NoFeasiblePair`` (no pair).
+    """
+    from da2_tasks.learning import select
+
+    rng = np.random.default_rng(config.select.seed)
+    return select.find_candidates(views, gripper, config.select, msv_max, config.score, rng)
+
+
 def label_candidates(
     views,
     truth: SceneTruth,
@@ -233,12 +245,7 @@ def label_candidates(
 
     Raises ``cloud.CloudError`` (a bad cloud) or ``cloud.NoFeasiblePair`` (no pair).
     """
-    from da2_tasks.learning import select
-
-    rng = np.random.default_rng(config.select.seed)
-    found = select.find_candidates(
-        views, gripper, config.select, reference.msv_max, config.score, rng
-    )
+    found = scene_candidates(views, gripper, config, reference.msv_max)
     pose_object_canonical = truth.pose_object_reference @ found.cloud.pose_camera_canonical
     poses = np.einsum("ij,njk->nik", pose_object_canonical, found.grasps.poses)  # (g, 4, 4)
     sampling = config.sampling

@@ -28,14 +28,21 @@ KERNEL_VERSION = "cloud-lift-3"  # bump when the cloud's lift scene or the order
 
 
 def cloud_lifts(
-    candidates, rows: np.ndarray, physics: PhysicsConfig, config: SelectConfig, mass_factor: float
+    candidates,
+    rows: np.ndarray,
+    physics: PhysicsConfig,
+    config: SelectConfig,
+    mass_factor: float,
+    centre: np.ndarray | None = None,
 ):
     """Simulated lifts of candidate pairs ``rows`` on the cloud, of an object ``mass_factor`` ×
     ``physics.payload_kg`` heavy: held (len(rows),) bool and the rise of the object's centre of
     mass (len(rows),) [m] (``physics.lift.LiftResult.rise_m``; NaN where a contact was not
     found on the cloud: not lifted).
 
-    physics : as ``select.rank`` gives it, already bounded by the gripper's force limit."""
+    physics : as ``select.rank`` gives it, already bounded by the gripper's force limit
+    centre : the cloud's ``centre_of_mass`` by ``config.cloud_lift_com`` (None: computed here;
+        a caller lifting batches of one cloud passes it once)"""
     from da2_tasks.physics import lift
 
     rows = np.asarray(rows, dtype=np.int64)
@@ -57,7 +64,8 @@ def cloud_lifts(
     if not known.any():
         return held, rise
     a, b = at[0][known], at[1][known]
-    centre = centre_of_mass(points, config.cloud_lift_com)  # the lift's frame: origin there
+    if centre is None:  # the lift's frame: origin at the estimated centre of mass
+        centre = centre_of_mass(points, config.cloud_lift_com)
     contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1) - centre  # (r, 4, 3)
     pair_poses = np.stack([poses[a], poses[b]], axis=1)
     pair_poses[..., :3, 3] -= centre
@@ -131,15 +139,17 @@ def lift_checked(
     if fallback is not None:
         more = first_closing(candidates, np.asarray(fallback, dtype=np.int64), config, closing)
         passes.append((more, config.cloud_lift_fallback_factor, "first"))
+    centre = centre_of_mass(np.asarray(candidates.cloud.points), config.cloud_lift_com)
     for rows, factor, choice in passes:
-        rises = np.full(len(rows), np.nan)  # of the pairs that held
         for start in range(0, len(rows), config.cloud_lift_batch):
             batch = rows[start : start + config.cloud_lift_batch]
-            held, rise = cloud_lifts(candidates, batch, physics, config, factor)
+            held, rise = cloud_lifts(candidates, batch, physics, config, factor, centre)
             outcome[batch] = held
-            rises[start : start + len(batch)] = held_rise[batch] = np.where(held, rise, np.nan)
+            held_rise[batch] = np.where(held, rise, np.nan)
             if choice == "first" and held.any():  # batches until one holds
                 break
+        # this pass's rises: an earlier pass over the same rows held none (else it returned)
+        rises = held_rise[rows]
         held_at = np.flatnonzero(np.isfinite(rises))
         if len(held_at):
             chosen = rows[int(np.nanargmax(rises)) if choice == "least_sag" else held_at[0]]
