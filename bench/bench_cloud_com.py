@@ -7,7 +7,7 @@ Run (after ``make learn-results``, on its warehouse; by hand, not by ``make benc
 
 For every scene of the split, both cameras' clouds are prepared as selection prepares them
 (``select.prepare``: the canonical frame, whose origin is the mean of the object's points), and
-each estimate of ``cloud_lift.centre_of_mass`` — and the convex hull's whole centroid, for
+each estimate of ``cloud.centre_of_mass`` — and the convex hull's whole centroid, for
 comparison — is compared with the true centre of mass (the mesh's, through the true pose):
 the error across the table (x, y) and in height (z), median and 90th percentile. Prints
 Markdown.
@@ -28,8 +28,7 @@ import numpy as np
 from da2_tasks.config import load_config
 from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.learning import select
-from da2_tasks.learning.cloud import CloudError
-from da2_tasks.learning.cloud_lift import centre_of_mass
+from da2_tasks.learning.cloud import CloudError, centre_of_mass
 from da2_tasks.store.warehouse import Warehouse
 from flows.select import judged_scene, test_scenes
 

@@ -6,9 +6,11 @@ Run (after ``make learn-results``, on its warehouse; by hand, not by ``make benc
     .venv/bin/python bench/bench_lift_records.py --warehouse warehouse-learn \\
         --checkpoint warehouse-learn/models/<model_id>/best.pt [--split train,val] \\
         [--max-scenes N] [--records FILE.json] [--shifted-lifts]
-    .venv/bin/python bench/bench_lift_records.py ... --relift FILE.json \
+    .venv/bin/python bench/bench_lift_records.py ... --relift FILE.json \\
         --set cloud_lift_com=hull_xy [--records OTHER.json]
     .venv/bin/python bench/bench_lift_records.py ... --tables FILE.json
+    .venv/bin/python bench/bench_lift_records.py ... --fallback-scenes FILE.json \\
+        --set payload_com=hull_xy [--records OTHER.json]
 
 For each scene of the splits, the closed loop's candidate set is labelled on the mesh once
 (``closed_loop.label_candidates``). ``model_lift``'s two orders — the model's and its fallback's
@@ -23,7 +25,10 @@ measures, mirrored contacts, the model's probabilities, whether it still closes 
 moved 5 or 10 mm) and, with ``--shifted-lifts``, its lifts with the pads moved 5 mm each way.
 ``--relift`` reads saved records instead and lifts their pairs on the cloud again under
 ``--set``'s ``select`` fields (the mesh's outcomes are the records'): a cloud lift setting is
-judged on the same pairs without labelling the mesh again. Prints Markdown:
+judged on the same pairs without labelling the mesh again. ``--fallback-scenes`` records only
+the scenes of saved records where the defaults fell back to their fallback's order: a setting
+that changes only that order (``payload_com``, with ``--set``) is judged on them alone.
+Prints Markdown:
 
 1. success on the mesh given a lift held on the cloud, by source and factor;
 2. the model's pairs that held at the payload, by quarter of their rise on the cloud;
@@ -82,6 +87,8 @@ POLICIES: dict[str, tuple[int, tuple[tuple[str, float, str], ...]]] = {
     "first held at 1.3× then 1.0×, 30 tries": (30, PHASE_4),
     "least sag at 1.0×, 30 tries (defaults)": (30, LEAST_SAG),
     "least sag at 1.0×, 30 tries, no fallback": (30, (("model", 1.0, "least_sag"),)),
+    "least sag at 1.0×, 45 tries": (45, LEAST_SAG),
+    "least sag at 1.0×, 60 tries": (60, LEAST_SAG),
 }
 DEFAULT_POLICY = "least sag at 1.0×, 30 tries (defaults)"
 # the pads' shifts of ``shifted_closure`` [m]
@@ -263,6 +270,18 @@ def replay(record: dict, policy, keep: np.ndarray | None = None) -> tuple[int, s
     return record["first"], "none"
 
 
+def fallback_scenes(saved: list[dict]) -> set[str] | None:
+    """The scene ids of saved records where the defaults' replay takes no try of the model's
+    (None: records without scene ids, recorded before they had them)."""
+    if any("scene_id" not in r for r in saved):
+        return None
+    return {
+        r["scene_id"]
+        for r in map(_arrays, saved)
+        if replay(r, POLICIES[DEFAULT_POLICY])[1] != "model"
+    }
+
+
 # features a robot has before it moves, each tried as a narrowing of the defaults' least sag:
 # of the model's tries that held, those the feature keeps when it keeps any (records' keys)
 SHIFTED_LIFTS = "holds with the pads moved 5 mm, every way"
@@ -412,13 +431,20 @@ def main() -> None:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="a select.cloud_lift_* field for --relift, e.g. cloud_lift_com=hull_xy",
+        help="a select field, e.g. cloud_lift_com=hull_xy (with --relift: the lifts' settings)",
     )
     parser.add_argument(
         "--tables",
         type=Path,
         default=None,
         help="print the tables of saved records (JSON) without lifting anything",
+    )
+    parser.add_argument(
+        "--fallback-scenes",
+        type=Path,
+        default=None,
+        help="record only the scenes of these saved records (JSON) where the defaults' replay "
+        "found no held try of the model's (the fallback's scenes)",
     )
     parser.add_argument(
         "--shifted-lifts",
@@ -450,6 +476,11 @@ def main() -> None:
             )
             .fetchall()[: args.max_scenes]
         )
+        if args.fallback_scenes is not None:
+            fell = fallback_scenes(json.loads(args.fallback_scenes.read_text()).get(split, []))
+            if fell is None:
+                parser.error(f"{args.fallback_scenes}: records without scene ids")
+            scenes = [s for s in scenes if s[0] in fell]
         if saved is not None:  # the records in scene order, of the scenes with candidates
             kept = iter(saved[split])
             records[split] = []

@@ -541,6 +541,9 @@ class SelectConfig:
     # Method analytic_payload solves the payload exactly for this many pairs (those of lowest
     # certified peak-force bound) [count]: ~2 ms each; the screen's bound orders the rest.
     payload_candidates: Annotated[int, Range(1, 100_000)] = 20
+    # ... about this estimate of the object's centre of mass (cloud.centre_of_mass; the
+    # estimates as cloud_lift_com's below): 'points_mean', the canonical origin, or 'hull_xy'.
+    payload_com: Annotated[str, OneOf("points_mean", "hull_xy")] = "points_mean"
     # Methods analytic_lift / model_lift lift the first this many pairs of their base order
     # (analytic_payload's / the model's; force closure on the cloud) in the simulator of
     # `da2 lift`, on the cloud [count]: ~0.1 s a lift. 30: least sag chooses from a larger
@@ -839,6 +842,8 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
         "cloud_lift_fallback_factor": 1.3,
         # the centre of mass every lift check before it assumed
         "cloud_lift_com": "points_mean",
+        # the centre of analytic_payload's payload before it
+        "payload_com": "points_mean",
     },
 }
 

@@ -177,6 +177,29 @@ def test_analytic_payload_from_a_dense_cloud_equals_the_exact_one(board):
     assert kg[0] == pytest.approx(exact, rel=1e-4)
 
 
+def test_analytic_payload_about_a_centre_is_the_payload_of_the_moved_cloud():
+    """``centre`` is where gravity acts: the payload about it equals the payload of the cloud
+    and grasps moved so that it is the origin; beyond the pair it is less (the pair holds a
+    torque as well as the weight)."""
+    from da2_tasks.learning.cloud import analytic_pair_payload
+
+    slab = trimesh.creation.box(extents=(0.6, 0.04, 0.4))
+    points, faces = trimesh.sample.sample_surface(slab, 60_000, seed=1)
+    normals = slab.face_normals[faces]
+    down, across = (0.0, 0.0, -1.0), (0.0, 1.0, 0.0)
+    poses = np.stack(
+        [_pose((-0.2, 0.0, 0.19), across, down), _pose((0.1, 0.0, 0.19), across, down)]
+    )
+    pair = ([0], [1], np.array([True]), PhysicsConfig(), 1)
+    centre = np.array([0.25, 0.0, -0.05])  # beyond the pair (x = -0.2, 0.1)
+    moved = poses.copy()
+    moved[:, :3, 3] -= centre
+    kg = analytic_pair_payload(points, normals, poses, *pair, centre=centre)
+    kg_moved = analytic_pair_payload(points - centre, normals, moved, *pair)
+    assert np.isfinite(kg[0]) and kg[0] == pytest.approx(kg_moved[0], rel=1e-9)
+    assert kg[0] < analytic_pair_payload(points, normals, poses, *pair)[0]
+
+
 def test_an_empty_candidate_set_gives_empty_labels(board):
     poses = np.zeros((0, 4, 4))
     gripper, grasps, _ = _label(board, poses)

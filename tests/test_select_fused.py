@@ -281,7 +281,7 @@ def test_components_within_the_gap_are_the_object(rng):
 def test_hull_centre_of_mass_is_the_solid_centre_not_the_side_seen_best():
     """'hull_xy' puts the lift's centre of mass at the convex hull's centroid across the table,
     wherever the points crowd; it moves with the cloud; a flat cloud keeps the origin."""
-    from da2_tasks.learning.cloud_lift import centre_of_mass
+    from da2_tasks.learning.cloud import centre_of_mass
 
     rng = np.random.default_rng(3)
     box = trimesh.creation.box([0.6, 0.4, 0.8])
@@ -305,7 +305,8 @@ def test_cloud_lift_com_moves_the_lift_frame_and_nothing_else(scene):
     """Lifting with the centre of mass at 'hull_xy' is lifting, about the origin, the same cloud
     and grippers moved so that the hull's centre is the origin: the estimate enters the
     points, contacts and poses alike."""
-    from da2_tasks.learning.cloud_lift import centre_of_mass, cloud_lifts, first_closing
+    from da2_tasks.learning.cloud import centre_of_mass
+    from da2_tasks.learning.cloud_lift import cloud_lifts, first_closing
     from da2_tasks.learning.select import rank
 
     views, _, _ = scene

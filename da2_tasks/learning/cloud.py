@@ -901,6 +901,32 @@ def analytic_pair_scores(
     return out
 
 
+def centre_of_mass(points: np.ndarray, estimate: str) -> np.ndarray:
+    """(3,) The object's centre of mass estimated from its cloud (canonical frame, z = the table's
+    normal) [m], by ``SelectConfig.cloud_lift_com`` (the lift check's) or ``payload_com``
+    (analytic_payload's): 'points_mean' the origin (the points' mean), 'hull_xy' the convex
+    hull's volume centroid in x, y and the points' mean height — the origin where the hull is
+    degenerate (flat or too few points)."""
+    centre = np.zeros(3)
+    if estimate == "hull_xy":
+        from scipy.spatial import ConvexHull, QhullError
+
+        try:
+            hull = ConvexHull(points, qhull_options="Qt Pp")  # Pp: no precision notes on stderr
+        except (QhullError, ValueError):
+            return centre
+        apex = points[hull.vertices].mean(axis=0)  # tetrahedra from an interior point
+        tri = points[hull.simplices]  # (f, 3, 3)
+        volume = np.abs(
+            np.einsum("ij,ij->i", tri[:, 0] - apex, np.cross(tri[:, 1] - apex, tri[:, 2] - apex))
+        )
+        if volume.sum() > 0:
+            centroids = (tri.sum(axis=1) + apex) / 4.0
+            centre[:2] = (volume @ centroids)[:2] / volume.sum()
+        centre[2] = points[:, 2].mean()
+    return centre
+
+
 def analytic_pair_payload(
     points: np.ndarray,
     normals: np.ndarray | LazyNormals,
@@ -912,12 +938,14 @@ def analytic_pair_payload(
     n_exact: int,
     max_width: float = 0.085,
     contact_radius_m: float = SelectConfig.contact_radius_m,
+    centre: np.ndarray | None = None,
 ) -> np.ndarray:
     """Force-optimised payload of pairs from the cloud alone ("analytic payload from cloud").
 
     The contacts and normals of ``cloud_contacts`` (mirrored where one side is unseen), about
-    the canonical origin — the centroid of the visible points, the cloud's estimate of the centre
-    of mass — with gravity along −z (the table normal). Among the ``eligible`` pairs (m,) bool
+    ``centre`` (3,), the cloud's estimate of the centre of mass (``centre_of_mass``; None: the
+    canonical origin, the centroid of the visible points), with gravity along −z (the table
+    normal). Among the ``eligible`` pairs (m,) bool
     (e.g. force closure on the cloud), the ``n_exact`` of lowest certified lower bound on the
     peak force (``physics.payload.screen_lower``, vectorised) are solved exactly
     (``solve_payload``). Returns (m,) max payload [kg], NaN for the pairs not solved.
@@ -934,6 +962,8 @@ def analytic_pair_payload(
     if len(rows) == 0:
         return out
     contacts, contact_normals = pair_contacts(c1, c2, n1, n2, index_a[rows], index_b[rows])
+    if centre is not None:
+        contacts = contacts - np.asarray(centre, dtype=np.float64)
     lower = payload.screen_lower(contacts, contact_normals, physics)  # (r,) N/kg
     best = np.argsort(lower, kind="stable")[:n_exact]
     exact = payload.solve_payload(contacts[best], contact_normals[best], physics)

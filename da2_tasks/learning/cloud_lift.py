@@ -1,15 +1,15 @@
 """Selection's own lift check: the simulator of ``da2 lift`` run on the camera cloud alone.
 
-A pair that closes on the cloud and holds its weight on paper may still slip: the payload
-model knows the contact normals, not the shape between the pads. Methods ``analytic_lift`` and
+A pair that closes on the cloud and holds its weight on paper may still slip: the payload model
+knows the contact normals, not the shape between the pads. Methods ``analytic_lift`` and
 ``model_lift`` therefore lift their base order's first pairs (``analytic_payload``'s, the
 model's) in MuJoCo, on what the cameras saw: each grasp's collision part is the convex hull of
-the cloud's voxels near its contact segment (``physics.lift.simulate_patches``, the same
-patches the dataset's lifts build from a fine mesh), its contacts where the fingers meet the
-cloud (``cloud.cloud_contacts``, mirrored where one side is unseen), the centre of mass estimated
-from the cloud (``centre_of_mass``: its convex hull's centroid across the table by default), the
-inertia that of the cloud's bounding box at the lifted mass. Of the base's tries that hold, the
-one the object sags least in (the greatest rise of its centre of mass) comes first — or the
+the cloud's voxels near its contact segment (``physics.lift.simulate_patches``, the same patches
+the dataset's lifts build from a fine mesh), its contacts where the fingers meet the cloud
+(``cloud.cloud_contacts``, mirrored where one side is unseen), the centre of mass estimated from
+the cloud (``cloud.centre_of_mass``: its convex hull's centroid across the table by default),
+the inertia that of the cloud's bounding box at the lifted mass. Of the base's tries that hold,
+the one the object sags least in (the greatest rise of its centre of mass) comes first — or the
 first that holds, by choice; when none does, a fallback order's first pairs are lifted with a
 margin above the payload, and the first of them that holds comes first; the rest keep their
 order. No mesh, no true pose: what a robot could run before it moves.
@@ -41,7 +41,7 @@ def cloud_lifts(
     found on the cloud: not lifted).
 
     physics : as ``select.rank`` gives it, already bounded by the gripper's force limit
-    centre : the cloud's ``centre_of_mass`` by ``config.cloud_lift_com`` (None: computed here;
+    centre : the cloud's ``cloud.centre_of_mass`` by ``config.cloud_lift_com`` (None: computed here;
         a caller lifting batches of one cloud passes it once)"""
     from da2_tasks.physics import lift
 
@@ -65,7 +65,7 @@ def cloud_lifts(
         return held, rise
     a, b = at[0][known], at[1][known]
     if centre is None:  # the lift's frame: origin at the estimated centre of mass
-        centre = centre_of_mass(points, config.cloud_lift_com)
+        centre = cloud_ops.centre_of_mass(points, config.cloud_lift_com)
     contacts = np.stack([c1[a], c2[a], c1[b], c2[b]], axis=1) - centre  # (r, 4, 3)
     pair_poses = np.stack([poses[a], poses[b]], axis=1)
     pair_poses[..., :3, 3] -= centre
@@ -81,31 +81,6 @@ def cloud_lifts(
     )
     held[known], rise[known] = result.success, result.rise_m
     return held, rise
-
-
-def centre_of_mass(points: np.ndarray, estimate: str) -> np.ndarray:
-    """(3,) The object's centre of mass estimated from its cloud (canonical frame, z = the table's
-    normal) [m], by ``SelectConfig.cloud_lift_com``: 'points_mean' the origin (the points'
-    mean), 'hull_xy' the convex hull's volume centroid in x, y and the points' mean height —
-    the origin where the hull is degenerate (flat or too few points)."""
-    centre = np.zeros(3)
-    if estimate == "hull_xy":
-        from scipy.spatial import ConvexHull, QhullError
-
-        try:
-            hull = ConvexHull(points, qhull_options="Qt Pp")  # Pp: no precision notes on stderr
-        except (QhullError, ValueError):
-            return centre
-        apex = points[hull.vertices].mean(axis=0)  # tetrahedra from an interior point
-        tri = points[hull.simplices]  # (f, 3, 3)
-        volume = np.abs(
-            np.einsum("ij,ij->i", tri[:, 0] - apex, np.cross(tri[:, 1] - apex, tri[:, 2] - apex))
-        )
-        if volume.sum() > 0:
-            centroids = (tri.sum(axis=1) + apex) / 4.0
-            centre[:2] = (volume @ centroids)[:2] / volume.sum()
-        centre[2] = points[:, 2].mean()
-    return centre
 
 
 def lift_checked(
@@ -139,7 +114,7 @@ def lift_checked(
     if fallback is not None:
         more = first_closing(candidates, np.asarray(fallback, dtype=np.int64), config, closing)
         passes.append((more, config.cloud_lift_fallback_factor, "first"))
-    centre = centre_of_mass(np.asarray(candidates.cloud.points), config.cloud_lift_com)
+    centre = cloud_ops.centre_of_mass(np.asarray(candidates.cloud.points), config.cloud_lift_com)
     for rows, factor, choice in passes:
         for start in range(0, len(rows), config.cloud_lift_batch):
             batch = rows[start : start + config.cloud_lift_batch]

@@ -16,7 +16,7 @@ normals
   (``cloud.analytic_pair_scores``); force-closure pairs first, then by Q.
 - ``random``: a uniformly random feasible pair (the closed loop's reference).
 - ``analytic_payload``: the force-optimised payload of the cloud's contacts
-  (``cloud.analytic_pair_payload``, centre of mass taken at the visible centroid), exact for the
+  (``cloud.analytic_pair_payload``, centre of mass by ``payload_com``), exact for the
   ``payload_candidates`` cloud-force-closure pairs of lowest certified peak-force bound; then Q.
 
 Ties are broken by a seeded random key, never by index order (docs/spec.md §8 trap). Poses are
@@ -53,10 +53,12 @@ class Candidates:
     analytic: dict[str, np.ndarray]
     timings: dict[str, float]
     counts: dict[str, int]
-    max_width_m: float = 0.085  # the gripper's opening [m]: where the cloud's contacts are sought
-    gripper: Gripper | None = (
-        None  # bounds rank's contact forces and is the cloud lift's (None: 2F-85)
-    )
+    gripper: Gripper  # the grasps': bounds rank's contact forces, and is the cloud lift's
+
+    @property
+    def max_width_m(self) -> float:
+        """The gripper's opening [m]: where the cloud's contacts are sought."""
+        return self.gripper.max_width_m
 
 
 @dataclass(frozen=True)
@@ -144,9 +146,7 @@ def find_candidates(
         config.lambda_eps_m2,
     )
     timings["analytic"] = time.perf_counter() - start
-    return Candidates(
-        cloud, grasps, index_a, index_b, analytic, timings, counts, gripper.max_width_m, gripper
-    )
+    return Candidates(cloud, grasps, index_a, index_b, analytic, timings, counts, gripper)
 
 
 class ModelScorer:
@@ -214,10 +214,10 @@ def rank(
     physics, config : the payload model, the lift simulator and their budgets
     Returns order (m,), the ranking score (m,) and extra per-pair arrays (model probabilities).
     """
-    if candidates.gripper is not None:  # no contact presses harder than its jaw can
-        from da2_tasks.physics.payload import gripper_limited
+    from da2_tasks.physics.payload import gripper_limited
 
-        physics = gripper_limited(physics, candidates.gripper.force_limit_n)
+    # no contact presses harder than its jaw can
+    physics = gripper_limited(physics, candidates.gripper.force_limit_n)
     if method in LIFT_CHECKED:  # the base's order, its first pair that holds on the cloud first
         from da2_tasks.learning.cloud_lift import lift_checked
 
@@ -267,6 +267,7 @@ def rank(
             config.payload_candidates,
             candidates.max_width_m,
             config.contact_radius_m,
+            cloud_ops.centre_of_mass(np.asarray(candidates.cloud.points), config.payload_com),
         )
         q = np.nan_to_num(candidates.analytic["score"], nan=-np.inf)
         fc = candidates.analytic["force_closure"]
