@@ -342,12 +342,13 @@ def judged_config_hash(config: RunConfig) -> str:
     return hash_key(scene_stage_hash(config), config.stage_hash("score", "select", "physics"))
 
 
-# The lift-checked methods' settings at their key-neutral values: what cloud_pairs' key hashes
-# whatever they are (no candidate, label or lift of that stage reads them).
-LIFT_CHECK_NEUTRAL = {
+# The ranking methods' own settings — the lift check's and analytic_payload's centre of mass —
+# at their key-neutral values: what cloud_pairs' key hashes whatever they are (no candidate,
+# label or lift of that stage reads them).
+RANKING_NEUTRAL = {
     name: value
     for name, value in KEY_NEUTRAL_FIELDS["select"].items()
-    if name.startswith("cloud_lift_")
+    if name.startswith("cloud_lift_") or name == "payload_com"
 }
 
 
@@ -355,10 +356,10 @@ def cloud_pairs_key(
     scene_id: str, warehouse: str | Path, config: RunConfig, reference: Sequence[float]
 ) -> str:
     """The scene's ``scenes`` shard fingerprint (its render key: every upstream input), the
-    judged config but the lift check's settings (cloud_pairs ranks nothing: tuning the check
-    re-runs the closed loop, not this stage), the gripper, the score reference (σ_m
-    normaliser, class thresholds)."""
-    unchecked = dataclasses.replace(config.select, **LIFT_CHECK_NEUTRAL)
+    judged config but the ranking methods' own settings (cloud_pairs ranks nothing: tuning the
+    lift check or the payload's centre re-runs the closed loop, not this stage), the gripper,
+    the score reference (σ_m normaliser, class thresholds)."""
+    unchecked = dataclasses.replace(config.select, **RANKING_NEUTRAL)
     return stage_key(
         "cloud-pairs",
         scene_id,

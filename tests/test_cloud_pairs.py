@@ -286,16 +286,19 @@ def test_the_stage_writes_a_shard_per_scene_cached_deterministic_and_one_line_pe
 
 
 def test_the_lift_checks_settings_rekey_the_closed_loop_not_cloud_pairs(tmp_path):
-    """cloud_pairs ranks no candidate: tuning select.cloud_lift_* (or the cloud_lift kernel)
-    re-runs the closed loop, whose picks it changes, and never this 20-minute stage; a setting
-    cloud_pairs does read (the voxel grid) re-keys both."""
+    """cloud_pairs ranks no candidate: tuning select.cloud_lift_* or payload_com (or the
+    cloud_lift kernel) re-runs the closed loop, whose picks it changes, and never this
+    20-minute stage; a setting cloud_pairs does read (the voxel grid) re-keys both."""
     from flows import keys
 
     config, reference, where = load_config("learn"), (0.08, 0.5, 0.6), tmp_path / "wh"
     checked = dataclasses.replace(
         config,
         select=dataclasses.replace(
-            config.select, cloud_lift_mass_factor=2.0, cloud_lift_relaxed_factor=1.5
+            config.select,
+            cloud_lift_mass_factor=2.0,
+            cloud_lift_relaxed_factor=1.5,
+            payload_com="points_mean",
         ),
     )
     voxels = dataclasses.replace(
@@ -312,6 +315,6 @@ def test_the_lift_checks_settings_rekey_the_closed_loop_not_cloud_pairs(tmp_path
     assert pairs_checked == pairs and loop_checked != loop
     pairs_voxels, loop_voxels = both(voxels)
     assert pairs_voxels != pairs and loop_voxels != loop
-    assert set(keys.LIFT_CHECK_NEUTRAL) == {
+    assert set(keys.RANKING_NEUTRAL) == {
         f.name for f in dataclasses.fields(config.select) if f.name.startswith("cloud_lift_")
-    }  # every setting of the check, at the value its key leaves out
+    } | {"payload_com"}  # every setting of the check and the payload's, at the value left out
