@@ -70,6 +70,7 @@ from flows.select import judged_scene
 # pass with a held pair gives the pick, none: the model's first pair
 PHASE_4 = (("model", 1.3, "first"), ("model", 1.0, "first"), ("fallback", 1.3, "first"))
 LEAST_SAG = (("model", 1.0, "least_sag"), ("fallback", 1.3, "first"))
+FIRMEST = (("model", 1.0, "least_sag"), ("fallback", 1.3, "least_omega"))  # phase 7
 POLICIES: dict[str, tuple[int, tuple[tuple[str, float, str], ...]]] = {
     "first held at 1.3× (phase 3)": (20, (("model", 1.3, "first"), ("fallback", 1.3, "first"))),
     "first held at 1.3× then 1.0× (phase 4)": (20, PHASE_4),
@@ -85,12 +86,13 @@ POLICIES: dict[str, tuple[int, tuple[tuple[str, float, str], ...]]] = {
     "least sag at 1.0×, no fallback": (20, (("model", 1.0, "least_sag"),)),
     "least sag at 1.0× (phase 5's first look)": (20, LEAST_SAG),
     "first held at 1.3× then 1.0×, 30 tries": (30, PHASE_4),
-    "least sag at 1.0×, 30 tries (defaults)": (30, LEAST_SAG),
+    "least sag at 1.0×, 30 tries (phase 6)": (30, LEAST_SAG),
+    "least sag at 1.0×, 30 tries, the fallback's least ω (defaults)": (30, FIRMEST),
     "least sag at 1.0×, 30 tries, no fallback": (30, (("model", 1.0, "least_sag"),)),
     "least sag at 1.0×, 45 tries": (45, LEAST_SAG),
     "least sag at 1.0×, 60 tries": (60, LEAST_SAG),
 }
-DEFAULT_POLICY = "least sag at 1.0×, 30 tries (defaults)"
+DEFAULT_POLICY = "least sag at 1.0×, 30 tries, the fallback's least ω (defaults)"
 # the pads' shifts of ``shifted_closure`` [m]
 SHIFTS_M = (0.005, 0.01)
 # (axis of the TCP frame, offset [m]): the pads moved along their width (y) and approach (z)
@@ -265,6 +267,9 @@ def replay(record: dict, policy, keep: np.ndarray | None = None) -> tuple[int, s
         if held.any():
             if choice == "first":
                 return int(tries[np.flatnonzero(held)[0]]), source
+            if choice == "least_omega":
+                omega = np.nan_to_num(record["features"]["omega"][tries], nan=np.inf)
+                return int(tries[int(np.argmin(np.where(held, omega, np.inf)))]), source
             rise = np.where(held, record["rise"][factor][tries], -np.inf)
             return int(tries[int(np.argmax(rise))]), source
     return record["first"], "none"
@@ -378,7 +383,9 @@ def report(records: dict[str, list[dict]], factors, tries: int) -> None:
             cells = []
             for split in splits:
                 picks = [
-                    replay(r, (most, LEAST_SAG), None if keep is None else keep(r))[0]
+                    replay(
+                        r, (most, POLICIES[DEFAULT_POLICY][1]), None if keep is None else keep(r)
+                    )[0]
                     for r in records[split]
                 ]
                 ok = sum(bool(r["success"][k]) for r, k in zip(records[split], picks, strict=True))

@@ -543,12 +543,16 @@ class SelectConfig:
     payload_candidates: Annotated[int, Range(1, 100_000)] = 20
     # ... about this estimate of the object's centre of mass (cloud.centre_of_mass; the
     # estimates as cloud_lift_com's below): 'points_mean', the canonical origin, or 'hull_xy'.
-    payload_com: Annotated[str, OneOf("points_mean", "hull_xy")] = "points_mean"
+    # 'hull_xy', the lift check's own: in the scenes where model_lift falls back to this
+    # order (learn preset, 31 training and validation scenes), 18 picks lift on the mesh
+    # against 15 (5 scenes gained, 2 lost: weak evidence, one centre for both).
+    payload_com: Annotated[str, OneOf("points_mean", "hull_xy")] = "hull_xy"
     # Methods analytic_lift / model_lift lift the first this many pairs of their base order
     # (analytic_payload's / the model's; force closure on the cloud) in the simulator of
     # `da2 lift`, on the cloud [count]: ~0.1 s a lift. 30: least sag chooses from a larger
     # pool (learn preset, records replayed: 139 → 143 of 180 training scenes, 33 of 39
-    # validation scenes either way, against 20; docs/learning.md).
+    # validation scenes either way, against 20; docs/learning.md); 45 and 60 pick worse (141
+    # and 140, 31 and 32: where the first 30 all slip, the later ones rarely lift on the mesh).
     cloud_lift_tries: Annotated[int, Range(1, 1000)] = 30
     # ... this many at a time [count] (a batch is simulated whole before the next is chosen).
     cloud_lift_batch: Annotated[int, Range(1, 1000)] = 5
@@ -574,10 +578,16 @@ class SelectConfig:
     # pairs too ('none': the model's first pair, unchecked): the payload ranks the pairs a model
     # doubts (learn preset, 30 tries: 131 → 143 of 180 training, 29 → 33 of 39 validation) ...
     cloud_lift_fallback: Annotated[str, OneOf("none", "analytic_payload")] = "analytic_payload"
-    # ... whose pairs lift this multiple of the payload [1], the first that holds taken: they
-    # are less often right when they hold (0.60 / 0.59 of those holding 1.3 × lift on the
-    # mesh, 0.35 / 0.43 of those holding only 1.0 ×; least sag among them did not help).
+    # ... whose pairs lift this multiple of the payload [1]: they are less often right when
+    # they hold (0.60 / 0.59 of those holding 1.3 × lift on the mesh, 0.35 / 0.43 of those
+    # holding only 1.0 ×).
     cloud_lift_fallback_factor: Annotated[float, Range(1.0, 10.0)] = 1.3
+    # ... and of those that hold, the one chosen: 'least_omega' lifts all of them and takes the
+    # one of least force-closure residual ω on the cloud (the firmest closure: the fallback's
+    # picks fail mostly for no closure on the mesh), 'first' the first that holds. 'least_omega'
+    # by the records (learn preset, the 31 training and validation scenes that fall back): 21
+    # picks lift on the mesh against 18 (no closure 7 → 5, slip 3 → 2, collision 3 either way).
+    cloud_lift_fallback_choice: Annotated[str, OneOf("first", "least_omega")] = "least_omega"
     # ... with the object's centre of mass at: 'points_mean', the canonical origin (the mean of
     # the object's points: drawn to the faces the cameras see best, 6.8 mm off the true centre
     # across the table, median, 27 mm at the 90th percentile, learn preset's 204 training
@@ -842,6 +852,8 @@ KEY_NEUTRAL_FIELDS: dict[str, dict[str, Any]] = {
         "cloud_lift_fallback_factor": 1.3,
         # the centre of mass every lift check before it assumed
         "cloud_lift_com": "points_mean",
+        # the fallback's choice every lift check before it made
+        "cloud_lift_fallback_choice": "first",
         # the centre of analytic_payload's payload before it
         "payload_com": "points_mean",
     },

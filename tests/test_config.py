@@ -174,34 +174,36 @@ PINNED = {
 # moved once; the payload key hashes the value it was written with (keys.PAYLOAD_KEY_VALUES).
 # The lift check's least-sag choice at the payload itself over 30 tries (select.cloud_lift_*,
 # issue 20) moved the select keys and the whole-config hash once more, and its centre of mass
-# at the cloud's hull (select.cloud_lift_com 'hull_xy') once again.
+# at the cloud's hull (select.cloud_lift_com 'hull_xy') once again; analytic_payload's centre
+# (select.payload_com 'hull_xy') and the fallback's firmest held try
+# (select.cloud_lift_fallback_choice 'least_omega') once more.
 CHANGED_SINCE = {
     "tiny": {
-        "config_hash": "83c463e4af87c500",
+        "config_hash": "c773fb2d59c2e77b",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cc5c6fb6c11501db",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "c7607ac198223da9",
-        "select": "7df77d2ae4d35b6d",
-        "section:select": "271a71fa210ed422",
+        "sampling+pairs+score+scenes+select": "9be35d093154841f",
+        "select": "43d7bb9d0aee7ca1",
+        "section:select": "92c8c6b6cd3fb865",
     },
     "default": {
-        "config_hash": "22ca20ecad9e8b03",
+        "config_hash": "a82bbbbd070c0802",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cf8f8b5e3350b0f6",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "3682b5c39582a1bd",
-        "select": "7df77d2ae4d35b6d",
-        "section:select": "271a71fa210ed422",
+        "sampling+pairs+score+scenes+select": "e095c83ec1798063",
+        "select": "43d7bb9d0aee7ca1",
+        "section:select": "92c8c6b6cd3fb865",
     },
     "paper": {
-        "config_hash": "5300f5686ecc7f16",
+        "config_hash": "b84c15c43133c077",
         "physics": "1e768d68a51703d5",
         "sampling+pairs+physics": "cf8f8b5e3350b0f6",
         "section:physics": "83398fa9a0e07eb3",
-        "sampling+pairs+score+scenes+select": "73048d7c2712e003",
-        "select": "7df77d2ae4d35b6d",
-        "section:select": "271a71fa210ed422",
+        "sampling+pairs+score+scenes+select": "d70af123b4f5832b",
+        "select": "43d7bb9d0aee7ca1",
+        "section:select": "92c8c6b6cd3fb865",
     },
 }
 PINNED_TRAIN = {"tiny": "fb269da976b997ad", "paper": "0fba53d91e7e2a77"}
@@ -251,7 +253,7 @@ def test_training_keys_are_those_of_3e23487():
         overridden.config_hash,
         payload_config(overridden).stage_hash("sampling", "pairs", "physics"),
         overridden.stage_hash("reach"),
-    ) == ("c129235aa63d2622", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
+    ) == ("f348047a73d3c8df", "c36b1100d4c1d910", "b19d8136782fee63")  # config_hash: CHANGED_SINCE
 
 
 # --- validation: every section, every float finite ------------------------------------------

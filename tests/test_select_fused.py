@@ -221,6 +221,37 @@ def test_lift_check_second_pass_lifts_the_same_tries_lighter_before_the_fallback
         assert first_tries < tried and np.array_equal(order, base)
 
 
+def test_the_fallbacks_firmest_held_try_comes_first(scene):
+    """When no base try holds (10 × the payload), the fallback's tries are lifted: with
+    'least_omega' all of them, the held one of least force-closure residual on the cloud first;
+    with 'first' the first held, and lifting stops at its batch."""
+    from da2_tasks.learning.cloud_lift import cloud_lifts, first_closing, lift_checked
+    from da2_tasks.learning.select import rank
+
+    views, _, _ = scene
+    tries = dict(cloud_lift_tries=6, cloud_lift_batch=2, cloud_lift_mass_factor=10.0)
+    firm = _select(cloud_lift_fallback_factor=1.0, **tries)
+    assert firm.cloud_lift_fallback_choice == "least_omega"  # the default
+    found = find_candidates(views, load_gripper(), firm, REFERENCE.msv_max)
+    base, _, _ = rank("analytic", found, np.random.default_rng(0), None, CONFIG.physics, firm)
+    fallback, _, _ = rank(
+        "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, firm
+    )
+    more = first_closing(found, fallback, firm, first_closing(found, base, firm))
+    held, _ = cloud_lifts(found, more, CONFIG.physics, firm, 1.0)
+    omega = found.analytic["omega"][more]
+    assert held.sum() >= 2, "the test scene needs two fallback tries that hold"
+    order, outcome, _ = lift_checked(found, base, CONFIG.physics, firm, fallback)
+    np.testing.assert_array_equal(outcome[more], held)  # every fallback try lifted
+    assert order[0] == more[held][int(np.argmin(omega[held]))]
+    np.testing.assert_array_equal(order[1:], base[base != order[0]])
+    first = dataclasses.replace(firm, cloud_lift_fallback_choice="first")
+    order, outcome, _ = lift_checked(found, base, CONFIG.physics, first, fallback)
+    assert order[0] == more[held][0]
+    stop = (list(more).index(order[0]) // 2 + 1) * 2  # the batch it held in, then no more
+    assert np.isfinite(outcome[more]).sum() == min(stop, len(more))
+
+
 def test_bad_inputs_give_one_line(scene):
     views, truth, _ = scene
     rng = np.random.default_rng(0)

@@ -11,8 +11,9 @@ the cloud (``cloud.centre_of_mass``: its convex hull's centroid across the table
 the inertia that of the cloud's bounding box at the lifted mass. Of the base's tries that hold,
 the one the object sags least in (the greatest rise of its centre of mass) comes first — or the
 first that holds, by choice; when none does, a fallback order's first pairs are lifted with a
-margin above the payload, and the first of them that holds comes first; the rest keep their
-order. No mesh, no true pose: what a robot could run before it moves.
+margin above the payload, and of them that hold the one whose closure on the cloud is firmest
+(least ω) comes first — or the first that holds; the rest keep their order. No mesh, no true
+pose: what a robot could run before it moves.
 """
 
 from __future__ import annotations
@@ -99,8 +100,10 @@ def lift_checked(
     ``cloud_lift_tries`` of that order not tried yet, at ``cloud_lift_fallback_factor``. In the
     base order's passes ``cloud_lift_choice`` picks among the pairs that held: 'least_sag' lifts
     every try and takes the one whose centre of mass rose most (ties: the earlier in
-    ``order``), 'first' stops at the first batch with a pair that held and takes it; the
-    fallback's pass always takes its first. None holding leaves the order as it was. Returns
+    ``order``), 'first' stops at the first batch with a pair that held and takes it; in the
+    fallback's pass ``cloud_lift_fallback_choice`` does: 'least_omega' lifts every try and takes
+    the held one of least force-closure residual ω on the cloud (ties: the earlier), 'first' as
+    above. None holding leaves the order as it was. Returns
     the order (m,), each pair's outcome (m,) float: 1 held, 0 slipped (in its last lift), NaN
     not tried, and where it held, the rise of the object's centre of mass in that lift (m,) [m]
     (NaN elsewhere).
@@ -113,7 +116,7 @@ def lift_checked(
         passes.append((closing, config.cloud_lift_relaxed_factor, config.cloud_lift_choice))
     if fallback is not None:
         more = first_closing(candidates, np.asarray(fallback, dtype=np.int64), config, closing)
-        passes.append((more, config.cloud_lift_fallback_factor, "first"))
+        passes.append((more, config.cloud_lift_fallback_factor, config.cloud_lift_fallback_choice))
     centre = cloud_ops.centre_of_mass(np.asarray(candidates.cloud.points), config.cloud_lift_com)
     for rows, factor, choice in passes:
         for start in range(0, len(rows), config.cloud_lift_batch):
@@ -127,7 +130,13 @@ def lift_checked(
         rises = held_rise[rows]
         held_at = np.flatnonzero(np.isfinite(rises))
         if len(held_at):
-            chosen = rows[int(np.nanargmax(rises)) if choice == "least_sag" else held_at[0]]
+            if choice == "least_sag":
+                chosen = rows[int(np.nanargmax(rises))]
+            elif choice == "least_omega":  # the held try whose closure on the cloud is firmest
+                omega = np.nan_to_num(candidates.analytic["omega"][rows[held_at]], nan=np.inf)
+                chosen = rows[held_at[int(np.argmin(omega))]]
+            else:
+                chosen = rows[held_at[0]]
             return np.concatenate([[chosen], order[order != chosen]]), outcome, held_rise
     return order, outcome, held_rise
 
