@@ -43,26 +43,37 @@ from flows.select import judged_scene
 PHASE_3 = {"cloud_lift_mass_factor": 1.3, "cloud_lift_relaxed_factor": 10.0}  # one pass
 PHASE_4 = {"cloud_lift_mass_factor": 1.3, "cloud_lift_relaxed_factor": 1.0}  # 1.3 ×, then 1.0 ×
 FIRST = {"cloud_lift_choice": "first"}
+# phases 3–6: the fallback's first held try, its payload about the points' mean (phase 7 changed
+# both defaults)
+BEFORE_7 = {"cloud_lift_fallback_choice": "first", "payload_com": "points_mean"}
 VARIANTS: dict[str, tuple[str, dict]] = {
     "model": ("model", {}),
     "model_lift, first held at 1.0×, no fallback": (
         "model_lift",
-        {**FIRST, "cloud_lift_fallback": "none"},
+        {**FIRST, **BEFORE_7, "cloud_lift_fallback": "none"},
     ),
-    "model_lift, first held at 1.0×": ("model_lift", FIRST),
-    "model_lift, first held at 1.3× (phase 3)": ("model_lift", {**FIRST, **PHASE_3}),
-    "model_lift, first held at 1.3× then 1.0× (phase 4)": ("model_lift", {**FIRST, **PHASE_4}),
-    "model_lift, least sag at 1.3× then 1.0×": ("model_lift", PHASE_4),
+    "model_lift, first held at 1.0×": ("model_lift", {**FIRST, **BEFORE_7}),
+    "model_lift, first held at 1.3× (phase 3)": ("model_lift", {**FIRST, **PHASE_3, **BEFORE_7}),
+    "model_lift, first held at 1.3× then 1.0× (phase 4)": (
+        "model_lift",
+        {**FIRST, **PHASE_4, **BEFORE_7},
+    ),
+    "model_lift, least sag at 1.3× then 1.0×": ("model_lift", {**PHASE_4, **BEFORE_7}),
     "model_lift, least sag, no fallback": ("model_lift", {"cloud_lift_fallback": "none"}),
     "model_lift, least sag, centre of mass at the points' mean": (
         "model_lift",
-        {"cloud_lift_com": "points_mean"},
+        {"cloud_lift_com": "points_mean", **BEFORE_7},
     ),
-    "model_lift (defaults: least sag at 1.0×, centre of mass at the hull's)": ("model_lift", {}),
-    "analytic_payload": ("analytic_payload", {}),
+    "model_lift, least sag, the hull's centre (phase 6)": ("model_lift", BEFORE_7),
+    "model_lift (defaults: least sag at 1.0×, the hull's centre, the fallback's least ω)": (
+        "model_lift",
+        {},
+    ),
+    "analytic_payload, about the points' mean": ("analytic_payload", BEFORE_7),
+    "analytic_payload (defaults: about the hull's centre)": ("analytic_payload", {}),
     "analytic_lift, first held at 1.3× then 1.0× (phase 4)": (
         "analytic_lift",
-        {**FIRST, **PHASE_4},
+        {**FIRST, **PHASE_4, **BEFORE_7},
     ),
     "analytic_lift (defaults: least sag at 1.0×, the hull's centre)": ("analytic_lift", {}),
 }

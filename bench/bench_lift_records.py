@@ -277,8 +277,11 @@ def replay(record: dict, policy, keep: np.ndarray | None = None) -> tuple[int, s
 
 def fallback_scenes(saved: list[dict]) -> set[str] | None:
     """The scene ids of saved records where the defaults' replay takes no try of the model's
-    (None: records without scene ids, recorded before they had them)."""
-    if any("scene_id" not in r for r in saved):
+    (None: records the defaults cannot be replayed on — without scene ids, recorded before they
+    had them, or without 30 tries and the lifts at 1.3 ×)."""
+    if any(
+        "scene_id" not in r or "model30" not in r or 1.3 not in _arrays(r)["held"] for r in saved
+    ):
         return None
     return {
         r["scene_id"]
@@ -459,6 +462,8 @@ def main() -> None:
         help="also lift the held tries with the pads moved 5 mm each way (4 × their lifts)",
     )
     args = parser.parse_args()
+    if args.fallback_scenes is not None and (args.relift is not None or args.tables is not None):
+        parser.error("--fallback-scenes records scenes: not with --relift or --tables")
     shifts = POSE_SHIFTS if args.shifted_lifts else ()
     wh = Warehouse(args.warehouse)
     config = load_config("learn", select=_values(args.set))  # validated, --set's fields too
@@ -486,7 +491,10 @@ def main() -> None:
         if args.fallback_scenes is not None:
             fell = fallback_scenes(json.loads(args.fallback_scenes.read_text()).get(split, []))
             if fell is None:
-                parser.error(f"{args.fallback_scenes}: records without scene ids")
+                parser.error(
+                    f"{args.fallback_scenes}: records without scene ids, 30 tries or lifts "
+                    "at 1.3 × (record them again)"
+                )
             scenes = [s for s in scenes if s[0] in fell]
         if saved is not None:  # the records in scene order, of the scenes with candidates
             kept = iter(saved[split])

@@ -222,34 +222,71 @@ def test_lift_check_second_pass_lifts_the_same_tries_lighter_before_the_fallback
 
 
 def test_the_fallbacks_firmest_held_try_comes_first(scene):
-    """When no base try holds (10 × the payload), the fallback's tries are lifted: with
-    'least_omega' all of them, the held one of least force-closure residual on the cloud first;
-    with 'first' the first held, and lifting stops at its batch."""
+    """When no base try holds (10 × the payload, in both passes), the fallback's tries are
+    lifted: with 'least_omega' all of them, the held one of least force-closure residual on the
+    cloud first; with 'first' the first held, and lifting stops at its batch."""
     from da2_tasks.learning.cloud_lift import cloud_lifts, first_closing, lift_checked
     from da2_tasks.learning.select import rank
 
     views, _, _ = scene
     tries = dict(cloud_lift_tries=6, cloud_lift_batch=2, cloud_lift_mass_factor=10.0)
-    firm = _select(cloud_lift_fallback_factor=1.0, **tries)
+    firm = _select(cloud_lift_fallback_factor=1.0, cloud_lift_relaxed_factor=10.0, **tries)
     assert firm.cloud_lift_fallback_choice == "least_omega"  # the default
     found = find_candidates(views, load_gripper(), firm, REFERENCE.msv_max)
     base, _, _ = rank("analytic", found, np.random.default_rng(0), None, CONFIG.physics, firm)
     fallback, _, _ = rank(
         "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, firm
     )
-    more = first_closing(found, fallback, firm, first_closing(found, base, firm))
+    closing = first_closing(found, base, firm)
+    more = first_closing(found, fallback, firm, closing)
     held, _ = cloud_lifts(found, more, CONFIG.physics, firm, 1.0)
     omega = found.analytic["omega"][more]
-    assert held.sum() >= 2, "the test scene needs two fallback tries that hold"
+    firmest = more[held][int(np.argmin(omega[held]))]
+    assert firmest != more[held][0], "the test scene needs a firmest held try after the first"
     order, outcome, _ = lift_checked(found, base, CONFIG.physics, firm, fallback)
+    assert (outcome[closing] == 0).all()  # no base try holds 10 ×
     np.testing.assert_array_equal(outcome[more], held)  # every fallback try lifted
-    assert order[0] == more[held][int(np.argmin(omega[held]))]
+    assert order[0] == firmest
     np.testing.assert_array_equal(order[1:], base[base != order[0]])
     first = dataclasses.replace(firm, cloud_lift_fallback_choice="first")
     order, outcome, _ = lift_checked(found, base, CONFIG.physics, first, fallback)
     assert order[0] == more[held][0]
     stop = (list(more).index(order[0]) // 2 + 1) * 2  # the batch it held in, then no more
     assert np.isfinite(outcome[more]).sum() == min(stop, len(more))
+
+
+def test_analytic_payload_is_taken_about_payload_com(scene):
+    """rank('analytic_payload') solves the payload about ``payload_com``'s centre: 'points_mean'
+    about the canonical origin (the payload without a centre), 'hull_xy' about the cloud hull's
+    centroid, which changes the payloads of an asymmetric cloud."""
+    from da2_tasks.learning.cloud import analytic_pair_payload, centre_of_mass
+    from da2_tasks.learning.select import rank
+    from da2_tasks.physics.payload import gripper_limited
+
+    views, _, _ = scene
+    found = find_candidates(views, load_gripper(), _select(), REFERENCE.msv_max)
+    physics = gripper_limited(CONFIG.physics, found.gripper.force_limit_n)
+    points = np.asarray(found.cloud.points)
+    pairs = (found.index_a, found.index_b, found.analytic["force_closure"], physics)
+    payloads = {}
+    for estimate, centre in (("points_mean", None), ("hull_xy", centre_of_mass(points, "hull_xy"))):
+        select = _select(payload_com=estimate)
+        _, payloads[estimate], _ = rank(
+            "analytic_payload", found, np.random.default_rng(0), None, CONFIG.physics, select
+        )
+        expected = analytic_pair_payload(
+            points,
+            found.cloud.normals,
+            found.grasps.poses,
+            *pairs,
+            select.payload_candidates,
+            found.max_width_m,
+            select.contact_radius_m,
+            centre,
+        )
+        np.testing.assert_array_equal(payloads[estimate], expected)
+    assert np.linalg.norm(centre_of_mass(points, "hull_xy")[:2]) > 1e-3  # the centres differ
+    assert not np.array_equal(payloads["points_mean"], payloads["hull_xy"], equal_nan=True)
 
 
 def test_bad_inputs_give_one_line(scene):

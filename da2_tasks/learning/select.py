@@ -210,7 +210,8 @@ def rank(
 
     method : one of ``METHODS``; 'analytic_lift' and 'model_lift' are 'analytic_payload' and
         'model' with the pair their lift check on the cloud chose moved to the front
-        (``cloud_lift.lift_checked``: of the tries that hold, the one of least sag)
+        (``cloud_lift.lift_checked``: of the tries that hold, the one of least sag; when none
+        does, model_lift's fallback order's held try of least ω)
     physics, config : the payload model, the lift simulator and their budgets
     Returns order (m,), the ranking score (m,) and extra per-pair arrays (model probabilities).
     """
@@ -218,7 +219,7 @@ def rank(
 
     # no contact presses harder than its jaw can
     physics = gripper_limited(physics, candidates.gripper.force_limit_n)
-    if method in LIFT_CHECKED:  # the base's order, its first pair that holds on the cloud first
+    if method in LIFT_CHECKED:  # the base's order, the pair its lift check on the cloud chose first
         from da2_tasks.learning.cloud_lift import lift_checked
 
         base, ranking, base_extra = rank(
