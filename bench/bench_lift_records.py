@@ -278,16 +278,17 @@ def replay(record: dict, policy, keep: np.ndarray | None = None) -> tuple[int, s
 def fallback_scenes(saved: list[dict]) -> set[str] | None:
     """The scene ids of saved records where the defaults' replay takes no try of the model's
     (None: records the defaults cannot be replayed on — without scene ids, recorded before they
-    had them, or without 30 tries and the lifts at 1.3 ×)."""
-    if any(
-        "scene_id" not in r or "model30" not in r or 1.3 not in _arrays(r)["held"] for r in saved
-    ):
+    had them, or without the defaults' tries and lifts)."""
+    count, passes = POLICIES[DEFAULT_POLICY]
+    records = [_arrays(r) for r in saved]
+    replayable = all(
+        "scene_id" in r
+        and all(f"{source}{count}" in r and factor in r["held"] for source, factor, _ in passes)
+        for r in records
+    )
+    if not replayable:
         return None
-    return {
-        r["scene_id"]
-        for r in map(_arrays, saved)
-        if replay(r, POLICIES[DEFAULT_POLICY])[1] != "model"
-    }
+    return {r["scene_id"] for r in records if replay(r, (count, passes))[1] != "model"}
 
 
 # features a robot has before it moves, each tried as a narrowing of the defaults' least sag:
@@ -492,8 +493,8 @@ def main() -> None:
             fell = fallback_scenes(json.loads(args.fallback_scenes.read_text()).get(split, []))
             if fell is None:
                 parser.error(
-                    f"{args.fallback_scenes}: records without scene ids, 30 tries or lifts "
-                    "at 1.3 × (record them again)"
+                    f"{args.fallback_scenes}: records without scene ids or the defaults' "
+                    "tries and lifts (record them again)"
                 )
             scenes = [s for s in scenes if s[0] in fell]
         if saved is not None:  # the records in scene order, of the scenes with candidates

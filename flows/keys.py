@@ -305,13 +305,14 @@ def predict_cloud_key(model_id: str, checkpoint: str | Path, inputs: dict) -> st
 
 def analytic_key(inputs: dict, msv_max: float, gripper: str, config: RunConfig) -> str:
     """The analytic-from-cloud reference on the evaluated pairs: crops, samples, the σ_m
-    normaliser, the score weights and selection constants, the gripper."""
+    normaliser, the score weights and selection constants (not the ranking methods' own:
+    ``unranked``), the gripper."""
     return stage_key(
         "analytic",
         *inputs["crop_keys"],
         inputs["samples_digest"],
         repr(float(msv_max)),
-        config.stage_hash("score", "select"),
+        unranked(config).stage_hash("score", "select"),
         gripper_hash(gripper),
     )
 
@@ -343,13 +344,20 @@ def judged_config_hash(config: RunConfig) -> str:
 
 
 # The ranking methods' own settings — the lift check's and analytic_payload's centre of mass —
-# at their key-neutral values: what cloud_pairs' key hashes whatever they are (no candidate,
-# label or lift of that stage reads them).
+# at their key-neutral values: what the keys of cloud_pairs and of the analytic reference hash
+# whatever they are (``unranked``: no candidate, label, lift or measure of theirs reads them).
 RANKING_NEUTRAL = {
     name: value
     for name, value in KEY_NEUTRAL_FIELDS["select"].items()
     if name.startswith("cloud_lift_") or name == "payload_com"
 }
+
+
+def unranked(config: RunConfig) -> RunConfig:
+    """``config`` with the ranking methods' own settings at their key-neutral values: what the
+    keys of stages that rank nothing (cloud_pairs, the evaluated pairs' analytic reference) hash,
+    so that tuning them re-runs the closed loop only."""
+    return dataclasses.replace(config, select=dataclasses.replace(config.select, **RANKING_NEUTRAL))
 
 
 def cloud_pairs_key(
@@ -359,12 +367,11 @@ def cloud_pairs_key(
     judged config but the ranking methods' own settings (cloud_pairs ranks nothing: tuning the
     lift check or the payload's centre re-runs the closed loop, not this stage), the gripper,
     the score reference (σ_m normaliser, class thresholds)."""
-    unchecked = dataclasses.replace(config.select, **RANKING_NEUTRAL)
     return stage_key(
         "cloud-pairs",
         scene_id,
         _fingerprint(warehouse, "scenes", scene_id),
-        judged_config_hash(dataclasses.replace(config, select=unchecked)),
+        judged_config_hash(unranked(config)),
         gripper_hash(config.sampling.gripper),
         repr(tuple(float(v) for v in reference)),
     )

@@ -288,7 +288,8 @@ def test_the_stage_writes_a_shard_per_scene_cached_deterministic_and_one_line_pe
 def test_the_lift_checks_settings_rekey_the_closed_loop_not_cloud_pairs(tmp_path):
     """cloud_pairs ranks no candidate: tuning select.cloud_lift_* or payload_com (or the
     cloud_lift kernel) re-runs the closed loop, whose picks it changes, and never this
-    20-minute stage; a setting cloud_pairs does read (the voxel grid) re-keys both."""
+    20-minute stage nor the evaluated pairs' analytic reference; a setting they do read (the
+    voxel grid) re-keys them all."""
     from flows import keys
 
     config, reference, where = load_config("learn"), (0.08, 0.5, 0.6), tmp_path / "wh"
@@ -313,6 +314,10 @@ def test_the_lift_checks_settings_rekey_the_closed_loop_not_cloud_pairs(tmp_path
 
     (pairs, loop), (pairs_checked, loop_checked) = both(config), both(checked)
     assert pairs_checked == pairs and loop_checked != loop
+    inputs = {"crop_keys": ["c"], "samples_digest": "d"}  # nor the analytic reference's key
+    analytic = [keys.analytic_key(inputs, 0.08, "robotiq_2f85", c) for c in (config, checked)]
+    assert analytic[0] == analytic[1]
+    assert keys.analytic_key(inputs, 0.08, "robotiq_2f85", voxels) != analytic[0]
     pairs_voxels, loop_voxels = both(voxels)
     assert pairs_voxels != pairs and loop_voxels != loop
     assert set(keys.RANKING_NEUTRAL) == {

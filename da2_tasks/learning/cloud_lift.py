@@ -103,10 +103,9 @@ def lift_checked(
     ``order``), 'first' stops at the first batch with a pair that held and takes it; in the
     fallback's pass ``cloud_lift_fallback_choice`` does: 'least_omega' lifts every try and takes
     the held one of least force-closure residual ω on the cloud (ties: the earlier), 'first' as
-    above. None holding leaves the order as it was. Returns
-    the order (m,), each pair's outcome (m,) float: 1 held, 0 slipped (in its last lift), NaN
-    not tried, and where it held, the rise of the object's centre of mass in that lift (m,) [m]
-    (NaN elsewhere).
+    above. None holding leaves the order as it was. Returns the order (m,), each pair's outcome
+    (m,) float: 1 held, 0 slipped (in its last lift), NaN not tried, and where it held, the rise
+    of the object's centre of mass in that lift (m,) [m] (NaN elsewhere).
     """
     order = np.asarray(order, dtype=np.int64)
     outcome, held_rise = np.full(len(order), np.nan), np.full(len(order), np.nan)
