@@ -747,7 +747,7 @@ SELECTION_CHECKS = pa.schema(
         _f(
             "method",
             pa.string(),
-            "'model' (a checkpoint's estimate of success, model_id says which), 'model_lift' (the model's order, the pair whose simulated lift on the cloud held with the least sag first), 'analytic' (analytic-from-cloud Q), 'analytic_payload' (the payload of the cloud's contacts), 'analytic_lift' (analytic_payload's order, lift-checked on the cloud as model_lift), 'random' (a random feasible pair), 'oracle' (highest true Q), 'oracle_payload' (highest exact payload), 'oracle_lift' (the first of ≤ 20 payload-ordered true pairs whose lift holds): all rank one candidate set",
+            "'model' (a checkpoint's estimate of success, model_id says which), 'model_lift' (the model's order, first the pair its lift check on the cloud chose: of its tries that held, the least sag; when none held, of analytic_payload's tries that held, the least ω on the cloud), 'analytic' (analytic-from-cloud Q), 'analytic_payload' (the payload of the cloud's contacts), 'analytic_lift' (analytic_payload's order, lift-checked on the cloud as model_lift), 'random' (a random feasible pair), 'oracle' (highest true Q), 'oracle_payload' (highest exact payload), 'oracle_lift' (the first of ≤ 20 payload-ordered true pairs whose lift holds): all rank one candidate set",
         ),
         _f(
             "model_id",
@@ -785,7 +785,7 @@ SELECTION_CHECKS = pa.schema(
         _f(
             "selected_score",
             pa.float64(),
-            "what the method ranked by: the model's P(success) (posed) or P(good) (scoring.score_candidates), analytic Q, or the random key",
+            "what the method ranked by, at its pick: the model's P(success) (posed) or P(good) (scoring.score_candidates), Q (analytic on the cloud, oracle true), the payload [kg] (analytic_payload on the cloud, oracle_payload and oracle_lift exact), or the random key; model_lift and analytic_lift give their base method's, a fallback pick's included",
             nullable=True,
         ),
         _f(
