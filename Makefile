@@ -133,3 +133,13 @@ learn-results: cloud-pairs  ## train, evaluate, closed loop on warehouse-learn/;
 	$(BIN)/da2 evaluate --warehouse $(LEARN_WAREHOUSE)
 	$(BIN)/da2 closed-loop --preset learn --warehouse $(LEARN_WAREHOUSE)
 	$(BIN)/python bench/learn_results.py --warehouse $(LEARN_WAREHOUSE) --out bench/results/learn_results.md
+
+# Issue 20: the learn warehouse's latest model judged once on objects no setting was chosen on
+# (preset fresh: 42 procedural objects of shape seed 1 × 3 scenes, none of the learn preset's);
+# the weights travel as a `da2 export model` folder (docs/learning.md, "Fresh objects").
+FRESH_WAREHOUSE ?= warehouse-fresh
+.PHONY: fresh-closed-loop
+fresh-closed-loop: setup  ## the learn warehouse's latest model in closed loop on fresh objects (warehouse-fresh/)
+	$(BIN)/da2 dataset --preset fresh --warehouse $(FRESH_WAREHOUSE)
+	$(BIN)/da2 export model --warehouse $(LEARN_WAREHOUSE) --overwrite out/learn-model
+	$(BIN)/da2 closed-loop --preset fresh --warehouse $(FRESH_WAREHOUSE) --split all --checkpoint out/learn-model

@@ -918,6 +918,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         "scenes": {"scenes_per_object": 3},
         "splits": {"val_fraction": 0.12, "test_fraction": 0.28},
     },
+    # Judging a learn-trained picker once on objects no choice was made on (issue 20, `make
+    # fresh-closed-loop`): 3 objects per category drawn with shape seed 1 (42 objects, none of
+    # the learn preset's, whose shapes come from seed 0; the names repeat, the shapes do not),
+    # 3 scenes each; `da2 closed-loop --split all` judges all 126 scenes.
+    "fresh": {
+        "builtin_per_category": 3,
+        "builtin_seed": 1,
+        "scenes": {"scenes_per_object": 3},
+    },
 }
 
 
