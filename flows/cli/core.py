@@ -1,6 +1,6 @@
 """``da2 dataset``, ``serve``, ``sql``, ``verify``, ``info`` and ``config``.
 
-da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper]
+da2 dataset [--meshes DIR] [--warehouse DIR] [--preset tiny|default|paper|learn|fresh]
             [--config FILE] [--limit N] [--seed S] [--runner auto|thread|process|dask]
             [--tasks auto|stage|object] [--wait S] [--repair]
 da2 serve --cron "0 3 * * *" [--meshes DIR] [--tasks stage|object] ...
