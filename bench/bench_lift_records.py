@@ -60,7 +60,7 @@ from da2_tasks.grasps.gripper import load_gripper
 from da2_tasks.learning import closed_loop, select
 from da2_tasks.learning.candidates import ScoreReference
 from da2_tasks.learning.cloud import CloudError
-from da2_tasks.learning.cloud_lift import cloud_lifts, first_closing
+from da2_tasks.learning.cloud_lift import choose, cloud_lifts, first_closing
 from da2_tasks.physics.payload import gripper_limited
 from da2_tasks.store.warehouse import Warehouse
 from flows.select import judged_scene
@@ -264,14 +264,14 @@ def replay(record: dict, policy, keep: np.ndarray | None = None) -> tuple[int, s
         held = record["held"][factor][tries]
         if keep is not None and source == "model" and (held & keep[tries]).any():
             held = held & keep[tries]
-        if held.any():
-            if choice == "first":
-                return int(tries[np.flatnonzero(held)[0]]), source
-            if choice == "least_omega":
-                omega = np.nan_to_num(record["features"]["omega"][tries], nan=np.inf)
-                return int(tries[int(np.argmin(np.where(held, omega, np.inf)))]), source
-            rise = np.where(held, record["rise"][factor][tries], -np.inf)
-            return int(tries[int(np.argmax(rise))]), source
+        omega = (  # records of phase 5 have no features: their policies never ask for ω
+            record["features"]["omega"][tries]
+            if choice == "least_omega"
+            else np.full(len(tries), np.nan)
+        )
+        at = choose(choice, held, record["rise"][factor][tries], omega)
+        if at is not None:
+            return int(tries[at]), source
     return record["first"], "none"
 
 

@@ -399,3 +399,22 @@ def test_cloud_lift_com_moves_the_lift_frame_and_nothing_else(scene):
     held_moved, rise_moved = cloud_lifts(moved, tries, CONFIG.physics, origin, 1.0)
     np.testing.assert_array_equal(held, held_moved)
     np.testing.assert_allclose(rise, rise_moved, atol=1e-6)
+
+
+def test_choose_takes_the_held_try_by_the_choice_ties_to_the_earlier():
+    """The check's pick among one pass's tries (``cloud_lift.choose``, also the records'
+    replay): never a try that did not hold, whatever its rise or ω; NaN ω sorts last; equal
+    values go to the earlier try; nothing held is None for every choice."""
+    from da2_tasks.learning.cloud_lift import choose
+
+    held = np.array([False, True, True, False, True])
+    rise = np.array([0.30, 0.19, 0.20, 0.25, 0.20])  # the unheld tries rose most
+    omega = np.array([0.00, np.nan, 0.40, 0.01, 0.40])  # and closed firmest
+    assert choose("least_sag", held, rise, omega) == 2  # 0.20 twice: the earlier
+    assert choose("least_omega", held, rise, omega) == 2  # NaN after 0.40; 0.40 twice
+    assert choose("first", held, rise, omega) == 1
+    assert choose("least_omega", held, rise, np.full(5, np.nan)) == 1  # no ω known: the first
+    assert choose("least_sag", held, np.where(held, np.nan, rise), omega) == 1
+    for choice in ("least_sag", "least_omega", "first"):
+        assert choose(choice, np.zeros(5, bool), rise, omega) is None
+        assert choose(choice, np.zeros(0, bool), rise[:0], omega[:0]) is None

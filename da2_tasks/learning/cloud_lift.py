@@ -127,17 +127,31 @@ def lift_checked(
                 break
         # this pass's rises: an earlier pass over the same rows held none (else it returned)
         rises = held_rise[rows]
-        held_at = np.flatnonzero(np.isfinite(rises))
-        if len(held_at):
-            if choice == "least_sag":
-                chosen = rows[int(np.nanargmax(rises))]
-            elif choice == "least_omega":  # the held try whose closure on the cloud is firmest
-                omega = np.nan_to_num(candidates.analytic["omega"][rows[held_at]], nan=np.inf)
-                chosen = rows[held_at[int(np.argmin(omega))]]
-            else:
-                chosen = rows[held_at[0]]
+        at = choose(choice, np.isfinite(rises), rises, candidates.analytic["omega"][rows])
+        if at is not None:
+            chosen = rows[at]
             return np.concatenate([[chosen], order[order != chosen]]), outcome, held_rise
     return order, outcome, held_rise
+
+
+def choose(choice: str, held: np.ndarray, rise: np.ndarray, omega: np.ndarray) -> int | None:
+    """Which of one pass's tries the check takes, by ``choice`` (``SelectConfig``'s
+    ``cloud_lift_choice`` / ``cloud_lift_fallback_choice``): 'least_sag' the held try whose
+    centre of mass rose most, 'least_omega' the held try of least force-closure residual on the
+    cloud (NaN: no closure known, last), 'first' the first held; ties go to the earlier try.
+
+    held : (t,) bool, the tries in their order; rise : (t,) [m] and omega : (t,), the same tries
+    Returns the position among the tries, None when none held. Pure: the closed loop's check and
+    ``bench/bench_lift_records.py``'s replay of recorded lifts both take their pick from it.
+    """
+    at = np.flatnonzero(np.asarray(held, dtype=bool))
+    if len(at) == 0:
+        return None
+    if choice == "least_sag":
+        return int(at[np.argmax(np.nan_to_num(np.asarray(rise, float)[at], nan=-np.inf))])
+    if choice == "least_omega":  # the firmest closure on the cloud
+        return int(at[np.argmin(np.nan_to_num(np.asarray(omega, float)[at], nan=np.inf))])
+    return int(at[0])
 
 
 def first_closing(candidates, order, config: SelectConfig, tried=()) -> np.ndarray:
