@@ -1169,6 +1169,12 @@ class TrainConfig:
     # > 0: an epoch is a seeded draw of this many training pairs (bounds a CPU epoch); 0 =
     # every pair once [count].
     max_pairs_per_epoch: NonNegInt = 0
+    # With max_pairs_per_epoch: every training pair whose success a simulated lift decided
+    # (cloud_pairs' lift sample) is in every epoch, the rest of the epoch a seeded draw of the
+    # others. A uniform draw shows an epoch few of them (on the learn preset ~36 lifts among
+    # ~3,000 samples a scene: ~1 % of an epoch), and they are the success head's only positives
+    # and its hard negatives (pairs that close but slip).
+    lifts_every_epoch: bool = False
     # Adam's initial learning rate [1] (paper §V).
     lr: PosFloat = 5e-3
     # The rate halves every this many epochs [count] (paper §V).
@@ -1228,6 +1234,7 @@ TRAIN_KEY_NEUTRAL_FIELDS: dict[str, Any] = {
     "train_on": "scene_pairs",  # the only data before cloud_pairs
     "success_weight": 1.0,  # no model had a success output
     "cloud_unlabelled_per_scene": 200,  # no model trained on cloud_pairs
+    "lifts_every_epoch": False,  # epochs were uniform draws
 }
 
 

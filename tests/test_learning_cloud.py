@@ -72,7 +72,8 @@ def trained_posed(cloud_warehouse, tmp_path_factory, prefect_harness):
 
 def test_cloud_samples_label_what_the_picker_needs(cloud_warehouse):
     """learning_cloud_samples: a pair that collides or lacks force closure is 'bad' with success
-    0; a true pair keeps its Q class, success 1/0 where lifted and NULL (unknown) elsewhere."""
+    0; a true pair keeps its Q class, success 1/0 where lifted and NULL (unknown) elsewhere;
+    ``simulated`` marks exactly the pairs a lift decided."""
     from da2_tasks.store.queries import connect, run_query
 
     con = connect(cloud_warehouse)
@@ -94,6 +95,7 @@ def test_cloud_samples_label_what_the_picker_needs(cloud_warehouse):
             assert r["label"] == label
             assert r["success"] == (None if lifted is None else float(lifted))
             known += lifted is not None
+        assert r["simulated"] == (true_pair and lifted is not None)
     assert known > 0  # some true pairs were lifted
 
 

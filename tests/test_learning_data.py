@@ -180,3 +180,38 @@ def test_no_label_leak_through_tie_order(crops_warehouse):
         "select min(r) from (select corr(pair_id, omega) r from pairs group by object_id)"
     ).fetchall()[0][0]
     assert correlation > 0.5
+
+
+def test_epoch_draw_holds_every_always_index_once_and_draws_the_rest():
+    """``lifts_every_epoch``'s sampler: each epoch holds every ``always`` index and distinct
+    others up to its size, seeded; the others change between epochs, the always ones never."""
+    from da2_tasks.learning.data import EpochDraw
+
+    always = np.array([3, 17, 17, 40, 99])  # repeated index: once
+
+    def draw(seed, count=30, n=100):
+        return list(EpochDraw(n, count, always, torch.Generator().manual_seed(seed)))
+
+    first = draw(0)
+    assert len(first) == len(set(first)) == 30
+    assert {3, 17, 40, 99} <= set(first) and all(0 <= i < 100 for i in first)
+    assert first == draw(0) and set(first) != set(draw(1))  # seeded; another epoch, other draw
+    assert first[:4] != [3, 17, 40, 99]  # shuffled together, not always-first
+    assert sorted(draw(0, count=2)) == [3, 17, 40, 99]  # more always than count: all of them
+    assert sorted(draw(0, count=500)) == list(range(100))  # count beyond n: every sample once
+    with pytest.raises(ValueError, match="outside"):
+        EpochDraw(10, 5, np.array([10]), torch.Generator())
+
+
+def test_training_epochs_hold_every_simulated_pair_with_lifts_every_epoch(crops_warehouse):
+    """The training loader with ``lifts_every_epoch``: the samples flagged ``simulated`` are in
+    every epoch of ``max_pairs_per_epoch`` pairs (here a few scene pairs stand in for them)."""
+    from da2_tasks.learning.data import make_loader
+
+    train = _datasets(crops_warehouse)["train"]
+    flagged = np.arange(0, len(train), max(1, len(train) // 10))[:10]
+    for epoch in (1, 2):
+        loader = make_loader(train, 16, epoch, True, False, num_samples=64, always=flagged)
+        seen = np.concatenate([b["sample"].numpy() for b in loader])
+        assert len(seen) == len(set(seen.tolist())) == 64
+        assert set(flagged.tolist()) <= set(seen.tolist())

@@ -35,12 +35,14 @@ class SampleSet:
     scene's ``SceneCrops.pair_id``; label : (s,) int64 (0 bad, 1 medium, 2 good)
     success : (s,) float — 1 / 0 where a simulated lift (or a failed exact check) decided
         whether the pair succeeds, NaN where unknown; None: unknown everywhere
+    simulated : (s,) bool — where a simulated lift decided it; None: nowhere
     """
 
     scene: np.ndarray
     pair_row: np.ndarray
     label: np.ndarray
     success: np.ndarray | None = None
+    simulated: np.ndarray | None = None
 
 
 class PairDataset(Dataset):
@@ -98,6 +100,11 @@ class PairDataset(Dataset):
             np.full(len(self.labels), np.nan, dtype=np.float32)
             if samples.success is None
             else np.asarray(samples.success, dtype=np.float32)
+        )
+        self.simulated = (
+            np.zeros(len(self.labels), dtype=bool)
+            if samples.simulated is None
+            else np.asarray(samples.simulated, dtype=bool)
         )
         self.rng = np.random.default_rng(np.random.SeedSequence([self.seed, 0]))
 
@@ -170,10 +177,13 @@ def make_loader(
     drop_last: bool,
     num_workers: int = 0,
     num_samples: int | None = None,
+    always: np.ndarray | None = None,
 ) -> DataLoader:
     """A DataLoader for one epoch: order and crops are deterministic for (dataset.seed, epoch).
 
     num_samples : with shuffle, draw this many distinct samples (an epoch of a bounded size)
+    always : with shuffle and num_samples, sample indices drawn into every epoch, the rest of
+        its num_samples a draw of the others (``EpochDraw``)
     """
     generator = torch.Generator()
     generator.manual_seed(
@@ -183,7 +193,10 @@ def make_loader(
     sampler: torch.utils.data.Sampler[int]
     if shuffle:
         count = None if not num_samples else min(int(num_samples), len(dataset))
-        sampler = RandomSampler(dataset, num_samples=count, generator=generator)
+        if count is not None and always is not None and len(always):
+            sampler = EpochDraw(len(dataset), count, always, generator)
+        else:
+            sampler = RandomSampler(dataset, num_samples=count, generator=generator)
     else:
         sampler = SequentialSampler(dataset)
     return DataLoader(
@@ -197,3 +210,26 @@ def make_loader(
         collate_fn=collate_batch,
         persistent_workers=False,
     )
+
+
+class EpochDraw(torch.utils.data.Sampler[int]):
+    """An epoch of ``count`` distinct samples of ``n`` that holds every index of ``always`` (all of
+    them, when they are more than ``count``) and a draw without replacement of the others for the
+    rest, shuffled together; deterministic for the generator's state."""
+
+    def __init__(self, n: int, count: int, always: np.ndarray, generator: torch.Generator):
+        self.always = np.unique(np.asarray(always, dtype=np.int64))
+        if len(self.always) and not (self.always[0] >= 0 and self.always[-1] < n):
+            raise ValueError(f"always: indices outside 0..{n - 1}")
+        self.others = np.setdiff1d(np.arange(n, dtype=np.int64), self.always)
+        self.n_others = min(max(int(count) - len(self.always), 0), len(self.others))
+        self.generator = generator
+
+    def __len__(self) -> int:
+        return len(self.always) + self.n_others
+
+    def __iter__(self):
+        drawn = torch.randperm(len(self.others), generator=self.generator)[: self.n_others]
+        chosen = np.concatenate([self.always, self.others[drawn.numpy()]])
+        order = torch.randperm(len(chosen), generator=self.generator).numpy()
+        yield from chosen[order].tolist()

@@ -39,7 +39,16 @@ def scene_of_key(key: str) -> str:
     return key[len(CLOUD_PREFIX) :] if key.startswith(CLOUD_PREFIX) else key
 
 
-SAMPLE_ARRAYS = ("pair_row", "pair_id", "object_id", "split", "label", "score", "success")
+SAMPLE_ARRAYS = (
+    "pair_row",
+    "pair_id",
+    "object_id",
+    "split",
+    "label",
+    "score",
+    "success",
+    "simulated",
+)
 
 
 @dataclass(frozen=True)
@@ -50,6 +59,8 @@ class Samples:
 
     pair_row : the pair's row in its scene's crops (``SceneCrops.pair_id``)
     success : 1 / 0 where known (a simulated lift, or a failed exact check), NaN elsewhere
+    simulated : bool, where a simulated lift decided the success (a cloud_pairs row of the lift
+        sample; scene pairs: False)
     """
 
     scene_ids: tuple[str, ...]
@@ -61,6 +72,7 @@ class Samples:
     label: np.ndarray
     score: np.ndarray
     success: np.ndarray
+    simulated: np.ndarray
 
     def digest(self) -> str:
         """Hash of what the samples are (scene, pair, split, label, and the success labels
@@ -143,6 +155,7 @@ def learning_samples(
         label=table.column("label").to_numpy().astype(np.int64)[keep],
         score=_floats(table, "score")[keep],
         success=_floats(table, "success")[keep],
+        simulated=_bools(table, "simulated")[keep],
     )
 
 
@@ -152,6 +165,14 @@ def _floats(table: pa.Table, name: str) -> np.ndarray:
         return np.full(table.num_rows, np.nan)
     column = table.column(name).cast(pa.float64())
     return column.to_numpy(zero_copy_only=False).astype(np.float64)
+
+
+def _bools(table: pa.Table, name: str) -> np.ndarray:
+    """A column as bool with False for NULL; all False when the table has no such column."""
+    if name not in table.column_names:
+        return np.zeros(table.num_rows, dtype=bool)
+    column = table.column(name).fill_null(False).cast(pa.bool_())
+    return column.to_numpy(zero_copy_only=False).astype(bool)
 
 
 def cloud_training_rows(samples: Samples, unlabelled_per_scene: int, seed: int) -> np.ndarray:
@@ -192,6 +213,7 @@ def datasets(
                 samples.pair_row[mask],
                 samples.label[mask],
                 samples.success[mask],
+                samples.simulated[mask],
             ),
             config.points_per_gripper,
             config.scale_m,

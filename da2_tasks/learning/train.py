@@ -379,6 +379,9 @@ def train_and_select(
             drop_last=True,
             num_workers=config.num_workers,
             num_samples=config.max_pairs_per_epoch or None,
+            always=np.flatnonzero(datasets["train"].simulated)
+            if config.lifts_every_epoch
+            else None,
         )
 
     val_loader = make_loader(

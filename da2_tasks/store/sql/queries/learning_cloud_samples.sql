@@ -3,7 +3,8 @@
 -- picker should learn — the true Q's class where the pair is truly collision-free with force
 -- closure, 'bad' (0) otherwise — the true Q, and success: 1 / 0 where a simulated lift decided it,
 -- 0 where an exact check already failed (collision or no force closure), NULL where a true pair
--- was not lifted (the masked loss leaves it out). Ordered by (scene_id, pair_id).
+-- was not lifted (the masked loss leaves it out); simulated: whether a simulated lift decided it
+-- (TrainConfig.lifts_every_epoch draws those into every epoch). Ordered by (scene_id, pair_id).
 SELECT
     cp.scene_id,
     cp.object_id,
@@ -15,7 +16,8 @@ SELECT
     CASE
         WHEN NOT (cp.collision_free AND cp.force_closure) THEN 0.0
         WHEN cp.success IS NOT NULL THEN CAST(cp.success AS DOUBLE)
-    END AS success
+    END AS success,
+    cp.lift_stratum IS NOT NULL AS simulated
 FROM cloud_pairs cp
 JOIN splits s ON s.object_id = cp.object_id AND s.split_set = 'default'
 ORDER BY cp.scene_id, cp.pair_id;
