@@ -1,8 +1,8 @@
 """``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
 da2 train [--preset tiny|learn|paper] [--model siamese|paper|posed]
-          [--train-on scene_pairs|cloud_pairs|both] [--epochs N] [--workers N] [--warehouse DIR]
-          [--repair]
+          [--train-on scene_pairs|cloud_pairs|both] [--lifts-every-epoch] [--epochs N]
+          [--workers N] [--warehouse DIR] [--repair]
 da2 evaluate [--checkpoint FILE|DIR] [--workers N] [--warehouse DIR] [--repair]
 
 ``--repair`` (every stage command): every file the manifest records is hashed first, so what
@@ -52,6 +52,13 @@ def register(subparsers, show, formatter_class) -> None:
         choices=common.flag_choices(TrainConfig, "train_on"),
         help="scene_pairs (the dataset's mesh-sampled pairs), cloud_pairs (selection's own "
         "candidates, labelled exactly and lifted) or both; default scene_pairs",
+    )
+    p.add_argument(
+        "--lifts-every-epoch",
+        action="store_true",
+        default=None,
+        help="every training pair a simulated lift decided in every epoch, the rest a draw "
+        "(TrainConfig.lifts_every_epoch; docs/learning.md); default off",
     )
     p.add_argument(
         "--epochs",
@@ -164,6 +171,7 @@ def cmd_train(args) -> int:
             args.preset,
             model=args.model,
             train_on=args.train_on,
+            lifts_every_epoch=args.lifts_every_epoch,
             epochs=args.epochs,
             seed=args.seed,
             device=args.device,
