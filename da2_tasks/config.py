@@ -1223,8 +1223,15 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 # The learn dataset preset's picker (issue 20): tiny's CPU schedule for the posed model on the
 # scene pairs and selection's own candidates (cloud_pairs); its budget is 30 min on 2 cores
 # (issue 20): an epoch trains on at most max_pairs_per_epoch pairs, its validation pass covers
-# every validation sample (the candidates of known success among them).
-TRAIN_PRESETS["learn"] = {**TRAIN_PRESETS["tiny"], "model": "posed", "train_on": "both"}
+# every validation sample (the candidates of known success among them). Every simulated lift in
+# every epoch (phase 9, bench/RESULTS.md): on validation the network alone lifts 27 of 39 scenes
+# against 13 with uniform epochs, and model_lift 31 against 28.
+TRAIN_PRESETS["learn"] = {
+    **TRAIN_PRESETS["tiny"],
+    "model": "posed",
+    "train_on": "both",
+    "lifts_every_epoch": True,
+}
 
 # TrainConfig fields that change how training runs, never what it produces.
 TRAIN_EXECUTION_ONLY = frozenset({"num_workers", "threads", "device", "eval_batch_size"})
