@@ -100,7 +100,8 @@ def register(subparsers, show, formatter_class) -> None:
         action="append",
         default=None,
         help="a model to judge (a checkpoint file or a `da2 export model` folder); repeat for "
-        "several (default: the warehouse's latest trained model, if any)",
+        "several: a run's checks replace those of the scenes it judges, so models to compare "
+        "go in one run (default: the warehouse's latest trained model, if any)",
     )
     c.add_argument(
         "--split", default="test", help="splits.split whose scenes are checked ('all': every scene)"
