@@ -1171,7 +1171,7 @@ class TrainConfig:
     max_pairs_per_epoch: NonNegInt = 0
     # With max_pairs_per_epoch: every training pair whose success a simulated lift decided
     # (cloud_pairs' lift sample) is in every epoch, the rest of the epoch a seeded draw of the
-    # others. A uniform draw shows an epoch few of them (on the learn preset ~36 lifts among
+    # others. A uniform draw shows an epoch few of them (on the learn preset ~39 lifts among
     # ~3,000 samples a scene: ~1 % of an epoch), and they are the success head's only positives
     # and its hard negatives (pairs that close but slip).
     lifts_every_epoch: bool = False
