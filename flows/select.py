@@ -289,6 +289,25 @@ def model_checkpoints(wh: Warehouse, checkpoints: list[str] | None) -> tuple[lis
     return [path], f"the warehouse's latest model {model['model_id']}"
 
 
+def replaced_models(wh: Warehouse, scene_ids: list[str], model_ids: list[str]) -> dict[str, int]:
+    """The models whose closed-loop checks a run judging ``model_ids`` on ``scene_ids`` will
+    replace (each scene's ``selection_checks`` shard is written whole by the run that judges
+    it): model id → how many of those scenes hold its rows. Empty before any closed loop."""
+    import duckdb
+
+    with wh.connect() as con:
+        try:
+            rows = con.execute(
+                "select model_id, count(distinct scene_id) from selection_checks "
+                "where model_id is not null and list_contains(?, scene_id) "
+                "and not list_contains(?, model_id) group by 1 order by 1",
+                [list(scene_ids), list(model_ids)],
+            ).fetchall()
+        except duckdb.Error:  # no selection_checks table yet
+            return {}
+    return {model_id: int(n) for model_id, n in rows}
+
+
 @flow(name="closed-loop", log_prints=True)
 def closed_loop(
     warehouse: str,
@@ -309,12 +328,22 @@ def closed_loop(
     scene_ids, note = test_scenes(run.wh, split)
     reference = score_reference(run.wh)
     checkpoints, models = model_checkpoints(run.wh, checkpoints)
+    model_ids = []
     if checkpoints:
         from da2_tasks.learning.checkpoint import load_checkpoint
 
-        _, meta = load_checkpoint(checkpoints[0])  # the models' labels: the first model's
+        metas = [load_checkpoint(c)[1] for c in checkpoints]
+        meta = metas[0]  # the models' labels: the first model's
         reference = (meta.msv_max, meta.threshold_medium, meta.threshold_good)
+        model_ids = [m.model_id for m in metas]
     run.progress(f"  closed loop on {len(scene_ids)} scenes ({note}); models: {models}")
+    replaced = replaced_models(run.wh, scene_ids, model_ids)
+    if replaced:  # say so before the rows go: comparing models means judging them together
+        listed = ", ".join(f"{m} on {n} scenes" for m, n in replaced.items())
+        run.progress(
+            f"  replaces the checks of {listed}: a run writes each scene's selection_checks "
+            "whole; to compare, pass every model's --checkpoint in one run"
+        )
     run.summary.n_scenes = len(scene_ids)
     names = scene_names(run.wh, scene_ids)
     futures = {}
@@ -335,6 +364,7 @@ def closed_loop(
         "reference": reference,
         "models": models,
         "checkpoints": checkpoints,
+        "replaced": replaced,
     }
     return run.summary.as_dict()
 

@@ -354,6 +354,13 @@ def test_closed_loop_defaults_to_the_latest_model_and_ranks_by_its_success(train
         assert model_id == result["model_id"]
         assert status != "ok" or (0.0 <= score <= 1.0 and success is not None)
     assert {"analytic", "random", "oracle"} <= {r[1] for r in rows}
+    assert summary["replaced"] == {}  # the first closed loop replaces no model's checks
+    # a run without that model rewrites those scenes' shards: it says so first, and it is so
+    again = run_closed_loop(copy, load_config("tiny"), [], "test")
+    assert again["n_failed"] == 0
+    assert again["replaced"] == {result["model_id"]: len({r[0] for r in rows})}
+    left = connect(copy).sql("select count(*) from selection_checks where model_id is not null")
+    assert left.fetchall()[0][0] == 0
 
 
 def test_train_on_cloud_pairs_without_them_is_one_line(tiny_warehouse, tmp_path, capsys):
