@@ -370,6 +370,9 @@ def train_and_select(
         f"{np.round(weights, 3).tolist()}"
     )
 
+    # the samples in every epoch (lifts_every_epoch): found once, not per epoch
+    always = np.flatnonzero(datasets["train"].simulated) if config.lifts_every_epoch else None
+
     def loader(epoch: int):
         return make_loader(
             datasets["train"],
@@ -379,9 +382,7 @@ def train_and_select(
             drop_last=True,
             num_workers=config.num_workers,
             num_samples=config.max_pairs_per_epoch or None,
-            always=np.flatnonzero(datasets["train"].simulated)
-            if config.lifts_every_epoch
-            else None,
+            always=always,
         )
 
     val_loader = make_loader(

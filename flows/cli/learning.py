@@ -1,7 +1,7 @@
 """``da2 train`` and ``da2 evaluate`` (docs/spec.md §8): Dual-PointNetGPD on the warehouse's scenes.
 
 da2 train [--preset tiny|learn|paper] [--model siamese|paper|posed]
-          [--train-on scene_pairs|cloud_pairs|both] [--lifts-every-epoch] [--epochs N]
+          [--train-on scene_pairs|cloud_pairs|both] [--[no-]lifts-every-epoch] [--epochs N]
           [--workers N] [--warehouse DIR] [--repair]
 da2 evaluate [--checkpoint FILE|DIR] [--workers N] [--warehouse DIR] [--repair]
 
@@ -15,6 +15,7 @@ not fit its model config) is one line on stderr and exit status 2, with nothing 
 
 from __future__ import annotations
 
+import argparse
 import sys
 import time
 from pathlib import Path
@@ -55,10 +56,11 @@ def register(subparsers, show, formatter_class) -> None:
     )
     p.add_argument(
         "--lifts-every-epoch",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
         default=None,
         help="every training pair a simulated lift decided in every epoch, the rest a draw "
-        "(TrainConfig.lifts_every_epoch; docs/learning.md); default off",
+        "(TrainConfig.lifts_every_epoch; docs/learning.md); default: the preset's (on for "
+        "learn, off otherwise)",
     )
     p.add_argument(
         "--epochs",
